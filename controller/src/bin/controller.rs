@@ -1,0 +1,137 @@
+//! `controller`: launch a controller+plant pair, or run the controller against a running plant.
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use controller::launch::{LaunchOptions, LaunchResult, default_plant_bin, launch};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "controller",
+    version,
+    about = "Digital optimal controller of a robotctl pair"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Args)]
+struct Common {
+    /// Pair config (TOML).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Instance name: services are `robotctl/<instance>/...` (default: pair-<pid>).
+    #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
+    instance: Option<String>,
+    /// Run directory for summary.json, trace.csv and the config (default runs/<instance>-<UTC>).
+    #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+    out: Option<PathBuf>,
+    /// Print one JSON object (the summary) on stdout instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Start the plant as a child process, run the scenario, stop both, print the summary.
+    Launch {
+        #[command(flatten)]
+        common: Common,
+        /// The plant-sim binary (default: beside this executable).
+        #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+        plant_bin: Option<PathBuf>,
+    },
+    /// Run the controller against a plant started separately on the same instance.
+    Run {
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Validate a config and print what it would run.
+    Check {
+        /// Pair config (TOML).
+        #[arg(long, value_name = "FILE")]
+        config: PathBuf,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("controller: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Launch { common, plant_bin } => {
+            let bin = plant_bin.unwrap_or_else(default_plant_bin);
+            run_pair(common, Some(bin))
+        }
+        Command::Run { common } => run_pair(common, None),
+        Command::Check { config, json } => {
+            let cfg = controller::config::load_pair(&config)?;
+            let c = &cfg.controller;
+            if json {
+                let v = serde_json::json!({
+                    "config": config.display().to_string(),
+                    "model": cfg.plant.preset.name(),
+                    "mode": format!("{:?}", cfg.plant.mode),
+                    "period_s": c.period.as_secs_f64(),
+                    "duration_s": c.duration.as_secs_f64(),
+                    "ok": true,
+                });
+                println!("{v}");
+            } else {
+                println!(
+                    "{}: ok: model {}, plant {:?}, period {:?}, duration {:?}",
+                    config.display(),
+                    cfg.plant.preset.name(),
+                    cfg.plant.mode,
+                    c.period,
+                    c.duration
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn run_pair(common: Common, plant_bin: Option<PathBuf>) -> anyhow::Result<ExitCode> {
+    let cfg = controller::config::load_pair(&common.config)?;
+    let instance = common
+        .instance
+        .unwrap_or_else(|| format!("pair-{}", std::process::id()));
+    plant_sim::bus::check_instance(&instance)?;
+    let opts = LaunchOptions {
+        instance: instance.clone(),
+        out: common.out,
+        plant_bin,
+    };
+    let LaunchResult {
+        summary,
+        out_dir,
+        ending,
+    } = launch(&cfg, &opts).with_context(|| format!("run of instance {instance:?} failed"))?;
+    if common.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        print!("{}", summary.to_text());
+        println!("  run directory     {}", out_dir.display());
+    }
+    Ok(ExitCode::from(ending.exit_code()))
+}

@@ -1,0 +1,394 @@
+//! A pair config: `[plant]` (read by the plant process too) and `[controller]`, validated into
+//! typed values. Every table denies unknown fields; an error names the file and the field.
+
+use plant_sim::config::{
+    ConfigError, FieldError, PlantConfig, PlantMode, RawPlantConfig, de_duration, de_opt_duration,
+    parse_error, read_file,
+};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// The whole file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPairConfig {
+    pub plant: RawPlantConfig,
+    pub controller: RawControllerConfig,
+}
+
+/// `[controller]` as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawControllerConfig {
+    /// Sampling period, e.g. `"10ms"`.
+    #[serde(deserialize_with = "de_duration")]
+    pub period: Duration,
+    /// How long the scheduled motion runs (after the approach), e.g. `"3s"`.
+    #[serde(deserialize_with = "de_duration")]
+    pub duration: Duration,
+    /// Actuator bounds the law clamps to, `|u_i| <= u_max[i]`, in the model's input units
+    /// (N m for the arms).
+    pub u_max: Vec<f64>,
+    /// How long to wait for the plant's bus before giving up (default 10 s).
+    #[serde(default, deserialize_with = "de_opt_duration")]
+    pub bus_timeout: Option<Duration>,
+    pub schedule: RawSchedule,
+    /// Bring the plant to the reference's initial state before the motion.
+    #[serde(default)]
+    pub approach: Option<RawApproach>,
+}
+
+/// `[controller.schedule]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
+pub enum RawSchedule {
+    /// A constant-gain set-point regulator `u = u_ff - K (x - x_ref)`.
+    Setpoint {
+        x_ref: Vec<f64>,
+        /// Feed-forward (equilibrium) input; zeros when absent.
+        #[serde(default)]
+        u_ff: Option<Vec<f64>>,
+        /// Gain `K`, one row per input, one column per state.
+        gain: Vec<Vec<f64>>,
+    },
+}
+
+/// `[controller.approach]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawApproach {
+    /// Largest absolute state error (per state, SI units) counted as arrived.
+    pub tolerance: f64,
+    /// Consecutive ticks within tolerance before the motion starts (default 5).
+    #[serde(default)]
+    pub settle_ticks: Option<u32>,
+    /// Give up (and stop) when not arrived after this long, e.g. `"5s"`.
+    #[serde(deserialize_with = "de_duration")]
+    pub timeout: Duration,
+}
+
+/// A validated set-point schedule (the design issues add gain tables).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SetpointConfig {
+    pub x_ref: Vec<f64>,
+    pub u_ff: Vec<f64>,
+    /// Row-major, `n_inputs x n_states`.
+    pub gain: Vec<Vec<f64>>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum ScheduleConfig {
+    Setpoint(SetpointConfig),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ApproachConfig {
+    pub tolerance: f64,
+    pub settle_ticks: u32,
+    pub timeout: Duration,
+}
+
+/// A validated `[controller]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerConfig {
+    pub period: Duration,
+    pub duration: Duration,
+    pub u_max: Vec<f64>,
+    pub bus_timeout: Duration,
+    pub schedule: ScheduleConfig,
+    pub approach: Option<ApproachConfig>,
+}
+
+/// A validated pair config.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairConfig {
+    /// The file it came from (the plant process is started on the same file).
+    pub path: PathBuf,
+    pub plant: PlantConfig,
+    pub controller: ControllerConfig,
+}
+
+pub const DEFAULT_BUS_TIMEOUT: Duration = Duration::from_secs(10);
+pub const DEFAULT_SETTLE_TICKS: u32 = 5;
+
+fn check_vector(field: &str, v: &[f64], len: usize, what: &str) -> Result<(), FieldError> {
+    if v.len() != len {
+        return Err(FieldError::new(
+            field,
+            format!("has {} entries, expected {len} ({what})", v.len()),
+        ));
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(FieldError::new(format!("{field}[{i}]"), "must be finite"));
+    }
+    Ok(())
+}
+
+impl RawControllerConfig {
+    pub fn validate(&self, plant: &PlantConfig) -> Result<ControllerConfig, FieldError> {
+        let nx = plant.preset.n_states();
+        let nu = plant.preset.n_inputs();
+        let model = plant.preset.name();
+        if self.period.is_zero() {
+            return Err(FieldError::new("controller.period", "must be positive"));
+        }
+        if self.period.as_nanos() > u128::from(u64::MAX) {
+            return Err(FieldError::new("controller.period", "is too long"));
+        }
+        if let PlantMode::Realtime { step } = plant.mode
+            && self.period < step
+        {
+            return Err(FieldError::new(
+                "controller.period",
+                format!(
+                    "{:?} is shorter than the plant's step {step:?}: the controller would see the same sample twice",
+                    self.period
+                ),
+            ));
+        }
+        if self.duration < self.period {
+            return Err(FieldError::new(
+                "controller.duration",
+                format!(
+                    "{:?} is shorter than one period ({:?})",
+                    self.duration, self.period
+                ),
+            ));
+        }
+        check_vector(
+            "controller.u_max",
+            &self.u_max,
+            nu,
+            &format!("one per input of {model}"),
+        )?;
+        if let Some(i) = self.u_max.iter().position(|b| *b <= 0.0) {
+            return Err(FieldError::new(
+                format!("controller.u_max[{i}]"),
+                format!("must be positive (a bound |u| <= b), got {}", self.u_max[i]),
+            ));
+        }
+        let bus_timeout = self.bus_timeout.unwrap_or(DEFAULT_BUS_TIMEOUT);
+        if bus_timeout.is_zero() {
+            return Err(FieldError::new(
+                "controller.bus_timeout",
+                "must be positive",
+            ));
+        }
+        let schedule = match &self.schedule {
+            RawSchedule::Setpoint { x_ref, u_ff, gain } => {
+                let states = format!("one per state of {model}");
+                check_vector("controller.schedule.x_ref", x_ref, nx, &states)?;
+                let u_ff = u_ff.clone().unwrap_or_else(|| vec![0.0; nu]);
+                check_vector("controller.schedule.u_ff", &u_ff, nu, "one per input")?;
+                if let Some(i) = (0..nu).find(|&i| u_ff[i].abs() > self.u_max[i]) {
+                    return Err(FieldError::new(
+                        format!("controller.schedule.u_ff[{i}]"),
+                        format!(
+                            "{} is beyond the bound u_max[{i}] = {}",
+                            u_ff[i], self.u_max[i]
+                        ),
+                    ));
+                }
+                if gain.len() != nu {
+                    return Err(FieldError::new(
+                        "controller.schedule.gain",
+                        format!(
+                            "has {} rows, expected {nu} (one per input of {model})",
+                            gain.len()
+                        ),
+                    ));
+                }
+                for (r, row) in gain.iter().enumerate() {
+                    check_vector(
+                        &format!("controller.schedule.gain[{r}]"),
+                        row,
+                        nx,
+                        "one column per state",
+                    )?;
+                }
+                ScheduleConfig::Setpoint(SetpointConfig {
+                    x_ref: x_ref.clone(),
+                    u_ff,
+                    gain: gain.clone(),
+                })
+            }
+        };
+        let approach = match &self.approach {
+            None => None,
+            Some(a) => {
+                if !(a.tolerance.is_finite() && a.tolerance > 0.0) {
+                    return Err(FieldError::new(
+                        "controller.approach.tolerance",
+                        format!("must be positive and finite, got {}", a.tolerance),
+                    ));
+                }
+                let settle_ticks = a.settle_ticks.unwrap_or(DEFAULT_SETTLE_TICKS);
+                if settle_ticks == 0 {
+                    return Err(FieldError::new(
+                        "controller.approach.settle_ticks",
+                        "must be at least 1",
+                    ));
+                }
+                if a.timeout < self.period {
+                    return Err(FieldError::new(
+                        "controller.approach.timeout",
+                        "is shorter than one period",
+                    ));
+                }
+                Some(ApproachConfig {
+                    tolerance: a.tolerance,
+                    settle_ticks,
+                    timeout: a.timeout,
+                })
+            }
+        };
+        Ok(ControllerConfig {
+            period: self.period,
+            duration: self.duration,
+            u_max: self.u_max.clone(),
+            bus_timeout,
+            schedule,
+            approach,
+        })
+    }
+}
+
+/// Parse and validate a pair config from text (`path` is used in messages and kept).
+pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
+    let raw: RawPairConfig = toml::from_str(text).map_err(|e| parse_error(path, text, &e))?;
+    let plant = raw.plant.validate().map_err(|e| e.in_file(path))?;
+    let controller = raw
+        .controller
+        .validate(&plant)
+        .map_err(|e| e.in_file(path))?;
+    Ok(PairConfig {
+        path: path.to_path_buf(),
+        plant,
+        controller,
+    })
+}
+
+/// Load and validate a pair config.
+pub fn load_pair(path: &Path) -> Result<PairConfig, ConfigError> {
+    parse_pair(path, &read_file(path)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) const GOOD: &str = r#"
+[plant]
+model = "ibm7535"
+mode = "lockstep"
+substeps = 10
+x0 = [0.3, -0.2, 0.0, 0.0]
+
+[controller]
+period = "10ms"
+duration = "2s"
+u_max = [25.0, 9.0]
+
+[controller.schedule]
+kind = "setpoint"
+x_ref = [0.0, 0.0, 0.0, 0.0]
+gain = [[100.0, 0.0, 20.0, 0.0], [0.0, 30.0, 0.0, 5.0]]
+
+[controller.approach]
+tolerance = 0.01
+timeout = "5s"
+"#;
+
+    fn parse(text: &str) -> Result<PairConfig, String> {
+        parse_pair(Path::new("pair.toml"), text).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn accepts_a_good_config() {
+        let c = parse(GOOD).unwrap();
+        assert_eq!(c.controller.period, Duration::from_millis(10));
+        assert_eq!(
+            c.controller.approach.unwrap().settle_ticks,
+            DEFAULT_SETTLE_TICKS
+        );
+        let ScheduleConfig::Setpoint(s) = &c.controller.schedule;
+        assert_eq!(s.u_ff, vec![0.0, 0.0]);
+    }
+
+    #[test]
+    fn refuses_each_kind_of_bad_config_naming_the_field() {
+        let cases: &[(&str, &str, &str)] = &[
+            ("duration = \"2s\"", "duration = \"2s\"\nspeed = 3", "speed"),
+            ("period = \"10ms\"", "period = \"0ms\"", "controller.period"),
+            ("period = \"10ms\"", "period = \"-10ms\"", "period"),
+            ("period = \"10ms\"", "period = 10", "period"),
+            (
+                "duration = \"2s\"",
+                "duration = \"1ms\"",
+                "controller.duration",
+            ),
+            (
+                "u_max = [25.0, 9.0]",
+                "u_max = [25.0, -9.0]",
+                "controller.u_max[1]",
+            ),
+            ("u_max = [25.0, 9.0]", "u_max = [25.0]", "controller.u_max"),
+            (
+                "x_ref = [0.0, 0.0, 0.0, 0.0]",
+                "x_ref = [0.0, 0.0]",
+                "controller.schedule.x_ref",
+            ),
+            (
+                "[0.0, 30.0, 0.0, 5.0]]",
+                "[0.0, 30.0, 0.0]]",
+                "controller.schedule.gain[1]",
+            ),
+            (
+                "gain = [[100.0, 0.0, 20.0, 0.0], ",
+                "gain = [",
+                "controller.schedule.gain",
+            ),
+            ("kind = \"setpoint\"", "kind = \"trajectory\"", "trajectory"),
+            (
+                "tolerance = 0.01",
+                "tolerance = 0.0",
+                "controller.approach.tolerance",
+            ),
+            (
+                "timeout = \"5s\"",
+                "timeout = \"5s\"\nsettle_ticks = 0",
+                "controller.approach.settle_ticks",
+            ),
+            ("[controller.approach]", "[controller.approch]", "approch"),
+            (
+                "gain = [[100.0",
+                "u_ff = [30.0, 0.0]\ngain = [[100.0",
+                "controller.schedule.u_ff[0]",
+            ),
+        ];
+        for (from, to, needle) in cases {
+            assert!(GOOD.contains(from), "case {from:?} does not apply");
+            let text = GOOD.replacen(from, to, 1);
+            let err = parse(&text).expect_err(&text);
+            assert!(
+                err.contains(needle),
+                "error {err:?} does not name {needle:?}"
+            );
+            assert!(
+                err.starts_with("pair.toml"),
+                "error {err:?} does not name the file"
+            );
+        }
+    }
+
+    #[test]
+    fn realtime_period_must_not_be_shorter_than_the_plant_step() {
+        let text = GOOD.replace(
+            "mode = \"lockstep\"\nsubsteps = 10",
+            "mode = \"realtime\"\nstep = \"20ms\"",
+        );
+        let err = parse(&text).unwrap_err();
+        assert!(err.contains("controller.period"), "{err}");
+    }
+}

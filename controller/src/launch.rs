@@ -1,0 +1,299 @@
+//! Supervision of a run (tokio, outside the real-time loop): start the plant as a child process,
+//! run the loop on its own thread, stop both at the end, on SIGINT and on SIGTERM, and write the
+//! run directory (`summary.json`, `trace.csv`, the config used).
+
+use crate::config::{PairConfig, ScheduleConfig};
+use crate::rt::{Drive, LoopError, LoopSettings, run_loop};
+use crate::schedule::{Schedule, ScheduleError};
+use crate::summary::{Outcome, Summary, trace_csv};
+use crate::tick::{ApproachTicks, Ticker};
+use nalgebra::SVector;
+use plant_sim::config::{PlantMode, Preset};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error(
+        "plant binary not found at {0}: build both binaries (scripts/launch.sh does) or pass --plant-bin"
+    )]
+    PlantBinaryMissing(PathBuf),
+    #[error("cannot start the plant {bin}: {source}")]
+    PlantSpawn {
+        bin: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("the plant process exited during the run ({0})")]
+    PlantExited(String),
+    #[error(transparent)]
+    Schedule(#[from] ScheduleError),
+    #[error("real-time loop: {0}")]
+    Loop(#[from] LoopError),
+    #[error("the real-time loop thread panicked")]
+    LoopPanicked,
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> LaunchError {
+    let what = what.into();
+    move |source| LaunchError::Io { what, source }
+}
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    pub instance: String,
+    /// Run directory; `None`: `runs/<instance>-<UTC timestamp>/`.
+    pub out: Option<PathBuf>,
+    /// Start the plant as a child process (`launch`); `None` attaches to a running one (`run`).
+    pub plant_bin: Option<PathBuf>,
+}
+
+/// How a run ended, for the exit status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    Completed,
+    ApproachTimedOut,
+    Signal(i32),
+}
+
+impl Ending {
+    /// Process exit status: 0 completed, 1 failed, 128+N for a signal.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Ending::Completed => 0,
+            Ending::ApproachTimedOut => 1,
+            Ending::Signal(n) => 128u8.saturating_add(n as u8),
+        }
+    }
+}
+
+pub struct LaunchResult {
+    pub summary: Summary,
+    pub out_dir: PathBuf,
+    pub ending: Ending,
+}
+
+/// The plant binary beside the running executable (both are built into the same target dir).
+pub fn default_plant_bin() -> PathBuf {
+    std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(|d| d.join("plant-sim")))
+        .unwrap_or_else(|| PathBuf::from("plant-sim"))
+}
+
+/// `runs/<instance>-<UTC timestamp>`.
+pub fn default_out_dir(instance: &str) -> PathBuf {
+    let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+        .to_string()
+        .replace([':', '-'], "");
+    PathBuf::from("runs").join(format!("{instance}-{stamp}"))
+}
+
+/// Largest trace kept in memory (rows beyond it are counted as dropped).
+const MAX_TRACE_ROWS: u64 = 2_000_000;
+
+/// Run a pair (or the controller alone) on a validated config.
+pub fn launch(cfg: &PairConfig, opts: &LaunchOptions) -> Result<LaunchResult, LaunchError> {
+    match cfg.plant.preset {
+        Preset::Ibm7535 => launch_sized::<4, 2>(cfg, opts),
+    }
+}
+
+fn launch_sized<const NX: usize, const NU: usize>(
+    cfg: &PairConfig,
+    opts: &LaunchOptions,
+) -> Result<LaunchResult, LaunchError> {
+    let c = &cfg.controller;
+    let period_ns = c.period.as_nanos() as u64;
+    let schedule = match &c.schedule {
+        ScheduleConfig::Setpoint(sp) => Schedule::<NX, NU>::setpoint(period_ns, sp)?,
+    };
+    let k_final = (c.duration.as_nanos() / c.period.as_nanos()) as u64;
+    let approach = c.approach.map(|a| ApproachTicks {
+        tolerance: a.tolerance,
+        settle_ticks: a.settle_ticks,
+        timeout_ticks: (a.timeout.as_nanos() / c.period.as_nanos()) as u64,
+    });
+    let rows = (k_final + 2 + approach.map_or(0, |a| a.timeout_ticks)).min(MAX_TRACE_ROWS);
+    let u_max = SVector::<f64, NU>::from_iterator(c.u_max.iter().copied());
+    let ticker = Ticker::new(schedule, u_max, approach, k_final, rows as usize);
+    let (drive, mode) = match cfg.plant.mode {
+        PlantMode::Realtime { .. } => (Drive::Realtime, "realtime"),
+        PlantMode::Lockstep { .. } => (Drive::Lockstep, "lockstep"),
+    };
+    let settings = LoopSettings {
+        instance: opts.instance.clone(),
+        drive,
+        bus_timeout: c.bus_timeout,
+    };
+
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(io("cannot start the supervision runtime"))?;
+    let (report, ending) = runtime.block_on(supervise(cfg, opts, ticker, settings))?;
+
+    let summary = Summary::new(
+        &report,
+        &opts.instance,
+        &cfg.path,
+        cfg.plant.preset.name(),
+        mode,
+    );
+    let ending = match (ending, &summary.outcome) {
+        (Some(sig), _) => Ending::Signal(sig),
+        (None, Outcome::ApproachTimedOut) => Ending::ApproachTimedOut,
+        (None, _) => Ending::Completed,
+    };
+    let out_dir = opts
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&opts.instance));
+    write_run_dir(&out_dir, cfg, &summary, &report.ticker)?;
+    Ok(LaunchResult {
+        summary,
+        out_dir,
+        ending,
+    })
+}
+
+fn write_run_dir<const NX: usize, const NU: usize>(
+    dir: &Path,
+    cfg: &PairConfig,
+    summary: &Summary,
+    ticker: &Ticker<NX, NU>,
+) -> Result<(), LaunchError> {
+    let show = dir.display();
+    std::fs::create_dir_all(dir).map_err(io(format!("cannot create run directory {show}")))?;
+    let json = serde_json::to_string_pretty(summary).map_err(|e| LaunchError::Io {
+        what: "cannot serialise the summary".into(),
+        source: std::io::Error::other(e),
+    })?;
+    std::fs::write(dir.join("summary.json"), json + "\n")
+        .map_err(io(format!("cannot write {show}/summary.json")))?;
+    std::fs::write(dir.join("trace.csv"), trace_csv(ticker.trace(), NX, NU))
+        .map_err(io(format!("cannot write {show}/trace.csv")))?;
+    std::fs::copy(&cfg.path, dir.join("config.toml"))
+        .map_err(io(format!("cannot copy the config into {show}")))?;
+    Ok(())
+}
+
+/// How long the plant gets to exit after SIGTERM before it is killed.
+const PLANT_STOP_GRACE: Duration = Duration::from_secs(5);
+
+async fn supervise<const NX: usize, const NU: usize>(
+    cfg: &PairConfig,
+    opts: &LaunchOptions,
+    ticker: Ticker<NX, NU>,
+    settings: LoopSettings,
+) -> Result<(crate::rt::LoopReport<NX, NU>, Option<i32>), LaunchError> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut sigint = signal(SignalKind::interrupt()).map_err(io("cannot watch SIGINT"))?;
+    let mut sigterm = signal(SignalKind::terminate()).map_err(io("cannot watch SIGTERM"))?;
+
+    let mut child = match &opts.plant_bin {
+        None => None,
+        Some(bin) => {
+            if !bin.exists() {
+                return Err(LaunchError::PlantBinaryMissing(bin.clone()));
+            }
+            let child = tokio::process::Command::new(bin)
+                .arg("run")
+                .arg("--config")
+                .arg(&cfg.path)
+                .arg("--instance")
+                .arg(&opts.instance)
+                .stdin(std::process::Stdio::null())
+                .stdout(std::process::Stdio::null())
+                .kill_on_drop(true)
+                .spawn()
+                .map_err(|source| LaunchError::PlantSpawn {
+                    bin: bin.clone(),
+                    source,
+                })?;
+            tracing::info!(pid = child.id(), bin = %bin.display(), "plant started");
+            Some(child)
+        }
+    };
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let (done_tx, mut done_rx) = tokio::sync::oneshot::channel::<()>();
+    let loop_stop = Arc::clone(&stop);
+    let handle = std::thread::Builder::new()
+        .name("rt-loop".into())
+        .spawn(move || {
+            let r = run_loop(ticker, &settings, &loop_stop, || {});
+            let _ = done_tx.send(());
+            r
+        })
+        .map_err(io("cannot spawn the real-time thread"))?;
+
+    enum Ended {
+        Loop,
+        Signal(i32),
+        PlantExited(String),
+    }
+    let ended = {
+        let plant_exit = async {
+            match child.as_mut() {
+                Some(c) => match c.wait().await {
+                    Ok(status) => status.to_string(),
+                    Err(e) => format!("cannot wait for it: {e}"),
+                },
+                None => std::future::pending().await,
+            }
+        };
+        tokio::select! {
+            _ = &mut done_rx => Ended::Loop,
+            _ = sigint.recv() => Ended::Signal(nix::libc::SIGINT),
+            _ = sigterm.recv() => Ended::Signal(nix::libc::SIGTERM),
+            status = plant_exit => Ended::PlantExited(status),
+        }
+    };
+    stop.store(true, Ordering::Relaxed);
+    let joined = tokio::task::spawn_blocking(move || handle.join())
+        .await
+        .map_err(|_| LaunchError::LoopPanicked)?;
+    if let Some(c) = child.as_mut() {
+        stop_child(c).await;
+    }
+    let report = joined.map_err(|_| LaunchError::LoopPanicked)??;
+    match ended {
+        Ended::PlantExited(status) => Err(LaunchError::PlantExited(status)),
+        Ended::Signal(sig) => {
+            tracing::info!(signal = sig, "stopped on signal");
+            Ok((report, Some(sig)))
+        }
+        Ended::Loop => Ok((report, None)),
+    }
+}
+
+/// SIGTERM, a grace period, then SIGKILL.
+async fn stop_child(child: &mut tokio::process::Child) {
+    if let Ok(Some(status)) = child.try_wait() {
+        tracing::warn!(%status, "plant had already exited");
+        return;
+    }
+    if let Some(pid) = child.id() {
+        let pid = nix::unistd::Pid::from_raw(pid as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+    }
+    match tokio::time::timeout(PLANT_STOP_GRACE, child.wait()).await {
+        Ok(Ok(status)) if status.success() => tracing::info!("plant stopped"),
+        Ok(Ok(status)) => tracing::warn!(%status, "plant stopped with a failure status"),
+        Ok(Err(e)) => tracing::warn!(error = %e, "cannot wait for the plant"),
+        Err(_) => {
+            tracing::warn!("plant did not stop within {PLANT_STOP_GRACE:?} of SIGTERM: killing it");
+            let _ = child.kill().await;
+        }
+    }
+}

@@ -1,0 +1,16 @@
+//! Controller side of the robotctl pair: configs, schedules and the law, the tick, the real-time
+//! loop, and the supervision of a run (`launch`).
+//!
+//! - [`config`]: the pair config (`[plant]` + `[controller]`), validated.
+//! - [`schedule`]: `K[k]`, `u_ff[k]`, `x_ref[k]` on a period, and the clamped law.
+//! - [`tick`]: one tick on one sample, allocation-free.
+//! - [`rt`]: the loop thread (real-time deadlines or lock-step).
+//! - [`summary`]: the run summary (`summary.json`) and the trace CSV.
+//! - [`launch`]: starts the plant, runs the loop, stops both, writes the run directory.
+
+pub mod config;
+pub mod launch;
+pub mod rt;
+pub mod schedule;
+pub mod summary;
+pub mod tick;

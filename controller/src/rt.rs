@@ -1,0 +1,293 @@
+//! The real-time loop: its own `std::thread`, every port and buffer made before the first tick.
+//!
+//! - Real-time plant: the loop wakes at absolute CLOCK_MONOTONIC deadlines
+//!   (`clock_nanosleep(TIMER_ABSTIME)`), takes the newest sample, ticks, publishes the command and
+//!   raises the command event that wakes the plant. A late wake-up skips the missed ticks and
+//!   counts them; it never runs a burst of catch-up ticks.
+//! - Lock-step plant: the same tick, driven by plant time: each tick's command is sent as a step
+//!   request over the sampling interval, and the answer is the next tick's sample.
+//!
+//! Inside a tick: the bus, the clock, arithmetic on preallocated buffers. No allocation, lock,
+//! log line or other syscall (see ARCHITECTURE.md).
+
+use crate::tick::{Ticker, check_sizes, new_histogram};
+use hdrhistogram::Histogram;
+use msgs::{PlantSample, StepRequest};
+use plant_sim::bus::{self, BusError};
+use plant_sim::clock::{monotonic_ns, sleep_until_ns};
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    #[error("no {what} from the plant of instance {instance:?} within {timeout:?}: is it running?")]
+    PlantSilent {
+        what: &'static str,
+        instance: String,
+        timeout: Duration,
+    },
+    #[error(transparent)]
+    Sizes(#[from] crate::tick::SizeError),
+    #[error("stopped before the bus came up")]
+    StoppedBeforeStart,
+}
+
+/// How the loop is driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Drive {
+    Realtime,
+    Lockstep,
+}
+
+#[derive(Debug, Clone)]
+pub struct LoopSettings {
+    pub instance: String,
+    pub drive: Drive,
+    pub bus_timeout: Duration,
+}
+
+/// What the loop measured, besides the ticker's own counters.
+pub struct LoopReport<const NX: usize, const NU: usize> {
+    pub ticker: Ticker<NX, NU>,
+    /// Real-time only: actual wake-up minus deadline, ns.
+    pub wake_latency_ns: Option<Histogram<u64>>,
+    /// Deadlines missed (ticks skipped because the loop woke a period or more late).
+    pub missed_deadlines: u64,
+    /// The run was stopped from outside before the schedule finished.
+    pub interrupted: bool,
+    pub wall_time: Duration,
+}
+
+/// Run the loop on the calling thread (spawn a thread for it). `on_ready` is called once the
+/// plant's bus is up, before the first tick.
+pub fn run_loop<const NX: usize, const NU: usize>(
+    ticker: Ticker<NX, NU>,
+    settings: &LoopSettings,
+    stop: &AtomicBool,
+    on_ready: impl FnOnce(),
+) -> Result<LoopReport<NX, NU>, LoopError> {
+    match settings.drive {
+        Drive::Realtime => realtime(ticker, settings, stop, on_ready),
+        Drive::Lockstep => lockstep(ticker, settings, stop, on_ready),
+    }
+}
+
+const POLL: Duration = Duration::from_millis(1);
+
+fn realtime<const NX: usize, const NU: usize>(
+    mut ticker: Ticker<NX, NU>,
+    settings: &LoopSettings,
+    stop: &AtomicBool,
+    on_ready: impl FnOnce(),
+) -> Result<LoopReport<NX, NU>, LoopError> {
+    let instance = settings.instance.as_str();
+    let node = bus::node(instance, "controller")?;
+    let samples = bus::sample_service(&node, instance)?;
+    let commands = bus::command_service(&node, instance)?;
+    let cmd_event = bus::event_service(&node, instance, msgs::TOPIC_COMMAND_EVENT)?;
+    let subscriber = samples
+        .subscriber_builder()
+        .create()
+        .map_err(bus::port_error("sample subscriber"))?;
+    let publisher = commands
+        .publisher_builder()
+        .create()
+        .map_err(bus::port_error("command publisher"))?;
+    let notifier = cmd_event
+        .notifier_builder()
+        .create()
+        .map_err(bus::port_error("command notifier"))?;
+    let mut wake = new_histogram();
+    let slack = plant_sim::clock::minimise_timer_slack();
+    tracing::info!(timer_slack_1ns = slack, "real-time loop set up");
+
+    // Wait for the bus: the plant publishes its first sample as soon as it is up.
+    let give_up = monotonic_ns() + settings.bus_timeout.as_nanos() as u64;
+    let mut newest: PlantSample = loop {
+        if stop.load(Ordering::Relaxed) {
+            return Err(LoopError::StoppedBeforeStart);
+        }
+        if let Some(s) = subscriber
+            .receive()
+            .map_err(bus::port_error("receive sample"))?
+        {
+            break *s;
+        }
+        if monotonic_ns() > give_up {
+            return Err(LoopError::PlantSilent {
+                what: "sample",
+                instance: instance.to_string(),
+                timeout: settings.bus_timeout,
+            });
+        }
+        std::thread::sleep(POLL);
+    };
+    check_sizes::<NX, NU>(&newest)?;
+    on_ready();
+
+    let period = ticker.schedule().period_ns();
+    let started = monotonic_ns();
+    let mut deadline = started + period;
+    let mut missed = 0u64;
+    let mut interrupted = false;
+    loop {
+        sleep_until_ns(deadline);
+        let now = monotonic_ns();
+        wake.saturating_record((now - deadline.min(now)).max(1));
+        if now >= deadline + period {
+            let skipped = (now - deadline) / period;
+            missed += skipped;
+            deadline += skipped * period;
+            ticker.skip(skipped);
+        }
+        // Newest sample; older ones were overtaken.
+        while let Some(s) = subscriber
+            .receive()
+            .map_err(bus::port_error("receive sample"))?
+        {
+            newest = *s;
+        }
+        let cmd = ticker.tick(&newest, monotonic_ns());
+        publisher
+            .send_copy(cmd)
+            .map_err(bus::port_error("publish command"))?;
+        notifier
+            .notify()
+            .map_err(bus::port_error("notify command"))?;
+        if ticker.is_finished() {
+            break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        deadline += period;
+    }
+    Ok(LoopReport {
+        ticker,
+        wake_latency_ns: Some(wake),
+        missed_deadlines: missed,
+        interrupted,
+        wall_time: Duration::from_nanos(monotonic_ns() - started),
+    })
+}
+
+fn lockstep<const NX: usize, const NU: usize>(
+    mut ticker: Ticker<NX, NU>,
+    settings: &LoopSettings,
+    stop: &AtomicBool,
+    on_ready: impl FnOnce(),
+) -> Result<LoopReport<NX, NU>, LoopError> {
+    let instance = settings.instance.as_str();
+    let node = bus::node(instance, "controller")?;
+    let step = bus::step_service(&node, instance)?;
+    let req_event = bus::event_service(&node, instance, msgs::TOPIC_STEP_REQUEST_EVENT)?;
+    let resp_event = bus::event_service(&node, instance, msgs::TOPIC_STEP_RESPONSE_EVENT)?;
+    let client = step
+        .client_builder()
+        .create()
+        .map_err(bus::port_error("step client"))?;
+    let notifier = req_event
+        .notifier_builder()
+        .create()
+        .map_err(bus::port_error("notifier"))?;
+    let listener = resp_event
+        .listener_builder()
+        .create()
+        .map_err(bus::port_error("listener"))?;
+    let timeout_ns = settings.bus_timeout.as_nanos() as u64;
+    let silent = |what| LoopError::PlantSilent {
+        what,
+        instance: instance.to_string(),
+        timeout: settings.bus_timeout,
+    };
+
+    // Wait for the server, then ask for the initial sample (interval 0) with the hold input.
+    let give_up = monotonic_ns() + timeout_ns;
+    let first = ticker.initial_command(monotonic_ns());
+    let mut pending = loop {
+        if stop.load(Ordering::Relaxed) {
+            return Err(LoopError::StoppedBeforeStart);
+        }
+        let p = client
+            .send_copy(StepRequest {
+                command: first,
+                interval_ns: 0,
+            })
+            .map_err(bus::port_error("send step request"))?;
+        if p.number_of_server_connections() > 0 {
+            break p;
+        }
+        drop(p);
+        if monotonic_ns() > give_up {
+            return Err(silent("step server"));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    notifier
+        .notify()
+        .map_err(bus::port_error("notify request"))?;
+
+    let period = ticker.schedule().period_ns();
+    let started = monotonic_ns();
+    let mut on_ready = Some(on_ready);
+    let mut interrupted = false;
+    loop {
+        // Await the answer to the pending request.
+        let deadline = monotonic_ns() + timeout_ns;
+        let answer: Option<PlantSample> = loop {
+            if let Some(r) = pending
+                .receive()
+                .map_err(bus::port_error("receive step response"))?
+            {
+                break Some(*r);
+            }
+            if stop.load(Ordering::Relaxed) {
+                break None;
+            }
+            if monotonic_ns() > deadline {
+                return Err(silent("step response"));
+            }
+            bus::wait_events(
+                &listener,
+                Duration::from_millis(100),
+                "wait for step response",
+            )?;
+        };
+        let Some(sample) = answer else {
+            interrupted = !ticker.is_finished();
+            break;
+        };
+        if let Some(ready) = on_ready.take() {
+            check_sizes::<NX, NU>(&sample)?;
+            ready();
+        }
+        if ticker.is_finished() {
+            break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        let cmd = ticker.tick(&sample, monotonic_ns());
+        pending = client
+            .send_copy(StepRequest {
+                command: cmd,
+                interval_ns: period,
+            })
+            .map_err(bus::port_error("send step request"))?;
+        notifier
+            .notify()
+            .map_err(bus::port_error("notify request"))?;
+    }
+    Ok(LoopReport {
+        ticker,
+        wake_latency_ns: None,
+        missed_deadlines: 0,
+        interrupted,
+        wall_time: Duration::from_nanos(monotonic_ns() - started),
+    })
+}

@@ -1,0 +1,236 @@
+//! The schedule a controller applies: per sampling interval `k`, the gain `K[k]`, the
+//! feed-forward `u_ff[k]` and the reference state `x_ref[k]`, on a fixed period.
+//!
+//! The law is `u_k = u_ff[k] - K[k] (x_k - x_ref[k])`, clamped to the actuator bounds. Past the
+//! last entry the last one holds (a constant set-point schedule has exactly one entry). The
+//! design issues fill schedules with digital optimal gains; here a constant-gain set-point
+//! schedule from the config is enough to run.
+
+use crate::config::SetpointConfig;
+use nalgebra::{SMatrix, SVector};
+
+/// One sampling interval of a schedule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScheduleEntry<const NX: usize, const NU: usize> {
+    pub gain: SMatrix<f64, NU, NX>,
+    pub u_ff: SVector<f64, NU>,
+    pub x_ref: SVector<f64, NX>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Schedule<const NX: usize, const NU: usize> {
+    period_ns: u64,
+    table_id: u64,
+    entries: Vec<ScheduleEntry<NX, NU>>,
+    /// Input that holds the plant at the first reference state (used by the approach).
+    hold_u: SVector<f64, NU>,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ScheduleError {
+    #[error("a schedule needs at least one entry")]
+    Empty,
+    #[error("the period must be positive")]
+    ZeroPeriod,
+    #[error("entry {k}: {what} is not finite")]
+    NonFinite { k: usize, what: &'static str },
+}
+
+impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
+    pub fn new(
+        period_ns: u64,
+        entries: Vec<ScheduleEntry<NX, NU>>,
+        hold_u: SVector<f64, NU>,
+    ) -> Result<Self, ScheduleError> {
+        if entries.is_empty() {
+            return Err(ScheduleError::Empty);
+        }
+        if period_ns == 0 {
+            return Err(ScheduleError::ZeroPeriod);
+        }
+        for (k, e) in entries.iter().enumerate() {
+            let finite = |s: &[f64]| s.iter().all(|v| v.is_finite());
+            if !finite(e.gain.as_slice()) {
+                return Err(ScheduleError::NonFinite {
+                    k,
+                    what: "the gain",
+                });
+            }
+            if !finite(e.u_ff.as_slice()) {
+                return Err(ScheduleError::NonFinite {
+                    k,
+                    what: "the feed-forward",
+                });
+            }
+            if !finite(e.x_ref.as_slice()) {
+                return Err(ScheduleError::NonFinite {
+                    k,
+                    what: "the reference",
+                });
+            }
+        }
+        let table_id = content_id(period_ns, &entries);
+        Ok(Self {
+            period_ns,
+            table_id,
+            entries,
+            hold_u,
+        })
+    }
+
+    /// A constant-gain set-point schedule (validated config: sizes already checked).
+    pub fn setpoint(period_ns: u64, c: &SetpointConfig) -> Result<Self, ScheduleError> {
+        let gain = SMatrix::<f64, NU, NX>::from_fn(|r, col| c.gain[r][col]);
+        let u_ff = SVector::<f64, NU>::from_iterator(c.u_ff.iter().copied());
+        let x_ref = SVector::<f64, NX>::from_iterator(c.x_ref.iter().copied());
+        Self::new(period_ns, vec![ScheduleEntry { gain, u_ff, x_ref }], u_ff)
+    }
+
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Identifier of the schedule's contents (carried in every command).
+    pub fn table_id(&self) -> u64 {
+        self.table_id
+    }
+
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    /// Entry of interval `k`; past the end, the last entry holds.
+    pub fn entry(&self, k: u64) -> &ScheduleEntry<NX, NU> {
+        let last = self.entries.len() - 1;
+        let i = usize::try_from(k).map_or(last, |k| k.min(last));
+        &self.entries[i]
+    }
+
+    pub fn hold_input(&self) -> &SVector<f64, NU> {
+        &self.hold_u
+    }
+}
+
+/// FNV-1a over the period and every number of the schedule: a stable id of its contents.
+fn content_id<const NX: usize, const NU: usize>(
+    period_ns: u64,
+    entries: &[ScheduleEntry<NX, NU>],
+) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bits: u64| {
+        for b in bits.to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    eat(period_ns);
+    for e in entries {
+        for v in e.gain.iter().chain(e.u_ff.iter()).chain(e.x_ref.iter()) {
+            eat(v.to_bits());
+        }
+    }
+    h
+}
+
+/// `u = u_ff - K (x - x_ref)`, clamped to `[-u_max, u_max]`. Returns the input and whether any
+/// component was clamped.
+pub fn control_law<const NX: usize, const NU: usize>(
+    entry: &ScheduleEntry<NX, NU>,
+    u_ff: &SVector<f64, NU>,
+    x: &SVector<f64, NX>,
+    u_max: &SVector<f64, NU>,
+) -> (SVector<f64, NU>, bool) {
+    let mut u = u_ff - entry.gain * (x - entry.x_ref);
+    let mut saturated = false;
+    for i in 0..NU {
+        let b = u_max[i];
+        if u[i] > b {
+            u[i] = b;
+            saturated = true;
+        } else if u[i] < -b {
+            u[i] = -b;
+            saturated = true;
+        }
+    }
+    (u, saturated)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2x4, Vector2, Vector4};
+
+    fn entry() -> ScheduleEntry<4, 2> {
+        ScheduleEntry {
+            gain: Matrix2x4::new(10.0, 0.0, 1.0, 0.0, 0.0, 20.0, 0.0, 2.0),
+            u_ff: Vector2::new(0.5, -0.5),
+            x_ref: Vector4::new(1.0, 2.0, 0.0, 0.0),
+        }
+    }
+
+    #[test]
+    fn law_is_feedforward_minus_gain_times_error() {
+        let e = entry();
+        let x = Vector4::new(1.1, 1.9, 0.2, -0.1);
+        let (u, sat) = control_law(&e, &e.u_ff, &x, &Vector2::new(100.0, 100.0));
+        // u1 = 0.5 - (10*0.1 + 1*0.2) = -0.7; u2 = -0.5 - (20*(-0.1) + 2*(-0.1)) = 1.7
+        assert!(
+            (u[0] + 0.7).abs() < 1e-12 && (u[1] - 1.7).abs() < 1e-12,
+            "{u}"
+        );
+        assert!(!sat);
+    }
+
+    #[test]
+    fn law_clamps_to_the_bounds_and_says_so() {
+        let e = entry();
+        let bounds = Vector2::new(25.0, 9.0);
+        let (u, sat) = control_law(&e, &e.u_ff, &Vector4::new(-100.0, 100.0, 0.0, 0.0), &bounds);
+        assert_eq!(u, Vector2::new(25.0, -9.0));
+        assert!(sat);
+        let (u, sat) = control_law(&e, &e.u_ff, &Vector4::new(100.0, -100.0, 0.0, 0.0), &bounds);
+        assert_eq!(u, Vector2::new(-25.0, 9.0));
+        assert!(sat);
+    }
+
+    #[test]
+    fn past_the_end_the_last_entry_holds() {
+        let mut e2 = entry();
+        e2.x_ref[0] = 3.0;
+        let s = Schedule::new(1_000_000, vec![entry(), e2], Vector2::zeros()).unwrap();
+        assert_eq!(s.entry(0).x_ref[0], 1.0);
+        assert_eq!(s.entry(1).x_ref[0], 3.0);
+        assert_eq!(s.entry(u64::MAX).x_ref[0], 3.0);
+        assert_ne!(
+            s.table_id(),
+            Schedule::new(1_000_000, vec![entry()], Vector2::zeros())
+                .unwrap()
+                .table_id()
+        );
+    }
+
+    #[test]
+    fn refuses_empty_zero_period_and_non_finite() {
+        assert_eq!(
+            Schedule::<4, 2>::new(1, vec![], Vector2::zeros()),
+            Err(ScheduleError::Empty)
+        );
+        assert_eq!(
+            Schedule::new(0, vec![entry()], Vector2::zeros()),
+            Err(ScheduleError::ZeroPeriod)
+        );
+        let mut bad = entry();
+        bad.gain[(1, 3)] = f64::NAN;
+        assert_eq!(
+            Schedule::new(1, vec![entry(), bad], Vector2::zeros()),
+            Err(ScheduleError::NonFinite {
+                k: 1,
+                what: "the gain"
+            })
+        );
+    }
+}

@@ -1,0 +1,236 @@
+//! The run summary: printed by `launch`/`run` and written as `summary.json`.
+//!
+//! The JSON schema is a contract: later issues add fields, never rename or remove them.
+//! `schema` names its version.
+
+use crate::rt::LoopReport;
+use crate::tick::{Phase, TraceRow};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::Path;
+
+pub const SCHEMA: &str = "robotctl.summary.v1";
+
+/// Percentiles of a latency histogram, in microseconds.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct LatencyUs {
+    pub count: u64,
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl LatencyUs {
+    pub fn from_histogram(h: &Histogram<u64>) -> Option<Self> {
+        if h.is_empty() {
+            return None;
+        }
+        let us = |ns: u64| ns as f64 / 1_000.0;
+        Some(Self {
+            count: h.len(),
+            p50: us(h.value_at_quantile(0.50)),
+            p99: us(h.value_at_quantile(0.99)),
+            max: us(h.max()),
+        })
+    }
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// The schedule ran to its end.
+    Completed,
+    /// Stopped by SIGINT/SIGTERM or a stop request before the end.
+    Interrupted,
+    /// The approach did not reach the reference's initial state in time.
+    ApproachTimedOut,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Summary {
+    pub schema: &'static str,
+    pub instance: String,
+    pub config: String,
+    pub model: String,
+    /// `"realtime"` or `"lockstep"`.
+    pub mode: String,
+    pub period_s: f64,
+    pub outcome: Outcome,
+    /// Ticks of the scheduled motion that ran.
+    pub ticks: u64,
+    pub approach_ticks: u64,
+    /// Deadlines the real-time loop missed (its ticks skipped, never caught up).
+    pub missed_deadlines: u64,
+    /// Ticks that found no new sample.
+    pub stale_ticks: u64,
+    /// Ticks whose command was clamped to the bounds.
+    pub saturated_ticks: u64,
+    /// `x - x_ref` at the last tick, per state (SI units of the state).
+    pub tracking_error_final: Vec<f64>,
+    /// Per-state maximum of `|x - x_ref|` over the motion.
+    pub tracking_error_max: Vec<f64>,
+    /// Largest entry of `tracking_error_final` in absolute value.
+    pub tracking_error_final_abs_max: f64,
+    /// Largest entry of `tracking_error_max`.
+    pub tracking_error_max_abs_max: f64,
+    /// From the moment a sample was taken to the moment the plant applied the command computed
+    /// from it (both CLOCK_MONOTONIC).
+    pub latency_sample_to_applied_us: Option<LatencyUs>,
+    /// Real-time only: actual wake-up minus deadline.
+    pub wake_latency_us: Option<LatencyUs>,
+    pub plant_time_final_s: f64,
+    pub wall_time_s: f64,
+    pub trace_rows: usize,
+    pub trace_dropped: u64,
+}
+
+impl Summary {
+    pub fn new<const NX: usize, const NU: usize>(
+        report: &LoopReport<NX, NU>,
+        instance: &str,
+        config: &Path,
+        model: &str,
+        mode: &str,
+    ) -> Self {
+        let t = &report.ticker;
+        let outcome = match t.phase() {
+            Phase::ApproachTimedOut => Outcome::ApproachTimedOut,
+            Phase::Done => Outcome::Completed,
+            _ => Outcome::Interrupted,
+        };
+        let abs_max = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let final_err: Vec<f64> = t.final_error.iter().copied().collect();
+        let max_err: Vec<f64> = t.max_error.iter().copied().collect();
+        Self {
+            schema: SCHEMA,
+            instance: instance.to_string(),
+            config: config.display().to_string(),
+            model: model.to_string(),
+            mode: mode.to_string(),
+            period_s: t.schedule().period_ns() as f64 * 1e-9,
+            outcome,
+            ticks: t.stats.run_ticks,
+            approach_ticks: t.stats.approach_ticks,
+            missed_deadlines: report.missed_deadlines,
+            stale_ticks: t.stats.stale_ticks,
+            saturated_ticks: t.stats.saturated_ticks,
+            tracking_error_final_abs_max: abs_max(&final_err),
+            tracking_error_max_abs_max: abs_max(&max_err),
+            tracking_error_final: final_err,
+            tracking_error_max: max_err,
+            latency_sample_to_applied_us: LatencyUs::from_histogram(&t.latency_ns),
+            wake_latency_us: report
+                .wake_latency_ns
+                .as_ref()
+                .and_then(LatencyUs::from_histogram),
+            plant_time_final_s: t.stats.last_plant_time_ns as f64 * 1e-9,
+            wall_time_s: report.wall_time.as_secs_f64(),
+            trace_rows: t.trace().len(),
+            trace_dropped: t.stats.trace_dropped,
+        }
+    }
+
+    /// The human-readable form.
+    pub fn to_text(&self) -> String {
+        let mut s = String::new();
+        let lat = |l: &Option<LatencyUs>| match l {
+            Some(l) => format!(
+                "p50 {:.1} us, p99 {:.1} us, max {:.1} us ({} samples)",
+                l.p50, l.p99, l.max, l.count
+            ),
+            None => "n/a".to_string(),
+        };
+        let _ = writeln!(
+            s,
+            "run {} ({} {}, period {:.1} ms): {:?}",
+            self.instance,
+            self.model,
+            self.mode,
+            self.period_s * 1e3,
+            self.outcome
+        );
+        let _ = writeln!(
+            s,
+            "  ticks             {} (+{} approach), missed deadlines {}, stale {}, saturated {}",
+            self.ticks,
+            self.approach_ticks,
+            self.missed_deadlines,
+            self.stale_ticks,
+            self.saturated_ticks
+        );
+        let _ = writeln!(
+            s,
+            "  tracking error    final {:.3e} (per state {:?})",
+            self.tracking_error_final_abs_max,
+            Rounded(&self.tracking_error_final)
+        );
+        let _ = writeln!(
+            s,
+            "                    max   {:.3e} (per state {:?})",
+            self.tracking_error_max_abs_max,
+            Rounded(&self.tracking_error_max)
+        );
+        let _ = writeln!(
+            s,
+            "  sample->applied   {}",
+            lat(&self.latency_sample_to_applied_us)
+        );
+        let _ = writeln!(s, "  wake-up latency   {}", lat(&self.wake_latency_us));
+        let _ = writeln!(
+            s,
+            "  plant time {:.3} s, wall time {:.3} s",
+            self.plant_time_final_s, self.wall_time_s
+        );
+        s
+    }
+}
+
+struct Rounded<'a>(&'a [f64]);
+impl std::fmt::Debug for Rounded<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list()
+            .entries(self.0.iter().map(|v| Sci(*v)))
+            .finish()
+    }
+}
+struct Sci(f64);
+impl std::fmt::Debug for Sci {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.2e}", self.0)
+    }
+}
+
+/// The trace as CSV: `k,phase,plant_time_s,sample_seq,x1..xn,xref1..xrefn,u1..um,cmd_flags`.
+/// Values are written with Rust's shortest round-trip formatting, so equal runs give equal files.
+pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
+    let mut s = String::from("k,phase,plant_time_s,sample_seq");
+    for i in 1..=nx {
+        let _ = write!(s, ",x{i}");
+    }
+    for i in 1..=nx {
+        let _ = write!(s, ",xref{i}");
+    }
+    for i in 1..=nu {
+        let _ = write!(s, ",u{i}");
+    }
+    s.push_str(",cmd_flags\n");
+    for r in rows {
+        let phase = match r.phase {
+            Phase::Approach => "approach",
+            _ => "run",
+        };
+        let _ = write!(
+            s,
+            "{},{phase},{},{}",
+            r.k,
+            r.plant_time_ns as f64 * 1e-9,
+            r.sample_seq
+        );
+        for v in r.x[..nx].iter().chain(&r.x_ref[..nx]).chain(&r.u[..nu]) {
+            let _ = write!(s, ",{v}");
+        }
+        let _ = writeln!(s, ",{}", r.cmd_flags);
+    }
+    s
+}

@@ -1,0 +1,462 @@
+//! The tick: what the controller does with one plant sample, independent of how it is driven
+//! (real-time deadlines or lock-step plant time). Pure bookkeeping and arithmetic on buffers made
+//! in [`Ticker::new`]: no allocation, no lock, no log line, no syscall (tested under a counting
+//! allocator in `tests/no_alloc.rs`).
+
+use crate::schedule::{Schedule, control_law};
+use hdrhistogram::Histogram;
+use msgs::{ActuatorCommand, MAX_INPUTS, MAX_STATES, PlantSample, command_flags, sample_flags};
+use nalgebra::SVector;
+
+/// Where the run is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Bringing the plant to the reference's initial state.
+    Approach,
+    /// Applying the schedule, `k = 0..=n`.
+    Run,
+    /// The scheduled motion is complete.
+    Done,
+    /// The approach did not arrive within its timeout.
+    ApproachTimedOut,
+}
+
+impl Phase {
+    pub fn code(self) -> u8 {
+        match self {
+            Phase::Approach => 0,
+            Phase::Run => 1,
+            Phase::Done => 2,
+            Phase::ApproachTimedOut => 3,
+        }
+    }
+}
+
+/// Approach settings in ticks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ApproachTicks {
+    pub tolerance: f64,
+    pub settle_ticks: u32,
+    pub timeout_ticks: u64,
+}
+
+/// One row of the run's trace (fixed-size, so the trace buffer is allocated once).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceRow {
+    pub phase: Phase,
+    /// Schedule index (0 during the approach).
+    pub k: u64,
+    pub plant_time_ns: u64,
+    pub sample_seq: u64,
+    /// Measured state used by the law.
+    pub x: [f64; MAX_STATES],
+    pub x_ref: [f64; MAX_STATES],
+    pub u: [f64; MAX_INPUTS],
+    pub cmd_flags: u32,
+}
+
+/// Counters of a run.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TickStats {
+    pub approach_ticks: u64,
+    pub run_ticks: u64,
+    /// Run-phase ticks skipped because the loop woke late (counted by the driver).
+    pub skipped_ticks: u64,
+    /// Ticks that saw no new sample since the previous tick.
+    pub stale_ticks: u64,
+    /// Ticks whose command was clamped.
+    pub saturated_ticks: u64,
+    pub trace_dropped: u64,
+    pub last_plant_time_ns: u64,
+}
+
+/// Number of recent commands whose answered sample stamp is remembered for the latency.
+const LATENCY_RING: usize = 64;
+
+/// Histogram bounds: 1 ns .. 100 s, 3 significant digits.
+pub fn new_histogram() -> Histogram<u64> {
+    // Fixed bounds: recording never resizes (no allocation after construction).
+    Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("constant histogram bounds are valid")
+}
+
+pub struct Ticker<const NX: usize, const NU: usize> {
+    schedule: Schedule<NX, NU>,
+    u_max: SVector<f64, NU>,
+    approach: Option<ApproachTicks>,
+    /// Index of the last scheduled tick (`duration / period`).
+    k_final: u64,
+    phase: Phase,
+    k: u64,
+    settled: u32,
+    cmd_seq: u64,
+    last_sample_seq: Option<u64>,
+    /// (command seq, stamp of the sample it answered)
+    ring: [(u64, u64); LATENCY_RING],
+    last_measured_cmd: Option<u64>,
+    /// Sample stamp -> plant applied stamp of the command answering it, ns.
+    pub latency_ns: Histogram<u64>,
+    pub stats: TickStats,
+    /// Per-state maximum of |x - x_ref| over the run phase.
+    pub max_error: SVector<f64, NX>,
+    /// x - x_ref at the last run tick.
+    pub final_error: SVector<f64, NX>,
+    trace: Vec<TraceRow>,
+}
+
+impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
+    /// `k_final`: index of the last scheduled tick; `trace_capacity`: rows kept.
+    pub fn new(
+        schedule: Schedule<NX, NU>,
+        u_max: SVector<f64, NU>,
+        approach: Option<ApproachTicks>,
+        k_final: u64,
+        trace_capacity: usize,
+    ) -> Self {
+        const { assert!(NX <= MAX_STATES && NU <= MAX_INPUTS) };
+        Self {
+            schedule,
+            u_max,
+            approach,
+            k_final,
+            phase: if approach.is_some() {
+                Phase::Approach
+            } else {
+                Phase::Run
+            },
+            k: 0,
+            settled: 0,
+            cmd_seq: 0,
+            last_sample_seq: None,
+            ring: [(u64::MAX, 0); LATENCY_RING],
+            last_measured_cmd: None,
+            latency_ns: new_histogram(),
+            stats: TickStats::default(),
+            max_error: SVector::zeros(),
+            final_error: SVector::zeros(),
+            trace: Vec::with_capacity(trace_capacity),
+        }
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    pub fn is_finished(&self) -> bool {
+        matches!(self.phase, Phase::Done | Phase::ApproachTimedOut)
+    }
+
+    pub fn schedule(&self) -> &Schedule<NX, NU> {
+        &self.schedule
+    }
+
+    pub fn trace(&self) -> &[TraceRow] {
+        &self.trace
+    }
+
+    /// The driver woke late and skipped `n` ticks: the schedule index moves with time.
+    pub fn skip(&mut self, n: u64) {
+        match self.phase {
+            Phase::Run => {
+                self.k = self.k.saturating_add(n).min(self.k_final);
+                self.stats.skipped_ticks += n;
+            }
+            Phase::Approach => self.stats.approach_ticks += n,
+            _ => {}
+        }
+    }
+
+    /// The command that holds the plant where it is before the first sample was seen.
+    pub fn initial_command(&mut self, stamp_mono_ns: u64) -> ActuatorCommand {
+        let mut inputs = [0.0; MAX_INPUTS];
+        inputs[..NU].copy_from_slice(self.schedule.hold_input().as_slice());
+        self.make_command(0, 0, stamp_mono_ns, inputs, command_flags::HOLD)
+    }
+
+    fn make_command(
+        &mut self,
+        answers: u64,
+        k: u64,
+        stamp_mono_ns: u64,
+        inputs: [f64; MAX_INPUTS],
+        flags: u32,
+    ) -> ActuatorCommand {
+        let seq = self.cmd_seq;
+        self.cmd_seq += 1;
+        ActuatorCommand {
+            seq,
+            answers_sample_seq: answers,
+            stamp_mono_ns,
+            period_ns: self.schedule.period_ns(),
+            table_id: self.schedule.table_id(),
+            k,
+            inputs,
+            n_inputs: NU as u32,
+            flags,
+        }
+    }
+
+    fn measure_latency(&mut self, s: &PlantSample) {
+        if s.flags & sample_flags::COMMAND_APPLIED == 0 {
+            return;
+        }
+        if self.last_measured_cmd == Some(s.last_cmd_seq) {
+            return;
+        }
+        let (seq, sample_stamp) = self.ring[(s.last_cmd_seq % LATENCY_RING as u64) as usize];
+        if seq == s.last_cmd_seq && s.last_cmd_applied_mono_ns >= sample_stamp {
+            self.latency_ns
+                .saturating_record((s.last_cmd_applied_mono_ns - sample_stamp).max(1));
+            self.last_measured_cmd = Some(s.last_cmd_seq);
+        }
+    }
+
+    /// One tick on the newest sample: the command to publish. `stamp_mono_ns` is taken just
+    /// before the call. The caller has checked the sample's sizes once (see [`check_sizes`]).
+    pub fn tick(&mut self, s: &PlantSample, stamp_mono_ns: u64) -> ActuatorCommand {
+        let fresh = self.last_sample_seq != Some(s.seq);
+        if !fresh {
+            self.stats.stale_ticks += 1;
+        }
+        self.last_sample_seq = Some(s.seq);
+        self.stats.last_plant_time_ns = s.plant_time_ns;
+        self.measure_latency(s);
+
+        let x = SVector::<f64, NX>::from_fn(|i, _| s.outputs[i]);
+        let (k, entry, u_ff, mut flags) = match self.phase {
+            Phase::Approach => {
+                let e = self.schedule.entry(0);
+                (0, e, *self.schedule.hold_input(), command_flags::APPROACH)
+            }
+            _ => {
+                let e = self.schedule.entry(self.k);
+                (self.k, e, e.u_ff, 0)
+            }
+        };
+        let x_ref = entry.x_ref;
+        let (u, saturated) = control_law(entry, &u_ff, &x, &self.u_max);
+        if saturated {
+            flags |= command_flags::SATURATED;
+            self.stats.saturated_ticks += 1;
+        }
+        let error = x - x_ref;
+
+        match self.phase {
+            Phase::Approach => {
+                self.stats.approach_ticks += 1;
+                let a = self.approach.unwrap_or(ApproachTicks {
+                    tolerance: f64::INFINITY,
+                    settle_ticks: 1,
+                    timeout_ticks: u64::MAX,
+                });
+                if error.amax() <= a.tolerance {
+                    self.settled += 1;
+                } else {
+                    self.settled = 0;
+                }
+                if self.settled >= a.settle_ticks {
+                    self.phase = Phase::Run;
+                } else if self.stats.approach_ticks >= a.timeout_ticks {
+                    self.phase = Phase::ApproachTimedOut;
+                    flags |= command_flags::HOLD;
+                }
+            }
+            Phase::Run => {
+                self.stats.run_ticks += 1;
+                for i in 0..NX {
+                    self.max_error[i] = self.max_error[i].max(error[i].abs());
+                }
+                self.final_error = error;
+                if self.k >= self.k_final {
+                    self.phase = Phase::Done;
+                    flags |= command_flags::FINAL;
+                } else {
+                    self.k += 1;
+                }
+            }
+            Phase::Done | Phase::ApproachTimedOut => flags |= command_flags::HOLD,
+        }
+
+        let mut inputs = [0.0; MAX_INPUTS];
+        inputs[..NU].copy_from_slice(u.as_slice());
+        let cmd = self.make_command(s.seq, k, stamp_mono_ns, inputs, flags);
+        self.ring[(cmd.seq % LATENCY_RING as u64) as usize] = (cmd.seq, s.stamp_mono_ns);
+
+        if self.trace.len() < self.trace.capacity() {
+            let mut xr = [0.0; MAX_STATES];
+            let mut xs = [0.0; MAX_STATES];
+            xr[..NX].copy_from_slice(x_ref.as_slice());
+            xs[..NX].copy_from_slice(x.as_slice());
+            self.trace.push(TraceRow {
+                phase: if flags & command_flags::APPROACH != 0 {
+                    Phase::Approach
+                } else {
+                    Phase::Run
+                },
+                k,
+                plant_time_ns: s.plant_time_ns,
+                sample_seq: s.seq,
+                x: xs,
+                x_ref: xr,
+                u: inputs,
+                cmd_flags: flags,
+            });
+        } else {
+            self.stats.trace_dropped += 1;
+        }
+        cmd
+    }
+}
+
+/// Why a plant's samples cannot drive this law.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SizeError {
+    #[error(
+        "the plant publishes {got} outputs; this law needs the full state ({need} outputs) until an estimator is configured"
+    )]
+    Outputs { got: u32, need: usize },
+    #[error("the plant has {got} inputs; the schedule has {need}")]
+    Inputs { got: u32, need: usize },
+}
+
+/// Check once, on the first sample, that the plant's sizes fit the law.
+pub fn check_sizes<const NX: usize, const NU: usize>(s: &PlantSample) -> Result<(), SizeError> {
+    if s.n_outputs as usize != NX {
+        return Err(SizeError::Outputs {
+            got: s.n_outputs,
+            need: NX,
+        });
+    }
+    if s.n_inputs as usize != NU {
+        return Err(SizeError::Inputs {
+            got: s.n_inputs,
+            need: NU,
+        });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schedule::ScheduleEntry;
+    use msgs::MAX_OUTPUTS;
+    use nalgebra::{Matrix2x4, Vector2, Vector4};
+
+    pub(crate) fn sample(seq: u64, x: [f64; 4]) -> PlantSample {
+        let mut outputs = [0.0; MAX_OUTPUTS];
+        outputs[..4].copy_from_slice(&x);
+        PlantSample {
+            seq,
+            plant_time_ns: seq * 10_000_000,
+            stamp_mono_ns: 1_000 + seq * 10_000_000,
+            last_cmd_seq: seq.saturating_sub(1),
+            last_cmd_applied_mono_ns: 1_000 + seq * 10_000_000 + 300_000,
+            outputs,
+            true_state: [0.0; MAX_STATES],
+            applied_inputs: [0.0; MAX_INPUTS],
+            contact_force_n: 0.0,
+            n_outputs: 4,
+            n_states: 4,
+            n_inputs: 2,
+            flags: if seq > 0 {
+                sample_flags::COMMAND_APPLIED
+            } else {
+                0
+            },
+        }
+    }
+
+    fn ticker(approach: Option<ApproachTicks>, k_final: u64) -> Ticker<4, 2> {
+        let e = ScheduleEntry {
+            gain: Matrix2x4::new(10.0, 0.0, 1.0, 0.0, 0.0, 10.0, 0.0, 1.0),
+            u_ff: Vector2::zeros(),
+            x_ref: Vector4::new(1.0, 0.0, 0.0, 0.0),
+        };
+        let s = Schedule::new(10_000_000, vec![e], Vector2::zeros()).unwrap();
+        Ticker::new(s, Vector2::new(25.0, 9.0), approach, k_final, 100)
+    }
+
+    #[test]
+    fn runs_k_final_plus_one_ticks_and_tracks_the_error() {
+        let mut t = ticker(None, 3);
+        for seq in 0..4 {
+            assert_eq!(t.phase(), Phase::Run);
+            let c = t.tick(&sample(seq, [0.5, 0.0, 0.0, 0.0]), 0);
+            assert_eq!(c.k, seq);
+            assert_eq!(c.inputs[0], 5.0);
+        }
+        assert_eq!(t.phase(), Phase::Done);
+        assert_eq!(t.stats.run_ticks, 4);
+        assert_eq!(t.final_error[0], -0.5);
+        assert_eq!(t.max_error[0], 0.5);
+        assert_eq!(t.trace().len(), 4);
+    }
+
+    #[test]
+    fn approach_waits_for_settled_ticks_then_runs() {
+        let a = ApproachTicks {
+            tolerance: 0.01,
+            settle_ticks: 2,
+            timeout_ticks: 100,
+        };
+        let mut t = ticker(Some(a), 1);
+        let c = t.tick(&sample(0, [0.0, 0.0, 0.0, 0.0]), 0);
+        assert_ne!(c.flags & command_flags::APPROACH, 0);
+        t.tick(&sample(1, [1.0, 0.0, 0.0, 0.0]), 0);
+        assert_eq!(t.phase(), Phase::Approach);
+        t.tick(&sample(2, [1.0, 0.0, 0.0, 0.0]), 0);
+        assert_eq!(t.phase(), Phase::Run);
+        assert_eq!(t.stats.approach_ticks, 3);
+    }
+
+    #[test]
+    fn approach_times_out() {
+        let a = ApproachTicks {
+            tolerance: 0.01,
+            settle_ticks: 2,
+            timeout_ticks: 3,
+        };
+        let mut t = ticker(Some(a), 1);
+        for seq in 0..3 {
+            t.tick(&sample(seq, [0.0, 0.0, 0.0, 0.0]), 0);
+        }
+        assert_eq!(t.phase(), Phase::ApproachTimedOut);
+        assert!(t.is_finished());
+    }
+
+    #[test]
+    fn counts_stale_samples_and_measures_latency() {
+        let mut t = ticker(None, 10);
+        t.tick(&sample(0, [1.0, 0.0, 0.0, 0.0]), 0);
+        t.tick(&sample(0, [1.0, 0.0, 0.0, 0.0]), 0);
+        assert_eq!(t.stats.stale_ticks, 1);
+        // Sample 2 reports command 1 applied; command 1 answered sample 0 (stamp 1000).
+        let s = sample(2, [1.0, 0.0, 0.0, 0.0]);
+        t.tick(&s, 0);
+        assert_eq!(t.latency_ns.len(), 1);
+        let expected = s.last_cmd_applied_mono_ns - 1_000;
+        assert!(t.latency_ns.equivalent(t.latency_ns.max(), expected));
+    }
+
+    #[test]
+    fn skipping_moves_the_schedule_index() {
+        let mut t = ticker(None, 10);
+        t.tick(&sample(0, [1.0, 0.0, 0.0, 0.0]), 0);
+        t.skip(3);
+        let c = t.tick(&sample(1, [1.0, 0.0, 0.0, 0.0]), 0);
+        assert_eq!(c.k, 4);
+        assert_eq!(t.stats.skipped_ticks, 3);
+    }
+
+    #[test]
+    fn sizes_are_checked() {
+        let mut s = sample(0, [0.0; 4]);
+        assert!(check_sizes::<4, 2>(&s).is_ok());
+        s.n_outputs = 2;
+        assert_eq!(
+            check_sizes::<4, 2>(&s),
+            Err(SizeError::Outputs { got: 2, need: 4 })
+        );
+    }
+}

@@ -1,0 +1,131 @@
+//! The tick allocates nothing: thousands of ticks under a counting global allocator that counts
+//! per thread (the test harness's other threads allocate too).
+
+use controller::schedule::{Schedule, ScheduleEntry};
+use controller::tick::{ApproachTicks, Ticker};
+use msgs::{MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, sample_flags};
+use nalgebra::{Matrix2x4, Vector2, Vector4};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: defers every operation to the system allocator; only counts, per thread, with a
+// const-initialised thread-local that itself never allocates.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> u64 {
+    ALLOCS.with(|c| c.get())
+}
+
+fn sample(seq: u64, x: &Vector4<f64>) -> PlantSample {
+    let mut outputs = [0.0; MAX_OUTPUTS];
+    outputs[..4].copy_from_slice(x.as_slice());
+    PlantSample {
+        seq,
+        plant_time_ns: seq * 10_000_000,
+        stamp_mono_ns: 1_000_000 + seq * 10_000_000,
+        last_cmd_seq: seq.saturating_sub(1),
+        last_cmd_applied_mono_ns: 1_000_000 + seq * 10_000_000 + 200_000,
+        outputs,
+        true_state: [0.0; MAX_STATES],
+        applied_inputs: [0.0; MAX_INPUTS],
+        contact_force_n: 0.0,
+        n_outputs: 4,
+        n_states: 4,
+        n_inputs: 2,
+        flags: sample_flags::COMMAND_APPLIED,
+    }
+}
+
+fn ticker(trace_capacity: usize) -> Ticker<4, 2> {
+    let e = |r: f64| ScheduleEntry {
+        gain: Matrix2x4::new(135.7, 34.71, 61.07, 15.62, 34.71, 13.08, 15.62, 5.885),
+        u_ff: Vector2::new(0.1, -0.1),
+        x_ref: Vector4::new(r, -r, 0.0, 0.0),
+    };
+    let entries = (0..100).map(|k| e(f64::from(k) * 1e-3)).collect();
+    let schedule = Schedule::new(10_000_000, entries, Vector2::zeros()).unwrap();
+    let approach = ApproachTicks {
+        tolerance: 0.05,
+        settle_ticks: 3,
+        timeout_ticks: 1_000,
+    };
+    Ticker::new(
+        schedule,
+        Vector2::new(25.0, 9.0),
+        Some(approach),
+        20_000,
+        trace_capacity,
+    )
+}
+
+fn run_ticks(t: &mut Ticker<4, 2>, n: u64) {
+    let mut x = Vector4::new(0.3, -0.2, 0.0, 0.0);
+    for seq in 0..n {
+        // A crude closed loop so every branch (approach, run, clamp, skip, stale) is taken.
+        let s = sample(seq / 2 * 2, &x); // every other sample is stale
+        let cmd = t.tick(&s, 5_000_000 + seq * 10_000_000);
+        x[0] += 1e-4 * cmd.inputs[0];
+        x[1] += 1e-4 * cmd.inputs[1];
+        x *= 0.99;
+        if seq % 97 == 0 {
+            t.skip(2);
+        }
+    }
+}
+
+#[test]
+fn ticks_allocate_nothing_after_set_up() {
+    // Trace large enough for every row, and a full trace that drops rows: both allocation-free.
+    for capacity in [30_000, 50] {
+        let mut t = ticker(capacity);
+        let before = allocations();
+        run_ticks(&mut t, 10_000);
+        let during = allocations() - before;
+        assert_eq!(
+            during, 0,
+            "{during} allocations in 10000 ticks (trace capacity {capacity})"
+        );
+        assert!(
+            t.stats.run_ticks > 9_000,
+            "the run phase was reached: {:?}",
+            t.stats
+        );
+        assert!(
+            t.stats.saturated_ticks > 0 && t.stats.stale_ticks > 0 && t.stats.skipped_ticks > 0
+        );
+        assert!(!t.latency_ns.is_empty());
+    }
+}
+
+#[test]
+fn the_counter_sees_allocations_on_this_thread() {
+    // Guard against a counter that cannot fail.
+    let before = allocations();
+    let v: Vec<u64> = std::hint::black_box(Vec::with_capacity(16));
+    drop(v);
+    assert!(allocations() > before);
+}

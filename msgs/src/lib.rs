@@ -1,0 +1,140 @@
+//! Wire types of the controller/plant bus.
+//!
+//! Everything here is `#[repr(C)]`, `Copy` and `ZeroCopySend`, with a versioned iceoryx2
+//! `type_name`: a controller and a plant built from different versions of this crate refuse to
+//! connect instead of misreading shared memory. Bump the `vN` suffix of a type whenever its layout
+//! or the meaning of a field changes.
+//!
+//! This crate holds no logic: sizes, field layouts, flag bits and service-name parts only.
+//! Arrays have fixed maximum sizes; the live sizes travel in the message (`n_*` fields) and the
+//! unused tail is zero.
+//!
+//! Units: SI throughout. Times are integer nanoseconds: `*_time_ns` on the plant's own time axis
+//! (starts at 0 when the plant starts), `*_mono_ns` stamps of `CLOCK_MONOTONIC` (shared by all
+//! processes of one machine).
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Maximum number of plant states carried on the bus.
+pub const MAX_STATES: usize = 8;
+/// Maximum number of actuator inputs carried on the bus.
+pub const MAX_INPUTS: usize = 4;
+/// Maximum number of measured outputs carried on the bus.
+pub const MAX_OUTPUTS: usize = 8;
+
+/// Prefix of every service name; the full name is `<prefix>/<instance>/<topic>`.
+pub const SERVICE_PREFIX: &str = "robotctl";
+/// Topic of [`PlantSample`] publish-subscribe (real-time mode).
+pub const TOPIC_SAMPLE: &str = "sample";
+/// Topic of [`ActuatorCommand`] publish-subscribe (real-time mode).
+pub const TOPIC_COMMAND: &str = "command";
+/// Topic of the event the controller raises after publishing a command (real-time mode).
+pub const TOPIC_COMMAND_EVENT: &str = "command_event";
+/// Topic of [`StepRequest`] -> [`PlantSample`] request-response (lock-step mode).
+pub const TOPIC_STEP: &str = "step";
+/// Topic of the event the controller raises after sending a step request (lock-step mode).
+pub const TOPIC_STEP_REQUEST_EVENT: &str = "step_request_event";
+/// Topic of the event the plant raises after answering a step request (lock-step mode).
+pub const TOPIC_STEP_RESPONSE_EVENT: &str = "step_response_event";
+
+/// Named bits of [`PlantSample::flags`].
+pub mod sample_flags {
+    /// `true_state` holds the simulator's true state (never set by a hardware plant).
+    pub const TRUE_STATE_VALID: u32 = 1 << 0;
+    /// `contact_force_n` holds a measured/modelled contact or spring force.
+    pub const CONTACT_FORCE_VALID: u32 = 1 << 1;
+    /// At least one command has been applied (`last_cmd_*` fields are meaningful).
+    pub const COMMAND_APPLIED: u32 = 1 << 2;
+    /// The applied input was clipped to the plant's actuator limits.
+    pub const SATURATED: u32 = 1 << 3;
+    /// The plant is executing a stop (safe action in progress).
+    pub const STOPPING: u32 = 1 << 4;
+    /// The plant has tripped (latched fault).
+    pub const TRIPPED: u32 = 1 << 5;
+    /// The sample was produced in lock-step mode (plant time is driven by the controller).
+    pub const LOCKSTEP: u32 = 1 << 6;
+}
+
+/// Named bits of [`ActuatorCommand::flags`].
+pub mod command_flags {
+    /// The controller has tripped: the inputs are its safe action.
+    pub const TRIP: u32 = 1 << 0;
+    /// Hold: the controller regulates a fixed reference point (no motion in progress).
+    pub const HOLD: u32 = 1 << 1;
+    /// Approach: the controller brings the plant to the reference's initial state.
+    pub const APPROACH: u32 = 1 << 2;
+    /// At least one input was clamped to the actuator bounds.
+    pub const SATURATED: u32 = 1 << 3;
+    /// The last command of a run; the plant keeps holding it.
+    pub const FINAL: u32 = 1 << 4;
+}
+
+/// One sample of the plant, published by the plant process.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robotctl.msgs.PlantSample.v1")]
+pub struct PlantSample {
+    /// Sequence number, incremented by one for every published sample, from 0.
+    pub seq: u64,
+    /// Plant time of the sample in ns (0 at plant start; lock-step: sum of requested intervals).
+    pub plant_time_ns: u64,
+    /// CLOCK_MONOTONIC stamp of the moment the sample was taken, in ns.
+    pub stamp_mono_ns: u64,
+    /// Sequence number of the last command applied (valid with `COMMAND_APPLIED`).
+    pub last_cmd_seq: u64,
+    /// CLOCK_MONOTONIC stamp of the moment the last command was applied, in ns.
+    pub last_cmd_applied_mono_ns: u64,
+    /// Measured outputs (with sensor noise and quantization where the plant has them).
+    pub outputs: [f64; MAX_OUTPUTS],
+    /// The simulator's true state, for logging only (valid with `TRUE_STATE_VALID`).
+    pub true_state: [f64; MAX_STATES],
+    /// The input the plant applied over the interval that ended with this sample.
+    pub applied_inputs: [f64; MAX_INPUTS],
+    /// Contact or spring force in N (valid with `CONTACT_FORCE_VALID`).
+    pub contact_force_n: f64,
+    /// Live number of `outputs`.
+    pub n_outputs: u32,
+    /// Live number of `true_state` entries.
+    pub n_states: u32,
+    /// Live number of `applied_inputs`.
+    pub n_inputs: u32,
+    /// Bits of [`sample_flags`].
+    pub flags: u32,
+}
+
+/// One actuator command, published by the controller.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robotctl.msgs.ActuatorCommand.v1")]
+pub struct ActuatorCommand {
+    /// Sequence number, incremented by one for every command, from 0.
+    pub seq: u64,
+    /// `seq` of the plant sample this command was computed from.
+    pub answers_sample_seq: u64,
+    /// CLOCK_MONOTONIC stamp taken by the controller just before publishing, in ns.
+    pub stamp_mono_ns: u64,
+    /// Sampling period the command was computed for, in ns.
+    pub period_ns: u64,
+    /// Identifier of the gain table (schedule) the command came from.
+    pub table_id: u64,
+    /// Index `k` of the sampling interval within the schedule.
+    pub k: u64,
+    /// Inputs, held by the plant until the next command (zero-order hold).
+    pub inputs: [f64; MAX_INPUTS],
+    /// Live number of `inputs`.
+    pub n_inputs: u32,
+    /// Bits of [`command_flags`].
+    pub flags: u32,
+}
+
+/// Lock-step request: hold `command` over `interval_ns` of plant time, answer with the sample at
+/// the end of the interval. `interval_ns == 0` integrates nothing and answers the current sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("robotctl.msgs.StepRequest.v1")]
+pub struct StepRequest {
+    /// The command to apply over the interval.
+    pub command: ActuatorCommand,
+    /// Length of the interval in ns of plant time.
+    pub interval_ns: u64,
+}

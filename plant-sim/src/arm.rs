@@ -1,0 +1,234 @@
+//! Two-link rigid arm: the closed-form dynamics of Asada and Slotine (1986) used by the thesis for
+//! the IBM 7535 B 04 robot (time-optimal chapter eqs [26]-[28] and Appendix A, LQG chapter
+//! eqs (29)-(35)).
+//!
+//! State `x = [theta1, theta2, theta1', theta2']` (rad, rad/s), input `u = [tau1, tau2]` (N m).
+//! `theta2` is measured relative to link 1.
+//!
+//! Two misprints of the thesis are corrected here, following the Lagrange derivation:
+//! - `M12 = m2 (lc2^2 + l1 lc2 cos theta2) + I2` (the text prints `m2 l1 l2 cos theta2`);
+//! - the centrifugal term of joint 2 is `+h theta1'^2` (the text prints `-h theta1'^2`).
+//!
+//! The energy-conservation test below fails with either misprint.
+//!
+//! Gravity acts in the plane of motion when `g_mps2 != 0` (vertical arm); the IBM 7535 moves in a
+//! horizontal plane, so its preset has `g_mps2 = 0`. Viscous friction is included; Coulomb
+//! friction, with its stick-slip treatment, belongs to the model-fidelity issue and is not modelled
+//! yet.
+
+use crate::model::{Dynamics, Model};
+use nalgebra::{Matrix2, SVector, Vector2, Vector4};
+
+/// Physical parameters of a two-link arm (SI units).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmParams {
+    /// Length of link 1 (m).
+    pub l1_m: f64,
+    /// Distance from joint 2 to the centre of mass of link 2 (m).
+    pub lc2_m: f64,
+    /// Mass of link 2, with whatever it carries (kg).
+    pub m2_kg: f64,
+    /// `I1 + m1 lc1^2`: inertia of link 1 about joint 1 (kg m^2), (A4).
+    pub xi1_kgm2: f64,
+    /// Inertia of link 2 about its centre of mass (kg m^2).
+    pub i2_kgm2: f64,
+    /// `m1 lc1`: first moment of link 1 about joint 1 (kg m), used by gravity only.
+    pub m1_lc1_kgm: f64,
+    /// Gravity in the plane of motion (m/s^2); 0 for a horizontal arm.
+    pub g_mps2: f64,
+    /// Viscous friction coefficients per joint (N m s/rad).
+    pub viscous_nms: [f64; 2],
+    /// Torque bounds per joint (N m): `|tau_i| <= b_i`.
+    pub tau_max_nm: [f64; 2],
+}
+
+impl ArmParams {
+    /// The IBM 7535 B 04 robot of the thesis, (A6)/[35]: horizontal plane, no friction,
+    /// `b1 = 25`, `b2 = 9` N m.
+    pub const IBM7535: ArmParams = ArmParams {
+        l1_m: 0.4,
+        lc2_m: 0.161,
+        m2_kg: 21.0,
+        xi1_kgm2: 1.6,
+        i2_kgm2: 0.273,
+        m1_lc1_kgm: 0.0,
+        g_mps2: 0.0,
+        viscous_nms: [0.0, 0.0],
+        tau_max_nm: [25.0, 9.0],
+    };
+}
+
+/// The two-link arm model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TwoLinkArm {
+    pub params: ArmParams,
+}
+
+impl TwoLinkArm {
+    pub fn new(params: ArmParams) -> Self {
+        Self { params }
+    }
+
+    /// Inertia matrix `M(theta2)`, [32a]-[32d] with the corrected `M12`.
+    pub fn inertia(&self, theta2: f64) -> Matrix2<f64> {
+        let p = &self.params;
+        let c2 = theta2.cos();
+        let m22 = p.m2_kg * p.lc2_m * p.lc2_m + p.i2_kgm2;
+        let m12 = p.m2_kg * (p.lc2_m * p.lc2_m + p.l1_m * p.lc2_m * c2) + p.i2_kgm2;
+        let m11 = p.xi1_kgm2
+            + p.m2_kg * (p.l1_m * p.l1_m + p.lc2_m * p.lc2_m + 2.0 * p.l1_m * p.lc2_m * c2)
+            + p.i2_kgm2;
+        Matrix2::new(m11, m12, m12, m22)
+    }
+
+    /// Gravity torques `G(theta)`, [34b]-[34c].
+    pub fn gravity(&self, theta1: f64, theta2: f64) -> Vector2<f64> {
+        let p = &self.params;
+        let c12 = (theta1 + theta2).cos();
+        let g2 = p.m2_kg * p.lc2_m * p.g_mps2 * c12;
+        let g1 = (p.m1_lc1_kgm + p.m2_kg * p.l1_m) * p.g_mps2 * theta1.cos() + g2;
+        Vector2::new(g1, g2)
+    }
+
+    /// `T(x)` of (29b)/[33]: centrifugal, Coriolis, gravity and friction torques, with the
+    /// corrected sign of the centrifugal term on joint 2.
+    pub fn bias_torques(&self, x: &Vector4<f64>) -> Vector2<f64> {
+        let p = &self.params;
+        let h = p.m2_kg * p.l1_m * p.lc2_m * x[1].sin();
+        let (w1, w2) = (x[2], x[3]);
+        let g = self.gravity(x[0], x[1]);
+        Vector2::new(
+            -h * w2 * w2 - 2.0 * h * w1 * w2 + g[0] + p.viscous_nms[0] * w1,
+            h * w1 * w1 + g[1] + p.viscous_nms[1] * w2,
+        )
+    }
+
+    /// Kinetic plus potential energy (J).
+    pub fn energy_j(&self, x: &Vector4<f64>) -> f64 {
+        let p = &self.params;
+        let w = Vector2::new(x[2], x[3]);
+        let kinetic = 0.5 * w.dot(&(self.inertia(x[1]) * w));
+        let potential = (p.m1_lc1_kgm + p.m2_kg * p.l1_m) * p.g_mps2 * x[0].sin()
+            + p.m2_kg * p.lc2_m * p.g_mps2 * (x[0] + x[1]).sin();
+        kinetic + potential
+    }
+}
+
+impl Dynamics<4, 2> for TwoLinkArm {
+    fn derivative(&self, _t_s: f64, x: &Vector4<f64>, u: &Vector2<f64>) -> Vector4<f64> {
+        let m = self.inertia(x[1]);
+        let rhs = u - self.bias_torques(x);
+        // M is symmetric positive definite for every theta2 (tested below), so the 2x2 solve by
+        // the explicit inverse is well conditioned; det > 0 always.
+        let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
+        let acc = Vector2::new(
+            (m[(1, 1)] * rhs[0] - m[(0, 1)] * rhs[1]) / det,
+            (m[(0, 0)] * rhs[1] - m[(1, 0)] * rhs[0]) / det,
+        );
+        Vector4::new(x[2], x[3], acc[0], acc[1])
+    }
+}
+
+impl Model<4, 2, 4> for TwoLinkArm {
+    /// Joint encoders and tacho generators: the full state is measured, (36a).
+    fn output(&self, x: &Vector4<f64>) -> SVector<f64, 4> {
+        *x
+    }
+
+    fn input_bounds(&self) -> Vector2<f64> {
+        Vector2::from(self.params.tau_max_nm)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::integrate::rk4_substeps;
+
+    #[test]
+    fn inertia_is_symmetric_positive_definite_for_all_theta2() {
+        let arm = TwoLinkArm::new(ArmParams::IBM7535);
+        for i in 0..=720 {
+            let th2 = -std::f64::consts::PI * 2.0 + f64::from(i) * std::f64::consts::PI / 180.0;
+            let m = arm.inertia(th2);
+            assert_eq!(m[(0, 1)], m[(1, 0)]);
+            let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
+            assert!(m[(0, 0)] > 0.0 && det > 0.0, "theta2 = {th2}: M = {m}");
+        }
+    }
+
+    #[test]
+    fn matches_published_parameters() {
+        // At theta2 = 0 with (A6): M22 = 21*0.161^2 + 0.273, M12 = M22 + 21*0.4*0.161.
+        let arm = TwoLinkArm::new(ArmParams::IBM7535);
+        let m = arm.inertia(0.0);
+        let m22 = 21.0 * 0.161 * 0.161 + 0.273;
+        assert!((m[(1, 1)] - m22).abs() < 1e-12);
+        assert!((m[(0, 1)] - (m22 + 21.0 * 0.4 * 0.161)).abs() < 1e-12);
+        assert!(
+            (m[(0, 0)] - (1.6 + 21.0 * (0.16 + 0.161 * 0.161 + 2.0 * 0.4 * 0.161) + 0.273)).abs()
+                < 1e-12
+        );
+    }
+
+    fn energy_drift(params: ArmParams, steps: u32) -> f64 {
+        let arm = TwoLinkArm::new(params);
+        let x0 = Vector4::new(0.3, 0.8, 2.0, -3.0);
+        let x = rk4_substeps(&arm, 0.0, &x0, &Vector2::zeros(), 2.0, steps);
+        (arm.energy_j(&x) - arm.energy_j(&x0)).abs() / arm.energy_j(&x0).abs()
+    }
+
+    #[test]
+    fn conserves_energy_without_input_or_friction() {
+        // A wrong sign of the centrifugal term or a wrong M12 makes the energy drift at O(1).
+        let drift = energy_drift(ArmParams::IBM7535, 4000);
+        assert!(drift < 1e-9, "relative energy drift {drift}");
+        // Gravity in the plane: kinetic + potential is conserved too.
+        let vertical = ArmParams {
+            m1_lc1_kgm: 2.0,
+            g_mps2: 9.81,
+            ..ArmParams::IBM7535
+        };
+        let drift = energy_drift(vertical, 4000);
+        assert!(drift < 1e-9, "relative energy drift with gravity {drift}");
+    }
+
+    #[test]
+    fn the_printed_misprint_would_break_energy_conservation() {
+        // Independent check that the test above can fail: flip the joint-2 centrifugal sign.
+        struct Misprinted(TwoLinkArm);
+        impl Dynamics<4, 2> for Misprinted {
+            fn derivative(&self, _t: f64, x: &Vector4<f64>, u: &Vector2<f64>) -> Vector4<f64> {
+                let p = &self.0.params;
+                let h = p.m2_kg * p.l1_m * p.lc2_m * x[1].sin();
+                // the printed -h*theta1'^2 adds 2*h*theta1'^2 of torque on joint 2
+                let extra = Vector2::new(0.0, 2.0 * h * x[2] * x[2]);
+                let m = self.0.inertia(x[1]);
+                let acc = m.try_inverse().unwrap() * (u - self.0.bias_torques(x) + extra);
+                Vector4::new(x[2], x[3], acc[0], acc[1])
+            }
+        }
+        let arm = TwoLinkArm::new(ArmParams::IBM7535);
+        let bad = Misprinted(arm);
+        let x0 = Vector4::new(0.3, 0.8, 2.0, -3.0);
+        let x = rk4_substeps(&bad, 0.0, &x0, &Vector2::zeros(), 2.0, 4000);
+        let drift = (arm.energy_j(&x) - arm.energy_j(&x0)).abs() / arm.energy_j(&x0);
+        assert!(drift > 1e-3, "misprinted model drifted only {drift}");
+    }
+
+    #[test]
+    fn gravity_is_the_gradient_of_the_potential() {
+        let p = ArmParams {
+            m1_lc1_kgm: 2.0,
+            g_mps2: 9.81,
+            ..ArmParams::IBM7535
+        };
+        let arm = TwoLinkArm::new(p);
+        let (t1, t2, e) = (0.4, -0.7, 1e-6);
+        let v = |a: f64, b: f64| arm.energy_j(&Vector4::new(a, b, 0.0, 0.0));
+        let g = arm.gravity(t1, t2);
+        let d1 = (v(t1 + e, t2) - v(t1 - e, t2)) / (2.0 * e);
+        let d2 = (v(t1, t2 + e) - v(t1, t2 - e)) / (2.0 * e);
+        assert!((g[0] - d1).abs() < 1e-6 && (g[1] - d2).abs() < 1e-6);
+    }
+}

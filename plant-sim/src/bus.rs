@@ -1,0 +1,173 @@
+//! The bus: service names built from an instance name, and the service settings both processes
+//! open with (iceoryx2 treats the opener's settings as minimum requirements, so both sides must
+//! ask for the same).
+//!
+//! Services of instance `I` (see `msgs` for the topics):
+//! - `robotctl/I/sample`: [`PlantSample`] publish-subscribe (real-time mode);
+//! - `robotctl/I/command`: [`ActuatorCommand`] publish-subscribe (real-time mode);
+//! - `robotctl/I/command_event`: event raised after each command (wakes the plant);
+//! - `robotctl/I/step`: [`StepRequest`] -> [`PlantSample`] request-response (lock-step mode);
+//! - `robotctl/I/step_request_event`, `robotctl/I/step_response_event`: wake-ups of both sides.
+
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+use msgs::{ActuatorCommand, PlantSample, StepRequest};
+
+/// The iceoryx2 service flavour of the bus: inter-process, shared memory.
+pub type Svc = ipc::Service;
+pub type BusNode = Node<Svc>;
+pub type SampleService = publish_subscribe::PortFactory<Svc, PlantSample, ()>;
+pub type CommandService = publish_subscribe::PortFactory<Svc, ActuatorCommand, ()>;
+pub type EventService = event::PortFactory<Svc>;
+pub type StepService = request_response::PortFactory<Svc, StepRequest, (), PlantSample, ()>;
+
+/// Samples a subscriber buffers; the newest overwrites the oldest (safe overflow).
+pub const SAMPLE_BUFFER: usize = 4;
+/// Commands a subscriber buffers; the newest overwrites the oldest (safe overflow).
+pub const COMMAND_BUFFER: usize = 4;
+
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    #[error("invalid instance name {0:?}: use 1-64 characters of letters, digits, '-' and '_'")]
+    InvalidInstance(String),
+    #[error("{what}: {detail}")]
+    Iceoryx { what: String, detail: String },
+}
+
+fn ice<E: std::fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> BusError {
+    let what = what.into();
+    move |e| BusError::Iceoryx {
+        what,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// Check an instance name: it becomes part of service and node names.
+pub fn check_instance(instance: &str) -> Result<(), BusError> {
+    let ok = !instance.is_empty()
+        && instance.len() <= 64
+        && instance
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if ok {
+        Ok(())
+    } else {
+        Err(BusError::InvalidInstance(instance.to_string()))
+    }
+}
+
+/// `robotctl/<instance>/<topic>`.
+pub fn service_name_string(instance: &str, topic: &str) -> String {
+    format!("{}/{instance}/{topic}", msgs::SERVICE_PREFIX)
+}
+
+fn service_name(instance: &str, topic: &str) -> Result<ServiceName, BusError> {
+    check_instance(instance)?;
+    let s = service_name_string(instance, topic);
+    ServiceName::new(&s).map_err(ice(format!("service name {s:?}")))
+}
+
+/// A node of this process; iceoryx2's own signal handling is off (the binaries handle SIGINT and
+/// SIGTERM themselves).
+pub fn node(instance: &str, role: &str) -> Result<BusNode, BusError> {
+    check_instance(instance)?;
+    let name = format!("{role}-{instance}");
+    let node_name = NodeName::new(&name).map_err(ice(format!("node name {name:?}")))?;
+    // iceoryx2's built-in defaults, explicitly: no iceoryx2.toml of the machine is read, so both
+    // processes agree on the settings, which live in this module.
+    NodeBuilder::new()
+        .config(&Config::default())
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(ice(format!("cannot create iceoryx2 node {name:?}")))
+}
+
+pub fn sample_service(node: &BusNode, instance: &str) -> Result<SampleService, BusError> {
+    let name = service_name(instance, msgs::TOPIC_SAMPLE)?;
+    node.service_builder(&name)
+        .publish_subscribe::<PlantSample>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(SAMPLE_BUFFER)
+        .history_size(1)
+        .max_publishers(1)
+        .max_subscribers(8)
+        .open_or_create()
+        .map_err(ice(format!("cannot open service {name}")))
+}
+
+pub fn command_service(node: &BusNode, instance: &str) -> Result<CommandService, BusError> {
+    let name = service_name(instance, msgs::TOPIC_COMMAND)?;
+    node.service_builder(&name)
+        .publish_subscribe::<ActuatorCommand>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(COMMAND_BUFFER)
+        .history_size(0)
+        .max_publishers(1)
+        .max_subscribers(8)
+        .open_or_create()
+        .map_err(ice(format!("cannot open service {name}")))
+}
+
+pub fn event_service(
+    node: &BusNode,
+    instance: &str,
+    topic: &str,
+) -> Result<EventService, BusError> {
+    let name = service_name(instance, topic)?;
+    node.service_builder(&name)
+        .event()
+        .open_or_create()
+        .map_err(ice(format!("cannot open service {name}")))
+}
+
+pub fn step_service(node: &BusNode, instance: &str) -> Result<StepService, BusError> {
+    let name = service_name(instance, msgs::TOPIC_STEP)?;
+    node.service_builder(&name)
+        .request_response::<StepRequest, PlantSample>()
+        .max_active_requests_per_client(2)
+        .max_response_buffer_size(2)
+        .max_servers(1)
+        .max_clients(1)
+        .open_or_create()
+        .map_err(ice(format!("cannot open service {name}")))
+}
+
+/// Wait up to `timeout` for events on `listener` and drain them. A signal interrupting the wait
+/// is a normal wake-up (the caller looks at its stop flag next).
+pub fn wait_events(
+    listener: &iceoryx2::port::listener::Listener<Svc>,
+    timeout: std::time::Duration,
+    what: &str,
+) -> Result<(), BusError> {
+    use iceoryx2::port::listener::ListenerWaitError;
+    match listener.timed_wait(|_| {}, timeout) {
+        Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+        Err(e) => Err(BusError::Iceoryx {
+            what: what.to_string(),
+            detail: format!("{e:?}"),
+        }),
+    }
+}
+
+/// Map any iceoryx2 port error into a [`BusError`] with context.
+pub fn port_error<E: std::fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> BusError {
+    ice(what)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn instance_names_are_checked() {
+        assert!(check_instance("pair-1_a").is_ok());
+        for bad in ["", "a/b", "a b", "ü", &"x".repeat(65)] {
+            assert!(check_instance(bad).is_err(), "{bad:?} accepted");
+        }
+        assert_eq!(
+            service_name_string("t1", msgs::TOPIC_SAMPLE),
+            "robotctl/t1/sample"
+        );
+    }
+}

@@ -1,0 +1,19 @@
+//! Plant side of the robotctl pair: continuous-time models, integrators, and the plant process
+//! that integrates a model and talks to the controller over the iceoryx2 bus.
+//!
+//! - [`model`]: the model interface `x' = f(x, u, t)`, `y = g(x)`.
+//! - [`arm`]: the two-link rigid arm (IBM 7535 B 04 of the thesis).
+//! - [`integrate`]: fixed-step RK4.
+//! - [`config`]: the `[plant]` section of a pair config, validated into typed values.
+//! - [`bus`]: service names and port set-up shared by both processes.
+//! - [`clock`]: CLOCK_MONOTONIC stamps and absolute-deadline sleep.
+//! - [`process`]: the plant process (real-time and lock-step modes).
+
+pub mod arm;
+pub mod bus;
+pub mod clock;
+pub mod config;
+pub mod integrate;
+pub mod model;
+pub mod process;
+mod sys;

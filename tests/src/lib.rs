@@ -1,0 +1,159 @@
+//! Helpers of the cross-process tests: the two binaries (built here if needed), unique instance
+//! names so tests never see each other's services, and scratch directories.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU32, Ordering};
+
+pub struct Binaries {
+    pub controller: PathBuf,
+    pub plant_sim: PathBuf,
+}
+
+/// The profile directory this test executable was built into (`target/<profile>`).
+fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test-binary>
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps layout")
+        .to_path_buf()
+}
+
+/// Build `controller` and `plant-sim` into the same target directory and profile as the tests
+/// (once per test binary), and return their paths.
+pub fn binaries() -> &'static Binaries {
+    static BINS: OnceLock<Binaries> = OnceLock::new();
+    BINS.get_or_init(|| {
+        let profile_dir = profile_dir();
+        let target_dir = profile_dir.parent().expect("target dir").to_path_buf();
+        let profile = profile_dir
+            .file_name()
+            .and_then(|s| s.to_str())
+            .unwrap_or("debug")
+            .to_string();
+        let workspace = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .parent()
+            .expect("workspace root");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(workspace)
+            .args([
+                "build",
+                "--bins",
+                "-p",
+                "controller",
+                "-p",
+                "plant-sim",
+                "--target-dir",
+            ])
+            .arg(&target_dir);
+        match profile.as_str() {
+            "debug" => {}
+            "release" => {
+                cmd.arg("--release");
+            }
+            other => {
+                cmd.args(["--profile", other]);
+            }
+        }
+        let status = cmd.status().expect("run cargo build for the binaries");
+        assert!(
+            status.success(),
+            "cargo build of controller and plant-sim failed"
+        );
+        let bins = Binaries {
+            controller: profile_dir.join("controller"),
+            plant_sim: profile_dir.join("plant-sim"),
+        };
+        assert!(bins.controller.exists() && bins.plant_sim.exists());
+        bins
+    })
+}
+
+/// An instance name no other test (or test run) uses.
+pub fn unique_instance(test: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "{test}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// A fresh scratch directory for one test.
+pub fn scratch_dir(instance: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("robotctl-tests/{instance}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create scratch dir");
+    dir
+}
+
+/// A pair config for the IBM 7535 arm with a set-point law (the default config's gain).
+pub fn arm_config(plant_mode: &str, duration: &str, extra_controller: &str) -> String {
+    format!(
+        r#"
+[plant]
+model = "ibm7535"
+{plant_mode}
+x0 = [0.3, -0.2, 0.0, 0.0]
+
+[controller]
+period = "10ms"
+duration = "{duration}"
+u_max = [25.0, 9.0]
+{extra_controller}
+
+[controller.schedule]
+kind = "setpoint"
+x_ref = [0.1, 0.2, 0.0, 0.0]
+gain = [
+  [135.7, 34.71, 61.07, 15.62],
+  [34.71, 13.08, 15.62, 5.885],
+]
+"#
+    )
+}
+
+pub const LOCKSTEP: &str = "mode = \"lockstep\"\nsubsteps = 10";
+pub const REALTIME: &str = "mode = \"realtime\"\nstep = \"1ms\"";
+
+pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).expect("write file");
+    p
+}
+
+/// Run `controller launch --json` on a config; returns the process output.
+pub fn launch(config: &Path, instance: &str, out: &Path) -> Output {
+    let b = binaries();
+    Command::new(&b.controller)
+        .arg("launch")
+        .arg("--config")
+        .arg(config)
+        .args(["--instance", instance, "--json", "--out"])
+        .arg(out)
+        .arg("--plant-bin")
+        .arg(&b.plant_sim)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("run controller launch")
+}
+
+/// Parse the single JSON object a `--json` command printed.
+pub fn json_stdout(out: &Output) -> serde_json::Value {
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(text.trim()).unwrap_or_else(|e| {
+        panic!(
+            "stdout is not one JSON object ({e}): {text:?}\nstderr: {}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })
+}
+
+pub fn f64_at(v: &serde_json::Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("summary field {key:?} missing or not a number: {v}"))
+}
