@@ -141,7 +141,7 @@ fn realtime<const NX: usize, const NU: usize>(
             let skipped = (now - deadline) / period;
             missed += skipped;
             deadline += skipped * period;
-            ticker.skip(skipped);
+            let _ = ticker.skip(skipped);
         }
         // Newest sample; older ones were overtaken.
         while let Some(s) = subscriber

@@ -62,6 +62,9 @@ pub struct Summary {
     pub approach_ticks: u64,
     /// Deadlines the real-time loop missed (its ticks skipped, never caught up).
     pub missed_deadlines: u64,
+    /// Scheduled ticks skipped by missed deadlines (`ticks + skipped_ticks` is the schedule's
+    /// length when the run completes).
+    pub skipped_ticks: u64,
     /// Ticks that found no new sample.
     pub stale_ticks: u64,
     /// Ticks whose command was clamped to the bounds.
@@ -113,6 +116,7 @@ impl Summary {
             ticks: t.stats.run_ticks,
             approach_ticks: t.stats.approach_ticks,
             missed_deadlines: report.missed_deadlines,
+            skipped_ticks: t.stats.skipped_ticks,
             stale_ticks: t.stats.stale_ticks,
             saturated_ticks: t.stats.saturated_ticks,
             tracking_error_final_abs_max: abs_max(&final_err),

@@ -61,7 +61,7 @@ pub struct TraceRow {
 pub struct TickStats {
     pub approach_ticks: u64,
     pub run_ticks: u64,
-    /// Run-phase ticks skipped because the loop woke late (counted by the driver).
+    /// Scheduled ticks skipped because the loop woke late.
     pub skipped_ticks: u64,
     /// Ticks that saw no new sample since the previous tick.
     pub stale_ticks: u64,
@@ -154,15 +154,21 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         &self.trace
     }
 
-    /// The driver woke late and skipped `n` ticks: the schedule index moves with time.
-    pub fn skip(&mut self, n: u64) {
+    /// The driver woke late and skipped `n` ticks: the schedule index moves with time (never past
+    /// the last tick). Returns the number of scheduled ticks that were skipped.
+    pub fn skip(&mut self, n: u64) -> u64 {
         match self.phase {
             Phase::Run => {
-                self.k = self.k.saturating_add(n).min(self.k_final);
-                self.stats.skipped_ticks += n;
+                let skipped = n.min(self.k_final - self.k);
+                self.k += skipped;
+                self.stats.skipped_ticks += skipped;
+                skipped
             }
-            Phase::Approach => self.stats.approach_ticks += n,
-            _ => {}
+            Phase::Approach => {
+                self.stats.approach_ticks += n;
+                0
+            }
+            Phase::Done | Phase::ApproachTimedOut => 0,
         }
     }
 

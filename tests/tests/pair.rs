@@ -117,10 +117,11 @@ fn realtime_pair_at_100_hz_for_two_seconds_converges() {
     let s = json_stdout(&out);
     assert_eq!(s["outcome"], "completed");
     assert_eq!(s["mode"], "realtime");
-    // Every tick either ran or was skipped as a missed deadline: k = 0..=200.
+    // Every scheduled tick k = 0..=200 either ran or was skipped by a missed deadline.
     let ticks = s["ticks"].as_u64().unwrap();
-    let missed = s["missed_deadlines"].as_u64().unwrap();
-    assert_eq!(ticks + missed, 201, "{s}");
+    let skipped = s["skipped_ticks"].as_u64().unwrap();
+    assert_eq!(ticks + skipped, 201, "{s}");
+    assert!(s["missed_deadlines"].as_u64().unwrap() >= skipped);
     let fin = f64_at(&s, "tracking_error_final_abs_max");
     assert!(fin < 5e-3, "final error {fin} after 2 s");
     assert!(s["latency_sample_to_applied_us"]["count"].as_u64().unwrap() > 100);

@@ -20,7 +20,7 @@ struct Cli {
 #[derive(Args)]
 struct Common {
     /// Pair config (TOML).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
     config: PathBuf,
     /// Instance name: services are `robotctl/<instance>/...` (default: pair-<pid>).
     #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
@@ -51,7 +51,7 @@ enum Command {
     /// Validate a config and print what it would run.
     Check {
         /// Pair config (TOML).
-        #[arg(long, value_name = "FILE")]
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
         config: PathBuf,
         /// Print one JSON object on stdout.
         #[arg(long)]
@@ -134,4 +134,33 @@ fn run_pair(common: Common, plant_bin: Option<PathBuf>) -> anyhow::Result<ExitCo
         println!("  run directory     {}", out_dir.display());
     }
     Ok(ExitCode::from(ending.exit_code()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn values_beginning_with_a_dash_are_values() {
+        let cli = Cli::try_parse_from([
+            "controller",
+            "launch",
+            "--config",
+            "-c.toml",
+            "--instance",
+            "-a",
+            "--out",
+            "-o",
+            "--plant-bin",
+            "-p",
+        ])
+        .unwrap();
+        let Command::Launch { common, plant_bin } = cli.command else {
+            panic!("not launch")
+        };
+        assert_eq!(common.config, PathBuf::from("-c.toml"));
+        assert_eq!(common.instance.as_deref(), Some("-a"));
+        assert_eq!(common.out, Some(PathBuf::from("-o")));
+        assert_eq!(plant_bin, Some(PathBuf::from("-p")));
+    }
 }

@@ -22,7 +22,7 @@ enum Command {
     /// Run the plant process on the bus until SIGINT or SIGTERM.
     Run {
         /// Pair config (TOML); the plant reads its `[plant]` section.
-        #[arg(long, value_name = "FILE")]
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
         config: PathBuf,
         /// Instance name: services are `robotctl/<instance>/...`.
         #[arg(
@@ -87,5 +87,34 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn values_beginning_with_a_dash_are_values() {
+        let cli = Cli::try_parse_from([
+            "plant-sim",
+            "run",
+            "--config",
+            "-c.toml",
+            "--instance",
+            "-a",
+            "--out",
+            "-o",
+        ])
+        .unwrap();
+        let Command::Run {
+            config,
+            instance,
+            out,
+            ..
+        } = cli.command;
+        assert_eq!(config, PathBuf::from("-c.toml"));
+        assert_eq!(instance, "-a");
+        assert_eq!(out, Some(PathBuf::from("-o")));
     }
 }
