@@ -8,7 +8,7 @@ use crate::schedule::{Schedule, ScheduleError};
 use crate::summary::{Outcome, Summary, trace_csv};
 use crate::tick::{ApproachTicks, Ticker};
 use nalgebra::SVector;
-use plant_sim::config::{PlantMode, Preset};
+use plant_sim::config::PlantMode;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -28,6 +28,14 @@ pub enum LaunchError {
     },
     #[error("the plant process exited during the run ({0})")]
     PlantExited(String),
+    #[error(
+        "model {model} has {nx} states and {nu} inputs: the controller is not built for these sizes"
+    )]
+    UnsupportedSizes {
+        model: &'static str,
+        nx: usize,
+        nu: usize,
+    },
     #[error(transparent)]
     Schedule(#[from] ScheduleError),
     #[error("real-time loop: {0}")]
@@ -103,8 +111,14 @@ const MAX_TRACE_ROWS: u64 = 2_000_000;
 
 /// Run a pair (or the controller alone) on a validated config.
 pub fn launch(cfg: &PairConfig, opts: &LaunchOptions) -> Result<LaunchResult, LaunchError> {
-    match cfg.plant.preset {
-        Preset::Ibm7535 => launch_sized::<4, 2>(cfg, opts),
+    let p = cfg.plant.preset;
+    match (p.n_states(), p.n_inputs()) {
+        (4, 2) => launch_sized::<4, 2>(cfg, opts),
+        (nx, nu) => Err(LaunchError::UnsupportedSizes {
+            model: p.name(),
+            nx,
+            nu,
+        }),
     }
 }
 

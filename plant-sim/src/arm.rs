@@ -12,10 +12,20 @@
 //! The energy-conservation test below fails with either misprint.
 //!
 //! Gravity acts in the plane of motion when `g_mps2 != 0` (vertical arm); the IBM 7535 moves in a
-//! horizontal plane, so its preset has `g_mps2 = 0`. Viscous friction is included; Coulomb
-//! friction, with its stick-slip treatment, belongs to the model-fidelity issue and is not modelled
-//! yet.
+//! horizontal plane, so its presets have `g_mps2 = 0`. Friction per joint is viscous plus Coulomb
+//! ([27g]-[27h]), the Coulomb part with the stick-slip treatment of [`crate::friction`].
+//!
+//! Presets:
+//! - [`ArmParams::IBM7535`]: (A6)/[35], horizontal, no friction (section V.III), `b = (25, 9)` N m;
+//! - [`ArmParams::IBM7535_FRICTION`]: the same with the (A6) friction;
+//! - [`ArmParams::ARM_VERTICAL`]: a lighter two-link arm in a vertical plane. The IBM data cannot
+//!   hold itself up against gravity (joint 1 needs `m2 g (l1 + lc2) = 116` N m stretched, against
+//!   25 N m), so this preset has its own masses: link 1 of 3 kg and 0.4 m (uniform rod, centre at
+//!   0.2 m), link 2 of 2 kg and 0.25 m (centre at 0.125 m). The largest gravity torques are
+//!   `(m1 lc1 + m2 l1 + m2 lc2) g = 16.2` N m at joint 1 and `m2 lc2 g = 2.45` N m at joint 2;
+//!   the bounds `b = (40, 10)` N m leave room to accelerate. Friction as (A6).
 
+use crate::friction::coulomb_accelerations;
 use crate::model::{Dynamics, Model};
 use nalgebra::{Matrix2, SVector, Vector2, Vector4};
 
@@ -36,8 +46,10 @@ pub struct ArmParams {
     pub m1_lc1_kgm: f64,
     /// Gravity in the plane of motion (m/s^2); 0 for a horizontal arm.
     pub g_mps2: f64,
-    /// Viscous friction coefficients per joint (N m s/rad).
+    /// Viscous friction coefficients per joint (N m s/rad), `v_i` of [27g]-[27h].
     pub viscous_nms: [f64; 2],
+    /// Coulomb friction levels per joint (N m), `c_i` of [27g]-[27h].
+    pub coulomb_nm: [f64; 2],
     /// Torque bounds per joint (N m): `|tau_i| <= b_i`.
     pub tau_max_nm: [f64; 2],
 }
@@ -54,7 +66,32 @@ impl ArmParams {
         m1_lc1_kgm: 0.0,
         g_mps2: 0.0,
         viscous_nms: [0.0, 0.0],
+        coulomb_nm: [0.0, 0.0],
         tau_max_nm: [25.0, 9.0],
+    };
+
+    /// The IBM 7535 with the friction of (A6): `c = (0.05, 0.15)` N m, `v = (0.025, 0.005)`
+    /// N m s/rad.
+    pub const IBM7535_FRICTION: ArmParams = ArmParams {
+        viscous_nms: [0.025, 0.005],
+        coulomb_nm: [0.05, 0.15],
+        ..ArmParams::IBM7535
+    };
+
+    /// A vertical-plane arm that can hold itself against gravity (see the module text).
+    pub const ARM_VERTICAL: ArmParams = ArmParams {
+        l1_m: 0.4,
+        lc2_m: 0.125,
+        m2_kg: 2.0,
+        // I1 + m1 lc1^2 = m1 l1^2 / 12 + m1 (l1/2)^2 = m1 l1^2 / 3 for a uniform rod.
+        xi1_kgm2: 3.0 * 0.4 * 0.4 / 3.0,
+        // I2 = m2 l2^2 / 12 for a uniform rod of 0.25 m.
+        i2_kgm2: 2.0 * 0.25 * 0.25 / 12.0,
+        m1_lc1_kgm: 3.0 * 0.2,
+        g_mps2: 9.81,
+        viscous_nms: [0.025, 0.005],
+        coulomb_nm: [0.05, 0.15],
+        tau_max_nm: [40.0, 10.0],
     };
 }
 
@@ -90,8 +127,8 @@ impl TwoLinkArm {
         Vector2::new(g1, g2)
     }
 
-    /// `T(x)` of (29b)/[33]: centrifugal, Coriolis, gravity and friction torques, with the
-    /// corrected sign of the centrifugal term on joint 2.
+    /// `T(x)` of (29b)/[33] without the Coulomb part: centrifugal, Coriolis, gravity and viscous
+    /// torques, with the corrected sign of the centrifugal term on joint 2.
     pub fn bias_torques(&self, x: &Vector4<f64>) -> Vector2<f64> {
         let p = &self.params;
         let h = p.m2_kg * p.l1_m * p.lc2_m * x[1].sin();
@@ -118,13 +155,17 @@ impl Dynamics<4, 2> for TwoLinkArm {
     fn derivative(&self, _t_s: f64, x: &Vector4<f64>, u: &Vector2<f64>) -> Vector4<f64> {
         let m = self.inertia(x[1]);
         let rhs = u - self.bias_torques(x);
-        // M is symmetric positive definite for every theta2 (tested below), so the 2x2 solve by
-        // the explicit inverse is well conditioned; det > 0 always.
-        let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
-        let acc = Vector2::new(
-            (m[(1, 1)] * rhs[0] - m[(0, 1)] * rhs[1]) / det,
-            (m[(0, 0)] * rhs[1] - m[(1, 0)] * rhs[0]) / det,
-        );
+        let c = Vector2::from(self.params.coulomb_nm);
+        let acc = if c == Vector2::zeros() {
+            // M is symmetric positive definite for every theta2 (tested below): det > 0.
+            let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
+            Vector2::new(
+                (m[(1, 1)] * rhs[0] - m[(0, 1)] * rhs[1]) / det,
+                (m[(0, 0)] * rhs[1] - m[(1, 0)] * rhs[0]) / det,
+            )
+        } else {
+            coulomb_accelerations(&m, &rhs, &Vector2::new(x[2], x[3]), &c).0
+        };
         Vector4::new(x[2], x[3], acc[0], acc[1])
     }
 }
@@ -143,7 +184,7 @@ impl Model<4, 2, 4> for TwoLinkArm {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::integrate::rk4_substeps;
+    use crate::integrate::{rk4_step, rk4_substeps};
 
     #[test]
     fn inertia_is_symmetric_positive_definite_for_all_theta2() {
@@ -191,6 +232,111 @@ mod tests {
         };
         let drift = energy_drift(vertical, 4000);
         assert!(drift < 1e-9, "relative energy drift with gravity {drift}");
+    }
+
+    #[test]
+    fn adaptive_integration_conserves_energy_over_ten_seconds() {
+        use crate::integrate::{Dopri5, Tolerances};
+        let arm = TwoLinkArm::new(ArmParams::IBM7535);
+        let x0 = Vector4::new(0.3, 0.8, 2.0, -3.0);
+        let e0 = arm.energy_j(&x0);
+        let mut d = Dopri5::new(Tolerances {
+            rtol: 1e-10,
+            atol: 1e-12,
+        })
+        .unwrap();
+        let mut worst = 0.0f64;
+        d.integrate(&arm, 0.0, &x0, &Vector2::zeros(), 10.0, |_, x| {
+            worst = worst.max((arm.energy_j(x) - e0).abs() / e0);
+        })
+        .unwrap();
+        assert!(worst < 1e-8, "relative energy drift {worst} over 10 s");
+    }
+
+    #[test]
+    fn rk4_energy_drift_shrinks_as_fourth_order_predicts() {
+        // Largest energy error along 10 s, with steps of 20, 10 and 5 ms: each halving of the
+        // step divides it by at least 2^4 (fourth order; the energy error of RK4 can fall
+        // faster, as on an oscillator, where its leading term cancels).
+        let drift = |h: f64| {
+            let arm = TwoLinkArm::new(ArmParams::IBM7535);
+            let mut x = Vector4::new(0.3, 0.8, 2.0, -3.0);
+            let e0 = arm.energy_j(&x);
+            let mut worst = 0.0f64;
+            for k in 0..(10.0 / h).round() as u32 {
+                x = rk4_step(&arm, f64::from(k) * h, &x, &Vector2::zeros(), h);
+                worst = worst.max((arm.energy_j(&x) - e0).abs() / e0);
+            }
+            worst
+        };
+        let d: Vec<f64> = [0.02, 0.01, 0.005].iter().map(|&h| drift(h)).collect();
+        for w in d.windows(2) {
+            let order = (w[0] / w[1]).log2();
+            assert!(
+                (3.8..5.5).contains(&order),
+                "observed order {order} from drifts {d:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn friction_never_adds_energy() {
+        use crate::integrate::{Dopri5, Tolerances};
+        for params in [ArmParams::IBM7535_FRICTION, ArmParams::ARM_VERTICAL] {
+            let arm = TwoLinkArm::new(params);
+            // Moving, then coming to rest under friction alone (and gravity for the vertical arm).
+            let x0 = Vector4::new(0.3, 0.8, 0.5, -0.4);
+            let mut d = Dopri5::new(Tolerances {
+                rtol: 1e-10,
+                atol: 1e-12,
+            })
+            .unwrap();
+            let mut last = arm.energy_j(&x0);
+            let scale = last.abs().max(1.0);
+            let mut samples = 0;
+            d.integrate(&arm, 0.0, &x0, &Vector2::zeros(), 20.0, |_, x| {
+                let e = arm.energy_j(x);
+                // Non-increasing up to the integration error of one step at these tolerances.
+                assert!(e <= last + 1e-10 * scale, "energy rose from {last} to {e}");
+                last = e;
+                samples += 1;
+            })
+            .unwrap();
+            assert!(samples > 10);
+        }
+        // And it does take energy out.
+        let arm = TwoLinkArm::new(ArmParams::IBM7535_FRICTION);
+        let x0 = Vector4::new(0.3, 0.8, 0.5, -0.4);
+        let x = rk4_substeps(&arm, 0.0, &x0, &Vector2::zeros(), 5.0, 5000);
+        assert!(arm.energy_j(&x) < 0.9 * arm.energy_j(&x0));
+    }
+
+    #[test]
+    fn vertical_arm_can_hold_itself_against_gravity() {
+        let arm = TwoLinkArm::new(ArmParams::ARM_VERTICAL);
+        let b = arm.input_bounds();
+        for i in 0..=72 {
+            for j in 0..=72 {
+                let (t1, t2) = (f64::from(i) * 0.0873, f64::from(j) * 0.0873);
+                let g = arm.gravity(t1, t2);
+                assert!(
+                    g[0].abs() < 0.5 * b[0] && g[1].abs() < 0.5 * b[1],
+                    "g = {g} at {t1}, {t2}"
+                );
+            }
+        }
+        // Holding torque = gravity keeps it still (friction sticks, nothing moves).
+        let x0 = Vector4::new(0.4, -0.3, 0.0, 0.0);
+        let u = arm.gravity(0.4, -0.3);
+        let x = rk4_substeps(&arm, 0.0, &x0, &u, 2.0, 2000);
+        assert!((x - x0).norm() < 1e-12, "{x}");
+        // The IBM data could not: gravity at joint 1, stretched, is beyond 25 N m.
+        let ibm = TwoLinkArm::new(ArmParams {
+            m1_lc1_kgm: 0.0,
+            g_mps2: 9.81,
+            ..ArmParams::IBM7535
+        });
+        assert!(ibm.gravity(0.0, 0.0)[0] > 100.0);
     }
 
     #[test]

@@ -68,58 +68,7 @@ pub fn de_opt_duration<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duratio
     de_duration(d).map(Some)
 }
 
-/// Plant model presets, by name in configs and on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-pub enum Preset {
-    /// The IBM 7535 B 04 two-link arm, horizontal plane, no friction (thesis (A6)).
-    #[serde(rename = "ibm7535")]
-    Ibm7535,
-}
-
-impl Preset {
-    pub const ALL: &'static [Preset] = &[Preset::Ibm7535];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Preset::Ibm7535 => "ibm7535",
-        }
-    }
-
-    /// Number of states of the preset's model.
-    pub fn n_states(self) -> usize {
-        match self {
-            Preset::Ibm7535 => 4,
-        }
-    }
-
-    /// Number of inputs of the preset's model.
-    pub fn n_inputs(self) -> usize {
-        match self {
-            Preset::Ibm7535 => 2,
-        }
-    }
-
-    /// Number of measured outputs of the preset's model.
-    pub fn n_outputs(self) -> usize {
-        match self {
-            Preset::Ibm7535 => 4,
-        }
-    }
-}
-
-impl std::str::FromStr for Preset {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Preset::ALL
-            .iter()
-            .copied()
-            .find(|p| p.name() == s)
-            .ok_or_else(|| {
-                let names: Vec<_> = Preset::ALL.iter().map(|p| p.name()).collect();
-                format!("unknown model preset {s:?} (known: {})", names.join(", "))
-            })
-    }
-}
+pub use crate::presets::Preset;
 
 /// How the plant is driven.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]

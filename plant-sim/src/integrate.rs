@@ -63,6 +63,204 @@ pub fn rk4_max_step<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Siz
     rk4_substeps(model, t0_s, x, u, interval_s, n)
 }
 
+/// Tolerances of the adaptive integrator: a step is accepted when every component's error
+/// estimate is below `atol + rtol * |x|` in the RMS sense.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tolerances {
+    pub rtol: f64,
+    pub atol: f64,
+}
+
+impl Default for Tolerances {
+    fn default() -> Self {
+        Self {
+            rtol: 1e-9,
+            atol: 1e-12,
+        }
+    }
+}
+
+/// Work done by the adaptive integrator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct AdaptiveStats {
+    /// Accepted steps.
+    pub accepted: u64,
+    /// Rejected (retried) steps.
+    pub rejected: u64,
+    /// Evaluations of the dynamics.
+    pub evaluations: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IntegrateError {
+    #[error("tolerances must be positive and finite (rtol {rtol}, atol {atol})")]
+    BadTolerances { rtol: f64, atol: f64 },
+    #[error(
+        "step size underflow at t = {t_s} s (h = {h_s:e} s): the dynamics are too stiff or discontinuous for these tolerances"
+    )]
+    StepUnderflow { t_s: f64, h_s: f64 },
+    #[error("more than {max_steps} steps before t = {t_s} s")]
+    TooManySteps { max_steps: u64, t_s: f64 },
+}
+
+/// Adaptive Dormand-Prince 5(4) (Dormand & Prince 1980; Hairer, Norsett & Wanner, Solving ODEs
+/// I, II.5): fifth-order solution, embedded fourth-order error estimate, FSAL.
+#[derive(Debug, Clone)]
+pub struct Dopri5 {
+    pub tol: Tolerances,
+    /// Upper bound on accepted plus rejected steps per call.
+    pub max_steps: u64,
+    /// Largest step (s).
+    pub max_step_s: f64,
+    /// Step to try next; carried across calls so that piecewise integration keeps its pace.
+    h_next: Option<f64>,
+    pub stats: AdaptiveStats,
+}
+
+const A21: f64 = 1.0 / 5.0;
+const A31: f64 = 3.0 / 40.0;
+const A32: f64 = 9.0 / 40.0;
+const A41: f64 = 44.0 / 45.0;
+const A42: f64 = -56.0 / 15.0;
+const A43: f64 = 32.0 / 9.0;
+const A51: f64 = 19372.0 / 6561.0;
+const A52: f64 = -25360.0 / 2187.0;
+const A53: f64 = 64448.0 / 6561.0;
+const A54: f64 = -212.0 / 729.0;
+const A61: f64 = 9017.0 / 3168.0;
+const A62: f64 = -355.0 / 33.0;
+const A63: f64 = 46732.0 / 5247.0;
+const A64: f64 = 49.0 / 176.0;
+const A65: f64 = -5103.0 / 18656.0;
+const B1: f64 = 35.0 / 384.0;
+const B3: f64 = 500.0 / 1113.0;
+const B4: f64 = 125.0 / 192.0;
+const B5: f64 = -2187.0 / 6784.0;
+const B6: f64 = 11.0 / 84.0;
+// Fifth minus fourth order weights: the error estimate.
+const E1: f64 = 71.0 / 57600.0;
+const E3: f64 = -71.0 / 16695.0;
+const E4: f64 = 71.0 / 1920.0;
+const E5: f64 = -17253.0 / 339200.0;
+const E6: f64 = 22.0 / 525.0;
+const E7: f64 = -1.0 / 40.0;
+
+impl Dopri5 {
+    pub fn new(tol: Tolerances) -> Result<Self, IntegrateError> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if !ok(tol.rtol) || !ok(tol.atol) {
+            return Err(IntegrateError::BadTolerances {
+                rtol: tol.rtol,
+                atol: tol.atol,
+            });
+        }
+        Ok(Self {
+            tol,
+            max_steps: 10_000_000,
+            max_step_s: f64::INFINITY,
+            h_next: None,
+            stats: AdaptiveStats::default(),
+        })
+    }
+
+    /// Integrate from `(t0_s, x)` to `t1_s` with the input held constant, calling `observe` after
+    /// every accepted step (with the step's end time and state).
+    pub fn integrate<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+        &mut self,
+        model: &D,
+        t0_s: f64,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        t1_s: f64,
+        mut observe: impl FnMut(f64, &SVector<f64, NX>),
+    ) -> Result<SVector<f64, NX>, IntegrateError> {
+        let mut t = t0_s;
+        let mut x = *x;
+        if t1_s <= t0_s {
+            return Ok(x);
+        }
+        let span = t1_s - t0_s;
+        let mut h = self.h_next.unwrap_or(span.min(1e-3)).min(self.max_step_s);
+        let mut k1 = model.derivative(t, &x, u);
+        self.stats.evaluations += 1;
+        let mut steps = 0u64;
+        let mut last_rejected = false;
+        while t < t1_s {
+            steps += 1;
+            if steps > self.max_steps {
+                return Err(IntegrateError::TooManySteps {
+                    max_steps: self.max_steps,
+                    t_s: t,
+                });
+            }
+            let remaining = t1_s - t;
+            let last = h >= remaining;
+            let hs = if last { remaining } else { h };
+            if hs < 1e-14 * t.abs().max(1.0) {
+                return Err(IntegrateError::StepUnderflow { t_s: t, h_s: hs });
+            }
+            let k2 = model.derivative(t + hs / 5.0, &(x + k1 * (hs * A21)), u);
+            let k3 = model.derivative(t + hs * 0.3, &(x + (k1 * A31 + k2 * A32) * hs), u);
+            let k4 = model.derivative(
+                t + hs * 0.8,
+                &(x + (k1 * A41 + k2 * A42 + k3 * A43) * hs),
+                u,
+            );
+            let k5 = model.derivative(
+                t + hs * 8.0 / 9.0,
+                &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * hs),
+                u,
+            );
+            let k6 = model.derivative(
+                t + hs,
+                &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * hs),
+                u,
+            );
+            let x_new = x + (k1 * B1 + k3 * B3 + k4 * B4 + k5 * B5 + k6 * B6) * hs;
+            let k7 = model.derivative(t + hs, &x_new, u);
+            self.stats.evaluations += 6;
+            let err_vec = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * hs;
+            let mut sum = 0.0;
+            for i in 0..NX {
+                let sc = self.tol.atol + self.tol.rtol * x[i].abs().max(x_new[i].abs());
+                sum += (err_vec[i] / sc).powi(2);
+            }
+            // A non-finite trial (NaN or overflow) is a rejected step like any other.
+            let err = (sum / NX as f64).sqrt();
+            if err <= 1.0 {
+                t = if last { t1_s } else { t + hs };
+                x = x_new;
+                k1 = k7;
+                self.stats.accepted += 1;
+                observe(t, &x);
+                let mut fac = if err == 0.0 {
+                    5.0
+                } else {
+                    0.9 * err.powf(-0.2)
+                };
+                fac = fac.clamp(0.2, 5.0);
+                if last_rejected {
+                    fac = fac.min(1.0);
+                }
+                last_rejected = false;
+                // A final step clipped to the end time keeps the pace it interrupted.
+                h = if last && hs < h { h } else { hs * fac }.min(self.max_step_s);
+            } else {
+                self.stats.rejected += 1;
+                last_rejected = true;
+                let fac = if err.is_finite() {
+                    (0.9 * err.powf(-0.2)).clamp(0.1, 1.0)
+                } else {
+                    0.1
+                };
+                h = hs * fac;
+            }
+        }
+        self.h_next = Some(h);
+        Ok(x)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -112,6 +310,62 @@ mod tests {
         let x = rk4_substeps(&m, 0.0, &Vector2::new(0.0, 0.0), &u, 2.0, 400);
         let xe = 0.4 + (0.0 - 0.4) * (1.5f64 * 2.0).cos();
         assert!((x[0] - xe).abs() < 1e-9, "{} vs {}", x[0], xe);
+    }
+
+    #[test]
+    fn dopri5_meets_its_tolerance_on_a_known_solution() {
+        let m = Oscillator { w: 2.0 };
+        let x0 = Vector2::new(1.0, 0.0);
+        let t = 10.0;
+        let exact = Vector2::new((m.w * t).cos(), -m.w * (m.w * t).sin());
+        let mut last = f64::INFINITY;
+        for rtol in [1e-6, 1e-8, 1e-10] {
+            let mut d = Dopri5::new(Tolerances {
+                rtol,
+                atol: rtol * 1e-2,
+            })
+            .unwrap();
+            let x = d
+                .integrate(&m, 0.0, &x0, &Vector1::new(0.0), t, |_, _| {})
+                .unwrap();
+            let err = (x - exact).norm();
+            // Global error within a modest multiple of the tolerance times the span.
+            assert!(err < rtol * 100.0, "rtol {rtol}: error {err}");
+            assert!(err < last, "tighter tolerance did not reduce the error");
+            last = err;
+            assert!(d.stats.accepted > 10);
+        }
+    }
+
+    #[test]
+    fn dopri5_lands_exactly_on_the_end_time_and_refuses_bad_tolerances() {
+        let m = Oscillator { w: 1.0 };
+        let mut d = Dopri5::new(Tolerances::default()).unwrap();
+        let mut last_t = 0.0;
+        d.integrate(
+            &m,
+            0.0,
+            &Vector2::new(1.0, 0.0),
+            &Vector1::new(0.0),
+            1.2345,
+            |t, _| last_t = t,
+        )
+        .unwrap();
+        assert_eq!(last_t, 1.2345);
+        assert!(
+            Dopri5::new(Tolerances {
+                rtol: 0.0,
+                atol: 1e-9
+            })
+            .is_err()
+        );
+        assert!(
+            Dopri5::new(Tolerances {
+                rtol: 1e-6,
+                atol: f64::NAN
+            })
+            .is_err()
+        );
     }
 
     #[test]

@@ -2,8 +2,11 @@
 //! that integrates a model and talks to the controller over the iceoryx2 bus.
 //!
 //! - [`model`]: the model interface `x' = f(x, u, t)`, `y = g(x)`.
-//! - [`arm`]: the two-link rigid arm (IBM 7535 B 04 of the thesis).
-//! - [`integrate`]: fixed-step RK4.
+//! - [`arm`]: the two-link rigid arm (IBM 7535 B 04 of the thesis, and a vertical arm).
+//! - [`xy_table`]: the X-Y cartesian robot of the tracker chapter.
+//! - [`friction`]: Coulomb friction with a stick-slip treatment.
+//! - [`presets`]: models by name.
+//! - [`integrate`]: fixed-step RK4 and adaptive Dormand-Prince 5(4).
 //! - [`config`]: the `[plant]` section of a pair config, validated into typed values.
 //! - [`bus`]: service names and port set-up shared by both processes.
 //! - [`clock`]: CLOCK_MONOTONIC stamps and absolute-deadline sleep.
@@ -13,7 +16,11 @@ pub mod arm;
 pub mod bus;
 pub mod clock;
 pub mod config;
+pub mod friction;
 pub mod integrate;
 pub mod model;
+pub mod presets;
 pub mod process;
+pub mod simulate;
 mod sys;
+pub mod xy_table;

@@ -9,10 +9,9 @@
 //!   with a fixed number of RK4 sub-steps, and is answered with the sample at the interval's end.
 //!   The same config gives the same plant times, states, outputs and inputs to the bit.
 
-use crate::arm::{ArmParams, TwoLinkArm};
 use crate::bus::{self, BusError};
 use crate::clock::{monotonic_ns, ns_to_timespec};
-use crate::config::{PlantConfig, PlantMode, Preset};
+use crate::config::{PlantConfig, PlantMode};
 use crate::integrate::{rk4_max_step, rk4_substeps};
 use crate::model::Model;
 use crate::sys;
@@ -59,9 +58,7 @@ pub struct PlantStats {
 
 /// Run the plant of `cfg` on instance `instance` until `stop` becomes true.
 pub fn run(cfg: &PlantConfig, instance: &str, stop: &AtomicBool) -> Result<PlantStats, PlantError> {
-    match cfg.preset {
-        Preset::Ibm7535 => run_model(&TwoLinkArm::new(ArmParams::IBM7535), cfg, instance, stop),
-    }
+    crate::with_model!(cfg.preset, |m| run_model(&m, cfg, instance, stop))
 }
 
 /// The integrated state and the input being held.
@@ -359,7 +356,9 @@ fn realtime<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, 
     Ok(st.stats)
 }
 
-/// Integrate from the plant's time up to `t_ns` with steps no longer than `max_step_s`.
+/// Integrate from the plant's time up to `t_ns` with steps no longer than `max_step_s`. Before
+/// the first command the plant stands still, as a drive that is not yet enabled holds its brakes
+/// (a vertical arm would otherwise fall while the controller connects).
 fn advance<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>>(
     model: &M,
     st: &mut PlantState<NX, NU>,
@@ -367,6 +366,10 @@ fn advance<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, N
     max_step_s: f64,
 ) {
     if t_ns <= st.t_ns {
+        return;
+    }
+    if st.last_cmd.is_none() {
+        st.t_ns = t_ns;
         return;
     }
     let dt_s = (t_ns - st.t_ns) as f64 * 1e-9;

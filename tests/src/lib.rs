@@ -157,3 +157,34 @@ pub fn f64_at(v: &serde_json::Value, key: &str) -> f64 {
         .as_f64()
         .unwrap_or_else(|| panic!("summary field {key:?} missing or not a number: {v}"))
 }
+
+/// The workspace root (where `configs/` is).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+/// A shipped config with its plant mode and the motion's duration replaced.
+pub fn config_with_mode(shipped: &str, mode_lines: &str, duration: &str) -> String {
+    let text = std::fs::read_to_string(workspace_root().join("configs").join(shipped))
+        .expect("read shipped config");
+    let mut out = String::new();
+    for line in text.lines() {
+        let key = line.split('=').next().unwrap_or("").trim();
+        match key {
+            "mode" | "step" | "substeps" => continue,
+            "duration" => out.push_str(&format!("duration = \"{duration}\"\n")),
+            _ => {
+                out.push_str(line);
+                out.push('\n');
+                if line.trim() == "[plant]" {
+                    out.push_str(mode_lines);
+                    out.push('\n');
+                }
+            }
+        }
+    }
+    out
+}

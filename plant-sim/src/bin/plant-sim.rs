@@ -2,6 +2,8 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use plant_sim::config::Preset;
+use plant_sim::integrate::Tolerances;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -38,6 +40,41 @@ enum Command {
         /// Also write the statistics as JSON to this file when the plant stops.
         #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
         out: Option<PathBuf>,
+    },
+    /// Integrate a model open loop with the adaptive integrator (Dormand-Prince 5(4)).
+    Simulate {
+        /// Model preset (overrides the config's `plant.model`).
+        #[arg(long, value_name = "PRESET")]
+        model: Option<Preset>,
+        /// Pair config whose `[plant]` gives the model and x0 when the flags do not.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        config: Option<PathBuf>,
+        /// Initial state, comma separated (overrides the config's `plant.x0`).
+        #[arg(
+            long,
+            value_name = "A,B,..",
+            allow_hyphen_values = true,
+            value_delimiter = ','
+        )]
+        x0: Option<Vec<f64>>,
+        /// Piecewise-constant input: header `t_s,u1,..,um`, each row starts a piece at `t_s`.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        input: PathBuf,
+        /// Final time in seconds.
+        #[arg(long, value_name = "T", allow_hyphen_values = true)]
+        t_final: f64,
+        /// Relative tolerance.
+        #[arg(long, default_value_t = 1e-9, allow_hyphen_values = true)]
+        rtol: f64,
+        /// Absolute tolerance.
+        #[arg(long, default_value_t = 1e-12, allow_hyphen_values = true)]
+        atol: f64,
+        /// Write the trajectory (`t_s,x1..xn,u1..um`, every accepted step) to this CSV file.
+        #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+        out: Option<PathBuf>,
+        /// Print one JSON object `{"t_final", "x_final", "steps", ...}` on stdout.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -87,6 +124,49 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Simulate {
+            model,
+            config,
+            x0,
+            input,
+            t_final,
+            rtol,
+            atol,
+            out,
+            json,
+        } => {
+            let from_config = config
+                .as_deref()
+                .map(plant_sim::config::load_plant)
+                .transpose()?;
+            let preset = model
+                .or(from_config.as_ref().map(|c| c.preset))
+                .context("give the model with --model or --config")?;
+            let x0 = x0
+                .or(from_config.map(|c| c.x0))
+                .context("give the initial state with --x0 or --config")?;
+            let text = std::fs::read_to_string(&input)
+                .with_context(|| format!("cannot read {}", input.display()))?;
+            let pieces =
+                plant_sim::simulate::parse_input_csv(&input, &text, &preset.input_bounds())?;
+            let tol = Tolerances { rtol, atol };
+            let r =
+                plant_sim::simulate::simulate(preset, &x0, &pieces, t_final, tol, out.is_some())?;
+            if let Some(path) = &out {
+                let csv = plant_sim::simulate::trajectory_csv(preset, &pieces, &r.trajectory);
+                std::fs::write(path, csv)
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+            }
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!(
+                    "{}: t_final {} s, x_final {:?}, {} steps ({} rejected, {} evaluations)",
+                    r.model, r.t_final, r.x_final, r.steps, r.rejected_steps, r.evaluations
+                );
+            }
+            Ok(())
+        }
     }
 }
 
@@ -112,9 +192,35 @@ mod tests {
             instance,
             out,
             ..
-        } = cli.command;
+        } = cli.command
+        else {
+            panic!("not run")
+        };
         assert_eq!(config, PathBuf::from("-c.toml"));
         assert_eq!(instance, "-a");
         assert_eq!(out, Some(PathBuf::from("-o")));
+        // Negative numbers in lists and as values.
+        let cli = Cli::try_parse_from([
+            "plant-sim",
+            "simulate",
+            "--model",
+            "xy-table",
+            "--x0",
+            "-0.5,0.25,-1e-3,0",
+            "--input",
+            "u.csv",
+            "--t-final",
+            "1.5",
+        ])
+        .unwrap();
+        let Command::Simulate {
+            x0, model, t_final, ..
+        } = cli.command
+        else {
+            panic!("not simulate")
+        };
+        assert_eq!(x0, Some(vec![-0.5, 0.25, -1e-3, 0.0]));
+        assert_eq!(model, Some(Preset::XyTable));
+        assert_eq!(t_final, 1.5);
     }
 }
