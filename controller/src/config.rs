@@ -133,6 +133,15 @@ impl RawControllerConfig {
         if self.period.is_zero() {
             return Err(FieldError::new("controller.period", "must be positive"));
         }
+        if plant.n_outputs() != nx {
+            return Err(FieldError::new(
+                "plant.outputs",
+                format!(
+                    "model {model} publishes {} outputs with these sensors; the set-point law needs the full state ({nx}): set outputs = \"full-state\" until an estimator is configured",
+                    plant.n_outputs()
+                ),
+            ));
+        }
         if self.period.as_nanos() > u128::from(u64::MAX) {
             return Err(FieldError::new("controller.period", "is too long"));
         }

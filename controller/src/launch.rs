@@ -114,6 +114,7 @@ pub fn launch(cfg: &PairConfig, opts: &LaunchOptions) -> Result<LaunchResult, La
     let p = cfg.plant.preset;
     match (p.n_states(), p.n_inputs()) {
         (4, 2) => launch_sized::<4, 2>(cfg, opts),
+        (4, 1) => launch_sized::<4, 1>(cfg, opts),
         (nx, nu) => Err(LaunchError::UnsupportedSizes {
             model: p.name(),
             nx,

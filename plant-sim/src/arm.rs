@@ -25,8 +25,9 @@
 //!   `(m1 lc1 + m2 l1 + m2 lc2) g = 16.2` N m at joint 1 and `m2 lc2 g = 2.45` N m at joint 2;
 //!   the bounds `b = (40, 10)` N m leave room to accelerate. Friction as (A6).
 
+use crate::backlash::Actuated;
 use crate::friction::coulomb_accelerations;
-use crate::model::{Dynamics, Model};
+use crate::model::{Dynamics, Model, OutputKind};
 use nalgebra::{Matrix2, SVector, Vector2, Vector4};
 
 /// Physical parameters of a two-link arm (SI units).
@@ -176,8 +177,48 @@ impl Model<4, 2, 4> for TwoLinkArm {
         *x
     }
 
+    fn output_kinds(&self) -> [OutputKind; 4] {
+        [
+            OutputKind::Angle,
+            OutputKind::Angle,
+            OutputKind::AngularRate,
+            OutputKind::AngularRate,
+        ]
+    }
+
     fn input_bounds(&self) -> Vector2<f64> {
         Vector2::from(self.params.tau_max_nm)
+    }
+}
+
+impl Actuated<4, 2> for TwoLinkArm {
+    fn dofs(&self) -> usize {
+        2
+    }
+
+    fn actuated_dofs(&self) -> usize {
+        2
+    }
+
+    fn actuator_force(&self, j: usize, u: &Vector2<f64>, _w: f64) -> f64 {
+        u[j]
+    }
+
+    fn derivative_with_force(
+        &self,
+        t_s: f64,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+        j: usize,
+        force: f64,
+    ) -> Vector4<f64> {
+        let mut tau = *u;
+        tau[j] = force;
+        self.derivative(t_s, x, &tau)
+    }
+
+    fn dof_outputs(&self, j: usize) -> (Option<usize>, Option<usize>) {
+        (Some(j), Some(2 + j))
     }
 }
 

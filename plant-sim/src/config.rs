@@ -68,6 +68,9 @@ pub fn de_opt_duration<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duratio
     de_duration(d).map(Some)
 }
 
+use crate::backlash::{BacklashParams, EncoderSide};
+use crate::linear_motor::{Contact, MotorParams};
+use crate::model::OutputKind;
 pub use crate::presets::Preset;
 
 /// How the plant is driven.
@@ -94,6 +97,130 @@ pub struct RawPlantConfig {
     pub substeps: Option<u32>,
     /// Initial state (SI units), as many entries as the model has states.
     pub x0: Vec<f64>,
+    /// `"sensors"` (default: what the device's sensors measure) or `"full-state"`.
+    #[serde(default)]
+    pub outputs: Option<OutputsName>,
+    /// The barrier contact of the linear motor.
+    #[serde(default)]
+    pub contact: Option<RawContact>,
+    /// Backlash on one joint or axis.
+    #[serde(default)]
+    pub backlash: Option<RawBacklash>,
+    /// System and measurement noise.
+    #[serde(default)]
+    pub noise: Option<RawNoise>,
+    /// Sensor resolutions.
+    #[serde(default)]
+    pub sensors: Option<RawSensors>,
+}
+
+/// What the plant's outputs are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutputsName {
+    /// What the device's sensors measure (the arms and the X-Y table: encoders and tachos, which
+    /// is the full state; the linear motor: encoder and force sensor).
+    #[default]
+    Sensors,
+    /// The whole state, for laws that need it until an estimator is in the loop.
+    FullState,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ContactName {
+    SpringDamper,
+    Impulsive,
+}
+
+/// `[plant.contact]` (linear motor only).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawContact {
+    pub model: ContactName,
+    /// Spring-damper: contact stiffness (N/m).
+    #[serde(default)]
+    pub stiffness: Option<f64>,
+    /// Spring-damper: contact damping (N s/m).
+    #[serde(default)]
+    pub damping: Option<f64>,
+    /// Impulsive: coefficient of restitution in [0, 1].
+    #[serde(default)]
+    pub restitution: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EncoderSideName {
+    Motor,
+    Load,
+}
+
+/// `[plant.backlash]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawBacklash {
+    /// Joint or axis, 0-based.
+    pub joint: usize,
+    /// Total width of the dead band (rad or m).
+    pub width: f64,
+    /// Motor-side inertia (kg m^2, kg; the X-Y table: per unit of load mass).
+    pub motor_inertia: f64,
+    /// Shaft stiffness in contact.
+    pub stiffness: f64,
+    /// Shaft damping in contact.
+    #[serde(default)]
+    pub damping: Option<f64>,
+    /// Where the joint's encoder (and tacho) sits: `"motor"` or `"load"`.
+    pub encoder: EncoderSideName,
+}
+
+/// `[plant.noise]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawNoise {
+    /// Seed of the generator (ChaCha8).
+    pub seed: u64,
+    /// Intensity `Xi` of the white system noise, one row per state of the model.
+    #[serde(default)]
+    pub system_intensity: Option<Vec<Vec<f64>>>,
+    /// Covariance `Theta` of the measurement noise, one row per output.
+    #[serde(default)]
+    pub measurement_covariance: Option<Vec<Vec<f64>>>,
+}
+
+/// `[plant.sensors]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSensors {
+    /// Rotary encoders (the arms): counts per revolution.
+    #[serde(default)]
+    pub encoder_counts_per_rev: Option<f64>,
+    /// Linear encoders (the X-Y table, the linear motor): counts per metre.
+    #[serde(default)]
+    pub encoder_counts_per_m: Option<f64>,
+    /// Force sensor resolution (N).
+    #[serde(default)]
+    pub force_resolution: Option<f64>,
+}
+
+/// Validated noise settings (matrices checked; the factors are made by the plant).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NoiseConfig {
+    pub seed: u64,
+    pub system_intensity: Option<Vec<Vec<f64>>>,
+    pub measurement_covariance: Option<Vec<Vec<f64>>>,
+}
+
+/// Validated quantization steps (0: none).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SensorConfig {
+    /// Encoder quantum of angles (rad).
+    pub angle_quantum: f64,
+    /// Encoder quantum of lengths (m).
+    pub length_quantum: f64,
+    /// Force-sensor resolution (N).
+    pub force_quantum: f64,
 }
 
 /// The plant's mode with its parameters.
@@ -110,7 +237,42 @@ pub enum PlantMode {
 pub struct PlantConfig {
     pub preset: Preset,
     pub mode: PlantMode,
+    /// Initial state, in the model's own states (a backlash's motor side starts with its joint).
     pub x0: Vec<f64>,
+    pub outputs: OutputsName,
+    /// The linear motor's barrier contact (its default when not configured).
+    pub contact: Option<Contact>,
+    pub backlash: Option<BacklashParams>,
+    pub noise: Option<NoiseConfig>,
+    pub sensors: SensorConfig,
+}
+
+impl PlantConfig {
+    /// The preset alone, with every option at its default (no noise, no backlash).
+    pub fn preset_defaults(preset: Preset, x0: Vec<f64>) -> Self {
+        Self {
+            preset,
+            mode: PlantMode::Lockstep {
+                substeps: DEFAULT_SUBSTEPS,
+            },
+            x0,
+            outputs: OutputsName::Sensors,
+            contact: None,
+            backlash: None,
+            noise: None,
+            sensors: SensorConfig::default(),
+        }
+    }
+
+    /// Number of outputs the plant publishes.
+    pub fn n_outputs(&self) -> usize {
+        self.preset.n_outputs(self.outputs)
+    }
+
+    /// Number of states the plant integrates (the model's, plus two with backlash).
+    pub fn n_plant_states(&self) -> usize {
+        self.preset.n_states() + if self.backlash.is_some() { 2 } else { 0 }
+    }
 }
 
 pub const DEFAULT_STEP: Duration = Duration::from_millis(1);
@@ -167,10 +329,198 @@ impl RawPlantConfig {
         if let Some(i) = self.x0.iter().position(|v| !v.is_finite()) {
             return Err(FieldError::new(format!("plant.x0[{i}]"), "must be finite"));
         }
+        let outputs = self.outputs.unwrap_or_default();
+        let contact = self.validate_contact()?;
+        let backlash = self.validate_backlash()?;
+        let n_outputs = self.model.n_outputs(outputs);
+        let noise = match &self.noise {
+            None => None,
+            Some(n) => {
+                let check = |field: &str, rows: &Option<Vec<Vec<f64>>>, dim: usize| {
+                    if let Some(rows) = rows {
+                        crate::noise::Gaussian::<{ msgs::MAX_STATES }>::from_rows(rows, dim)
+                            .map_err(|e| {
+                                FieldError::new(format!("plant.noise.{field}"), e.to_string())
+                            })?;
+                    }
+                    Ok::<(), FieldError>(())
+                };
+                check("system_intensity", &n.system_intensity, nx)?;
+                check(
+                    "measurement_covariance",
+                    &n.measurement_covariance,
+                    n_outputs,
+                )?;
+                Some(NoiseConfig {
+                    seed: n.seed,
+                    system_intensity: n.system_intensity.clone(),
+                    measurement_covariance: n.measurement_covariance.clone(),
+                })
+            }
+        };
+        let sensors = self.validate_sensors(outputs)?;
         Ok(PlantConfig {
             preset: self.model,
             mode,
             x0: self.x0.clone(),
+            outputs,
+            contact,
+            backlash,
+            noise,
+            sensors,
+        })
+    }
+
+    fn validate_contact(&self) -> Result<Option<Contact>, FieldError> {
+        let Some(c) = &self.contact else {
+            return Ok(None);
+        };
+        if self.model != Preset::LinearMotor {
+            return Err(FieldError::new(
+                "plant.contact",
+                format!(
+                    "model {} has no barrier (only linear-motor has)",
+                    self.model.name()
+                ),
+            ));
+        }
+        let (default_k, default_c) = match MotorParams::BENCH.contact {
+            Contact::SpringDamper {
+                stiffness_npm,
+                damping_nspm,
+            } => (stiffness_npm, damping_nspm),
+            Contact::Impulsive { .. } => (1e5, 300.0),
+        };
+        match c.model {
+            ContactName::SpringDamper => {
+                if c.restitution.is_some() {
+                    return Err(FieldError::new(
+                        "plant.contact.restitution",
+                        "applies to model = \"impulsive\" only",
+                    ));
+                }
+                let k = c.stiffness.unwrap_or(default_k);
+                if !(k.is_finite() && k > 0.0) {
+                    return Err(FieldError::new(
+                        "plant.contact.stiffness",
+                        format!("must be positive, got {k}"),
+                    ));
+                }
+                let d = c.damping.unwrap_or(default_c);
+                if !(d.is_finite() && d >= 0.0) {
+                    return Err(FieldError::new(
+                        "plant.contact.damping",
+                        format!("must be zero or positive, got {d}"),
+                    ));
+                }
+                Ok(Some(Contact::SpringDamper {
+                    stiffness_npm: k,
+                    damping_nspm: d,
+                }))
+            }
+            ContactName::Impulsive => {
+                if c.stiffness.is_some() || c.damping.is_some() {
+                    let f = if c.stiffness.is_some() {
+                        "stiffness"
+                    } else {
+                        "damping"
+                    };
+                    return Err(FieldError::new(
+                        format!("plant.contact.{f}"),
+                        "applies to model = \"spring-damper\" only",
+                    ));
+                }
+                let e = c.restitution.unwrap_or(1.0);
+                if !(0.0..=1.0).contains(&e) {
+                    return Err(FieldError::new(
+                        "plant.contact.restitution",
+                        format!("must be in [0, 1], got {e}"),
+                    ));
+                }
+                Ok(Some(Contact::Impulsive { restitution: e }))
+            }
+        }
+    }
+
+    fn validate_backlash(&self) -> Result<Option<BacklashParams>, FieldError> {
+        let Some(b) = &self.backlash else {
+            return Ok(None);
+        };
+        let joints = self.model.actuated_dofs();
+        if b.joint >= joints {
+            return Err(FieldError::new(
+                "plant.backlash.joint",
+                format!(
+                    "is {}, model {} has {joints} actuated joint(s), numbered from 0",
+                    b.joint,
+                    self.model.name()
+                ),
+            ));
+        }
+        let check = |field: &str, v: f64, zero_ok: bool| {
+            if v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0)) {
+                Ok(v)
+            } else {
+                let what = if zero_ok {
+                    "zero or positive"
+                } else {
+                    "positive"
+                };
+                Err(FieldError::new(
+                    format!("plant.backlash.{field}"),
+                    format!("must be {what}, got {v}"),
+                ))
+            }
+        };
+        Ok(Some(BacklashParams {
+            joint: b.joint,
+            width: check("width", b.width, true)?,
+            motor_inertia: check("motor_inertia", b.motor_inertia, false)?,
+            stiffness: check("stiffness", b.stiffness, false)?,
+            damping: check("damping", b.damping.unwrap_or(0.0), true)?,
+            encoder: match b.encoder {
+                EncoderSideName::Motor => EncoderSide::Motor,
+                EncoderSideName::Load => EncoderSide::Load,
+            },
+        }))
+    }
+
+    fn validate_sensors(&self, outputs: OutputsName) -> Result<SensorConfig, FieldError> {
+        let Some(s) = &self.sensors else {
+            return Ok(SensorConfig::default());
+        };
+        let kinds = self.model.output_kinds(outputs);
+        let quantum = |field: &str, v: Option<f64>, kind: OutputKind| {
+            let Some(v) = v else { return Ok(None) };
+            if !kinds.contains(&kind) {
+                return Err(FieldError::new(
+                    format!("plant.sensors.{field}"),
+                    format!("model {} has no {kind:?} output", self.model.name()),
+                ));
+            }
+            if !(v.is_finite() && v > 0.0) {
+                return Err(FieldError::new(
+                    format!("plant.sensors.{field}"),
+                    format!("must be positive, got {v}"),
+                ));
+            }
+            Ok(Some(v))
+        };
+        let per_rev = quantum(
+            "encoder_counts_per_rev",
+            s.encoder_counts_per_rev,
+            OutputKind::Angle,
+        )?;
+        let per_m = quantum(
+            "encoder_counts_per_m",
+            s.encoder_counts_per_m,
+            OutputKind::Length,
+        )?;
+        let force = quantum("force_resolution", s.force_resolution, OutputKind::Force)?;
+        Ok(SensorConfig {
+            angle_quantum: per_rev.map_or(0.0, |n| std::f64::consts::TAU / n),
+            length_quantum: per_m.map_or(0.0, |n| 1.0 / n),
+            force_quantum: force.unwrap_or(0.0),
         })
     }
 }
@@ -254,6 +604,109 @@ x0 = [0.5, -0.3, 0.0, 0.0]
                 step: Duration::from_micros(500)
             }
         );
+    }
+
+    const MOTOR: &str = r#"
+[plant]
+model = "linear-motor"
+mode = "lockstep"
+outputs = "full-state"
+x0 = [0.0, 0.0, 0.0, 0.0]
+"#;
+
+    #[test]
+    fn accepts_and_refuses_the_options_naming_the_field() {
+        let ok = format!(
+            "{MOTOR}[plant.contact]\nmodel = \"impulsive\"\nrestitution = 0.5\n\
+             [plant.backlash]\njoint = 0\nwidth = 0.001\nmotor_inertia = 0.2\nstiffness = 1e4\nencoder = \"load\"\n\
+             [plant.noise]\nseed = 4\nsystem_intensity = [[1e-6,0,0,0],[0,1e-6,0,0],[0,0,1e-4,0],[0,0,0,1e-4]]\n\
+             [plant.sensors]\nencoder_counts_per_m = 1e5\n"
+        );
+        let c = parse(&ok).unwrap();
+        assert_eq!(c.contact, Some(Contact::Impulsive { restitution: 0.5 }));
+        assert_eq!(c.n_plant_states(), 6);
+        assert_eq!(c.n_outputs(), 4);
+        assert!((c.sensors.length_quantum - 1e-5).abs() < 1e-20);
+        let cases: &[(String, &str)] = &[
+            (
+                format!("{MOTOR}[plant.contact]\nmodel = \"impulsive\"\nrestitution = 1.5\n"),
+                "plant.contact.restitution",
+            ),
+            (
+                format!("{MOTOR}[plant.contact]\nmodel = \"impulsive\"\nstiffness = 1.0\n"),
+                "plant.contact.stiffness",
+            ),
+            (
+                format!("{MOTOR}[plant.contact]\nmodel = \"glue\"\n"),
+                "glue",
+            ),
+            (
+                GOOD.to_string() + "[plant.contact]\nmodel = \"impulsive\"\n",
+                "plant.contact",
+            ),
+            (
+                format!(
+                    "{MOTOR}[plant.backlash]\njoint = 1\nwidth = 0.001\nmotor_inertia = 0.2\nstiffness = 1e4\nencoder = \"load\"\n"
+                ),
+                "plant.backlash.joint",
+            ),
+            (
+                format!(
+                    "{MOTOR}[plant.backlash]\njoint = 0\nwidth = -0.001\nmotor_inertia = 0.2\nstiffness = 1e4\nencoder = \"load\"\n"
+                ),
+                "plant.backlash.width",
+            ),
+            (
+                format!(
+                    "{MOTOR}[plant.backlash]\njoint = 0\nwidth = 0.001\nmotor_inertia = 0.0\nstiffness = 1e4\nencoder = \"load\"\n"
+                ),
+                "plant.backlash.motor_inertia",
+            ),
+            (
+                format!("{MOTOR}[plant.noise]\nseed = 1\nsystem_intensity = [[1,2],[3,4]]\n"),
+                "plant.noise.system_intensity",
+            ),
+            (
+                format!(
+                    "{MOTOR}[plant.noise]\nseed = 1\nmeasurement_covariance = [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,-1]]\n"
+                ),
+                "positive semidefinite",
+            ),
+            (
+                format!(
+                    "{MOTOR}[plant.noise]\nseed = 1\nsystem_intensity = [[1,0.5,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n"
+                ),
+                "not symmetric",
+            ),
+            (
+                format!("{MOTOR}[plant.sensors]\nencoder_counts_per_rev = 4096\n"),
+                "plant.sensors.encoder_counts_per_rev",
+            ),
+            (
+                format!("{MOTOR}[plant.sensors]\nforce_resolution = 0.01\n"),
+                "plant.sensors.force_resolution",
+            ),
+            (
+                GOOD.to_string() + "[plant.sensors]\nencoder_counts_per_rev = 0\n",
+                "plant.sensors.encoder_counts_per_rev",
+            ),
+            (GOOD.replace("x0 =", "outputs = \"all\"\nx0 ="), "all"),
+        ];
+        for (text, needle) in cases {
+            let err = parse(text).expect_err(text);
+            assert!(
+                err.contains(needle),
+                "error {err:?} does not name {needle:?}"
+            );
+        }
+        // The report's own sensors on the linear motor: encoder and force sensor.
+        let sensors = parse(&MOTOR.replace("outputs = \"full-state\"\n", "")).unwrap();
+        assert_eq!(sensors.n_outputs(), 2);
+        let f = parse(
+            &(MOTOR.replace("outputs = \"full-state\"\n", "")
+                + "[plant.sensors]\nforce_resolution = 0.01\n"),
+        );
+        assert!((f.unwrap().sensors.force_quantum - 0.01).abs() < 1e-15);
     }
 
     #[test]

@@ -18,8 +18,53 @@ pub fn rk4_step<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h_s / 6.0)
 }
 
+/// Bisection steps that locate an impact within a step: the instant is found to `h / 2^50`.
+const IMPACT_BISECTIONS: u32 = 50;
+
+/// Find the fraction `theta` of a step at which `gap` reaches zero, given that it is negative at
+/// `theta = 0` and not at `theta = 1`; `partial(theta)` is the state after the partial step.
+fn locate_impact<const NX: usize>(
+    gap: impl Fn(&SVector<f64, NX>) -> f64,
+    partial: impl Fn(f64) -> SVector<f64, NX>,
+) -> f64 {
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..IMPACT_BISECTIONS {
+        let mid = 0.5 * (lo + hi);
+        if gap(&partial(mid)) < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    hi
+}
+
+/// One RK4 step that stops at an impact, applies the model's jump and finishes the step.
+pub fn rk4_step_impacts<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    t_s: f64,
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    h_s: f64,
+) -> SVector<f64, NX> {
+    let x1 = rk4_step(model, t_s, x, u, h_s);
+    let Some(imp) = model.impact() else { return x1 };
+    if !(imp.gap(x) < 0.0 && imp.gap(&x1) >= 0.0) {
+        return x1;
+    }
+    let theta = locate_impact(|y| imp.gap(y), |th| rk4_step(model, t_s, x, u, th * h_s));
+    let at = imp.jump(&rk4_step(model, t_s, x, u, theta * h_s));
+    let rest = (1.0 - theta) * h_s;
+    if rest <= 0.0 {
+        at
+    } else {
+        rk4_step(model, t_s + theta * h_s, &at, u, rest)
+    }
+}
+
 /// Integrate over `[t0_s, t0_s + interval_s]` with `substeps` equal RK4 steps, input held
-/// constant (zero-order hold). `substeps == 0` or a non-positive interval returns `x` unchanged.
+/// constant (zero-order hold), impacts located within their step. `substeps == 0` or a
+/// non-positive interval returns `x` unchanged.
 pub fn rk4_substeps<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     model: &D,
     t0_s: f64,
@@ -28,13 +73,28 @@ pub fn rk4_substeps<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Siz
     interval_s: f64,
     substeps: u32,
 ) -> SVector<f64, NX> {
+    rk4_substeps_with(model, t0_s, x, u, interval_s, substeps, |_, _| {})
+}
+
+/// [`rk4_substeps`] calling `after_step(h, &mut x)` after every step: the hook through which the
+/// plant adds the increment of its system noise over the step.
+pub fn rk4_substeps_with<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    t0_s: f64,
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    interval_s: f64,
+    substeps: u32,
+    mut after_step: impl FnMut(f64, &mut SVector<f64, NX>),
+) -> SVector<f64, NX> {
     if substeps == 0 || interval_s <= 0.0 {
         return *x;
     }
     let h = interval_s / f64::from(substeps);
     let mut xk = *x;
     for i in 0..substeps {
-        xk = rk4_step(model, t0_s + f64::from(i) * h, &xk, u, h);
+        xk = rk4_step_impacts(model, t0_s + f64::from(i) * h, &xk, u, h);
+        after_step(h, &mut xk);
     }
     xk
 }
@@ -49,6 +109,7 @@ pub fn rk4_max_step<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Siz
     u: &SVector<f64, NU>,
     interval_s: f64,
     max_step_s: f64,
+    after_step: impl FnMut(f64, &mut SVector<f64, NX>),
 ) -> SVector<f64, NX> {
     if interval_s <= 0.0 {
         return *x;
@@ -60,7 +121,7 @@ pub fn rk4_max_step<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Siz
     } else {
         n as u32
     };
-    rk4_substeps(model, t0_s, x, u, interval_s, n)
+    rk4_substeps_with(model, t0_s, x, u, interval_s, n, after_step)
 }
 
 /// Tolerances of the adaptive integrator: a step is accepted when every component's error
@@ -199,27 +260,8 @@ impl Dopri5 {
             if hs < 1e-14 * t.abs().max(1.0) {
                 return Err(IntegrateError::StepUnderflow { t_s: t, h_s: hs });
             }
-            let k2 = model.derivative(t + hs / 5.0, &(x + k1 * (hs * A21)), u);
-            let k3 = model.derivative(t + hs * 0.3, &(x + (k1 * A31 + k2 * A32) * hs), u);
-            let k4 = model.derivative(
-                t + hs * 0.8,
-                &(x + (k1 * A41 + k2 * A42 + k3 * A43) * hs),
-                u,
-            );
-            let k5 = model.derivative(
-                t + hs * 8.0 / 9.0,
-                &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * hs),
-                u,
-            );
-            let k6 = model.derivative(
-                t + hs,
-                &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * hs),
-                u,
-            );
-            let x_new = x + (k1 * B1 + k3 * B3 + k4 * B4 + k5 * B5 + k6 * B6) * hs;
-            let k7 = model.derivative(t + hs, &x_new, u);
+            let (x_new, k7, err_vec) = dp_step(model, t, &x, &k1, u, hs);
             self.stats.evaluations += 6;
-            let err_vec = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * hs;
             let mut sum = 0.0;
             for i in 0..NX {
                 let sc = self.tol.atol + self.tol.rtol * x[i].abs().max(x_new[i].abs());
@@ -228,6 +270,23 @@ impl Dopri5 {
             // A non-finite trial (NaN or overflow) is a rejected step like any other.
             let err = (sum / NX as f64).sqrt();
             if err <= 1.0 {
+                let impact = model
+                    .impact()
+                    .filter(|imp| imp.gap(&x) < 0.0 && imp.gap(&x_new) >= 0.0);
+                if let Some(imp) = impact {
+                    // Stop at the impact, jump, and go on from there with a fresh derivative.
+                    let theta = locate_impact(
+                        |y| imp.gap(y),
+                        |th| dp_step(model, t, &x, &k1, u, th * hs).0,
+                    );
+                    self.stats.evaluations += 6 * u64::from(IMPACT_BISECTIONS + 1) + 1;
+                    t += theta * hs;
+                    x = imp.jump(&dp_step(model, t - theta * hs, &x, &k1, u, theta * hs).0);
+                    k1 = model.derivative(t, &x, u);
+                    self.stats.accepted += 1;
+                    observe(t, &x);
+                    continue;
+                }
                 t = if last { t1_s } else { t + hs };
                 x = x_new;
                 k1 = k7;
@@ -259,6 +318,40 @@ impl Dopri5 {
         self.h_next = Some(h);
         Ok(x)
     }
+}
+
+/// One Dormand-Prince step: the fifth-order state, the derivative there (FSAL), and the error
+/// estimate.
+fn dp_step<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    t: f64,
+    x: &SVector<f64, NX>,
+    k1: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    hs: f64,
+) -> (SVector<f64, NX>, SVector<f64, NX>, SVector<f64, NX>) {
+    let k1 = *k1;
+    let k2 = model.derivative(t + hs / 5.0, &(x + k1 * (hs * A21)), u);
+    let k3 = model.derivative(t + hs * 0.3, &(x + (k1 * A31 + k2 * A32) * hs), u);
+    let k4 = model.derivative(
+        t + hs * 0.8,
+        &(x + (k1 * A41 + k2 * A42 + k3 * A43) * hs),
+        u,
+    );
+    let k5 = model.derivative(
+        t + hs * 8.0 / 9.0,
+        &(x + (k1 * A51 + k2 * A52 + k3 * A53 + k4 * A54) * hs),
+        u,
+    );
+    let k6 = model.derivative(
+        t + hs,
+        &(x + (k1 * A61 + k2 * A62 + k3 * A63 + k4 * A64 + k5 * A65) * hs),
+        u,
+    );
+    let x_new = x + (k1 * B1 + k3 * B3 + k4 * B4 + k5 * B5 + k6 * B6) * hs;
+    let k7 = model.derivative(t + hs, &x_new, u);
+    let err = (k1 * E1 + k3 * E3 + k4 * E4 + k5 * E5 + k6 * E6 + k7 * E7) * hs;
+    (x_new, k7, err)
 }
 
 #[cfg(test)]
@@ -373,9 +466,9 @@ mod tests {
         let m = Oscillator { w: 2.0 };
         let x0 = Vector2::new(1.0, 0.0);
         let u = Vector1::new(0.0);
-        let a = rk4_max_step(&m, 0.0, &x0, &u, 0.0105, 0.001);
+        let a = rk4_max_step(&m, 0.0, &x0, &u, 0.0105, 0.001, |_, _| {});
         let b = rk4_substeps(&m, 0.0, &x0, &u, 0.0105, 11);
         assert_eq!(a, b);
-        assert_eq!(rk4_max_step(&m, 0.0, &x0, &u, 0.0, 0.001), x0);
+        assert_eq!(rk4_max_step(&m, 0.0, &x0, &u, 0.0, 0.001, |_, _| {}), x0);
     }
 }

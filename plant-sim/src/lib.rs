@@ -13,14 +13,18 @@
 //! - [`process`]: the plant process (real-time and lock-step modes).
 
 pub mod arm;
+pub mod backlash;
 pub mod bus;
 pub mod clock;
 pub mod config;
 pub mod friction;
 pub mod integrate;
+pub mod linear_motor;
 pub mod model;
+pub mod noise;
 pub mod presets;
 pub mod process;
+pub mod sensors;
 pub mod simulate;
 mod sys;
 pub mod xy_table;

@@ -1,6 +1,11 @@
-//! Model presets, by name in configs and on the command line, and dispatch to their types.
+//! Model presets, by name in configs and on the command line, and the dispatch from a validated
+//! plant config to the concrete model type (with its options: outputs, contact, backlash).
 
 use crate::arm::{ArmParams, TwoLinkArm};
+use crate::backlash::Backlash;
+use crate::config::{OutputsName, PlantConfig};
+use crate::linear_motor::{LinearMotor, LinearMotorFullState, MotorParams};
+use crate::model::OutputKind;
 use crate::xy_table::{XyParams, XyTable};
 use serde::Deserialize;
 
@@ -18,13 +23,22 @@ pub enum Preset {
     /// The X-Y cartesian robot of the tracker chapter (29a).
     #[serde(rename = "xy-table")]
     XyTable,
+    /// The NASA report's linear motor with a compliant end effector and a barrier (52)-(53).
+    #[serde(rename = "linear-motor")]
+    LinearMotor,
 }
 
-/// A preset's model, as a value of its concrete type.
+/// A plant's model as a value of its concrete type. Backlash adds two states (4 + 2 = 6).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AnyModel {
     Arm(TwoLinkArm),
     XyTable(XyTable),
+    LinearMotor(LinearMotor),
+    LinearMotorFullState(LinearMotorFullState),
+    ArmBacklash(Backlash<TwoLinkArm, 4, 2, 6>),
+    XyTableBacklash(Backlash<XyTable, 4, 2, 6>),
+    LinearMotorBacklash(Backlash<LinearMotor, 4, 1, 6>),
+    LinearMotorFullStateBacklash(Backlash<LinearMotorFullState, 4, 1, 6>),
 }
 
 impl Preset {
@@ -33,6 +47,7 @@ impl Preset {
         Preset::Ibm7535Friction,
         Preset::ArmVertical,
         Preset::XyTable,
+        Preset::LinearMotor,
     ];
 
     pub fn name(self) -> &'static str {
@@ -41,50 +56,105 @@ impl Preset {
             Preset::Ibm7535Friction => "ibm7535-friction",
             Preset::ArmVertical => "arm-vertical",
             Preset::XyTable => "xy-table",
+            Preset::LinearMotor => "linear-motor",
         }
     }
 
-    pub fn model(self) -> AnyModel {
-        match self {
-            Preset::Ibm7535 => AnyModel::Arm(TwoLinkArm::new(ArmParams::IBM7535)),
-            Preset::Ibm7535Friction => AnyModel::Arm(TwoLinkArm::new(ArmParams::IBM7535_FRICTION)),
-            Preset::ArmVertical => AnyModel::Arm(TwoLinkArm::new(ArmParams::ARM_VERTICAL)),
-            Preset::XyTable => AnyModel::XyTable(XyTable::new(XyParams::TABLE)),
-        }
-    }
-
-    /// Number of states of the preset's model.
+    /// Number of states of the preset's model (without the states options add).
     pub fn n_states(self) -> usize {
         4
     }
 
     /// Number of inputs of the preset's model.
     pub fn n_inputs(self) -> usize {
-        2
+        match self {
+            Preset::LinearMotor => 1,
+            _ => 2,
+        }
     }
 
-    /// Number of measured outputs of the preset's model.
-    pub fn n_outputs(self) -> usize {
-        4
+    /// Number of actuated joints or axes.
+    pub fn actuated_dofs(self) -> usize {
+        self.n_inputs()
+    }
+
+    /// What the outputs measure.
+    pub fn output_kinds(self, outputs: OutputsName) -> Vec<OutputKind> {
+        use OutputKind::*;
+        match (self, outputs) {
+            (Preset::LinearMotor, OutputsName::Sensors) => vec![Length, Force],
+            (Preset::LinearMotor | Preset::XyTable, _) => vec![Length, Length, Speed, Speed],
+            _ => vec![Angle, Angle, AngularRate, AngularRate],
+        }
+    }
+
+    /// Number of measured outputs.
+    pub fn n_outputs(self, outputs: OutputsName) -> usize {
+        self.output_kinds(outputs).len()
     }
 
     /// Actuator bounds of the physical device, `|u_i| <= b_i`.
     pub fn input_bounds(self) -> Vec<f64> {
-        match self.model() {
-            AnyModel::Arm(a) => a.params.tau_max_nm.to_vec(),
-            AnyModel::XyTable(t) => t.params.i_max_a.to_vec(),
+        match self {
+            Preset::Ibm7535 => ArmParams::IBM7535.tau_max_nm.to_vec(),
+            Preset::Ibm7535Friction => ArmParams::IBM7535_FRICTION.tau_max_nm.to_vec(),
+            Preset::ArmVertical => ArmParams::ARM_VERTICAL.tau_max_nm.to_vec(),
+            Preset::XyTable => XyParams::TABLE.i_max_a.to_vec(),
+            Preset::LinearMotor => vec![MotorParams::BENCH.v_max],
         }
+    }
+
+    /// The preset's model with default options.
+    pub fn model(self) -> AnyModel {
+        build(&PlantConfig::preset_defaults(
+            self,
+            vec![0.0; self.n_states()],
+        ))
     }
 }
 
-/// Run `$body` with `$m` bound to the preset's model as its concrete type (monomorphised per
-/// model type).
+/// The model a validated plant config describes.
+pub fn build(cfg: &PlantConfig) -> AnyModel {
+    let arm = |p| TwoLinkArm::new(p);
+    let motor = LinearMotor::new(MotorParams {
+        contact: cfg.contact.unwrap_or(MotorParams::BENCH.contact),
+        ..MotorParams::BENCH
+    });
+    let plain = match (cfg.preset, cfg.outputs) {
+        (Preset::Ibm7535, _) => AnyModel::Arm(arm(ArmParams::IBM7535)),
+        (Preset::Ibm7535Friction, _) => AnyModel::Arm(arm(ArmParams::IBM7535_FRICTION)),
+        (Preset::ArmVertical, _) => AnyModel::Arm(arm(ArmParams::ARM_VERTICAL)),
+        (Preset::XyTable, _) => AnyModel::XyTable(XyTable::new(XyParams::TABLE)),
+        (Preset::LinearMotor, OutputsName::Sensors) => AnyModel::LinearMotor(motor),
+        (Preset::LinearMotor, OutputsName::FullState) => {
+            AnyModel::LinearMotorFullState(LinearMotorFullState(motor))
+        }
+    };
+    let Some(b) = cfg.backlash else { return plain };
+    match plain {
+        AnyModel::Arm(m) => AnyModel::ArmBacklash(Backlash::new(m, b)),
+        AnyModel::XyTable(m) => AnyModel::XyTableBacklash(Backlash::new(m, b)),
+        AnyModel::LinearMotor(m) => AnyModel::LinearMotorBacklash(Backlash::new(m, b)),
+        AnyModel::LinearMotorFullState(m) => {
+            AnyModel::LinearMotorFullStateBacklash(Backlash::new(m, b))
+        }
+        other => other,
+    }
+}
+
+/// Run `$body` with `$m` bound to the model as its concrete type (monomorphised per type).
 #[macro_export]
 macro_rules! with_model {
-    ($preset:expr, |$m:ident| $body:expr) => {
-        match $preset.model() {
+    ($model:expr, |$m:ident| $body:expr) => {
+        match $model {
             $crate::presets::AnyModel::Arm($m) => $body,
             $crate::presets::AnyModel::XyTable($m) => $body,
+            $crate::presets::AnyModel::LinearMotor($m) => $body,
+            $crate::presets::AnyModel::LinearMotorFullState($m) => $body,
+            $crate::presets::AnyModel::ArmBacklash($m) => $body,
+            $crate::presets::AnyModel::XyTableBacklash($m) => $body,
+            $crate::presets::AnyModel::LinearMotorBacklash($m) => $body,
+            $crate::presets::AnyModel::LinearMotorFullStateBacklash($m) => $body,
         }
     };
 }
@@ -109,14 +179,27 @@ mod tests {
     use crate::model::Model;
 
     #[test]
-    fn sizes_and_bounds_match_the_models() {
+    fn sizes_kinds_and_bounds_match_the_models() {
         for &p in Preset::ALL {
             assert_eq!(p.name().parse::<Preset>().unwrap(), p);
-            let bounds = with_model!(p, |m| m.input_bounds().iter().copied().collect::<Vec<_>>());
-            assert_eq!(bounds, p.input_bounds());
-            assert_eq!(bounds.len(), p.n_inputs());
+            for outputs in [OutputsName::Sensors, OutputsName::FullState] {
+                let mut cfg = PlantConfig::preset_defaults(p, vec![0.0; 4]);
+                cfg.outputs = outputs;
+                let (bounds, kinds) = with_model!(build(&cfg), |m| (
+                    m.input_bounds().iter().copied().collect::<Vec<_>>(),
+                    m.output_kinds().to_vec()
+                ));
+                assert_eq!(bounds, p.input_bounds());
+                assert_eq!(bounds.len(), p.n_inputs());
+                assert_eq!(kinds, p.output_kinds(outputs), "{p:?} {outputs:?}");
+            }
         }
         assert_eq!(Preset::Ibm7535.input_bounds(), vec![25.0, 9.0]);
-        assert!("puma".parse::<Preset>().unwrap_err().contains("xy-table"));
+        assert!(
+            "puma"
+                .parse::<Preset>()
+                .unwrap_err()
+                .contains("linear-motor")
+        );
     }
 }

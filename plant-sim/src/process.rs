@@ -11,15 +11,17 @@
 
 use crate::bus::{self, BusError};
 use crate::clock::{monotonic_ns, ns_to_timespec};
-use crate::config::{PlantConfig, PlantMode};
-use crate::integrate::{rk4_max_step, rk4_substeps};
+use crate::config::{NoiseConfig, PlantConfig, PlantMode, SensorConfig};
+use crate::integrate::{rk4_max_step, rk4_substeps_with};
 use crate::model::Model;
+use crate::noise::{self, CovarianceError, Gaussian};
 use crate::sys;
 use msgs::{ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, sample_flags};
 use nalgebra::SVector;
 use nix::errno::Errno;
 use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags};
 use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
+use rand_chacha::ChaCha8Rng;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -27,6 +29,8 @@ use std::time::Duration;
 pub enum PlantError {
     #[error(transparent)]
     Bus(#[from] BusError),
+    #[error("noise: {0}")]
+    Noise(String),
     #[error("{what}: {source}")]
     Os {
         what: &'static str,
@@ -58,11 +62,55 @@ pub struct PlantStats {
 
 /// Run the plant of `cfg` on instance `instance` until `stop` becomes true.
 pub fn run(cfg: &PlantConfig, instance: &str, stop: &AtomicBool) -> Result<PlantStats, PlantError> {
-    crate::with_model!(cfg.preset, |m| run_model(&m, cfg, instance, stop))
+    crate::with_model!(crate::presets::build(cfg), |m| run_model(
+        &m, cfg, instance, stop
+    ))
+}
+
+/// The plant's noise sources and their generator.
+struct NoiseState<const NX: usize, const NY: usize> {
+    rng: ChaCha8Rng,
+    system: Option<Gaussian<NX>>,
+    measurement: Option<Gaussian<NY>>,
+}
+
+impl<const NX: usize, const NY: usize> NoiseState<NX, NY> {
+    fn new(cfg: Option<&NoiseConfig>, n_nominal: usize) -> Result<Self, PlantError> {
+        let bad = |e: CovarianceError| PlantError::Noise(e.to_string());
+        let Some(n) = cfg else {
+            return Ok(Self {
+                rng: noise::rng(0),
+                system: None,
+                measurement: None,
+            });
+        };
+        Ok(Self {
+            rng: noise::rng(n.seed),
+            system: n
+                .system_intensity
+                .as_ref()
+                .map(|r| Gaussian::from_rows(r, n_nominal))
+                .transpose()
+                .map_err(bad)?,
+            measurement: n
+                .measurement_covariance
+                .as_ref()
+                .map(|r| Gaussian::from_rows(r, NY))
+                .transpose()
+                .map_err(bad)?,
+        })
+    }
+
+    /// The system noise's increment over a step of `h_s`: covariance `Xi h`.
+    fn add_system(&mut self, h_s: f64, x: &mut SVector<f64, NX>) {
+        if let Some(g) = &self.system {
+            *x += g.draw(&mut self.rng, h_s.sqrt());
+        }
+    }
 }
 
 /// The integrated state and the input being held.
-struct PlantState<const NX: usize, const NU: usize> {
+struct PlantState<const NX: usize, const NU: usize, const NY: usize> {
     t_ns: u64,
     x: SVector<f64, NX>,
     u: SVector<f64, NU>,
@@ -71,23 +119,39 @@ struct PlantState<const NX: usize, const NU: usize> {
     last_cmd: Option<(u64, u64)>,
     seq: u64,
     stats: PlantStats,
+    noise: NoiseState<NX, NY>,
+    sensors: SensorConfig,
 }
 
-impl<const NX: usize, const NU: usize> PlantState<NX, NU> {
-    fn new(x0: &[f64]) -> Self {
-        Self {
+impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
+    fn new<M: Model<NX, NU, NY>>(model: &M, cfg: &PlantConfig) -> Result<Self, PlantError> {
+        Ok(Self {
             t_ns: 0,
-            x: SVector::from_iterator(x0.iter().copied()),
+            x: model.state_from_nominal(&cfg.x0),
             u: SVector::zeros(),
             saturated: false,
             last_cmd: None,
             seq: 0,
             stats: PlantStats::default(),
+            noise: NoiseState::new(cfg.noise.as_ref(), cfg.preset.n_states())?,
+            sensors: cfg.sensors,
+        })
+    }
+
+    /// What the sensors give: the outputs with measurement noise, quantized as configured.
+    fn measure<M: Model<NX, NU, NY>>(&mut self, model: &M) -> SVector<f64, NY> {
+        let mut y = model.output(&self.x);
+        if let Some(g) = &self.noise.measurement {
+            y += g.draw(&mut self.noise.rng, 1.0);
         }
+        for (i, kind) in model.output_kinds().iter().enumerate() {
+            y[i] = crate::sensors::quantize(y[i], self.sensors.quantum(*kind));
+        }
+        y
     }
 
     /// Take a command's inputs, clipped to the model's limits, from now on.
-    fn apply<const NY: usize, M: Model<NX, NU, NY>>(
+    fn apply<M: Model<NX, NU, NY>>(
         &mut self,
         model: &M,
         cmd: &ActuatorCommand,
@@ -112,14 +176,14 @@ impl<const NX: usize, const NU: usize> PlantState<NX, NU> {
         self.last_cmd = Some((cmd.seq, stamp_mono_ns));
     }
 
-    fn sample<const NY: usize, M: Model<NX, NU, NY>>(
+    fn sample<M: Model<NX, NU, NY>>(
         &mut self,
         model: &M,
         stamp_mono_ns: u64,
         extra_flags: u32,
     ) -> PlantSample {
         const { assert!(NX <= MAX_STATES && NU <= MAX_INPUTS && NY <= MAX_OUTPUTS) };
-        let y = model.output(&self.x);
+        let y = self.measure(model);
         let mut s = PlantSample {
             seq: self.seq,
             plant_time_ns: self.t_ns,
@@ -162,7 +226,7 @@ fn run_model<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU,
     instance: &str,
     stop: &AtomicBool,
 ) -> Result<PlantStats, PlantError> {
-    let state = PlantState::<NX, NU>::new(&cfg.x0);
+    let state = PlantState::<NX, NU, NY>::new(model, cfg)?;
     match cfg.mode {
         PlantMode::Realtime { step } => realtime(model, state, step, instance, stop),
         PlantMode::Lockstep { substeps } => lockstep(model, state, substeps, instance, stop),
@@ -174,7 +238,7 @@ const STOP_POLL: Duration = Duration::from_millis(100);
 
 fn lockstep<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>>(
     model: &M,
-    mut st: PlantState<NX, NU>,
+    mut st: PlantState<NX, NU, NY>,
     substeps: u32,
     instance: &str,
     stop: &AtomicBool,
@@ -208,13 +272,15 @@ fn lockstep<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, 
             let stamp = monotonic_ns();
             st.apply(model, &req.command, stamp);
             let t0_s = st.t_ns as f64 * 1e-9;
-            st.x = rk4_substeps(
+            let noise = &mut st.noise;
+            st.x = rk4_substeps_with(
                 model,
                 t0_s,
                 &st.x,
                 &st.u,
                 req.interval_ns as f64 * 1e-9,
                 substeps,
+                |h, x| noise.add_system(h, x),
             );
             st.t_ns += req.interval_ns;
             let sample = st.sample(model, monotonic_ns(), sample_flags::LOCKSTEP);
@@ -238,7 +304,7 @@ const TOKEN_COMMAND: u64 = 1;
 
 fn realtime<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>>(
     model: &M,
-    mut st: PlantState<NX, NU>,
+    mut st: PlantState<NX, NU, NY>,
     step: Duration,
     instance: &str,
     stop: &AtomicBool,
@@ -361,7 +427,7 @@ fn realtime<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, 
 /// (a vertical arm would otherwise fall while the controller connects).
 fn advance<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>>(
     model: &M,
-    st: &mut PlantState<NX, NU>,
+    st: &mut PlantState<NX, NU, NY>,
     t_ns: u64,
     max_step_s: f64,
 ) {
@@ -373,6 +439,65 @@ fn advance<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, N
         return;
     }
     let dt_s = (t_ns - st.t_ns) as f64 * 1e-9;
-    st.x = rk4_max_step(model, st.t_ns as f64 * 1e-9, &st.x, &st.u, dt_s, max_step_s);
+    let noise = &mut st.noise;
+    st.x = rk4_max_step(
+        model,
+        st.t_ns as f64 * 1e-9,
+        &st.x,
+        &st.u,
+        dt_s,
+        max_step_s,
+        |h, x| noise.add_system(h, x),
+    );
     st.t_ns = t_ns;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Dynamics;
+    use nalgebra::{Matrix2, Vector1, Vector2};
+
+    /// x' = 0: the state is the integrated noise alone.
+    struct Still;
+    impl Dynamics<2, 1> for Still {
+        fn derivative(&self, _t: f64, _x: &Vector2<f64>, _u: &Vector1<f64>) -> Vector2<f64> {
+            Vector2::zeros()
+        }
+    }
+
+    #[test]
+    fn system_noise_has_covariance_xi_t_whatever_the_step() {
+        let xi = vec![vec![0.4, 0.1], vec![0.1, 0.2]];
+        let cfg = NoiseConfig {
+            seed: 3,
+            system_intensity: Some(xi),
+            measurement_covariance: None,
+        };
+        let t = 0.5;
+        for substeps in [2u32, 20, 200] {
+            let mut noise = NoiseState::<2, 2>::new(Some(&cfg), 2).unwrap();
+            let runs = 4_000;
+            let mut acc = Matrix2::zeros();
+            for _ in 0..runs {
+                let x = rk4_substeps_with(
+                    &Still,
+                    0.0,
+                    &Vector2::zeros(),
+                    &Vector1::zeros(),
+                    t,
+                    substeps,
+                    |h, x| noise.add_system(h, x),
+                );
+                acc += x * x.transpose();
+            }
+            let cov = acc / f64::from(runs);
+            let want = Matrix2::new(0.4, 0.1, 0.1, 0.2) * t;
+            // Sampling error of a (co)variance over 4000 runs: about 2 % of the largest variance.
+            assert!(
+                (cov - want).amax() < 0.08 * want.amax(),
+                "{substeps} steps: {cov} vs {want}"
+            );
+        }
+    }
 }

@@ -5,6 +5,7 @@
 //! at `t_s` (the first row at 0), held until the next row or the final time. Lines starting with
 //! `#` and empty lines are skipped.
 
+use crate::config::PlantConfig;
 use crate::integrate::{AdaptiveStats, Dopri5, IntegrateError, Tolerances};
 use crate::model::Model;
 use crate::presets::Preset;
@@ -143,16 +144,26 @@ pub struct SimResult {
     pub trajectory: Vec<(f64, Vec<f64>)>,
 }
 
-/// Simulate `preset` from `x0` under `pieces` up to `t_final` (s) with the adaptive integrator.
-/// With `record`, every accepted step's state is kept.
+/// Simulate the plant of `cfg` (its model and options, from `cfg.x0`) under `pieces` up to
+/// `t_final` (s) with the adaptive integrator. With `record`, every accepted step's state is
+/// kept. Noise is refused: it needs the plant's fixed-step integrator.
 pub fn simulate(
-    preset: Preset,
-    x0: &[f64],
+    cfg: &PlantConfig,
     pieces: &[InputPiece],
     t_final: f64,
     tol: Tolerances,
     record: bool,
 ) -> Result<SimResult, SimulateError> {
+    let preset = cfg.preset;
+    let x0 = cfg.x0.as_slice();
+    if cfg.noise.is_some() {
+        return Err(SimulateError::Argument(
+            "noise ([plant.noise]) runs only with the fixed-step integrator of the plant process; \
+             simulate integrates adaptively, and an adaptive integrator cannot integrate a noisy \
+             system: remove the noise for simulate"
+                .into(),
+        ));
+    }
     if x0.len() != preset.n_states() {
         return Err(SimulateError::Argument(format!(
             "x0 has {} entries, model {} has {} states",
@@ -175,8 +186,9 @@ pub fn simulate(
             preset.n_inputs()
         )));
     }
-    let (x, stats, trajectory) =
-        crate::with_model!(preset, |m| run(&m, x0, pieces, t_final, tol, record))?;
+    let (x, stats, trajectory) = crate::with_model!(crate::presets::build(cfg), |m| run(
+        &m, x0, pieces, t_final, tol, record
+    ))?;
     Ok(SimResult {
         model: preset.name().to_string(),
         t_final,
@@ -199,7 +211,7 @@ fn run<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>>(
     record: bool,
 ) -> Result<(Vec<f64>, AdaptiveStats, Trajectory), SimulateError> {
     let mut d = Dopri5::new(tol)?;
-    let mut x = SVector::<f64, NX>::from_iterator(x0.iter().copied());
+    let mut x = model.state_from_nominal(x0);
     let mut traj: Trajectory = Vec::new();
     if record {
         traj.push((0.0, x.iter().copied().collect()));
@@ -231,7 +243,8 @@ pub fn trajectory_csv(preset: Preset, pieces: &[InputPiece], traj: &[(f64, Vec<f
     let _ = writeln!(s, "# model = {}", preset.name());
     let _ = writeln!(s, "# bounds = {}", bounds.join(","));
     s.push_str("t_s");
-    for i in 1..=preset.n_states() {
+    let nx = traj.first().map_or(preset.n_states(), |(_, x)| x.len());
+    for i in 1..=nx {
         let _ = write!(s, ",x{i}");
     }
     for i in 1..=preset.n_inputs() {
@@ -255,6 +268,10 @@ pub fn trajectory_csv(preset: Preset, pieces: &[InputPiece], traj: &[(f64, Vec<f
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn defaults(preset: Preset, x0: &[f64]) -> PlantConfig {
+        PlantConfig::preset_defaults(preset, x0.to_vec())
+    }
 
     fn parse(text: &str) -> Result<Vec<InputPiece>, String> {
         parse_input_csv(Path::new("u.csv"), text, &[25.0, 9.0]).map_err(|e| e.to_string())
@@ -314,7 +331,14 @@ mod tests {
             rtol: 1e-11,
             atol: 1e-13,
         };
-        let r = simulate(Preset::Ibm7535, &[0.0; 4], &pieces, p[3], tol, false).unwrap();
+        let r = simulate(
+            &defaults(Preset::Ibm7535, &[0.0; 4]),
+            &pieces,
+            p[3],
+            tol,
+            false,
+        )
+        .unwrap();
         [
             r.x_final[0] - 0.975,
             r.x_final[1],
@@ -372,8 +396,7 @@ mod tests {
             u: vec![5.0, 4.0],
         }];
         let r = simulate(
-            Preset::XyTable,
-            &[0.0; 4],
+            &defaults(Preset::XyTable, &[0.0; 4]),
             &pieces,
             8.0,
             Tolerances::default(),
@@ -400,8 +423,7 @@ mod tests {
             u: vec![0.4, 0.4],
         }];
         let r = simulate(
-            Preset::XyTable,
-            &[0.1, -0.2, 0.0, 0.0],
+            &defaults(Preset::XyTable, &[0.1, -0.2, 0.0, 0.0]),
             &pieces,
             5.0,
             Tolerances::default(),
@@ -415,8 +437,7 @@ mod tests {
             u: vec![0.6, 0.0],
         }];
         let r = simulate(
-            Preset::XyTable,
-            &[0.0; 4],
+            &defaults(Preset::XyTable, &[0.0; 4]),
             &pieces,
             1.0,
             Tolerances::default(),
@@ -434,8 +455,7 @@ mod tests {
             u: vec![0.0, 0.0],
         }];
         let r = simulate(
-            Preset::XyTable,
-            &[0.0, 0.0, 1.0, -1.0],
+            &defaults(Preset::XyTable, &[0.0, 0.0, 1.0, -1.0]),
             &pieces,
             5.0,
             Tolerances::default(),

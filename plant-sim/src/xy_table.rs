@@ -11,8 +11,9 @@
 //! `(b 10 - c) / v = 4.75` m/s (X) and `4.75` m/s (Y), and friction equals half an ampere of
 //! drive. Coulomb friction uses the stick-slip treatment of [`crate::friction`].
 
+use crate::backlash::Actuated;
 use crate::friction::coulomb_accelerations;
-use crate::model::{Dynamics, Model};
+use crate::model::{Dynamics, Model, OutputKind};
 use nalgebra::{Matrix2, Vector2, Vector4};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,10 +76,51 @@ impl Dynamics<4, 2> for XyTable {
     }
 }
 
+impl Actuated<4, 2> for XyTable {
+    fn dofs(&self) -> usize {
+        2
+    }
+
+    fn actuated_dofs(&self) -> usize {
+        2
+    }
+
+    /// The drive's force per unit load mass, `b u` (m/s^2).
+    fn actuator_force(&self, j: usize, u: &Vector2<f64>, _w: f64) -> f64 {
+        self.params.gain_mps2_per_a[j] * u[j]
+    }
+
+    fn derivative_with_force(
+        &self,
+        t_s: f64,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+        j: usize,
+        force: f64,
+    ) -> Vector4<f64> {
+        let mut v = *u;
+        v[j] = force / self.params.gain_mps2_per_a[j];
+        self.derivative(t_s, x, &v)
+    }
+
+    fn dof_outputs(&self, j: usize) -> (Option<usize>, Option<usize>) {
+        (Some(j), Some(2 + j))
+    }
+}
+
 impl Model<4, 2, 4> for XyTable {
     /// Linear encoders and tachos: the full state is measured.
     fn output(&self, x: &Vector4<f64>) -> Vector4<f64> {
         *x
+    }
+
+    fn output_kinds(&self) -> [OutputKind; 4] {
+        [
+            OutputKind::Length,
+            OutputKind::Length,
+            OutputKind::Speed,
+            OutputKind::Speed,
+        ]
     }
 
     fn input_bounds(&self) -> Vector2<f64> {

@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use plant_sim::config::Preset;
+use plant_sim::config::{PlantConfig, Preset};
 use plant_sim::integrate::Tolerances;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -139,19 +139,31 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .as_deref()
                 .map(plant_sim::config::load_plant)
                 .transpose()?;
-            let preset = model
-                .or(from_config.as_ref().map(|c| c.preset))
-                .context("give the model with --model or --config")?;
-            let x0 = x0
-                .or(from_config.map(|c| c.x0))
-                .context("give the initial state with --x0 or --config")?;
+            let mut cfg = match (from_config, model) {
+                (Some(c), Some(m)) if c.preset != m => anyhow::bail!(
+                    "--model {} contradicts the config's model {}: give one of them",
+                    m.name(),
+                    c.preset.name()
+                ),
+                (Some(c), _) => c,
+                (None, Some(m)) => {
+                    let x0 = x0
+                        .clone()
+                        .context("give the initial state with --x0 or --config")?;
+                    PlantConfig::preset_defaults(m, x0)
+                }
+                (None, None) => anyhow::bail!("give the model with --model or --config"),
+            };
+            if let Some(x0) = x0 {
+                cfg.x0 = x0;
+            }
+            let preset = cfg.preset;
             let text = std::fs::read_to_string(&input)
                 .with_context(|| format!("cannot read {}", input.display()))?;
             let pieces =
                 plant_sim::simulate::parse_input_csv(&input, &text, &preset.input_bounds())?;
             let tol = Tolerances { rtol, atol };
-            let r =
-                plant_sim::simulate::simulate(preset, &x0, &pieces, t_final, tol, out.is_some())?;
+            let r = plant_sim::simulate::simulate(&cfg, &pieces, t_final, tol, out.is_some())?;
             if let Some(path) = &out {
                 let csv = plant_sim::simulate::trajectory_csv(preset, &pieces, &r.trajectory);
                 std::fs::write(path, csv)
