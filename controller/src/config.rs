@@ -1,6 +1,7 @@
 //! A pair config: `[plant]` (read by the plant process too) and `[controller]`, validated into
 //! typed values. Every table denies unknown fields; an error names the file and the field.
 
+use crate::design::{DesignSpec, RawDesign};
 use plant_sim::config::{
     ConfigError, FieldError, PlantConfig, PlantMode, RawPlantConfig, de_duration, de_opt_duration,
     parse_error, read_file,
@@ -15,6 +16,9 @@ use std::time::Duration;
 pub struct RawPairConfig {
     pub plant: RawPlantConfig,
     pub controller: RawControllerConfig,
+    /// How to design the gain table a `kind = "table"` schedule runs.
+    #[serde(default)]
+    pub design: Option<RawDesign>,
 }
 
 /// `[controller]` as written.
@@ -52,6 +56,12 @@ pub enum RawSchedule {
         /// Gain `K`, one row per input, one column per state.
         gain: Vec<Vec<f64>>,
     },
+    /// A designed gain table (`controller design`, or designed by `launch` from `[design]`).
+    Table {
+        /// The table file (default: `[design].table`); relative to the config's directory.
+        #[serde(default)]
+        file: Option<PathBuf>,
+    },
 }
 
 /// `[controller.approach]`.
@@ -80,6 +90,10 @@ pub struct SetpointConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub enum ScheduleConfig {
     Setpoint(SetpointConfig),
+    /// A gain table file; designed from `PairConfig::design` when missing or stale.
+    Table {
+        file: PathBuf,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -107,6 +121,7 @@ pub struct PairConfig {
     pub path: PathBuf,
     pub plant: PlantConfig,
     pub controller: ControllerConfig,
+    pub design: Option<DesignSpec>,
 }
 
 pub const DEFAULT_BUS_TIMEOUT: Duration = Duration::from_secs(10);
@@ -132,6 +147,12 @@ impl RawControllerConfig {
         let model = plant.preset.name();
         if self.period.is_zero() {
             return Err(FieldError::new("controller.period", "must be positive"));
+        }
+        if let PlantMode::Lockstep { substeps } = plant.mode {
+            plant.check_step(
+                self.period.as_secs_f64() / f64::from(substeps),
+                "plant.substeps",
+            )?;
         }
         if plant.n_outputs() != nx {
             return Err(FieldError::new(
@@ -222,6 +243,10 @@ impl RawControllerConfig {
                     gain: gain.clone(),
                 })
             }
+            // The file is resolved, and checked against [design], in `parse_pair`.
+            RawSchedule::Table { file } => ScheduleConfig::Table {
+                file: file.clone().unwrap_or_default(),
+            },
         };
         let approach = match &self.approach {
             None => None,
@@ -267,14 +292,62 @@ impl RawControllerConfig {
 pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
     let raw: RawPairConfig = toml::from_str(text).map_err(|e| parse_error(path, text, &e))?;
     let plant = raw.plant.validate().map_err(|e| e.in_file(path))?;
-    let controller = raw
+    let mut controller = raw
         .controller
         .validate(&plant)
         .map_err(|e| e.in_file(path))?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    let design = raw
+        .design
+        .as_ref()
+        .map(|d| d.validate(&plant, base))
+        .transpose()
+        .map_err(|e| e.in_file(path))?;
+    if let ScheduleConfig::Table { file } = &mut controller.schedule {
+        let period_ns = controller.period.as_nanos() as u64;
+        match &design {
+            Some(d) => {
+                if file.as_os_str().is_empty() {
+                    *file = d.table.clone();
+                } else {
+                    *file = base.join(&*file);
+                }
+                if !d.periods_ns.contains(&period_ns) {
+                    return Err(FieldError::new(
+                        "controller.period",
+                        format!(
+                            "{:?} is not one of the design's periods ({})",
+                            controller.period,
+                            d.periods_ns
+                                .iter()
+                                .map(|p| format!("{} ms", *p as f64 * 1e-6))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    )
+                    .in_file(path));
+                }
+            }
+            None if file.as_os_str().is_empty() => {
+                return Err(FieldError::new(
+                    "controller.schedule.file",
+                    "kind = \"table\" needs a file, or a [design] section to design it",
+                )
+                .in_file(path));
+            }
+            None => *file = base.join(&*file),
+        }
+    } else if design.is_some() {
+        return Err(
+            FieldError::new("design", "is only used by a schedule of kind = \"table\"")
+                .in_file(path),
+        );
+    }
     Ok(PairConfig {
         path: path.to_path_buf(),
         plant,
         controller,
+        design,
     })
 }
 
@@ -321,7 +394,9 @@ timeout = "5s"
             c.controller.approach.unwrap().settle_ticks,
             DEFAULT_SETTLE_TICKS
         );
-        let ScheduleConfig::Setpoint(s) = &c.controller.schedule;
+        let ScheduleConfig::Setpoint(s) = &c.controller.schedule else {
+            panic!("not a set-point schedule")
+        };
         assert_eq!(s.u_ff, vec![0.0, 0.0]);
     }
 

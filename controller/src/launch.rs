@@ -38,6 +38,8 @@ pub enum LaunchError {
     },
     #[error(transparent)]
     Schedule(#[from] ScheduleError),
+    #[error(transparent)]
+    Design(#[from] crate::design::DesignError),
     #[error("real-time loop: {0}")]
     Loop(#[from] LoopError),
     #[error("the real-time loop thread panicked")]
@@ -131,6 +133,10 @@ fn launch_sized<const NX: usize, const NU: usize>(
     let period_ns = c.period.as_nanos() as u64;
     let schedule = match &c.schedule {
         ScheduleConfig::Setpoint(sp) => Schedule::<NX, NU>::setpoint(period_ns, sp)?,
+        ScheduleConfig::Table { file } => {
+            let table = crate::design::load_or_design(cfg, file)?;
+            Schedule::<NX, NU>::from_table(&table, cfg.plant.preset.name(), period_ns)?
+        }
     };
     let k_final = (c.duration.as_nanos() / c.period.as_nanos()) as u64;
     let approach = c.approach.map(|a| ApproachTicks {

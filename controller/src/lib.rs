@@ -9,8 +9,13 @@
 //! - [`launch`]: starts the plant, runs the loop, stops both, writes the run directory.
 
 pub mod config;
+pub mod design;
+pub mod dlq;
+pub mod dlq_problem;
 pub mod launch;
 pub mod rt;
 pub mod schedule;
 pub mod summary;
+pub mod table;
 pub mod tick;
+pub mod trajectory;

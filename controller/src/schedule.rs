@@ -7,6 +7,7 @@
 //! schedule from the config is enough to run.
 
 use crate::config::SetpointConfig;
+use crate::table::GainTable;
 use nalgebra::{SMatrix, SVector};
 
 /// One sampling interval of a schedule.
@@ -34,6 +35,15 @@ pub enum ScheduleError {
     ZeroPeriod,
     #[error("entry {k}: {what} is not finite")]
     NonFinite { k: usize, what: &'static str },
+    #[error("the gain table has no period of {period_ms} ms (it has {have})")]
+    NoSuchPeriod { period_ms: f64, have: String },
+    #[error("the gain table is for {found} (n = {n}, m = {m}), the controller runs {expected}")]
+    TableModel {
+        expected: String,
+        found: String,
+        n: u32,
+        m: u32,
+    },
 }
 
 impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
@@ -76,6 +86,55 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
             entries,
             hold_u,
         })
+    }
+
+    /// The schedule of one period of a gain table: its `N` intervals, then the hold entry
+    /// (`x_ref[N]` with the table's hold gain and no feed-forward) for after the final time.
+    pub fn from_table(
+        table: &GainTable,
+        model: &str,
+        period_ns: u64,
+    ) -> Result<Self, ScheduleError> {
+        let h = &table.header;
+        if h.model != model || h.n_states as usize != NX || h.n_inputs as usize != NU {
+            return Err(ScheduleError::TableModel {
+                expected: format!("{model} (n = {NX}, m = {NU})"),
+                found: h.model.clone(),
+                n: h.n_states,
+                m: h.n_inputs,
+            });
+        }
+        let p = table
+            .period(period_ns)
+            .ok_or_else(|| ScheduleError::NoSuchPeriod {
+                period_ms: period_ns as f64 * 1e-6,
+                have: table
+                    .periods
+                    .iter()
+                    .map(|p| format!("{} ms", p.period_ns as f64 * 1e-6))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })?;
+        let n = p.horizon as usize;
+        let mut entries = Vec::with_capacity(n + 1);
+        for k in 0..n {
+            entries.push(ScheduleEntry {
+                gain: SMatrix::from_row_slice(p.gain_at(k, NX, NU)),
+                u_ff: SVector::from_column_slice(p.u_ff_at(k, NU)),
+                x_ref: SVector::from_column_slice(p.x_ref_at(k, NX)),
+            });
+        }
+        entries.push(ScheduleEntry {
+            gain: SMatrix::from_row_slice(&p.hold_gain),
+            u_ff: SVector::zeros(),
+            x_ref: SVector::from_column_slice(p.x_ref_at(n, NX)),
+        });
+        let mut s = Self::new(period_ns, entries, SVector::zeros())?;
+        // The table's design hash identifies it (first 64 bits).
+        if let Ok(id) = u64::from_str_radix(h.design_hash.get(..16).unwrap_or(""), 16) {
+            s.table_id = id;
+        }
+        Ok(s)
     }
 
     /// A constant-gain set-point schedule (validated config: sizes already checked).

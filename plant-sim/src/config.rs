@@ -273,6 +273,41 @@ impl PlantConfig {
     pub fn n_plant_states(&self) -> usize {
         self.preset.n_states() + if self.backlash.is_some() { 2 } else { 0 }
     }
+
+    /// The fastest natural frequency the options add (rad/s): the backlash shaft
+    /// `sqrt(k_s / J_m)` and the linear motor's spring-damper barrier `sqrt(k_c / m2)`. An RK4
+    /// step must stay well below `1 / omega` to resolve them (RK4 is unstable beyond
+    /// `omega h = 2.8`).
+    pub fn stiffest_rad_per_s(&self) -> Option<f64> {
+        let shaft = self
+            .backlash
+            .map(|b| (b.stiffness / b.motor_inertia).sqrt());
+        let contact = match (
+            self.preset,
+            self.contact.unwrap_or(MotorParams::BENCH.contact),
+        ) {
+            (Preset::LinearMotor, Contact::SpringDamper { stiffness_npm, .. }) => {
+                Some((stiffness_npm / MotorParams::BENCH.m2_kg).sqrt())
+            }
+            _ => None,
+        };
+        shaft.into_iter().chain(contact).reduce(f64::max)
+    }
+
+    /// Check an RK4 step `h_s` against the stiffest option: `omega h <= 1`.
+    pub fn check_step(&self, h_s: f64, field: &str) -> Result<(), FieldError> {
+        match self.stiffest_rad_per_s() {
+            Some(w) if w * h_s > 1.0 => Err(FieldError::new(
+                field,
+                format!(
+                    "gives an RK4 step of {:.3} ms, too long for the stiffest dynamics of this plant (a backlash shaft or a contact of {w:.0} rad/s): keep the step below {:.3} ms",
+                    h_s * 1e3,
+                    1e3 / w
+                ),
+            )),
+            _ => Ok(()),
+        }
+    }
 }
 
 pub const DEFAULT_STEP: Duration = Duration::from_millis(1);
@@ -359,7 +394,7 @@ impl RawPlantConfig {
             }
         };
         let sensors = self.validate_sensors(outputs)?;
-        Ok(PlantConfig {
+        let cfg = PlantConfig {
             preset: self.model,
             mode,
             x0: self.x0.clone(),
@@ -368,7 +403,11 @@ impl RawPlantConfig {
             backlash,
             noise,
             sensors,
-        })
+        };
+        if let PlantMode::Realtime { step } = cfg.mode {
+            cfg.check_step(step.as_secs_f64(), "plant.step")?;
+        }
+        Ok(cfg)
     }
 
     fn validate_contact(&self) -> Result<Option<Contact>, FieldError> {
@@ -534,6 +573,9 @@ struct PlantFile {
     #[serde(default)]
     #[allow(dead_code)]
     controller: Option<toml::Table>,
+    #[serde(default)]
+    #[allow(dead_code)]
+    design: Option<toml::Table>,
 }
 
 /// Read a file, attaching its name to read errors.

@@ -142,6 +142,15 @@ pub fn build(cfg: &PlantConfig) -> AnyModel {
     }
 }
 
+/// A stable identifier of a plant's model and its parameters (options included): blake3 of the
+/// model value's full description, as hex. Trajectory files and gain tables carry it, so a file
+/// made for other parameters is refused.
+pub fn model_hash(cfg: &PlantConfig) -> String {
+    blake3::hash(format!("{:?}", build(cfg)).as_bytes())
+        .to_hex()
+        .to_string()
+}
+
 /// Run `$body` with `$m` bound to the model as its concrete type (monomorphised per type).
 #[macro_export]
 macro_rules! with_model {

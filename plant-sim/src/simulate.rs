@@ -8,7 +8,6 @@
 use crate::config::PlantConfig;
 use crate::integrate::{AdaptiveStats, Dopri5, IntegrateError, Tolerances};
 use crate::model::Model;
-use crate::presets::Preset;
 use nalgebra::SVector;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -231,16 +230,24 @@ fn run<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>>(
     Ok((x.iter().copied().collect(), d.stats, traj))
 }
 
-/// The trajectory as CSV: `#` header lines (model, bounds), then `t_s,x1..xn,u1..um`, where each
-/// row's input is the one applied from that instant on.
-pub fn trajectory_csv(preset: Preset, pieces: &[InputPiece], traj: &[(f64, Vec<f64>)]) -> String {
+/// The trajectory in the project's trajectory file format (`# robotctl trajectory v1`, read by
+/// the controller's design tools): `#` header lines (model, model hash, bounds), then
+/// `t_s,x1..xn,u1..um`, where each row's input is the one applied from that instant on.
+pub fn trajectory_csv(
+    cfg: &PlantConfig,
+    pieces: &[InputPiece],
+    traj: &[(f64, Vec<f64>)],
+) -> String {
+    let preset = cfg.preset;
     let mut s = String::new();
     let bounds: Vec<String> = preset
         .input_bounds()
         .iter()
         .map(|b| b.to_string())
         .collect();
+    let _ = writeln!(s, "# robotctl trajectory v1");
     let _ = writeln!(s, "# model = {}", preset.name());
+    let _ = writeln!(s, "# model_hash = {}", crate::presets::model_hash(cfg));
     let _ = writeln!(s, "# bounds = {}", bounds.join(","));
     s.push_str("t_s");
     let nx = traj.first().map_or(preset.n_states(), |(_, x)| x.len());
@@ -268,6 +275,7 @@ pub fn trajectory_csv(preset: Preset, pieces: &[InputPiece], traj: &[(f64, Vec<f
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::presets::Preset;
 
     fn defaults(preset: Preset, x0: &[f64]) -> PlantConfig {
         PlantConfig::preset_defaults(preset, x0.to_vec())

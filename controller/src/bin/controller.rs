@@ -48,12 +48,48 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
+    /// Design the gain table of a config's `[design]` (every period it lists).
+    Design {
+        /// Pair config (TOML) with a `[design]` section.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        config: PathBuf,
+        /// Where to write the table (default: the `[design]` table path).
+        #[arg(long, value_name = "TABLE", allow_hyphen_values = true)]
+        out: Option<PathBuf>,
+        /// Print the table's header as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The digital optimal regulator of a constant system, JSON in and out.
+    Dlq {
+        /// `{"A", "B", "Q", "R", "T"}`, optionally `"N"` with `"S_N"`.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        problem: PathBuf,
+    },
+    /// Gain tables.
+    Table {
+        #[command(subcommand)]
+        command: TableCommand,
+    },
     /// Validate a config and print what it would run.
     Check {
         /// Pair config (TOML).
         #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
         config: PathBuf,
         /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum TableCommand {
+    /// Print a table's header (refusing a corrupted or inconsistent file).
+    Info {
+        /// The table file.
+        #[arg(value_name = "FILE", allow_hyphen_values = true)]
+        file: PathBuf,
+        /// One JSON object on stdout.
         #[arg(long)]
         json: bool,
     },
@@ -83,6 +119,56 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             run_pair(common, Some(bin))
         }
         Command::Run { common } => run_pair(common, None),
+        Command::Design { config, out, json } => {
+            let cfg = controller::config::load_pair(&config)?;
+            let spec = cfg
+                .design
+                .as_ref()
+                .with_context(|| format!("{}: has no [design] section", config.display()))?;
+            let path = out.unwrap_or_else(|| spec.table.clone());
+            let started = std::time::Instant::now();
+            let table = controller::design::design(&cfg.plant, spec, |done, total| {
+                eprintln!(
+                    "designed {done}/{total} periods ({:.1} s)",
+                    started.elapsed().as_secs_f64()
+                );
+            })
+            .context("design failed")?;
+            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("cannot create {}", dir.display()))?;
+            }
+            controller::table::write_file(&path, &table)?;
+            let info = controller::table::info(&table);
+            if json {
+                println!("{}", serde_json::to_string(&info)?);
+            } else {
+                println!("wrote {}\n{info}", path.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dlq { problem } => {
+            let text = std::fs::read_to_string(&problem)
+                .with_context(|| format!("cannot read {}", problem.display()))?;
+            let p: controller::dlq_problem::Problem = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a dlq problem", problem.display()))?;
+            let s = controller::dlq_problem::solve(&p)
+                .with_context(|| format!("{}: no solution", problem.display()))?;
+            println!("{}", serde_json::to_string(&s)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Table {
+            command: TableCommand::Info { file, json },
+        } => {
+            let table = controller::table::read_file(&file)?;
+            let info = controller::table::info(&table);
+            if json {
+                println!("{}", serde_json::to_string(&info)?);
+            } else {
+                println!("{}\n{info}", file.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Check { config, json } => {
             let cfg = controller::config::load_pair(&config)?;
             let c = &cfg.controller;

@@ -165,7 +165,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let tol = Tolerances { rtol, atol };
             let r = plant_sim::simulate::simulate(&cfg, &pieces, t_final, tol, out.is_some())?;
             if let Some(path) = &out {
-                let csv = plant_sim::simulate::trajectory_csv(preset, &pieces, &r.trajectory);
+                let csv = plant_sim::simulate::trajectory_csv(&cfg, &pieces, &r.trajectory);
                 std::fs::write(path, csv)
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }

@@ -1,0 +1,170 @@
+//! The X-Y robot tracking the 0.6 m motion in closed loop, with the documented noise and
+//! backlash of the scenario configs, observed between the samples as the thesis does (every
+//! 10 ms): the law is the controller's own `Ticker` on the designed gain table, the plant the
+//! plant library's model with its backlash, system and measurement noise and encoder counts.
+//! (The cross-process runs of the same configs are in `tests/`; this harness sees the true
+//! state between the samples, which a lock-step plant does not publish.)
+
+use controller::config::{PairConfig, ScheduleConfig, load_pair};
+use controller::design::{self, load_or_design};
+use controller::schedule::Schedule;
+use controller::tick::Ticker;
+use msgs::{MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample};
+use nalgebra::{SVector, Vector2};
+use plant_sim::integrate::rk4_substeps_with;
+use plant_sim::model::Model;
+use plant_sim::noise::{Gaussian, rng};
+use plant_sim::presets::AnyModel;
+use plant_sim::sensors::quantize;
+use std::path::Path;
+
+struct Deviation {
+    /// Largest |x - x_r(t)| per axis, sampled every 10 ms over the whole run (m).
+    inter_sample_m: [f64; 2],
+    /// The same at the sampling instants only (m).
+    at_samples_m: [f64; 2],
+}
+
+fn run(config: &str) -> Deviation {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let mut cfg: PairConfig = load_pair(&root.join("configs").join(config)).unwrap();
+    // Design into a scratch table, so the test never touches the shared cache.
+    let scratch = std::env::temp_dir().join(format!(
+        "robotctl-closed-loop-{}-{config}.rctl",
+        std::process::id()
+    ));
+    cfg.design.as_mut().unwrap().table = scratch.clone();
+    let table = load_or_design(&cfg, &scratch).unwrap();
+    let _ = std::fs::remove_file(&scratch);
+    assert!(matches!(
+        cfg.controller.schedule,
+        ScheduleConfig::Table { .. }
+    ));
+    let period_ns = cfg.controller.period.as_nanos() as u64;
+    let schedule = Schedule::<4, 2>::from_table(&table, "xy-table", period_ns).unwrap();
+    let k_final = (cfg.controller.duration.as_nanos() / cfg.controller.period.as_nanos()) as u64;
+    let u_max = Vector2::new(cfg.controller.u_max[0], cfg.controller.u_max[1]);
+    let ticker = Ticker::new(schedule, u_max, None, k_final, 0);
+    let spec = cfg.design.clone().unwrap();
+    let reference = design::reference(&cfg.plant, &spec)
+        .unwrap()
+        .time_scaled(table.header.t_final_ns as f64 * 1e-9);
+    match plant_sim::presets::build(&cfg.plant) {
+        AnyModel::XyTableBacklash(m) => simulate(&m, &cfg, ticker, &reference),
+        AnyModel::XyTable(m) => simulate(&m, &cfg, ticker, &reference),
+        other => panic!("the X-Y scenarios only, got {other:?}"),
+    }
+}
+
+fn simulate<const NX: usize, const NY: usize, M: Model<NX, 2, NY>>(
+    model: &M,
+    cfg: &PairConfig,
+    mut ticker: Ticker<4, 2>,
+    reference: &controller::trajectory::Trajectory,
+) -> Deviation {
+    let noise = cfg.plant.noise.as_ref().unwrap();
+    let mut noise_rng = rng(noise.seed);
+    let system = Gaussian::<NX>::from_rows(noise.system_intensity.as_ref().unwrap(), 4).unwrap();
+    let measurement =
+        Gaussian::<NY>::from_rows(noise.measurement_covariance.as_ref().unwrap(), NY).unwrap();
+    let kinds = model.output_kinds();
+    let mut x = model.state_from_nominal(&cfg.plant.x0);
+    let period_s = cfg.controller.period.as_secs_f64();
+    let fine = (period_s / 1e-3).round() as u32; // 1 ms integration steps
+    let observe_every = 10; // ms
+    let mut dev = Deviation {
+        inter_sample_m: [0.0; 2],
+        at_samples_m: [0.0; 2],
+    };
+    let mut xr = [0.0; 4];
+    let mut record = |t: f64, x: &SVector<f64, NX>, into: &mut [f64; 2]| {
+        reference.state_at_into(t, &mut xr);
+        for i in 0..2 {
+            into[i] = into[i].max((x[i] - xr[i]).abs());
+        }
+    };
+    let mut t = 0.0f64;
+    let mut seq = 0;
+    while !ticker.is_finished() {
+        // The sensors: outputs plus noise, in encoder counts.
+        let mut y = model.output(&x) + measurement.draw(&mut noise_rng, 1.0);
+        for (i, k) in kinds.iter().enumerate() {
+            y[i] = quantize(y[i], cfg.plant.sensors.quantum(*k));
+        }
+        let mut s = PlantSample {
+            seq,
+            plant_time_ns: (t * 1e9).round() as u64,
+            stamp_mono_ns: 0,
+            last_cmd_seq: 0,
+            last_cmd_applied_mono_ns: 0,
+            outputs: [0.0; MAX_OUTPUTS],
+            true_state: [0.0; MAX_STATES],
+            applied_inputs: [0.0; MAX_INPUTS],
+            contact_force_n: 0.0,
+            n_outputs: NY as u32,
+            n_states: NX as u32,
+            n_inputs: 2,
+            flags: 0,
+        };
+        s.outputs[..NY].copy_from_slice(y.as_slice());
+        record(t, &x, &mut dev.at_samples_m);
+        let cmd = ticker.tick(&s, 0);
+        let bounds = model.input_bounds();
+        let u = Vector2::new(
+            cmd.inputs[0].clamp(-bounds[0], bounds[0]),
+            cmd.inputs[1].clamp(-bounds[1], bounds[1]),
+        );
+        for j in 0..fine {
+            x = rk4_substeps_with(model, t, &x, &u, 1e-3, 1, |h, x| {
+                *x += system.draw(&mut noise_rng, h.sqrt())
+            });
+            t += 1e-3;
+            if (j + 1) % observe_every == 0 {
+                record(t, &x, &mut dev.inter_sample_m);
+            }
+        }
+        seq += 1;
+    }
+    dev
+}
+
+#[test]
+fn tracker_keeps_the_x_y_robot_within_1_cm_of_the_motion_at_100_ms() {
+    for (config, bound_m) in [
+        ("xy-tracker-60ms.toml", 0.01),
+        ("xy-tracker-100ms.toml", 0.01),
+        ("xy-tracker-200ms.toml", f64::INFINITY),
+    ] {
+        let d = run(config);
+        eprintln!(
+            "{config}: max deviation X {:.2} mm, Y {:.2} mm every 10 ms; at the samples X {:.2} mm, Y {:.2} mm",
+            d.inter_sample_m[0] * 1e3,
+            d.inter_sample_m[1] * 1e3,
+            d.at_samples_m[0] * 1e3,
+            d.at_samples_m[1] * 1e3
+        );
+        assert!(
+            d.inter_sample_m.iter().all(|e| *e < bound_m),
+            "{config}: {:?} m",
+            d.inter_sample_m
+        );
+        assert!(d.inter_sample_m[0] >= d.at_samples_m[0]);
+    }
+}
+
+#[test]
+fn perturbation_controller_keeps_the_x_y_robot_within_1_cm_at_100_ms() {
+    let d = run("xy-perturbation-100ms.toml");
+    eprintln!(
+        "xy-perturbation-100ms.toml: max deviation X {:.2} mm, Y {:.2} mm every 10 ms; at the samples X {:.2} mm, Y {:.2} mm",
+        d.inter_sample_m[0] * 1e3,
+        d.inter_sample_m[1] * 1e3,
+        d.at_samples_m[0] * 1e3,
+        d.at_samples_m[1] * 1e3
+    );
+    assert!(
+        d.inter_sample_m.iter().all(|e| *e < 0.01),
+        "{:?} m",
+        d.inter_sample_m
+    );
+}

@@ -1,0 +1,173 @@
+//! The design tools through the controller binary: `dlq`, `design`, `table info`, and `launch`
+//! designing and caching a scenario's gain table.
+
+use pair_tests::*;
+use std::process::Command;
+
+fn controller(args: &[&str]) -> std::process::Output {
+    Command::new(&binaries().controller)
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("run controller")
+}
+
+/// A shipped scenario in a scratch directory, its table kept there too.
+fn scenario(shipped: &str, instance: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let dir = scratch_dir(instance);
+    let text = std::fs::read_to_string(workspace_root().join("configs").join(shipped)).unwrap();
+    let table_line = text
+        .lines()
+        .find(|l| l.starts_with("table = "))
+        .expect("a [design] table line");
+    let text = text.replace(table_line, "table = \"table.rctl\"");
+    (write(&dir, "pair.toml", &text), dir.join("table.rctl"))
+}
+
+#[test]
+fn dlq_prints_the_regulator_as_json() {
+    let instance = unique_instance("dlq");
+    let dir = scratch_dir(&instance);
+    let p = write(
+        &dir,
+        "p.json",
+        r#"{"A": [[0,1],[0,0]], "B": [[0],[1]], "Q": [[1,0],[0,0]], "R": [[0]], "T": 0.1, "N": 3}"#,
+    );
+    let out = controller(&["dlq", "--problem", p.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = json_stdout(&out);
+    assert!((s["Phi"][0][1].as_f64().unwrap() - 0.1).abs() < 1e-14);
+    assert!((s["Gamma"][0][0].as_f64().unwrap() - 0.005).abs() < 1e-14);
+    // R = 0, yet R_k = q1 T^5 / 20 > 0.
+    assert!((s["Rk"][0][0].as_f64().unwrap() - 0.1f64.powi(5) / 20.0).abs() < 1e-15);
+    assert_eq!(s["gains"].as_array().unwrap().len(), 3);
+    for key in ["Qk", "Mk", "F", "S"] {
+        assert!(s[key].is_array(), "{key}");
+    }
+    let bad = write(
+        &dir,
+        "bad.json",
+        r#"{"A": [[0,1],[0,0]], "B": [[0],[1]], "Q": [[0,0],[0,0]], "R": [[0]], "T": 0.1}"#,
+    );
+    let out = controller(&["dlq", "--problem", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not positive definite"));
+}
+
+#[test]
+fn design_writes_a_table_that_table_info_reads_and_a_corrupted_one_is_refused() {
+    let instance = unique_instance("design-info");
+    let (cfg, _) = scenario("xy-tracker-100ms.toml", &instance);
+    let table = cfg.with_file_name("out.rctl");
+    let out = controller(&[
+        "design",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        table.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let designed = json_stdout(&out);
+    let out = controller(&["table", "info", table.to_str().unwrap(), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let info = json_stdout(&out);
+    assert_eq!(info, designed);
+    assert_eq!(info["model"], "xy-table");
+    assert_eq!(info["t_final_s"].as_f64().unwrap(), 1.2);
+    let horizons: Vec<u64> = info["periods"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["horizon"].as_u64().unwrap())
+        .collect();
+    assert_eq!(horizons, vec![20, 12, 6]);
+    let mut bytes = std::fs::read(&table).unwrap();
+    let i = bytes.len() / 2;
+    bytes[i] ^= 0x10;
+    std::fs::write(&table, &bytes).unwrap();
+    let out = controller(&["table", "info", table.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("corrupted") && err.contains("out.rctl"),
+        "{err}"
+    );
+}
+
+#[test]
+fn launch_designs_the_table_caches_it_and_redesigns_when_the_design_changes() {
+    let instance = unique_instance("launch-cache");
+    let (cfg, table) = scenario("xy-tracker-100ms.toml", &instance);
+    let run = |tag: &str| {
+        let out = launch(
+            &cfg,
+            &format!("{instance}-{tag}"),
+            &cfg.with_file_name(format!("run-{tag}")),
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        json_stdout(&out)
+    };
+    let s = run("a");
+    assert_eq!(s["outcome"], "completed");
+    // The motion at T = 100 ms stays within 1 cm at the samples (noise and backlash included).
+    let max = s["tracking_error_max"].as_array().unwrap();
+    assert!(
+        max[0].as_f64().unwrap() < 0.01 && max[1].as_f64().unwrap() < 0.01,
+        "{s}"
+    );
+    let first = std::fs::read(&table).expect("launch wrote the table");
+    let mtime = std::fs::metadata(&table).unwrap().modified().unwrap();
+    run("b");
+    assert_eq!(
+        std::fs::metadata(&table).unwrap().modified().unwrap(),
+        mtime,
+        "a fresh table was designed again"
+    );
+    // Another terminal weight: another design hash, a new table.
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("h = [3e3, 3e3, 1e3, 1e3]", "h = [1e3, 1e3, 1e3, 1e3]");
+    std::fs::write(&cfg, text).unwrap();
+    run("c");
+    assert_ne!(
+        std::fs::read(&table).unwrap(),
+        first,
+        "a stale table was used"
+    );
+}
+
+#[test]
+fn the_perturbation_scenario_runs_within_1_cm_at_the_samples() {
+    let instance = unique_instance("perturbation");
+    let (cfg, _) = scenario("xy-perturbation-100ms.toml", &instance);
+    let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = json_stdout(&out);
+    assert_eq!(s["outcome"], "completed");
+    let max = s["tracking_error_max"].as_array().unwrap();
+    assert!(
+        max[0].as_f64().unwrap() < 0.01 && max[1].as_f64().unwrap() < 0.01,
+        "{s}"
+    );
+}
