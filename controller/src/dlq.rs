@@ -695,4 +695,67 @@ mod tests {
             "{discrete} vs {continuous}"
         );
     }
+
+    /// The time-varying regulator on a linear time-varying system against an independent
+    /// computation: the cost `x0' S_0 x0` it predicts equals the continuous cost (20) of its
+    /// piecewise-constant law applied to the continuous system, integrated on a fine grid.
+    #[test]
+    fn the_time_varying_regulator_predicts_its_continuous_cost() {
+        let ab = |t: f64| {
+            (
+                Matrix2::new(0.0, 1.0, -(2.0 + t.sin()), -0.5 + 0.3 * (2.0 * t).cos()),
+                SMatrix::<f64, 2, 1>::new(0.0, 1.0 + 0.5 * t.cos()),
+            )
+        };
+        let q = Matrix2::new(3.0, 0.5, 0.5, 1.0);
+        let r = Matrix1::new(0.2);
+        let h = Matrix2::new(2.0, 0.0, 0.0, 1.0);
+        let (t, n) = (0.2, 15usize);
+        let intervals: Vec<_> = (0..n)
+            .map(|k| {
+                discretize_tv(ab, &q, &r, k as f64 * t, t, 40, None)
+                    .unwrap()
+                    .0
+            })
+            .collect();
+        let (gains, s) = regulator(&intervals, &h).unwrap();
+        let x0 = Vector2::new(0.7, -0.4);
+        let predicted = (x0.transpose() * s[0] * x0)[0];
+        // Fine grid: RK4 with 2000 steps per interval, Simpson's rule on the running cost.
+        let steps = 2000;
+        let hh = t / steps as f64;
+        let mut x = x0;
+        let mut cost = 0.0;
+        for (k, f) in gains.iter().enumerate() {
+            let u = -f * x;
+            let run = |x: &Vector2<f64>| (x.transpose() * q * x)[0] + (u.transpose() * r * u)[0];
+            let mut sum = run(&x);
+            for i in 0..steps {
+                let tt = k as f64 * t + i as f64 * hh;
+                let rhs = |tt: f64, x: &Vector2<f64>| {
+                    let (a, b) = ab(tt);
+                    a * x + b * u
+                };
+                let k1 = rhs(tt, &x);
+                let k2 = rhs(tt + hh / 2.0, &(x + k1 * (hh / 2.0)));
+                let k3 = rhs(tt + hh / 2.0, &(x + k2 * (hh / 2.0)));
+                let k4 = rhs(tt + hh, &(x + k3 * hh));
+                x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (hh / 6.0);
+                let w = if i + 1 == steps {
+                    1.0
+                } else if i % 2 == 0 {
+                    4.0
+                } else {
+                    2.0
+                };
+                sum += w * run(&x);
+            }
+            cost += sum * hh / 3.0;
+        }
+        cost += (x.transpose() * h * x)[0];
+        assert!(
+            (predicted - cost).abs() < 1e-6 * cost,
+            "predicted {predicted}, simulated {cost}"
+        );
+    }
 }

@@ -28,7 +28,7 @@
 use crate::backlash::Actuated;
 use crate::friction::coulomb_accelerations;
 use crate::model::{Dynamics, Model, OutputKind};
-use nalgebra::{Matrix2, SVector, Vector2, Vector4};
+use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 
 /// Physical parameters of a two-link arm (SI units).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -168,6 +168,76 @@ impl Dynamics<4, 2> for TwoLinkArm {
             coulomb_accelerations(&m, &rhs, &Vector2::new(x[2], x[3]), &c).0
         };
         Vector4::new(x[2], x[3], acc[0], acc[1])
+    }
+
+    /// Analytic Jacobians of (29): with `w = u - T(x)`, `d(M^-1 w) = -M^-1 dM M^-1 w + M^-1 dw`.
+    /// Coulomb friction is constant away from zero velocity, so the formula holds there; inside
+    /// a joint's stick band (where friction is not differentiable) there is none.
+    fn jacobians(
+        &self,
+        _t_s: f64,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+    ) -> Option<(Matrix4<f64>, SMatrix<f64, 4, 2>)> {
+        let p = &self.params;
+        if (0..2).any(|i| p.coulomb_nm[i] > 0.0 && x[2 + i].abs() < crate::friction::DV) {
+            return None;
+        }
+        let (q1, q2, w1, w2) = (x[0], x[1], x[2], x[3]);
+        let m = self.inertia(q2);
+        let m_inv = m.try_inverse()?;
+        // Coulomb torques away from the band: constant c sign(w).
+        let coulomb = Vector2::new(
+            p.coulomb_nm[0] * w1.signum() * f64::from(u8::from(p.coulomb_nm[0] > 0.0)),
+            p.coulomb_nm[1] * w2.signum() * f64::from(u8::from(p.coulomb_nm[1] > 0.0)),
+        );
+        let w = u - self.bias_torques(x) - coulomb;
+        let a = m_inv * w;
+        let h = p.m2_kg * p.l1_m * p.lc2_m * q2.sin();
+        let dh = p.m2_kg * p.l1_m * p.lc2_m * q2.cos();
+        let g = p.g_mps2;
+        let s12 = (q1 + q2).sin();
+        let dg1_dq1 =
+            -(p.m1_lc1_kgm + p.m2_kg * p.l1_m) * g * q1.sin() - p.m2_kg * p.lc2_m * g * s12;
+        let dg_dq_cross = -p.m2_kg * p.lc2_m * g * s12;
+        // dT/dx (2 x 4): columns q1, q2, w1, w2.
+        let dt = SMatrix::<f64, 2, 4>::new(
+            dg1_dq1,
+            -dh * w2 * w2 - 2.0 * dh * w1 * w2 + dg_dq_cross,
+            -2.0 * h * w2 + p.viscous_nms[0],
+            -2.0 * h * w2 - 2.0 * h * w1,
+            dg_dq_cross,
+            dh * w1 * w1 + dg_dq_cross,
+            2.0 * h * w1,
+            p.viscous_nms[1],
+        );
+        // dM/dq2 (M depends on q2 only).
+        let s2 = q2.sin();
+        let dm = Matrix2::new(
+            -2.0 * p.m2_kg * p.l1_m * p.lc2_m * s2,
+            -p.m2_kg * p.l1_m * p.lc2_m * s2,
+            -p.m2_kg * p.l1_m * p.lc2_m * s2,
+            0.0,
+        );
+        let mut dacc = -(m_inv * dt);
+        let extra = -(m_inv * dm * a);
+        dacc[(0, 1)] += extra[0];
+        dacc[(1, 1)] += extra[1];
+        let mut jx = Matrix4::zeros();
+        jx[(0, 2)] = 1.0;
+        jx[(1, 3)] = 1.0;
+        for i in 0..2 {
+            for j in 0..4 {
+                jx[(2 + i, j)] = dacc[(i, j)];
+            }
+        }
+        let mut ju = SMatrix::<f64, 4, 2>::zeros();
+        for i in 0..2 {
+            for j in 0..2 {
+                ju[(2 + i, j)] = m_inv[(i, j)];
+            }
+        }
+        Some((jx, ju))
     }
 }
 

@@ -3,7 +3,7 @@
 //! A model is `x' = f(x, u, t)` with measured outputs `y = g(x)`. Sizes are const generics so the
 //! maths stays in `nalgebra` fixed-size types; the plant process is monomorphised per preset.
 
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 /// Continuous-time dynamics `x' = f(x, u, t)`.
 pub trait Dynamics<const NX: usize, const NU: usize> {
@@ -13,6 +13,17 @@ pub trait Dynamics<const NX: usize, const NU: usize> {
     /// An impact surface, for models with impulsive contacts; the integrators locate the instant
     /// the gap closes and apply the jump there.
     fn impact(&self) -> Option<&dyn Impact<NX>> {
+        None
+    }
+
+    /// The analytic Jacobians `(df/dx, df/du)` at `(t, x, u)` where the model provides them and
+    /// is smooth there; `None` otherwise (the linearization then differentiates numerically).
+    fn jacobians(
+        &self,
+        _t_s: f64,
+        _x: &SVector<f64, NX>,
+        _u: &SVector<f64, NU>,
+    ) -> Option<(SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>)> {
         None
     }
 }

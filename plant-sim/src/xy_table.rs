@@ -74,6 +74,18 @@ impl Dynamics<4, 2> for XyTable {
             coulomb_accelerations(&Matrix2::identity(), &f, &v, &Vector2::from(p.coulomb_mps2));
         Vector4::new(x[2], x[3], acc[0], acc[1])
     }
+
+    /// (29a) is linear away from the stick band: the Jacobians are its `(A, B)`.
+    fn jacobians(
+        &self,
+        _t_s: f64,
+        x: &Vector4<f64>,
+        _u: &Vector2<f64>,
+    ) -> Option<(nalgebra::Matrix4<f64>, nalgebra::Matrix4x2<f64>)> {
+        let in_band = (0..2)
+            .any(|i| self.params.coulomb_mps2[i] > 0.0 && x[2 + i].abs() < crate::friction::DV);
+        (!in_band).then(|| self.linear_part())
+    }
 }
 
 impl Actuated<4, 2> for XyTable {
