@@ -23,6 +23,7 @@ fn spec() -> (PlantConfig, DesignSpec) {
             h: vec![3e3, 3e3, 1e3, 1e3],
         },
         perturbation: None,
+        lqg: None,
         trajectory: TrajectorySpec::Quintic {
             start: vec![0.0; 4],
             end: vec![0.6, 0.4, 0.0, 0.0],

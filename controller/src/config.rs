@@ -154,15 +154,6 @@ impl RawControllerConfig {
                 "plant.substeps",
             )?;
         }
-        if plant.n_outputs() != nx {
-            return Err(FieldError::new(
-                "plant.outputs",
-                format!(
-                    "model {model} publishes {} outputs with these sensors; the set-point law needs the full state ({nx}): set outputs = \"full-state\" until an estimator is configured",
-                    plant.n_outputs()
-                ),
-            ));
-        }
         if self.period.as_nanos() > u128::from(u64::MAX) {
             return Err(FieldError::new("controller.period", "is too long"));
         }
@@ -303,6 +294,29 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
         .map(|d| d.validate(&plant, base))
         .transpose()
         .map_err(|e| e.in_file(path))?;
+    // The law reads the full state unless a table's estimator reads the outputs.
+    let nx = plant.preset.n_states();
+    let estimator = matches!(&design, Some(d) if d.kind == crate::design::DesignKind::Lqg);
+    let table_file_only =
+        matches!(controller.schedule, ScheduleConfig::Table { .. }) && design.is_none();
+    if !estimator && !table_file_only && plant.n_outputs() != nx {
+        return Err(FieldError::new(
+            "plant.outputs",
+            format!(
+                "model {} publishes {} outputs with these sensors; this law needs the full state ({nx}): set outputs = \"full-state\", or use an LQG table whose estimator reads them",
+                plant.preset.name(),
+                plant.n_outputs()
+            ),
+        )
+        .in_file(path));
+    }
+    if estimator && controller.approach.is_some() {
+        return Err(FieldError::new(
+            "controller.approach",
+            "the approach regulates the measured full state; an LQG scenario starts at the ideal response's initial state instead",
+        )
+        .in_file(path));
+    }
     if let ScheduleConfig::Table { file } = &mut controller.schedule {
         let period_ns = controller.period.as_nanos() as u64;
         match &design {

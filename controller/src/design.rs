@@ -57,6 +57,38 @@ pub struct RawDesign {
     /// Regulator weights of the perturbation controller (kind = "perturbation").
     #[serde(default)]
     pub perturbation: Option<RawWeights>,
+    /// The stochastic model of the LQG compensator (kind = "lqg").
+    #[serde(default)]
+    pub lqg: Option<RawLqg>,
+}
+
+/// `[design.lqg]`: the LQG chapter's steps 4-6 and the outputs of step 2.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLqg {
+    /// `"full-state"` (36) or `"angles"` (37): what the compensator measures.
+    pub outputs: plant_sim::config::OutputsName,
+    /// Diagonal of `Sigma_0`, the initial-state covariance [41].
+    pub sigma0: Vec<f64>,
+    /// Diagonal of the system-noise intensity `Xi` (continuous, as the plant's
+    /// `[plant.noise].system_intensity`).
+    pub xi: Vec<f64>,
+    /// Diagonal of the measurement covariance `Theta`, one per output [43]-[44].
+    pub theta: Vec<f64>,
+    /// The bounds the ideal input must stay within, below the actuators' so that the feedback
+    /// has room (step 3: the bounds (39) must be conservative); default 0.8 of the actuators'.
+    #[serde(default)]
+    pub plan_bounds: Option<Vec<f64>>,
+}
+
+/// A validated `[design.lqg]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LqgSpec {
+    pub angles_only: bool,
+    pub sigma0: Vec<f64>,
+    pub xi: Vec<f64>,
+    pub theta: Vec<f64>,
+    pub plan_bounds: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Hash)]
@@ -64,6 +96,8 @@ pub struct RawDesign {
 pub enum DesignKind {
     Tracker,
     Perturbation,
+    /// The digital LQG compensator about an ideal input-state response (LQG chapter).
+    Lqg,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -117,6 +151,7 @@ pub struct DesignSpec {
     pub coulomb_feedforward: bool,
     pub tracker: Weights,
     pub perturbation: Option<Weights>,
+    pub lqg: Option<LqgSpec>,
     pub trajectory: TrajectorySpec,
 }
 
@@ -150,7 +185,81 @@ impl RawDesign {
     /// Validate against the plant; `base` is the config file's directory.
     pub fn validate(&self, plant: &PlantConfig, base: &Path) -> Result<DesignSpec, FieldError> {
         let (n, m) = (plant.preset.n_states(), plant.preset.n_inputs());
-        if plant.preset != Preset::XyTable {
+        let lqg = match (self.kind, &self.lqg) {
+            (DesignKind::Lqg, None) => {
+                return Err(FieldError::new(
+                    "design.lqg",
+                    "kind = \"lqg\" needs [design.lqg]",
+                ));
+            }
+            (DesignKind::Lqg, Some(l)) => {
+                if !plant.preset.is_arm() {
+                    return Err(FieldError::new(
+                        "design.kind",
+                        format!(
+                            "\"lqg\" is designed for the arms; model {} is not one",
+                            plant.preset.name()
+                        ),
+                    ));
+                }
+                let angles_only = match l.outputs {
+                    plant_sim::config::OutputsName::Angles => true,
+                    plant_sim::config::OutputsName::FullState
+                    | plant_sim::config::OutputsName::Sensors => false,
+                };
+                let p = if angles_only { 2 } else { n };
+                if plant.n_outputs() != p {
+                    return Err(FieldError::new(
+                        "design.lqg.outputs",
+                        format!(
+                            "the compensator reads {p} outputs, the plant publishes {} (set plant.outputs to match)",
+                            plant.n_outputs()
+                        ),
+                    ));
+                }
+                check_diag("design.lqg.sigma0", &l.sigma0, n)?;
+                check_diag("design.lqg.xi", &l.xi, n)?;
+                check_diag("design.lqg.theta", &l.theta, p)?;
+                if l.theta.iter().any(|v| *v <= 0.0) {
+                    return Err(FieldError::new(
+                        "design.lqg.theta",
+                        "every measurement needs some noise (> 0) for the predictor",
+                    ));
+                }
+                let bounds = plant.preset.input_bounds();
+                let plan_bounds = l
+                    .plan_bounds
+                    .clone()
+                    .unwrap_or_else(|| bounds.iter().map(|b| 0.8 * b).collect());
+                check_diag("design.lqg.plan_bounds", &plan_bounds, m)?;
+                if let Some(i) =
+                    (0..m).find(|&i| plan_bounds[i] > bounds[i] || plan_bounds[i] == 0.0)
+                {
+                    return Err(FieldError::new(
+                        format!("design.lqg.plan_bounds[{i}]"),
+                        format!(
+                            "must be positive and within the actuator bound {}",
+                            bounds[i]
+                        ),
+                    ));
+                }
+                Some(LqgSpec {
+                    angles_only,
+                    sigma0: l.sigma0.clone(),
+                    xi: l.xi.clone(),
+                    theta: l.theta.clone(),
+                    plan_bounds,
+                })
+            }
+            (_, Some(_)) => {
+                return Err(FieldError::new(
+                    "design.lqg",
+                    "applies to kind = \"lqg\" only",
+                ));
+            }
+            (_, None) => None,
+        };
+        if self.kind != DesignKind::Lqg && plant.preset != Preset::XyTable {
             return Err(FieldError::new(
                 "design",
                 format!(
@@ -266,6 +375,7 @@ impl RawDesign {
                 h: self.h.clone(),
             },
             perturbation,
+            lqg,
             trajectory,
         })
     }
@@ -279,6 +389,10 @@ pub enum DesignError {
     Trajectory(#[from] TrajectoryError),
     #[error(transparent)]
     Table(#[from] table::TableError),
+    #[error(transparent)]
+    Kalman(#[from] crate::kalman::KalmanError),
+    #[error("{0}")]
+    Unsupported(String),
     #[error(
         "period {period_ms} ms, interval {k}: the designed input u{input} = {value:.3} is beyond the bound {bound}: the reference is too fast for the robot at this period (the thesis: choose another reference, or make R > 0)"
     )]
@@ -347,7 +461,7 @@ pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, Des
         )
         .as_bytes(),
     );
-    h.update(format!("{:?}{:?}", spec.tracker, spec.perturbation).as_bytes());
+    h.update(format!("{:?}{:?}{:?}", spec.tracker, spec.perturbation, spec.lqg).as_bytes());
     match &spec.trajectory {
         TrajectorySpec::Quintic { .. } => h.update(format!("{:?}", spec.trajectory).as_bytes()),
         TrajectorySpec::File(p) => {
@@ -412,8 +526,19 @@ fn diag2(v: &[f64]) -> Matrix2<f64> {
     Matrix2::from_diagonal(&Vector2::new(v[0], v[1]))
 }
 
-/// Design the table of `spec` (X-Y table). `progress(done, total)` is called per period.
+/// Design the table of `spec`. `progress(done, total)` is called per period.
 pub fn design(
+    plant: &PlantConfig,
+    spec: &DesignSpec,
+    progress: impl FnMut(usize, usize),
+) -> Result<GainTable, DesignError> {
+    if spec.kind == DesignKind::Lqg {
+        return crate::lqg::design_lqg(plant, spec, progress);
+    }
+    design_xy(plant, spec, progress)
+}
+
+fn design_xy(
     plant: &PlantConfig,
     spec: &DesignSpec,
     mut progress: impl FnMut(usize, usize),
@@ -472,7 +597,7 @@ pub fn design(
                 let (hold, _) = dlq::regulator_steady(&intervals[0].0)?;
                 (sol.gains.clone(), x_ref, u_ff, hold)
             }
-            DesignKind::Perturbation => {
+            DesignKind::Perturbation | DesignKind::Lqg => {
                 // u_d, x_d: the tracker's input applied to the nominal model from x_r(0).
                 let d = intervals[0].0;
                 let mut x_d = Vec::with_capacity(n_int + 1);
@@ -573,6 +698,7 @@ mod tests {
                 r: vec![0.0, 0.0],
                 h: vec![3e3, 3e3, 1e3, 1e3],
             },
+            lqg: None,
             perturbation: (kind == DesignKind::Perturbation).then(|| Weights {
                 q: vec![1e4, 1e4, 0.0, 0.0],
                 r: vec![6.0, 0.5],

@@ -30,6 +30,15 @@ pub struct Problem {
     pub n: Option<usize>,
     #[serde(rename = "S_N", default)]
     pub s_n: Option<Rows>,
+    /// Output matrix (p x n, p <= n): with `Xi` and `Theta`, the steady-state predictor gain.
+    #[serde(rename = "C", default)]
+    pub c: Option<Rows>,
+    /// Intensity of the continuous white system noise (n x n).
+    #[serde(rename = "Xi", default)]
+    pub xi: Option<Rows>,
+    /// Covariance of each sample's measurement noise (p x p).
+    #[serde(rename = "Theta", default)]
+    pub theta: Option<Rows>,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -50,6 +59,12 @@ pub struct Solution {
     pub s: Rows,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gains: Option<Vec<Rows>>,
+    /// The steady-state one-step predictor gain `H` of (26a) (n x p), when `C` is given.
+    #[serde(rename = "L", skip_serializing_if = "Option::is_none")]
+    pub l: Option<Rows>,
+    /// Its error covariance `P` (n x n).
+    #[serde(rename = "P", skip_serializing_if = "Option::is_none")]
+    pub p: Option<Rows>,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -58,6 +73,8 @@ pub enum ProblemError {
     Shape { field: &'static str, reason: String },
     #[error(transparent)]
     Dlq(#[from] DlqError),
+    #[error(transparent)]
+    Kalman(#[from] crate::kalman::KalmanError),
 }
 
 fn shape(field: &'static str, reason: String) -> ProblemError {
@@ -114,6 +131,30 @@ pub fn solve(p: &Problem) -> Result<Solution, ProblemError> {
         }
         if dims("S_N", s)? != (n, n) {
             return Err(shape("S_N", format!("must be {n}x{n}")));
+        }
+    }
+    match (&p.c, &p.xi, &p.theta) {
+        (None, None, None) => {}
+        (Some(c), Some(xi), Some(theta)) => {
+            let (pc, nc) = dims("C", c)?;
+            if nc != n || pc > n {
+                return Err(shape(
+                    "C",
+                    format!("must be p x {n} with p <= {n}, is {pc}x{nc}"),
+                ));
+            }
+            if dims("Xi", xi)? != (n, n) {
+                return Err(shape("Xi", format!("must be {n}x{n}")));
+            }
+            if dims("Theta", theta)? != (pc, pc) {
+                return Err(shape("Theta", format!("must be {pc}x{pc}")));
+            }
+        }
+        _ => {
+            return Err(shape(
+                "C",
+                "the predictor needs all of C, Xi and Theta".into(),
+            ));
         }
     }
     if p.n == Some(0) {
@@ -174,7 +215,28 @@ fn solve_sized<const N: usize, const M: usize>(p: &Problem) -> Result<Solution, 
             Some(g.iter().map(rows).collect())
         }
     };
+    let (l, pcov) = match (&p.c, &p.xi, &p.theta) {
+        (Some(c), Some(xi), Some(theta)) => {
+            // Pad to n outputs: zero rows of C with unit measurement noise give zero gain columns.
+            let pc = c.len();
+            let c_pad = SMatrix::<f64, N, N>::from_fn(|i, j| if i < pc { c[i][j] } else { 0.0 });
+            let th = SMatrix::<f64, N, N>::from_fn(|i, j| match (i < pc, j < pc) {
+                (true, true) => theta[i][j],
+                _ if i == j => 1.0,
+                _ => 0.0,
+            });
+            let xi_k = crate::kalman::noise_integral_lti(&to_s::<N, N>(&p.a), &to_s(xi), p.t)?;
+            let (h, pc_cov) = crate::kalman::predictor_steady(&d.phi, &c_pad, &xi_k, &th)?;
+            let l: Rows = (0..N)
+                .map(|i| (0..pc).map(|j| h[(i, j)]).collect())
+                .collect();
+            (Some(l), Some(rows(&pc_cov)))
+        }
+        _ => (None, None),
+    };
     Ok(Solution {
+        l,
+        p: pcov,
         phi: rows(&d.phi),
         gamma: rows(&d.gamma),
         qk: rows(&d.qk),
@@ -255,5 +317,26 @@ mod tests {
             )
             .is_err()
         );
+        let e = solve(&problem(
+            r#"{"A": [[0]], "B": [[1]], "Q": [[1]], "R": [[1]], "T": 0.1, "C": [[1]]}"#,
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("C, Xi and Theta"), "{e}");
+    }
+
+    #[test]
+    fn the_predictor_gain_of_a_scalar_system_matches_its_riccati_equation() {
+        // x' = -x + w (intensity 2), y = x + v (variance 0.5), T = 0.2: P solves
+        // P = phi^2 P - phi^2 P^2 / (P + theta) + xi_k, and H = phi P / (P + theta).
+        let s = solve(&problem(
+            r#"{"A": [[-1]], "B": [[1]], "Q": [[1]], "R": [[1]], "T": 0.2, "C": [[1]], "Xi": [[2]], "Theta": [[0.5]]}"#,
+        ))
+        .unwrap();
+        let (phi, theta) = ((-0.2f64).exp(), 0.5);
+        let xi_k = 2.0 * (1.0 - (-0.4f64).exp()) / 2.0;
+        let p = s.p.unwrap()[0][0];
+        let residual = phi * phi * p - phi * phi * p * p / (p + theta) + xi_k - p;
+        assert!(residual.abs() < 1e-12, "residual {residual}");
+        assert!((s.l.unwrap()[0][0] - phi * p / (p + theta)).abs() < 1e-12);
     }
 }

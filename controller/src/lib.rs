@@ -15,6 +15,7 @@ pub mod dlq_problem;
 pub mod kalman;
 pub mod launch;
 pub mod linearize;
+pub mod lqg;
 pub mod rt;
 pub mod schedule;
 pub mod summary;

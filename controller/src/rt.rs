@@ -125,7 +125,7 @@ fn realtime<const NX: usize, const NU: usize>(
         }
         std::thread::sleep(POLL);
     };
-    check_sizes::<NX, NU>(&newest)?;
+    check_sizes::<NX, NU>(&newest, ticker.schedule().n_outputs())?;
     on_ready();
 
     let period = ticker.schedule().period_ns();
@@ -262,7 +262,7 @@ fn lockstep<const NX: usize, const NU: usize>(
             break;
         };
         if let Some(ready) = on_ready.take() {
-            check_sizes::<NX, NU>(&sample)?;
+            check_sizes::<NX, NU>(&sample, ticker.schedule().n_outputs())?;
             ready();
         }
         if ticker.is_finished() {

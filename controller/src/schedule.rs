@@ -18,6 +18,35 @@ pub struct ScheduleEntry<const NX: usize, const NU: usize> {
     pub x_ref: SVector<f64, NX>,
 }
 
+/// One interval of the linearized compensator [28a]: with `p` outputs, `h` and `c` are padded
+/// to `NX` (zero columns of `h`, zero rows of `c`), so the tick stays fixed-size.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorEntry<const NX: usize, const NU: usize> {
+    /// `Phi_k - H_k C_k`.
+    pub a: SMatrix<f64, NX, NX>,
+    /// `H_k`, the predictor gain.
+    pub h: SMatrix<f64, NX, NX>,
+    /// `Gamma_k`.
+    pub gamma: SMatrix<f64, NX, NU>,
+    /// `C_k`.
+    pub c: SMatrix<f64, NX, NX>,
+}
+
+/// The compensator's matrices per interval (past the end, the last holds).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimator<const NX: usize, const NU: usize> {
+    /// Number of outputs it reads.
+    pub p: usize,
+    pub entries: Vec<EstimatorEntry<NX, NU>>,
+}
+
+impl<const NX: usize, const NU: usize> Estimator<NX, NU> {
+    pub fn entry(&self, k: u64) -> &EstimatorEntry<NX, NU> {
+        let last = self.entries.len() - 1;
+        &self.entries[usize::try_from(k).map_or(last, |k| k.min(last))]
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Schedule<const NX: usize, const NU: usize> {
     period_ns: u64,
@@ -25,6 +54,8 @@ pub struct Schedule<const NX: usize, const NU: usize> {
     entries: Vec<ScheduleEntry<NX, NU>>,
     /// Input that holds the plant at the first reference state (used by the approach).
     hold_u: SVector<f64, NU>,
+    /// The linearized compensator of an LQG table: the law then acts on the estimate.
+    estimator: Option<Estimator<NX, NU>>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -81,6 +112,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         }
         let table_id = content_id(period_ns, &entries);
         Ok(Self {
+            estimator: None,
             period_ns,
             table_id,
             entries,
@@ -130,6 +162,24 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
             x_ref: SVector::from_column_slice(p.x_ref_at(n, NX)),
         });
         let mut s = Self::new(period_ns, entries, SVector::zeros())?;
+        if let Some(e) = &p.estimator {
+            let np = h.n_outputs as usize;
+            let mut est = Vec::with_capacity(n);
+            for k in 0..n {
+                let hk = e.h_at(k, NX, np);
+                let ck = e.c_at(k, np, NX);
+                est.push(EstimatorEntry {
+                    a: SMatrix::from_row_slice(e.phi_minus_hc_at(k, NX)),
+                    h: SMatrix::from_fn(|i, j| if j < np { hk[i * np + j] } else { 0.0 }),
+                    gamma: SMatrix::from_row_slice(e.gamma_at(k, NX, NU)),
+                    c: SMatrix::from_fn(|i, j| if i < np { ck[i * NX + j] } else { 0.0 }),
+                });
+            }
+            s.estimator = Some(Estimator {
+                p: np,
+                entries: est,
+            });
+        }
         // The table's design hash identifies it (first 64 bits).
         if let Ok(id) = u64::from_str_radix(h.design_hash.get(..16).unwrap_or(""), 16) {
             s.table_id = id;
@@ -171,6 +221,33 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
 
     pub fn hold_input(&self) -> &SVector<f64, NU> {
         &self.hold_u
+    }
+
+    /// The same feed-forward and reference with no feedback and no estimator: the ideal input
+    /// applied open loop (thesis LQG chapter, Fig. 9).
+    pub fn open_loop(&self) -> Self {
+        let entries = self
+            .entries
+            .iter()
+            .map(|e| ScheduleEntry {
+                gain: SMatrix::zeros(),
+                ..*e
+            })
+            .collect();
+        Self {
+            entries,
+            estimator: None,
+            ..self.clone()
+        }
+    }
+
+    pub fn estimator(&self) -> Option<&Estimator<NX, NU>> {
+        self.estimator.as_ref()
+    }
+
+    /// How many outputs the law reads: the estimator's, or the full state.
+    pub fn n_outputs(&self) -> usize {
+        self.estimator.as_ref().map_or(NX, |e| e.p)
     }
 }
 

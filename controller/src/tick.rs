@@ -97,6 +97,8 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     /// Sample stamp -> plant applied stamp of the command answering it, ns.
     pub latency_ns: Histogram<u64>,
     pub stats: TickStats,
+    /// The compensator's estimate of `x - x_ref` for the coming sample (LQG tables).
+    dx_hat: SVector<f64, NX>,
     /// Per-state maximum of |x - x_ref| over the run phase.
     pub max_error: SVector<f64, NX>,
     /// x - x_ref at the last run tick.
@@ -132,6 +134,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             last_measured_cmd: None,
             latency_ns: new_histogram(),
             stats: TickStats::default(),
+            dx_hat: SVector::zeros(),
             max_error: SVector::zeros(),
             final_error: SVector::zeros(),
             trace: Vec::with_capacity(trace_capacity),
@@ -228,7 +231,6 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         self.stats.last_plant_time_ns = s.plant_time_ns;
         self.measure_latency(s);
 
-        let x = SVector::<f64, NX>::from_fn(|i, _| s.outputs[i]);
         let (k, entry, u_ff, mut flags) = match self.phase {
             Phase::Approach => {
                 let e = self.schedule.entry(0);
@@ -240,7 +242,25 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             }
         };
         let x_ref = entry.x_ref;
-        let (u, saturated) = control_law(entry, &u_ff, &x, &self.u_max);
+        // The state the law acts on: measured, or the compensator's estimate [28].
+        let (x, u, saturated) = match self.schedule.estimator() {
+            None => {
+                let x = SVector::<f64, NX>::from_fn(|i, _| s.outputs[i]);
+                let (u, sat) = control_law(entry, &u_ff, &x, &self.u_max);
+                (x, u, sat)
+            }
+            Some(est) => {
+                let e = est.entry(k);
+                let y =
+                    SVector::<f64, NX>::from_fn(|i, _| if i < est.p { s.outputs[i] } else { 0.0 });
+                let dy = y - e.c * x_ref;
+                let x_hat = x_ref + self.dx_hat;
+                let (u, sat) = control_law(entry, &u_ff, &x_hat, &self.u_max);
+                // The prediction for the next sample, with the input really applied.
+                self.dx_hat = e.a * self.dx_hat + e.h * dy + e.gamma * (u - u_ff);
+                (x_hat, u, sat)
+            }
+        };
         if saturated {
             flags |= command_flags::SATURATED;
             self.stats.saturated_ticks += 1;
@@ -318,7 +338,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SizeError {
     #[error(
-        "the plant publishes {got} outputs; this law needs the full state ({need} outputs) until an estimator is configured"
+        "the plant publishes {got} outputs; this law reads {need} (the full state, or what its table's estimator expects)"
     )]
     Outputs { got: u32, need: usize },
     #[error("the plant has {got} inputs; the schedule has {need}")]
@@ -326,11 +346,14 @@ pub enum SizeError {
 }
 
 /// Check once, on the first sample, that the plant's sizes fit the law.
-pub fn check_sizes<const NX: usize, const NU: usize>(s: &PlantSample) -> Result<(), SizeError> {
-    if s.n_outputs as usize != NX {
+pub fn check_sizes<const NX: usize, const NU: usize>(
+    s: &PlantSample,
+    outputs: usize,
+) -> Result<(), SizeError> {
+    if s.n_outputs as usize != outputs {
         return Err(SizeError::Outputs {
             got: s.n_outputs,
-            need: NX,
+            need: outputs,
         });
     }
     if s.n_inputs as usize != NU {
@@ -458,10 +481,10 @@ mod tests {
     #[test]
     fn sizes_are_checked() {
         let mut s = sample(0, [0.0; 4]);
-        assert!(check_sizes::<4, 2>(&s).is_ok());
+        assert!(check_sizes::<4, 2>(&s, 4).is_ok());
         s.n_outputs = 2;
         assert_eq!(
-            check_sizes::<4, 2>(&s),
+            check_sizes::<4, 2>(&s, 4),
             Err(SizeError::Outputs { got: 2, need: 4 })
         );
     }

@@ -19,6 +19,8 @@ use plant_sim::sensors::quantize;
 use std::path::Path;
 
 struct Deviation {
+    /// RMS of |x - x_r(t)| per axis over the 10 ms grid (m or rad).
+    rms: [f64; 2],
     /// Largest |x - x_r(t)| per axis, sampled every 10 ms over the whole run (m).
     inter_sample_m: [f64; 2],
     /// The same at the sampling instants only (m).
@@ -26,6 +28,10 @@ struct Deviation {
 }
 
 fn run(config: &str) -> Deviation {
+    run_with(config, false)
+}
+
+fn run_with(config: &str, open_loop: bool) -> Deviation {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
     let mut cfg: PairConfig = load_pair(&root.join("configs").join(config)).unwrap();
     // Design into a scratch table, so the test never touches the shared cache.
@@ -41,7 +47,11 @@ fn run(config: &str) -> Deviation {
         ScheduleConfig::Table { .. }
     ));
     let period_ns = cfg.controller.period.as_nanos() as u64;
-    let schedule = Schedule::<4, 2>::from_table(&table, "xy-table", period_ns).unwrap();
+    let mut schedule =
+        Schedule::<4, 2>::from_table(&table, cfg.plant.preset.name(), period_ns).unwrap();
+    if open_loop {
+        schedule = schedule.open_loop();
+    }
     let k_final = (cfg.controller.duration.as_nanos() / cfg.controller.period.as_nanos()) as u64;
     let u_max = Vector2::new(cfg.controller.u_max[0], cfg.controller.u_max[1]);
     let ticker = Ticker::new(schedule, u_max, None, k_final, 0);
@@ -52,6 +62,8 @@ fn run(config: &str) -> Deviation {
     match plant_sim::presets::build(&cfg.plant) {
         AnyModel::XyTableBacklash(m) => simulate(&m, &cfg, ticker, &reference),
         AnyModel::XyTable(m) => simulate(&m, &cfg, ticker, &reference),
+        AnyModel::Arm(m) => simulate(&m, &cfg, ticker, &reference),
+        AnyModel::ArmAngles(m) => simulate(&m, &cfg, ticker, &reference),
         other => panic!("the X-Y scenarios only, got {other:?}"),
     }
 }
@@ -73,10 +85,14 @@ fn simulate<const NX: usize, const NY: usize, M: Model<NX, 2, NY>>(
     let fine = (period_s / 1e-3).round() as u32; // 1 ms integration steps
     let observe_every = 10; // ms
     let mut dev = Deviation {
+        rms: [0.0; 2],
         inter_sample_m: [0.0; 2],
         at_samples_m: [0.0; 2],
     };
+    let mut sq = [0.0f64; 2];
+    let mut count = 0usize;
     let mut xr = [0.0; 4];
+    let mut xr2 = [0.0; 4];
     let mut record = |t: f64, x: &SVector<f64, NX>, into: &mut [f64; 2]| {
         reference.state_at_into(t, &mut xr);
         for i in 0..2 {
@@ -121,10 +137,16 @@ fn simulate<const NX: usize, const NY: usize, M: Model<NX, 2, NY>>(
             t += 1e-3;
             if (j + 1) % observe_every == 0 {
                 record(t, &x, &mut dev.inter_sample_m);
+                reference.state_at_into(t, &mut xr2);
+                for i in 0..2 {
+                    sq[i] += (x[i] - xr2[i]).powi(2);
+                }
+                count += 1;
             }
         }
         seq += 1;
     }
+    dev.rms = sq.map(|v| (v / count.max(1) as f64).sqrt());
     dev
 }
 
@@ -167,4 +189,40 @@ fn perturbation_controller_keeps_the_x_y_robot_within_1_cm_at_100_ms() {
         "{:?} m",
         d.inter_sample_m
     );
+}
+
+/// The LQG chapter's example (Figs. 5-9): the compensator keeps the arm near its ideal
+/// response where the ideal input applied open loop drifts away under the system noise, for
+/// both output cases.
+#[test]
+fn the_lqg_compensator_keeps_the_ibm7535_near_its_trajectory_where_open_loop_drifts() {
+    for config in ["ibm7535-lqg-70ms.toml", "ibm7535-lqg-70ms-full.toml"] {
+        let closed = run_with(config, false);
+        let open = run_with(config, true);
+        eprintln!(
+            "{config}: closed loop max deviation theta1 {:.4} rad, theta2 {:.4} rad (RMS {:.4}, {:.4}); open loop max {:.4}, {:.4} (RMS {:.4}, {:.4})",
+            closed.inter_sample_m[0],
+            closed.inter_sample_m[1],
+            closed.rms[0],
+            closed.rms[1],
+            open.inter_sample_m[0],
+            open.inter_sample_m[1],
+            open.rms[0],
+            open.rms[1]
+        );
+        // The criterion weighs theta1 ten times theta2 ([45]): the compensator trades a little
+        // of theta2 for much of theta1. Judge it by the weighted deviation, and theta1 alone.
+        let weighted = |d: &Deviation| (10.0 * d.rms[0] * d.rms[0] + d.rms[1] * d.rms[1]).sqrt();
+        assert!(
+            weighted(&closed) < 0.5 * weighted(&open),
+            "{config}: weighted RMS closed {} vs open {}",
+            weighted(&closed),
+            weighted(&open)
+        );
+        assert!(
+            closed.rms[0] < 0.5 * open.rms[0]
+                && closed.inter_sample_m[0] < 0.5 * open.inter_sample_m[0],
+            "{config}: theta1"
+        );
+    }
 }

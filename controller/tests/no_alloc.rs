@@ -129,3 +129,33 @@ fn the_counter_sees_allocations_on_this_thread() {
     drop(v);
     assert!(allocations() > before);
 }
+
+#[test]
+fn lqg_ticks_allocate_nothing_after_set_up() {
+    // A designed LQG table (angles only): the tick runs the compensator's products too.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap();
+    let mut cfg =
+        controller::config::load_pair(&root.join("configs/ibm7535-lqg-70ms.toml")).unwrap();
+    let scratch =
+        std::env::temp_dir().join(format!("robotctl-no-alloc-{}.rctl", std::process::id()));
+    cfg.design.as_mut().unwrap().table = scratch.clone();
+    let table = controller::design::load_or_design(&cfg, &scratch).unwrap();
+    let _ = std::fs::remove_file(&scratch);
+    let schedule = Schedule::<4, 2>::from_table(&table, "ibm7535", 70_000_000).unwrap();
+    assert!(schedule.estimator().is_some());
+    let mut t = Ticker::new(schedule, Vector2::new(25.0, 9.0), None, 5_000, 100);
+    let before = allocations();
+    let mut s = sample(0, &Vector4::zeros());
+    s.n_outputs = 2;
+    for seq in 0..5_000u64 {
+        s.seq = seq;
+        s.outputs[0] = 1e-3 * (seq as f64).sin();
+        s.outputs[1] = -1e-3 * (seq as f64).cos();
+        let cmd = t.tick(&s, 0);
+        assert!(cmd.inputs[0].is_finite());
+    }
+    assert_eq!(allocations() - before, 0, "allocations in 5000 LQG ticks");
+    assert_eq!(t.stats.run_ticks, 5_000);
+}

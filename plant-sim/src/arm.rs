@@ -292,6 +292,69 @@ impl Actuated<4, 2> for TwoLinkArm {
     }
 }
 
+/// The arm with its joint encoders only (`outputs = "angles"`, LQG chapter (37)): an estimator
+/// in the loop reconstructs the velocities.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmAngles(pub TwoLinkArm);
+
+impl Dynamics<4, 2> for ArmAngles {
+    fn derivative(&self, t_s: f64, x: &Vector4<f64>, u: &Vector2<f64>) -> Vector4<f64> {
+        self.0.derivative(t_s, x, u)
+    }
+
+    fn jacobians(
+        &self,
+        t_s: f64,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+    ) -> Option<(Matrix4<f64>, SMatrix<f64, 4, 2>)> {
+        self.0.jacobians(t_s, x, u)
+    }
+}
+
+impl Model<4, 2, 2> for ArmAngles {
+    fn output(&self, x: &Vector4<f64>) -> Vector2<f64> {
+        Vector2::new(x[0], x[1])
+    }
+
+    fn output_kinds(&self) -> [OutputKind; 2] {
+        [OutputKind::Angle, OutputKind::Angle]
+    }
+
+    fn input_bounds(&self) -> Vector2<f64> {
+        self.0.input_bounds()
+    }
+}
+
+impl Actuated<4, 2> for ArmAngles {
+    fn dofs(&self) -> usize {
+        2
+    }
+
+    fn actuated_dofs(&self) -> usize {
+        2
+    }
+
+    fn actuator_force(&self, j: usize, u: &Vector2<f64>, w: f64) -> f64 {
+        self.0.actuator_force(j, u, w)
+    }
+
+    fn derivative_with_force(
+        &self,
+        t_s: f64,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+        j: usize,
+        force: f64,
+    ) -> Vector4<f64> {
+        self.0.derivative_with_force(t_s, x, u, j, force)
+    }
+
+    fn dof_outputs(&self, j: usize) -> (Option<usize>, Option<usize>) {
+        (Some(j), None)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

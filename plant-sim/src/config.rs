@@ -124,6 +124,8 @@ pub enum OutputsName {
     Sensors,
     /// The whole state, for laws that need it until an estimator is in the loop.
     FullState,
+    /// The arms: the joint encoders only, no tachos (LQG chapter (37)).
+    Angles,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -365,6 +367,15 @@ impl RawPlantConfig {
             return Err(FieldError::new(format!("plant.x0[{i}]"), "must be finite"));
         }
         let outputs = self.outputs.unwrap_or_default();
+        if outputs == OutputsName::Angles && !self.model.is_arm() {
+            return Err(FieldError::new(
+                "plant.outputs",
+                format!(
+                    "\"angles\" applies to the arms; model {} has no joint angles",
+                    self.model.name()
+                ),
+            ));
+        }
         let contact = self.validate_contact()?;
         let backlash = self.validate_backlash()?;
         let n_outputs = self.model.n_outputs(outputs);

@@ -1,7 +1,7 @@
 //! Model presets, by name in configs and on the command line, and the dispatch from a validated
 //! plant config to the concrete model type (with its options: outputs, contact, backlash).
 
-use crate::arm::{ArmParams, TwoLinkArm};
+use crate::arm::{ArmAngles, ArmParams, TwoLinkArm};
 use crate::backlash::Backlash;
 use crate::config::{OutputsName, PlantConfig};
 use crate::linear_motor::{LinearMotor, LinearMotorFullState, MotorParams};
@@ -32,10 +32,12 @@ pub enum Preset {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AnyModel {
     Arm(TwoLinkArm),
+    ArmAngles(ArmAngles),
     XyTable(XyTable),
     LinearMotor(LinearMotor),
     LinearMotorFullState(LinearMotorFullState),
     ArmBacklash(Backlash<TwoLinkArm, 4, 2, 6>),
+    ArmAnglesBacklash(Backlash<ArmAngles, 4, 2, 6>),
     XyTableBacklash(Backlash<XyTable, 4, 2, 6>),
     LinearMotorBacklash(Backlash<LinearMotor, 4, 1, 6>),
     LinearMotorFullStateBacklash(Backlash<LinearMotorFullState, 4, 1, 6>),
@@ -73,6 +75,14 @@ impl Preset {
         }
     }
 
+    /// Whether the preset is one of the two-link arms.
+    pub fn is_arm(self) -> bool {
+        matches!(
+            self,
+            Preset::Ibm7535 | Preset::Ibm7535Friction | Preset::ArmVertical
+        )
+    }
+
     /// Number of actuated joints or axes.
     pub fn actuated_dofs(self) -> usize {
         self.n_inputs()
@@ -83,6 +93,7 @@ impl Preset {
         use OutputKind::*;
         match (self, outputs) {
             (Preset::LinearMotor, OutputsName::Sensors) => vec![Length, Force],
+            (_, OutputsName::Angles) => vec![Angle, Angle],
             (Preset::LinearMotor | Preset::XyTable, _) => vec![Length, Length, Speed, Speed],
             _ => vec![Angle, Angle, AngularRate, AngularRate],
         }
@@ -120,12 +131,23 @@ pub fn build(cfg: &PlantConfig) -> AnyModel {
         contact: cfg.contact.unwrap_or(MotorParams::BENCH.contact),
         ..MotorParams::BENCH
     });
+    let arm_params = match cfg.preset {
+        Preset::Ibm7535Friction => ArmParams::IBM7535_FRICTION,
+        Preset::ArmVertical => ArmParams::ARM_VERTICAL,
+        _ => ArmParams::IBM7535,
+    };
+    // ("angles" on a model without joint angles is refused by the config; it measures x1 here.)
     let plain = match (cfg.preset, cfg.outputs) {
-        (Preset::Ibm7535, _) => AnyModel::Arm(arm(ArmParams::IBM7535)),
-        (Preset::Ibm7535Friction, _) => AnyModel::Arm(arm(ArmParams::IBM7535_FRICTION)),
-        (Preset::ArmVertical, _) => AnyModel::Arm(arm(ArmParams::ARM_VERTICAL)),
+        (Preset::Ibm7535 | Preset::Ibm7535Friction | Preset::ArmVertical, OutputsName::Angles) => {
+            AnyModel::ArmAngles(ArmAngles(arm(arm_params)))
+        }
+        (Preset::Ibm7535 | Preset::Ibm7535Friction | Preset::ArmVertical, _) => {
+            AnyModel::Arm(arm(arm_params))
+        }
         (Preset::XyTable, _) => AnyModel::XyTable(XyTable::new(XyParams::TABLE)),
-        (Preset::LinearMotor, OutputsName::Sensors) => AnyModel::LinearMotor(motor),
+        (Preset::LinearMotor, OutputsName::Sensors | OutputsName::Angles) => {
+            AnyModel::LinearMotor(motor)
+        }
         (Preset::LinearMotor, OutputsName::FullState) => {
             AnyModel::LinearMotorFullState(LinearMotorFullState(motor))
         }
@@ -133,6 +155,7 @@ pub fn build(cfg: &PlantConfig) -> AnyModel {
     let Some(b) = cfg.backlash else { return plain };
     match plain {
         AnyModel::Arm(m) => AnyModel::ArmBacklash(Backlash::new(m, b)),
+        AnyModel::ArmAngles(m) => AnyModel::ArmAnglesBacklash(Backlash::new(m, b)),
         AnyModel::XyTable(m) => AnyModel::XyTableBacklash(Backlash::new(m, b)),
         AnyModel::LinearMotor(m) => AnyModel::LinearMotorBacklash(Backlash::new(m, b)),
         AnyModel::LinearMotorFullState(m) => {
@@ -157,6 +180,8 @@ macro_rules! with_model {
     ($model:expr, |$m:ident| $body:expr) => {
         match $model {
             $crate::presets::AnyModel::Arm($m) => $body,
+            $crate::presets::AnyModel::ArmAngles($m) => $body,
+            $crate::presets::AnyModel::ArmAnglesBacklash($m) => $body,
             $crate::presets::AnyModel::XyTable($m) => $body,
             $crate::presets::AnyModel::LinearMotor($m) => $body,
             $crate::presets::AnyModel::LinearMotorFullState($m) => $body,
@@ -191,7 +216,14 @@ mod tests {
     fn sizes_kinds_and_bounds_match_the_models() {
         for &p in Preset::ALL {
             assert_eq!(p.name().parse::<Preset>().unwrap(), p);
-            for outputs in [OutputsName::Sensors, OutputsName::FullState] {
+            for outputs in [
+                OutputsName::Sensors,
+                OutputsName::FullState,
+                OutputsName::Angles,
+            ] {
+                if outputs == OutputsName::Angles && !p.is_arm() {
+                    continue;
+                }
                 let mut cfg = PlantConfig::preset_defaults(p, vec![0.0; 4]);
                 cfg.outputs = outputs;
                 let (bounds, kinds) = with_model!(build(&cfg), |m| (

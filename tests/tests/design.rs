@@ -171,3 +171,34 @@ fn the_perturbation_scenario_runs_within_1_cm_at_the_samples() {
         "{s}"
     );
 }
+
+#[test]
+fn the_lqg_scenarios_design_their_compensator_and_run_on_the_measured_angles() {
+    for (shipped, outputs) in [
+        ("ibm7535-lqg-70ms.toml", 2),
+        ("ibm7535-lqg-70ms-full.toml", 4),
+    ] {
+        let instance = unique_instance("lqg");
+        let (cfg, table) = scenario(shipped, &instance);
+        let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
+        assert!(
+            out.status.success(),
+            "{shipped}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let s = json_stdout(&out);
+        assert_eq!(s["outcome"], "completed");
+        let info = json_stdout(&controller(&[
+            "table",
+            "info",
+            table.to_str().unwrap(),
+            "--json",
+        ]));
+        assert_eq!(info["n_outputs"], outputs);
+        assert_eq!(info["periods"][0]["has_estimator"], true);
+        assert_eq!(
+            info["periods"][0]["horizon"], 36,
+            "2.5 s scaled to 2.52 s at 70 ms"
+        );
+    }
+}

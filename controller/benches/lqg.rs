@@ -1,0 +1,53 @@
+//! `cargo bench -p controller --bench lqg`: one LQG tick (the compensator's products and the
+//! law, angles only) and the design of the IBM 7535 scenario's table.
+
+use controller::config::load_pair;
+use controller::design::{design, load_or_design};
+use controller::schedule::Schedule;
+use controller::tick::Ticker;
+use criterion::{Criterion, criterion_group, criterion_main};
+use msgs::{MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample};
+use nalgebra::Vector2;
+use std::hint::black_box;
+
+fn bench(c: &mut Criterion) {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace");
+    let mut cfg = load_pair(&root.join("configs/ibm7535-lqg-70ms.toml")).expect("scenario");
+    let scratch = std::env::temp_dir().join(format!("robotctl-bench-{}.rctl", std::process::id()));
+    cfg.design.as_mut().expect("design").table = scratch.clone();
+    let table = load_or_design(&cfg, &scratch).expect("design");
+    let _ = std::fs::remove_file(&scratch);
+    let schedule = Schedule::<4, 2>::from_table(&table, "ibm7535", 70_000_000).expect("schedule");
+    // A horizon far beyond the table: the hold entry keeps ticking without finishing.
+    let mut ticker = Ticker::new(schedule, Vector2::new(25.0, 9.0), None, u64::MAX / 2, 0);
+    let mut s = PlantSample {
+        seq: 0,
+        plant_time_ns: 0,
+        stamp_mono_ns: 0,
+        last_cmd_seq: 0,
+        last_cmd_applied_mono_ns: 0,
+        outputs: [0.0; MAX_OUTPUTS],
+        true_state: [0.0; MAX_STATES],
+        applied_inputs: [0.0; MAX_INPUTS],
+        contact_force_n: 0.0,
+        n_outputs: 2,
+        n_states: 4,
+        n_inputs: 2,
+        flags: 0,
+    };
+    c.bench_function("one LQG tick (2-link arm, angles only)", |b| {
+        b.iter(|| {
+            s.seq += 1;
+            black_box(ticker.tick(black_box(&s), 0))
+        })
+    });
+    let spec = cfg.design.clone().expect("design");
+    c.bench_function("design the IBM 7535 LQG table (70 ms, 36 intervals)", |b| {
+        b.iter(|| design(black_box(&cfg.plant), black_box(&spec), |_, _| {}).expect("valid"))
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

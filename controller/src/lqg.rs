@@ -1,0 +1,263 @@
+//! The digital LQG compensator about an ideal input-state response (LQG chapter, sections 2-5,
+//! steps 1-13), for the two-link arms.
+//!
+//! 1. The ideal input-state response `u0(t), x0(t)` (step 3): a rest-to-rest minimum-jerk joint
+//!    motion, time-scaled to a multiple of every period, gives per interval the mean inverse-
+//!    dynamics torque `u0_k` (Simpson's rule over the interval), which must stay within the
+//!    conservative plan bounds; `x0(t)` is the nominal model's response to that
+//!    piecewise-constant input (RK4, 20 steps per sub-step), so `(u0, x0)` is an exact
+//!    input-state pair of the model, as a time-optimal solution would be.
+//! 2. Linearization (7c) at the sub-step instants (analytic Jacobians of the arm, numerical in
+//!    a stick band), the digital regulator (22)-(24) of `Q0, R0, F0` [45]-[47] on the
+//!    linearized, time-varying dynamics (the misprints of (23c)/(24): the gain is
+//!    `G_k = K'_k + R_k^-1 M_k'`, with the transposes of the tracker chapter's (24a)), and
+//!    (22) ends with `S_N = F0`.
+//! 3. The noise integral `Xi_k` of the intensity `Xi` and the Kalman one-step predictor
+//!    [25]-[27] from `Sigma0`, with `C` the full state (36) or the joint angles (37).
+//! 4. The table holds per interval `G_k`, `u0_k`, `x0(t_k)` and the compensator's
+//!    `Phi_k - H_k C_k`, `H_k`, `Gamma_k`, `C_k` [28]: the tick is a few small products.
+
+use crate::design::{DesignError, DesignSpec, TrajectorySpec, design_hash};
+use crate::dlq::{self, Discretized};
+use crate::kalman;
+use crate::linearize::jacobians;
+use crate::table::{EstimatorTable, GainTable, PeriodTable, TableHeader};
+use crate::trajectory::common_final_time_ns;
+use nalgebra::{Matrix2, Matrix4, SMatrix, Vector2, Vector4};
+use plant_sim::arm::TwoLinkArm;
+use plant_sim::config::PlantConfig;
+use plant_sim::integrate::rk4_substeps;
+use plant_sim::presets::AnyModel;
+
+/// Minimum-jerk rest-to-rest motion of the joint positions: `(q, q', q'')` at `t`.
+fn quintic(
+    q0: &Vector2<f64>,
+    q1: &Vector2<f64>,
+    t_f: f64,
+    t: f64,
+) -> (Vector2<f64>, Vector2<f64>, Vector2<f64>) {
+    let tau = (t / t_f).clamp(0.0, 1.0);
+    let s = tau.powi(3) * (10.0 - 15.0 * tau + 6.0 * tau * tau);
+    let ds = 30.0 * tau * tau * (1.0 - tau).powi(2) / t_f;
+    let dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (t_f * t_f);
+    let d = q1 - q0;
+    (q0 + d * s, d * ds, d * dds)
+}
+
+/// Inverse dynamics of the nominal arm: the torque that gives `q''` at `(q, q')`.
+fn inverse_dynamics(
+    arm: &TwoLinkArm,
+    q: &Vector2<f64>,
+    dq: &Vector2<f64>,
+    ddq: &Vector2<f64>,
+) -> Vector2<f64> {
+    let x = Vector4::new(q[0], q[1], dq[0], dq[1]);
+    let c = arm.params.coulomb_nm;
+    let sign = |v: f64| {
+        if v > 0.0 {
+            1.0
+        } else if v < 0.0 {
+            -1.0
+        } else {
+            0.0
+        }
+    };
+    arm.inertia(q[1]) * ddq
+        + arm.bias_torques(&x)
+        + Vector2::new(c[0] * sign(dq[0]), c[1] * sign(dq[1]))
+}
+
+fn diag4(v: &[f64]) -> Matrix4<f64> {
+    Matrix4::from_diagonal(&Vector4::new(v[0], v[1], v[2], v[3]))
+}
+
+/// The LQG table of `spec` (validated: kind lqg, an arm, an `LqgSpec`).
+pub fn design_lqg(
+    plant: &PlantConfig,
+    spec: &DesignSpec,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<GainTable, DesignError> {
+    let lqg = spec
+        .lqg
+        .as_ref()
+        .expect("validated: kind lqg has [design.lqg]");
+    let nominal = PlantConfig {
+        backlash: None,
+        noise: None,
+        ..plant.clone()
+    };
+    let (AnyModel::Arm(arm) | AnyModel::ArmAngles(plant_sim::arm::ArmAngles(arm))) =
+        plant_sim::presets::build(&nominal)
+    else {
+        unreachable!("validated: the LQG design is for the arms")
+    };
+    let TrajectorySpec::Quintic {
+        start,
+        end,
+        duration_s,
+    } = &spec.trajectory
+    else {
+        return Err(DesignError::Unsupported(
+            "the LQG design plans its ideal input from a quintic [design.trajectory]; a trajectory file with its input (the time-optimal issue) is not read yet".into(),
+        ));
+    };
+    let (q0, q1) = (
+        Vector2::new(start[0], start[1]),
+        Vector2::new(end[0], end[1]),
+    );
+    let t_final_ns = common_final_time_ns(*duration_s, &spec.periods_ns)?;
+    let t_f = t_final_ns as f64 * 1e-9;
+    let (q0m, r0, f0) = (
+        diag4(&spec.tracker.q),
+        Matrix2::new(spec.tracker.r[0], 0.0, 0.0, spec.tracker.r[1]),
+        diag4(&spec.tracker.h),
+    );
+    let xi = diag4(&lqg.xi);
+    let sigma0 = diag4(&lqg.sigma0);
+    let p = if lqg.angles_only { 2 } else { 4 };
+    let substeps = spec.substeps;
+
+    let mut periods = Vec::with_capacity(spec.periods_ns.len());
+    for (done, &period_ns) in spec.periods_ns.iter().enumerate() {
+        let t_s = period_ns as f64 * 1e-9;
+        let n_int = (t_final_ns / period_ns) as usize;
+        // 1. The ideal input-state response.
+        let mut u0 = Vec::with_capacity(n_int);
+        for k in 0..n_int {
+            let tau = |t: f64| {
+                let (q, dq, ddq) = quintic(&q0, &q1, t_f, t);
+                inverse_dynamics(&arm, &q, &dq, &ddq)
+            };
+            let (a, b) = (k as f64 * t_s, (k + 1) as f64 * t_s);
+            let u = (tau(a) + tau(0.5 * (a + b)) * 4.0 + tau(b)) / 6.0;
+            for j in 0..2 {
+                if u[j].abs() > lqg.plan_bounds[j] {
+                    return Err(DesignError::BeyondBounds {
+                        period_ms: t_s * 1e3,
+                        k,
+                        input: j + 1,
+                        value: u[j],
+                        bound: lqg.plan_bounds[j],
+                    });
+                }
+            }
+            u0.push(u);
+        }
+        // x0 on the grid of half sub-steps (where RK4 evaluates the linearization).
+        let grid = 2 * substeps as usize;
+        let h_grid = t_s / grid as f64;
+        let mut x0_grid: Vec<Vector4<f64>> = Vec::with_capacity(n_int * grid + 1);
+        let mut x = Vector4::new(q0[0], q0[1], 0.0, 0.0);
+        x0_grid.push(x);
+        for (k, u) in u0.iter().enumerate() {
+            for j in 0..grid {
+                let t = k as f64 * t_s + j as f64 * h_grid;
+                x = rk4_substeps(&arm, t, &x, u, h_grid, 20);
+                x0_grid.push(x);
+            }
+        }
+        let x0_at = |t: f64| x0_grid[((t / h_grid).round() as usize).min(x0_grid.len() - 1)];
+
+        // 2. Linearize and discretize; 3. noise integrals.
+        let mut intervals: Vec<Discretized<4, 2>> = Vec::with_capacity(n_int);
+        let mut xis = Vec::with_capacity(n_int);
+        for (k, u) in u0.iter().enumerate() {
+            let ab = |t: f64| jacobians(&arm, t, &x0_at(t), u);
+            let t0 = k as f64 * t_s;
+            intervals.push(dlq::discretize_tv(ab, &q0m, &r0, t0, t_s, substeps, None)?.0);
+            xis.push(kalman::noise_integral_tv(
+                |t| ab(t).0,
+                &xi,
+                t0,
+                t_s,
+                substeps,
+            ));
+        }
+        let (gains, _) = dlq::regulator(&intervals, &f0)?;
+        let x_end = x0_grid[x0_grid.len() - 1];
+        let (a_end, b_end) = jacobians(&arm, t_f, &x_end, &Vector2::zeros());
+        let hold_d = dlq::discretize_lti(&a_end, &b_end, &q0m, &r0, t_s)?;
+        let (hold, _) = dlq::regulator_steady(&hold_d)?;
+        let estimator = if lqg.angles_only {
+            estimator_table::<2>(&intervals, &xis, &lqg.theta, &sigma0)?
+        } else {
+            estimator_table::<4>(&intervals, &xis, &lqg.theta, &sigma0)?
+        };
+        let flat = |m: &SMatrix<f64, 2, 4>| {
+            (0..2)
+                .flat_map(move |i| (0..4).map(move |j| m[(i, j)]))
+                .collect::<Vec<_>>()
+        };
+        periods.push(PeriodTable {
+            period_ns,
+            horizon: n_int as u32,
+            gain: gains.iter().flat_map(flat).collect(),
+            u_ff: u0.iter().flat_map(|u| [u[0], u[1]]).collect(),
+            x_ref: (0..=n_int)
+                .flat_map(|k| x0_grid[k * grid].iter().copied().collect::<Vec<_>>())
+                .collect(),
+            hold_gain: flat(&hold),
+            estimator: Some(estimator),
+        });
+        progress(done + 1, spec.periods_ns.len());
+    }
+    let table = GainTable {
+        header: TableHeader {
+            n_states: 4,
+            n_inputs: 2,
+            n_outputs: p as u32,
+            model: plant.preset.name().to_string(),
+            design_hash: design_hash(plant, spec)?,
+            t_final_ns,
+            created_by: format!("controller {}", env!("CARGO_PKG_VERSION")),
+        },
+        periods,
+    };
+    table.validate()?;
+    Ok(table)
+}
+
+/// The predictor over the intervals with `P` outputs (the first `P` states measured).
+fn estimator_table<const P: usize>(
+    intervals: &[Discretized<4, 2>],
+    xis: &[Matrix4<f64>],
+    theta: &[f64],
+    sigma0: &Matrix4<f64>,
+) -> Result<EstimatorTable, DesignError> {
+    let c = SMatrix::<f64, P, 4>::from_fn(|i, j| if i == j { 1.0 } else { 0.0 });
+    let theta = SMatrix::<f64, P, P>::from_fn(|i, j| if i == j { theta[i] } else { 0.0 });
+    let rows: Vec<_> = intervals
+        .iter()
+        .zip(xis)
+        .map(|(d, x)| (d.phi, c, *x))
+        .collect();
+    let (h, _) = kalman::predictor(&rows, &theta, sigma0)?;
+    let n = intervals.len();
+    let mut t = EstimatorTable {
+        phi_minus_hc: Vec::with_capacity(n * 16),
+        h: Vec::with_capacity(n * 4 * P),
+        gamma: Vec::with_capacity(n * 8),
+        c: Vec::with_capacity(n * P * 4),
+    };
+    for k in 0..n {
+        let a = intervals[k].phi - h[k] * c;
+        t.phi_minus_hc
+            .extend((0..4).flat_map(|i| (0..4).map(move |j| a[(i, j)])));
+        t.h.extend(
+            (0..4)
+                .flat_map(|i| (0..P).map(move |j| (i, j)))
+                .map(|(i, j)| h[k][(i, j)]),
+        );
+        t.gamma.extend(
+            (0..4)
+                .flat_map(|i| (0..2).map(move |j| (i, j)))
+                .map(|(i, j)| intervals[k].gamma[(i, j)]),
+        );
+        t.c.extend(
+            (0..P)
+                .flat_map(|i| (0..4).map(move |j| (i, j)))
+                .map(|(i, j)| c[(i, j)]),
+        );
+    }
+    Ok(t)
+}
