@@ -61,6 +61,10 @@ pub enum RawSchedule {
         /// The table file (default: `[design].table`); relative to the config's directory.
         #[serde(default)]
         file: Option<PathBuf>,
+        /// Apply the table's feed-forward only, without feedback or estimator (the ideal input
+        /// open loop, as in the thesis' LQG chapter, Fig. 9). Default false.
+        #[serde(default)]
+        open_loop: bool,
     },
 }
 
@@ -93,6 +97,7 @@ pub enum ScheduleConfig {
     /// A gain table file; designed from `PairConfig::design` when missing or stale.
     Table {
         file: PathBuf,
+        open_loop: bool,
     },
 }
 
@@ -235,8 +240,9 @@ impl RawControllerConfig {
                 })
             }
             // The file is resolved, and checked against [design], in `parse_pair`.
-            RawSchedule::Table { file } => ScheduleConfig::Table {
+            RawSchedule::Table { file, open_loop } => ScheduleConfig::Table {
                 file: file.clone().unwrap_or_default(),
+                open_loop: *open_loop,
             },
         };
         let approach = match &self.approach {
@@ -317,7 +323,7 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
         )
         .in_file(path));
     }
-    if let ScheduleConfig::Table { file } = &mut controller.schedule {
+    if let ScheduleConfig::Table { file, .. } = &mut controller.schedule {
         let period_ns = controller.period.as_nanos() as u64;
         match &design {
             Some(d) => {

@@ -23,7 +23,6 @@ pub enum LaunchError {
     #[error("cannot start the plant {bin}: {source}")]
     PlantSpawn {
         bin: PathBuf,
-        #[source]
         source: std::io::Error,
     },
     #[error("the plant process exited during the run ({0})")]
@@ -40,14 +39,13 @@ pub enum LaunchError {
     Schedule(#[from] ScheduleError),
     #[error(transparent)]
     Design(#[from] crate::design::DesignError),
-    #[error("real-time loop: {0}")]
+    #[error(transparent)]
     Loop(#[from] LoopError),
     #[error("the real-time loop thread panicked")]
     LoopPanicked,
     #[error("{what}: {source}")]
     Io {
         what: String,
-        #[source]
         source: std::io::Error,
     },
 }
@@ -133,9 +131,10 @@ fn launch_sized<const NX: usize, const NU: usize>(
     let period_ns = c.period.as_nanos() as u64;
     let schedule = match &c.schedule {
         ScheduleConfig::Setpoint(sp) => Schedule::<NX, NU>::setpoint(period_ns, sp)?,
-        ScheduleConfig::Table { file } => {
+        ScheduleConfig::Table { file, open_loop } => {
             let table = crate::design::load_or_design(cfg, file)?;
-            Schedule::<NX, NU>::from_table(&table, cfg.plant.preset.name(), period_ns)?
+            let s = Schedule::<NX, NU>::from_table(&table, cfg.plant.preset.name(), period_ns)?;
+            if *open_loop { s.open_loop() } else { s }
         }
     };
     let k_final = (c.duration.as_nanos() / c.period.as_nanos()) as u64;

@@ -56,6 +56,8 @@ pub struct Schedule<const NX: usize, const NU: usize> {
     hold_u: SVector<f64, NU>,
     /// The linearized compensator of an LQG table: the law then acts on the estimate.
     estimator: Option<Estimator<NX, NU>>,
+    /// No feedback: the law reads no output.
+    open_loop: bool,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -113,6 +115,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         let table_id = content_id(period_ns, &entries);
         Ok(Self {
             estimator: None,
+            open_loop: false,
             period_ns,
             table_id,
             entries,
@@ -237,6 +240,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         Self {
             entries,
             estimator: None,
+            open_loop: true,
             ..self.clone()
         }
     }
@@ -245,9 +249,12 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         self.estimator.as_ref()
     }
 
-    /// How many outputs the law reads: the estimator's, or the full state.
-    pub fn n_outputs(&self) -> usize {
-        self.estimator.as_ref().map_or(NX, |e| e.p)
+    /// How many outputs the law reads: the estimator's, the full state, or (open loop) any.
+    pub fn n_outputs(&self) -> Option<usize> {
+        if self.open_loop {
+            return None;
+        }
+        Some(self.estimator.as_ref().map_or(NX, |e| e.p))
     }
 }
 

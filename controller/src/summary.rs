@@ -205,7 +205,9 @@ impl std::fmt::Debug for Sci {
     }
 }
 
-/// The trace as CSV: `k,phase,plant_time_s,sample_seq,x1..xn,xref1..xrefn,u1..um,cmd_flags`.
+/// The trace as CSV: `k,phase,plant_time_s,sample_seq,x1..xn,xref1..xrefn,u1..um,cmd_flags`,
+/// then `true1..truen`, the plant's true state where the plant has one (empty otherwise). `x` is
+/// the state the law used: measured, or estimated by an LQG compensator.
 /// Values are written with Rust's shortest round-trip formatting, so equal runs give equal files.
 pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
     let mut s = String::from("k,phase,plant_time_s,sample_seq");
@@ -218,7 +220,11 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
     for i in 1..=nu {
         let _ = write!(s, ",u{i}");
     }
-    s.push_str(",cmd_flags\n");
+    s.push_str(",cmd_flags");
+    for i in 1..=nx {
+        let _ = write!(s, ",true{i}");
+    }
+    s.push('\n');
     for r in rows {
         let phase = match r.phase {
             Phase::Approach => "approach",
@@ -234,7 +240,16 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
         for v in r.x[..nx].iter().chain(&r.x_ref[..nx]).chain(&r.u[..nu]) {
             let _ = write!(s, ",{v}");
         }
-        let _ = writeln!(s, ",{}", r.cmd_flags);
+        let _ = write!(s, ",{}", r.cmd_flags);
+        for i in 0..nx {
+            match r.true_x {
+                Some(t) => {
+                    let _ = write!(s, ",{}", t[i]);
+                }
+                None => s.push(','),
+            }
+        }
+        s.push('\n');
     }
     s
 }

@@ -152,11 +152,11 @@ pub enum TableError {
     #[error("corrupted: checksum of the payload is {found:08x}, the header says {stated:08x}")]
     Checksum { stated: u32, found: u32 },
     #[error("corrupted: cannot decode the payload: {0}")]
-    Decode(#[source] bincode::error::DecodeError),
+    Decode(bincode::error::DecodeError),
     #[error("corrupted: the payload decodes with {unread} bytes left over")]
     UnreadPayload { unread: usize },
     #[error("cannot encode the table: {0}")]
-    Encode(#[source] bincode::error::EncodeError),
+    Encode(bincode::error::EncodeError),
 
     // --- validation ---
     #[error("invalid table: {what} = {found} is out of range {min}..={max}")]
@@ -245,13 +245,11 @@ pub enum TableError {
     Io {
         action: &'static str,
         path: PathBuf,
-        #[source]
         source: std::io::Error,
     },
     #[error("{}: {source}", .path.display())]
     File {
         path: PathBuf,
-        #[source]
         source: Box<TableError>,
     },
 }

@@ -54,6 +54,8 @@ pub struct TraceRow {
     pub x_ref: [f64; MAX_STATES],
     pub u: [f64; MAX_INPUTS],
     pub cmd_flags: u32,
+    /// The plant's true state (simulators only; `None` from a hardware plant).
+    pub true_x: Option<[f64; MAX_STATES]>,
 }
 
 /// Counters of a run.
@@ -245,7 +247,14 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         // The state the law acts on: measured, or the compensator's estimate [28].
         let (x, u, saturated) = match self.schedule.estimator() {
             None => {
-                let x = SVector::<f64, NX>::from_fn(|i, _| s.outputs[i]);
+                // Open loop may read fewer outputs than states: the rest count as on reference.
+                let x = SVector::<f64, NX>::from_fn(|i, _| {
+                    if i < s.n_outputs as usize {
+                        s.outputs[i]
+                    } else {
+                        x_ref[i]
+                    }
+                });
                 let (u, sat) = control_law(entry, &u_ff, &x, &self.u_max);
                 (x, u, sat)
             }
@@ -326,6 +335,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 x_ref: xr,
                 u: inputs,
                 cmd_flags: flags,
+                true_x: (s.flags & sample_flags::TRUE_STATE_VALID != 0).then_some(s.true_state),
             });
         } else {
             self.stats.trace_dropped += 1;
@@ -348,12 +358,14 @@ pub enum SizeError {
 /// Check once, on the first sample, that the plant's sizes fit the law.
 pub fn check_sizes<const NX: usize, const NU: usize>(
     s: &PlantSample,
-    outputs: usize,
+    outputs: Option<usize>,
 ) -> Result<(), SizeError> {
-    if s.n_outputs as usize != outputs {
+    if let Some(need) = outputs
+        && s.n_outputs as usize != need
+    {
         return Err(SizeError::Outputs {
             got: s.n_outputs,
-            need: outputs,
+            need,
         });
     }
     if s.n_inputs as usize != NU {
@@ -481,10 +493,10 @@ mod tests {
     #[test]
     fn sizes_are_checked() {
         let mut s = sample(0, [0.0; 4]);
-        assert!(check_sizes::<4, 2>(&s, 4).is_ok());
+        assert!(check_sizes::<4, 2>(&s, Some(4)).is_ok());
         s.n_outputs = 2;
         assert_eq!(
-            check_sizes::<4, 2>(&s, 4),
+            check_sizes::<4, 2>(&s, Some(4)),
             Err(SizeError::Outputs { got: 2, need: 4 })
         );
     }

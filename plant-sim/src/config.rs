@@ -14,7 +14,6 @@ pub enum ConfigError {
     #[error("{file}: cannot read: {source}")]
     Read {
         file: PathBuf,
-        #[source]
         source: std::io::Error,
     },
     /// Syntax errors, unknown fields, wrong types (the message names the key and the line).

@@ -32,11 +32,7 @@ pub enum PlantError {
     #[error("noise: {0}")]
     Noise(String),
     #[error("{what}: {source}")]
-    Os {
-        what: &'static str,
-        #[source]
-        source: Errno,
-    },
+    Os { what: &'static str, source: Errno },
 }
 
 fn os(what: &'static str) -> impl FnOnce(Errno) -> PlantError {

@@ -202,3 +202,64 @@ fn the_lqg_scenarios_design_their_compensator_and_run_on_the_measured_angles() {
         );
     }
 }
+
+/// RMS over the trace of `true_i - xref_i` for the joint angles.
+fn rms_true_deviation(trace: &str) -> [f64; 2] {
+    let mut lines = trace.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no column {name}"))
+    };
+    let (t1, t2, r1, r2) = (col("true1"), col("true2"), col("xref1"), col("xref2"));
+    let (mut sq, mut n) = ([0.0f64; 2], 0.0);
+    for l in lines {
+        let v: Vec<f64> = l
+            .split(',')
+            .map(|s| s.parse().unwrap_or(f64::NAN))
+            .collect();
+        sq[0] += (v[t1] - v[r1]).powi(2);
+        sq[1] += (v[t2] - v[r2]).powi(2);
+        n += 1.0;
+    }
+    sq.map(|s| (s / n).sqrt())
+}
+
+#[test]
+fn in_lock_step_the_lqg_compensator_keeps_the_arm_near_its_trajectory_where_open_loop_drifts() {
+    for shipped in ["ibm7535-lqg-70ms.toml", "ibm7535-lqg-70ms-full.toml"] {
+        let mut rms = Vec::new();
+        for open_loop in [false, true] {
+            let instance = unique_instance("lqg-open-loop");
+            let (cfg, _) = scenario(shipped, &instance);
+            if open_loop {
+                let text = std::fs::read_to_string(&cfg)
+                    .unwrap()
+                    .replace("kind = \"table\"", "kind = \"table\"\nopen_loop = true");
+                std::fs::write(&cfg, text).unwrap();
+            }
+            let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let trace =
+                std::fs::read_to_string(cfg.with_file_name("run").join("trace.csv")).unwrap();
+            rms.push(rms_true_deviation(&trace));
+        }
+        let weighted = |r: &[f64; 2]| (10.0 * r[0] * r[0] + r[1] * r[1]).sqrt();
+        eprintln!(
+            "{shipped}: RMS true deviation at the samples, closed loop {:?} rad, open loop {:?} rad",
+            rms[0], rms[1]
+        );
+        assert!(
+            weighted(&rms[0]) < 0.5 * weighted(&rms[1]),
+            "{shipped}: closed {:?} vs open {:?}",
+            rms[0],
+            rms[1]
+        );
+    }
+}
