@@ -610,10 +610,11 @@ fn design_xy(
                     u_d.push(u);
                     x_d.push(x);
                 }
-                let w = spec
-                    .perturbation
-                    .as_ref()
-                    .expect("validated: perturbation weights are present");
+                let w = spec.perturbation.as_ref().ok_or_else(|| {
+                    DesignError::Unsupported(
+                        "a perturbation design needs its regulator weights".into(),
+                    )
+                })?;
                 let dp = dlq::discretize_lti(&a, &b, &diag4(&w.q), &diag2(&w.r), t_s)?;
                 let (f, _) = dlq::regulator(&vec![dp; n_int], &diag4(&w.h))?;
                 let (hold, _) = dlq::regulator_steady(&dp)?;

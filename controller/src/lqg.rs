@@ -80,7 +80,7 @@ pub fn design_lqg(
     let lqg = spec
         .lqg
         .as_ref()
-        .expect("validated: kind lqg has [design.lqg]");
+        .ok_or_else(|| DesignError::Unsupported("an LQG design needs [design.lqg]".into()))?;
     let nominal = PlantConfig {
         backlash: None,
         noise: None,
@@ -89,7 +89,10 @@ pub fn design_lqg(
     let (AnyModel::Arm(arm) | AnyModel::ArmAngles(plant_sim::arm::ArmAngles(arm))) =
         plant_sim::presets::build(&nominal)
     else {
-        unreachable!("validated: the LQG design is for the arms")
+        return Err(DesignError::Unsupported(format!(
+            "the LQG design is for the arms, not {}",
+            plant.preset.name()
+        )));
     };
     let TrajectorySpec::Quintic {
         start,
