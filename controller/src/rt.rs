@@ -54,6 +54,10 @@ pub struct LoopReport<const NX: usize, const NU: usize> {
     pub ticker: Ticker<NX, NU>,
     /// Real-time only: actual wake-up minus deadline, ns.
     pub wake_latency_ns: Option<Histogram<u64>>,
+    /// Real-time only: |tick-to-tick interval - period|, ns.
+    pub period_error_ns: Option<Histogram<u64>>,
+    /// Compute time of a tick (law, bookkeeping and publishing), ns.
+    pub compute_ns: Histogram<u64>,
     /// Deadlines missed (ticks skipped because the loop woke a period or more late).
     pub missed_deadlines: u64,
     /// The run was stopped from outside before the schedule finished.
@@ -129,14 +133,21 @@ fn realtime<const NX: usize, const NU: usize>(
     on_ready();
 
     let period = ticker.schedule().period_ns();
+    let mut period_error = new_histogram();
+    let mut compute = new_histogram();
     let started = monotonic_ns();
     let mut deadline = started + period;
     let mut missed = 0u64;
     let mut interrupted = false;
+    let mut last_wake: Option<u64> = None;
     loop {
         sleep_until_ns(deadline);
         let now = monotonic_ns();
         wake.saturating_record((now - deadline.min(now)).max(1));
+        if let Some(prev) = last_wake {
+            period_error.saturating_record((now - prev).abs_diff(period).max(1));
+        }
+        last_wake = Some(now);
         if now >= deadline + period {
             let skipped = (now - deadline) / period;
             missed += skipped;
@@ -157,6 +168,7 @@ fn realtime<const NX: usize, const NU: usize>(
         notifier
             .notify()
             .map_err(bus::port_error("notify command"))?;
+        compute.saturating_record((monotonic_ns() - now).max(1));
         if ticker.is_finished() {
             break;
         }
@@ -169,6 +181,8 @@ fn realtime<const NX: usize, const NU: usize>(
     Ok(LoopReport {
         ticker,
         wake_latency_ns: Some(wake),
+        period_error_ns: Some(period_error),
+        compute_ns: compute,
         missed_deadlines: missed,
         interrupted,
         wall_time: Duration::from_nanos(monotonic_ns() - started),
@@ -232,6 +246,7 @@ fn lockstep<const NX: usize, const NU: usize>(
         .map_err(bus::port_error("notify request"))?;
 
     let period = ticker.schedule().period_ns();
+    let mut compute = new_histogram();
     let started = monotonic_ns();
     let mut on_ready = Some(on_ready);
     let mut interrupted = false;
@@ -272,7 +287,9 @@ fn lockstep<const NX: usize, const NU: usize>(
             interrupted = true;
             break;
         }
-        let cmd = ticker.tick(&sample, monotonic_ns());
+        let tick_start = monotonic_ns();
+        let cmd = ticker.tick(&sample, tick_start);
+        compute.saturating_record((monotonic_ns() - tick_start).max(1));
         pending = client
             .send_copy(StepRequest {
                 command: cmd,
@@ -286,6 +303,8 @@ fn lockstep<const NX: usize, const NU: usize>(
     Ok(LoopReport {
         ticker,
         wake_latency_ns: None,
+        period_error_ns: None,
+        compute_ns: compute,
         missed_deadlines: 0,
         interrupted,
         wall_time: Duration::from_nanos(monotonic_ns() - started),

@@ -82,6 +82,16 @@ pub struct Summary {
     pub latency_sample_to_applied_us: Option<LatencyUs>,
     /// Real-time only: actual wake-up minus deadline.
     pub wake_latency_us: Option<LatencyUs>,
+    /// From the controller's publication of a command to the plant applying it.
+    pub command_latency_us: Option<LatencyUs>,
+    /// Age of the sample a tick used (tick stamp minus the sample's stamp).
+    pub sample_age_us: Option<LatencyUs>,
+    /// Compute time of a tick: the law, its bookkeeping and the publication.
+    pub compute_time_us: Option<LatencyUs>,
+    /// Real-time only: |tick-to-tick interval - period|.
+    pub period_error_us: Option<LatencyUs>,
+    /// Plant time over wall time: 1 in real time, the speed-up in lock-step.
+    pub real_time_factor: f64,
     pub plant_time_final_s: f64,
     pub wall_time_s: f64,
     pub trace_rows: usize,
@@ -128,6 +138,15 @@ impl Summary {
                 .wake_latency_ns
                 .as_ref()
                 .and_then(LatencyUs::from_histogram),
+            command_latency_us: LatencyUs::from_histogram(&t.command_latency_ns),
+            sample_age_us: LatencyUs::from_histogram(&t.sample_age_ns),
+            compute_time_us: LatencyUs::from_histogram(&report.compute_ns),
+            period_error_us: report
+                .period_error_ns
+                .as_ref()
+                .and_then(LatencyUs::from_histogram),
+            real_time_factor: t.stats.last_plant_time_ns as f64 * 1e-9
+                / report.wall_time.as_secs_f64().max(f64::MIN_POSITIVE),
             plant_time_final_s: t.stats.last_plant_time_ns as f64 * 1e-9,
             wall_time_s: report.wall_time.as_secs_f64(),
             trace_rows: t.trace().len(),
@@ -181,10 +200,14 @@ impl Summary {
             lat(&self.latency_sample_to_applied_us)
         );
         let _ = writeln!(s, "  wake-up latency   {}", lat(&self.wake_latency_us));
+        let _ = writeln!(s, "  period error      {}", lat(&self.period_error_us));
+        let _ = writeln!(s, "  publish->applied  {}", lat(&self.command_latency_us));
+        let _ = writeln!(s, "  sample age        {}", lat(&self.sample_age_us));
+        let _ = writeln!(s, "  tick compute      {}", lat(&self.compute_time_us));
         let _ = writeln!(
             s,
-            "  plant time {:.3} s, wall time {:.3} s",
-            self.plant_time_final_s, self.wall_time_s
+            "  plant time {:.3} s, wall time {:.3} s (real-time factor {:.1})",
+            self.plant_time_final_s, self.wall_time_s, self.real_time_factor
         );
         s
     }

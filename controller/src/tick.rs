@@ -94,10 +94,15 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     cmd_seq: u64,
     last_sample_seq: Option<u64>,
     /// (command seq, stamp of the sample it answered)
-    ring: [(u64, u64); LATENCY_RING],
+    /// (command seq, stamp of the sample it answered, stamp of its publication)
+    ring: [(u64, u64, u64); LATENCY_RING],
     last_measured_cmd: Option<u64>,
-    /// Sample stamp -> plant applied stamp of the command answering it, ns.
+    /// Sample stamp -> plant applied stamp of the command answering it, ns (the round trip).
     pub latency_ns: Histogram<u64>,
+    /// Controller publish stamp -> plant applied stamp of a command, ns.
+    pub command_latency_ns: Histogram<u64>,
+    /// Age of the sample a tick used: tick stamp - sample stamp, ns.
+    pub sample_age_ns: Histogram<u64>,
     pub stats: TickStats,
     /// The compensator's estimate of `x - x_ref` for the coming sample (LQG tables).
     dx_hat: SVector<f64, NX>,
@@ -132,9 +137,11 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             settled: 0,
             cmd_seq: 0,
             last_sample_seq: None,
-            ring: [(u64::MAX, 0); LATENCY_RING],
+            ring: [(u64::MAX, 0, 0); LATENCY_RING],
             last_measured_cmd: None,
             latency_ns: new_histogram(),
+            command_latency_ns: new_histogram(),
+            sample_age_ns: new_histogram(),
             stats: TickStats::default(),
             dx_hat: SVector::zeros(),
             max_error: SVector::zeros(),
@@ -214,10 +221,16 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         if self.last_measured_cmd == Some(s.last_cmd_seq) {
             return;
         }
-        let (seq, sample_stamp) = self.ring[(s.last_cmd_seq % LATENCY_RING as u64) as usize];
+        let (seq, sample_stamp, publish_stamp) =
+            self.ring[(s.last_cmd_seq % LATENCY_RING as u64) as usize];
         if seq == s.last_cmd_seq && s.last_cmd_applied_mono_ns >= sample_stamp {
+            let applied = s.last_cmd_applied_mono_ns;
             self.latency_ns
-                .saturating_record((s.last_cmd_applied_mono_ns - sample_stamp).max(1));
+                .saturating_record((applied - sample_stamp).max(1));
+            if applied >= publish_stamp {
+                self.command_latency_ns
+                    .saturating_record((applied - publish_stamp).max(1));
+            }
             self.last_measured_cmd = Some(s.last_cmd_seq);
         }
     }
@@ -230,6 +243,10 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             self.stats.stale_ticks += 1;
         }
         self.last_sample_seq = Some(s.seq);
+        if stamp_mono_ns >= s.stamp_mono_ns && s.stamp_mono_ns > 0 {
+            self.sample_age_ns
+                .saturating_record((stamp_mono_ns - s.stamp_mono_ns).max(1));
+        }
         self.stats.last_plant_time_ns = s.plant_time_ns;
         self.measure_latency(s);
 
@@ -315,7 +332,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         let mut inputs = [0.0; MAX_INPUTS];
         inputs[..NU].copy_from_slice(u.as_slice());
         let cmd = self.make_command(s.seq, k, stamp_mono_ns, inputs, flags);
-        self.ring[(cmd.seq % LATENCY_RING as u64) as usize] = (cmd.seq, s.stamp_mono_ns);
+        self.ring[(cmd.seq % LATENCY_RING as u64) as usize] =
+            (cmd.seq, s.stamp_mono_ns, stamp_mono_ns);
 
         if self.trace.len() < self.trace.capacity() {
             let mut xr = [0.0; MAX_STATES];

@@ -36,6 +36,12 @@ fn lockstep_pair_drives_the_arm_from_a_displaced_state_to_the_set_point() {
     assert!(f64_at(&s, "plant_time_final_s") >= 3.0);
     assert_eq!(s["missed_deadlines"], 0);
     assert_eq!(s["stale_ticks"], 0, "lock-step answers every request");
+    assert!(
+        s["wake_latency_us"].is_null() && s["period_error_us"].is_null(),
+        "no deadlines in lock-step"
+    );
+    assert!(s["compute_time_us"]["count"].as_u64().unwrap() == 301);
+    assert!(f64_at(&s, "real_time_factor").is_finite());
     // The run directory holds the summary, the trace and the config.
     let run = dir.join("run");
     let written: serde_json::Value =
@@ -126,6 +132,16 @@ fn realtime_pair_at_100_hz_for_two_seconds_converges() {
     assert!(fin < 5e-3, "final error {fin} after 2 s");
     assert!(s["latency_sample_to_applied_us"]["count"].as_u64().unwrap() > 100);
     assert!(s["wake_latency_us"]["count"].as_u64().unwrap() > 100);
+    for key in [
+        "period_error_us",
+        "command_latency_us",
+        "sample_age_us",
+        "compute_time_us",
+    ] {
+        assert!(s[key]["count"].as_u64().unwrap() > 100, "{key}: {s}");
+        assert!(s[key]["p50"].as_f64().unwrap() <= s[key]["p99"].as_f64().unwrap());
+    }
+    assert!(f64_at(&s, "real_time_factor") > 0.0);
 }
 
 #[test]
