@@ -41,6 +41,9 @@ pub struct RawControllerConfig {
     /// Bring the plant to the reference's initial state before the motion.
     #[serde(default)]
     pub approach: Option<RawApproach>,
+    /// Real-time set-up of the loop thread (mlockall, SCHED_FIFO, CPU).
+    #[serde(default)]
+    pub rt: Option<plant_sim::rtsetup::RtRequest>,
 }
 
 /// `[controller.schedule]`.
@@ -117,6 +120,7 @@ pub struct ControllerConfig {
     pub bus_timeout: Duration,
     pub schedule: ScheduleConfig,
     pub approach: Option<ApproachConfig>,
+    pub rt: plant_sim::rtsetup::RtRequest,
 }
 
 /// A validated pair config.
@@ -274,7 +278,10 @@ impl RawControllerConfig {
                 })
             }
         };
+        let rt = self.rt.clone().unwrap_or_default();
+        rt.validate("controller.rt")?;
         Ok(ControllerConfig {
+            rt,
             period: self.period,
             duration: self.duration,
             u_max: self.u_max.clone(),

@@ -154,6 +154,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
         instance: opts.instance.clone(),
         drive,
         bus_timeout: c.bus_timeout,
+        rt: c.rt.clone(),
     };
 
     let runtime = tokio::runtime::Builder::new_current_thread()

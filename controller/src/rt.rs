@@ -47,6 +47,8 @@ pub struct LoopSettings {
     pub instance: String,
     pub drive: Drive,
     pub bus_timeout: Duration,
+    /// Applied to the loop thread before its ports are made.
+    pub rt: plant_sim::rtsetup::RtRequest,
 }
 
 /// What the loop measured, besides the ticker's own counters.
@@ -58,6 +60,8 @@ pub struct LoopReport<const NX: usize, const NU: usize> {
     pub period_error_ns: Option<Histogram<u64>>,
     /// Compute time of a tick (law, bookkeeping and publishing), ns.
     pub compute_ns: Histogram<u64>,
+    /// What became of the real-time set-up.
+    pub rt_setup: Vec<plant_sim::rtsetup::RtItem>,
     /// Deadlines missed (ticks skipped because the loop woke a period or more late).
     pub missed_deadlines: u64,
     /// The run was stopped from outside before the schedule finished.
@@ -73,10 +77,16 @@ pub fn run_loop<const NX: usize, const NU: usize>(
     stop: &AtomicBool,
     on_ready: impl FnOnce(),
 ) -> Result<LoopReport<NX, NU>, LoopError> {
-    match settings.drive {
+    let rt_setup = plant_sim::rtsetup::apply(&settings.rt);
+    for item in rt_setup.iter().filter(|i| i.requested) {
+        tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "loop real-time set-up");
+    }
+    let mut report = match settings.drive {
         Drive::Realtime => realtime(ticker, settings, stop, on_ready),
         Drive::Lockstep => lockstep(ticker, settings, stop, on_ready),
-    }
+    }?;
+    report.rt_setup = rt_setup;
+    Ok(report)
 }
 
 const POLL: Duration = Duration::from_millis(1);
@@ -183,6 +193,7 @@ fn realtime<const NX: usize, const NU: usize>(
         wake_latency_ns: Some(wake),
         period_error_ns: Some(period_error),
         compute_ns: compute,
+        rt_setup: Vec::new(),
         missed_deadlines: missed,
         interrupted,
         wall_time: Duration::from_nanos(monotonic_ns() - started),
@@ -305,6 +316,7 @@ fn lockstep<const NX: usize, const NU: usize>(
         wake_latency_ns: None,
         period_error_ns: None,
         compute_ns: compute,
+        rt_setup: Vec::new(),
         missed_deadlines: 0,
         interrupted,
         wall_time: Duration::from_nanos(monotonic_ns() - started),

@@ -92,6 +92,8 @@ pub struct Summary {
     pub period_error_us: Option<LatencyUs>,
     /// Plant time over wall time: 1 in real time, the speed-up in lock-step.
     pub real_time_factor: f64,
+    /// The loop thread's real-time set-up: each step requested, applied, and why not.
+    pub rt_setup: Vec<plant_sim::rtsetup::RtItem>,
     pub plant_time_final_s: f64,
     pub wall_time_s: f64,
     pub trace_rows: usize,
@@ -145,6 +147,7 @@ impl Summary {
                 .period_error_ns
                 .as_ref()
                 .and_then(LatencyUs::from_histogram),
+            rt_setup: report.rt_setup.clone(),
             real_time_factor: t.stats.last_plant_time_ns as f64 * 1e-9
                 / report.wall_time.as_secs_f64().max(f64::MIN_POSITIVE),
             plant_time_final_s: t.stats.last_plant_time_ns as f64 * 1e-9,

@@ -111,6 +111,9 @@ pub struct RawPlantConfig {
     /// Sensor resolutions.
     #[serde(default)]
     pub sensors: Option<RawSensors>,
+    /// Real-time set-up of the plant process (mlockall, SCHED_FIFO, CPU).
+    #[serde(default)]
+    pub rt: Option<crate::rtsetup::RtRequest>,
 }
 
 /// What the plant's outputs are.
@@ -246,6 +249,7 @@ pub struct PlantConfig {
     pub backlash: Option<BacklashParams>,
     pub noise: Option<NoiseConfig>,
     pub sensors: SensorConfig,
+    pub rt: crate::rtsetup::RtRequest,
 }
 
 impl PlantConfig {
@@ -262,6 +266,7 @@ impl PlantConfig {
             backlash: None,
             noise: None,
             sensors: SensorConfig::default(),
+            rt: crate::rtsetup::RtRequest::default(),
         }
     }
 
@@ -404,6 +409,8 @@ impl RawPlantConfig {
             }
         };
         let sensors = self.validate_sensors(outputs)?;
+        let rt = self.rt.clone().unwrap_or_default();
+        rt.validate("plant.rt")?;
         let cfg = PlantConfig {
             preset: self.model,
             mode,
@@ -413,6 +420,7 @@ impl RawPlantConfig {
             backlash,
             noise,
             sensors,
+            rt,
         };
         if let PlantMode::Realtime { step } = cfg.mode {
             cfg.check_step(step.as_secs_f64(), "plant.step")?;

@@ -24,6 +24,7 @@ pub mod model;
 pub mod noise;
 pub mod presets;
 pub mod process;
+pub mod rtsetup;
 pub mod sensors;
 pub mod simulate;
 mod sys;

@@ -223,6 +223,11 @@ fn run_model<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU,
     stop: &AtomicBool,
 ) -> Result<PlantStats, PlantError> {
     let state = PlantState::<NX, NU, NY>::new(model, cfg)?;
+    for item in crate::rtsetup::apply(&cfg.rt) {
+        if item.requested {
+            tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "plant real-time set-up");
+        }
+    }
     match cfg.mode {
         PlantMode::Realtime { step } => realtime(model, state, step, instance, stop),
         PlantMode::Lockstep { substeps } => lockstep(model, state, substeps, instance, stop),

@@ -244,3 +244,55 @@ fn sigterm_stops_both_processes_cleanly_and_still_prints_the_summary() {
         );
     }
 }
+
+#[test]
+fn the_real_time_set_up_is_applied_or_reported_with_its_reason() {
+    let instance = unique_instance("rt-setup");
+    let dir = scratch_dir(&instance);
+    let text = arm_config(LOCKSTEP, "200ms", "") + "[plant.rt]\npriority = 10\n";
+    let cfg = write(&dir, "pair.toml", &text);
+    let b = binaries();
+    let out = Command::new(&b.controller)
+        .args([
+            "launch",
+            "--json",
+            "--rt-priority",
+            "10",
+            "--cpu",
+            "0",
+            "--mlockall",
+            "--instance",
+            &instance,
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .arg("--plant-bin")
+        .arg(&b.plant_sim)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = json_stdout(&out);
+    let items = s["rt_setup"].as_array().unwrap();
+    let names: Vec<&str> = items.iter().map(|i| i["what"].as_str().unwrap()).collect();
+    assert_eq!(names, ["mlockall", "sched_fifo", "cpu_affinity"]);
+    for i in items {
+        assert_eq!(i["requested"], true);
+        assert!(
+            i["applied"].as_bool().unwrap() || !i["detail"].as_str().unwrap().is_empty(),
+            "{i}"
+        );
+    }
+    // A priority out of range is refused before anything starts.
+    let bad = arm_config(LOCKSTEP, "200ms", "") + "[plant.rt]\npriority = 120\n";
+    let cfg = write(&dir, "bad.toml", &bad);
+    let out = launch(&cfg, &instance, &dir.join("bad-run"));
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("plant.rt.priority"));
+}

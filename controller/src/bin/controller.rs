@@ -31,6 +31,15 @@ struct Common {
     /// Print one JSON object (the summary) on stdout instead of text.
     #[arg(long)]
     json: bool,
+    /// Run the loop thread under SCHED_FIFO with this priority (1-99; overrides controller.rt).
+    #[arg(long, value_name = "N")]
+    rt_priority: Option<u8>,
+    /// Pin the loop thread to this CPU (overrides controller.rt).
+    #[arg(long, value_name = "N")]
+    cpu: Option<usize>,
+    /// Lock the controller's memory (mlockall; overrides controller.rt).
+    #[arg(long)]
+    mlockall: bool,
 }
 
 #[derive(Subcommand)]
@@ -198,7 +207,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 fn run_pair(common: Common, plant_bin: Option<PathBuf>) -> anyhow::Result<ExitCode> {
-    let cfg = controller::config::load_pair(&common.config)?;
+    let mut cfg = controller::config::load_pair(&common.config)?;
+    let rt = &mut cfg.controller.rt;
+    rt.priority = common.rt_priority.or(rt.priority);
+    rt.cpu = common.cpu.or(rt.cpu);
+    rt.mlockall |= common.mlockall;
+    rt.validate("--rt-priority")
+        .map_err(|e| anyhow::anyhow!("{}: {}", e.field, e.reason))?;
     let instance = common
         .instance
         .unwrap_or_else(|| format!("pair-{}", std::process::id()));
