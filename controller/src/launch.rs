@@ -3,7 +3,7 @@
 //! run directory (`summary.json`, `trace.csv`, the config used).
 
 use crate::config::{PairConfig, ScheduleConfig};
-use crate::rt::{Drive, LoopError, LoopSettings, run_loop};
+use crate::rt::{Drive, LoopError, LoopSettings, run_in_process, run_loop};
 use crate::schedule::{Schedule, ScheduleError};
 use crate::summary::{Outcome, Summary, trace_csv};
 use crate::tick::{ApproachTicks, Ticker};
@@ -41,6 +41,8 @@ pub enum LaunchError {
     Design(#[from] crate::design::DesignError),
     #[error(transparent)]
     Loop(#[from] LoopError),
+    #[error("in-process plant: {0}")]
+    InProcess(plant_sim::process::PlantError),
     #[error("the real-time loop thread panicked")]
     LoopPanicked,
     #[error("{what}: {source}")]
@@ -63,6 +65,8 @@ pub struct LaunchOptions {
     pub out: Option<PathBuf>,
     /// Start the plant as a child process (`launch`); `None` attaches to a running one (`run`).
     pub plant_bin: Option<PathBuf>,
+    /// Lock-step with the plant in this process, no bus and no child (`launch --in-process`).
+    pub in_process: bool,
 }
 
 /// How a run ended, for the exit status.
@@ -157,6 +161,32 @@ fn launch_sized<const NX: usize, const NU: usize>(
         rt: c.rt.clone(),
     };
 
+    if opts.in_process {
+        let mut plant = plant_sim::process::stepper(&cfg.plant).map_err(LaunchError::InProcess)?;
+        let report = run_in_process(ticker, plant.as_mut(), &AtomicBool::new(false))?;
+        let mut summary = Summary::new(
+            &report,
+            &opts.instance,
+            &cfg.path,
+            cfg.plant.preset.name(),
+            "lockstep",
+        );
+        summary.transport = "in-process";
+        let ending = match summary.outcome {
+            Outcome::ApproachTimedOut => Ending::ApproachTimedOut,
+            _ => Ending::Completed,
+        };
+        let out_dir = opts
+            .out
+            .clone()
+            .unwrap_or_else(|| default_out_dir(&opts.instance));
+        write_run_dir(&out_dir, cfg, &summary, &report.ticker)?;
+        return Ok(LaunchResult {
+            summary,
+            out_dir,
+            ending,
+        });
+    }
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

@@ -200,6 +200,48 @@ fn realtime<const NX: usize, const NU: usize>(
     })
 }
 
+/// The lock-step loop with the plant in this process (no bus): the same tick on the same
+/// plant integration, for batch runs and design checks. Runs on the calling thread.
+pub fn run_in_process<const NX: usize, const NU: usize>(
+    mut ticker: Ticker<NX, NU>,
+    plant: &mut dyn plant_sim::process::Stepper,
+    stop: &AtomicBool,
+) -> Result<LoopReport<NX, NU>, LoopError> {
+    let period = ticker.schedule().period_ns();
+    let mut compute = new_histogram();
+    let started = monotonic_ns();
+    let first = ticker.initial_command(started);
+    let mut sample = plant.step(&StepRequest {
+        command: first,
+        interval_ns: 0,
+    });
+    check_sizes::<NX, NU>(&sample, ticker.schedule().n_outputs())?;
+    let mut interrupted = false;
+    while !ticker.is_finished() {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
+        let tick_start = monotonic_ns();
+        let cmd = ticker.tick(&sample, tick_start);
+        compute.saturating_record((monotonic_ns() - tick_start).max(1));
+        sample = plant.step(&StepRequest {
+            command: cmd,
+            interval_ns: period,
+        });
+    }
+    Ok(LoopReport {
+        ticker,
+        wake_latency_ns: None,
+        period_error_ns: None,
+        compute_ns: compute,
+        rt_setup: Vec::new(),
+        missed_deadlines: 0,
+        interrupted,
+        wall_time: Duration::from_nanos(monotonic_ns() - started),
+    })
+}
+
 fn lockstep<const NX: usize, const NU: usize>(
     mut ticker: Ticker<NX, NU>,
     settings: &LoopSettings,

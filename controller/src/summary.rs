@@ -55,6 +55,8 @@ pub struct Summary {
     pub model: String,
     /// `"realtime"` or `"lockstep"`.
     pub mode: String,
+    /// `"iceoryx2"` (two processes on the bus) or `"in-process"` (lock-step, no bus).
+    pub transport: &'static str,
     pub period_s: f64,
     pub outcome: Outcome,
     /// Ticks of the scheduled motion that ran.
@@ -123,6 +125,7 @@ impl Summary {
             config: config.display().to_string(),
             model: model.to_string(),
             mode: mode.to_string(),
+            transport: "iceoryx2",
             period_s: t.schedule().period_ns() as f64 * 1e-9,
             outcome,
             ticks: t.stats.run_ticks,

@@ -159,3 +159,38 @@ fn lqg_ticks_allocate_nothing_after_set_up() {
     assert_eq!(allocations() - before, 0, "allocations in 5000 LQG ticks");
     assert_eq!(t.stats.run_ticks, 5_000);
 }
+
+#[test]
+fn tracker_and_perturbation_ticks_allocate_nothing_after_set_up() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap();
+    for (config, period_ns) in [
+        ("xy-tracker-100ms.toml", 100_000_000),
+        ("xy-perturbation-100ms.toml", 100_000_000),
+    ] {
+        let mut cfg = controller::config::load_pair(&root.join("configs").join(config)).unwrap();
+        let scratch = std::env::temp_dir().join(format!(
+            "robotctl-no-alloc-{}-{config}.rctl",
+            std::process::id()
+        ));
+        cfg.design.as_mut().unwrap().table = scratch.clone();
+        let table = controller::design::load_or_design(&cfg, &scratch).unwrap();
+        let _ = std::fs::remove_file(&scratch);
+        let schedule = Schedule::<4, 2>::from_table(&table, "xy-table", period_ns).unwrap();
+        let mut t = Ticker::new(schedule, Vector2::new(10.0, 10.0), None, 5_000, 1_000);
+        let before = allocations();
+        let mut x = Vector4::zeros();
+        for seq in 0..5_000u64 {
+            let cmd = t.tick(&sample(seq, &x), seq * 100_000_000);
+            x[0] += 1e-3 * cmd.inputs[0];
+            x[1] += 1e-3 * cmd.inputs[1];
+        }
+        assert_eq!(
+            allocations() - before,
+            0,
+            "{config}: allocations in 5000 ticks"
+        );
+        assert_eq!(t.stats.run_ticks, 5_000);
+    }
+}

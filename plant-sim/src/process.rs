@@ -16,7 +16,9 @@ use crate::integrate::{rk4_max_step, rk4_substeps_with};
 use crate::model::Model;
 use crate::noise::{self, CovarianceError, Gaussian};
 use crate::sys;
-use msgs::{ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, sample_flags};
+use msgs::{
+    ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, StepRequest, sample_flags,
+};
 use nalgebra::SVector;
 use nix::errno::Errno;
 use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags};
@@ -31,6 +33,8 @@ pub enum PlantError {
     Bus(#[from] BusError),
     #[error("noise: {0}")]
     Noise(String),
+    #[error("an in-process plant runs in lock-step mode only (plant.mode = \"lockstep\")")]
+    NotLockstep,
     #[error("{what}: {source}")]
     Os { what: &'static str, source: Errno },
 }
@@ -134,6 +138,30 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
         })
     }
 
+    /// One lock-step request: apply its command, integrate its interval with `substeps` RK4
+    /// steps (and the system noise), answer the sample at its end.
+    fn step<M: Model<NX, NU, NY>>(
+        &mut self,
+        model: &M,
+        req: &StepRequest,
+        substeps: u32,
+    ) -> PlantSample {
+        self.apply(model, &req.command, monotonic_ns());
+        let t0_s = self.t_ns as f64 * 1e-9;
+        let noise = &mut self.noise;
+        self.x = rk4_substeps_with(
+            model,
+            t0_s,
+            &self.x,
+            &self.u,
+            req.interval_ns as f64 * 1e-9,
+            substeps,
+            |h, x| noise.add_system(h, x),
+        );
+        self.t_ns += req.interval_ns;
+        self.sample(model, monotonic_ns(), sample_flags::LOCKSTEP)
+    }
+
     /// What the sensors give: the outputs with measurement noise, quantized as configured.
     fn measure<M: Model<NX, NU, NY>>(&mut self, model: &M) -> SVector<f64, NY> {
         let mut y = model.output(&self.x);
@@ -234,6 +262,50 @@ fn run_model<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU,
     }
 }
 
+/// A lock-step plant driven directly, without the bus (batch runs and design checks): the same
+/// integration, noise and sensors as the lock-step plant process, so the same config gives the
+/// same samples.
+pub trait Stepper: Send {
+    fn step(&mut self, req: &StepRequest) -> PlantSample;
+    fn stats(&self) -> PlantStats;
+}
+
+struct ModelStepper<M, const NX: usize, const NU: usize, const NY: usize> {
+    model: M,
+    state: PlantState<NX, NU, NY>,
+    substeps: u32,
+}
+
+impl<M: Model<NX, NU, NY> + Send, const NX: usize, const NU: usize, const NY: usize> Stepper
+    for ModelStepper<M, NX, NU, NY>
+{
+    fn step(&mut self, req: &StepRequest) -> PlantSample {
+        self.state.step(&self.model, req, self.substeps)
+    }
+
+    fn stats(&self) -> PlantStats {
+        PlantStats {
+            plant_time_ns: self.state.t_ns,
+            ..self.state.stats.clone()
+        }
+    }
+}
+
+/// The in-process lock-step plant of `cfg` (its mode must be lock-step).
+pub fn stepper(cfg: &PlantConfig) -> Result<Box<dyn Stepper>, PlantError> {
+    let PlantMode::Lockstep { substeps } = cfg.mode else {
+        return Err(PlantError::NotLockstep);
+    };
+    crate::with_model!(crate::presets::build(cfg), |m| {
+        let state = PlantState::new(&m, cfg)?;
+        Ok(Box::new(ModelStepper {
+            model: m,
+            state,
+            substeps,
+        }) as Box<dyn Stepper>)
+    })
+}
+
 /// How often a blocked plant looks at its stop flag.
 const STOP_POLL: Duration = Duration::from_millis(100);
 
@@ -269,22 +341,7 @@ fn lockstep<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, 
             .receive()
             .map_err(bus::port_error("receive request"))?
         {
-            let req = *active.payload();
-            let stamp = monotonic_ns();
-            st.apply(model, &req.command, stamp);
-            let t0_s = st.t_ns as f64 * 1e-9;
-            let noise = &mut st.noise;
-            st.x = rk4_substeps_with(
-                model,
-                t0_s,
-                &st.x,
-                &st.u,
-                req.interval_ns as f64 * 1e-9,
-                substeps,
-                |h, x| noise.add_system(h, x),
-            );
-            st.t_ns += req.interval_ns;
-            let sample = st.sample(model, monotonic_ns(), sample_flags::LOCKSTEP);
+            let sample = st.step(model, active.payload(), substeps);
             active
                 .send_copy(sample)
                 .map_err(bus::port_error("send response"))?;

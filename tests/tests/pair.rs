@@ -296,3 +296,62 @@ fn the_real_time_set_up_is_applied_or_reported_with_its_reason() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("plant.rt.priority"));
 }
+
+#[test]
+fn in_process_lock_step_gives_the_same_trace_as_the_two_processes() {
+    let instance = unique_instance("in-process");
+    let dir = scratch_dir(&instance);
+    let text = arm_config(LOCKSTEP, "1s", "")
+        + "[plant.noise]\nseed = 5\nsystem_intensity = [[0,0,0,0],[0,0,0,0],[0,0,1e-3,0],[0,0,0,1e-3]]\nmeasurement_covariance = [[1e-6,0,0,0],[0,1e-6,0,0],[0,0,1e-4,0],[0,0,0,1e-4]]\n";
+    let cfg = write(&dir, "pair.toml", &text);
+    let two = launch(&cfg, &instance, &dir.join("two"));
+    assert!(
+        two.status.success(),
+        "{}",
+        String::from_utf8_lossy(&two.stderr)
+    );
+    assert_eq!(json_stdout(&two)["transport"], "iceoryx2");
+    let one = Command::new(&binaries().controller)
+        .args([
+            "launch",
+            "--in-process",
+            "--json",
+            "--instance",
+            &instance,
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join("one"))
+        .output()
+        .unwrap();
+    assert!(
+        one.status.success(),
+        "{}",
+        String::from_utf8_lossy(&one.stderr)
+    );
+    let s = json_stdout(&one);
+    assert_eq!(s["transport"], "in-process");
+    assert_eq!(s["outcome"], "completed");
+    let a = std::fs::read(dir.join("two/trace.csv")).unwrap();
+    let b = std::fs::read(dir.join("one/trace.csv")).unwrap();
+    assert!(
+        a == b,
+        "the in-process trace differs from the cross-process one"
+    );
+    // A real-time config cannot run in process.
+    let rt = write(&dir, "rt.toml", &arm_config(REALTIME, "1s", ""));
+    let out = Command::new(&binaries().controller)
+        .args([
+            "launch",
+            "--in-process",
+            "--instance",
+            &instance,
+            "--config",
+        ])
+        .arg(&rt)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("lock-step"));
+}

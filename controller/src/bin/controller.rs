@@ -51,6 +51,9 @@ enum Command {
         /// The plant-sim binary (default: beside this executable).
         #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
         plant_bin: Option<PathBuf>,
+        /// Lock-step only: run the plant in this process, without the bus or a child process.
+        #[arg(long)]
+        in_process: bool,
     },
     /// Run the controller against a plant started separately on the same instance.
     Run {
@@ -123,11 +126,15 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
-        Command::Launch { common, plant_bin } => {
+        Command::Launch {
+            common,
+            plant_bin,
+            in_process,
+        } => {
             let bin = plant_bin.unwrap_or_else(default_plant_bin);
-            run_pair(common, Some(bin))
+            run_pair(common, Some(bin), in_process)
         }
-        Command::Run { common } => run_pair(common, None),
+        Command::Run { common } => run_pair(common, None, false),
         Command::Design { config, out, json } => {
             let cfg = controller::config::load_pair(&config)?;
             let spec = cfg
@@ -206,7 +213,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
-fn run_pair(common: Common, plant_bin: Option<PathBuf>) -> anyhow::Result<ExitCode> {
+fn run_pair(
+    common: Common,
+    plant_bin: Option<PathBuf>,
+    in_process: bool,
+) -> anyhow::Result<ExitCode> {
     let mut cfg = controller::config::load_pair(&common.config)?;
     let rt = &mut cfg.controller.rt;
     rt.priority = common.rt_priority.or(rt.priority);
@@ -222,6 +233,7 @@ fn run_pair(common: Common, plant_bin: Option<PathBuf>) -> anyhow::Result<ExitCo
         instance: instance.clone(),
         out: common.out,
         plant_bin,
+        in_process,
     };
     let LaunchResult {
         summary,
@@ -256,7 +268,10 @@ mod tests {
             "-p",
         ])
         .unwrap();
-        let Command::Launch { common, plant_bin } = cli.command else {
+        let Command::Launch {
+            common, plant_bin, ..
+        } = cli.command
+        else {
             panic!("not launch")
         };
         assert_eq!(common.config, PathBuf::from("-c.toml"));
