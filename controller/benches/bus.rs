@@ -1,0 +1,144 @@
+//! `cargo bench -p controller --bench bus`: the bus round trip (publish a sample, receive it,
+//! publish a command, receive it) between two threads over iceoryx2 shared memory, through the
+//! project's bus layer (`plant_sim::bus`: its services, settings and payloads) and through a
+//! raw iceoryx2 ping-pong of the same payloads with default service settings; the ratio is the
+//! overhead of the project's layer. Both sides poll (no events), so this is the data path.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use iceoryx2::prelude::*;
+use msgs::{ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample};
+use plant_sim::bus;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+fn sample() -> PlantSample {
+    PlantSample {
+        seq: 0,
+        plant_time_ns: 0,
+        stamp_mono_ns: 0,
+        last_cmd_seq: 0,
+        last_cmd_applied_mono_ns: 0,
+        outputs: [0.0; MAX_OUTPUTS],
+        true_state: [0.0; MAX_STATES],
+        applied_inputs: [0.0; MAX_INPUTS],
+        contact_force_n: 0.0,
+        n_outputs: 4,
+        n_states: 4,
+        n_inputs: 2,
+        flags: 0,
+    }
+}
+
+fn command(seq: u64) -> ActuatorCommand {
+    ActuatorCommand {
+        seq,
+        answers_sample_seq: seq,
+        stamp_mono_ns: 0,
+        period_ns: 1,
+        table_id: 0,
+        k: 0,
+        inputs: [0.0; MAX_INPUTS],
+        n_inputs: 2,
+        flags: 0,
+    }
+}
+
+type SamplePort =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, PlantSample, ()>;
+type CommandPort = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    ipc::Service,
+    ActuatorCommand,
+    (),
+>;
+
+/// Open the two services either through the project's bus layer or raw.
+fn services(node: &Node<ipc::Service>, instance: &str, raw: bool) -> (SamplePort, CommandPort) {
+    if raw {
+        let s = node
+            .service_builder(
+                &format!("raw/{instance}/sample")
+                    .as_str()
+                    .try_into()
+                    .expect("name"),
+            )
+            .publish_subscribe::<PlantSample>()
+            .open_or_create()
+            .expect("raw sample service");
+        let c = node
+            .service_builder(
+                &format!("raw/{instance}/command")
+                    .as_str()
+                    .try_into()
+                    .expect("name"),
+            )
+            .publish_subscribe::<ActuatorCommand>()
+            .open_or_create()
+            .expect("raw command service");
+        (s, c)
+    } else {
+        (
+            bus::sample_service(node, instance).expect("sample service"),
+            bus::command_service(node, instance).expect("command service"),
+        )
+    }
+}
+
+fn round_trip(c: &mut Criterion, raw: bool) {
+    let instance = format!(
+        "bench-{}-{}",
+        std::process::id(),
+        if raw { "raw" } else { "bus" }
+    );
+    let stop = Arc::new(AtomicBool::new(false));
+    let ready = Arc::new(AtomicBool::new(false));
+    let (stop2, ready2, inst2) = (Arc::clone(&stop), Arc::clone(&ready), instance.clone());
+    // The "plant": answers every sample with a command.
+    let responder = std::thread::spawn(move || {
+        let node = bus::node(&inst2, "bench-plant").expect("node");
+        let (s, c) = services(&node, &inst2, raw);
+        let sub = s.subscriber_builder().create().expect("subscriber");
+        let publ = c.publisher_builder().create().expect("publisher");
+        ready2.store(true, Ordering::Release);
+        while !stop2.load(Ordering::Relaxed) {
+            if let Some(smp) = sub.receive().expect("receive") {
+                publ.send_copy(command(smp.seq)).expect("send");
+            }
+        }
+    });
+    while !ready.load(Ordering::Acquire) {
+        std::thread::yield_now();
+    }
+    let node = bus::node(&instance, "bench-controller").expect("node");
+    let (samples, commands) = services(&node, &instance, raw);
+    let publ = samples.publisher_builder().create().expect("publisher");
+    let sub = commands.subscriber_builder().create().expect("subscriber");
+    let mut smp = sample();
+    let name = if raw {
+        "round trip sample -> command, raw iceoryx2 (default settings)"
+    } else {
+        "round trip sample -> command, the project's bus layer"
+    };
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            smp.seq += 1;
+            publ.send_copy(smp).expect("send");
+            loop {
+                if let Some(cmd) = sub.receive().expect("receive")
+                    && cmd.answers_sample_seq == smp.seq
+                {
+                    break;
+                }
+            }
+        })
+    });
+    stop.store(true, Ordering::Relaxed);
+    responder.join().expect("responder");
+}
+
+fn bench(c: &mut Criterion) {
+    round_trip(c, false);
+    round_trip(c, true);
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
