@@ -12,6 +12,7 @@ pub mod config;
 pub mod design;
 pub mod dlq;
 pub mod dlq_problem;
+pub mod jitter;
 pub mod kalman;
 pub mod launch;
 pub mod linearize;

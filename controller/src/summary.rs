@@ -17,7 +17,9 @@ pub const SCHEMA: &str = "robotctl.summary.v1";
 pub struct LatencyUs {
     pub count: u64,
     pub p50: f64,
+    pub p90: f64,
     pub p99: f64,
+    pub p999: f64,
     pub max: f64,
 }
 
@@ -30,7 +32,9 @@ impl LatencyUs {
         Some(Self {
             count: h.len(),
             p50: us(h.value_at_quantile(0.50)),
+            p90: us(h.value_at_quantile(0.90)),
             p99: us(h.value_at_quantile(0.99)),
+            p999: us(h.value_at_quantile(0.999)),
             max: us(h.max()),
         })
     }

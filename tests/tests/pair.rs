@@ -355,3 +355,63 @@ fn in_process_lock_step_gives_the_same_trace_as_the_two_processes() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("lock-step"));
 }
+
+#[test]
+fn the_jitter_test_writes_its_report() {
+    let instance = unique_instance("jitter");
+    let dir = scratch_dir(&instance);
+    let cfg = write(&dir, "pair.toml", &arm_config(REALTIME, "1s", ""));
+    let b = binaries();
+    let out = Command::new(&b.controller)
+        .args([
+            "jitter-test",
+            "--period",
+            "5ms",
+            "--duration",
+            "1s",
+            "--json",
+            "--instance",
+            &instance,
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join("jt"))
+        .arg("--plant-bin")
+        .arg(&b.plant_sim)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = json_stdout(&out);
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("jt/report.json")).unwrap())
+            .unwrap();
+    assert_eq!(file, r);
+    for fig in [
+        "wakeup_latency",
+        "period_error",
+        "compute_time",
+        "sample_age",
+        "command_latency",
+        "round_trip",
+    ] {
+        for key in ["p50", "p90", "p99", "p999", "max"] {
+            assert!(r[fig][key].is_number(), "{fig}.{key} missing: {r}");
+        }
+        assert!(r[fig]["p50"].as_f64().unwrap() <= r[fig]["max"].as_f64().unwrap());
+    }
+    for key in ["ticks", "deadline_misses", "skipped_ticks"] {
+        assert!(r[key].is_u64(), "{key}");
+    }
+    // cyclictest: either its figures or null with the reason.
+    assert!(
+        r["cyclictest"].is_null() || r["cyclictest"]["p99"].is_number(),
+        "{r}"
+    );
+    assert!(!r["cyclictest_note"].as_str().unwrap().is_empty());
+}

@@ -83,6 +83,36 @@ enum Command {
         #[command(subcommand)]
         command: TableCommand,
     },
+    /// The latency/jitter test: the real-time pair at `--period` for `--duration`, against
+    /// cyclictest where installed; writes DIR/report.json.
+    JitterTest {
+        /// Pair config (TOML); its plant runs in real time with its step set to the period.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        config: PathBuf,
+        /// Sampling period, e.g. 1ms.
+        #[arg(long, value_name = "DURATION", default_value = "1ms")]
+        period: humantime::Duration,
+        /// How long the loop (and each cyclictest run) lasts, e.g. 60s.
+        #[arg(long, value_name = "DURATION", default_value = "60s")]
+        duration: humantime::Duration,
+        /// Output directory (report.json, the run, cyclictest's histograms).
+        #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
+        out: PathBuf,
+        /// SCHED_FIFO priority of the loop, the plant and cyclictest.
+        #[arg(long, value_name = "N", default_value_t = 80)]
+        rt_priority: u8,
+        /// CPU of the loop and cyclictest (the plant gets another).
+        #[arg(long, value_name = "N")]
+        cpu: Option<usize>,
+        #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
+        instance: Option<String>,
+        /// The plant-sim binary (default: beside this executable).
+        #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+        plant_bin: Option<PathBuf>,
+        /// Print the report as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Validate a config and print what it would run.
     Check {
         /// Pair config (TOML).
@@ -135,6 +165,68 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             run_pair(common, Some(bin), in_process)
         }
         Command::Run { common } => run_pair(common, None, false),
+        Command::JitterTest {
+            config,
+            period,
+            duration,
+            out,
+            rt_priority,
+            cpu,
+            instance,
+            plant_bin,
+            json,
+        } => {
+            let opts = controller::jitter::JitterOptions {
+                config,
+                period: period.into(),
+                duration: duration.into(),
+                out: out.clone(),
+                priority: rt_priority,
+                cpu,
+                plant_bin: plant_bin.unwrap_or_else(default_plant_bin),
+                instance: instance.unwrap_or_else(|| format!("jitter-{}", std::process::id())),
+            };
+            let (report, _) = controller::jitter::run(&opts).context("jitter test failed")?;
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                let show = |name: &str, f: &Option<controller::jitter::Figure>| match f {
+                    Some(f) => println!(
+                        "  {name:<16} p50 {:>9.1} us  p99 {:>9.1} us  p999 {:>9.1} us  max {:>9.1} us",
+                        f.p50, f.p99, f.p999, f.max
+                    ),
+                    None => println!("  {name:<16} n/a"),
+                };
+                println!(
+                    "jitter test: period {:?}, {:?}, SCHED_FIFO {}",
+                    opts.period, opts.duration, opts.priority
+                );
+                show("wake-up", &report.wakeup_latency);
+                show("period error", &report.period_error);
+                show("compute", &report.compute_time);
+                show("sample age", &report.sample_age);
+                show("command latency", &report.command_latency);
+                show("round trip", &report.round_trip);
+                match &report.cyclictest {
+                    Some(c) => println!(
+                        "  cyclictest       p50 {:>9.1} us  p99 {:>9.1} us  p999 {:>9.1} us  max {:>9.1} us (runs' p99 {:?})",
+                        c.merged.p50, c.merged.p99, c.merged.p999, c.merged.max, c.runs_p99
+                    ),
+                    None => println!("  cyclictest       {}", report.cyclictest_note),
+                }
+                if let Some(r) = report.wakeup_p99_ratio {
+                    println!("  loop wake-up p99 / cyclictest p99 = {r:.2}");
+                }
+                println!(
+                    "  ticks {}, deadline misses {}, skipped {}; report {}",
+                    report.ticks,
+                    report.deadline_misses,
+                    report.skipped_ticks,
+                    out.join("report.json").display()
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Design { config, out, json } => {
             let cfg = controller::config::load_pair(&config)?;
             let spec = cfg

@@ -1,0 +1,339 @@
+//! `controller jitter-test`: how good is the loop on this computer? Runs the real-time pair at a
+//! given period (the plant's internal step set to the same period) and writes `report.json`
+//! with the loop's figures; where `cyclictest` (Debian `rt-tests`) is installed, it runs it with
+//! the same period and priority for the same duration before and after the loop's run (not
+//! alongside it: two cores), so the loop is judged against the machine's own floor.
+
+use crate::config::load_pair;
+use crate::launch::{LaunchError, LaunchOptions, launch};
+use crate::summary::{LatencyUs, Summary};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+#[derive(Debug, thiserror::Error)]
+pub enum JitterError {
+    #[error("{path}: {what}")]
+    Config { path: PathBuf, what: String },
+    #[error(transparent)]
+    Load(#[from] plant_sim::config::ConfigError),
+    #[error(transparent)]
+    Launch(#[from] LaunchError),
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        source: std::io::Error,
+    },
+}
+
+pub struct JitterOptions {
+    pub config: PathBuf,
+    pub period: Duration,
+    pub duration: Duration,
+    pub out: PathBuf,
+    /// SCHED_FIFO priority of the loop, the plant and cyclictest (default 80).
+    pub priority: u8,
+    /// CPU of the loop and of cyclictest (the plant gets the other, where there is one).
+    pub cpu: Option<usize>,
+    pub plant_bin: PathBuf,
+    pub instance: String,
+}
+
+/// Percentiles in microseconds.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Figure {
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+impl From<&LatencyUs> for Figure {
+    fn from(l: &LatencyUs) -> Self {
+        Self {
+            p50: l.p50,
+            p90: l.p90,
+            p99: l.p99,
+            p999: l.p999,
+            max: l.max,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Cyclictest {
+    /// The two runs merged.
+    #[serde(flatten)]
+    pub merged: Figure,
+    /// Each run's p99 (before, after), so the spread is visible.
+    pub runs_p99: Vec<f64>,
+    pub samples: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub period_s: f64,
+    pub duration_s: f64,
+    pub priority: u8,
+    pub wakeup_latency: Option<Figure>,
+    pub period_error: Option<Figure>,
+    pub compute_time: Option<Figure>,
+    pub sample_age: Option<Figure>,
+    pub command_latency: Option<Figure>,
+    pub round_trip: Option<Figure>,
+    pub ticks: u64,
+    pub deadline_misses: u64,
+    pub skipped_ticks: u64,
+    /// `null` where cyclictest is not installed (see `cyclictest_note`).
+    pub cyclictest: Option<Cyclictest>,
+    pub cyclictest_note: String,
+    /// The loop's wake-up p99 over cyclictest's.
+    pub wakeup_p99_ratio: Option<f64>,
+    pub rt_setup: Vec<plant_sim::rtsetup::RtItem>,
+}
+
+fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> JitterError {
+    let what = what.into();
+    move |source| JitterError::Io { what, source }
+}
+
+/// The config with the period, the duration, the plant's step and the real-time set-up replaced.
+fn jitter_config(opts: &JitterOptions) -> Result<String, JitterError> {
+    let bad = |what: String| JitterError::Config {
+        path: opts.config.clone(),
+        what,
+    };
+    let text = std::fs::read_to_string(&opts.config)
+        .map_err(io(format!("cannot read {}", opts.config.display())))?;
+    let mut doc: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let us = |d: Duration| toml::Value::String(format!("{}us", d.as_micros()));
+    let plant = doc
+        .get_mut("plant")
+        .and_then(|v| v.as_table_mut())
+        .ok_or_else(|| bad("no [plant]".into()))?;
+    plant.insert("mode".into(), toml::Value::String("realtime".into()));
+    plant.remove("substeps");
+    plant.insert("step".into(), us(opts.period));
+    let mut rt = toml::Table::new();
+    rt.insert(
+        "priority".into(),
+        toml::Value::Integer(i64::from(opts.priority)),
+    );
+    rt.insert("mlockall".into(), toml::Value::Boolean(true));
+    if let Some(cpu) = opts.cpu {
+        // The plant on another CPU than the loop, where there is one.
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        if n > 1 {
+            rt.insert("cpu".into(), toml::Value::Integer(((cpu + 1) % n) as i64));
+        }
+    }
+    plant.insert("rt".into(), toml::Value::Table(rt));
+    let controller = doc
+        .get_mut("controller")
+        .and_then(|v| v.as_table_mut())
+        .ok_or_else(|| bad("no [controller]".into()))?;
+    controller.insert("period".into(), us(opts.period));
+    controller.insert("duration".into(), us(opts.duration));
+    let mut crt = toml::Table::new();
+    crt.insert(
+        "priority".into(),
+        toml::Value::Integer(i64::from(opts.priority)),
+    );
+    crt.insert("mlockall".into(), toml::Value::Boolean(true));
+    if let Some(cpu) = opts.cpu {
+        crt.insert("cpu".into(), toml::Value::Integer(cpu as i64));
+    }
+    controller.insert("rt".into(), toml::Value::Table(crt));
+    toml::to_string(&doc).map_err(|e| bad(e.to_string()))
+}
+
+/// Run cyclictest once; `None` where it is not installed or fails.
+fn cyclictest(opts: &JitterOptions, hist: &Path) -> Result<Option<Vec<(u64, u64)>>, String> {
+    let mut cmd = Command::new("cyclictest");
+    cmd.args(["-m", "-q", "-t", "1", "-h", "100000"])
+        .arg(format!("-p{}", opts.priority))
+        .arg(format!("-i{}", opts.period.as_micros()))
+        .arg(format!("-D{}", opts.duration.as_secs().max(1)))
+        .arg(format!("--histfile={}", hist.display()));
+    if let Some(cpu) = opts.cpu {
+        cmd.arg(format!("-a{cpu}"));
+    }
+    let out = match cmd.output() {
+        Ok(o) => o,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(format!("cannot run cyclictest: {e}")),
+    };
+    if !out.status.success() {
+        return Err(format!(
+            "cyclictest failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let text = std::fs::read_to_string(hist)
+        .map_err(|e| format!("cannot read {}: {e}", hist.display()))?;
+    let mut buckets = Vec::new();
+    let mut max = 0u64;
+    let mut overflows = 0u64;
+    for line in text.lines() {
+        if let Some(v) = line.strip_prefix("# Max Latencies:") {
+            max = v
+                .split_whitespace()
+                .next()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(0);
+        } else if let Some(v) = line.strip_prefix("# Histogram Overflows:") {
+            overflows = v
+                .split_whitespace()
+                .next()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(0);
+        } else if !line.starts_with('#') {
+            let mut it = line.split_whitespace().map(|s| s.parse::<u64>());
+            if let (Some(Ok(us)), Some(Ok(n))) = (it.next(), it.next())
+                && n > 0
+            {
+                buckets.push((us, n));
+            }
+        }
+    }
+    if overflows > 0 {
+        buckets.push((max, overflows));
+    }
+    Ok(Some(buckets))
+}
+
+/// Percentiles of `(value_us, count)` buckets.
+fn figure(buckets: &[(u64, u64)]) -> Option<(Figure, u64)> {
+    let mut b = buckets.to_vec();
+    b.sort_unstable();
+    let total: u64 = b.iter().map(|(_, n)| n).sum();
+    if total == 0 {
+        return None;
+    }
+    let q = |p: f64| {
+        let target = (p * total as f64).ceil().max(1.0) as u64;
+        let mut acc = 0;
+        for (v, n) in &b {
+            acc += n;
+            if acc >= target {
+                return *v as f64;
+            }
+        }
+        b.last().map_or(0.0, |(v, _)| *v as f64)
+    };
+    Some((
+        Figure {
+            p50: q(0.5),
+            p90: q(0.9),
+            p99: q(0.99),
+            p999: q(0.999),
+            max: q(1.0),
+        },
+        total,
+    ))
+}
+
+pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
+    std::fs::create_dir_all(&opts.out)
+        .map_err(io(format!("cannot create {}", opts.out.display())))?;
+    let cfg_path = opts.out.join("jitter-config.toml");
+    std::fs::write(&cfg_path, jitter_config(opts)?)
+        .map_err(io(format!("cannot write {}", cfg_path.display())))?;
+    let cfg = load_pair(&cfg_path)?;
+
+    let mut note = String::new();
+    let before = cyclictest(opts, &opts.out.join("cyclictest-before.hist")).unwrap_or_else(|e| {
+        note = e;
+        None
+    });
+    let run = launch(
+        &cfg,
+        &LaunchOptions {
+            instance: opts.instance.clone(),
+            out: Some(opts.out.join("run")),
+            plant_bin: Some(opts.plant_bin.clone()),
+            in_process: false,
+        },
+    )?;
+    let after = if before.is_some() {
+        cyclictest(opts, &opts.out.join("cyclictest-after.hist")).unwrap_or_else(|e| {
+            note = e;
+            None
+        })
+    } else {
+        None
+    };
+    let s = run.summary;
+    let cyclic = match (&before, &after) {
+        (Some(a), Some(b)) => {
+            let merged: Vec<_> = a.iter().chain(b.iter()).copied().collect();
+            match (figure(&merged), figure(a), figure(b)) {
+                (Some((m, n)), Some((fa, _)), Some((fb, _))) => Some(Cyclictest {
+                    merged: m,
+                    runs_p99: vec![fa.p99, fb.p99],
+                    samples: n,
+                }),
+                _ => None,
+            }
+        }
+        _ => None,
+    };
+    if cyclic.is_none() && note.is_empty() {
+        note = "cyclictest is not installed (Debian package rt-tests): no floor to compare with"
+            .into();
+    } else if cyclic.is_some() {
+        note = format!(
+            "cyclictest -m -p{} -i{} -D{}s, before and after the loop's run",
+            opts.priority,
+            opts.period.as_micros(),
+            opts.duration.as_secs().max(1)
+        );
+    }
+    let f = |l: &Option<LatencyUs>| l.as_ref().map(Figure::from);
+    let wake = f(&s.wake_latency_us);
+    let ratio = match (&wake, &cyclic) {
+        (Some(w), Some(c)) if c.merged.p99 > 0.0 => Some(w.p99 / c.merged.p99),
+        _ => None,
+    };
+    let report = Report {
+        period_s: opts.period.as_secs_f64(),
+        duration_s: opts.duration.as_secs_f64(),
+        priority: opts.priority,
+        wakeup_latency: wake,
+        period_error: f(&s.period_error_us),
+        compute_time: f(&s.compute_time_us),
+        sample_age: f(&s.sample_age_us),
+        command_latency: f(&s.command_latency_us),
+        round_trip: f(&s.latency_sample_to_applied_us),
+        ticks: s.ticks,
+        deadline_misses: s.missed_deadlines,
+        skipped_ticks: s.skipped_ticks,
+        cyclictest: cyclic,
+        cyclictest_note: note,
+        wakeup_p99_ratio: ratio,
+        rt_setup: s.rt_setup.clone(),
+    };
+    let json = serde_json::to_string_pretty(&report).map_err(|e| JitterError::Io {
+        what: "serialise the report".into(),
+        source: std::io::Error::other(e),
+    })?;
+    std::fs::write(opts.out.join("report.json"), json + "\n")
+        .map_err(io("cannot write report.json"))?;
+    Ok((report, s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_of_histogram_buckets() {
+        let b = [(10, 50), (20, 40), (30, 9), (1000, 1)];
+        let (f, n) = figure(&b).unwrap();
+        assert_eq!(n, 100);
+        assert_eq!((f.p50, f.p90, f.p99, f.max), (10.0, 20.0, 30.0, 1000.0));
+        assert!(figure(&[]).is_none());
+    }
+}
