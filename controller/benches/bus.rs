@@ -6,26 +6,17 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use iceoryx2::prelude::*;
-use msgs::{ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample};
+use msgs::{ActuatorCommand, MAX_INPUTS, PlantSample};
 use plant_sim::bus;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 fn sample() -> PlantSample {
     PlantSample {
-        seq: 0,
-        plant_time_ns: 0,
-        stamp_mono_ns: 0,
-        last_cmd_seq: 0,
-        last_cmd_applied_mono_ns: 0,
-        outputs: [0.0; MAX_OUTPUTS],
-        true_state: [0.0; MAX_STATES],
-        applied_inputs: [0.0; MAX_INPUTS],
-        contact_force_n: 0.0,
         n_outputs: 4,
         n_states: 4,
         n_inputs: 2,
-        flags: 0,
+        ..Default::default()
     }
 }
 

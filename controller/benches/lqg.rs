@@ -6,7 +6,7 @@ use controller::design::{design, load_or_design};
 use controller::schedule::Schedule;
 use controller::tick::Ticker;
 use criterion::{Criterion, criterion_group, criterion_main};
-use msgs::{MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample};
+use msgs::PlantSample;
 use nalgebra::Vector2;
 use std::hint::black_box;
 
@@ -23,19 +23,10 @@ fn bench(c: &mut Criterion) {
     // A horizon far beyond the table: the hold entry keeps ticking without finishing.
     let mut ticker = Ticker::new(schedule, Vector2::new(25.0, 9.0), None, u64::MAX / 2, 0);
     let mut s = PlantSample {
-        seq: 0,
-        plant_time_ns: 0,
-        stamp_mono_ns: 0,
-        last_cmd_seq: 0,
-        last_cmd_applied_mono_ns: 0,
-        outputs: [0.0; MAX_OUTPUTS],
-        true_state: [0.0; MAX_STATES],
-        applied_inputs: [0.0; MAX_INPUTS],
-        contact_force_n: 0.0,
         n_outputs: 2,
         n_states: 4,
         n_inputs: 2,
-        flags: 0,
+        ..Default::default()
     };
     c.bench_function("one LQG tick (2-link arm, angles only)", |b| {
         b.iter(|| {

@@ -6,7 +6,7 @@ use controller::design::load_or_design;
 use controller::schedule::{Schedule, ScheduleEntry};
 use controller::tick::Ticker;
 use criterion::{Criterion, criterion_group, criterion_main};
-use msgs::{MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample};
+use msgs::{MAX_OUTPUTS, PlantSample};
 use nalgebra::{Matrix2x4, Vector2, Vector4};
 use std::hint::black_box;
 
@@ -14,19 +14,11 @@ fn sample() -> PlantSample {
     let mut outputs = [0.0; MAX_OUTPUTS];
     outputs[..4].copy_from_slice(&[0.01, -0.02, 0.1, 0.05]);
     PlantSample {
-        seq: 0,
-        plant_time_ns: 0,
-        stamp_mono_ns: 0,
-        last_cmd_seq: 0,
-        last_cmd_applied_mono_ns: 0,
         outputs,
-        true_state: [0.0; MAX_STATES],
-        applied_inputs: [0.0; MAX_INPUTS],
-        contact_force_n: 0.0,
         n_outputs: 4,
         n_states: 4,
         n_inputs: 2,
-        flags: 0,
+        ..Default::default()
     }
 }
 

@@ -412,9 +412,6 @@ mod tests {
             last_cmd_seq: seq.saturating_sub(1),
             last_cmd_applied_mono_ns: 1_000 + seq * 10_000_000 + 300_000,
             outputs,
-            true_state: [0.0; MAX_STATES],
-            applied_inputs: [0.0; MAX_INPUTS],
-            contact_force_n: 0.0,
             n_outputs: 4,
             n_states: 4,
             n_inputs: 2,
@@ -423,6 +420,7 @@ mod tests {
             } else {
                 0
             },
+            ..Default::default()
         }
     }
 

@@ -9,7 +9,7 @@ use controller::config::{PairConfig, ScheduleConfig, load_pair};
 use controller::design::{self, load_or_design};
 use controller::schedule::Schedule;
 use controller::tick::Ticker;
-use msgs::{MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample};
+use msgs::PlantSample;
 use nalgebra::{SVector, Vector2};
 use plant_sim::integrate::rk4_substeps_with;
 use plant_sim::model::Model;
@@ -110,17 +110,10 @@ fn simulate<const NX: usize, const NY: usize, M: Model<NX, 2, NY>>(
         let mut s = PlantSample {
             seq,
             plant_time_ns: (t * 1e9).round() as u64,
-            stamp_mono_ns: 0,
-            last_cmd_seq: 0,
-            last_cmd_applied_mono_ns: 0,
-            outputs: [0.0; MAX_OUTPUTS],
-            true_state: [0.0; MAX_STATES],
-            applied_inputs: [0.0; MAX_INPUTS],
-            contact_force_n: 0.0,
             n_outputs: NY as u32,
             n_states: NX as u32,
             n_inputs: 2,
-            flags: 0,
+            ..Default::default()
         };
         s.outputs[..NY].copy_from_slice(y.as_slice());
         record(t, &x, &mut dev.at_samples_m);

@@ -3,7 +3,7 @@
 
 use controller::schedule::{Schedule, ScheduleEntry};
 use controller::tick::{ApproachTicks, Ticker};
-use msgs::{MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, sample_flags};
+use msgs::{MAX_OUTPUTS, PlantSample, sample_flags};
 use nalgebra::{Matrix2x4, Vector2, Vector4};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -50,13 +50,11 @@ fn sample(seq: u64, x: &Vector4<f64>) -> PlantSample {
         last_cmd_seq: seq.saturating_sub(1),
         last_cmd_applied_mono_ns: 1_000_000 + seq * 10_000_000 + 200_000,
         outputs,
-        true_state: [0.0; MAX_STATES],
-        applied_inputs: [0.0; MAX_INPUTS],
-        contact_force_n: 0.0,
         n_outputs: 4,
         n_states: 4,
         n_inputs: 2,
         flags: sample_flags::COMMAND_APPLIED,
+        ..Default::default()
     }
 }
 

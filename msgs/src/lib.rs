@@ -71,7 +71,7 @@ pub mod command_flags {
 
 /// One sample of the plant, published by the plant process.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("robotctl.msgs.PlantSample.v1")]
 pub struct PlantSample {
     /// Sequence number, incremented by one for every published sample, from 0.
@@ -104,7 +104,7 @@ pub struct PlantSample {
 
 /// One actuator command, published by the controller.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("robotctl.msgs.ActuatorCommand.v1")]
 pub struct ActuatorCommand {
     /// Sequence number, incremented by one for every command, from 0.
@@ -130,7 +130,7 @@ pub struct ActuatorCommand {
 /// Lock-step request: hold `command` over `interval_ns` of plant time, answer with the sample at
 /// the end of the interval. `interval_ns == 0` integrates nothing and answers the current sample.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("robotctl.msgs.StepRequest.v1")]
 pub struct StepRequest {
     /// The command to apply over the interval.

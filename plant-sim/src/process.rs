@@ -212,16 +212,11 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
             seq: self.seq,
             plant_time_ns: self.t_ns,
             stamp_mono_ns,
-            last_cmd_seq: 0,
-            last_cmd_applied_mono_ns: 0,
-            outputs: [0.0; MAX_OUTPUTS],
-            true_state: [0.0; MAX_STATES],
-            applied_inputs: [0.0; MAX_INPUTS],
-            contact_force_n: 0.0,
             n_outputs: NY as u32,
             n_states: NX as u32,
             n_inputs: NU as u32,
             flags: sample_flags::TRUE_STATE_VALID | extra_flags,
+            ..Default::default()
         };
         s.outputs[..NY].copy_from_slice(y.as_slice());
         s.true_state[..NX].copy_from_slice(self.x.as_slice());

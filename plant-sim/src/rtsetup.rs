@@ -146,9 +146,16 @@ mod tests {
         })
         .join()
         .unwrap();
-        for i in &r[1..] {
+        // Applied, the detail says what was set; not applied, why.
+        for (i, (done, why)) in r[1..].iter().zip([
+            ("SCHED_FIFO priority 10", "refused"),
+            ("pinned to CPU 0", "CPU 0"),
+        ]) {
             assert!(i.requested);
-            assert!(i.applied || !i.detail.is_empty(), "{i:?}");
+            assert!(
+                i.detail.contains(if i.applied { done } else { why }),
+                "{i:?}"
+            );
         }
         let bad = std::thread::spawn(|| {
             apply(&RtRequest {

@@ -127,9 +127,15 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 
 /// Run `controller launch --json` on a config; returns the process output.
 pub fn launch(config: &Path, instance: &str, out: &Path) -> Output {
+    launch_with(config, instance, out, &[])
+}
+
+/// `controller launch --json` with extra flags (`--rt-priority`, `--in-process`, ...).
+pub fn launch_with(config: &Path, instance: &str, out: &Path, extra: &[&str]) -> Output {
     let b = binaries();
     Command::new(&b.controller)
         .arg("launch")
+        .args(extra)
         .arg("--config")
         .arg(config)
         .args(["--instance", instance, "--json", "--out"])

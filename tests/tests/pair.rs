@@ -251,28 +251,12 @@ fn the_real_time_set_up_is_applied_or_reported_with_its_reason() {
     let dir = scratch_dir(&instance);
     let text = arm_config(LOCKSTEP, "200ms", "") + "[plant.rt]\npriority = 10\n";
     let cfg = write(&dir, "pair.toml", &text);
-    let b = binaries();
-    let out = Command::new(&b.controller)
-        .args([
-            "launch",
-            "--json",
-            "--rt-priority",
-            "10",
-            "--cpu",
-            "0",
-            "--mlockall",
-            "--instance",
-            &instance,
-            "--config",
-        ])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .arg("--plant-bin")
-        .arg(&b.plant_sim)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
+    let out = launch_with(
+        &cfg,
+        &instance,
+        &dir.join("run"),
+        &["--rt-priority", "10", "--cpu", "0", "--mlockall"],
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -282,12 +266,21 @@ fn the_real_time_set_up_is_applied_or_reported_with_its_reason() {
     let items = s["rt_setup"].as_array().unwrap();
     let names: Vec<&str> = items.iter().map(|i| i["what"].as_str().unwrap()).collect();
     assert_eq!(names, ["mlockall", "sched_fifo", "cpu_affinity"]);
-    for i in items {
+    // Applied, the detail says what was set; refused, it says why.
+    let said = [
+        ("locked", "mlockall failed"),
+        ("priority 10", "refused"),
+        ("CPU 0", "CPU 0"),
+    ];
+    for (i, (done, why)) in items.iter().zip(said) {
         assert_eq!(i["requested"], true);
-        assert!(
-            i["applied"].as_bool().unwrap() || !i["detail"].as_str().unwrap().is_empty(),
-            "{i}"
-        );
+        let detail = i["detail"].as_str().unwrap();
+        let expected = if i["applied"].as_bool().unwrap() {
+            done
+        } else {
+            why
+        };
+        assert!(detail.contains(expected), "{i}");
     }
     // A priority out of range is refused before anything starts.
     let bad = arm_config(LOCKSTEP, "200ms", "") + "[plant.rt]\npriority = 120\n";
@@ -311,20 +304,7 @@ fn in_process_lock_step_gives_the_same_trace_as_the_two_processes() {
         String::from_utf8_lossy(&two.stderr)
     );
     assert_eq!(json_stdout(&two)["transport"], "iceoryx2");
-    let one = Command::new(&binaries().controller)
-        .args([
-            "launch",
-            "--in-process",
-            "--json",
-            "--instance",
-            &instance,
-            "--config",
-        ])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(dir.join("one"))
-        .output()
-        .unwrap();
+    let one = launch_with(&cfg, &instance, &dir.join("one"), &["--in-process"]);
     assert!(
         one.status.success(),
         "{}",
