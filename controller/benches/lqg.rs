@@ -21,7 +21,7 @@ fn bench(c: &mut Criterion) {
     let _ = std::fs::remove_file(&scratch);
     let schedule = Schedule::<4, 2>::from_table(&table, "ibm7535", 70_000_000).expect("schedule");
     // A horizon far beyond the table: the hold entry keeps ticking without finishing.
-    let mut ticker = Ticker::new(schedule, Vector2::new(25.0, 9.0), None, u64::MAX / 2, 0);
+    let mut ticker = Ticker::new(schedule, Vector2::new(25.0, 9.0), None, u64::MAX / 2);
     let mut s = PlantSample {
         n_outputs: 2,
         n_states: 4,

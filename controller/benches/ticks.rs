@@ -60,7 +60,7 @@ fn bench(c: &mut Criterion) {
             table_schedule("xy-perturbation-100ms.toml"),
         ),
     ] {
-        let mut ticker = Ticker::new(schedule, Vector2::new(25.0, 10.0), None, u64::MAX / 2, 0);
+        let mut ticker = Ticker::new(schedule, Vector2::new(25.0, 10.0), None, u64::MAX / 2);
         let mut s = sample();
         c.bench_function(&format!("one tick: {name}"), |b| {
             b.iter(|| {

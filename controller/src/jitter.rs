@@ -3,6 +3,7 @@
 //! with the loop's figures; where `cyclictest` (Debian `rt-tests`) is installed, it runs it with
 //! the same period and priority for the same duration before and after the loop's run (not
 //! alongside it: two cores), so the loop is judged against the machine's own floor.
+//! `histograms.png` plots the six distributions, cyclictest's two runs over the loop's wake-up.
 
 use crate::config::load_pair;
 use crate::launch::{LaunchError, LaunchOptions, launch};
@@ -20,6 +21,8 @@ pub enum JitterError {
     Load(#[from] plant_sim::config::ConfigError),
     #[error(transparent)]
     Launch(#[from] LaunchError),
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
     #[error("{what}: {source}")]
     Io {
         what: String,
@@ -38,6 +41,20 @@ pub struct JitterOptions {
     pub cpu: Option<usize>,
     pub plant_bin: PathBuf,
     pub instance: String,
+}
+
+/// The loop's CPU (and cyclictest's, and the raw latency sender's): the one asked for, or on a
+/// machine with more than one the last one (the plant, and the raw latency receiver, get
+/// another), so the two sides never share a CPU.
+pub fn loop_cpu(opts: &JitterOptions) -> Option<usize> {
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    opts.cpu.or((n > 1).then(|| n - 1))
+}
+
+/// The plant's CPU for a loop on `cpu`.
+fn plant_cpu(cpu: usize) -> Option<usize> {
+    let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (n > 1).then(|| (cpu + 1) % n)
 }
 
 /// Percentiles in microseconds.
@@ -91,7 +108,17 @@ pub struct Report {
     pub cyclictest_note: String,
     /// The loop's wake-up p99 over cyclictest's.
     pub wakeup_p99_ratio: Option<f64>,
+    /// The floor of `command_latency`: a raw iceoryx2 publish + event + wake-up between two
+    /// threads set up as the pair's sides, measured after the loop's run for the same duration
+    /// (`null` if the measurement failed, see `raw_event_note`).
+    pub raw_event_one_way: Option<Figure>,
+    pub raw_event_note: String,
+    /// `command_latency` over `raw_event_one_way`, at p50 and at p99.
+    pub command_latency_over_raw_p50: Option<f64>,
+    pub command_latency_over_raw_p99: Option<f64>,
     pub rt_setup: Vec<plant_sim::rtsetup::RtItem>,
+    /// The histograms plotted, relative to the report's directory.
+    pub plot: String,
 }
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> JitterError {
@@ -122,12 +149,9 @@ fn jitter_config(opts: &JitterOptions) -> Result<String, JitterError> {
         toml::Value::Integer(i64::from(opts.priority)),
     );
     rt.insert("mlockall".into(), toml::Value::Boolean(true));
-    if let Some(cpu) = opts.cpu {
+    if let Some(cpu) = loop_cpu(opts).and_then(plant_cpu) {
         // The plant on another CPU than the loop, where there is one.
-        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
-        if n > 1 {
-            rt.insert("cpu".into(), toml::Value::Integer(((cpu + 1) % n) as i64));
-        }
+        rt.insert("cpu".into(), toml::Value::Integer(cpu as i64));
     }
     plant.insert("rt".into(), toml::Value::Table(rt));
     let controller = doc
@@ -142,7 +166,7 @@ fn jitter_config(opts: &JitterOptions) -> Result<String, JitterError> {
         toml::Value::Integer(i64::from(opts.priority)),
     );
     crt.insert("mlockall".into(), toml::Value::Boolean(true));
-    if let Some(cpu) = opts.cpu {
+    if let Some(cpu) = loop_cpu(opts) {
         crt.insert("cpu".into(), toml::Value::Integer(cpu as i64));
     }
     controller.insert("rt".into(), toml::Value::Table(crt));
@@ -157,7 +181,7 @@ fn cyclictest(opts: &JitterOptions, hist: &Path) -> Result<Option<Vec<(u64, u64)
         .arg(format!("-i{}", opts.period.as_micros()))
         .arg(format!("-D{}", opts.duration.as_secs().max(1)))
         .arg(format!("--histfile={}", hist.display()));
-    if let Some(cpu) = opts.cpu {
+    if let Some(cpu) = loop_cpu(opts) {
         cmd.arg(format!("-a{cpu}"));
     }
     let out = match cmd.output() {
@@ -265,6 +289,39 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
     } else {
         None
     };
+    let cpu = loop_cpu(opts);
+    let rt = |cpu: Option<usize>| plant_sim::rtsetup::RtRequest {
+        mlockall: true,
+        priority: Some(opts.priority),
+        cpu,
+    };
+    let (raw, raw_note) = match crate::rawlat::measure(
+        &opts.instance,
+        opts.period,
+        opts.duration,
+        &rt(cpu),
+        &rt(cpu.and_then(plant_cpu)),
+    ) {
+        Ok(r) => {
+            let fig = LatencyUs::from_histogram(&r.one_way_ns).map(|l| Figure::from(&l));
+            let failed = r.rt_setup.iter().filter(|i| i.requested && !i.applied);
+            let not: Vec<String> = failed
+                .map(|i| format!("{}: {}", i.what, i.detail))
+                .collect();
+            let note = format!(
+                "two threads of the jitter test, raw iceoryx2 services with default settings, {} commands, {} lost{}",
+                r.sent,
+                r.lost,
+                if not.is_empty() {
+                    String::new()
+                } else {
+                    format!("; real-time set-up not applied: {}", not.join("; "))
+                }
+            );
+            (fig, note)
+        }
+        Err(e) => (None, e.to_string()),
+    };
     let s = run.summary;
     let cyclic = match (&before, &after) {
         (Some(a), Some(b)) => {
@@ -313,8 +370,14 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         cyclictest: cyclic,
         cyclictest_note: note,
         wakeup_p99_ratio: ratio,
+        command_latency_over_raw_p50: ratio_of(&s.command_latency_us, &raw, |f| f.p50),
+        command_latency_over_raw_p99: ratio_of(&s.command_latency_us, &raw, |f| f.p99),
+        raw_event_one_way: raw,
+        raw_event_note: raw_note,
         rt_setup: s.rt_setup.clone(),
+        plot: "histograms.png".into(),
     };
+    plot_histograms(opts, &report, before.as_deref(), after.as_deref())?;
     let json = serde_json::to_string_pretty(&report).map_err(|e| JitterError::Io {
         what: "serialise the report".into(),
         source: std::io::Error::other(e),
@@ -322,6 +385,77 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
     std::fs::write(opts.out.join("report.json"), json + "\n")
         .map_err(io("cannot write report.json"))?;
     Ok((report, s))
+}
+
+fn ratio_of(a: &Option<LatencyUs>, b: &Option<Figure>, at: fn(&Figure) -> f64) -> Option<f64> {
+    let a = Figure::from(a.as_ref()?);
+    let b = b.as_ref()?;
+    (at(b) > 0.0).then(|| at(&a) / at(b))
+}
+
+/// `histograms.png`: the run's six distributions (from its `histograms.json`), with cyclictest's
+/// runs drawn over the loop's wake-up latency.
+fn plot_histograms(
+    opts: &JitterOptions,
+    report: &Report,
+    before: Option<&[(u64, u64)]>,
+    after: Option<&[(u64, u64)]>,
+) -> Result<(), JitterError> {
+    use crate::plot::{Distribution, HistogramPanel, histograms_png};
+    use crate::telemetry::{FIGURES, HistogramsFile};
+    let path = opts.out.join("run").join("histograms.json");
+    let text =
+        std::fs::read_to_string(&path).map_err(io(format!("cannot read {}", path.display())))?;
+    let file: HistogramsFile = serde_json::from_str(&text).map_err(|e| JitterError::Io {
+        what: format!("cannot parse {}", path.display()),
+        source: std::io::Error::other(e),
+    })?;
+    let figure = |name: &str| match name {
+        "wakeup_latency" => &report.wakeup_latency,
+        "period_error" => &report.period_error,
+        "compute_time" => &report.compute_time,
+        "sample_age" => &report.sample_age,
+        "command_latency" => &report.command_latency,
+        _ => &report.round_trip,
+    };
+    let panels: Vec<HistogramPanel> = FIGURES
+        .iter()
+        .map(|name| {
+            let buckets: Vec<(f64, u64)> = file
+                .figures
+                .get(*name)
+                .map(|b| b.iter().map(|(v, n)| (*v as f64 * 1e-3, *n)).collect())
+                .unwrap_or_default();
+            let title = match figure(name) {
+                Some(f) => format!(
+                    "{name}: p50 {:.1}, p99 {:.1}, max {:.0} µs",
+                    f.p50, f.p99, f.max
+                ),
+                None => name.to_string(),
+            };
+            let mut series = vec![Distribution {
+                label: "loop".into(),
+                buckets,
+            }];
+            if *name == "wakeup_latency" {
+                for (label, run) in [("cyclictest before", before), ("cyclictest after", after)] {
+                    if let Some(b) = run {
+                        series.push(Distribution {
+                            label: label.into(),
+                            buckets: b.iter().map(|(v, n)| (*v as f64, *n)).collect(),
+                        });
+                    }
+                }
+            }
+            HistogramPanel {
+                title,
+                x_label: "µs".into(),
+                series,
+            }
+        })
+        .collect();
+    histograms_png(&opts.out.join("histograms.png"), &panels, 3)?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -149,7 +149,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
     });
     let rows = (k_final + 2 + approach.map_or(0, |a| a.timeout_ticks)).min(MAX_TRACE_ROWS);
     let u_max = SVector::<f64, NU>::from_iterator(c.u_max.iter().copied());
-    let ticker = Ticker::new(schedule, u_max, approach, k_final, rows as usize);
+    let ticker = Ticker::new(schedule, u_max, approach, k_final);
     let (drive, mode) = match cfg.plant.mode {
         PlantMode::Realtime { .. } => (Drive::Realtime, "realtime"),
         PlantMode::Lockstep { .. } => (Drive::Lockstep, "lockstep"),
@@ -159,11 +159,18 @@ fn launch_sized<const NX: usize, const NU: usize>(
         drive,
         bus_timeout: c.bus_timeout,
         rt: c.rt.clone(),
+        trace_capacity: rows as usize,
+        live: Arc::default(),
     };
 
     if opts.in_process {
         let mut plant = plant_sim::process::stepper(&cfg.plant).map_err(LaunchError::InProcess)?;
-        let report = run_in_process(ticker, plant.as_mut(), &AtomicBool::new(false))?;
+        let report = run_in_process(
+            ticker,
+            plant.as_mut(),
+            rows as usize,
+            &AtomicBool::new(false),
+        )?;
         let mut summary = Summary::new(
             &report,
             &opts.instance,
@@ -180,7 +187,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
             .out
             .clone()
             .unwrap_or_else(|| default_out_dir(&opts.instance));
-        write_run_dir(&out_dir, cfg, &summary, &report.ticker)?;
+        write_run_dir::<NX, NU>(&out_dir, cfg, &summary, &report.telemetry)?;
         return Ok(LaunchResult {
             summary,
             out_dir,
@@ -209,7 +216,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
         .out
         .clone()
         .unwrap_or_else(|| default_out_dir(&opts.instance));
-    write_run_dir(&out_dir, cfg, &summary, &report.ticker)?;
+    write_run_dir::<NX, NU>(&out_dir, cfg, &summary, &report.telemetry)?;
     Ok(LaunchResult {
         summary,
         out_dir,
@@ -221,7 +228,7 @@ fn write_run_dir<const NX: usize, const NU: usize>(
     dir: &Path,
     cfg: &PairConfig,
     summary: &Summary,
-    ticker: &Ticker<NX, NU>,
+    telemetry: &crate::telemetry::Telemetry,
 ) -> Result<(), LaunchError> {
     let show = dir.display();
     std::fs::create_dir_all(dir).map_err(io(format!("cannot create run directory {show}")))?;
@@ -231,8 +238,15 @@ fn write_run_dir<const NX: usize, const NU: usize>(
     })?;
     std::fs::write(dir.join("summary.json"), json + "\n")
         .map_err(io(format!("cannot write {show}/summary.json")))?;
-    std::fs::write(dir.join("trace.csv"), trace_csv(ticker.trace(), NX, NU))
+    std::fs::write(dir.join("trace.csv"), trace_csv(&telemetry.rows, NX, NU))
         .map_err(io(format!("cannot write {show}/trace.csv")))?;
+    let histograms =
+        serde_json::to_string(&telemetry.histograms()).map_err(|e| LaunchError::Io {
+            what: "cannot serialise the histograms".into(),
+            source: std::io::Error::other(e),
+        })?;
+    std::fs::write(dir.join("histograms.json"), histograms + "\n")
+        .map_err(io(format!("cannot write {show}/histograms.json")))?;
     std::fs::copy(&cfg.path, dir.join("config.toml"))
         .map_err(io(format!("cannot copy the config into {show}")))?;
     Ok(())

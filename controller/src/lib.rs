@@ -5,6 +5,7 @@
 //! - [`schedule`]: `K[k]`, `u_ff[k]`, `x_ref[k]` on a period, and the clamped law.
 //! - [`tick`]: one tick on one sample, allocation-free.
 //! - [`rt`]: the loop thread (real-time deadlines or lock-step).
+//! - [`telemetry`]: tick records out of the loop (SPSC ring), histograms, live counters.
 //! - [`summary`]: the run summary (`summary.json`) and the trace CSV.
 //! - [`launch`]: starts the plant, runs the loop, stops both, writes the run directory.
 
@@ -17,9 +18,12 @@ pub mod kalman;
 pub mod launch;
 pub mod linearize;
 pub mod lqg;
+pub mod plot;
+pub mod rawlat;
 pub mod rt;
 pub mod schedule;
 pub mod summary;
 pub mod table;
+pub mod telemetry;
 pub mod tick;
 pub mod trajectory;

@@ -10,12 +10,13 @@
 //! Inside a tick: the bus, the clock, arithmetic on preallocated buffers. No allocation, lock,
 //! log line or other syscall (see ARCHITECTURE.md).
 
-use crate::tick::{Ticker, check_sizes, new_histogram};
-use hdrhistogram::Histogram;
+use crate::telemetry::{FullPolicy, Live, RecordProducer, Telemetry, spawn_collector};
+use crate::tick::{Ticker, check_sizes};
 use msgs::{PlantSample, StepRequest};
 use plant_sim::bus::{self, BusError};
 use plant_sim::clock::{monotonic_ns, sleep_until_ns};
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -33,6 +34,8 @@ pub enum LoopError {
     Sizes(#[from] crate::tick::SizeError),
     #[error("stopped before the bus came up")]
     StoppedBeforeStart,
+    #[error("cannot start the telemetry collector thread: {0}")]
+    Collector(std::io::Error),
 }
 
 /// How the loop is driven.
@@ -49,17 +52,17 @@ pub struct LoopSettings {
     pub bus_timeout: Duration,
     /// Applied to the loop thread before its ports are made.
     pub rt: plant_sim::rtsetup::RtRequest,
+    /// Trace rows kept (the histograms take every tick regardless).
+    pub trace_capacity: usize,
+    /// Counters the loop keeps current for a supervisor.
+    pub live: Arc<Live>,
 }
 
 /// What the loop measured, besides the ticker's own counters.
 pub struct LoopReport<const NX: usize, const NU: usize> {
     pub ticker: Ticker<NX, NU>,
-    /// Real-time only: actual wake-up minus deadline, ns.
-    pub wake_latency_ns: Option<Histogram<u64>>,
-    /// Real-time only: |tick-to-tick interval - period|, ns.
-    pub period_error_ns: Option<Histogram<u64>>,
-    /// Compute time of a tick (law, bookkeeping and publishing), ns.
-    pub compute_ns: Histogram<u64>,
+    /// The histograms and the trace, from the collector thread.
+    pub telemetry: Telemetry,
     /// What became of the real-time set-up.
     pub rt_setup: Vec<plant_sim::rtsetup::RtItem>,
     /// Deadlines missed (ticks skipped because the loop woke a period or more late).
@@ -81,10 +84,22 @@ pub fn run_loop<const NX: usize, const NU: usize>(
     for item in rt_setup.iter().filter(|i| i.requested) {
         tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "loop real-time set-up");
     }
-    let mut report = match settings.drive {
-        Drive::Realtime => realtime(ticker, settings, stop, on_ready),
-        Drive::Lockstep => lockstep(ticker, settings, stop, on_ready),
-    }?;
+    let policy = match settings.drive {
+        Drive::Realtime => FullPolicy::Drop,
+        Drive::Lockstep => FullPolicy::Wait,
+    };
+    let (mut records, collector) =
+        spawn_collector(settings.trace_capacity, policy, settings.live.clone())
+            .map_err(LoopError::Collector)?;
+    let run = match settings.drive {
+        Drive::Realtime => realtime(ticker, settings, &mut records, stop, on_ready),
+        Drive::Lockstep => lockstep(ticker, settings, &mut records, stop, on_ready),
+    };
+    let lost = records.lost();
+    drop(records);
+    let telemetry = collector.join(lost);
+    let mut report = run?;
+    report.telemetry = telemetry;
     report.rt_setup = rt_setup;
     Ok(report)
 }
@@ -94,6 +109,7 @@ const POLL: Duration = Duration::from_millis(1);
 fn realtime<const NX: usize, const NU: usize>(
     mut ticker: Ticker<NX, NU>,
     settings: &LoopSettings,
+    records: &mut RecordProducer,
     stop: &AtomicBool,
     on_ready: impl FnOnce(),
 ) -> Result<LoopReport<NX, NU>, LoopError> {
@@ -114,7 +130,6 @@ fn realtime<const NX: usize, const NU: usize>(
         .notifier_builder()
         .create()
         .map_err(bus::port_error("command notifier"))?;
-    let mut wake = new_histogram();
     let slack = plant_sim::clock::minimise_timer_slack();
     tracing::info!(timer_slack_1ns = slack, "real-time loop set up");
 
@@ -143,8 +158,6 @@ fn realtime<const NX: usize, const NU: usize>(
     on_ready();
 
     let period = ticker.schedule().period_ns();
-    let mut period_error = new_histogram();
-    let mut compute = new_histogram();
     let started = monotonic_ns();
     let mut deadline = started + period;
     let mut missed = 0u64;
@@ -153,14 +166,16 @@ fn realtime<const NX: usize, const NU: usize>(
     loop {
         sleep_until_ns(deadline);
         let now = monotonic_ns();
-        wake.saturating_record((now - deadline.min(now)).max(1));
-        if let Some(prev) = last_wake {
-            period_error.saturating_record((now - prev).abs_diff(period).max(1));
-        }
+        let wake_latency = (now - deadline.min(now)).max(1);
+        let period_error = last_wake.map(|prev: u64| (now - prev).abs_diff(period).max(1));
         last_wake = Some(now);
         if now >= deadline + period {
             let skipped = (now - deadline) / period;
             missed += skipped;
+            records
+                .live()
+                .missed_deadlines
+                .store(missed, Ordering::Relaxed);
             deadline += skipped * period;
             let _ = ticker.skip(skipped);
         }
@@ -178,7 +193,11 @@ fn realtime<const NX: usize, const NU: usize>(
         notifier
             .notify()
             .map_err(bus::port_error("notify command"))?;
-        compute.saturating_record((monotonic_ns() - now).max(1));
+        let mut r = *ticker.last_record();
+        r.compute_ns = Some((monotonic_ns() - now).max(1));
+        r.wake_latency_ns = Some(wake_latency);
+        r.period_error_ns = period_error;
+        records.push(r);
         if ticker.is_finished() {
             break;
         }
@@ -190,9 +209,7 @@ fn realtime<const NX: usize, const NU: usize>(
     }
     Ok(LoopReport {
         ticker,
-        wake_latency_ns: Some(wake),
-        period_error_ns: Some(period_error),
-        compute_ns: compute,
+        telemetry: Telemetry::new(0),
         rt_setup: Vec::new(),
         missed_deadlines: missed,
         interrupted,
@@ -203,12 +220,29 @@ fn realtime<const NX: usize, const NU: usize>(
 /// The lock-step loop with the plant in this process (no bus): the same tick on the same
 /// plant integration, for batch runs and design checks. Runs on the calling thread.
 pub fn run_in_process<const NX: usize, const NU: usize>(
+    ticker: Ticker<NX, NU>,
+    plant: &mut dyn plant_sim::process::Stepper,
+    trace_capacity: usize,
+    stop: &AtomicBool,
+) -> Result<LoopReport<NX, NU>, LoopError> {
+    let (mut records, collector) =
+        spawn_collector(trace_capacity, FullPolicy::Wait, Arc::default())
+            .map_err(LoopError::Collector)?;
+    let run = in_process(ticker, plant, &mut records, stop);
+    drop(records);
+    let telemetry = collector.join(0);
+    let mut report = run?;
+    report.telemetry = telemetry;
+    Ok(report)
+}
+
+fn in_process<const NX: usize, const NU: usize>(
     mut ticker: Ticker<NX, NU>,
     plant: &mut dyn plant_sim::process::Stepper,
+    records: &mut RecordProducer,
     stop: &AtomicBool,
 ) -> Result<LoopReport<NX, NU>, LoopError> {
     let period = ticker.schedule().period_ns();
-    let mut compute = new_histogram();
     let started = monotonic_ns();
     let first = ticker.initial_command(started);
     let mut sample = plant.step(&StepRequest {
@@ -224,7 +258,9 @@ pub fn run_in_process<const NX: usize, const NU: usize>(
         }
         let tick_start = monotonic_ns();
         let cmd = ticker.tick(&sample, tick_start);
-        compute.saturating_record((monotonic_ns() - tick_start).max(1));
+        let mut r = *ticker.last_record();
+        r.compute_ns = Some((monotonic_ns() - tick_start).max(1));
+        records.push(r);
         sample = plant.step(&StepRequest {
             command: cmd,
             interval_ns: period,
@@ -232,9 +268,7 @@ pub fn run_in_process<const NX: usize, const NU: usize>(
     }
     Ok(LoopReport {
         ticker,
-        wake_latency_ns: None,
-        period_error_ns: None,
-        compute_ns: compute,
+        telemetry: Telemetry::new(0),
         rt_setup: Vec::new(),
         missed_deadlines: 0,
         interrupted,
@@ -245,6 +279,7 @@ pub fn run_in_process<const NX: usize, const NU: usize>(
 fn lockstep<const NX: usize, const NU: usize>(
     mut ticker: Ticker<NX, NU>,
     settings: &LoopSettings,
+    records: &mut RecordProducer,
     stop: &AtomicBool,
     on_ready: impl FnOnce(),
 ) -> Result<LoopReport<NX, NU>, LoopError> {
@@ -299,7 +334,6 @@ fn lockstep<const NX: usize, const NU: usize>(
         .map_err(bus::port_error("notify request"))?;
 
     let period = ticker.schedule().period_ns();
-    let mut compute = new_histogram();
     let started = monotonic_ns();
     let mut on_ready = Some(on_ready);
     let mut interrupted = false;
@@ -342,7 +376,9 @@ fn lockstep<const NX: usize, const NU: usize>(
         }
         let tick_start = monotonic_ns();
         let cmd = ticker.tick(&sample, tick_start);
-        compute.saturating_record((monotonic_ns() - tick_start).max(1));
+        let mut r = *ticker.last_record();
+        r.compute_ns = Some((monotonic_ns() - tick_start).max(1));
+        records.push(r);
         pending = client
             .send_copy(StepRequest {
                 command: cmd,
@@ -355,9 +391,7 @@ fn lockstep<const NX: usize, const NU: usize>(
     }
     Ok(LoopReport {
         ticker,
-        wake_latency_ns: None,
-        period_error_ns: None,
-        compute_ns: compute,
+        telemetry: Telemetry::new(0),
         rt_setup: Vec::new(),
         missed_deadlines: 0,
         interrupted,

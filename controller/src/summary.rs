@@ -103,7 +103,11 @@ pub struct Summary {
     pub plant_time_final_s: f64,
     pub wall_time_s: f64,
     pub trace_rows: usize,
+    /// Ticks with no row in the trace: beyond its capacity, or lost in the telemetry ring.
     pub trace_dropped: u64,
+    /// Tick records the loop dropped because the telemetry ring was full (their latencies are
+    /// missing from the histograms too).
+    pub records_lost: u64,
 }
 
 impl Summary {
@@ -115,6 +119,7 @@ impl Summary {
         mode: &str,
     ) -> Self {
         let t = &report.ticker;
+        let tm = &report.telemetry;
         let outcome = match t.phase() {
             Phase::ApproachTimedOut => Outcome::ApproachTimedOut,
             Phase::Done => Outcome::Completed,
@@ -142,25 +147,20 @@ impl Summary {
             tracking_error_max_abs_max: abs_max(&max_err),
             tracking_error_final: final_err,
             tracking_error_max: max_err,
-            latency_sample_to_applied_us: LatencyUs::from_histogram(&t.latency_ns),
-            wake_latency_us: report
-                .wake_latency_ns
-                .as_ref()
-                .and_then(LatencyUs::from_histogram),
-            command_latency_us: LatencyUs::from_histogram(&t.command_latency_ns),
-            sample_age_us: LatencyUs::from_histogram(&t.sample_age_ns),
-            compute_time_us: LatencyUs::from_histogram(&report.compute_ns),
-            period_error_us: report
-                .period_error_ns
-                .as_ref()
-                .and_then(LatencyUs::from_histogram),
+            latency_sample_to_applied_us: LatencyUs::from_histogram(&tm.round_trip_ns),
+            wake_latency_us: LatencyUs::from_histogram(&tm.wake_latency_ns),
+            command_latency_us: LatencyUs::from_histogram(&tm.command_latency_ns),
+            sample_age_us: LatencyUs::from_histogram(&tm.sample_age_ns),
+            compute_time_us: LatencyUs::from_histogram(&tm.compute_ns),
+            period_error_us: LatencyUs::from_histogram(&tm.period_error_ns),
             rt_setup: report.rt_setup.clone(),
             real_time_factor: t.stats.last_plant_time_ns as f64 * 1e-9
                 / report.wall_time.as_secs_f64().max(f64::MIN_POSITIVE),
             plant_time_final_s: t.stats.last_plant_time_ns as f64 * 1e-9,
             wall_time_s: report.wall_time.as_secs_f64(),
-            trace_rows: t.trace().len(),
-            trace_dropped: t.stats.trace_dropped,
+            trace_rows: tm.rows.len(),
+            trace_dropped: tm.rows_beyond_capacity + tm.records_lost,
+            records_lost: tm.records_lost,
         }
     }
 

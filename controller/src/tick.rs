@@ -1,9 +1,11 @@
 //! The tick: what the controller does with one plant sample, independent of how it is driven
 //! (real-time deadlines or lock-step plant time). Pure bookkeeping and arithmetic on buffers made
 //! in [`Ticker::new`]: no allocation, no lock, no log line, no syscall (tested under a counting
-//! allocator in `tests/no_alloc.rs`).
+//! allocator in `tests/no_alloc.rs`). What a tick measures stays in [`Ticker::last_record`] for the
+//! driver to hand to the telemetry ring ([`crate::telemetry`]).
 
 use crate::schedule::{Schedule, control_law};
+use crate::telemetry::TickRecord;
 use hdrhistogram::Histogram;
 use msgs::{ActuatorCommand, MAX_INPUTS, MAX_STATES, PlantSample, command_flags, sample_flags};
 use nalgebra::SVector;
@@ -69,7 +71,6 @@ pub struct TickStats {
     pub stale_ticks: u64,
     /// Ticks whose command was clamped.
     pub saturated_ticks: u64,
-    pub trace_dropped: u64,
     pub last_plant_time_ns: u64,
 }
 
@@ -93,16 +94,9 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     settled: u32,
     cmd_seq: u64,
     last_sample_seq: Option<u64>,
-    /// (command seq, stamp of the sample it answered)
     /// (command seq, stamp of the sample it answered, stamp of its publication)
     ring: [(u64, u64, u64); LATENCY_RING],
     last_measured_cmd: Option<u64>,
-    /// Sample stamp -> plant applied stamp of the command answering it, ns (the round trip).
-    pub latency_ns: Histogram<u64>,
-    /// Controller publish stamp -> plant applied stamp of a command, ns.
-    pub command_latency_ns: Histogram<u64>,
-    /// Age of the sample a tick used: tick stamp - sample stamp, ns.
-    pub sample_age_ns: Histogram<u64>,
     pub stats: TickStats,
     /// The compensator's estimate of `x - x_ref` for the coming sample (LQG tables).
     dx_hat: SVector<f64, NX>,
@@ -110,17 +104,17 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     pub max_error: SVector<f64, NX>,
     /// x - x_ref at the last run tick.
     pub final_error: SVector<f64, NX>,
-    trace: Vec<TraceRow>,
+    /// The last tick's trace row and measured latencies.
+    record: TickRecord,
 }
 
 impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
-    /// `k_final`: index of the last scheduled tick; `trace_capacity`: rows kept.
+    /// `k_final`: index of the last scheduled tick.
     pub fn new(
         schedule: Schedule<NX, NU>,
         u_max: SVector<f64, NU>,
         approach: Option<ApproachTicks>,
         k_final: u64,
-        trace_capacity: usize,
     ) -> Self {
         const { assert!(NX <= MAX_STATES && NU <= MAX_INPUTS) };
         Self {
@@ -139,14 +133,29 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             last_sample_seq: None,
             ring: [(u64::MAX, 0, 0); LATENCY_RING],
             last_measured_cmd: None,
-            latency_ns: new_histogram(),
-            command_latency_ns: new_histogram(),
-            sample_age_ns: new_histogram(),
             stats: TickStats::default(),
             dx_hat: SVector::zeros(),
             max_error: SVector::zeros(),
             final_error: SVector::zeros(),
-            trace: Vec::with_capacity(trace_capacity),
+            record: TickRecord {
+                row: TraceRow {
+                    phase: Phase::Approach,
+                    k: 0,
+                    plant_time_ns: 0,
+                    sample_seq: 0,
+                    x: [0.0; MAX_STATES],
+                    x_ref: [0.0; MAX_STATES],
+                    u: [0.0; MAX_INPUTS],
+                    cmd_flags: 0,
+                    true_x: None,
+                },
+                wake_latency_ns: None,
+                period_error_ns: None,
+                compute_ns: None,
+                sample_age_ns: None,
+                command_latency_ns: None,
+                round_trip_ns: None,
+            },
         }
     }
 
@@ -162,8 +171,10 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         &self.schedule
     }
 
-    pub fn trace(&self) -> &[TraceRow] {
-        &self.trace
+    /// The last tick's record: its trace row and the latencies the tick measured (the driver
+    /// adds the wake-up, period error and compute time before pushing it).
+    pub fn last_record(&self) -> &TickRecord {
+        &self.record
     }
 
     /// The driver woke late and skipped `n` ticks: the schedule index moves with time (never past
@@ -215,6 +226,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     }
 
     fn measure_latency(&mut self, s: &PlantSample) {
+        self.record.round_trip_ns = None;
+        self.record.command_latency_ns = None;
         if s.flags & sample_flags::COMMAND_APPLIED == 0 {
             return;
         }
@@ -225,11 +238,9 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             self.ring[(s.last_cmd_seq % LATENCY_RING as u64) as usize];
         if seq == s.last_cmd_seq && s.last_cmd_applied_mono_ns >= sample_stamp {
             let applied = s.last_cmd_applied_mono_ns;
-            self.latency_ns
-                .saturating_record((applied - sample_stamp).max(1));
+            self.record.round_trip_ns = Some((applied - sample_stamp).max(1));
             if applied >= publish_stamp {
-                self.command_latency_ns
-                    .saturating_record((applied - publish_stamp).max(1));
+                self.record.command_latency_ns = Some((applied - publish_stamp).max(1));
             }
             self.last_measured_cmd = Some(s.last_cmd_seq);
         }
@@ -243,10 +254,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             self.stats.stale_ticks += 1;
         }
         self.last_sample_seq = Some(s.seq);
-        if stamp_mono_ns >= s.stamp_mono_ns && s.stamp_mono_ns > 0 {
-            self.sample_age_ns
-                .saturating_record((stamp_mono_ns - s.stamp_mono_ns).max(1));
-        }
+        self.record.sample_age_ns = (stamp_mono_ns >= s.stamp_mono_ns && s.stamp_mono_ns > 0)
+            .then(|| (stamp_mono_ns - s.stamp_mono_ns).max(1));
         self.stats.last_plant_time_ns = s.plant_time_ns;
         self.measure_latency(s);
 
@@ -335,12 +344,12 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         self.ring[(cmd.seq % LATENCY_RING as u64) as usize] =
             (cmd.seq, s.stamp_mono_ns, stamp_mono_ns);
 
-        if self.trace.len() < self.trace.capacity() {
+        {
             let mut xr = [0.0; MAX_STATES];
             let mut xs = [0.0; MAX_STATES];
             xr[..NX].copy_from_slice(x_ref.as_slice());
             xs[..NX].copy_from_slice(x.as_slice());
-            self.trace.push(TraceRow {
+            self.record.row = TraceRow {
                 phase: if flags & command_flags::APPROACH != 0 {
                     Phase::Approach
                 } else {
@@ -354,9 +363,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 u: inputs,
                 cmd_flags: flags,
                 true_x: (s.flags & sample_flags::TRUE_STATE_VALID != 0).then_some(s.true_state),
-            });
-        } else {
-            self.stats.trace_dropped += 1;
+            };
         }
         cmd
     }
@@ -431,7 +438,7 @@ mod tests {
             x_ref: Vector4::new(1.0, 0.0, 0.0, 0.0),
         };
         let s = Schedule::new(10_000_000, vec![e], Vector2::zeros()).unwrap();
-        Ticker::new(s, Vector2::new(25.0, 9.0), approach, k_final, 100)
+        Ticker::new(s, Vector2::new(25.0, 9.0), approach, k_final)
     }
 
     #[test]
@@ -447,7 +454,8 @@ mod tests {
         assert_eq!(t.stats.run_ticks, 4);
         assert_eq!(t.final_error[0], -0.5);
         assert_eq!(t.max_error[0], 0.5);
-        assert_eq!(t.trace().len(), 4);
+        assert_eq!(t.last_record().row.k, 3);
+        assert_eq!(t.last_record().row.x[0], 0.5);
     }
 
     #[test]
@@ -491,9 +499,11 @@ mod tests {
         // Sample 2 reports command 1 applied; command 1 answered sample 0 (stamp 1000).
         let s = sample(2, [1.0, 0.0, 0.0, 0.0]);
         t.tick(&s, 0);
-        assert_eq!(t.latency_ns.len(), 1);
         let expected = s.last_cmd_applied_mono_ns - 1_000;
-        assert!(t.latency_ns.equivalent(t.latency_ns.max(), expected));
+        assert_eq!(t.last_record().round_trip_ns, Some(expected));
+        // The same command reported again is not measured twice.
+        t.tick(&sample(2, [1.0, 0.0, 0.0, 0.0]), 0);
+        assert_eq!(t.last_record().round_trip_ns, None);
     }
 
     #[test]

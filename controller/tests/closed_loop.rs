@@ -54,7 +54,7 @@ fn run_with(config: &str, open_loop: bool) -> Deviation {
     }
     let k_final = (cfg.controller.duration.as_nanos() / cfg.controller.period.as_nanos()) as u64;
     let u_max = Vector2::new(cfg.controller.u_max[0], cfg.controller.u_max[1]);
-    let ticker = Ticker::new(schedule, u_max, None, k_final, 0);
+    let ticker = Ticker::new(schedule, u_max, None, k_final);
     let spec = cfg.design.clone().unwrap();
     let reference = design::reference(&cfg.plant, &spec)
         .unwrap()

@@ -2,11 +2,13 @@
 //! per thread (the test harness's other threads allocate too).
 
 use controller::schedule::{Schedule, ScheduleEntry};
+use controller::telemetry::{Collector, FullPolicy, RecordProducer, spawn_collector};
 use controller::tick::{ApproachTicks, Ticker};
 use msgs::{MAX_OUTPUTS, PlantSample, sample_flags};
 use nalgebra::{Matrix2x4, Vector2, Vector4};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::sync::Arc;
 
 struct Counting;
 
@@ -58,7 +60,7 @@ fn sample(seq: u64, x: &Vector4<f64>) -> PlantSample {
     }
 }
 
-fn ticker(trace_capacity: usize) -> Ticker<4, 2> {
+fn ticker() -> Ticker<4, 2> {
     let e = |r: f64| ScheduleEntry {
         gain: Matrix2x4::new(135.7, 34.71, 61.07, 15.62, 34.71, 13.08, 15.62, 5.885),
         u_ff: Vector2::new(0.1, -0.1),
@@ -71,21 +73,24 @@ fn ticker(trace_capacity: usize) -> Ticker<4, 2> {
         settle_ticks: 3,
         timeout_ticks: 1_000,
     };
-    Ticker::new(
-        schedule,
-        Vector2::new(25.0, 9.0),
-        Some(approach),
-        20_000,
-        trace_capacity,
-    )
+    Ticker::new(schedule, Vector2::new(25.0, 9.0), Some(approach), 20_000)
 }
 
-fn run_ticks(t: &mut Ticker<4, 2>, n: u64) {
+/// The telemetry ring and its collector thread, as the loop has them.
+fn records(policy: FullPolicy, trace_capacity: usize) -> (RecordProducer, Collector) {
+    spawn_collector(trace_capacity, policy, Arc::default()).unwrap()
+}
+
+fn run_ticks(t: &mut Ticker<4, 2>, records: &mut RecordProducer, n: u64) {
     let mut x = Vector4::new(0.3, -0.2, 0.0, 0.0);
     for seq in 0..n {
         // A crude closed loop so every branch (approach, run, clamp, skip, stale) is taken.
         let s = sample(seq / 2 * 2, &x); // every other sample is stale
         let cmd = t.tick(&s, 5_000_000 + seq * 10_000_000);
+        let mut r = *t.last_record();
+        r.compute_ns = Some(100 + seq % 7);
+        r.wake_latency_ns = Some(10_000 + seq % 13);
+        records.push(r);
         x[0] += 1e-4 * cmd.inputs[0];
         x[1] += 1e-4 * cmd.inputs[1];
         x *= 0.99;
@@ -97,16 +102,29 @@ fn run_ticks(t: &mut Ticker<4, 2>, n: u64) {
 
 #[test]
 fn ticks_allocate_nothing_after_set_up() {
-    // Trace large enough for every row, and a full trace that drops rows: both allocation-free.
-    for capacity in [30_000, 50] {
-        let mut t = ticker(capacity);
+    // The tick and the hand-over of its record to the telemetry ring, with the collector
+    // thread draining it (its allocations are on its own thread): dropping (real time) and
+    // waiting (lock-step) when the ring is full, a trace large enough for every row and one
+    // that keeps only a few.
+    for (policy, capacity) in [(FullPolicy::Drop, 30_000), (FullPolicy::Wait, 50)] {
+        let mut t = ticker();
+        let (mut producer, collector) = records(policy, capacity);
         let before = allocations();
-        run_ticks(&mut t, 10_000);
+        run_ticks(&mut t, &mut producer, 10_000);
         let during = allocations() - before;
         assert_eq!(
             during, 0,
-            "{during} allocations in 10000 ticks (trace capacity {capacity})"
+            "{during} allocations in 10000 ticks ({policy:?}, trace capacity {capacity})"
         );
+        let lost = producer.lost();
+        drop(producer);
+        let telemetry = collector.join(lost);
+        assert_eq!(telemetry.records + lost, 10_000);
+        assert_eq!(
+            telemetry.rows.len(),
+            capacity.min(telemetry.records as usize)
+        );
+        assert!(!telemetry.round_trip_ns.is_empty() && !telemetry.sample_age_ns.is_empty());
         assert!(
             t.stats.run_ticks > 9_000,
             "the run phase was reached: {:?}",
@@ -115,7 +133,6 @@ fn ticks_allocate_nothing_after_set_up() {
         assert!(
             t.stats.saturated_ticks > 0 && t.stats.stale_ticks > 0 && t.stats.skipped_ticks > 0
         );
-        assert!(!t.latency_ns.is_empty());
     }
 }
 
@@ -143,7 +160,8 @@ fn lqg_ticks_allocate_nothing_after_set_up() {
     let _ = std::fs::remove_file(&scratch);
     let schedule = Schedule::<4, 2>::from_table(&table, "ibm7535", 70_000_000).unwrap();
     assert!(schedule.estimator().is_some());
-    let mut t = Ticker::new(schedule, Vector2::new(25.0, 9.0), None, 5_000, 100);
+    let mut t = Ticker::new(schedule, Vector2::new(25.0, 9.0), None, 5_000);
+    let (mut producer, collector) = records(FullPolicy::Drop, 100);
     let before = allocations();
     let mut s = sample(0, &Vector4::zeros());
     s.n_outputs = 2;
@@ -152,9 +170,12 @@ fn lqg_ticks_allocate_nothing_after_set_up() {
         s.outputs[0] = 1e-3 * (seq as f64).sin();
         s.outputs[1] = -1e-3 * (seq as f64).cos();
         let cmd = t.tick(&s, 0);
+        producer.push(*t.last_record());
         assert!(cmd.inputs[0].is_finite());
     }
     assert_eq!(allocations() - before, 0, "allocations in 5000 LQG ticks");
+    drop(producer);
+    assert_eq!(collector.join(0).rows.len(), 100);
     assert_eq!(t.stats.run_ticks, 5_000);
 }
 
@@ -176,11 +197,13 @@ fn tracker_and_perturbation_ticks_allocate_nothing_after_set_up() {
         let table = controller::design::load_or_design(&cfg, &scratch).unwrap();
         let _ = std::fs::remove_file(&scratch);
         let schedule = Schedule::<4, 2>::from_table(&table, "xy-table", period_ns).unwrap();
-        let mut t = Ticker::new(schedule, Vector2::new(10.0, 10.0), None, 5_000, 1_000);
+        let mut t = Ticker::new(schedule, Vector2::new(10.0, 10.0), None, 5_000);
+        let (mut producer, collector) = records(FullPolicy::Wait, 1_000);
         let before = allocations();
         let mut x = Vector4::zeros();
         for seq in 0..5_000u64 {
             let cmd = t.tick(&sample(seq, &x), seq * 100_000_000);
+            producer.push(*t.last_record());
             x[0] += 1e-3 * cmd.inputs[0];
             x[1] += 1e-3 * cmd.inputs[1];
         }
@@ -189,6 +212,8 @@ fn tracker_and_perturbation_ticks_allocate_nothing_after_set_up() {
             0,
             "{config}: allocations in 5000 ticks"
         );
+        drop(producer);
+        assert_eq!(collector.join(0).records, 5_000);
         assert_eq!(t.stats.run_ticks, 5_000);
     }
 }

@@ -394,4 +394,24 @@ fn the_jitter_test_writes_its_report() {
         "{r}"
     );
     assert!(!r["cyclictest_note"].as_str().unwrap().is_empty());
+    // The raw iceoryx2 floor of the command latency, and the ratio to it.
+    assert!(r["raw_event_one_way"]["p99"].is_number(), "{r}");
+    assert!(r["command_latency_over_raw_p99"].as_f64().unwrap() > 0.0);
+    // The histograms: the run's file and the PNG plot.
+    let png = std::fs::read(dir.join("jt").join(r["plot"].as_str().unwrap())).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let h: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("jt/run/histograms.json")).unwrap())
+            .unwrap();
+    let ticks = r["ticks"].as_u64().unwrap();
+    let counted: u64 = h["figures"]["compute_time"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b[1].as_u64().unwrap())
+        .sum();
+    assert!(
+        counted >= ticks,
+        "{counted} compute times for {ticks} ticks"
+    );
 }

@@ -214,8 +214,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     ),
                     None => println!("  cyclictest       {}", report.cyclictest_note),
                 }
+                show("raw iceoryx2", &report.raw_event_one_way);
                 if let Some(r) = report.wakeup_p99_ratio {
                     println!("  loop wake-up p99 / cyclictest p99 = {r:.2}");
+                }
+                if let (Some(a), Some(b)) = (
+                    report.command_latency_over_raw_p50,
+                    report.command_latency_over_raw_p99,
+                ) {
+                    println!(
+                        "  command latency / raw iceoryx2 event one-way: p50 {a:.2}, p99 {b:.2}"
+                    );
                 }
                 println!(
                     "  ticks {}, deadline misses {}, skipped {}; report {}",

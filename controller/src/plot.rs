@@ -1,0 +1,216 @@
+//! PNG plots with `plotters`, drawn by its bitmap backend with an embedded font (DejaVu Sans
+//! from the `dejavu` crate through `ab_glyph`): no system font, fontconfig or freetype needed,
+//! so a fresh machine plots as this one does.
+
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::Once;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("cannot draw {path}: {what}")]
+    Draw { path: String, what: String },
+    #[error("nothing to plot in {0}")]
+    Empty(String),
+}
+
+static FONT: Once = Once::new();
+
+fn register_font() {
+    FONT.call_once(|| {
+        // The font is a constant of the build; a failure here is a broken dependency.
+        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+            .unwrap_or_else(|_| panic!("the embedded DejaVu Sans font does not parse"));
+    });
+}
+
+/// One distribution: `(value, count)` buckets (any order), in the panel's unit.
+#[derive(Debug, Clone)]
+pub struct Distribution {
+    pub label: String,
+    pub buckets: Vec<(f64, u64)>,
+}
+
+/// One panel of a histogram figure.
+#[derive(Debug, Clone)]
+pub struct HistogramPanel {
+    pub title: String,
+    pub x_label: String,
+    pub series: Vec<Distribution>,
+}
+
+const COLOURS: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
+
+/// Bins per panel (logarithmically spaced between the smallest and the largest value).
+const BINS: usize = 60;
+
+/// Log-spaced bins `[lo, hi]` and each distribution's counts in them.
+fn bin(panel: &HistogramPanel) -> Option<(f64, f64, Vec<Vec<u64>>)> {
+    let values = panel
+        .series
+        .iter()
+        .flat_map(|d| d.buckets.iter())
+        .filter(|(_, n)| *n > 0);
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for (v, _) in values {
+        lo = lo.min(v.max(1e-3));
+        hi = hi.max(*v);
+    }
+    if !(hi > 0.0 && lo.is_finite()) {
+        return None;
+    }
+    let lo = lo * 0.9;
+    let hi = (hi * 1.1).max(lo * 1.5);
+    let step = (hi / lo).ln() / BINS as f64;
+    let counts = panel
+        .series
+        .iter()
+        .map(|d| {
+            let mut c = vec![0u64; BINS];
+            for (v, n) in &d.buckets {
+                let i = ((v.max(lo) / lo).ln() / step).floor() as usize;
+                c[i.min(BINS - 1)] += n;
+            }
+            c
+        })
+        .collect();
+    Some((lo, hi, counts))
+}
+
+/// A grid of histogram panels (`cols` per row) on log-log axes: each distribution is drawn as
+/// a step outline of its counts per log-spaced bin.
+pub fn histograms_png(
+    path: &Path,
+    panels: &[HistogramPanel],
+    cols: usize,
+) -> Result<(), PlotError> {
+    register_font();
+    let show = path.display().to_string();
+    let err = |e: &dyn std::fmt::Display| PlotError::Draw {
+        path: show.clone(),
+        what: e.to_string(),
+    };
+    if panels.is_empty() {
+        return Err(PlotError::Empty(show));
+    }
+    let cols = cols.max(1);
+    let rows = panels.len().div_ceil(cols);
+    let root = BitMapBackend::new(path, (520 * cols as u32, 360 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let areas = root.split_evenly((rows, cols));
+    for (area, panel) in areas.iter().zip(panels) {
+        let Some((lo, hi, counts)) = bin(panel) else {
+            area.titled(&format!("{} (no data)", panel.title), ("sans-serif", 16))
+                .map_err(|e| err(&e))?;
+            continue;
+        };
+        let y_max = counts.iter().flatten().copied().max().unwrap_or(1).max(1) as f64 * 2.0;
+        let mut chart = ChartBuilder::on(area)
+            .caption(&panel.title, ("sans-serif", 16))
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(52)
+            .build_cartesian_2d((lo..hi).log_scale(), (0.5f64..y_max).log_scale())
+            .map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc(panel.x_label.as_str())
+            .y_desc("count")
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(|e| err(&e))?;
+        let step = (hi / lo).ln() / BINS as f64;
+        let edge = |i: usize| lo * (step * i as f64).exp();
+        for (j, (d, c)) in panel.series.iter().zip(&counts).enumerate() {
+            let colour = COLOURS[j % COLOURS.len()];
+            let mut pts = Vec::with_capacity(2 * BINS + 2);
+            pts.push((edge(0), 0.5));
+            for (i, n) in c.iter().enumerate() {
+                let y = if *n == 0 { 0.5 } else { *n as f64 };
+                pts.push((edge(i), y));
+                pts.push((edge(i + 1), y));
+            }
+            pts.push((edge(BINS), 0.5));
+            chart
+                .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
+                .map_err(|e| err(&e))?
+                .label(d.label.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font(("sans-serif", 12))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bins_cover_every_count() {
+        let p = HistogramPanel {
+            title: "t".into(),
+            x_label: "us".into(),
+            series: vec![
+                Distribution {
+                    label: "a".into(),
+                    buckets: vec![(1.0, 5), (10.0, 3), (100.0, 1)],
+                },
+                Distribution {
+                    label: "b".into(),
+                    buckets: vec![(2.0, 7)],
+                },
+            ],
+        };
+        let (lo, hi, c) = bin(&p).unwrap();
+        assert!(lo < 1.0 && hi > 100.0);
+        assert_eq!(c[0].iter().sum::<u64>(), 9);
+        assert_eq!(c[1].iter().sum::<u64>(), 7);
+        assert_eq!(c[0].iter().find(|n| **n > 0), Some(&5));
+        assert_eq!(c[0].iter().rev().find(|n| **n > 0), Some(&1));
+    }
+
+    #[test]
+    fn writes_a_png() {
+        let dir = std::env::temp_dir().join(format!("robotctl-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("h.png");
+        let panel = |t: &str| HistogramPanel {
+            title: t.into(),
+            x_label: "latency (µs)".into(),
+            series: vec![Distribution {
+                label: "loop".into(),
+                buckets: (1..200).map(|i| (f64::from(i), 1000 / i as u64)).collect(),
+            }],
+        };
+        let empty = HistogramPanel {
+            title: "empty".into(),
+            x_label: "µs".into(),
+            series: vec![],
+        };
+        histograms_png(&path, &[panel("a"), panel("b"), empty], 2).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        assert!(
+            bytes.len() > 5_000,
+            "a plot, not a blank image: {} bytes",
+            bytes.len()
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

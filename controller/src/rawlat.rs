@@ -1,0 +1,203 @@
+//! The machine's floor for the command latency: a raw iceoryx2 event-notified one-way latency.
+//!
+//! Two threads of this process, set up as the pair's two sides are (the same SCHED_FIFO
+//! priority, the sender on the loop's CPU and the receiver on the plant's), talk through raw
+//! iceoryx2 services made here with iceoryx2's default settings, not through the project's bus
+//! layer: every period the sender stamps a command (`CLOCK_MONOTONIC`), publishes it and raises
+//! an event; the receiver sleeps in the listener's blocking wait, wakes, takes the command and
+//! records `now - stamp`. That is what a command costs at the least on this machine: a publish,
+//! a notification and a scheduler wake-up of another thread. The pair's command latency adds
+//! what the plant does before it applies a command (its epoll loop, the integration up to the
+//! arrival instant) and whatever it is doing when the command arrives.
+
+use crate::tick::new_histogram;
+use hdrhistogram::Histogram;
+use iceoryx2::prelude::*;
+use msgs::ActuatorCommand;
+use plant_sim::clock::{monotonic_ns, sleep_until_ns};
+use plant_sim::rtsetup::{RtItem, RtRequest};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RawLatencyError {
+    #[error("raw iceoryx2 latency: {what}: {detail}")]
+    Iceoryx { what: String, detail: String },
+    #[error("raw iceoryx2 latency: cannot start a thread: {0}")]
+    Thread(std::io::Error),
+    #[error("raw iceoryx2 latency: the receiver thread panicked")]
+    Panicked,
+}
+
+fn ice<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> RawLatencyError + '_ {
+    move |e| RawLatencyError::Iceoryx {
+        what: what.to_string(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// What the measurement found.
+pub struct RawLatency {
+    /// Publish stamp to the receiver's wake-up with the command in hand, ns.
+    pub one_way_ns: Histogram<u64>,
+    /// Commands sent; those not received within a period are counted in `lost`.
+    pub sent: u64,
+    pub lost: u64,
+    pub rt_setup: Vec<RtItem>,
+}
+
+type Svc = ipc::Service;
+
+type DataService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, ActuatorCommand, ()>;
+type EventService = iceoryx2::service::port_factory::event::PortFactory<Svc>;
+
+fn services(node: &Node<Svc>, name: &str) -> Result<(DataService, EventService), RawLatencyError> {
+    let data: ServiceName = format!("{name}/data")
+        .as_str()
+        .try_into()
+        .map_err(ice("service name"))?;
+    let event: ServiceName = format!("{name}/event")
+        .as_str()
+        .try_into()
+        .map_err(ice("service name"))?;
+    let ps = node
+        .service_builder(&data)
+        .publish_subscribe::<ActuatorCommand>()
+        .open_or_create()
+        .map_err(ice("open the data service"))?;
+    let ev = node
+        .service_builder(&event)
+        .event()
+        .open_or_create()
+        .map_err(ice("open the event service"))?;
+    Ok((ps, ev))
+}
+
+fn node(name: &str) -> Result<Node<Svc>, RawLatencyError> {
+    let n: NodeName = name.try_into().map_err(ice("node name"))?;
+    NodeBuilder::new()
+        .config(&Config::default())
+        .name(&n)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(ice("create a node"))
+}
+
+/// Measure for `duration` at `period`; `sender_rt` and `receiver_rt` set the threads up
+/// (priority, CPU). `name` makes the services unique (e.g. the jitter test's instance).
+pub fn measure(
+    name: &str,
+    period: Duration,
+    duration: Duration,
+    sender_rt: &RtRequest,
+    receiver_rt: &RtRequest,
+) -> Result<RawLatency, RawLatencyError> {
+    let service = format!("robotctl-rawlat/{name}");
+    let stop = Arc::new(AtomicBool::new(false));
+    let ready = Arc::new(AtomicBool::new(false));
+    let receiver = {
+        let (stop, ready, service, rt) = (
+            stop.clone(),
+            ready.clone(),
+            service.clone(),
+            receiver_rt.clone(),
+        );
+        std::thread::Builder::new()
+            .name("rawlat-receiver".into())
+            .spawn(
+                move || -> Result<(Histogram<u64>, u64, Vec<RtItem>), RawLatencyError> {
+                    let setup = plant_sim::rtsetup::apply(&rt);
+                    let node = node(&format!("rawlat-rx-{}", std::process::id()))?;
+                    let (ps, ev) = services(&node, &service)?;
+                    let sub = ps
+                        .subscriber_builder()
+                        .create()
+                        .map_err(ice("subscriber"))?;
+                    let listener = ev.listener_builder().create().map_err(ice("listener"))?;
+                    let mut h = new_histogram();
+                    let mut received = 0u64;
+                    ready.store(true, Ordering::Release);
+                    while !stop.load(Ordering::Relaxed) {
+                        // The plant's wait, without its timer: sleep until notified.
+                        let _ = listener.timed_wait(|_| {}, Duration::from_millis(100));
+                        let now = monotonic_ns();
+                        while let Some(s) = sub.receive().map_err(ice("receive"))? {
+                            h.saturating_record(now.saturating_sub(s.stamp_mono_ns).max(1));
+                            received += 1;
+                        }
+                    }
+                    Ok((h, received, setup))
+                },
+            )
+            .map_err(RawLatencyError::Thread)?
+    };
+    while !ready.load(Ordering::Acquire) {
+        if receiver.is_finished() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let sender = || -> Result<(u64, Vec<RtItem>), RawLatencyError> {
+        let setup = plant_sim::rtsetup::apply(sender_rt);
+        let node = node(&format!("rawlat-tx-{}", std::process::id()))?;
+        let (ps, ev) = services(&node, &service)?;
+        let publisher = ps.publisher_builder().create().map_err(ice("publisher"))?;
+        let notifier = ev.notifier_builder().create().map_err(ice("notifier"))?;
+        let period_ns = period.as_nanos() as u64;
+        let n = (duration.as_nanos() / period.as_nanos().max(1)) as u64;
+        let mut deadline = monotonic_ns() + period_ns;
+        for seq in 0..n {
+            sleep_until_ns(deadline);
+            let cmd = ActuatorCommand {
+                seq,
+                stamp_mono_ns: monotonic_ns(),
+                period_ns,
+                ..Default::default()
+            };
+            publisher.send_copy(cmd).map_err(ice("publish"))?;
+            notifier.notify().map_err(ice("notify"))?;
+            deadline += period_ns;
+        }
+        Ok((n, setup))
+    };
+    let sent = sender();
+    // Let the last command arrive, then stop the receiver.
+    std::thread::sleep(period.max(Duration::from_millis(10)));
+    stop.store(true, Ordering::Relaxed);
+    let received = receiver.join().map_err(|_| RawLatencyError::Panicked)?;
+    let (sent, mut setup) = sent?;
+    let (one_way_ns, got, rx_setup) = received?;
+    for mut item in rx_setup {
+        item.what = format!("receiver {}", item.what);
+        setup.push(item);
+    }
+    Ok(RawLatency {
+        one_way_ns,
+        sent,
+        lost: sent.saturating_sub(got),
+        rt_setup: setup,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_command_arrives_and_is_measured() {
+        let r = measure(
+            &format!("test-{}", std::process::id()),
+            Duration::from_millis(2),
+            Duration::from_millis(200),
+            &RtRequest::default(),
+            &RtRequest::default(),
+        )
+        .unwrap();
+        assert_eq!(r.sent, 100);
+        assert_eq!(r.lost, 0);
+        assert_eq!(r.one_way_ns.len(), 100);
+        assert!(r.one_way_ns.min() >= 1);
+    }
+}

@@ -1,0 +1,419 @@
+//! What the loop reports, and how it leaves the loop.
+//!
+//! The tick never records a histogram, formats, writes or locks: each tick's [`TickRecord`]
+//! (the trace row and the tick's latencies) goes into a wait-free single-producer single-consumer
+//! ring ([`rtrb`]: a fixed array made before the first tick; a push is a few atomic operations),
+//! and a non-real-time collector thread ([`spawn_collector`]) drains it into the HDR histograms
+//! and the trace. The loop also stores a few counters into [`Live`] atomics (relaxed stores, no
+//! syscall) that a supervisor can read while the loop runs.
+//!
+//! A full ring is never silent: in real time the record is dropped and counted
+//! ([`Telemetry::records_lost`]); in lock-step, where there is no deadline, the loop waits for
+//! the collector ([`FullPolicy::Wait`]) so a lock-step trace is always complete.
+
+use crate::tick::{TraceRow, new_histogram};
+use hdrhistogram::Histogram;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Records the ring holds: about 16 s at 1 kHz, 4 MiB.
+pub const RING_CAPACITY: usize = 16 * 1024;
+
+/// One tick, as the non-real-time side sees it. Every latency is in ns; `None` where the drive
+/// does not measure it (no deadline in lock-step) or the tick could not (no applied command yet).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    pub row: TraceRow,
+    /// Actual wake-up minus the deadline.
+    pub wake_latency_ns: Option<u64>,
+    /// |tick-to-tick interval - period|.
+    pub period_error_ns: Option<u64>,
+    /// The law, its bookkeeping and the publication.
+    pub compute_ns: Option<u64>,
+    /// Tick stamp minus the stamp of the sample the tick used.
+    pub sample_age_ns: Option<u64>,
+    /// Controller publish stamp to plant applied stamp, for the command this tick's sample
+    /// reports applied.
+    pub command_latency_ns: Option<u64>,
+    /// Sample stamp to plant applied stamp of the command that answered that sample.
+    pub round_trip_ns: Option<u64>,
+}
+
+/// Counters the loop keeps current while it runs (relaxed atomics: no lock, no syscall).
+#[derive(Debug, Default)]
+pub struct Live {
+    /// Ticks run (approach and motion).
+    pub ticks: AtomicU64,
+    /// Deadlines missed (real time).
+    pub missed_deadlines: AtomicU64,
+    /// Records dropped because the ring was full.
+    pub records_lost: AtomicU64,
+    /// The schedule index of the last tick.
+    pub k: AtomicU64,
+    /// Plant time of the last sample used, ns.
+    pub plant_time_ns: AtomicU64,
+    /// Worst wake-up latency so far, ns.
+    pub wake_latency_max_ns: AtomicU64,
+}
+
+impl Live {
+    pub fn snapshot(&self) -> LiveSnapshot {
+        LiveSnapshot {
+            ticks: self.ticks.load(Ordering::Relaxed),
+            missed_deadlines: self.missed_deadlines.load(Ordering::Relaxed),
+            records_lost: self.records_lost.load(Ordering::Relaxed),
+            k: self.k.load(Ordering::Relaxed),
+            plant_time_ns: self.plant_time_ns.load(Ordering::Relaxed),
+            wake_latency_max_ns: self.wake_latency_max_ns.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// A copy of [`Live`] at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct LiveSnapshot {
+    pub ticks: u64,
+    pub missed_deadlines: u64,
+    pub records_lost: u64,
+    pub k: u64,
+    pub plant_time_ns: u64,
+    pub wake_latency_max_ns: u64,
+}
+
+/// What the producer does when the ring is full.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FullPolicy {
+    /// Drop the record and count it (real time: the loop never waits on the collector).
+    Drop,
+    /// Wait for room (lock-step: no deadline, and the trace must be complete).
+    Wait,
+}
+
+/// The loop's end of the ring.
+pub struct RecordProducer {
+    tx: rtrb::Producer<TickRecord>,
+    policy: FullPolicy,
+    live: Arc<Live>,
+    lost: u64,
+}
+
+impl RecordProducer {
+    /// Hand one record to the collector. Wait-free under [`FullPolicy::Drop`].
+    pub fn push(&mut self, record: TickRecord) {
+        let mut r = record;
+        loop {
+            match self.tx.push(r) {
+                Ok(()) => break,
+                Err(rtrb::PushError::Full(back)) => match self.policy {
+                    FullPolicy::Drop => {
+                        self.lost += 1;
+                        self.live.records_lost.store(self.lost, Ordering::Relaxed);
+                        break;
+                    }
+                    FullPolicy::Wait => {
+                        r = back;
+                        std::thread::yield_now();
+                    }
+                },
+            }
+        }
+        self.live.ticks.fetch_add(1, Ordering::Relaxed);
+        self.live.k.store(record.row.k, Ordering::Relaxed);
+        self.live
+            .plant_time_ns
+            .store(record.row.plant_time_ns, Ordering::Relaxed);
+        if let Some(w) = record.wake_latency_ns {
+            self.live
+                .wake_latency_max_ns
+                .fetch_max(w, Ordering::Relaxed);
+        }
+    }
+
+    pub fn live(&self) -> &Live {
+        &self.live
+    }
+
+    /// Records dropped so far.
+    pub fn lost(&self) -> u64 {
+        self.lost
+    }
+}
+
+/// The histograms and the trace, as the collector assembled them.
+pub struct Telemetry {
+    pub wake_latency_ns: Histogram<u64>,
+    pub period_error_ns: Histogram<u64>,
+    pub compute_ns: Histogram<u64>,
+    pub sample_age_ns: Histogram<u64>,
+    pub command_latency_ns: Histogram<u64>,
+    pub round_trip_ns: Histogram<u64>,
+    /// The trace, up to the capacity asked for.
+    pub rows: Vec<TraceRow>,
+    /// Records received.
+    pub records: u64,
+    /// Rows received beyond the trace capacity (their latencies are in the histograms).
+    pub rows_beyond_capacity: u64,
+    /// Records the loop dropped because the ring was full (filled in at join).
+    pub records_lost: u64,
+}
+
+impl Telemetry {
+    pub fn new(trace_capacity: usize) -> Self {
+        Self {
+            wake_latency_ns: new_histogram(),
+            period_error_ns: new_histogram(),
+            compute_ns: new_histogram(),
+            sample_age_ns: new_histogram(),
+            command_latency_ns: new_histogram(),
+            round_trip_ns: new_histogram(),
+            rows: Vec::with_capacity(trace_capacity.min(1 << 20)),
+            records: 0,
+            rows_beyond_capacity: 0,
+            records_lost: 0,
+        }
+    }
+
+    /// Take one record in.
+    pub fn add(&mut self, r: &TickRecord, trace_capacity: usize) {
+        let rec = |h: &mut Histogram<u64>, v: Option<u64>| {
+            if let Some(v) = v {
+                h.saturating_record(v.max(1));
+            }
+        };
+        rec(&mut self.wake_latency_ns, r.wake_latency_ns);
+        rec(&mut self.period_error_ns, r.period_error_ns);
+        rec(&mut self.compute_ns, r.compute_ns);
+        rec(&mut self.sample_age_ns, r.sample_age_ns);
+        rec(&mut self.command_latency_ns, r.command_latency_ns);
+        rec(&mut self.round_trip_ns, r.round_trip_ns);
+        self.records += 1;
+        if self.rows.len() < trace_capacity {
+            self.rows.push(r.row);
+        } else {
+            self.rows_beyond_capacity += 1;
+        }
+    }
+}
+
+/// Schema of `histograms.json` in a run directory.
+pub const HISTOGRAMS_SCHEMA: &str = "robotctl.histograms.v1";
+
+/// The telemetry histograms of a run as `histograms.json`: for each figure (named as in the
+/// jitter test's `report.json`), its recorded buckets `[value_ns, count]`, value ascending (the
+/// value is the highest equivalent value of the HDR bucket, 3 significant digits).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HistogramsFile {
+    pub schema: String,
+    pub figures: std::collections::BTreeMap<String, Vec<(u64, u64)>>,
+}
+
+/// The figure names, in the order the jitter test and the plots show them.
+pub const FIGURES: [&str; 6] = [
+    "wakeup_latency",
+    "period_error",
+    "compute_time",
+    "sample_age",
+    "command_latency",
+    "round_trip",
+];
+
+impl Telemetry {
+    fn by_name(&self, name: &str) -> Option<&Histogram<u64>> {
+        Some(match name {
+            "wakeup_latency" => &self.wake_latency_ns,
+            "period_error" => &self.period_error_ns,
+            "compute_time" => &self.compute_ns,
+            "sample_age" => &self.sample_age_ns,
+            "command_latency" => &self.command_latency_ns,
+            "round_trip" => &self.round_trip_ns,
+            _ => return None,
+        })
+    }
+
+    /// The histograms for `histograms.json`.
+    pub fn histograms(&self) -> HistogramsFile {
+        let figures = FIGURES
+            .iter()
+            .filter_map(|name| {
+                let h = self.by_name(name)?;
+                let buckets = h
+                    .iter_recorded()
+                    .map(|v| (v.value_iterated_to(), v.count_at_value()))
+                    .collect();
+                Some((name.to_string(), buckets))
+            })
+            .collect();
+        HistogramsFile {
+            schema: HISTOGRAMS_SCHEMA.to_string(),
+            figures,
+        }
+    }
+}
+
+/// The collector thread's handle: join it after the loop (dropping the producer) to get the
+/// telemetry.
+pub struct Collector {
+    handle: JoinHandle<Telemetry>,
+}
+
+impl Collector {
+    /// Wait for the collector to drain the ring (the producer must have been dropped).
+    pub fn join(self, records_lost: u64) -> Telemetry {
+        let mut t = self
+            .handle
+            .join()
+            .unwrap_or_else(|_| panic!("the telemetry collector thread panicked"));
+        t.records_lost = records_lost;
+        t
+    }
+}
+
+/// Make the ring and start the collector; the producer goes to the loop. Call before the
+/// first tick (it allocates the ring and spawns a thread).
+pub fn spawn_collector(
+    trace_capacity: usize,
+    policy: FullPolicy,
+    live: Arc<Live>,
+) -> std::io::Result<(RecordProducer, Collector)> {
+    let (tx, mut rx) = rtrb::RingBuffer::<TickRecord>::new(RING_CAPACITY);
+    let handle = std::thread::Builder::new()
+        .name("telemetry".into())
+        .spawn(move || {
+            let mut t = Telemetry::new(trace_capacity);
+            loop {
+                let mut got = false;
+                while let Ok(r) = rx.pop() {
+                    t.add(&r, trace_capacity);
+                    got = true;
+                }
+                if !got {
+                    if rx.is_abandoned() {
+                        // The producer is gone: drain what it pushed last.
+                        while let Ok(r) = rx.pop() {
+                            t.add(&r, trace_capacity);
+                        }
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+            }
+            t
+        })?;
+    Ok((
+        RecordProducer {
+            tx,
+            policy,
+            live,
+            lost: 0,
+        },
+        Collector { handle },
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tick::Phase;
+    use msgs::{MAX_INPUTS, MAX_STATES};
+
+    fn record(k: u64) -> TickRecord {
+        TickRecord {
+            row: TraceRow {
+                phase: Phase::Run,
+                k,
+                plant_time_ns: k * 1_000_000,
+                sample_seq: k,
+                x: [0.0; MAX_STATES],
+                x_ref: [0.0; MAX_STATES],
+                u: [0.0; MAX_INPUTS],
+                cmd_flags: 0,
+                true_x: None,
+            },
+            wake_latency_ns: Some(1000 + k),
+            period_error_ns: None,
+            compute_ns: Some(50),
+            sample_age_ns: Some(300),
+            command_latency_ns: None,
+            round_trip_ns: Some(20_000),
+        }
+    }
+
+    #[test]
+    fn waiting_producer_delivers_every_record_in_order() {
+        let live = Arc::new(Live::default());
+        let (mut p, c) = spawn_collector(100_000, FullPolicy::Wait, live.clone()).unwrap();
+        let n = 3 * RING_CAPACITY as u64;
+        for k in 0..n {
+            p.push(record(k));
+        }
+        assert_eq!(live.snapshot().ticks, n);
+        let lost = p.lost();
+        drop(p);
+        let t = c.join(lost);
+        assert_eq!(t.records, n);
+        assert_eq!(t.records_lost, 0);
+        assert_eq!(t.rows.len(), n as usize);
+        assert!(t.rows.iter().enumerate().all(|(i, r)| r.k == i as u64));
+        assert_eq!(t.wake_latency_ns.len(), n);
+        assert!(t.period_error_ns.is_empty());
+        assert_eq!(t.round_trip_ns.len(), n);
+        assert_eq!(
+            t.wake_latency_ns.max(),
+            t.wake_latency_ns.highest_equivalent(999 + n)
+        );
+    }
+
+    #[test]
+    fn dropping_producer_counts_what_it_drops() {
+        // A producer with no consumer draining: the ring fills, the rest is counted.
+        let (tx, _rx) = rtrb::RingBuffer::<TickRecord>::new(4);
+        let live = Arc::new(Live::default());
+        let mut p = RecordProducer {
+            tx,
+            policy: FullPolicy::Drop,
+            live: live.clone(),
+            lost: 0,
+        };
+        for k in 0..10 {
+            p.push(record(k));
+        }
+        assert_eq!(p.lost(), 6);
+        let s = live.snapshot();
+        assert_eq!((s.records_lost, s.ticks, s.k), (6, 10, 9));
+        assert_eq!(s.wake_latency_max_ns, 1009);
+    }
+
+    #[test]
+    fn histograms_file_keeps_every_count() {
+        let mut t = Telemetry::new(0);
+        for k in 0..1000 {
+            t.add(&record(k), 0);
+        }
+        let f = t.histograms();
+        assert_eq!(f.figures.len(), FIGURES.len());
+        let total = |name: &str| f.figures[name].iter().map(|(_, n)| n).sum::<u64>();
+        assert_eq!(total("wakeup_latency"), 1000);
+        assert_eq!(total("period_error"), 0);
+        let w = &f.figures["wakeup_latency"];
+        assert!(w.windows(2).all(|p| p[0].0 < p[1].0));
+        assert!(w.first().unwrap().0 >= 1000 && w.last().unwrap().0 >= 1999);
+        let json = serde_json::to_string(&f).unwrap();
+        let back: HistogramsFile = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, f);
+    }
+
+    #[test]
+    fn trace_capacity_limits_rows_not_histograms() {
+        let (mut p, c) = spawn_collector(5, FullPolicy::Wait, Arc::default()).unwrap();
+        for k in 0..20 {
+            p.push(record(k));
+        }
+        drop(p);
+        let t = c.join(0);
+        assert_eq!((t.rows.len(), t.rows_beyond_capacity), (5, 15));
+        assert_eq!(t.compute_ns.len(), 20);
+    }
+}
