@@ -44,6 +44,19 @@ pub struct RawControllerConfig {
     /// Real-time set-up of the loop thread (mlockall, SCHED_FIFO, CPU).
     #[serde(default)]
     pub rt: Option<plant_sim::rtsetup::RtRequest>,
+    /// Period swaps at motion times (`[[controller.swap]]`), to another period of the table.
+    #[serde(default)]
+    pub swap: Vec<RawSwap>,
+}
+
+/// `[[controller.swap]]`: at motion time `at`, swap to the table of `period`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSwap {
+    #[serde(deserialize_with = "de_duration")]
+    pub at: Duration,
+    #[serde(deserialize_with = "de_duration")]
+    pub period: Duration,
 }
 
 /// `[controller.schedule]`.
@@ -121,6 +134,8 @@ pub struct ControllerConfig {
     pub schedule: ScheduleConfig,
     pub approach: Option<ApproachConfig>,
     pub rt: plant_sim::rtsetup::RtRequest,
+    /// Scripted period swaps, by motion time.
+    pub swaps: Vec<crate::swap::ScriptedSwap>,
 }
 
 /// A validated pair config.
@@ -280,8 +295,37 @@ impl RawControllerConfig {
         };
         let rt = self.rt.clone().unwrap_or_default();
         rt.validate("controller.rt")?;
+        let mut swaps = Vec::with_capacity(self.swap.len());
+        for (i, s) in self.swap.iter().enumerate() {
+            if s.period.is_zero() {
+                return Err(FieldError::new(
+                    format!("controller.swap[{i}].period"),
+                    "must be positive",
+                ));
+            }
+            if s.at > self.duration {
+                return Err(FieldError::new(
+                    format!("controller.swap[{i}].at"),
+                    format!(
+                        "{:?} is after the end of the motion ({:?})",
+                        s.at, self.duration
+                    ),
+                ));
+            }
+            if !matches!(self.schedule, RawSchedule::Table { .. }) {
+                return Err(FieldError::new(
+                    format!("controller.swap[{i}]"),
+                    "a swap needs a gain table with several periods (kind = \"table\")",
+                ));
+            }
+            swaps.push(crate::swap::ScriptedSwap {
+                at_ns: s.at.as_nanos() as u64,
+                period_ns: s.period.as_nanos() as u64,
+            });
+        }
         Ok(ControllerConfig {
             rt,
+            swaps,
             period: self.period,
             duration: self.duration,
             u_max: self.u_max.clone(),
@@ -338,6 +382,23 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
                     *file = d.table.clone();
                 } else {
                     *file = base.join(&*file);
+                }
+                for (i, s) in controller.swaps.iter().enumerate() {
+                    if !d.periods_ns.contains(&s.period_ns) {
+                        return Err(FieldError::new(
+                            format!("controller.swap[{i}].period"),
+                            format!(
+                                "{} ms is not one of the design's periods ({})",
+                                s.period_ns as f64 * 1e-6,
+                                d.periods_ns
+                                    .iter()
+                                    .map(|p| format!("{} ms", *p as f64 * 1e-6))
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            ),
+                        )
+                        .in_file(path));
+                    }
                 }
                 if !d.periods_ns.contains(&period_ns) {
                     return Err(FieldError::new(

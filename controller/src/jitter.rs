@@ -279,6 +279,8 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
             out: Some(opts.out.join("run")),
             plant_bin: Some(opts.plant_bin.clone()),
             in_process: false,
+            start_disarmed: false,
+            stay: false,
         },
     )?;
     let after = if before.is_some() {

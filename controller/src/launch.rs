@@ -45,6 +45,8 @@ pub enum LaunchError {
     InProcess(plant_sim::process::PlantError),
     #[error("the real-time loop thread panicked")]
     LoopPanicked,
+    #[error(transparent)]
+    Plane(#[from] crate::plane::PlaneError),
     #[error("{what}: {source}")]
     Io {
         what: String,
@@ -67,6 +69,25 @@ pub struct LaunchOptions {
     pub plant_bin: Option<PathBuf>,
     /// Lock-step with the plant in this process, no bus and no child (`launch --in-process`).
     pub in_process: bool,
+    /// Start disarmed and wait for `arm` and `start` on the control plane (a daemon), instead
+    /// of approaching and running at once.
+    pub start_disarmed: bool,
+    /// After the motion keep holding its final point until `stop` (or a signal).
+    pub stay: bool,
+}
+
+impl LaunchOptions {
+    /// A scenario run: approach, motion, end (no waiting for requests).
+    pub fn scenario(instance: impl Into<String>) -> Self {
+        Self {
+            instance: instance.into(),
+            out: None,
+            plant_bin: None,
+            in_process: false,
+            start_disarmed: false,
+            stay: false,
+        }
+    }
 }
 
 /// How a run ended, for the exit status.
@@ -133,12 +154,24 @@ fn launch_sized<const NX: usize, const NU: usize>(
 ) -> Result<LaunchResult, LaunchError> {
     let c = &cfg.controller;
     let period_ns = c.period.as_nanos() as u64;
-    let schedule = match &c.schedule {
-        ScheduleConfig::Setpoint(sp) => Schedule::<NX, NU>::setpoint(period_ns, sp)?,
+    // The schedule of the configured period, and those of the table's other periods (all
+    // made before the first tick, for period swaps).
+    let (schedule, others) = match &c.schedule {
+        ScheduleConfig::Setpoint(sp) => (Schedule::<NX, NU>::setpoint(period_ns, sp)?, Vec::new()),
         ScheduleConfig::Table { file, open_loop } => {
             let table = crate::design::load_or_design(cfg, file)?;
-            let s = Schedule::<NX, NU>::from_table(&table, cfg.plant.preset.name(), period_ns)?;
-            if *open_loop { s.open_loop() } else { s }
+            let name = cfg.plant.preset.name();
+            let make = |p: u64| -> Result<Schedule<NX, NU>, ScheduleError> {
+                let s = Schedule::<NX, NU>::from_table(&table, name, p)?;
+                Ok(if *open_loop { s.open_loop() } else { s })
+            };
+            let others = table
+                .periods
+                .iter()
+                .filter(|p| p.period_ns != period_ns)
+                .map(|p| make(p.period_ns))
+                .collect::<Result<Vec<_>, _>>()?;
+            (make(period_ns)?, others)
         }
     };
     let k_final = (c.duration.as_nanos() / c.period.as_nanos()) as u64;
@@ -149,7 +182,10 @@ fn launch_sized<const NX: usize, const NU: usize>(
     });
     let rows = (k_final + 2 + approach.map_or(0, |a| a.timeout_ticks)).min(MAX_TRACE_ROWS);
     let u_max = SVector::<f64, NU>::from_iterator(c.u_max.iter().copied());
-    let ticker = Ticker::new(schedule, u_max, approach, k_final);
+    let mut ticker = Ticker::new(schedule, u_max, approach, k_final).with_other_periods(others);
+    if opts.start_disarmed {
+        ticker = ticker.start_disarmed();
+    }
     let (drive, mode) = match cfg.plant.mode {
         PlantMode::Realtime { .. } => (Drive::Realtime, "realtime"),
         PlantMode::Lockstep { .. } => (Drive::Lockstep, "lockstep"),
@@ -161,6 +197,8 @@ fn launch_sized<const NX: usize, const NU: usize>(
         rt: c.rt.clone(),
         trace_capacity: rows as usize,
         live: Arc::default(),
+        swaps: c.swaps.clone(),
+        stay: opts.stay,
     };
 
     if opts.in_process {
@@ -169,6 +207,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
             ticker,
             plant.as_mut(),
             rows as usize,
+            c.swaps.clone(),
             &AtomicBool::new(false),
         )?;
         let mut summary = Summary::new(
@@ -290,13 +329,33 @@ async fn supervise<const NX: usize, const NU: usize>(
         }
     };
 
+    // The control plane: its socket first (a second daemon of the instance is refused before
+    // anything runs), then the rings to the loop.
+    let (listener, socket) = crate::plane::bind(&opts.instance)?;
+    let (loop_link, plane_link) = crate::swap::link();
+    let ctx = Arc::new(crate::plane::PlaneContext {
+        instance: opts.instance.clone(),
+        model: cfg.plant.preset.name().to_string(),
+        mode: match settings.drive {
+            Drive::Realtime => "realtime".into(),
+            Drive::Lockstep => "lockstep".into(),
+        },
+        live: settings.live.clone(),
+        periods_ns: ticker.periods_ns().collect(),
+        k_final: ticker.k_final(),
+        started: std::time::Instant::now(),
+    });
+    tracing::info!(socket = %socket.display(), "control plane listening");
+    let plane = tokio::spawn(crate::plane::serve(listener, ctx, plane_link));
+    let watcher = tokio::spawn(watch_state(settings.live.clone()));
+
     let stop = Arc::new(AtomicBool::new(false));
     let (done_tx, mut done_rx) = tokio::sync::oneshot::channel::<()>();
     let loop_stop = Arc::clone(&stop);
     let handle = std::thread::Builder::new()
         .name("rt-loop".into())
         .spawn(move || {
-            let r = run_loop(ticker, &settings, &loop_stop, || {});
+            let r = run_loop(ticker, &settings, Some(loop_link), &loop_stop, || {});
             let _ = done_tx.send(());
             r
         })
@@ -328,6 +387,9 @@ async fn supervise<const NX: usize, const NU: usize>(
     let joined = tokio::task::spawn_blocking(move || handle.join())
         .await
         .map_err(|_| LaunchError::LoopPanicked)?;
+    plane.abort();
+    watcher.abort();
+    let _ = std::fs::remove_file(&socket);
     if let Some(c) = child.as_mut() {
         stop_child(c).await;
     }
@@ -339,6 +401,20 @@ async fn supervise<const NX: usize, const NU: usize>(
             Ok((report, Some(sig)))
         }
         Ended::Loop => Ok((report, None)),
+    }
+}
+
+/// Log the daemon's state changes that no request caused (arrived at the start, end of the
+/// motion, trip), outside the tick: the loop only stores its phase.
+async fn watch_state(live: Arc<crate::telemetry::Live>) {
+    let mut last = u64::MAX;
+    loop {
+        let code = live.phase.load(Ordering::Relaxed);
+        if code != last && live.ticks.load(Ordering::Relaxed) > 0 {
+            tracing::info!(phase = code, "daemon phase changed");
+            last = code;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
 

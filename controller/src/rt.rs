@@ -10,6 +10,7 @@
 //! Inside a tick: the bus, the clock, arithmetic on preallocated buffers. No allocation, lock,
 //! log line or other syscall (see ARCHITECTURE.md).
 
+use crate::swap::{LoopLink, ScriptedSwap, Swapper};
 use crate::telemetry::{FullPolicy, Live, RecordProducer, Telemetry, spawn_collector};
 use crate::tick::{Ticker, check_sizes};
 use msgs::{PlantSample, StepRequest};
@@ -56,6 +57,11 @@ pub struct LoopSettings {
     pub trace_capacity: usize,
     /// Counters the loop keeps current for a supervisor.
     pub live: Arc<Live>,
+    /// Period swaps scripted at motion times (`[[controller.swap]]`).
+    pub swaps: Vec<ScriptedSwap>,
+    /// After the motion, keep holding its final point until `stop` (a daemon) instead of
+    /// ending the run (launch).
+    pub stay: bool,
 }
 
 /// What the loop measured, besides the ticker's own counters.
@@ -77,6 +83,7 @@ pub struct LoopReport<const NX: usize, const NU: usize> {
 pub fn run_loop<const NX: usize, const NU: usize>(
     ticker: Ticker<NX, NU>,
     settings: &LoopSettings,
+    link: Option<LoopLink>,
     stop: &AtomicBool,
     on_ready: impl FnOnce(),
 ) -> Result<LoopReport<NX, NU>, LoopError> {
@@ -91,9 +98,15 @@ pub fn run_loop<const NX: usize, const NU: usize>(
     let (mut records, collector) =
         spawn_collector(settings.trace_capacity, policy, settings.live.clone())
             .map_err(LoopError::Collector)?;
+    let mut swapper = Swapper::new(settings.swaps.clone());
+    let mut control = Control {
+        swapper: &mut swapper,
+        link,
+        stay: settings.stay,
+    };
     let run = match settings.drive {
-        Drive::Realtime => realtime(ticker, settings, &mut records, stop, on_ready),
-        Drive::Lockstep => lockstep(ticker, settings, &mut records, stop, on_ready),
+        Drive::Realtime => realtime(ticker, settings, &mut records, &mut control, stop, on_ready),
+        Drive::Lockstep => lockstep(ticker, settings, &mut records, &mut control, stop, on_ready),
     };
     let lost = records.lost();
     drop(records);
@@ -106,10 +119,36 @@ pub fn run_loop<const NX: usize, const NU: usize>(
 
 const POLL: Duration = Duration::from_millis(1);
 
+/// Requests, swaps and the end condition, as every driver applies them.
+struct Control<'a> {
+    swapper: &'a mut Swapper,
+    link: Option<LoopLink>,
+    stay: bool,
+}
+
+impl Control<'_> {
+    /// Before a tick: swaps and requests. The interval to the next tick, ns.
+    fn before_tick<const NX: usize, const NU: usize>(
+        &mut self,
+        ticker: &mut Ticker<NX, NU>,
+        live: &Live,
+    ) -> u64 {
+        let interval = self.swapper.before_tick(ticker, self.link.as_mut());
+        live.swaps.store(self.swapper.swaps, Ordering::Relaxed);
+        interval
+    }
+
+    /// After a tick: is the run over?
+    fn finished<const NX: usize, const NU: usize>(&self, ticker: &Ticker<NX, NU>) -> bool {
+        self.swapper.stop_requested || (ticker.is_finished() && !self.stay)
+    }
+}
+
 fn realtime<const NX: usize, const NU: usize>(
     mut ticker: Ticker<NX, NU>,
     settings: &LoopSettings,
     records: &mut RecordProducer,
+    control: &mut Control<'_>,
     stop: &AtomicBool,
     on_ready: impl FnOnce(),
 ) -> Result<LoopReport<NX, NU>, LoopError> {
@@ -157,18 +196,19 @@ fn realtime<const NX: usize, const NU: usize>(
     check_sizes::<NX, NU>(&newest, ticker.schedule().n_outputs())?;
     on_ready();
 
-    let period = ticker.schedule().period_ns();
     let started = monotonic_ns();
-    let mut deadline = started + period;
+    let mut deadline = started + ticker.schedule().period_ns();
     let mut missed = 0u64;
     let mut interrupted = false;
-    let mut last_wake: Option<u64> = None;
+    // (wake-up, the interval planned from it)
+    let mut last_wake: Option<(u64, u64)> = None;
     loop {
         sleep_until_ns(deadline);
         let now = monotonic_ns();
+        let period = ticker.schedule().period_ns();
         let wake_latency = (now - deadline.min(now)).max(1);
-        let period_error = last_wake.map(|prev: u64| (now - prev).abs_diff(period).max(1));
-        last_wake = Some(now);
+        let period_error =
+            last_wake.map(|(prev, interval): (u64, u64)| (now - prev).abs_diff(interval).max(1));
         if now >= deadline + period {
             let skipped = (now - deadline) / period;
             missed += skipped;
@@ -186,6 +226,8 @@ fn realtime<const NX: usize, const NU: usize>(
         {
             newest = *s;
         }
+        let interval = control.before_tick(&mut ticker, records.live());
+        last_wake = Some((now, interval));
         let cmd = ticker.tick(&newest, monotonic_ns());
         publisher
             .send_copy(cmd)
@@ -198,14 +240,14 @@ fn realtime<const NX: usize, const NU: usize>(
         r.wake_latency_ns = Some(wake_latency);
         r.period_error_ns = period_error;
         records.push(r);
-        if ticker.is_finished() {
+        if control.finished(&ticker) {
             break;
         }
         if stop.load(Ordering::Relaxed) {
             interrupted = true;
             break;
         }
-        deadline += period;
+        deadline += interval;
     }
     Ok(LoopReport {
         ticker,
@@ -223,12 +265,19 @@ pub fn run_in_process<const NX: usize, const NU: usize>(
     ticker: Ticker<NX, NU>,
     plant: &mut dyn plant_sim::process::Stepper,
     trace_capacity: usize,
+    swaps: Vec<ScriptedSwap>,
     stop: &AtomicBool,
 ) -> Result<LoopReport<NX, NU>, LoopError> {
     let (mut records, collector) =
         spawn_collector(trace_capacity, FullPolicy::Wait, Arc::default())
             .map_err(LoopError::Collector)?;
-    let run = in_process(ticker, plant, &mut records, stop);
+    let mut swapper = Swapper::new(swaps);
+    let mut control = Control {
+        swapper: &mut swapper,
+        link: None,
+        stay: false,
+    };
+    let run = in_process(ticker, plant, &mut records, &mut control, stop);
     drop(records);
     let telemetry = collector.join(0);
     let mut report = run?;
@@ -240,9 +289,9 @@ fn in_process<const NX: usize, const NU: usize>(
     mut ticker: Ticker<NX, NU>,
     plant: &mut dyn plant_sim::process::Stepper,
     records: &mut RecordProducer,
+    control: &mut Control<'_>,
     stop: &AtomicBool,
 ) -> Result<LoopReport<NX, NU>, LoopError> {
-    let period = ticker.schedule().period_ns();
     let started = monotonic_ns();
     let first = ticker.initial_command(started);
     let mut sample = plant.step(&StepRequest {
@@ -251,19 +300,23 @@ fn in_process<const NX: usize, const NU: usize>(
     });
     check_sizes::<NX, NU>(&sample, ticker.schedule().n_outputs())?;
     let mut interrupted = false;
-    while !ticker.is_finished() {
+    loop {
         if stop.load(Ordering::Relaxed) {
             interrupted = true;
             break;
         }
         let tick_start = monotonic_ns();
+        let interval = control.before_tick(&mut ticker, records.live());
         let cmd = ticker.tick(&sample, tick_start);
         let mut r = *ticker.last_record();
         r.compute_ns = Some((monotonic_ns() - tick_start).max(1));
         records.push(r);
+        if control.finished(&ticker) {
+            break;
+        }
         sample = plant.step(&StepRequest {
             command: cmd,
-            interval_ns: period,
+            interval_ns: interval,
         });
     }
     Ok(LoopReport {
@@ -280,6 +333,7 @@ fn lockstep<const NX: usize, const NU: usize>(
     mut ticker: Ticker<NX, NU>,
     settings: &LoopSettings,
     records: &mut RecordProducer,
+    control: &mut Control<'_>,
     stop: &AtomicBool,
     on_ready: impl FnOnce(),
 ) -> Result<LoopReport<NX, NU>, LoopError> {
@@ -333,7 +387,6 @@ fn lockstep<const NX: usize, const NU: usize>(
         .notify()
         .map_err(bus::port_error("notify request"))?;
 
-    let period = ticker.schedule().period_ns();
     let started = monotonic_ns();
     let mut on_ready = Some(on_ready);
     let mut interrupted = false;
@@ -367,7 +420,7 @@ fn lockstep<const NX: usize, const NU: usize>(
             check_sizes::<NX, NU>(&sample, ticker.schedule().n_outputs())?;
             ready();
         }
-        if ticker.is_finished() {
+        if control.finished(&ticker) {
             break;
         }
         if stop.load(Ordering::Relaxed) {
@@ -375,6 +428,7 @@ fn lockstep<const NX: usize, const NU: usize>(
             break;
         }
         let tick_start = monotonic_ns();
+        let interval = control.before_tick(&mut ticker, records.live());
         let cmd = ticker.tick(&sample, tick_start);
         let mut r = *ticker.last_record();
         r.compute_ns = Some((monotonic_ns() - tick_start).max(1));
@@ -382,7 +436,7 @@ fn lockstep<const NX: usize, const NU: usize>(
         pending = client
             .send_copy(StepRequest {
                 command: cmd,
-                interval_ns: period,
+                interval_ns: interval,
             })
             .map_err(bus::port_error("send step request"))?;
         notifier

@@ -257,11 +257,16 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
     for i in 1..=nx {
         let _ = write!(s, ",true{i}");
     }
-    s.push('\n');
+    s.push_str(",period_s,table_id\n");
     for r in rows {
         let phase = match r.phase {
             Phase::Approach => "approach",
-            _ => "run",
+            Phase::Run => "run",
+            Phase::Done => "done",
+            Phase::ApproachTimedOut => "tripped",
+            Phase::Disarmed => "disarmed",
+            Phase::Armed => "armed",
+            Phase::Hold => "hold",
         };
         let _ = write!(
             s,
@@ -282,6 +287,7 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
                 None => s.push(','),
             }
         }
+        let _ = write!(s, ",{},{:016x}", r.period_ns as f64 * 1e-9, r.table_id);
         s.push('\n');
     }
     s

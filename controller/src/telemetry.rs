@@ -41,9 +41,16 @@ pub struct TickRecord {
     pub round_trip_ns: Option<u64>,
 }
 
-/// Counters the loop keeps current while it runs (relaxed atomics: no lock, no syscall).
-#[derive(Debug, Default)]
+/// Counters the loop keeps current while it runs (relaxed atomics: no lock, no syscall), and
+/// what the collector shares with the control plane (the loop never touches `snapshot` nor
+/// reads `recording`).
+#[derive(Debug)]
 pub struct Live {
+    /// Keep trace rows (`record` on the control plane); the histograms take every tick.
+    pub recording: std::sync::atomic::AtomicBool,
+    /// The collector's latest percentiles and histograms (refreshed every
+    /// [`SNAPSHOT_INTERVAL`]); a lock between two non-real-time threads.
+    pub snapshot: std::sync::Mutex<Option<StatsSnapshot>>,
     /// Ticks run (approach and motion).
     pub ticks: AtomicU64,
     /// Deadlines missed (real time).
@@ -56,6 +63,44 @@ pub struct Live {
     pub plant_time_ns: AtomicU64,
     /// Worst wake-up latency so far, ns.
     pub wake_latency_max_ns: AtomicU64,
+    /// [`crate::tick::Phase::code`] of the last tick.
+    pub phase: AtomicU64,
+    /// Period and table id of the last tick.
+    pub period_ns: AtomicU64,
+    pub table_id: AtomicU64,
+    /// Period swaps applied.
+    pub swaps: AtomicU64,
+}
+
+impl Default for Live {
+    fn default() -> Self {
+        Self {
+            recording: std::sync::atomic::AtomicBool::new(true),
+            snapshot: std::sync::Mutex::new(None),
+            ticks: AtomicU64::new(0),
+            missed_deadlines: AtomicU64::new(0),
+            records_lost: AtomicU64::new(0),
+            k: AtomicU64::new(0),
+            plant_time_ns: AtomicU64::new(0),
+            wake_latency_max_ns: AtomicU64::new(0),
+            phase: AtomicU64::new(0),
+            period_ns: AtomicU64::new(0),
+            table_id: AtomicU64::new(0),
+            swaps: AtomicU64::new(0),
+        }
+    }
+}
+
+/// How often the collector refreshes [`Live::snapshot`].
+pub const SNAPSHOT_INTERVAL: Duration = Duration::from_millis(200);
+
+/// Percentiles and histograms so far, for `status` and `stats`.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct StatsSnapshot {
+    /// Per figure (named as in [`FIGURES`]), its percentiles in µs (`null` while empty).
+    pub percentiles_us: std::collections::BTreeMap<String, Option<crate::summary::LatencyUs>>,
+    pub histograms: HistogramsFile,
+    pub records: u64,
 }
 
 impl Live {
@@ -67,6 +112,10 @@ impl Live {
             k: self.k.load(Ordering::Relaxed),
             plant_time_ns: self.plant_time_ns.load(Ordering::Relaxed),
             wake_latency_max_ns: self.wake_latency_max_ns.load(Ordering::Relaxed),
+            phase: self.phase.load(Ordering::Relaxed),
+            period_ns: self.period_ns.load(Ordering::Relaxed),
+            table_id: self.table_id.load(Ordering::Relaxed),
+            swaps: self.swaps.load(Ordering::Relaxed),
         }
     }
 }
@@ -80,6 +129,10 @@ pub struct LiveSnapshot {
     pub k: u64,
     pub plant_time_ns: u64,
     pub wake_latency_max_ns: u64,
+    pub phase: u64,
+    pub period_ns: u64,
+    pub table_id: u64,
+    pub swaps: u64,
 }
 
 /// What the producer does when the ring is full.
@@ -122,6 +175,15 @@ impl RecordProducer {
         self.live.ticks.fetch_add(1, Ordering::Relaxed);
         self.live.k.store(record.row.k, Ordering::Relaxed);
         self.live
+            .phase
+            .store(u64::from(record.row.phase.code()), Ordering::Relaxed);
+        self.live
+            .period_ns
+            .store(record.row.period_ns, Ordering::Relaxed);
+        self.live
+            .table_id
+            .store(record.row.table_id, Ordering::Relaxed);
+        self.live
             .plant_time_ns
             .store(record.row.plant_time_ns, Ordering::Relaxed);
         if let Some(w) = record.wake_latency_ns {
@@ -155,6 +217,8 @@ pub struct Telemetry {
     pub records: u64,
     /// Rows received beyond the trace capacity (their latencies are in the histograms).
     pub rows_beyond_capacity: u64,
+    /// Rows not kept because recording was off (`record stop`).
+    pub rows_not_recorded: u64,
     /// Records the loop dropped because the ring was full (filled in at join).
     pub records_lost: u64,
 }
@@ -171,12 +235,35 @@ impl Telemetry {
             rows: Vec::with_capacity(trace_capacity.min(1 << 20)),
             records: 0,
             rows_beyond_capacity: 0,
+            rows_not_recorded: 0,
             records_lost: 0,
         }
     }
 
-    /// Take one record in.
+    /// Percentiles and histograms so far.
+    pub fn stats(&self) -> StatsSnapshot {
+        StatsSnapshot {
+            percentiles_us: FIGURES
+                .iter()
+                .map(|n| {
+                    let h = self
+                        .by_name(n)
+                        .and_then(crate::summary::LatencyUs::from_histogram);
+                    (n.to_string(), h)
+                })
+                .collect(),
+            histograms: self.histograms(),
+            records: self.records,
+        }
+    }
+
+    /// Take one record in, with its trace row.
     pub fn add(&mut self, r: &TickRecord, trace_capacity: usize) {
+        self.add_with(r, trace_capacity, true);
+    }
+
+    /// Take one record in; its trace row only while `keep_row` (recording on).
+    pub fn add_with(&mut self, r: &TickRecord, trace_capacity: usize, keep_row: bool) {
         let rec = |h: &mut Histogram<u64>, v: Option<u64>| {
             if let Some(v) = v {
                 h.saturating_record(v.max(1));
@@ -189,7 +276,9 @@ impl Telemetry {
         rec(&mut self.command_latency_ns, r.command_latency_ns);
         rec(&mut self.round_trip_ns, r.round_trip_ns);
         self.records += 1;
-        if self.rows.len() < trace_capacity {
+        if !keep_row {
+            self.rows_not_recorded += 1;
+        } else if self.rows.len() < trace_capacity {
             self.rows.push(r.row);
         } else {
             self.rows_beyond_capacity += 1;
@@ -279,15 +368,25 @@ pub fn spawn_collector(
     live: Arc<Live>,
 ) -> std::io::Result<(RecordProducer, Collector)> {
     let (tx, mut rx) = rtrb::RingBuffer::<TickRecord>::new(RING_CAPACITY);
+    let shared = live.clone();
     let handle = std::thread::Builder::new()
         .name("telemetry".into())
         .spawn(move || {
             let mut t = Telemetry::new(trace_capacity);
+            let mut last_snapshot = std::time::Instant::now();
             loop {
                 let mut got = false;
+                let keep = shared.recording.load(Ordering::Relaxed);
                 while let Ok(r) = rx.pop() {
-                    t.add(&r, trace_capacity);
+                    t.add_with(&r, trace_capacity, keep);
                     got = true;
+                }
+                if last_snapshot.elapsed() >= SNAPSHOT_INTERVAL {
+                    last_snapshot = std::time::Instant::now();
+                    let s = t.stats();
+                    if let Ok(mut slot) = shared.snapshot.lock() {
+                        *slot = Some(s);
+                    }
                 }
                 if !got {
                     if rx.is_abandoned() {
@@ -324,6 +423,8 @@ mod tests {
             row: TraceRow {
                 phase: Phase::Run,
                 k,
+                period_ns: 1_000_000,
+                table_id: 7,
                 plant_time_ns: k * 1_000_000,
                 sample_seq: k,
                 x: [0.0; MAX_STATES],

@@ -4,13 +4,13 @@
 //! allocator in `tests/no_alloc.rs`). What a tick measures stays in [`Ticker::last_record`] for the
 //! driver to hand to the telemetry ring ([`crate::telemetry`]).
 
-use crate::schedule::{Schedule, control_law};
+use crate::schedule::{Schedule, ScheduleEntry, control_law};
 use crate::telemetry::TickRecord;
 use hdrhistogram::Histogram;
 use msgs::{ActuatorCommand, MAX_INPUTS, MAX_STATES, PlantSample, command_flags, sample_flags};
 use nalgebra::SVector;
 
-/// Where the run is.
+/// Where the run is (finer than the daemon's [`DaemonState`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
@@ -18,10 +18,16 @@ pub enum Phase {
     Approach,
     /// Applying the schedule, `k = 0..=n`.
     Run,
-    /// The scheduled motion is complete.
+    /// The scheduled motion is complete: the final reference point is regulated.
     Done,
     /// The approach did not arrive within its timeout.
     ApproachTimedOut,
+    /// No motion: the commands say `DISABLED` (the drive stands still).
+    Disarmed,
+    /// At the reference's initial state, regulating it, waiting for `start`.
+    Armed,
+    /// A motion interrupted by `hold`: the reference point of index `k` is regulated.
+    Hold,
 }
 
 impl Phase {
@@ -31,6 +37,102 @@ impl Phase {
             Phase::Run => 1,
             Phase::Done => 2,
             Phase::ApproachTimedOut => 3,
+            Phase::Disarmed => 4,
+            Phase::Armed => 5,
+            Phase::Hold => 6,
+        }
+    }
+
+    /// The daemon state this phase belongs to.
+    pub fn state(self) -> DaemonState {
+        match self {
+            Phase::Disarmed => DaemonState::Disarmed,
+            Phase::Approach | Phase::Armed => DaemonState::Armed,
+            Phase::Run => DaemonState::Running,
+            Phase::Hold | Phase::Done => DaemonState::Holding,
+            Phase::ApproachTimedOut => DaemonState::Tripped,
+        }
+    }
+}
+
+/// The daemon's states, used by every request and by `status`:
+/// - `disarmed`: commands say `DISABLED` (the plant stands still, its drive off);
+/// - `armed`: bringing the plant to the reference's initial state and holding it there
+///   (`at_start` in `status` tells whether it has arrived), ready for `start`;
+/// - `running`: applying the schedule;
+/// - `holding`: regulating the current reference point (after `hold`, or at the end of the
+///   motion);
+/// - `tripped`: latched until `arm` (the approach timed out; the faults issue adds its trips).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DaemonState {
+    Disarmed,
+    Armed,
+    Running,
+    Holding,
+    Tripped,
+}
+
+impl DaemonState {
+    pub fn name(self) -> &'static str {
+        match self {
+            DaemonState::Disarmed => "disarmed",
+            DaemonState::Armed => "armed",
+            DaemonState::Running => "running",
+            DaemonState::Holding => "holding",
+            DaemonState::Tripped => "tripped",
+        }
+    }
+}
+
+/// A state request the tick handles (a period swap and `stop` are the driver's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StateRequest {
+    Arm,
+    Disarm,
+    Start,
+    Hold,
+}
+
+/// Why a request is refused (a stable code and a sentence).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    NotArmed,
+    NotAtStart,
+    AlreadyRunning,
+    Tripped,
+    Finished,
+    NotRunning,
+    NoSuchPeriod,
+    SwapPending,
+}
+
+impl Refusal {
+    pub fn code(self) -> &'static str {
+        match self {
+            Refusal::NotArmed => "not_armed",
+            Refusal::NotAtStart => "not_at_start",
+            Refusal::AlreadyRunning => "running",
+            Refusal::Tripped => "tripped",
+            Refusal::Finished => "finished",
+            Refusal::NotRunning => "not_running",
+            Refusal::NoSuchPeriod => "unavailable_period",
+            Refusal::SwapPending => "swap_pending",
+        }
+    }
+
+    pub fn message(self) -> &'static str {
+        match self {
+            Refusal::NotArmed => "disarmed: arm first",
+            Refusal::NotAtStart => {
+                "armed but not yet at the reference's initial state: wait until status says at_start"
+            }
+            Refusal::AlreadyRunning => "a motion is running: hold or disarm first",
+            Refusal::Tripped => "tripped: arm to clear the trip",
+            Refusal::Finished => "the motion is complete: arm to run it again",
+            Refusal::NotRunning => "no motion to hold: not running",
+            Refusal::NoSuchPeriod => "no gain table for that period",
+            Refusal::SwapPending => "a period swap is already pending",
         }
     }
 }
@@ -49,6 +151,9 @@ pub struct TraceRow {
     pub phase: Phase,
     /// Schedule index (0 during the approach).
     pub k: u64,
+    /// The period and the table id of the schedule the tick applied.
+    pub period_ns: u64,
+    pub table_id: u64,
     pub plant_time_ns: u64,
     pub sample_seq: u64,
     /// Measured state used by the law.
@@ -84,7 +189,15 @@ pub fn new_histogram() -> Histogram<u64> {
 }
 
 pub struct Ticker<const NX: usize, const NU: usize> {
-    schedule: Schedule<NX, NU>,
+    /// One schedule per period the table has (the same time origin and final time); `current`
+    /// is the one applied.
+    schedules: Vec<Schedule<NX, NU>>,
+    current: usize,
+    /// Settled at the initial state: go on to the motion (launch), or wait for `start`.
+    auto_start: bool,
+    /// The law of the `Hold` phase: the held point (positions of `x_ref[k]`, zero velocities),
+    /// the hold gain, the hold input.
+    hold_entry: ScheduleEntry<NX, NU>,
     u_max: SVector<f64, NU>,
     approach: Option<ApproachTicks>,
     /// Index of the last scheduled tick (`duration / period`).
@@ -92,6 +205,8 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     phase: Phase,
     k: u64,
     settled: u32,
+    /// `stats.approach_ticks` when the current approach began (the timeout counts from it).
+    approach_started: u64,
     cmd_seq: u64,
     last_sample_seq: Option<u64>,
     /// (command seq, stamp of the sample it answered, stamp of its publication)
@@ -100,6 +215,8 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     pub stats: TickStats,
     /// The compensator's estimate of `x - x_ref` for the coming sample (LQG tables).
     dx_hat: SVector<f64, NX>,
+    /// The estimate the last tick used (for the coming sample's, re-expressed at a swap).
+    dx_hat_prev: SVector<f64, NX>,
     /// Per-state maximum of |x - x_ref| over the run phase.
     pub max_error: SVector<f64, NX>,
     /// x - x_ref at the last run tick.
@@ -117,8 +234,12 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         k_final: u64,
     ) -> Self {
         const { assert!(NX <= MAX_STATES && NU <= MAX_INPUTS) };
+        let hold_entry = *schedule.entry(u64::MAX);
         Self {
-            schedule,
+            schedules: vec![schedule],
+            current: 0,
+            auto_start: true,
+            hold_entry,
             u_max,
             approach,
             k_final,
@@ -129,18 +250,22 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             },
             k: 0,
             settled: 0,
+            approach_started: 0,
             cmd_seq: 0,
             last_sample_seq: None,
             ring: [(u64::MAX, 0, 0); LATENCY_RING],
             last_measured_cmd: None,
             stats: TickStats::default(),
             dx_hat: SVector::zeros(),
+            dx_hat_prev: SVector::zeros(),
             max_error: SVector::zeros(),
             final_error: SVector::zeros(),
             record: TickRecord {
                 row: TraceRow {
                     phase: Phase::Approach,
                     k: 0,
+                    period_ns: 0,
+                    table_id: 0,
                     plant_time_ns: 0,
                     sample_seq: 0,
                     x: [0.0; MAX_STATES],
@@ -167,8 +292,131 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         matches!(self.phase, Phase::Done | Phase::ApproachTimedOut)
     }
 
+    /// The schedule applied now.
     pub fn schedule(&self) -> &Schedule<NX, NU> {
-        &self.schedule
+        &self.schedules[self.current]
+    }
+
+    /// Add the schedules of the table's other periods (all sharing the time origin and the
+    /// final time), for period swaps. Set-up only.
+    pub fn with_other_periods(mut self, others: Vec<Schedule<NX, NU>>) -> Self {
+        self.schedules.extend(others);
+        self
+    }
+
+    /// Start disarmed and wait for `arm` and `start` (a daemon), instead of approaching and
+    /// running at once (launch).
+    pub fn start_disarmed(mut self) -> Self {
+        self.auto_start = false;
+        self.phase = Phase::Disarmed;
+        self
+    }
+
+    /// The periods available for a swap, ns.
+    pub fn periods_ns(&self) -> impl Iterator<Item = u64> + '_ {
+        self.schedules.iter().map(|s| s.period_ns())
+    }
+
+    /// The period of schedule `index`, ns.
+    pub fn period_of(&self, index: usize) -> u64 {
+        self.schedules[index].period_ns()
+    }
+
+    /// Index of the schedule of `period_ns`.
+    pub fn schedule_index(&self, period_ns: u64) -> Option<usize> {
+        self.schedules
+            .iter()
+            .position(|s| s.period_ns() == period_ns)
+    }
+
+    /// The schedule index the next tick applies.
+    pub fn k(&self) -> u64 {
+        self.k
+    }
+
+    /// The last scheduled index of the current period.
+    pub fn k_final(&self) -> u64 {
+        self.k_final
+    }
+
+    /// Apply the schedule `index` from the next tick on, with schedule index `k_new` (the
+    /// instant of that tick on the new period's grid; ignored outside a motion). The next
+    /// tick is `fraction` of the old period after the last one (1 where the grids agree):
+    /// the estimator's prediction for the coming sample is re-expressed for that instant by
+    /// interpolating between the last estimate and the prediction (first order in the
+    /// interval). Between ticks, so no tick mixes two periods.
+    pub fn swap(&mut self, index: usize, k_new: u64, fraction: f64) {
+        let old = self.schedules[self.current].period_ns();
+        let new = self.schedules[index].period_ns();
+        if self.schedules[self.current].estimator().is_some() && fraction < 1.0 {
+            self.dx_hat = self.dx_hat_prev + (self.dx_hat - self.dx_hat_prev) * fraction;
+        }
+        self.current = index;
+        // k_final scales with the period: every table ends at the same final time.
+        self.k_final = self.k_final * old / new;
+        let last = self.hold_entry.x_ref;
+        self.hold_entry = ScheduleEntry {
+            x_ref: last,
+            ..*self.schedules[index].entry(u64::MAX)
+        };
+        self.hold_entry.u_ff = *self.schedules[index].hold_input();
+        match self.phase {
+            Phase::Run => self.k = k_new.min(self.k_final),
+            Phase::Done => self.k = self.k_final,
+            _ => {}
+        }
+    }
+
+    /// The daemon state.
+    pub fn state(&self) -> DaemonState {
+        self.phase.state()
+    }
+
+    /// Arrived at the reference's initial state (armed and settled).
+    pub fn at_start(&self) -> bool {
+        self.phase == Phase::Armed
+    }
+
+    /// A state request, between ticks. No allocation.
+    pub fn request(&mut self, r: StateRequest) -> Result<DaemonState, Refusal> {
+        use Phase::*;
+        match (r, self.phase) {
+            (StateRequest::Disarm, _) => {
+                self.phase = Disarmed;
+            }
+            (StateRequest::Arm, Approach | Armed) => {}
+            (StateRequest::Arm, Run) => return Err(Refusal::AlreadyRunning),
+            (StateRequest::Arm, Disarmed | ApproachTimedOut | Hold | Done) => {
+                self.phase = Approach;
+                self.settled = 0;
+                self.approach_started = self.stats.approach_ticks;
+                self.k = 0;
+            }
+            (StateRequest::Start, Armed) => {
+                self.phase = Run;
+                self.k = 0;
+            }
+            (StateRequest::Start, Hold) => self.phase = Run,
+            (StateRequest::Start, Approach) => return Err(Refusal::NotAtStart),
+            (StateRequest::Start, Run) => return Err(Refusal::AlreadyRunning),
+            (StateRequest::Start, Disarmed) => return Err(Refusal::NotArmed),
+            (StateRequest::Start, ApproachTimedOut) => return Err(Refusal::Tripped),
+            (StateRequest::Start, Done) => return Err(Refusal::Finished),
+            (StateRequest::Hold, Run) => {
+                let mut x = self.schedule().entry(self.k).x_ref;
+                if NX.is_multiple_of(2) {
+                    for v in x.iter_mut().skip(NX / 2) {
+                        *v = 0.0;
+                    }
+                }
+                self.hold_entry.x_ref = x;
+                self.phase = Hold;
+            }
+            (StateRequest::Hold, Hold | Done | Armed) => {}
+            (StateRequest::Hold, Approach | Disarmed) => return Err(Refusal::NotRunning),
+            (StateRequest::Hold, ApproachTimedOut) => return Err(Refusal::Tripped),
+        }
+        Ok(self.state())
     }
 
     /// The last tick's record: its trace row and the latencies the tick measured (the driver
@@ -181,24 +429,24 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     /// the last tick). Returns the number of scheduled ticks that were skipped.
     pub fn skip(&mut self, n: u64) -> u64 {
         match self.phase {
+            Phase::Approach | Phase::Armed => {
+                self.stats.approach_ticks += n;
+                0
+            }
             Phase::Run => {
                 let skipped = n.min(self.k_final - self.k);
                 self.k += skipped;
                 self.stats.skipped_ticks += skipped;
                 skipped
             }
-            Phase::Approach => {
-                self.stats.approach_ticks += n;
-                0
-            }
-            Phase::Done | Phase::ApproachTimedOut => 0,
+            Phase::Done | Phase::ApproachTimedOut | Phase::Disarmed | Phase::Hold => 0,
         }
     }
 
     /// The command that holds the plant where it is before the first sample was seen.
     pub fn initial_command(&mut self, stamp_mono_ns: u64) -> ActuatorCommand {
         let mut inputs = [0.0; MAX_INPUTS];
-        inputs[..NU].copy_from_slice(self.schedule.hold_input().as_slice());
+        inputs[..NU].copy_from_slice(self.schedule().hold_input().as_slice());
         self.make_command(0, 0, stamp_mono_ns, inputs, command_flags::HOLD)
     }
 
@@ -216,8 +464,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             seq,
             answers_sample_seq: answers,
             stamp_mono_ns,
-            period_ns: self.schedule.period_ns(),
-            table_id: self.schedule.table_id(),
+            period_ns: self.schedules[self.current].period_ns(),
+            table_id: self.schedules[self.current].table_id(),
             k,
             inputs,
             n_inputs: NU as u32,
@@ -259,19 +507,32 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         self.stats.last_plant_time_ns = s.plant_time_ns;
         self.measure_latency(s);
 
-        let (k, entry, u_ff, mut flags) = match self.phase {
-            Phase::Approach => {
-                let e = self.schedule.entry(0);
-                (0, e, *self.schedule.hold_input(), command_flags::APPROACH)
+        let phase = self.phase;
+        let schedule = &self.schedules[self.current];
+        let (k, entry, u_ff, mut flags) = match phase {
+            Phase::Approach | Phase::Armed => {
+                let e = schedule.entry(0);
+                (0, e, *schedule.hold_input(), command_flags::APPROACH)
+            }
+            Phase::Hold => (
+                self.k,
+                &self.hold_entry,
+                self.hold_entry.u_ff,
+                command_flags::HOLD,
+            ),
+            Phase::Disarmed => {
+                let e = schedule.entry(self.k);
+                (self.k, e, e.u_ff, command_flags::DISABLED)
             }
             _ => {
-                let e = self.schedule.entry(self.k);
+                let e = schedule.entry(self.k);
                 (self.k, e, e.u_ff, 0)
             }
         };
         let x_ref = entry.x_ref;
+        self.dx_hat_prev = self.dx_hat;
         // The state the law acts on: measured, or the compensator's estimate [28].
-        let (x, u, saturated) = match self.schedule.estimator() {
+        let (x, u, saturated) = match schedule.estimator() {
             None => {
                 // Open loop may read fewer outputs than states: the rest count as on reference.
                 let x = SVector::<f64, NX>::from_fn(|i, _| {
@@ -296,14 +557,21 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 (x_hat, u, sat)
             }
         };
+        // Disarmed: the drive is off; the law's input is not sent.
+        let u = if phase == Phase::Disarmed {
+            SVector::zeros()
+        } else {
+            u
+        };
+        let saturated = saturated && phase != Phase::Disarmed;
         if saturated {
             flags |= command_flags::SATURATED;
             self.stats.saturated_ticks += 1;
         }
         let error = x - x_ref;
 
-        match self.phase {
-            Phase::Approach => {
+        match phase {
+            Phase::Approach | Phase::Armed => {
                 self.stats.approach_ticks += 1;
                 let a = self.approach.unwrap_or(ApproachTicks {
                     tolerance: f64::INFINITY,
@@ -315,9 +583,15 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 } else {
                     self.settled = 0;
                 }
-                if self.settled >= a.settle_ticks {
-                    self.phase = Phase::Run;
-                } else if self.stats.approach_ticks >= a.timeout_ticks {
+                if phase == Phase::Armed {
+                    // Holding the initial state until `start`.
+                } else if self.settled >= a.settle_ticks {
+                    self.phase = if self.auto_start {
+                        Phase::Run
+                    } else {
+                        Phase::Armed
+                    };
+                } else if self.stats.approach_ticks - self.approach_started >= a.timeout_ticks {
                     self.phase = Phase::ApproachTimedOut;
                     flags |= command_flags::HOLD;
                 }
@@ -336,6 +610,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 }
             }
             Phase::Done | Phase::ApproachTimedOut => flags |= command_flags::HOLD,
+            Phase::Hold | Phase::Disarmed => {}
         }
 
         let mut inputs = [0.0; MAX_INPUTS];
@@ -350,12 +625,10 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             xr[..NX].copy_from_slice(x_ref.as_slice());
             xs[..NX].copy_from_slice(x.as_slice());
             self.record.row = TraceRow {
-                phase: if flags & command_flags::APPROACH != 0 {
-                    Phase::Approach
-                } else {
-                    Phase::Run
-                },
+                phase,
                 k,
+                period_ns: cmd.period_ns,
+                table_id: cmd.table_id,
                 plant_time_ns: s.plant_time_ns,
                 sample_seq: s.seq,
                 x: xs,

@@ -53,6 +53,9 @@ pub mod sample_flags {
     pub const TRIPPED: u32 = 1 << 5;
     /// The sample was produced in lock-step mode (plant time is driven by the controller).
     pub const LOCKSTEP: u32 = 1 << 6;
+    /// The drive is not enabled (no command yet, or the last one said [`super::command_flags::DISABLED`]):
+    /// the plant stands still, its brakes held.
+    pub const DRIVE_DISABLED: u32 = 1 << 7;
 }
 
 /// Named bits of [`ActuatorCommand::flags`].
@@ -67,6 +70,9 @@ pub mod command_flags {
     pub const SATURATED: u32 = 1 << 3;
     /// The last command of a run; the plant keeps holding it.
     pub const FINAL: u32 = 1 << 4;
+    /// The controller is disarmed: the drive is to be disabled (the plant stands still, as
+    /// before the first command); the inputs are ignored.
+    pub const DISABLED: u32 = 1 << 5;
 }
 
 /// One sample of the plant, published by the plant process.

@@ -117,6 +117,8 @@ struct PlantState<const NX: usize, const NU: usize, const NY: usize> {
     saturated: bool,
     /// (sequence, CLOCK_MONOTONIC stamp) of the last applied command.
     last_cmd: Option<(u64, u64)>,
+    /// The drive is not enabled: no command yet, or the last one was flagged `DISABLED`.
+    brake: bool,
     seq: u64,
     stats: PlantStats,
     noise: NoiseState<NX, NY>,
@@ -131,6 +133,7 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
             u: SVector::zeros(),
             saturated: false,
             last_cmd: None,
+            brake: true,
             seq: 0,
             stats: PlantStats::default(),
             noise: NoiseState::new(cfg.noise.as_ref(), cfg.preset.n_states())?,
@@ -147,6 +150,11 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
         substeps: u32,
     ) -> PlantSample {
         self.apply(model, &req.command, monotonic_ns());
+        if self.brake {
+            // The drive is not enabled: the plant stands still over the interval.
+            self.t_ns += req.interval_ns;
+            return self.sample(model, monotonic_ns(), sample_flags::LOCKSTEP);
+        }
         let t0_s = self.t_ns as f64 * 1e-9;
         let noise = &mut self.noise;
         self.x = rk4_substeps_with(
@@ -198,6 +206,7 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
         self.stats.commands_saturated += u64::from(saturated);
         self.stats.commands_applied += 1;
         self.last_cmd = Some((cmd.seq, stamp_mono_ns));
+        self.brake = cmd.flags & msgs::command_flags::DISABLED != 0;
     }
 
     fn sample<M: Model<NX, NU, NY>>(
@@ -232,6 +241,9 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
         }
         if self.saturated {
             s.flags |= sample_flags::SATURATED;
+        }
+        if self.brake {
+            s.flags |= sample_flags::DRIVE_DISABLED;
         }
         self.seq += 1;
         self.stats.samples += 1;
@@ -487,7 +499,7 @@ fn advance<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, N
     if t_ns <= st.t_ns {
         return;
     }
-    if st.last_cmd.is_none() {
+    if st.brake {
         st.t_ns = t_ns;
         return;
     }

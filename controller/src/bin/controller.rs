@@ -40,6 +40,12 @@ struct Common {
     /// Lock the controller's memory (mlockall; overrides controller.rt).
     #[arg(long)]
     mlockall: bool,
+    /// Start disarmed and wait for `arm` and `start` on the control plane (`controller ctl`).
+    #[arg(long)]
+    wait: bool,
+    /// After the motion keep holding its final point until `stop` (or a signal).
+    #[arg(long)]
+    stay: bool,
 }
 
 #[derive(Subcommand)]
@@ -82,6 +88,20 @@ enum Command {
     Table {
         #[command(subcommand)]
         command: TableCommand,
+    },
+    /// Send one request to a running daemon's control plane and print the reply.
+    Ctl {
+        /// The daemon's instance (default: the only one with a socket).
+        #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
+        instance: Option<String>,
+        /// Print the reply as one JSON line (default: human-readable).
+        #[arg(long)]
+        json: bool,
+        /// status, stats, set-period PERIOD, arm, disarm, start, hold, stop, record start|stop.
+        request: String,
+        /// The request's argument (set-period: a duration; record: start or stop).
+        #[arg(allow_hyphen_values = true)]
+        arg: Option<String>,
     },
     /// The latency/jitter test: the real-time pair at `--period` for `--duration`, against
     /// cyclictest where installed; writes DIR/report.json.
@@ -236,6 +256,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Ctl {
+            instance,
+            json,
+            request,
+            arg,
+        } => ctl(instance, json, &request, arg),
         Command::Design { config, out, json } => {
             let cfg = controller::config::load_pair(&config)?;
             let spec = cfg
@@ -314,6 +340,72 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
+fn ctl(
+    instance: Option<String>,
+    json: bool,
+    request: &str,
+    arg: Option<String>,
+) -> anyhow::Result<ExitCode> {
+    use controller::plane;
+    let dir = plane::socket_dir();
+    let instance = match instance {
+        Some(i) => i,
+        None => {
+            let socks: Vec<String> = std::fs::read_dir(&dir)
+                .map(|d| {
+                    d.filter_map(|e| e.ok())
+                        .filter_map(|e| {
+                            e.file_name()
+                                .to_str()
+                                .and_then(|n| n.strip_suffix(".sock"))
+                                .map(str::to_string)
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            match socks.as_slice() {
+                [one] => one.clone(),
+                [] => anyhow::bail!("no daemon has a socket in {}", dir.display()),
+                many => anyhow::bail!(
+                    "several daemons in {}: pass --instance (one of {})",
+                    dir.display(),
+                    many.join(", ")
+                ),
+            }
+        }
+    };
+    plant_sim::bus::check_instance(&instance)?;
+    let args = match (request, arg) {
+        ("set-period", Some(p)) => serde_json::json!({ "period": p }),
+        ("record", Some(a)) => serde_json::json!({ "action": a }),
+        (_, Some(a)) => anyhow::bail!("{request} takes no argument (got {a:?})"),
+        (_, None) => serde_json::json!({}),
+    };
+    let line = serde_json::json!({"id": 1, "req": request, "args": args}).to_string();
+    let path = plane::socket_path(&instance);
+    let reply = plane::request(&path, &line, std::time::Duration::from_secs(5))
+        .with_context(|| format!("cannot talk to {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(reply.trim())
+        .with_context(|| format!("the daemon answered something else than JSON: {reply:?}"))?;
+    let ok = v["ok"] == true;
+    if json {
+        println!("{}", v);
+    } else if ok {
+        println!("{}", serde_json::to_string_pretty(&v["result"])?);
+    } else {
+        eprintln!(
+            "{request} refused ({}): {}",
+            v["error"]["code"].as_str().unwrap_or("?"),
+            v["error"]["message"].as_str().unwrap_or("?")
+        );
+    }
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
 fn run_pair(
     common: Common,
     plant_bin: Option<PathBuf>,
@@ -330,11 +422,16 @@ fn run_pair(
         .instance
         .unwrap_or_else(|| format!("pair-{}", std::process::id()));
     plant_sim::bus::check_instance(&instance)?;
+    if in_process && (common.wait || common.stay) {
+        anyhow::bail!("--wait and --stay need the control plane, which an in-process run has not");
+    }
     let opts = LaunchOptions {
         instance: instance.clone(),
         out: common.out,
         plant_bin,
         in_process,
+        start_disarmed: common.wait,
+        stay: common.stay,
     };
     let LaunchResult {
         summary,
