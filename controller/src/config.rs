@@ -47,6 +47,37 @@ pub struct RawControllerConfig {
     /// Period swaps at motion times (`[[controller.swap]]`), to another period of the table.
     #[serde(default)]
     pub swap: Vec<RawSwap>,
+    /// Fault detection and the safe action (`[controller.faults]`).
+    #[serde(default)]
+    pub faults: Option<RawFaults>,
+}
+
+/// `[controller.faults]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFaults {
+    /// Consecutive ticks without a fresh sample that trip the controller (default 3).
+    #[serde(default)]
+    pub stale_ticks: Option<u32>,
+    /// A sample older than this at its tick is stale (default three periods; real time only).
+    #[serde(default, deserialize_with = "de_opt_duration")]
+    pub max_sample_age: Option<Duration>,
+    /// Per-state following-error limit during the motion, SI units (default none).
+    #[serde(default)]
+    pub following_error: Option<Vec<f64>>,
+    /// `"zero-torque"` (default: commands flagged TRIP, the drive's stop category 0) or
+    /// `"disable"` (commands flagged DISABLED: the drive stands still).
+    #[serde(default)]
+    pub safe_action: Option<String>,
+}
+
+/// A validated `[controller.faults]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FaultsConfig {
+    pub stale_ticks: u32,
+    pub max_sample_age: Duration,
+    pub following_error: Option<Vec<f64>>,
+    pub safe_action: crate::tick::SafeAction,
 }
 
 /// `[[controller.swap]]`: at motion time `at`, swap to the table of `period`.
@@ -136,6 +167,7 @@ pub struct ControllerConfig {
     pub rt: plant_sim::rtsetup::RtRequest,
     /// Scripted period swaps, by motion time.
     pub swaps: Vec<crate::swap::ScriptedSwap>,
+    pub faults: FaultsConfig,
 }
 
 /// A validated pair config.
@@ -323,9 +355,61 @@ impl RawControllerConfig {
                 period_ns: s.period.as_nanos() as u64,
             });
         }
+        let f = self.faults.clone().unwrap_or(RawFaults {
+            stale_ticks: None,
+            max_sample_age: None,
+            following_error: None,
+            safe_action: None,
+        });
+        let stale_ticks = f.stale_ticks.unwrap_or(3);
+        if stale_ticks == 0 {
+            return Err(FieldError::new(
+                "controller.faults.stale_ticks",
+                "must be at least 1",
+            ));
+        }
+        let max_sample_age = f.max_sample_age.unwrap_or(self.period * 3);
+        if max_sample_age.is_zero() {
+            return Err(FieldError::new(
+                "controller.faults.max_sample_age",
+                "must be positive",
+            ));
+        }
+        let n = plant.preset.n_states();
+        if let Some(fe) = &f.following_error {
+            if fe.len() != n {
+                return Err(FieldError::new(
+                    "controller.faults.following_error",
+                    format!("has {} entries, the model has {n} states", fe.len()),
+                ));
+            }
+            if let Some(i) = fe.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(FieldError::new(
+                    format!("controller.faults.following_error[{i}]"),
+                    format!("a limit must be positive and finite, got {}", fe[i]),
+                ));
+            }
+        }
+        let safe_action = match f.safe_action.as_deref() {
+            None | Some("zero-torque") => crate::tick::SafeAction::ZeroTorque,
+            Some("disable") => crate::tick::SafeAction::Disable,
+            Some(other) => {
+                return Err(FieldError::new(
+                    "controller.faults.safe_action",
+                    format!("{other:?} is not \"zero-torque\" or \"disable\""),
+                ));
+            }
+        };
+        let faults = FaultsConfig {
+            stale_ticks,
+            max_sample_age,
+            following_error: f.following_error.clone(),
+            safe_action,
+        };
         Ok(ControllerConfig {
             rt,
             swaps,
+            faults,
             period: self.period,
             duration: self.duration,
             u_max: self.u_max.clone(),

@@ -95,6 +95,7 @@ impl LaunchOptions {
 pub enum Ending {
     Completed,
     ApproachTimedOut,
+    Tripped,
     Signal(i32),
 }
 
@@ -103,7 +104,7 @@ impl Ending {
     pub fn exit_code(self) -> u8 {
         match self {
             Ending::Completed => 0,
-            Ending::ApproachTimedOut => 1,
+            Ending::ApproachTimedOut | Ending::Tripped => 1,
             Ending::Signal(n) => 128u8.saturating_add(n as u8),
         }
     }
@@ -182,7 +183,23 @@ fn launch_sized<const NX: usize, const NU: usize>(
     });
     let rows = (k_final + 2 + approach.map_or(0, |a| a.timeout_ticks)).min(MAX_TRACE_ROWS);
     let u_max = SVector::<f64, NU>::from_iterator(c.u_max.iter().copied());
-    let mut ticker = Ticker::new(schedule, u_max, approach, k_final).with_other_periods(others);
+    let faults = crate::tick::FaultLimits {
+        stale_ticks: c.faults.stale_ticks,
+        // In lock-step plant time is not wall time: a sample's age says nothing.
+        max_sample_age_ns: match cfg.plant.mode {
+            PlantMode::Realtime { .. } => c.faults.max_sample_age.as_nanos() as u64,
+            PlantMode::Lockstep { .. } => u64::MAX,
+        },
+        following_error: c
+            .faults
+            .following_error
+            .as_ref()
+            .map(|v| SVector::<f64, NX>::from_iterator(v.iter().copied())),
+        safe_action: c.faults.safe_action,
+    };
+    let mut ticker = Ticker::new(schedule, u_max, approach, k_final)
+        .with_other_periods(others)
+        .with_faults(faults);
     if opts.start_disarmed {
         ticker = ticker.start_disarmed();
     }
@@ -220,6 +237,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
         summary.transport = "in-process";
         let ending = match summary.outcome {
             Outcome::ApproachTimedOut => Ending::ApproachTimedOut,
+            Outcome::Tripped => Ending::Tripped,
             _ => Ending::Completed,
         };
         let out_dir = opts
@@ -249,6 +267,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
     let ending = match (ending, &summary.outcome) {
         (Some(sig), _) => Ending::Signal(sig),
         (None, Outcome::ApproachTimedOut) => Ending::ApproachTimedOut,
+        (None, Outcome::Tripped) => Ending::Tripped,
         (None, _) => Ending::Completed,
     };
     let out_dir = opts

@@ -483,6 +483,7 @@ fn phase_of(code: u64) -> Phase {
         4 => Phase::Disarmed,
         5 => Phase::Armed,
         6 => Phase::Hold,
+        7 => Phase::Tripped,
         _ => Phase::Approach,
     }
 }

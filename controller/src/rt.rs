@@ -219,11 +219,12 @@ fn realtime<const NX: usize, const NU: usize>(
             deadline += skipped * period;
             let _ = ticker.skip(skipped);
         }
-        // Newest sample; older ones were overtaken.
+        // Newest sample; older ones were overtaken (each one counted for freshness).
         while let Some(s) = subscriber
             .receive()
             .map_err(bus::port_error("receive sample"))?
         {
+            ticker.observe(&s);
             newest = *s;
         }
         let interval = control.before_tick(&mut ticker, records.live());

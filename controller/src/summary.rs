@@ -49,6 +49,8 @@ pub enum Outcome {
     Interrupted,
     /// The approach did not reach the reference's initial state in time.
     ApproachTimedOut,
+    /// A fault tripped the controller (see `trip_reason`).
+    Tripped,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -102,6 +104,15 @@ pub struct Summary {
     pub rt_setup: Vec<plant_sim::rtsetup::RtItem>,
     pub plant_time_final_s: f64,
     pub wall_time_s: f64,
+    /// Why the controller tripped (the last trip), if it did.
+    pub trip_reason: Option<String>,
+    pub trips: u64,
+    /// Freshness of the samples: received twice or out of order, missing in the sequence,
+    /// stamped after the tick, older than the configured age.
+    pub duplicate_samples: u64,
+    pub gap_samples: u64,
+    pub future_samples: u64,
+    pub old_samples: u64,
     pub trace_rows: usize,
     /// Ticks with no row in the trace: beyond its capacity, or lost in the telemetry ring.
     pub trace_dropped: u64,
@@ -122,6 +133,7 @@ impl Summary {
         let tm = &report.telemetry;
         let outcome = match t.phase() {
             Phase::ApproachTimedOut => Outcome::ApproachTimedOut,
+            Phase::Tripped => Outcome::Tripped,
             Phase::Done => Outcome::Completed,
             _ => Outcome::Interrupted,
         };
@@ -158,6 +170,12 @@ impl Summary {
                 / report.wall_time.as_secs_f64().max(f64::MIN_POSITIVE),
             plant_time_final_s: t.stats.last_plant_time_ns as f64 * 1e-9,
             wall_time_s: report.wall_time.as_secs_f64(),
+            trip_reason: t.trip().map(|r| r.describe()),
+            trips: t.stats.trips,
+            duplicate_samples: t.stats.duplicate_samples,
+            gap_samples: t.stats.gap_samples,
+            future_samples: t.stats.future_samples,
+            old_samples: t.stats.old_samples,
             trace_rows: tm.rows.len(),
             trace_dropped: tm.rows_beyond_capacity + tm.records_lost,
             records_lost: tm.records_lost,
@@ -263,7 +281,8 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
             Phase::Approach => "approach",
             Phase::Run => "run",
             Phase::Done => "done",
-            Phase::ApproachTimedOut => "tripped",
+            Phase::ApproachTimedOut => "approach_timed_out",
+            Phase::Tripped => "tripped",
             Phase::Disarmed => "disarmed",
             Phase::Armed => "armed",
             Phase::Hold => "hold",

@@ -7,7 +7,9 @@
 use crate::schedule::{Schedule, ScheduleEntry, control_law};
 use crate::telemetry::TickRecord;
 use hdrhistogram::Histogram;
-use msgs::{ActuatorCommand, MAX_INPUTS, MAX_STATES, PlantSample, command_flags, sample_flags};
+use msgs::{
+    ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, command_flags, sample_flags,
+};
 use nalgebra::SVector;
 
 /// Where the run is (finer than the daemon's [`DaemonState`]).
@@ -28,6 +30,8 @@ pub enum Phase {
     Armed,
     /// A motion interrupted by `hold`: the reference point of index `k` is regulated.
     Hold,
+    /// A fault tripped the controller: it commands its safe action until `arm`.
+    Tripped,
 }
 
 impl Phase {
@@ -40,6 +44,7 @@ impl Phase {
             Phase::Disarmed => 4,
             Phase::Armed => 5,
             Phase::Hold => 6,
+            Phase::Tripped => 7,
         }
     }
 
@@ -50,7 +55,7 @@ impl Phase {
             Phase::Approach | Phase::Armed => DaemonState::Armed,
             Phase::Run => DaemonState::Running,
             Phase::Hold | Phase::Done => DaemonState::Holding,
-            Phase::ApproachTimedOut => DaemonState::Tripped,
+            Phase::ApproachTimedOut | Phase::Tripped => DaemonState::Tripped,
         }
     }
 }
@@ -137,6 +142,67 @@ impl Refusal {
     }
 }
 
+/// What the controller commands once tripped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SafeAction {
+    /// Zero inputs flagged `TRIP`: the drive removes torque at once (stop category 0).
+    ZeroTorque,
+    /// Commands flagged `DISABLED`: the drive stands still, its brakes held.
+    Disable,
+}
+
+/// Why the controller tripped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TripReason {
+    /// No fresh sample for the configured number of consecutive ticks.
+    StaleSamples,
+    /// A non-finite value in a sample.
+    NonFiniteSample,
+    /// The law computed a non-finite input (a NaN gain, feed-forward or estimate).
+    NonFiniteCommand,
+    /// `|x_i - x_ref_i|` beyond the following-error limit of state `i`.
+    FollowingError { state: usize },
+}
+
+impl TripReason {
+    pub fn describe(self) -> String {
+        match self {
+            TripReason::StaleSamples => "no fresh sample for too many ticks".into(),
+            TripReason::NonFiniteSample => "a non-finite value in a sample".into(),
+            TripReason::NonFiniteCommand => "the law computed a non-finite input".into(),
+            TripReason::FollowingError { state } => {
+                format!("following error of state {} beyond its limit", state + 1)
+            }
+        }
+    }
+}
+
+/// The fault limits (`[controller.faults]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultLimits<const NX: usize> {
+    /// Consecutive ticks without a fresh sample that trip (default 3).
+    pub stale_ticks: u32,
+    /// A sample older than this at the tick is stale, ns.
+    pub max_sample_age_ns: u64,
+    /// Per-state following-error limits during the motion (SI units); none by default.
+    pub following_error: Option<SVector<f64, NX>>,
+    pub safe_action: SafeAction,
+}
+
+impl<const NX: usize> FaultLimits<NX> {
+    /// Three ticks, samples older than three periods stale, no following-error limit, zero
+    /// torque.
+    pub fn defaults(period_ns: u64) -> Self {
+        Self {
+            stale_ticks: 3,
+            max_sample_age_ns: period_ns.saturating_mul(3),
+            following_error: None,
+            safe_action: SafeAction::ZeroTorque,
+        }
+    }
+}
+
 /// Approach settings in ticks.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ApproachTicks {
@@ -176,6 +242,16 @@ pub struct TickStats {
     pub stale_ticks: u64,
     /// Ticks whose command was clamped.
     pub saturated_ticks: u64,
+    /// Samples received twice or out of order (seen by [`Ticker::observe`]).
+    pub duplicate_samples: u64,
+    /// Samples missing between two received ones.
+    pub gap_samples: u64,
+    /// Samples stamped later than the tick that used them.
+    pub future_samples: u64,
+    /// Samples older than the configured age at the tick that used them.
+    pub old_samples: u64,
+    /// Trips (the first one ends a launch; a daemon latches each until `arm`).
+    pub trips: u64,
     pub last_plant_time_ns: u64,
 }
 
@@ -223,6 +299,16 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     pub final_error: SVector<f64, NX>,
     /// The last tick's trace row and measured latencies.
     record: TickRecord,
+    faults: FaultLimits<NX>,
+    /// Consecutive ticks without a fresh sample.
+    stale_run: u32,
+    /// The latched trip.
+    trip: Option<TripReason>,
+    /// The next command carries `RESET` (clears a latched plant trip): the first of a run and
+    /// the first after `arm`.
+    reset_pending: bool,
+    /// The newest sample sequence received (for duplicates and gaps).
+    last_seen_seq: Option<u64>,
 }
 
 impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
@@ -235,7 +321,13 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     ) -> Self {
         const { assert!(NX <= MAX_STATES && NU <= MAX_INPUTS) };
         let hold_entry = *schedule.entry(u64::MAX);
+        let faults = FaultLimits::defaults(schedule.period_ns());
         Self {
+            faults,
+            stale_run: 0,
+            trip: None,
+            reset_pending: true,
+            last_seen_seq: None,
             schedules: vec![schedule],
             current: 0,
             auto_start: true,
@@ -289,7 +381,10 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     }
 
     pub fn is_finished(&self) -> bool {
-        matches!(self.phase, Phase::Done | Phase::ApproachTimedOut)
+        matches!(
+            self.phase,
+            Phase::Done | Phase::ApproachTimedOut | Phase::Tripped
+        )
     }
 
     /// The schedule applied now.
@@ -302,6 +397,38 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     pub fn with_other_periods(mut self, others: Vec<Schedule<NX, NU>>) -> Self {
         self.schedules.extend(others);
         self
+    }
+
+    /// The fault limits (set-up).
+    pub fn with_faults(mut self, faults: FaultLimits<NX>) -> Self {
+        self.faults = faults;
+        self
+    }
+
+    /// The latched trip, if any.
+    pub fn trip(&self) -> Option<TripReason> {
+        self.trip
+    }
+
+    /// A sample as it is received (every one the driver drains, not only the newest): counts
+    /// duplicates, samples out of order, and gaps in the sequence.
+    pub fn observe(&mut self, s: &PlantSample) {
+        match self.last_seen_seq {
+            Some(last) if s.seq <= last => self.stats.duplicate_samples += 1,
+            Some(last) => {
+                self.stats.gap_samples += s.seq - last - 1;
+                self.last_seen_seq = Some(s.seq);
+            }
+            None => self.last_seen_seq = Some(s.seq),
+        }
+    }
+
+    fn latch(&mut self, why: TripReason) {
+        if self.trip.is_none() {
+            self.stats.trips += 1;
+        }
+        self.trip = Some(why);
+        self.phase = Phase::Tripped;
     }
 
     /// Start disarmed and wait for `arm` and `start` (a daemon), instead of approaching and
@@ -386,11 +513,15 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             }
             (StateRequest::Arm, Approach | Armed) => {}
             (StateRequest::Arm, Run) => return Err(Refusal::AlreadyRunning),
-            (StateRequest::Arm, Disarmed | ApproachTimedOut | Hold | Done) => {
+            (StateRequest::Arm, Disarmed | ApproachTimedOut | Tripped | Hold | Done) => {
                 self.phase = Approach;
                 self.settled = 0;
                 self.approach_started = self.stats.approach_ticks;
                 self.k = 0;
+                self.trip = None;
+                self.stale_run = 0;
+                self.reset_pending = true;
+                self.dx_hat = SVector::zeros();
             }
             (StateRequest::Start, Armed) => {
                 self.phase = Run;
@@ -400,7 +531,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             (StateRequest::Start, Approach) => return Err(Refusal::NotAtStart),
             (StateRequest::Start, Run) => return Err(Refusal::AlreadyRunning),
             (StateRequest::Start, Disarmed) => return Err(Refusal::NotArmed),
-            (StateRequest::Start, ApproachTimedOut) => return Err(Refusal::Tripped),
+            (StateRequest::Start, ApproachTimedOut | Tripped) => return Err(Refusal::Tripped),
             (StateRequest::Start, Done) => return Err(Refusal::Finished),
             (StateRequest::Hold, Run) => {
                 let mut x = self.schedule().entry(self.k).x_ref;
@@ -414,7 +545,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             }
             (StateRequest::Hold, Hold | Done | Armed) => {}
             (StateRequest::Hold, Approach | Disarmed) => return Err(Refusal::NotRunning),
-            (StateRequest::Hold, ApproachTimedOut) => return Err(Refusal::Tripped),
+            (StateRequest::Hold, ApproachTimedOut | Tripped) => return Err(Refusal::Tripped),
         }
         Ok(self.state())
     }
@@ -439,7 +570,11 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 self.stats.skipped_ticks += skipped;
                 skipped
             }
-            Phase::Done | Phase::ApproachTimedOut | Phase::Disarmed | Phase::Hold => 0,
+            Phase::Done
+            | Phase::ApproachTimedOut
+            | Phase::Disarmed
+            | Phase::Hold
+            | Phase::Tripped => 0,
         }
     }
 
@@ -473,6 +608,41 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         }
     }
 
+    /// The safe action of a tripped controller: zero inputs flagged `TRIP` (or `DISABLED`).
+    fn safe_command(&mut self, s: &PlantSample, stamp_mono_ns: u64) -> ActuatorCommand {
+        let flags = match self.faults.safe_action {
+            SafeAction::ZeroTorque => command_flags::TRIP,
+            SafeAction::Disable => command_flags::TRIP | command_flags::DISABLED,
+        };
+        let k = self.k;
+        let cmd = self.make_command(s.seq, k, stamp_mono_ns, [0.0; MAX_INPUTS], flags);
+        self.ring[(cmd.seq % LATENCY_RING as u64) as usize] =
+            (cmd.seq, s.stamp_mono_ns, stamp_mono_ns);
+        let n = (s.n_outputs as usize).min(NX);
+        let mut xs = [0.0; MAX_STATES];
+        for (i, v) in xs.iter_mut().enumerate().take(n) {
+            // Only finite values go to the trace (a NaN sample shows as 0 there).
+            let y = s.outputs[i];
+            *v = if y.is_finite() { y } else { 0.0 };
+        }
+        let mut xr = [0.0; MAX_STATES];
+        xr[..NX].copy_from_slice(self.schedule().entry(k).x_ref.as_slice());
+        self.record.row = TraceRow {
+            phase: Phase::Tripped,
+            k,
+            period_ns: cmd.period_ns,
+            table_id: cmd.table_id,
+            plant_time_ns: s.plant_time_ns,
+            sample_seq: s.seq,
+            x: xs,
+            x_ref: xr,
+            u: [0.0; MAX_INPUTS],
+            cmd_flags: flags,
+            true_x: None,
+        };
+        cmd
+    }
+
     fn measure_latency(&mut self, s: &PlantSample) {
         self.record.round_trip_ns = None;
         self.record.command_latency_ns = None;
@@ -497,15 +667,36 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     /// One tick on the newest sample: the command to publish. `stamp_mono_ns` is taken just
     /// before the call. The caller has checked the sample's sizes once (see [`check_sizes`]).
     pub fn tick(&mut self, s: &PlantSample, stamp_mono_ns: u64) -> ActuatorCommand {
-        let fresh = self.last_sample_seq != Some(s.seq);
-        if !fresh {
+        // Freshness: a new sequence number, not stamped after the tick, not too old. A tick
+        // stamp of 0 means no clock (unit tests, benches): then only the sequence counts.
+        let new_seq = self.last_sample_seq != Some(s.seq);
+        if !new_seq {
             self.stats.stale_ticks += 1;
         }
+        let clock = stamp_mono_ns > 0;
+        let future = clock && s.stamp_mono_ns > stamp_mono_ns;
+        let old =
+            clock && !future && stamp_mono_ns - s.stamp_mono_ns > self.faults.max_sample_age_ns;
+        self.stats.future_samples += u64::from(future);
+        self.stats.old_samples += u64::from(old && new_seq);
+        let fresh = new_seq && !future && !old;
+        self.stale_run = if fresh { 0 } else { self.stale_run + 1 };
         self.last_sample_seq = Some(s.seq);
         self.record.sample_age_ns = (stamp_mono_ns >= s.stamp_mono_ns && s.stamp_mono_ns > 0)
             .then(|| (stamp_mono_ns - s.stamp_mono_ns).max(1));
         self.stats.last_plant_time_ns = s.plant_time_ns;
         self.measure_latency(s);
+
+        if !matches!(self.phase, Phase::Tripped | Phase::ApproachTimedOut) {
+            if !sample_is_finite(s) {
+                self.latch(TripReason::NonFiniteSample);
+            } else if self.stale_run >= self.faults.stale_ticks {
+                self.latch(TripReason::StaleSamples);
+            }
+        }
+        if self.phase == Phase::Tripped {
+            return self.safe_command(s, stamp_mono_ns);
+        }
 
         let phase = self.phase;
         let schedule = &self.schedules[self.current];
@@ -564,6 +755,18 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             u
         };
         let saturated = saturated && phase != Phase::Disarmed;
+        // `f64::clamp` and the comparisons of the limiter pass NaN through: never publish one.
+        if !u.iter().all(|v| v.is_finite()) || !x.iter().all(|v| v.is_finite()) {
+            self.latch(TripReason::NonFiniteCommand);
+            return self.safe_command(s, stamp_mono_ns);
+        }
+        if phase == Phase::Run
+            && let Some(limit) = self.faults.following_error
+            && let Some(i) = (0..NX).find(|&i| (x[i] - x_ref[i]).abs() > limit[i])
+        {
+            self.latch(TripReason::FollowingError { state: i });
+            return self.safe_command(s, stamp_mono_ns);
+        }
         if saturated {
             flags |= command_flags::SATURATED;
             self.stats.saturated_ticks += 1;
@@ -610,11 +813,15 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 }
             }
             Phase::Done | Phase::ApproachTimedOut => flags |= command_flags::HOLD,
-            Phase::Hold | Phase::Disarmed => {}
+            Phase::Hold | Phase::Disarmed | Phase::Tripped => {}
         }
 
         let mut inputs = [0.0; MAX_INPUTS];
         inputs[..NU].copy_from_slice(u.as_slice());
+        if self.reset_pending && phase != Phase::Disarmed {
+            flags |= command_flags::RESET;
+            self.reset_pending = false;
+        }
         let cmd = self.make_command(s.seq, k, stamp_mono_ns, inputs, flags);
         self.ring[(cmd.seq % LATENCY_RING as u64) as usize] =
             (cmd.seq, s.stamp_mono_ns, stamp_mono_ns);
@@ -640,6 +847,18 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         }
         cmd
     }
+}
+
+/// Every value of a sample that its counts and flags say is meaningful is finite.
+pub fn sample_is_finite(s: &PlantSample) -> bool {
+    let fin = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    let n_out = (s.n_outputs as usize).min(MAX_OUTPUTS);
+    let n_x = (s.n_states as usize).min(MAX_STATES);
+    let n_u = (s.n_inputs as usize).min(MAX_INPUTS);
+    fin(&s.outputs[..n_out])
+        && fin(&s.applied_inputs[..n_u])
+        && (s.flags & sample_flags::TRUE_STATE_VALID == 0 || fin(&s.true_state[..n_x]))
+        && (s.flags & sample_flags::CONTACT_FORCE_VALID == 0 || s.contact_force_n.is_finite())
 }
 
 /// Why a plant's samples cannot drive this law.

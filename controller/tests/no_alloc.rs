@@ -202,7 +202,8 @@ fn tracker_and_perturbation_ticks_allocate_nothing_after_set_up() {
         let before = allocations();
         let mut x = Vector4::zeros();
         for seq in 0..5_000u64 {
-            let cmd = t.tick(&sample(seq, &x), seq * 100_000_000);
+            let s = sample(seq, &x);
+            let cmd = t.tick(&s, s.stamp_mono_ns + 200_000);
             producer.push(*t.last_record());
             x[0] += 1e-3 * cmd.inputs[0];
             x[1] += 1e-3 * cmd.inputs[1];

@@ -73,6 +73,8 @@ pub mod command_flags {
     /// The controller is disarmed: the drive is to be disabled (the plant stands still, as
     /// before the first command); the inputs are ignored.
     pub const DISABLED: u32 = 1 << 5;
+    /// Clears a latched plant trip (the first command of a run, and the first after `arm`).
+    pub const RESET: u32 = 1 << 6;
 }
 
 /// One sample of the plant, published by the plant process.
