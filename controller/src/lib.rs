@@ -17,6 +17,8 @@ pub mod kalman;
 pub mod launch;
 pub mod linearize;
 pub mod lqg;
+pub mod place;
+pub mod place_problem;
 pub mod rt;
 pub mod schedule;
 pub mod summary;
