@@ -722,12 +722,15 @@ fn left_subspace(g: &DMatrix<f64>, from: &[C64]) -> Option<(DMatrix<f64>, f64)> 
     Some((v, gap))
 }
 
+/// `(Q, P, F, steps)` of a design.
+type Design = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<StepRecord>);
+
 fn execute(
     g: &DMatrix<f64>,
     h: &DMatrix<f64>,
     r: &DMatrix<f64>,
     groups: &[Group],
-) -> Result<(DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<StepRecord>), StepFailure> {
+) -> Result<Design, StepFailure> {
     let n = g.nrows();
     let m = h.ncols();
     let mut todo: Vec<&Group> = groups.iter().filter(|gr| !gr.keeps()).collect();
@@ -1088,8 +1091,6 @@ struct Search<'a> {
     conditions: Vec<&'static str>,
 }
 
-type Design = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<StepRecord>);
-
 /// Search budget: leaves executed (each an O(n^3) recursion).
 const MAX_EXAMINED: usize = 200_000;
 
@@ -1158,8 +1159,8 @@ impl Search<'_> {
                     singles.push((vec![i], vec![j], c));
                 }
             }
-            for i2 in i + 1..self.open.len() {
-                if open_used[i2] || self.open[i2].len() != 1 {
+            for (i2, used) in open_used.iter().enumerate().skip(i + 1) {
+                if *used || self.open[i2].len() != 1 {
                     continue;
                 }
                 for tj in &pair_targets {
