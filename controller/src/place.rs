@@ -189,6 +189,19 @@ pub enum StepFailure {
 }
 
 impl StepFailure {
+    /// Rank of the condition in messages.
+    fn rank(&self) -> usize {
+        match self {
+            StepFailure::Ratio { .. } => 0,
+            StepFailure::Product { .. } => 1,
+            StepFailure::DetRatio { .. } => 2,
+            StepFailure::Trace { .. } => 3,
+            StepFailure::NoPsdBlock { .. } => 4,
+            StepFailure::Coincident { .. } => 5,
+            StepFailure::Numerical { .. } => 6,
+        }
+    }
+
     /// The condition that failed, briefly.
     pub fn condition(&self) -> &'static str {
         match self {
@@ -476,7 +489,6 @@ fn solve_rank2(
         (Vector2::new(1.0, 0.0), Vector2::new(0.0, 1.0))
     };
     let r_max = 0.5 * (1.0 - delta);
-    let norm_scale = 1.0 + lp.norm_squared();
     // Y from the disk coordinates (d', b'), with det Y = delta exactly.
     let y_of = |dp: f64, bp: f64| -> Option<Matrix2<f64>> {
         let r2 = dp * dp + bp * bp;
@@ -491,12 +503,16 @@ fn solve_rank2(
         let b = dp * u[1] + bp * u_perp[1];
         Some(Matrix2::new(a + d, b, b, a - d))
     };
+    // The merit: the smallest eigenvalue of Q~ = L^-T Q' L^-1 relative to its size, in the
+    // step's own coordinates (in the normalized ones a tolerance would be stretched by S).
+    let l_inv_t = l_inv.transpose();
     let merit_y = |y: &Matrix2<f64>| -> f64 {
         let Some(y_inv) = y.try_inverse() else {
             return f64::NEG_INFINITY;
         };
-        let q = y_inv - Matrix2::identity() - lp.transpose() * (Matrix2::identity() - y) * lp;
-        min_eig2(&sym2(&q)) / norm_scale
+        let qp = y_inv - Matrix2::identity() - lp.transpose() * (Matrix2::identity() - y) * lp;
+        let q = sym2(&(l_inv_t * qp * l_inv));
+        min_eig2(&q) / q.amax().max(f64::MIN_POSITIVE)
     };
     // The conic tau^2 (delta + d'^2 + b'^2) = (sum - c d')^2 in (d', b'):
     // alpha d'^2 + tau^2 b'^2 + 2 sum c d' + tau^2 delta - sum^2 = 0.
@@ -602,7 +618,7 @@ fn solve_rank2(
     } else {
         (t0, merit_t(t0))
     };
-    if m_best < -1e-10 {
+    if m_best < -1e-11 {
         return Err(StepFailure::NoPsdBlock {
             from: Poles(from.to_vec()),
             to: Poles(to.to_vec()),
@@ -612,7 +628,6 @@ fn solve_rank2(
     let y = point(t_best, branch).ok_or_else(|| numerical("lost the solution curve"))?;
     let y_inv = y.try_inverse().ok_or_else(|| numerical("singular Y"))?;
     let xp = y_inv - Matrix2::identity();
-    let l_inv_t = l_inv.transpose();
     Ok(sym2(&(l_inv_t * xp * l_inv)))
 }
 
@@ -812,7 +827,7 @@ fn execute(
     let (_, worst) = match_poles(&all, &eig);
     let q = sym(&q);
     let q_min = q.clone().symmetric_eigenvalues().min() / scale_of(&q);
-    if worst > 1e-6 || q_min < -1e-9 {
+    if worst > 1e-6 || q_min < -1e-10 {
         return Err(StepFailure::Numerical {
             from: Poles(
                 groups
@@ -1088,7 +1103,7 @@ struct Search<'a> {
     single_input: bool,
     examined: usize,
     first: Option<StepFailure>,
-    conditions: Vec<&'static str>,
+    conditions: Vec<(usize, &'static str)>,
 }
 
 /// Search budget: leaves executed (each an O(n^3) recursion).
@@ -1096,8 +1111,10 @@ const MAX_EXAMINED: usize = 200_000;
 
 impl Search<'_> {
     fn fail(&mut self, f: StepFailure) {
-        if !self.conditions.contains(&f.condition()) {
-            self.conditions.push(f.condition());
+        let key = (f.rank(), f.condition());
+        if !self.conditions.contains(&key) {
+            self.conditions.push(key);
+            self.conditions.sort();
         }
         if self.first.is_none() {
             self.first = Some(f);
@@ -1258,7 +1275,12 @@ pub fn place(
         });
         return Err(PlaceError::Infeasible {
             examined: search.examined,
-            conditions: search.conditions.join(", "),
+            conditions: search
+                .conditions
+                .iter()
+                .map(|(_, c)| *c)
+                .collect::<Vec<_>>()
+                .join(", "),
             reason,
         });
     };
@@ -1948,5 +1970,58 @@ mod tests {
             "worst relative errors over {count} designs: F {:e}, P {:e}, poles {:e}",
             worst[0], worst[1], worst[2]
         );
+    }
+
+    /// Random systems and the poles of random LQ designs (full `Q`, so achievable): for three
+    /// and four states the recursion, whose `Q` is a sum of modal blocks, accepts many of them
+    /// but not all; every design it accepts must check out against the Riccati solver.
+    fn random_designs<const N: usize, const M: usize>(
+        rng: &mut Lcg,
+        trials: usize,
+    ) -> (usize, [f64; 3]) {
+        let mut accepted = 0;
+        let mut worst = [0.0f64; 3];
+        for _ in 0..trials {
+            let g = DMatrix::from_fn(N, N, |_, _| 1.6 * rng.next() - 0.8);
+            let h = DMatrix::from_fn(N, M, |_, _| rng.next() - 0.5);
+            let r = DMatrix::<f64>::identity(M, M);
+            let a = DMatrix::from_fn(N, N, |_, _| rng.next() - 0.5);
+            let (f0, _) = dare::<N, M>(&g, &h, &(&a * a.transpose()), &r);
+            let poles: Vec<C64> = (&g - &h * f0)
+                .complex_eigenvalues()
+                .iter()
+                .copied()
+                .collect();
+            match place(&g, &h, &r, &poles) {
+                Ok(_) => {
+                    let (_, e) = verify::<N, M>(&g, &h, &r, &poles, 1e-8);
+                    for i in 0..3 {
+                        worst[i] = worst[i].max(e[i]);
+                    }
+                    accepted += 1;
+                }
+                Err(PlaceError::Infeasible { .. }) => {}
+                Err(e) => panic!("{e}"),
+            }
+        }
+        (accepted, worst)
+    }
+
+    #[test]
+    fn random_designs_of_order_3_and_4_that_are_accepted_check_out() {
+        let mut rng = Lcg(11);
+        let runs = [
+            ("n=3 m=1", random_designs::<3, 1>(&mut rng, 40)),
+            ("n=3 m=2", random_designs::<3, 2>(&mut rng, 40)),
+            ("n=4 m=1", random_designs::<4, 1>(&mut rng, 40)),
+            ("n=4 m=2", random_designs::<4, 2>(&mut rng, 40)),
+        ];
+        for (name, (accepted, worst)) in runs {
+            eprintln!(
+                "{name}: {accepted}/40 accepted, worst relative errors F {:e}, P {:e}, poles {:e}",
+                worst[0], worst[1], worst[2]
+            );
+            assert!(accepted >= 10, "{name}: only {accepted} of 40 accepted");
+        }
     }
 }
