@@ -100,6 +100,45 @@
 //! target poles (Lemma 2 needs `d_1 != d_3`), open-loop eigenvalues of multiplicity above two,
 //! uncontrollable modes (PBH), targets not closed under conjugation, on or outside the unit
 //! circle, or at the origin.
+//!
+//! # Limits
+//!
+//! For two states one 2x2 step covers every weight, so there the method is complete: every
+//! pole set of an LQ design with some `Q >= 0` is placed (tested on sampled weights). For more
+//! states the recursion's `Q` is a sum of modal blocks, so a refusal means that no grouping of
+//! this method works, not that no `Q >= 0` exists: of the poles of random full-`Q` LQ designs
+//! it accepted 62-83 % for n = 3 and 52-64 % for n = 4 in the samples tried (test
+//! `random_designs_of_order_3_and_4_that_are_accepted_check_out`). Feasibility is a real
+//! restriction, not a numerical one: e.g. with `S` normalized to `I` a normal 2x2 block can
+//! only lose pair angle (`tr(Y R(theta)) = cos(theta) tr Y >= 2 cos(theta) sqrt(det Y)`), and a
+//! single-input lightly damped pair can be damped but hardly slowed. The rank-two family is
+//! searched by sampling (2048 points a branch, then golden-section refinement), so a family
+//! whose feasible part is far below the sampling resolution can be missed; the rank-one family
+//! is exact.
+//!
+//! The relations for a real mode (`mu = lambda/(1 + p s)`, `q = p (1 - lambda mu)`) are the
+//! rank-one modal weighting of Solheim (1974) and Amin (1984) as used in the report's
+//! Corollary 2; they are derived here from (23c)-(23d) (the papers themselves were not at
+//! hand, so their notation is not compared). The 2x2 parametrization replaces the report's
+//! `T_s`, `T_d` construction (Lemmas 3-5, (35)-(38)) by the equivalent free parameter of the
+//! symmetric `X`, and makes the PSD requirement of Theorem 1 exact instead of "T_d can be
+//! chosen".
+//!
+//! # Misprints of the report found on the way
+//!
+//! - (17c): `B = [0; D^-1 Q-bar]` should read `B = [0; D^-1]` (from (14),
+//!   `dq'' = -D^-1 Q-bar dq - D^-1 P-bar dq' + D^-1 dtau`).
+//! - (50d): the gain update mixes coordinates and uses `R` for `R_i`; Lemma 1's form
+//!   `F_i = (R_i + H'P_i H)^-1 H'P_i G_i` in one set of coordinates is the consistent one
+//!   (tested: `R` in place of `R_i` gives neither the LQ gain nor the poles).
+//! - (46b): `0 <= lambda mu < 1` is not sufficient; `0 < mu/lambda <= 1` is needed too
+//!   (`P >= 0`), and `lambda mu = 1` is allowed (the zero-weight mirror of an unstable pole).
+//!   (46a)'s `q > 0` is likewise `q >= 0`, and Corollary 2's `A = lambda` means `G = lambda`.
+//! - (32): the lower bound is strict, `0 < det(G_c)/det(G)`: `G_c = (I + S P)^-1 G` is
+//!   nonsingular.
+//! - Design step 5 block-diagonalizes "the partially designed system matrix in Eq. (50b)": it
+//!   is (50e) (`G-bar`); (50b) is `Q-bar`.
+//! - The labels (37c) and (39a) are each used for two different equations.
 
 use nalgebra::{Complex, DMatrix, Matrix2, Vector2};
 use std::fmt;
