@@ -1,6 +1,6 @@
 //! Discrete optimal control with prescribed closed-loop eigenvalues: the recursive method of
 //! Shieh & McInnis (1987), section 4 (Lemmas 1-5, Theorem 1, Corollaries 1-2, design steps
-//! 1-6), after Solheim (1974, the report's [6]) and Amin (1984, [2]).
+//! 1-6), after Solheim (1974, the report's \[6\]) and Amin (1984, \[2\]).
 //!
 //! Given `x(k+1) = G x(k) + H u(k)` (19a), `R > 0` and all `n` desired closed-loop eigenvalues,
 //! [`place`] returns a state weight `Q >= 0`, the Riccati solution `P` and the gain `F` such that
