@@ -18,6 +18,8 @@ pub mod kalman;
 pub mod launch;
 pub mod linearize;
 pub mod lqg;
+pub mod place;
+pub mod place_problem;
 pub mod plane;
 pub mod plot;
 pub mod rawlat;
