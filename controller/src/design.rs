@@ -37,8 +37,8 @@ use std::time::Duration;
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawDesign {
-    /// `"tracker"` or `"perturbation"`.
-    pub kind: DesignKind,
+    /// `"tracker"`, `"perturbation"`, `"lqg"` or `"gravity_regions"`.
+    pub kind: RawDesignKind,
     /// Where the designed table is kept (relative paths: to the config file's directory).
     pub table: PathBuf,
     /// Every sampling period the scenario may run at.
@@ -60,6 +60,65 @@ pub struct RawDesign {
     /// The stochastic model of the LQG compensator (kind = "lqg").
     #[serde(default)]
     pub lqg: Option<RawLqg>,
+    /// The segmentation of the workspace of the gravity-cancellation design
+    /// (kind = "gravity_regions", [`crate::armdesign`]).
+    #[serde(default)]
+    pub regions: Option<RawRegions>,
+}
+
+/// `[design.regions]`: where the gravity-cancellation design (NASA report eqs (6)-(8),
+/// Remark 1) freezes `D(q)` and `E(q, q')`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "lowercase")]
+pub enum RawRegions {
+    /// A grid of `cells[0] x cells[1]` equal cells over `[q_min_rad, q_max_rad]` of the joint
+    /// angles; a cell's representative point is its centre at rest (so `E = 0` there).
+    Grid {
+        cells: Vec<u32>,
+        q_min_rad: Vec<f64>,
+        q_max_rad: Vec<f64>,
+        #[serde(default)]
+        gains: Option<RegionGains>,
+    },
+    /// `count` equal time segments of the nominal trajectory; a segment's representative point
+    /// is the nominal state (angles and velocities) at its middle.
+    Trajectory {
+        count: u32,
+        #[serde(default)]
+        gains: Option<RegionGains>,
+    },
+}
+
+/// How a region's gain is designed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RegionGains {
+    /// The steady-state digital LQ gain of the region's frozen model (default): a gain table
+    /// over the workspace that needs no knowledge of the path (Remark 2).
+    Steady,
+    /// The finite-horizon recursion (24) through the regions' frozen models along the nominal,
+    /// ending with `S_N = H`.
+    FiniteHorizon,
+}
+
+/// The segmentation of a validated `[design.regions]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Regions {
+    Grid {
+        cells: [u32; 2],
+        q_min_rad: [f64; 2],
+        q_max_rad: [f64; 2],
+    },
+    Trajectory {
+        count: u32,
+    },
+}
+
+/// A validated `[design.regions]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RegionSpec {
+    pub regions: Regions,
+    pub gains: RegionGains,
 }
 
 /// `[design.lqg]`: the LQG chapter's steps 4-6 and the outputs of step 2.
@@ -91,13 +150,30 @@ pub struct LqgSpec {
     pub plan_bounds: Vec<f64>,
 }
 
+/// `[design] kind` as written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Hash)]
 #[serde(rename_all = "lowercase")]
-pub enum DesignKind {
+pub enum RawDesignKind {
     Tracker,
+    Perturbation,
+    Lqg,
+    #[serde(rename = "gravity_regions")]
+    GravityRegions,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DesignKind {
+    /// The digital optimal tracker (27) (X-Y table).
+    Tracker,
+    /// The perturbation controller: on the X-Y table (45)-(48) about the tracker's response; on
+    /// an arm the NASA report's perturbation equations (9)-(18) about the inverse-dynamics
+    /// nominal ([`crate::armdesign`]).
     Perturbation,
     /// The digital LQG compensator about an ideal input-state response (LQG chapter).
     Lqg,
+    /// Feed-forward cancellation of gravity with piecewise-constant `D`, `E` per region (NASA
+    /// report (6)-(8), Remark 1; arms, [`crate::armdesign`]).
+    GravityRegions(RegionSpec),
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -181,18 +257,80 @@ fn check_diag(field: &str, v: &[f64], len: usize) -> Result<(), FieldError> {
     Ok(())
 }
 
+fn validate_regions(r: &RawRegions) -> Result<RegionSpec, FieldError> {
+    let (regions, gains) = match r {
+        RawRegions::Grid {
+            cells,
+            q_min_rad,
+            q_max_rad,
+            gains,
+        } => {
+            for (field, len) in [
+                ("cells", cells.len()),
+                ("q_min_rad", q_min_rad.len()),
+                ("q_max_rad", q_max_rad.len()),
+            ] {
+                if len != 2 {
+                    return Err(FieldError::new(
+                        format!("design.regions.{field}"),
+                        format!("has {len} entries, expected 2 (one per joint)"),
+                    ));
+                }
+            }
+            if let Some(i) = (0..2).find(|&i| cells[i] == 0 || cells[i] > 1000) {
+                return Err(FieldError::new(
+                    format!("design.regions.cells[{i}]"),
+                    format!("must be 1 to 1000, got {}", cells[i]),
+                ));
+            }
+            if let Some(i) = (0..2).find(|&i| {
+                !(q_min_rad[i].is_finite() && q_max_rad[i].is_finite() && q_max_rad[i] > q_min_rad[i])
+            }) {
+                return Err(FieldError::new(
+                    format!("design.regions.q_max_rad[{i}]"),
+                    format!(
+                        "must be finite and above q_min_rad[{i}] = {}, got {}",
+                        q_min_rad[i], q_max_rad[i]
+                    ),
+                ));
+            }
+            (
+                Regions::Grid {
+                    cells: [cells[0], cells[1]],
+                    q_min_rad: [q_min_rad[0], q_min_rad[1]],
+                    q_max_rad: [q_max_rad[0], q_max_rad[1]],
+                },
+                gains,
+            )
+        }
+        RawRegions::Trajectory { count, gains } => {
+            if *count == 0 || *count > 100_000 {
+                return Err(FieldError::new(
+                    "design.regions.count",
+                    format!("must be 1 to 100000, got {count}"),
+                ));
+            }
+            (Regions::Trajectory { count: *count }, gains)
+        }
+    };
+    Ok(RegionSpec {
+        regions,
+        gains: gains.unwrap_or(RegionGains::Steady),
+    })
+}
+
 impl RawDesign {
     /// Validate against the plant; `base` is the config file's directory.
     pub fn validate(&self, plant: &PlantConfig, base: &Path) -> Result<DesignSpec, FieldError> {
         let (n, m) = (plant.preset.n_states(), plant.preset.n_inputs());
         let lqg = match (self.kind, &self.lqg) {
-            (DesignKind::Lqg, None) => {
+            (RawDesignKind::Lqg, None) => {
                 return Err(FieldError::new(
                     "design.lqg",
                     "kind = \"lqg\" needs [design.lqg]",
                 ));
             }
-            (DesignKind::Lqg, Some(l)) => {
+            (RawDesignKind::Lqg, Some(l)) => {
                 if !plant.preset.is_arm() {
                     return Err(FieldError::new(
                         "design.kind",
@@ -259,15 +397,53 @@ impl RawDesign {
             }
             (_, None) => None,
         };
-        if self.kind != DesignKind::Lqg && plant.preset != Preset::XyTable {
-            return Err(FieldError::new(
-                "design",
-                format!(
-                    "the design tools need a linear nominal model; model {} has none yet (the X-Y table has; the arms need the linearization of the LQG chapter)",
-                    plant.preset.name()
-                ),
-            ));
+        let arm = plant.preset.is_arm();
+        match self.kind {
+            RawDesignKind::Tracker if plant.preset != Preset::XyTable => {
+                return Err(FieldError::new(
+                    "design.kind",
+                    format!(
+                        "the tracker needs a linear nominal model; model {} has none (the X-Y table has; for an arm use \"perturbation\", \"gravity_regions\" or \"lqg\")",
+                        plant.preset.name()
+                    ),
+                ));
+            }
+            RawDesignKind::Perturbation if !arm && plant.preset != Preset::XyTable => {
+                return Err(FieldError::new(
+                    "design.kind",
+                    format!(
+                        "\"perturbation\" is designed for the X-Y table and the arms; model {} is neither",
+                        plant.preset.name()
+                    ),
+                ));
+            }
+            RawDesignKind::GravityRegions if !arm => {
+                return Err(FieldError::new(
+                    "design.kind",
+                    format!(
+                        "\"gravity_regions\" is designed for the arms; model {} is not one",
+                        plant.preset.name()
+                    ),
+                ));
+            }
+            _ => {}
         }
+        let regions = match (self.kind, &self.regions) {
+            (RawDesignKind::GravityRegions, None) => {
+                return Err(FieldError::new(
+                    "design.regions",
+                    "kind = \"gravity_regions\" needs [design.regions] (kind = \"grid\" or \"trajectory\")",
+                ));
+            }
+            (RawDesignKind::GravityRegions, Some(r)) => Some(validate_regions(r)?),
+            (_, Some(_)) => {
+                return Err(FieldError::new(
+                    "design.regions",
+                    "applies to kind = \"gravity_regions\" only",
+                ));
+            }
+            (_, None) => None,
+        };
         if self.periods.is_empty() {
             return Err(FieldError::new("design.periods", "lists no period"));
         }
@@ -299,13 +475,19 @@ impl RawDesign {
         check_diag("design.r", &self.r, m)?;
         check_diag("design.h", &self.h, n)?;
         let perturbation = match (self.kind, &self.perturbation) {
-            (DesignKind::Perturbation, None) => {
+            (RawDesignKind::Perturbation, Some(_)) if arm => {
+                return Err(FieldError::new(
+                    "design.perturbation",
+                    "on an arm the perturbation regulator's weights are the top-level q, r, h (its nominal is the inverse dynamics of the reference, not a tracker's response): remove [design.perturbation]",
+                ));
+            }
+            (RawDesignKind::Perturbation, None) if !arm => {
                 return Err(FieldError::new(
                     "design.perturbation",
                     "kind = \"perturbation\" needs the regulator weights [design.perturbation] q, r, h",
                 ));
             }
-            (DesignKind::Tracker, Some(_)) => {
+            (RawDesignKind::Tracker | RawDesignKind::GravityRegions, Some(_)) => {
                 return Err(FieldError::new(
                     "design.perturbation",
                     "applies to kind = \"perturbation\" only",
@@ -363,8 +545,17 @@ impl RawDesign {
             }
             RawTrajectory::File { path } => TrajectorySpec::File(resolve(base, path)),
         };
+        let kind = match (self.kind, regions) {
+            (RawDesignKind::Tracker, _) => DesignKind::Tracker,
+            (RawDesignKind::Perturbation, _) => DesignKind::Perturbation,
+            (RawDesignKind::Lqg, _) => DesignKind::Lqg,
+            (RawDesignKind::GravityRegions, Some(r)) => DesignKind::GravityRegions(r),
+            (RawDesignKind::GravityRegions, None) => {
+                return Err(FieldError::new("design.regions", "is missing"));
+            }
+        };
         Ok(DesignSpec {
-            kind: self.kind,
+            kind,
             table: resolve(base, &self.table),
             periods_ns,
             substeps,
@@ -402,6 +593,27 @@ pub enum DesignError {
         input: usize,
         value: f64,
         bound: f64,
+    },
+    #[error(
+        "{}: the trajectory lasts {duration_s} s, which is not a multiple of the periods {periods} (the common final time would be {t_final_s} s), and it does not end at rest (final velocities {final_velocity:?}), so it cannot be held there until then; its input is not stretched (a time-scaled time-optimal input is not the time-optimal input of the longer motion, nor consistent with the dynamics): produce the file with a duration on the grid of the periods, or ending at rest",
+        file.display()
+    )]
+    FileOffGrid {
+        file: PathBuf,
+        duration_s: f64,
+        periods: String,
+        t_final_s: f64,
+        final_velocity: Vec<f64>,
+    },
+    #[error(
+        "interval {k}: the reference angles ({q1_rad}, {q2_rad}) rad are outside the grid of [design.regions] (q_min_rad {q_min_rad:?}, q_max_rad {q_max_rad:?})"
+    )]
+    OutsideRegions {
+        k: usize,
+        q1_rad: f64,
+        q2_rad: f64,
+        q_min_rad: [f64; 2],
+        q_max_rad: [f64; 2],
     },
 }
 
@@ -532,10 +744,14 @@ pub fn design(
     spec: &DesignSpec,
     progress: impl FnMut(usize, usize),
 ) -> Result<GainTable, DesignError> {
-    if spec.kind == DesignKind::Lqg {
-        return crate::lqg::design_lqg(plant, spec, progress);
+    match spec.kind {
+        DesignKind::Lqg => crate::lqg::design_lqg(plant, spec, progress),
+        DesignKind::GravityRegions(_) => crate::armdesign::design_arm(plant, spec, progress),
+        DesignKind::Perturbation if plant.preset.is_arm() => {
+            crate::armdesign::design_arm(plant, spec, progress)
+        }
+        DesignKind::Tracker | DesignKind::Perturbation => design_xy(plant, spec, progress),
     }
-    design_xy(plant, spec, progress)
 }
 
 fn design_xy(
@@ -596,6 +812,11 @@ fn design_xy(
                     .collect();
                 let (hold, _) = dlq::regulator_steady(&intervals[0].0)?;
                 (sol.gains.clone(), x_ref, u_ff, hold)
+            }
+            DesignKind::GravityRegions(_) => {
+                return Err(DesignError::Unsupported(
+                    "the gravity-cancellation design is for the arms".into(),
+                ));
             }
             DesignKind::Perturbation | DesignKind::Lqg => {
                 // u_d, x_d: the tracker's input applied to the nominal model from x_r(0).

@@ -9,6 +9,7 @@
 //! - [`summary`]: the run summary (`summary.json`) and the trace CSV.
 //! - [`launch`]: starts the plant, runs the loop, stops both, writes the run directory.
 
+pub mod armdesign;
 pub mod config;
 pub mod design;
 pub mod dlq;

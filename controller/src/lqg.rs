@@ -1,12 +1,19 @@
 //! The digital LQG compensator about an ideal input-state response (LQG chapter, sections 2-5,
 //! steps 1-13), for the two-link arms.
 //!
-//! 1. The ideal input-state response `u0(t), x0(t)` (step 3): a rest-to-rest minimum-jerk joint
-//!    motion, time-scaled to a multiple of every period, gives per interval the mean inverse-
-//!    dynamics torque `u0_k` (Simpson's rule over the interval), which must stay within the
-//!    conservative plan bounds; `x0(t)` is the nominal model's response to that
-//!    piecewise-constant input (RK4, 20 steps per sub-step), so `(u0, x0)` is an exact
-//!    input-state pair of the model, as a time-optimal solution would be.
+//! 1. The ideal input-state response `u0(t), x0(t)` (step 3), from [`Nominal`]: either a
+//!    rest-to-rest minimum-jerk joint motion, time-scaled to a multiple of every period, whose
+//!    mean inverse-dynamics torque over each interval (Simpson's rule) is `u0_k`; or a
+//!    trajectory file with its input (`[design.trajectory] kind = "file"`, e.g. a time-optimal
+//!    solution), whose piecewise-constant input averaged exactly over each interval is `u0_k`
+//!    (not time-scaled: a file whose duration is off the grid of the periods is held at its
+//!    final rest state with the holding input up to the common final time, or refused if it
+//!    does not end at rest, see [`crate::armdesign`]). `u0_k` must stay within the
+//!    conservative plan bounds. `x0(t)` is the nominal model's response to that
+//!    piecewise-constant input from the initial state (the quintic's start, or the file's
+//!    first row), RK4 with 20 steps per sub-step, so `(u0, x0)` is an exact input-state pair of
+//!    the model, as the thesis' time-optimal solution is (the file's own states are not used:
+//!    re-simulated, they are consistent with the interval-averaged input).
 //! 2. Linearization (7c) at the sub-step instants (analytic Jacobians of the arm, numerical in
 //!    a stick band), the digital regulator (22)-(24) of `Q0, R0, F0` [45]-[47] on the
 //!    linearized, time-varying dynamics (the misprints of (23c)/(24): the gain is
@@ -17,55 +24,15 @@
 //! 4. The table holds per interval `G_k`, `u0_k`, `x0(t_k)` and the compensator's
 //!    `Phi_k - H_k C_k`, `H_k`, `Gamma_k`, `C_k` [28]: the tick is a few small products.
 
-use crate::design::{DesignError, DesignSpec, TrajectorySpec, design_hash};
+use crate::armdesign::Nominal;
+use crate::design::{DesignError, DesignSpec, design_hash};
 use crate::dlq::{self, Discretized};
 use crate::kalman;
 use crate::linearize::jacobians;
 use crate::table::{EstimatorTable, GainTable, PeriodTable, TableHeader};
-use crate::trajectory::common_final_time_ns;
-use nalgebra::{Matrix2, Matrix4, SMatrix, Vector2, Vector4};
-use plant_sim::arm::TwoLinkArm;
+use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
 use plant_sim::config::PlantConfig;
 use plant_sim::integrate::rk4_substeps;
-use plant_sim::presets::AnyModel;
-
-/// Minimum-jerk rest-to-rest motion of the joint positions: `(q, q', q'')` at `t`.
-fn quintic(
-    q0: &Vector2<f64>,
-    q1: &Vector2<f64>,
-    t_f: f64,
-    t: f64,
-) -> (Vector2<f64>, Vector2<f64>, Vector2<f64>) {
-    let tau = (t / t_f).clamp(0.0, 1.0);
-    let s = tau.powi(3) * (10.0 - 15.0 * tau + 6.0 * tau * tau);
-    let ds = 30.0 * tau * tau * (1.0 - tau).powi(2) / t_f;
-    let dds = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (t_f * t_f);
-    let d = q1 - q0;
-    (q0 + d * s, d * ds, d * dds)
-}
-
-/// Inverse dynamics of the nominal arm: the torque that gives `q''` at `(q, q')`.
-fn inverse_dynamics(
-    arm: &TwoLinkArm,
-    q: &Vector2<f64>,
-    dq: &Vector2<f64>,
-    ddq: &Vector2<f64>,
-) -> Vector2<f64> {
-    let x = Vector4::new(q[0], q[1], dq[0], dq[1]);
-    let c = arm.params.coulomb_nm;
-    let sign = |v: f64| {
-        if v > 0.0 {
-            1.0
-        } else if v < 0.0 {
-            -1.0
-        } else {
-            0.0
-        }
-    };
-    arm.inertia(q[1]) * ddq
-        + arm.bias_torques(&x)
-        + Vector2::new(c[0] * sign(dq[0]), c[1] * sign(dq[1]))
-}
 
 fn diag4(v: &[f64]) -> Matrix4<f64> {
     Matrix4::from_diagonal(&Vector4::new(v[0], v[1], v[2], v[3]))
@@ -81,35 +48,9 @@ pub fn design_lqg(
         .lqg
         .as_ref()
         .ok_or_else(|| DesignError::Unsupported("an LQG design needs [design.lqg]".into()))?;
-    let nominal = PlantConfig {
-        backlash: None,
-        noise: None,
-        ..plant.clone()
-    };
-    let (AnyModel::Arm(arm) | AnyModel::ArmAngles(plant_sim::arm::ArmAngles(arm))) =
-        plant_sim::presets::build(&nominal)
-    else {
-        return Err(DesignError::Unsupported(format!(
-            "the LQG design is for the arms, not {}",
-            plant.preset.name()
-        )));
-    };
-    let TrajectorySpec::Quintic {
-        start,
-        end,
-        duration_s,
-    } = &spec.trajectory
-    else {
-        return Err(DesignError::Unsupported(
-            "the LQG design plans its ideal input from a quintic [design.trajectory]; a trajectory file with its input (the time-optimal issue) is not read yet".into(),
-        ));
-    };
-    let (q0, q1) = (
-        Vector2::new(start[0], start[1]),
-        Vector2::new(end[0], end[1]),
-    );
-    let t_final_ns = common_final_time_ns(*duration_s, &spec.periods_ns)?;
-    let t_f = t_final_ns as f64 * 1e-9;
+    let arm = crate::armdesign::nominal_arm(plant)?;
+    let (nominal, t_final_ns) = Nominal::new(&arm, plant, spec)?;
+    let t_f = nominal.t_final_s();
     let (q0m, r0, f0) = (
         diag4(&spec.tracker.q),
         Matrix2::new(spec.tracker.r[0], 0.0, 0.0, spec.tracker.r[1]),
@@ -127,12 +68,7 @@ pub fn design_lqg(
         // 1. The ideal input-state response.
         let mut u0 = Vec::with_capacity(n_int);
         for k in 0..n_int {
-            let tau = |t: f64| {
-                let (q, dq, ddq) = quintic(&q0, &q1, t_f, t);
-                inverse_dynamics(&arm, &q, &dq, &ddq)
-            };
-            let (a, b) = (k as f64 * t_s, (k + 1) as f64 * t_s);
-            let u = (tau(a) + tau(0.5 * (a + b)) * 4.0 + tau(b)) / 6.0;
+            let u = nominal.interval_input(k, t_s);
             for j in 0..2 {
                 if u[j].abs() > lqg.plan_bounds[j] {
                     return Err(DesignError::BeyondBounds {
@@ -150,7 +86,7 @@ pub fn design_lqg(
         let grid = 2 * substeps as usize;
         let h_grid = t_s / grid as f64;
         let mut x0_grid: Vec<Vector4<f64>> = Vec::with_capacity(n_int * grid + 1);
-        let mut x = Vector4::new(q0[0], q0[1], 0.0, 0.0);
+        let mut x = nominal.initial_state();
         x0_grid.push(x);
         for (k, u) in u0.iter().enumerate() {
             for j in 0..grid {
@@ -178,7 +114,7 @@ pub fn design_lqg(
         }
         let (gains, _) = dlq::regulator(&intervals, &f0)?;
         let x_end = x0_grid[x0_grid.len() - 1];
-        let (a_end, b_end) = jacobians(&arm, t_f, &x_end, &Vector2::zeros());
+        let (a_end, b_end) = jacobians(&arm, t_f, &x_end, &nominal.hold_input());
         let hold_d = dlq::discretize_lti(&a_end, &b_end, &q0m, &r0, t_s)?;
         let (hold, _) = dlq::regulator_steady(&hold_d)?;
         let estimator = if lqg.angles_only {
