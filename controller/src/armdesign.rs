@@ -250,7 +250,10 @@ pub fn perturbation_model(
     let a_hat = Matrix2::from_columns(&[Vector2::zeros(), dd_dq2 * ddq]);
     // h = [-s q2'^2 - 2 s q1' q2', s q1'^2], s = mll sin q2.
     let (w1, w2) = (dq[0], dq[1]);
-    let dh_dq2 = Vector2::new(-mll * c2 * w2 * w2 - 2.0 * mll * c2 * w1 * w2, mll * c2 * w1 * w1);
+    let dh_dq2 = Vector2::new(
+        -mll * c2 * w2 * w2 - 2.0 * mll * c2 * w1 * w2,
+        mll * c2 * w1 * w1,
+    );
     let c_hat = Matrix2::from_columns(&[Vector2::zeros(), dh_dq2]);
     let s = mll * s2;
     let e_hat = Matrix2::new(-2.0 * s * w2, -2.0 * s * (w1 + w2), 2.0 * s * w1, 0.0);
@@ -557,7 +560,8 @@ pub fn region_point(
         } => {
             let (i, j) = (r / cells[1] as usize, r % cells[1] as usize);
             let centre = |d: usize, c: usize| {
-                q_min_rad[d] + (c as f64 + 0.5) * (q_max_rad[d] - q_min_rad[d]) / f64::from(cells[d])
+                q_min_rad[d]
+                    + (c as f64 + 0.5) * (q_max_rad[d] - q_min_rad[d]) / f64::from(cells[d])
             };
             (Vector2::new(centre(0, i), centre(1, j)), Vector2::zeros())
         }
@@ -627,7 +631,10 @@ pub fn design_arm(
             horizon: n_int as u32,
             gain: gains.iter().flat_map(flat).collect(),
             u_ff: u_ff.iter().flat_map(|u| [u[0], u[1]]).collect(),
-            x_ref: x_ref.iter().flat_map(|x| [x[0], x[1], x[2], x[3]]).collect(),
+            x_ref: x_ref
+                .iter()
+                .flat_map(|x| [x[0], x[1], x[2], x[3]])
+                .collect(),
             hold_gain: flat(&hold).collect(),
             estimator: None,
         });
@@ -683,9 +690,12 @@ fn gravity_region_gains(
         }
         region_at.push(id);
     }
-    let model = |id: usize| models.get(&id).copied().ok_or_else(|| {
-        DesignError::Unsupported(format!("region {id} was not designed"))
-    });
+    let model = |id: usize| {
+        models
+            .get(&id)
+            .copied()
+            .ok_or_else(|| DesignError::Unsupported(format!("region {id} was not designed")))
+    };
     let hold = model(region_at[n_int])?.1;
     let gains = match regions.gains {
         RegionGains::Steady => (0..n_int)
@@ -714,9 +724,8 @@ fn perturbation_gains(
     r: &Matrix2<f64>,
     h: &Matrix4<f64>,
 ) -> Result<(Vec<Gain>, Gain), DesignError> {
-    let ab = |t: f64| {
-        crate::linearize::jacobians(arm, t, &nominal.state(t), &nominal.smooth_input(t))
-    };
+    let ab =
+        |t: f64| crate::linearize::jacobians(arm, t, &nominal.state(t), &nominal.smooth_input(t));
     let intervals = (0..n_int)
         .map(|k| {
             dlq::discretize_tv(ab, q, r, k as f64 * t_s, t_s, spec.substeps, None).map(|d| d.0)
@@ -724,12 +733,8 @@ fn perturbation_gains(
         .collect::<Result<Vec<_>, _>>()?;
     let (gains, _) = dlq::regulator(&intervals, h)?;
     let t_f = nominal.t_final_s();
-    let (a_end, b_end) = crate::linearize::jacobians(
-        arm,
-        t_f,
-        &nominal.state(t_f),
-        &nominal.hold_input(),
-    );
+    let (a_end, b_end) =
+        crate::linearize::jacobians(arm, t_f, &nominal.state(t_f), &nominal.hold_input());
     let (hold, _) = dlq::regulator_steady(&dlq::discretize_lti(&a_end, &b_end, q, r, t_s)?)?;
     Ok((gains, hold))
 }
@@ -737,9 +742,9 @@ fn perturbation_gains(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::design::LqgSpec;
     use crate::design::Weights;
     use crate::linearize::numerical_jacobians;
-    use crate::design::LqgSpec;
     use crate::trajectory::TrajectoryMeta;
     use plant_sim::config::Preset;
     use plant_sim::integrate::rk4_substeps;
@@ -821,7 +826,10 @@ mod tests {
             }
         }
         // Off by far more than rounding at every state (the factor Q of the printed formula).
-        assert!(worst_printed > 1e-3, "printed (17c) off by only {worst_printed:e}");
+        assert!(
+            worst_printed > 1e-3,
+            "printed (17c) off by only {worst_printed:e}"
+        );
     }
 
     #[test]
@@ -850,7 +858,11 @@ mod tests {
         assert_eq!(at(0.2, 0.5).unwrap(), 0);
         assert_eq!(at(0.2, 1.5).unwrap(), 1);
         assert_eq!(at(0.7, 2.9).unwrap(), 5);
-        assert_eq!(at(1.0, 3.0).unwrap(), 5, "the upper edge belongs to the last cell");
+        assert_eq!(
+            at(1.0, 3.0).unwrap(),
+            5,
+            "the upper edge belongs to the last cell"
+        );
         assert_eq!(at(0.0, 0.0).unwrap(), 0);
         let e = at(1.01, 0.5).unwrap_err();
         assert!(matches!(e, DesignError::OutsideRegions { .. }), "{e}");
@@ -869,7 +881,10 @@ mod tests {
         assert_eq!((qc, dqc), (Vector2::new(0.75, 2.5), Vector2::zeros()));
         let (qs, dqs) = region_point(&traj, &nom, 1);
         let x = nom.state(0.75);
-        assert_eq!((qs, dqs), (Vector2::new(x[0], x[1]), Vector2::new(x[2], x[3])));
+        assert_eq!(
+            (qs, dqs),
+            (Vector2::new(x[0], x[1]), Vector2::new(x[2], x[3]))
+        );
         assert!(dqs.amax() > 0.1);
     }
 
@@ -960,12 +975,14 @@ mod tests {
                 eprintln!(
                     "{name} {period} ms: max |q - q_ref| {worst:?} rad, final {last:?} rad, max |u| {umax:?} N m; open loop max {open:?} rad"
                 );
-                assert!(worst[0] < 2e-3 && worst[1] < 2e-3, "{name} {period} ms: {worst:?}");
+                assert!(
+                    worst[0] < 2e-3 && worst[1] < 2e-3,
+                    "{name} {period} ms: {worst:?}"
+                );
                 assert!(open[0].max(open[1]) > 10.0 * worst[0].max(worst[1]));
             }
         }
     }
-
 
     #[test]
     fn perturbation_gains_equal_an_independent_recursion_for_a_constant_nominal() {
@@ -995,8 +1012,7 @@ mod tests {
         for k in (0..50).rev() {
             let g = d.rk + d.gamma.transpose() * s * d.gamma;
             let f = g.try_inverse().unwrap() * (d.gamma.transpose() * s * d.phi + d.mk.transpose());
-            s = d.qk + d.phi.transpose() * s * d.phi
-                - (d.phi.transpose() * s * d.gamma + d.mk) * f;
+            s = d.qk + d.phi.transpose() * s * d.phi - (d.phi.transpose() * s * d.gamma + d.mk) * f;
             s = (s + s.transpose()) * 0.5;
             gains[k] = f;
         }
@@ -1021,8 +1037,14 @@ mod tests {
         let arm = smooth(&TwoLinkArm::new(ArmParams::ARM_VERTICAL));
         let (q, v) = (Vector2::new(0.9, -0.2), Vector2::new(1.0, 0.0));
         let (a, b) = gravity_cancelled_model(&arm, &q, &v).unwrap();
-        let d = dlq::discretize_lti(&a, &b, &diag4(&spec.tracker.q), &diag2(&spec.tracker.r), 0.01)
-            .unwrap();
+        let d = dlq::discretize_lti(
+            &a,
+            &b,
+            &diag4(&spec.tracker.q),
+            &diag2(&spec.tracker.r),
+            0.01,
+        )
+        .unwrap();
         let (k_gain, _) = dlq::regulator_steady(&d).unwrap();
         let ramp_error = |u_ff: Vector2<f64>| {
             let mut x = Vector4::new(0.0, 0.0, v[0], v[1]);
@@ -1044,7 +1066,10 @@ mod tests {
             "Remark 1, ramp of {v:?} rad/s: gravity-only feed-forward error {e600:?} rad; with (V + E) q' feed-forward {f600:?} rad"
         );
         // Constant (settled) and non-zero without; zero with.
-        assert!((e600 - e400).amax() < 1e-12 && e600.amax() > 1e-5, "{e400} {e600}");
+        assert!(
+            (e600 - e400).amax() < 1e-12 && e600.amax() > 1e-5,
+            "{e400} {e600}"
+        );
         assert!(f600.amax() < 1e-12 && f400.amax() < 1e-12, "{f600}");
         // And a constant set point is held with no error (type 1) by the gravity-only law.
         let mut x = Vector4::new(0.01, -0.01, 0.0, 0.0);
@@ -1135,12 +1160,19 @@ mod tests {
         let (a, b) = (&from_quintic.periods[0], &from_file.periods[0]);
         assert_eq!(a.horizon, b.horizon);
         let diff = |x: &[f64], y: &[f64]| {
-            x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max)
+            x.iter()
+                .zip(y)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f64::max)
                 / x.iter().map(|v| v.abs()).fold(0.0, f64::max)
         };
         // u0: the file's 1-ms steps averaged exactly vs Simpson's rule on the torque; x0 is the
         // re-simulated response to u0 in both (consistent with the input).
-        let (du, dx, dk) = (diff(&a.u_ff, &b.u_ff), diff(&a.x_ref, &b.x_ref), diff(&a.gain, &b.gain));
+        let (du, dx, dk) = (
+            diff(&a.u_ff, &b.u_ff),
+            diff(&a.x_ref, &b.x_ref),
+            diff(&a.gain, &b.gain),
+        );
         eprintln!("LQG from file vs quintic: relative differences u0 {du:e}, x0 {dx:e}, G {dk:e}");
         assert!(du < 1e-5 && dx < 1e-5 && dk < 1e-4, "{du:e} {dx:e} {dk:e}");
         // x0 is the response to u0 from the file's first state, not the file's states: on the
@@ -1172,7 +1204,10 @@ mod tests {
         let p = &t.periods[0];
         assert_eq!((t.header.t_final_ns, p.horizon), (2_520_000_000, 36));
         let end = p.x_ref_at(36, 4);
-        assert!((end[0] - 2.5).abs() < 1e-3 && end[1].abs() < 1e-3, "{end:?}");
+        assert!(
+            (end[0] - 2.5).abs() < 1e-3 && end[1].abs() < 1e-3,
+            "{end:?}"
+        );
         // The last interval [2.45, 2.52] s: 50 ms of the file's input, 20 ms of the hold (0 on
         // the horizontal arm).
         let arm = nominal_arm(&plant).unwrap();
@@ -1182,20 +1217,32 @@ mod tests {
             want += nom.input(2.45 + (i as f64 + 0.5) * 1e-3) * 1e-3;
         }
         let got = Vector2::from_column_slice(p.u_ff_at(35, 2));
-        assert!((got - want / 0.07).amax() < 1e-9, "{got} vs {}", want / 0.07);
+        assert!(
+            (got - want / 0.07).amax() < 1e-9,
+            "{got} vs {}",
+            want / 0.07
+        );
         // A file that stops mid-motion off the grid is refused, naming the file and the periods.
         let cut = quintic_file(&plant, [0.0, 0.0], [2.5, 0.0], 2.52, 1e-3, "ibm-cut.csv");
         let text = std::fs::read_to_string(&cut).unwrap();
         let kept: Vec<&str> = text
             .lines()
-            .take_while(|l| l.split(',').next().and_then(|t| t.parse::<f64>().ok()).is_none_or(|t| t <= 1.3))
+            .take_while(|l| {
+                l.split(',')
+                    .next()
+                    .and_then(|t| t.parse::<f64>().ok())
+                    .is_none_or(|t| t <= 1.3)
+            })
             .collect();
         std::fs::write(&cut, kept.join("\n") + "\n").unwrap();
         spec.trajectory = TrajectorySpec::File(cut.clone());
         let e = design(&plant, &spec).unwrap_err();
         let msg = e.to_string();
         assert!(matches!(e, DesignError::FileOffGrid { .. }), "{msg}");
-        assert!(msg.contains("ibm-cut.csv") && msg.contains("70 ms"), "{msg}");
+        assert!(
+            msg.contains("ibm-cut.csv") && msg.contains("70 ms"),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -1209,7 +1256,10 @@ mod tests {
             let from_file = design(&plant, &fspec).unwrap();
             let (a, b) = (&from_quintic.periods[0], &from_file.periods[0]);
             let max_diff = |x: &[f64], y: &[f64]| {
-                x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max)
+                x.iter()
+                    .zip(y)
+                    .map(|(p, q)| (p - q).abs())
+                    .fold(0.0, f64::max)
             };
             // x_ref: the file's states (its own samples); u_ff: its input's exact means, which
             // differ from Simpson's rule on the quintic only where a joint starts or stops:
@@ -1223,9 +1273,10 @@ mod tests {
         }
     }
 
-
     fn shipped(name: &str) -> (PathBuf, String) {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs").join(name);
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs")
+            .join(name);
         let text = std::fs::read_to_string(&path).unwrap();
         (path, text)
     }
@@ -1252,19 +1303,35 @@ mod tests {
         let distinct: std::collections::BTreeSet<_> = cells.iter().collect();
         assert_eq!(distinct.len(), 7, "cells {cells:?}");
         let diag = |p: &PeriodTable| {
-            p.gain.chunks(8).fold([f64::INFINITY, 0.0, f64::INFINITY, 0.0], |a, k| {
-                [a[0].min(k[0]), a[1].max(k[0]), a[2].min(k[5]), a[3].max(k[5])]
-            })
+            p.gain
+                .chunks(8)
+                .fold([f64::INFINITY, 0.0, f64::INFINITY, 0.0], |a, k| {
+                    [
+                        a[0].min(k[0]),
+                        a[1].max(k[0]),
+                        a[2].min(k[5]),
+                        a[3].max(k[5]),
+                    ]
+                })
         };
         let g = diag(p);
-        eprintln!("gravity regions: K11 in [{}, {}], K22 in [{}, {}] N m/rad", g[0], g[1], g[2], g[3]);
-        assert!(g[0] > 85.0 && g[1] < 95.0 && g[2] > 35.0 && g[3] < 50.0, "{g:?}");
+        eprintln!(
+            "gravity regions: K11 in [{}, {}], K22 in [{}, {}] N m/rad",
+            g[0], g[1], g[2], g[3]
+        );
+        assert!(
+            g[0] > 85.0 && g[1] < 95.0 && g[2] > 35.0 && g[3] < 50.0,
+            "{g:?}"
+        );
         // The largest nominal torque, as the comments say.
         let umax = (0..p.horizon as usize).fold([0.0f64; 2], |a, k| {
             let u = p.u_ff_at(k, 2);
             [a[0].max(u[0].abs()), a[1].max(u[1].abs())]
         });
-        assert!((umax[0] - 14.4).abs() < 0.1 && (umax[1] - 1.7).abs() < 0.1, "{umax:?}");
+        assert!(
+            (umax[0] - 14.4).abs() < 0.1 && (umax[1] - 1.7).abs() < 0.1,
+            "{umax:?}"
+        );
         assert!((nom.input(0.0) - arm.gravity(0.5, 0.3)).amax() < 1e-12);
 
         let (path, text) = shipped("arm-vertical-perturbation.toml");
@@ -1279,7 +1346,10 @@ mod tests {
             gain: p.gain[..8 * (n - 20)].to_vec(),
             ..p.clone()
         });
-        eprintln!("perturbation: K11 in [{}, {}], K22 in [{}, {}] N m/rad; before the last 0.2 s {early:?}", g[0], g[1], g[2], g[3]);
+        eprintln!(
+            "perturbation: K11 in [{}, {}], K22 in [{}, {}] N m/rad; before the last 0.2 s {early:?}",
+            g[0], g[1], g[2], g[3]
+        );
         assert!(
             early[0] > 95.0 && early[1] < 120.0 && early[2] > 38.0 && early[3] < 50.0,
             "{early:?}"
@@ -1293,7 +1363,9 @@ mod tests {
         let bad = |from: &str, to: &str| {
             let t = text.replace(from, to);
             assert_ne!(t, text, "{from}");
-            crate::config::parse_pair(&path, &t).unwrap_err().to_string()
+            crate::config::parse_pair(&path, &t)
+                .unwrap_err()
+                .to_string()
         };
         let e = bad("cells = [4, 4]", "cells = [0, 4]");
         assert!(e.contains("design.regions.cells[0]"), "{e}");
@@ -1301,14 +1373,23 @@ mod tests {
         assert!(e.contains("design.regions.q_max_rad[1]"), "{e}");
         let e = bad("cells = [4, 4]", "cells = [4, 4, 4]");
         assert!(e.contains("design.regions.cells"), "{e}");
-        let e = bad("\ngains = \"steady\"\n", "\ngains = \"steady\"\nspeed = 1\n");
+        let e = bad(
+            "\ngains = \"steady\"\n",
+            "\ngains = \"steady\"\nspeed = 1\n",
+        );
         assert!(e.contains("speed"), "{e}");
-        let e = bad("[design.regions]\nkind = \"grid\"", "[design.regions]\nkind = \"cubes\"");
+        let e = bad(
+            "[design.regions]\nkind = \"grid\"",
+            "[design.regions]\nkind = \"cubes\"",
+        );
         assert!(e.contains("cubes"), "{e}");
         let e = bad("kind = \"gravity_regions\"", "kind = \"tracker\"");
         assert!(e.contains("design.kind"), "{e}");
         let e = bad("kind = \"gravity_regions\"", "kind = \"perturbation\"");
-        assert!(e.contains("design.regions") && e.contains("gravity_regions"), "{e}");
+        assert!(
+            e.contains("design.regions") && e.contains("gravity_regions"),
+            "{e}"
+        );
         let e = bad(
             "\ngains = \"steady\"\n",
             "\ngains = \"steady\"\n[design.perturbation]\nq = [1.0, 1.0, 1.0, 1.0]\nr = [1.0, 1.0]\nh = [1.0, 1.0, 1.0, 1.0]\n",
@@ -1318,13 +1399,18 @@ mod tests {
         let t = format!(
             "{ptext}\n[design.perturbation]\nq = [1.0, 1.0, 1.0, 1.0]\nr = [1.0, 1.0]\nh = [1.0, 1.0, 1.0, 1.0]\n"
         );
-        let e = crate::config::parse_pair(&ppath, &t).unwrap_err().to_string();
-        assert!(e.contains("design.perturbation") && e.contains("top-level"), "{e}");
+        let e = crate::config::parse_pair(&ppath, &t)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("design.perturbation") && e.contains("top-level"),
+            "{e}"
+        );
         // The grid must hold the reference: a grid that misses the end is refused at design.
         let t = text.replace("q_max_rad = [1.5, 0.4]", "q_max_rad = [1.3, 0.4]");
         let cfg = crate::config::parse_pair(&path, &t).unwrap();
-        let e = crate::design::design(&cfg.plant, cfg.design.as_ref().unwrap(), |_, _| {})
-            .unwrap_err();
+        let e =
+            crate::design::design(&cfg.plant, cfg.design.as_ref().unwrap(), |_, _| {}).unwrap_err();
         assert!(matches!(e, DesignError::OutsideRegions { .. }), "{e}");
     }
 

@@ -21,6 +21,12 @@
 //! After the final time the table's hold gain (the steady-state regulator of the same weights)
 //! keeps the final reference state.
 //!
+//! The arms have their own designs: `kind = "lqg"` ([`crate::lqg`]), and the NASA report's two
+//! linearizations ([`crate::armdesign`]): `kind = "gravity_regions"` with `[design.regions]`,
+//! and `kind = "perturbation"` on an arm preset (the top-level `q, r, h` are then the
+//! regulator's weights, and there is no `[design.perturbation]`). All three read
+//! `[design.trajectory] kind = "file"` with the file's input as the nominal input.
+//!
 //! Units: SI. The thesis works in cm and A: a weight of 1 per cm^2 is 1e4 per m^2 (and per
 //! (cm/s)^2, 1e4 per (m/s)^2); weights on the inputs (A^2) are the same in both.
 
@@ -284,7 +290,9 @@ fn validate_regions(r: &RawRegions) -> Result<RegionSpec, FieldError> {
                 ));
             }
             if let Some(i) = (0..2).find(|&i| {
-                !(q_min_rad[i].is_finite() && q_max_rad[i].is_finite() && q_max_rad[i] > q_min_rad[i])
+                !(q_min_rad[i].is_finite()
+                    && q_max_rad[i].is_finite()
+                    && q_max_rad[i] > q_min_rad[i])
             }) {
                 return Err(FieldError::new(
                     format!("design.regions.q_max_rad[{i}]"),
