@@ -263,3 +263,50 @@ fn in_lock_step_the_lqg_compensator_keeps_the_arm_near_its_trajectory_where_open
         );
     }
 }
+
+#[test]
+fn place_prints_the_weights_and_refuses_an_infeasible_request_with_the_reason() {
+    let example = workspace_root().join("configs/place/example.json");
+    let out = controller(&["place", "--json", "--problem", example.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = json_stdout(&out);
+    let problem: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&example).unwrap()).unwrap();
+    let n = problem["G"].as_array().unwrap().len();
+    for key in ["Q", "P"] {
+        assert_eq!(s[key].as_array().unwrap().len(), n, "{key}: {s}");
+    }
+    assert_eq!(s["achieved_poles"].as_array().unwrap().len(), n);
+    // Every prescribed pole achieved (as a set).
+    let want = problem["poles"].as_array().unwrap();
+    for p in want {
+        let (re, im) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+        assert!(
+            s["achieved_poles"].as_array().unwrap().iter().any(|a| {
+                (a[0].as_f64().unwrap() - re).abs() < 1e-6
+                    && (a[1].as_f64().unwrap() - im).abs() < 1e-6
+            }),
+            "{re}+{im}i not achieved: {s}"
+        );
+    }
+
+    // lambda = 2 to mu = 0.9: lambda * mu > 1, no Q >= 0 gives it.
+    let instance = unique_instance("place");
+    let dir = scratch_dir(&instance);
+    let bad = write(
+        &dir,
+        "bad.json",
+        r#"{"G": [[2.0]], "H": [[1.0]], "R": [[1.0]], "poles": [[0.9, 0.0]]}"#,
+    );
+    let out = controller(&["place", "--json", "--problem", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("infeasible") && err.contains("lambda*mu"),
+        "{err}"
+    );
+}

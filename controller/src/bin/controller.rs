@@ -89,6 +89,15 @@ enum Command {
         #[command(subcommand)]
         command: TableCommand,
     },
+    /// Optimal pole placement: LQ weights for prescribed closed-loop poles, JSON in and out.
+    Place {
+        /// `{"G", "H", "R", "poles": [[re, im], ...]}`.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        problem: PathBuf,
+        /// Print the solution as one line of JSON (default: pretty-printed JSON).
+        #[arg(long)]
+        json: bool,
+    },
     /// Send one request to a running daemon's control plane and print the reply.
     Ctl {
         /// The daemon's instance (default: the only one with a socket).
@@ -253,6 +262,20 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     report.skipped_ticks,
                     out.join("report.json").display()
                 );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Place { problem, json } => {
+            let text = std::fs::read_to_string(&problem)
+                .with_context(|| format!("cannot read {}", problem.display()))?;
+            let p: controller::place_problem::PlaceProblem = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a place problem", problem.display()))?;
+            let s = controller::place_problem::solve(&p)
+                .with_context(|| format!("{}: no solution", problem.display()))?;
+            if json {
+                println!("{}", serde_json::to_string(&s)?);
+            } else {
+                println!("{}", serde_json::to_string_pretty(&s)?);
             }
             Ok(ExitCode::SUCCESS)
         }
