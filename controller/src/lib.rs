@@ -22,4 +22,5 @@ pub mod schedule;
 pub mod summary;
 pub mod table;
 pub mod tick;
+pub mod timeopt;
 pub mod trajectory;

@@ -1,0 +1,521 @@
+//! The `trajopt` and `bangbang` commands: clap arguments and JSON results, for the
+//! `controller` binary to wire in.
+//!
+//! - `trajopt --model <preset> --x0 a,b,c,d --xf ... --intervals N [--bounds b1,b2]
+//!   [--vmax v1,v2] [--substeps S] [--periods 70ms,...] [--out FILE] --json`: control
+//!   parameterization; JSON `{"t_final", "u", "terminal_error", "iterations", "seconds", ...}`.
+//!   With `--periods` the minimum-time solution is re-planned on the common final time
+//!   ([`super::reference`]) and that reference is what `--out` writes (and `"reference"`
+//!   reports).
+//! - `bangbang --model <preset> --x0 ... --xf ... --initial-signs +,- --switches 1,2
+//!   [--bounds ...] [--out FILE] --json`: bang-bang search and the Pontryagin test; JSON
+//!   `{"t_final", "switch_times", "terminal_error", "pmp": {"costate0", "rank", "satisfied",
+//!   "max_mismatch", ...}, ...}`.
+//!
+//! Bounds default to the preset's actuator bounds; the trajectory file's header carries the
+//! preset's bounds (what the readers expect), its inputs stay within the bounds used.
+//! Supported presets: the arms (`ibm7535`, `ibm7535-friction`, `arm-vertical`) and `xy-table`
+//! (the linear motor's barrier impact is outside what the sensitivities handle).
+
+use super::bangbang::{self, BangBangOptions, Pattern};
+use super::param::{self, InitialGuess, ParamOptions};
+use super::pmp::{self, PmpOptions};
+use super::reference;
+use super::{TimeOptError, Transfer};
+use crate::trajectory::TrajectoryMeta;
+use anyhow::Context;
+use clap::Args;
+use nalgebra::SVector;
+use plant_sim::config::{PlantConfig, Preset};
+use plant_sim::model::Dynamics;
+use plant_sim::presets::AnyModel;
+use serde_json::{Value, json};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// `trajopt`: time-optimal piecewise-constant control (control parameterization).
+#[derive(Debug, Clone, Args)]
+pub struct TrajoptArgs {
+    /// Model preset (ibm7535, ibm7535-friction, arm-vertical, xy-table).
+    #[arg(long, value_name = "PRESET")]
+    pub model: String,
+    /// Initial state, comma-separated.
+    #[arg(long, value_name = "X", allow_hyphen_values = true)]
+    pub x0: String,
+    /// Final state, comma-separated.
+    #[arg(long, value_name = "X", allow_hyphen_values = true)]
+    pub xf: String,
+    /// Number of equal intervals N.
+    #[arg(long, value_name = "N")]
+    pub intervals: usize,
+    /// Input bounds b_i (default: the preset's).
+    #[arg(long, value_name = "B", allow_hyphen_values = true)]
+    pub bounds: Option<String>,
+    /// Scale the bounds by this factor (conservative bounds, e.g. 0.8).
+    #[arg(long, value_name = "F", default_value_t = 1.0)]
+    pub bound_scale: f64,
+    /// Joint-velocity bounds, one per velocity state.
+    #[arg(long, value_name = "V", allow_hyphen_values = true)]
+    pub vmax: Option<String>,
+    /// Enforce the velocity bounds at every RK4 sub-step point (default: interval boundaries).
+    #[arg(long)]
+    pub vmax_every_substep: bool,
+    /// RK4 sub-steps per interval.
+    #[arg(long, value_name = "S", default_value_t = 10)]
+    pub substeps: usize,
+    /// Sampling periods the reference's final time must be a multiple of (e.g. 70ms,100ms).
+    #[arg(long, value_name = "T,...", allow_hyphen_values = true)]
+    pub periods: Option<String>,
+    /// Write the reference trajectory file here.
+    #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `bangbang`: bang-bang search and the Pontryagin test.
+#[derive(Debug, Clone, Args)]
+pub struct BangbangArgs {
+    /// Model preset (ibm7535, ibm7535-friction, arm-vertical, xy-table).
+    #[arg(long, value_name = "PRESET")]
+    pub model: String,
+    #[arg(long, value_name = "X", allow_hyphen_values = true)]
+    pub x0: String,
+    #[arg(long, value_name = "X", allow_hyphen_values = true)]
+    pub xf: String,
+    /// Initial sign of each input, `+` or `-` (comma-separated).
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub initial_signs: String,
+    /// Number of switches of each input (comma-separated).
+    #[arg(long, value_name = "K")]
+    pub switches: String,
+    /// Input bounds b_i (default: the preset's).
+    #[arg(long, value_name = "B", allow_hyphen_values = true)]
+    pub bounds: Option<String>,
+    /// Longest RK4 step (s).
+    #[arg(long, value_name = "H", default_value_t = 1e-3)]
+    pub max_step: f64,
+    /// Starting switch times, `;` between inputs, `,` within (e.g. "0.5;0.1,0.6"), with
+    /// --t-guess; default: the deterministic multi-start.
+    #[arg(long, value_name = "T", allow_hyphen_values = true)]
+    pub guess: Option<String>,
+    /// Starting final time (s) for --guess.
+    #[arg(long, value_name = "S")]
+    pub t_guess: Option<f64>,
+    /// Write the bang-bang trajectory file (on its RK4 grid) here.
+    #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_list(what: &str, s: &str) -> anyhow::Result<Vec<f64>> {
+    s.split(',')
+        .map(|v| {
+            let v = v.trim();
+            let x: f64 = v
+                .parse()
+                .with_context(|| format!("{what}: {v:?} is not a number"))?;
+            anyhow::ensure!(x.is_finite(), "{what}: {v:?} is not finite");
+            Ok(x)
+        })
+        .collect()
+}
+
+fn parse_signs(s: &str) -> anyhow::Result<Vec<f64>> {
+    s.split(',')
+        .map(|v| match v.trim() {
+            "+" | "+1" | "1" => Ok(1.0),
+            "-" | "-1" => Ok(-1.0),
+            other => anyhow::bail!("initial-signs: {other:?} is neither + nor -"),
+        })
+        .collect()
+}
+
+fn parse_periods(s: &str) -> anyhow::Result<Vec<u64>> {
+    s.split(',')
+        .map(|p| {
+            let d = humantime::parse_duration(p.trim())
+                .with_context(|| format!("periods: {p:?} is not a duration"))?;
+            u64::try_from(d.as_nanos()).context("periods: too long")
+        })
+        .collect()
+}
+
+fn vector<const N: usize>(what: &str, v: &[f64]) -> anyhow::Result<SVector<f64, N>> {
+    anyhow::ensure!(
+        v.len() == N,
+        "{what}: {} values given, the model has {N}",
+        v.len()
+    );
+    Ok(SVector::from_column_slice(v))
+}
+
+/// A progress note on stderr, only when it is a terminal.
+fn note(msg: &str) {
+    if std::io::stderr().is_terminal() {
+        eprintln!("{msg}");
+    }
+}
+
+fn preset_and_meta(name: &str) -> anyhow::Result<(Preset, TrajectoryMeta)> {
+    let preset: Preset = name.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+    let hash = plant_sim::presets::model_hash(&PlantConfig::preset_defaults(
+        preset,
+        vec![0.0; preset.n_states()],
+    ));
+    Ok((preset, TrajectoryMeta::for_preset(preset, hash)))
+}
+
+fn bounds_for(preset: Preset, given: Option<&str>, scale: f64) -> anyhow::Result<Vec<f64>> {
+    anyhow::ensure!(
+        scale.is_finite() && scale > 0.0,
+        "bound-scale must be positive, is {scale}"
+    );
+    let b = match given {
+        Some(s) => parse_list("bounds", s)?,
+        None => preset.input_bounds(),
+    };
+    Ok(b.iter().map(|v| v * scale).collect())
+}
+
+fn rows<const N: usize>(v: &[SVector<f64, N>]) -> Vec<Vec<f64>> {
+    v.iter().map(|x| x.iter().copied().collect()).collect()
+}
+
+fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
+    model: &D,
+    args: &TrajoptArgs,
+    bounds: &[f64],
+    meta: TrajectoryMeta,
+) -> anyhow::Result<Value> {
+    let tr = Transfer {
+        x0: vector::<NX>("x0", &parse_list("x0", &args.x0)?)?,
+        xf: vector::<NX>("xf", &parse_list("xf", &args.xf)?)?,
+        bounds: vector::<NU>("bounds", bounds)?,
+    };
+    let opt = ParamOptions {
+        intervals: args.intervals,
+        substeps: args.substeps,
+        vmax: args
+            .vmax
+            .as_deref()
+            .map(|s| parse_list("vmax", s))
+            .transpose()?,
+        vmax_every_substep: args.vmax_every_substep,
+        ..ParamOptions::default()
+    };
+    note(&format!(
+        "trajopt: {} intervals x {} sub-steps ...",
+        opt.intervals, opt.substeps
+    ));
+    let sol = param::solve(model, &tr, &opt, &InitialGuess::Default)?;
+    let mut out = json!({
+        "t_final": sol.t_final_s,
+        "u": rows(&sol.u),
+        "terminal_error": sol.terminal_error,
+        "terminal_error_rk4": sol.terminal_error_rk4,
+        "terminal_error_adaptive": sol.terminal_error_adaptive,
+        "iterations": sol.iterations,
+        "seconds": sol.seconds,
+        "converged": sol.converged,
+        "intervals": opt.intervals,
+        "substeps": opt.substeps,
+        "bounds": bounds,
+        "max_velocity": sol.max_velocity,
+    });
+    let chosen = match &args.periods {
+        Some(p) => {
+            let periods = parse_periods(p)?;
+            note("trajopt: re-planning on the common final time ...");
+            let re = reference::replan_for_periods(model, &tr, &sol, &opt, &periods)?;
+            out["reference"] = json!({
+                "t_final": re.t_final_s,
+                "u": rows(&re.u),
+                "terminal_error": re.terminal_error,
+                "converged": re.converged,
+                "periods_ns": periods,
+            });
+            re
+        }
+        None => sol,
+    };
+    if let Some(path) = &args.out {
+        let t = reference::param_trajectory(&chosen, meta)?;
+        t.write_file(path).map_err(TimeOptError::from)?;
+        out["out"] = json!(path.display().to_string());
+    }
+    Ok(out)
+}
+
+fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
+    model: &D,
+    args: &BangbangArgs,
+    bounds: &[f64],
+    meta: TrajectoryMeta,
+) -> anyhow::Result<Value> {
+    let tr = Transfer {
+        x0: vector::<NX>("x0", &parse_list("x0", &args.x0)?)?,
+        xf: vector::<NX>("xf", &parse_list("xf", &args.xf)?)?,
+        bounds: vector::<NU>("bounds", bounds)?,
+    };
+    let signs = vector::<NU>("initial-signs", &parse_signs(&args.initial_signs)?)?;
+    let counts = args
+        .switches
+        .split(',')
+        .map(|s| {
+            s.trim()
+                .parse::<usize>()
+                .with_context(|| format!("switches: {s:?} is not a count"))
+        })
+        .collect::<anyhow::Result<Vec<usize>>>()?;
+    anyhow::ensure!(
+        counts.len() == NU,
+        "switches: {} counts given, the model has {NU} inputs",
+        counts.len()
+    );
+    let mut switches = [0usize; NU];
+    switches.copy_from_slice(&counts);
+    let pattern = Pattern {
+        initial_signs: signs,
+        switches,
+    };
+    let guess = match (&args.guess, args.t_guess) {
+        (Some(g), Some(tf)) => Some((
+            g.split(';')
+                .map(|s| {
+                    if s.trim().is_empty() {
+                        Ok(Vec::new())
+                    } else {
+                        parse_list("guess", s)
+                    }
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?,
+            tf,
+        )),
+        (None, None) => None,
+        _ => anyhow::bail!("--guess and --t-guess go together"),
+    };
+    let opt = BangBangOptions {
+        max_step_s: args.max_step,
+        guess,
+        ..BangBangOptions::default()
+    };
+    note("bangbang: searching ...");
+    let sol = bangbang::solve(model, &tr, &pattern, &opt)?;
+    let r = pmp::test(model, &tr, &sol, &PmpOptions::default())?;
+    let mut out = json!({
+        "t_final": sol.t_final_s,
+        "switch_times": sol.switch_times,
+        "terminal_error": sol.terminal_error,
+        "terminal_error_rk4": sol.terminal_error_rk4,
+        "terminal_error_adaptive": sol.terminal_error_adaptive,
+        "iterations": sol.iterations,
+        "seconds": sol.seconds,
+        "converged": sol.converged,
+        "bounds": bounds,
+        "pmp": {
+            "costate0": r.costate0,
+            "rank": r.rank,
+            "rank_augmented": r.rank_augmented,
+            "conditions": r.conditions,
+            "singular_values": r.singular_values,
+            "residual": r.residual,
+            "underdetermined": r.underdetermined,
+            "satisfied": r.satisfied,
+            "max_mismatch": r.max_mismatch,
+            "mismatch_time": r.mismatch_time_s,
+            "mismatch_input": r.mismatch_input,
+            "max_abs_hamiltonian": r.max_abs_hamiltonian,
+            "extra_zero_crossings": r.extra_zero_crossings,
+            "velocity_reversals": r.velocity_reversals,
+        },
+    });
+    if let Some(path) = &args.out {
+        let mut pv: Vec<f64> = sol.switch_times.iter().flatten().copied().collect();
+        pv.push(sol.t_final_s);
+        let sim = bangbang::simulate(
+            model,
+            &tr,
+            &pattern,
+            &nalgebra::DVector::from_vec(pv),
+            sol.max_step_s,
+            super::Record::default(),
+        );
+        let t = reference::trajectory_from_grid(&sim.t_s, &sim.x, |k, _| sim.u[k], meta)?;
+        t.write_file(path).map_err(TimeOptError::from)?;
+        out["out"] = json!(path.display().to_string());
+    }
+    Ok(out)
+}
+
+/// Run `trajopt` and return its JSON result (module text).
+pub fn run_trajopt(args: &TrajoptArgs) -> anyhow::Result<Value> {
+    let (preset, meta) = preset_and_meta(&args.model)?;
+    let bounds = bounds_for(preset, args.bounds.as_deref(), args.bound_scale)?;
+    match preset.model() {
+        AnyModel::Arm(m) => trajopt_generic(&m, args, &bounds, meta),
+        AnyModel::XyTable(m) => trajopt_generic(&m, args, &bounds, meta),
+        _ => anyhow::bail!("trajopt: preset {} is not supported", preset.name()),
+    }
+}
+
+/// Run `bangbang` (with the Pontryagin test) and return its JSON result (module text).
+pub fn run_bangbang(args: &BangbangArgs) -> anyhow::Result<Value> {
+    let (preset, meta) = preset_and_meta(&args.model)?;
+    let bounds = bounds_for(preset, args.bounds.as_deref(), 1.0)?;
+    match preset.model() {
+        AnyModel::Arm(m) => bangbang_generic(&m, args, &bounds, meta),
+        AnyModel::XyTable(m) => bangbang_generic(&m, args, &bounds, meta),
+        _ => anyhow::bail!("bangbang: preset {} is not supported", preset.name()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct T {
+        #[command(flatten)]
+        a: TrajoptArgs,
+    }
+    #[derive(Parser)]
+    struct B {
+        #[command(flatten)]
+        a: BangbangArgs,
+    }
+
+    #[test]
+    fn arguments_parse_with_leading_dashes() {
+        let t = T::try_parse_from([
+            "t",
+            "--model",
+            "ibm7535",
+            "--x0",
+            "-0.1,0,0,0",
+            "--xf",
+            "0.5,-0.2,0,0",
+            "--intervals",
+            "8",
+            "--bounds",
+            "20,8",
+            "--periods",
+            "70ms,100ms",
+            "--json",
+        ])
+        .unwrap();
+        assert_eq!(t.a.intervals, 8);
+        assert_eq!(
+            parse_list("x0", &t.a.x0).unwrap(),
+            vec![-0.1, 0.0, 0.0, 0.0]
+        );
+        assert_eq!(
+            parse_periods(t.a.periods.as_deref().unwrap()).unwrap(),
+            vec![70_000_000, 100_000_000]
+        );
+        let b = B::try_parse_from([
+            "b",
+            "--model",
+            "ibm7535",
+            "--x0",
+            "0,0,0,0",
+            "--xf",
+            "0.975,0,0,0",
+            "--initial-signs",
+            "-,+",
+            "--switches",
+            "1,2",
+        ])
+        .unwrap();
+        assert_eq!(parse_signs(&b.a.initial_signs).unwrap(), vec![-1.0, 1.0]);
+        assert!(parse_signs("+,0").is_err());
+        assert!(parse_list("x0", "1,nan").is_err());
+        assert!(parse_list("x0", "1,a").is_err());
+    }
+
+    #[test]
+    fn wrong_sizes_and_presets_are_errors_not_panics() {
+        let mut t = T::try_parse_from([
+            "t",
+            "--model",
+            "ibm7535",
+            "--x0",
+            "0,0,0",
+            "--xf",
+            "0.5,0,0,0",
+            "--intervals",
+            "4",
+        ])
+        .unwrap()
+        .a;
+        let e = run_trajopt(&t).unwrap_err().to_string();
+        assert!(e.contains("x0: 3 values"), "{e}");
+        t.model = "puma".into();
+        assert!(run_trajopt(&t).is_err());
+        t.model = "linear-motor".into();
+        t.x0 = "0,0,0,0".into();
+        assert!(
+            run_trajopt(&t)
+                .unwrap_err()
+                .to_string()
+                .contains("not supported")
+        );
+    }
+
+    #[test]
+    fn trajopt_json_and_file_round_trip() {
+        let dir = std::env::temp_dir().join(format!("robotctl-trajopt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("xy.csv");
+        let t = T::try_parse_from([
+            "t",
+            "--model",
+            "xy-table",
+            "--x0",
+            "0,0,0,0",
+            "--xf",
+            "0.2,0.1,0,0",
+            "--intervals",
+            "6",
+            "--substeps",
+            "4",
+            "--bound-scale",
+            "0.5",
+            "--periods",
+            "100ms",
+            "--out",
+            file.to_str().unwrap(),
+            "--json",
+        ])
+        .unwrap()
+        .a;
+        let v = run_trajopt(&t).unwrap();
+        for key in ["t_final", "u", "terminal_error", "iterations", "seconds"] {
+            assert!(v.get(key).is_some(), "missing {key}: {v}");
+        }
+        let u = v["u"].as_array().unwrap();
+        assert_eq!(u.len(), 6);
+        for row in u {
+            for x in row.as_array().unwrap() {
+                assert!(x.as_f64().unwrap().abs() <= 5.0 + 1e-12);
+            }
+        }
+        let tf_ref = v["reference"]["t_final"].as_f64().unwrap();
+        assert!(
+            ((tf_ref * 10.0).round() - tf_ref * 10.0).abs() < 1e-9,
+            "{tf_ref}"
+        );
+        let expect = crate::trajectory::Expect::for_preset(
+            Preset::XyTable,
+            Some(plant_sim::presets::model_hash(
+                &PlantConfig::preset_defaults(Preset::XyTable, vec![0.0; 4]),
+            )),
+        );
+        let tr = crate::trajectory::Trajectory::read_file(&file, &expect).unwrap();
+        assert_eq!(*tr.t_s.last().unwrap(), tf_ref);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

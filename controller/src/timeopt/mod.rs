@@ -1,0 +1,260 @@
+//! Time-optimal controls of rigid manipulators (issue 7): the thesis chapter "Computation of
+//! time-optimal controls applied to rigid manipulators with friction" (sections III-VI,
+//! Appendix B), for any model `x' = f(x) + B(x) u` with bounds `|u_i| <= b_i` (eqs [6]-[9]).
+//!
+//! - [`param`]: control parameterization (section VI, [33]-[34]): the input piecewise constant on
+//!   `N` equal intervals of `t_f / N`, `min t_f` subject to `x(t_f) = x_f`, the bounds and
+//!   optional joint-velocity bounds; exact gradients by forward sensitivities of the RK4 map
+//!   ([`sens`]); a small SQP ([`sqp`]) with `clarabel` QP subproblems.
+//! - [`bangbang`]: bang-bang search (section V): switching times and `t_f` such that
+//!   `x(t_f) = x_f`, by Levenberg-Marquardt on the exact switch-time sensitivities, and with more
+//!   unknowns than states `min t_f` by the same SQP.
+//! - [`pmp`]: the numerical Pontryagin test (section IV, [19]-[25]): is there an initial costate
+//!   that regenerates the bang-bang control through the switching functions?
+//! - [`reference`]: solutions as [`crate::trajectory::Trajectory`] references on a common
+//!   sampling grid (fixed-final-time re-solve), the adaptive re-simulation check, and the X-Y
+//!   robot's time-optimal motions with the conservative bounds of the tracker chapter (42), (44).
+//! - [`cli`]: the `trajopt` and `bangbang` commands (clap `Args` and JSON results).
+//!
+//! # Optimizer
+//!
+//! A hand-written SQP rather than a crate: the problems are small and dense (at most a few
+//! hundred variables), the objective is linear (`t_f`), and what matters is exact
+//! gradients plus a robust elastic (l1) treatment of the terminal equality constraints from a
+//! poor initial guess. The `slsqp`/`cobyla` ports on crates.io take finite-difference or
+//! callback gradients without the elastic mode (an infeasible linearization aborts them), and
+//! COBYLA is derivative-free. `clarabel` (a maintained interior-point conic solver) solves the
+//! QP subproblems. See [`sqp`] for the algorithm (Sl1QP with a trust region, damped BFGS,
+//! second-order correction).
+//!
+//! # Initial guesses
+//!
+//! - Control parameterization: a caller-given guess, e.g. a bang-bang solution sampled onto the
+//!   intervals ([`param::InitialGuess::BangBang`], the interval average of the input), or by
+//!   default the deterministic rest-to-rest guess: each input `+b_i sign(dq_i)` for the first
+//!   half and the opposite for the second (0 for a joint that does not move), `t_f` from the
+//!   double-integrator estimate `2 sqrt(|dq_i| / (|B_ii(x0)| b_i))`; when the SQP does not
+//!   converge from there, the same guess with `t_f` scaled by 1.3, 0.8 and 1.8 (deterministic
+//!   multi-start).
+//! - Bang-bang: the switches of each input evenly spaced in `(0, t_f)`, over a deterministic set
+//!   of final-time guesses and pattern shifts ([`bangbang::solve`]); or caller-given switch
+//!   times.
+
+pub mod bangbang;
+pub mod cli;
+pub mod param;
+pub mod pmp;
+pub mod reference;
+pub mod sens;
+pub mod sqp;
+
+use nalgebra::{Const, Dyn, OMatrix, SMatrix, SVector};
+use plant_sim::model::Dynamics;
+
+/// Errors of the time-optimal tools.
+#[derive(Debug, thiserror::Error)]
+pub enum TimeOptError {
+    #[error("invalid problem: {0}")]
+    Invalid(String),
+    #[error("QP subproblem: {0}")]
+    Qp(String),
+    #[error("no solution found: {0}")]
+    NotConverged(String),
+    #[error(transparent)]
+    Integrate(#[from] plant_sim::integrate::IntegrateError),
+    #[error(transparent)]
+    Trajectory(#[from] crate::trajectory::TrajectoryError),
+}
+
+/// Sensitivities of the state with respect to `P` parameters: `NX x P`.
+pub type Sens<const NX: usize> = OMatrix<f64, Const<NX>, Dyn>;
+
+/// A time-optimal transfer: from rest or any state `x0` to `xf` with `|u_i| <= bounds_i`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transfer<const NX: usize, const NU: usize> {
+    pub x0: SVector<f64, NX>,
+    pub xf: SVector<f64, NX>,
+    /// The input bounds `b_i > 0` (SI units of the input: N m for the arms, A for the X-Y
+    /// table).
+    pub bounds: SVector<f64, NU>,
+}
+
+impl<const NX: usize, const NU: usize> Transfer<NX, NU> {
+    /// Check the sizes' values: finite states, positive finite bounds.
+    pub fn validate(&self) -> Result<(), TimeOptError> {
+        if self.x0.iter().chain(self.xf.iter()).any(|v| !v.is_finite()) {
+            return Err(TimeOptError::Invalid("x0 and xf must be finite".into()));
+        }
+        if let Some(i) = self
+            .bounds
+            .iter()
+            .position(|b| !(b.is_finite() && *b > 0.0))
+        {
+            return Err(TimeOptError::Invalid(format!(
+                "bound {} must be positive and finite, is {}",
+                i + 1,
+                self.bounds[i]
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// One piece of constant input of a simulation with sensitivities.
+#[derive(Debug, Clone)]
+pub(crate) struct Segment<const NU: usize> {
+    pub u: SVector<f64, NU>,
+    pub len_s: f64,
+    pub steps: usize,
+    /// `d len / d p_k` as `(k, value)`.
+    pub len_grad: Vec<(usize, f64)>,
+    /// The input is `scale .* p[first..first + NU]`: its parameter columns and scale.
+    pub u_param: Option<(usize, SVector<f64, NU>)>,
+}
+
+/// Result of [`simulate_segments`].
+#[derive(Debug, Clone)]
+pub(crate) struct SegSim<const NX: usize, const NU: usize> {
+    /// Times of the step points (from 0), states there, and the input of the step that starts
+    /// there (the last point repeats the last input).
+    pub t_s: Vec<f64>,
+    pub x: Vec<SVector<f64, NX>>,
+    pub u: Vec<SVector<f64, NU>>,
+    /// Index into the step points of each segment's end.
+    pub seg_end: Vec<usize>,
+    /// Sensitivities at the final point (`NX x P`).
+    pub s_final: Sens<NX>,
+    /// Sensitivities at every step point, when asked for.
+    pub s_all: Vec<Sens<NX>>,
+    /// State transition matrices `Phi(t_k, 0)` at every step point, when asked for.
+    pub phi: Vec<SMatrix<f64, NX, NX>>,
+    /// Velocity reversals where `f` jumps: `(time, state index)`.
+    pub reversals: Vec<(f64, usize)>,
+}
+
+/// What [`simulate_segments`] records besides the states.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Record {
+    pub sens_all: bool,
+    pub transition: bool,
+}
+
+/// Integrate the segments one after the other with fixed RK4 steps, propagating the forward
+/// sensitivities with respect to `n_params` parameters (the segment lengths and inputs depend
+/// on them as the segments say), with the saltation matrices of velocity reversals.
+pub(crate) fn simulate_segments<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    x0: &SVector<f64, NX>,
+    segments: &[Segment<NU>],
+    n_params: usize,
+    rec: Record,
+) -> SegSim<NX, NU> {
+    let total: usize = segments.iter().map(|s| s.steps).sum();
+    let mut out = SegSim {
+        t_s: Vec::with_capacity(total + 1),
+        x: Vec::with_capacity(total + 1),
+        u: Vec::with_capacity(total + 1),
+        seg_end: Vec::with_capacity(segments.len()),
+        s_final: Sens::<NX>::zeros(n_params),
+        s_all: Vec::new(),
+        phi: Vec::new(),
+        reversals: Vec::new(),
+    };
+    let mut x = *x0;
+    let mut t = 0.0;
+    let mut s = Sens::<NX>::zeros(n_params);
+    let mut phi = SMatrix::<f64, NX, NX>::identity();
+    out.t_s.push(t);
+    out.x.push(x);
+    out.u
+        .push(segments.first().map_or(SVector::zeros(), |g| g.u));
+    if rec.sens_all {
+        out.s_all.push(s.clone());
+    }
+    if rec.transition {
+        out.phi.push(phi);
+    }
+    for seg in segments {
+        let steps = seg.steps.max(1);
+        let h = seg.len_s / steps as f64;
+        for _ in 0..steps {
+            let st = sens::rk4_step_sens(model, t, &x, &seg.u, h);
+            let mut s_new = st.dx * &s;
+            for &(k, g) in &seg.len_grad {
+                let col = st.dh * (g / steps as f64);
+                let mut c = s_new.column_mut(k);
+                c += col;
+            }
+            if let Some((first, scale)) = seg.u_param {
+                for i in 0..NU {
+                    let col = st.du.column(i) * scale[i];
+                    let mut c = s_new.column_mut(first + i);
+                    c += col;
+                }
+            }
+            let salt = sens::saltation(model, t, &x, &st.x_next, &seg.u);
+            if let Some((m, theta, j)) = salt {
+                s_new = m * s_new;
+                out.reversals.push((t + theta * h, j));
+            }
+            if rec.transition {
+                phi = st.dx * phi;
+                if let Some((m, _, _)) = salt {
+                    phi = m * phi;
+                }
+                out.phi.push(phi);
+            }
+            s = s_new;
+            x = st.x_next;
+            t += h;
+            out.t_s.push(t);
+            out.x.push(x);
+            out.u.push(seg.u);
+            if rec.sens_all {
+                out.s_all.push(s.clone());
+            }
+        }
+        out.seg_end.push(out.x.len() - 1);
+    }
+    out.s_final = s;
+    out
+}
+
+/// Differences of the final state to the target scaled for reporting: the Euclidean norm of
+/// `x(t_f) - x_f` in the states' SI units.
+pub fn terminal_error<const NX: usize>(x: &SVector<f64, NX>, xf: &SVector<f64, NX>) -> f64 {
+    (x - xf).norm()
+}
+
+#[cfg(test)]
+pub(crate) mod testmodels {
+    use nalgebra::{Matrix2, Vector1, Vector2};
+    use plant_sim::model::Dynamics;
+
+    /// The double integrator `q'' = u`: from rest at 0 to rest at `d` with `|u| <= b` the
+    /// time-optimal control is bang-bang, `t_f = 2 sqrt(d / b)`, one switch at `t_f / 2`.
+    pub struct DoubleIntegrator;
+
+    impl Dynamics<2, 1> for DoubleIntegrator {
+        fn derivative(&self, _t: f64, x: &Vector2<f64>, u: &Vector1<f64>) -> Vector2<f64> {
+            Vector2::new(x[1], u[0])
+        }
+        fn jacobians(
+            &self,
+            _t: f64,
+            _x: &Vector2<f64>,
+            _u: &Vector1<f64>,
+        ) -> Option<(Matrix2<f64>, Vector2<f64>)> {
+            Some((Matrix2::new(0.0, 1.0, 0.0, 0.0), Vector2::new(0.0, 1.0)))
+        }
+    }
+
+    /// The same without analytic Jacobians (the numerical fallback).
+    pub struct DoubleIntegratorNumeric;
+
+    impl Dynamics<2, 1> for DoubleIntegratorNumeric {
+        fn derivative(&self, _t: f64, x: &Vector2<f64>, u: &Vector1<f64>) -> Vector2<f64> {
+            Vector2::new(x[1], u[0])
+        }
+    }
+}
