@@ -345,6 +345,7 @@ impl<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized> Nlp
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn to_solution<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     model: &D,
     tr: &Transfer<NX, NU>,
@@ -480,9 +481,12 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
                     None => true,
                     Some((bp, be)) => {
                         let bok = *be < 1e-7;
-                        (ok && !bok)
-                            || (ok && bok && p[np - 1] < bp[np - 1] - 1e-9)
-                            || (!ok && !bok && err < *be)
+                        match (ok, bok) {
+                            (true, false) => true,
+                            (true, true) => p[np - 1] < bp[np - 1] - 1e-9,
+                            (false, false) => err < *be,
+                            (false, true) => false,
+                        }
                     }
                 };
                 if better {

@@ -376,6 +376,7 @@ pub fn run_bangbang(args: &BangbangArgs) -> anyhow::Result<Value> {
 mod tests {
     use super::*;
     use clap::Parser;
+    use plant_sim::arm::{ArmParams, TwoLinkArm};
 
     #[derive(Parser)]
     struct T {
@@ -469,15 +470,15 @@ mod tests {
     fn trajopt_json_and_file_round_trip() {
         let dir = std::env::temp_dir().join(format!("robotctl-trajopt-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let file = dir.join("xy.csv");
+        let file = dir.join("arm.csv");
         let t = T::try_parse_from([
             "t",
             "--model",
-            "xy-table",
+            "ibm7535",
             "--x0",
             "0,0,0,0",
             "--xf",
-            "0.2,0.1,0,0",
+            "0.3,-0.2,0,0",
             "--intervals",
             "6",
             "--substeps",
@@ -500,7 +501,7 @@ mod tests {
         assert_eq!(u.len(), 6);
         for row in u {
             for x in row.as_array().unwrap() {
-                assert!(x.as_f64().unwrap().abs() <= 5.0 + 1e-12);
+                assert!(x.as_f64().unwrap().abs() <= 12.5 + 1e-12);
             }
         }
         let tf_ref = v["reference"]["t_final"].as_f64().unwrap();
@@ -509,13 +510,97 @@ mod tests {
             "{tf_ref}"
         );
         let expect = crate::trajectory::Expect::for_preset(
-            Preset::XyTable,
+            Preset::Ibm7535,
             Some(plant_sim::presets::model_hash(
-                &PlantConfig::preset_defaults(Preset::XyTable, vec![0.0; 4]),
+                &PlantConfig::preset_defaults(Preset::Ibm7535, vec![0.0; 4]),
             )),
         );
         let tr = crate::trajectory::Trajectory::read_file(&file, &expect).unwrap();
         assert_eq!(*tr.t_s.last().unwrap(), tf_ref);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The arguments of the committed conservative reference (LQG chapter [38]-[39] with bounds
+    /// of 0.8 of the actuators'), equivalent to `controller trajopt --model ibm7535 --x0 0,0,0,0
+    /// --xf 2.5,0,0,0 --intervals 25 --substeps 10 --bound-scale 0.8 --periods 70ms --out FILE
+    /// --json`.
+    fn conservative_args(out: &std::path::Path) -> TrajoptArgs {
+        T::try_parse_from([
+            "t",
+            "--model",
+            "ibm7535",
+            "--x0",
+            "0,0,0,0",
+            "--xf",
+            "2.5,0,0,0",
+            "--intervals",
+            "25",
+            "--substeps",
+            "10",
+            "--bound-scale",
+            "0.8",
+            "--periods",
+            "70ms",
+            "--out",
+            out.to_str().unwrap_or_default(),
+            "--json",
+        ])
+        .unwrap()
+        .a
+    }
+
+    fn committed_reference() -> std::path::PathBuf {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs/trajectories/ibm7535-2.5rad-conservative.csv")
+    }
+
+    #[test]
+    #[ignore = "writes configs/trajectories/ibm7535-2.5rad-conservative.csv"]
+    fn write_conservative_reference() {
+        let path = committed_reference();
+        let v = run_trajopt(&conservative_args(&path)).unwrap();
+        println!("{v}");
+    }
+
+    #[test]
+    fn the_committed_conservative_reference_reads_and_reaches_its_target() {
+        let expect = crate::trajectory::Expect::for_preset(
+            Preset::Ibm7535,
+            Some(plant_sim::presets::model_hash(
+                &PlantConfig::preset_defaults(Preset::Ibm7535, vec![0.0; 4]),
+            )),
+        );
+        let tr = crate::trajectory::Trajectory::read_file(&committed_reference(), &expect).unwrap();
+        let tf = *tr.t_s.last().unwrap();
+        let periods = (tf / 0.07).round();
+        assert!(
+            (periods * 0.07 - tf).abs() < 1e-9,
+            "t_f {tf} is not a multiple of 70 ms"
+        );
+        for u in &tr.u {
+            assert!(u[0].abs() <= 0.8 * 25.0 + 1e-12 && u[1].abs() <= 0.8 * 9.0 + 1e-12);
+        }
+        let last = tr.x.last().unwrap();
+        let err: f64 = last
+            .iter()
+            .zip([2.5, 0.0, 0.0, 0.0])
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
+        assert!(err < 1e-7, "final state {last:?}");
+        // The file's inputs drive the plant there: re-simulate adaptively.
+        let arm = TwoLinkArm::new(ArmParams::IBM7535);
+        let mut pieces: Vec<(nalgebra::Vector2<f64>, f64)> = Vec::new();
+        for k in 0..tr.t_s.len() - 1 {
+            pieces.push((
+                nalgebra::Vector2::new(tr.u[k][0], tr.u[k][1]),
+                tr.t_s[k + 1] - tr.t_s[k],
+            ));
+        }
+        let x = reference::resimulate_adaptive(&arm, &nalgebra::Vector4::zeros(), &pieces).unwrap();
+        assert!(
+            (x - nalgebra::Vector4::new(2.5, 0.0, 0.0, 0.0)).norm() < 1e-6,
+            "{x}"
+        );
     }
 }

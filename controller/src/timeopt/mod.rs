@@ -30,7 +30,8 @@
 //! # Initial guesses
 //!
 //! - Control parameterization: a caller-given guess, e.g. a bang-bang solution sampled onto the
-//!   intervals ([`param::InitialGuess::BangBang`], the interval average of the input), or by
+//!   intervals ([`param::InitialGuess::Controls`] with the interval averages of
+//!   [`bangbang::BangBangSolution::mean_input`]), or by
 //!   default the deterministic rest-to-rest guess: each input `+b_i sign(dq_i)` for the first
 //!   half and the opposite for the second (0 for a joint that does not move), `t_f` from the
 //!   double-integrator estimate `2 sqrt(|dq_i| / (|B_ii(x0)| b_i))`; when the SQP does not
@@ -40,6 +41,50 @@
 //!   of final-time guesses and pattern shifts ([`bangbang::solve`]); or caller-given switch
 //!   times.
 
+//! # Findings on the thesis cases
+//!
+//! IBM 7535 (`ibm7535`), `b = (25, 9)` N m, rest at 0 to rest at `x_f`, RK4 steps of at most
+//! 1 ms for the bang-bang search, 20 intervals of 10 sub-steps for the parameterization;
+//! release build, `thesis_report` in `thesis.rs`:
+//!
+//! | case | thesis | here | PMP test |
+//! | --- | --- | --- | --- |
+//! | A0, 0.975 rad, signs `+,-`, switches 1, 2 | 1.085 s; u1 at 0.5423, u2 at 0.088, 0.588; satisfies | 1.08411 s; 0.54205; 0.08730, 0.58730 | satisfied (rank 4/4, no mismatch, max H 1e-10) |
+//! | A0, 1.5 rad | 1.28 s, fails | 1.28361 s | fails: extra zero of sigma_1 at 0.774 s, mismatch 0.66 |
+//! | A1, 1.0 rad, switches 2, 2 | 1.09 s, fails | 1.09221 s (min t_f over the family) | **satisfied** (5 conditions, rank 4, consistent, regenerated) |
+//! | A1, 1.5 rad | 1.235 s | 1.22340 s | **satisfied** |
+//! | B0, (0.76, -2 pi), switches 3, 1 | 0.975 s; 0.191, 0.4873, 0.784; 0.4873; satisfies | 0.97681 s; 0.1900, 0.4884, 0.7868; 0.4884 | satisfied (rank 4/5, consistent) |
+//! | B0 with (A6) friction | 0.976 s, fails | 0.97696 s | fails (residual 7e-4, mismatch 0.016 near the third u1 switch); joint 1 reverses at 0.38 and 0.60 s |
+//! | parameterization, 0.975 | 1.095 s | 1.09607 s from the default start (not converged within the iteration cap); 1.08504 s seeded with the bang-bang control (21 iterations) | |
+//! | parameterization, 1.5 | 1.225 s | 1.22436 s (default start) | |
+//!
+//! Where this disagrees with the thesis, the reason: for `p + 1 > n` unknowns the search here
+//! *minimizes* `t_f` over the solutions of `x(t_f) = x_f`; at such a minimum the first-order
+//! conditions of the parameter problem, `grad t_f + J^T nu = 0`, are exactly the switch
+//! conditions [24] and `H(t_f) = 0` [25] with `lambda(t_f) = nu`, so the linear conditions are
+//! always consistent (the rank deficiency the thesis attributes to the symmetry of type B0 in
+//! Appendix B holds for every stationary member of the family, not only for B0). The thesis
+//! found its A1 solutions with a terminal penalty over the same unknowns, which lands on *some*
+//! member of the one-parameter family with nearly the same `t_f` (its 1.09 s against 1.0922 s
+//! here), and computed the costate from the first three switches only: at a non-stationary
+//! member the fourth condition fails, hence its verdict. The A1 solutions here are stationary,
+//! regenerate their control, and for 1.5 rad beat both the thesis's A1 (1.235 s) and its
+//! parameterization (1.225 s) — consistent with the thesis's own remark that the optimum is
+//! flat there. The non-trivial part of the test for `p + 1 > n` is therefore the
+//! regeneration (sign) check, which A0 at 1.5 rad fails.
+//!
+//! With friction the failure is small and not conclusive: RK4 steps across the Coulomb jumps
+//! (velocity reversals of joint 1, and breakaway at the start) with an `O(h)` local error, the
+//! saltation matrices are applied after the step instead of at the located crossing, and the
+//! adaptive re-simulation differs from the RK4 map by 2e-4 at `t_f` (`terminal_error` reports
+//! it). The reversals are detected and reported; an exact treatment would split the RK4 step at
+//! the crossing.
+//!
+//! X-Y table, 0.6 m and 0.4 m, rest to rest, 20 intervals: 0.7427 s with 5 A (42), 0.5698 s with
+//! 8 A (44), 0.5266 s with the actual 10 A (43); the adaptive re-simulation differs by 6e-4
+//! to 7e-4 m (Coulomb friction as the axes come to rest, same cause as above).
+//!
+
 pub mod bangbang;
 pub mod cli;
 pub mod param;
@@ -47,6 +92,8 @@ pub mod pmp;
 pub mod reference;
 pub mod sens;
 pub mod sqp;
+#[cfg(test)]
+mod thesis;
 
 use nalgebra::{Const, Dyn, OMatrix, SMatrix, SVector};
 use plant_sim::model::Dynamics;

@@ -266,7 +266,7 @@ fn validate(opt: &ParamOptions, nx: usize) -> Result<(), TimeOptError> {
         return bad("more than 10^6 RK4 steps".into());
     }
     if let Some(v) = &opt.vmax {
-        if nx % 2 != 0 || v.len() != nx / 2 {
+        if !nx.is_multiple_of(2) || v.len() != nx / 2 {
             return bad(format!(
                 "velocity bounds need the [positions, velocities] layout: {} bounds for {} \
                  states",
@@ -346,20 +346,53 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
             }
         }
         p0[n * NU] = tf_start;
+        if matches!(guess, InitialGuess::Default) && opt.fixed_t_final_s.is_none() {
+            // Phase 1 (the thesis's way in): a control that reaches x_f at the guessed final
+            // time, then (phase 2) the free final time from there.
+            let fixed_opt = ParamOptions {
+                fixed_t_final_s: Some(tf_start),
+                ..opt.clone()
+            };
+            let mut nlp1 = ParamNlp {
+                model,
+                tr,
+                opt: &fixed_opt,
+                tf_bounds: (tf_start, tf_start),
+            };
+            match sqp::solve(&mut nlp1, &p0, &opt.sqp) {
+                Ok(r1) => {
+                    iterations += r1.iterations;
+                    if r1.eval.violation_inf() <= 1e-8 {
+                        p0 = r1.p;
+                    }
+                }
+                // Phase 2 starts from the guess itself.
+                Err(TimeOptError::Qp(_) | TimeOptError::NotConverged(_)) => {}
+                Err(e) => return Err(e),
+            }
+        }
         let r = match sqp::solve(&mut nlp, &p0, &opt.sqp) {
-            Ok(r) => r,
+            Ok(mut r) => {
+                if r.eval.violation_inf() < 1e-4 {
+                    let (p, e) = sqp::polish_feasibility(&mut nlp, &r.p, &r.eval, 20)?;
+                    r.p = p;
+                    r.eval = e;
+                }
+                r
+            }
             Err(TimeOptError::Qp(_) | TimeOptError::NotConverged(_)) => continue,
             Err(e) => return Err(e),
         };
         iterations += r.iterations;
-        let feasible = r.eval.violation_inf() <= 1e-8;
+        let feasible = r.eval.violation_inf() <= 1e-7;
         let better = match &best {
             None => true,
-            Some((b, bf)) => {
-                (feasible && !bf)
-                    || (feasible == *bf && r.eval.f < b.eval.f - 1e-12)
-                    || (!feasible && !bf && r.eval.violation_inf() < b.eval.violation_inf())
-            }
+            Some((b, bf)) => match (feasible, *bf) {
+                (true, false) => true,
+                (true, true) => r.eval.f < b.eval.f - 1e-12,
+                (false, false) => r.eval.violation_inf() < b.eval.violation_inf(),
+                (false, true) => false,
+            },
         };
         let done = r.converged;
         if better {

@@ -106,6 +106,7 @@ fn solve_fixed<const NX: usize>(
 }
 
 /// Run the test on a bang-bang solution of `tr` (module text).
+#[allow(clippy::needless_range_loop)]
 pub fn test<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     model: &D,
     tr: &Transfer<NX, NU>,

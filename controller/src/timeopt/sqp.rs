@@ -76,8 +76,8 @@ impl Default for SqpOptions {
     fn default() -> Self {
         Self {
             max_iterations: 300,
-            feas_tol: 1e-10,
-            step_tol: 1e-9,
+            feas_tol: 1e-9,
+            step_tol: 1e-8,
             trust_radius: 0.5,
             rho: 100.0,
         }
@@ -125,6 +125,7 @@ struct QpStep {
     slack: f64,
 }
 
+#[allow(clippy::needless_range_loop)]
 fn solve_qp(
     h: &DMatrix<f64>,
     e: &NlpEval,
@@ -380,6 +381,49 @@ pub fn solve(
         converged,
         lambda_eq: lambda,
     })
+}
+
+/// Restore the equality constraints to rounding after an SQP run that stopped close to them:
+/// Gauss-Newton least-norm corrections `d = -J_F^+ c_eq` on the variables `F` not at a bound
+/// (those at a bound stay), clipped into the bounds, accepted while the violation falls.
+pub fn polish_feasibility(
+    nlp: &mut dyn Nlp,
+    p: &DVector<f64>,
+    e: &NlpEval,
+    max_steps: usize,
+) -> Result<(DVector<f64>, NlpEval), TimeOptError> {
+    let (lo, hi) = nlp.bounds();
+    let mut p = p.clone();
+    let mut e = e.clone();
+    for _ in 0..max_steps {
+        let viol = e.violation_inf();
+        if viol <= 1e-13 || e.ceq.is_empty() {
+            break;
+        }
+        let free: Vec<usize> = (0..p.len())
+            .filter(|&i| p[i] > lo[i] + 1e-12 && p[i] < hi[i] - 1e-12)
+            .collect();
+        if free.is_empty() {
+            break;
+        }
+        let jf = DMatrix::from_fn(e.ceq.len(), free.len(), |r, c| e.jeq[(r, free[c])]);
+        let Some(inv) = (&jf * jf.transpose()).try_inverse() else {
+            break;
+        };
+        let df = -(jf.transpose() * (inv * &e.ceq));
+        let mut pn = p.clone();
+        for (c, &i) in free.iter().enumerate() {
+            pn[i] += df[c];
+        }
+        let pn = clip(&pn, &lo, &hi);
+        let en = nlp.eval(&pn)?;
+        if en.violation_inf() >= viol {
+            break;
+        }
+        p = pn;
+        e = en;
+    }
+    Ok((p, e))
 }
 
 #[cfg(test)]

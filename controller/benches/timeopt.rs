@@ -1,0 +1,51 @@
+//! Time-optimal control of the IBM 7535 from rest at 0 to rest at [0.975, 0, 0, 0] (thesis
+//! (29)): control parameterization with 20 intervals (section VI) and the 3-switch bang-bang
+//! search (section V.III).
+
+use controller::timeopt::Transfer;
+use controller::timeopt::bangbang::{self, BangBangOptions, Pattern};
+use controller::timeopt::param::{self, InitialGuess, ParamOptions};
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{Vector2, Vector4};
+use plant_sim::arm::{ArmParams, TwoLinkArm};
+use std::hint::black_box;
+
+fn transfer() -> Transfer<4, 2> {
+    Transfer {
+        x0: Vector4::zeros(),
+        xf: Vector4::new(0.975, 0.0, 0.0, 0.0),
+        bounds: Vector2::new(25.0, 9.0),
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let arm = TwoLinkArm::new(ArmParams::IBM7535);
+    let tr = transfer();
+    let mut g = c.benchmark_group("timeopt");
+    g.sample_size(10);
+    let opt = ParamOptions {
+        intervals: 20,
+        substeps: 10,
+        ..ParamOptions::default()
+    };
+    g.bench_function("trajopt_20_intervals_10_substeps", |b| {
+        b.iter(|| {
+            param::solve(&arm, black_box(&tr), &opt, &InitialGuess::Default)
+                .expect("the 20-interval problem solves")
+        })
+    });
+    let pattern = Pattern {
+        initial_signs: Vector2::new(1.0, -1.0),
+        switches: [1, 2],
+    };
+    g.bench_function("bangbang_3_switches_1ms", |b| {
+        b.iter(|| {
+            bangbang::solve(&arm, black_box(&tr), &pattern, &BangBangOptions::default())
+                .expect("the 3-switch problem solves")
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
