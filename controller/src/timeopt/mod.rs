@@ -34,9 +34,11 @@
 //!   [`bangbang::BangBangSolution::mean_input`]), or by
 //!   default the deterministic rest-to-rest guess: each input `+b_i sign(dq_i)` for the first
 //!   half and the opposite for the second (0 for a joint that does not move), `t_f` from the
-//!   double-integrator estimate `2 sqrt(|dq_i| / (|B_ii(x0)| b_i))`; when the SQP does not
-//!   converge from there, the same guess with `t_f` scaled by 1.3, 0.8 and 1.8 (deterministic
-//!   multi-start).
+//!   double-integrator estimate `2 sqrt(|dq_i| / (|B_ii(x0)| b_i))` (`B` at the inputs pushed
+//!   the way each joint must go), then a deterministic multi-start over `t_f` = 1.5, 2.2, 1 and 3
+//!   times that estimate, each in two phases: a fixed-final-time solve (reach `x_f` at that
+//!   `t_f`, the thesis's way in), then the free final time from there; the first start whose
+//!   SQP converges is taken, else the best feasible one.
 //! - Bang-bang: the switches of each input evenly spaced in `(0, t_f)`, over a deterministic set
 //!   of final-time guesses and pattern shifts ([`bangbang::solve`]); or caller-given switch
 //!   times.
