@@ -31,4 +31,5 @@ pub mod swap;
 pub mod table;
 pub mod telemetry;
 pub mod tick;
+pub mod timeopt;
 pub mod trajectory;
