@@ -1096,7 +1096,7 @@ mod tests {
             t_s: Vec::new(),
             x: Vec::new(),
             u: Vec::new(),
-            meta: TrajectoryMeta::for_preset(plant.preset, crate::design::model_hash(plant)),
+            meta: TrajectoryMeta::for_preset(plant.preset, crate::design::dynamics_hash(plant)),
         };
         for i in 0..=n {
             let t = (i as f64 * dt_s).min(duration_s);

@@ -664,6 +664,12 @@ pub fn model_hash(plant: &PlantConfig) -> String {
     plant_sim::presets::model_hash(plant)
 }
 
+/// The hash of the nominal dynamics a trajectory file carries (outputs, sensors, noise and
+/// backlash of the running plant left out).
+pub fn dynamics_hash(plant: &PlantConfig) -> String {
+    plant_sim::presets::dynamics_hash(plant)
+}
+
 /// A stable hash of everything the table depends on: the model's parameters, the design (the
 /// trajectory file's contents included) and the table format.
 pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, DesignError> {
@@ -685,9 +691,9 @@ pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, Des
     match &spec.trajectory {
         TrajectorySpec::Quintic { .. } => h.update(format!("{:?}", spec.trajectory).as_bytes()),
         TrajectorySpec::File(p) => {
-            h.update(&std::fs::read(p).map_err(|source| TrajectoryError::Read {
+            h.update(&std::fs::read(p).map_err(|error| TrajectoryError::Read {
                 file: p.clone(),
-                source,
+                error,
             })?)
         }
     };
@@ -707,12 +713,12 @@ pub fn reference(plant: &PlantConfig, spec: &DesignSpec) -> Result<Trajectory, D
             let mut t =
                 trajectory::quintic_point_to_point(&start[..np], &end[..np], *duration_s, 1e-3);
             t.u = vec![vec![0.0; plant.preset.n_inputs()]; t.t_s.len()];
-            t.meta = TrajectoryMeta::for_preset(plant.preset, model_hash(plant));
+            t.meta = TrajectoryMeta::for_preset(plant.preset, dynamics_hash(plant));
             t
         }
         TrajectorySpec::File(path) => Trajectory::read_file(
             path,
-            &Expect::for_preset(plant.preset, Some(model_hash(plant))),
+            &Expect::for_preset(plant.preset, Some(dynamics_hash(plant))),
         )?,
     })
 }
@@ -1096,7 +1102,7 @@ mod tests {
         let tol = plant_sim::integrate::Tolerances::default();
         let r = simulate(&plant, &pieces, 0.8, tol, true).unwrap();
         let csv = trajectory_csv(&plant, &pieces, &r.trajectory);
-        let expect = Expect::for_preset(Preset::XyTable, Some(model_hash(&plant)));
+        let expect = Expect::for_preset(Preset::XyTable, Some(dynamics_hash(&plant)));
         let t = Trajectory::parse_csv(Path::new("sim.csv"), &csv, &expect).unwrap();
         assert_eq!(t.x.last().unwrap(), &r.x_final);
         // Another model's hash is refused.

@@ -24,7 +24,7 @@
 //! ```text
 //! # robotctl trajectory v1
 //! # model = xy-table
-//! # model_hash = 0123abcd
+//! # model_hash = 0123abcd  (plant_sim::presets::dynamics_hash: the nominal dynamics)
 //! # bounds = 10,10
 //! t_s,x1,x2,x3,x4,u1,u2
 //! 0,0,0,0,0,0,0
@@ -64,10 +64,11 @@ pub enum TrajectoryError {
         line: usize,
         reason: String,
     },
-    #[error("{file}: cannot read: {source}")]
+    // The I/O error is in the message, not a `source`, so a chain printer does not repeat it.
+    #[error("{file}: cannot read: {error}")]
     Read {
         file: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{file}: cannot write: {source}")]
     Write {
@@ -675,9 +676,9 @@ impl Trajectory {
 
     /// Read and parse a trajectory file (see [`Trajectory::parse_csv`]).
     pub fn read_file(path: &Path, expect: &Expect) -> Result<Trajectory, TrajectoryError> {
-        let text = std::fs::read_to_string(path).map_err(|source| TrajectoryError::Read {
+        let text = std::fs::read_to_string(path).map_err(|error| TrajectoryError::Read {
             file: path.to_path_buf(),
-            source,
+            error,
         })?;
         Self::parse_csv(path, &text, expect)
     }

@@ -174,6 +174,20 @@ pub fn model_hash(cfg: &PlantConfig) -> String {
         .to_string()
 }
 
+/// A stable hash of the nominal dynamics only (what a planned trajectory depends on): the
+/// preset's parameters and its contact model, without the outputs, the sensors, the noise and
+/// the backlash of the plant that will run it. Trajectory files carry it.
+pub fn dynamics_hash(cfg: &PlantConfig) -> String {
+    let nominal = PlantConfig {
+        outputs: crate::config::OutputsName::FullState,
+        backlash: None,
+        noise: None,
+        sensors: crate::config::SensorConfig::default(),
+        ..cfg.clone()
+    };
+    model_hash(&nominal)
+}
+
 /// Run `$body` with `$m` bound to the model as its concrete type (monomorphised per type).
 #[macro_export]
 macro_rules! with_model {

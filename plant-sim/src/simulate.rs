@@ -247,7 +247,7 @@ pub fn trajectory_csv(
         .collect();
     let _ = writeln!(s, "# robotctl trajectory v1");
     let _ = writeln!(s, "# model = {}", preset.name());
-    let _ = writeln!(s, "# model_hash = {}", crate::presets::model_hash(cfg));
+    let _ = writeln!(s, "# model_hash = {}", crate::presets::dynamics_hash(cfg));
     let _ = writeln!(s, "# bounds = {}", bounds.join(","));
     s.push_str("t_s");
     let nx = traj.first().map_or(preset.n_states(), |(_, x)| x.len());

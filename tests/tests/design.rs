@@ -20,7 +20,17 @@ fn scenario(shipped: &str, instance: &str) -> (std::path::PathBuf, std::path::Pa
         .lines()
         .find(|l| l.starts_with("table = "))
         .expect("a [design] table line");
-    let text = text.replace(table_line, "table = \"table.rctl\"");
+    let mut text = text.replace(table_line, "table = \"table.rctl\"");
+    // A trajectory file stays where the shipped config has it.
+    if let Some(line) = text
+        .lines()
+        .find(|l| l.starts_with("path = "))
+        .map(str::to_string)
+    {
+        let rel = line.trim_start_matches("path = ").trim_matches('"');
+        let abs = workspace_root().join("configs").join(rel);
+        text = text.replace(&line, &format!("path = {:?}", abs.display().to_string()));
+    }
     (write(&dir, "pair.toml", &text), dir.join("table.rctl"))
 }
 
@@ -197,8 +207,8 @@ fn the_lqg_scenarios_design_their_compensator_and_run_on_the_measured_angles() {
         assert_eq!(info["n_outputs"], outputs);
         assert_eq!(info["periods"][0]["has_estimator"], true);
         assert_eq!(
-            info["periods"][0]["horizon"], 36,
-            "2.5 s scaled to 2.52 s at 70 ms"
+            info["periods"][0]["horizon"], 23,
+            "the time-optimal plan re-planned at 1.61 s = 23 x 70 ms"
         );
     }
 }
@@ -308,5 +318,84 @@ fn place_prints_the_weights_and_refuses_an_infeasible_request_with_the_reason() 
     assert!(
         err.contains("infeasible") && err.contains("lambda*mu"),
         "{err}"
+    );
+}
+
+#[test]
+fn bangbang_and_trajopt_print_their_json_and_write_trajectory_files() {
+    let instance = unique_instance("timeopt");
+    let dir = scratch_dir(&instance);
+    let bb = dir.join("bb.csv");
+    let out = controller(&[
+        "bangbang",
+        "--model",
+        "ibm7535",
+        "--x0",
+        "0,0,0,0",
+        "--xf",
+        "0.975,0,0,0",
+        "--initial-signs",
+        "+,-",
+        "--switches",
+        "1,2",
+        "--json",
+        "--out",
+        bb.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = json_stdout(&out);
+    // The thesis' 3-switch solution: t_f about 1.085 s, u1 switching once, u2 twice.
+    assert!((f64_at(&s, "t_final") - 1.085).abs() < 0.005, "{s}");
+    assert_eq!(s["switch_times"][0].as_array().unwrap().len(), 1);
+    assert_eq!(s["switch_times"][1].as_array().unwrap().len(), 2);
+    assert!(f64_at(&s, "terminal_error") < 1e-6);
+    assert_eq!(s["pmp"]["satisfied"], true, "{s}");
+    assert_eq!(s["pmp"]["rank"], 4);
+    for key in ["costate0", "max_mismatch"] {
+        assert!(!s["pmp"][key].is_null(), "{key}");
+    }
+    let text = std::fs::read_to_string(&bb).unwrap();
+    assert!(text.starts_with("# robotctl trajectory v1"), "{text:.200}");
+
+    let tr = dir.join("tr.csv");
+    let out = controller(&[
+        "trajopt",
+        "--model",
+        "ibm7535",
+        "--x0",
+        "0,0,0,0",
+        "--xf",
+        "0.3,0,0,0",
+        "--intervals",
+        "6",
+        "--json",
+        "--out",
+        tr.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = json_stdout(&out);
+    let u = s["u"].as_array().unwrap();
+    assert_eq!(u.len(), 6);
+    for row in u {
+        let row = row.as_array().unwrap();
+        assert!(row[0].as_f64().unwrap().abs() <= 25.0 + 1e-9);
+        assert!(row[1].as_f64().unwrap().abs() <= 9.0 + 1e-9);
+    }
+    assert!(f64_at(&s, "terminal_error") < 1e-4, "{s}");
+    for key in ["t_final", "iterations", "seconds"] {
+        assert!(s[key].is_number(), "{key}: {s}");
+    }
+    assert!(
+        std::fs::read_to_string(&tr)
+            .unwrap()
+            .starts_with("# robotctl trajectory v1")
     );
 }

@@ -89,6 +89,12 @@ enum Command {
         #[command(subcommand)]
         command: TableCommand,
     },
+    /// Time-optimal control by control parameterization (piecewise-constant input on N equal
+    /// intervals, minimum final time, exact gradients, SQP).
+    Trajopt(controller::timeopt::cli::TrajoptArgs),
+    /// Time-optimal bang-bang control: switching times and final time for a given switching
+    /// pattern, and the Pontryagin test of the result.
+    Bangbang(controller::timeopt::cli::BangbangArgs),
     /// Optimal pole placement: LQ weights for prescribed closed-loop poles, JSON in and out.
     Place {
         /// `{"G", "H", "R", "poles": [[re, im], ...]}`.
@@ -265,6 +271,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Trajopt(args) => {
+            let v = controller::timeopt::cli::run_trajopt(&args).context("trajopt failed")?;
+            print_value(&v, args.json)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bangbang(args) => {
+            let v = controller::timeopt::cli::run_bangbang(&args).context("bangbang failed")?;
+            print_value(&v, args.json)?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Place { problem, json } => {
             let text = std::fs::read_to_string(&problem)
                 .with_context(|| format!("cannot read {}", problem.display()))?;
@@ -361,6 +377,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// One JSON line (`--json`), or pretty-printed.
+fn print_value(v: &serde_json::Value, json: bool) -> anyhow::Result<()> {
+    if json {
+        println!("{v}");
+    } else {
+        println!("{}", serde_json::to_string_pretty(v)?);
+    }
+    Ok(())
 }
 
 fn ctl(

@@ -161,7 +161,7 @@ fn note(msg: &str) {
 
 fn preset_and_meta(name: &str) -> anyhow::Result<(Preset, TrajectoryMeta)> {
     let preset: Preset = name.parse().map_err(|e: String| anyhow::anyhow!(e))?;
-    let hash = plant_sim::presets::model_hash(&PlantConfig::preset_defaults(
+    let hash = plant_sim::presets::dynamics_hash(&PlantConfig::preset_defaults(
         preset,
         vec![0.0; preset.n_states()],
     ));
@@ -511,7 +511,7 @@ mod tests {
         );
         let expect = crate::trajectory::Expect::for_preset(
             Preset::Ibm7535,
-            Some(plant_sim::presets::model_hash(
+            Some(plant_sim::presets::dynamics_hash(
                 &PlantConfig::preset_defaults(Preset::Ibm7535, vec![0.0; 4]),
             )),
         );
@@ -566,7 +566,7 @@ mod tests {
     fn the_committed_conservative_reference_reads_and_reaches_its_target() {
         let expect = crate::trajectory::Expect::for_preset(
             Preset::Ibm7535,
-            Some(plant_sim::presets::model_hash(
+            Some(plant_sim::presets::dynamics_hash(
                 &PlantConfig::preset_defaults(Preset::Ibm7535, vec![0.0; 4]),
             )),
         );
