@@ -351,6 +351,11 @@ async fn supervise<const NX: usize, const NU: usize>(
     // The control plane: its socket first (a second daemon of the instance is refused before
     // anything runs), then the rings to the loop.
     let (listener, socket) = crate::plane::bind(&opts.instance)?;
+    // `status` before the first tick: the state the loop starts in.
+    settings.live.phase.store(
+        u64::from(ticker.phase().code()),
+        std::sync::atomic::Ordering::Relaxed,
+    );
     let (loop_link, plane_link) = crate::swap::link();
     let ctx = Arc::new(crate::plane::PlaneContext {
         instance: opts.instance.clone(),
@@ -367,6 +372,7 @@ async fn supervise<const NX: usize, const NU: usize>(
     tracing::info!(socket = %socket.display(), "control plane listening");
     let plane = tokio::spawn(crate::plane::serve(listener, ctx, plane_link));
     let watcher = tokio::spawn(watch_state(settings.live.clone()));
+    let janitor = tokio::spawn(janitor(opts.instance.clone()));
 
     let stop = Arc::new(AtomicBool::new(false));
     let (done_tx, mut done_rx) = tokio::sync::oneshot::channel::<()>();
@@ -408,6 +414,7 @@ async fn supervise<const NX: usize, const NU: usize>(
         .map_err(|_| LaunchError::LoopPanicked)?;
     plane.abort();
     watcher.abort();
+    janitor.abort();
     let _ = std::fs::remove_file(&socket);
     if let Some(c) = child.as_mut() {
         stop_child(c).await;
@@ -434,6 +441,16 @@ async fn watch_state(live: Arc<crate::telemetry::Live>) {
             last = code;
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Remove a crashed plant's resources (iceoryx2's dead-node state) every 100 ms, off the
+/// loop's thread, so a restarted plant can join.
+async fn janitor(instance: String) {
+    loop {
+        let i = instance.clone();
+        let _ = tokio::task::spawn_blocking(move || plant_sim::bus::clean_dead_nodes(&i)).await;
+        tokio::time::sleep(plant_sim::process::JANITOR_PERIOD).await;
     }
 }
 

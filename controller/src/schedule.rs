@@ -222,6 +222,12 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         &self.entries[i]
     }
 
+    /// Fault injection for the tests (a validated schedule holds no NaN otherwise).
+    #[cfg(test)]
+    pub(crate) fn entries_mut(&mut self) -> &mut [ScheduleEntry<NX, NU>] {
+        &mut self.entries
+    }
+
     pub fn hold_input(&self) -> &SVector<f64, NU> {
         &self.hold_u
     }
@@ -279,7 +285,8 @@ fn content_id<const NX: usize, const NU: usize>(
     h
 }
 
-/// `u = u_ff - K (x - x_ref)`, clamped to `[-u_max, u_max]`. Returns the input and whether any
+/// `u = u_ff - K (x - x_ref)`, clamped to `[-u_max, u_max]` (a non-finite component comes out as
+/// NaN, never clamped into a finite input: the tick trips on it). Returns the input and whether any
 /// component was clamped.
 pub fn control_law<const NX: usize, const NU: usize>(
     entry: &ScheduleEntry<NX, NU>,
@@ -291,7 +298,10 @@ pub fn control_law<const NX: usize, const NU: usize>(
     let mut saturated = false;
     for i in 0..NU {
         let b = u_max[i];
-        if u[i] > b {
+        if !u[i].is_finite() {
+            // Never clamp an infinity into a finite input: the caller sees NaN and trips.
+            u[i] = f64::NAN;
+        } else if u[i] > b {
             u[i] = b;
             saturated = true;
         } else if u[i] < -b {

@@ -252,6 +252,8 @@ pub struct TickStats {
     pub old_samples: u64,
     /// Trips (the first one ends a launch; a daemon latches each until `arm`).
     pub trips: u64,
+    /// A plant's sample sequence began again with newer stamps (the plant restarted).
+    pub plant_restarts: u64,
     pub last_plant_time_ns: u64,
 }
 
@@ -307,8 +309,8 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     /// The next command carries `RESET` (clears a latched plant trip): the first of a run and
     /// the first after `arm`.
     reset_pending: bool,
-    /// The newest sample sequence received (for duplicates and gaps).
-    last_seen_seq: Option<u64>,
+    /// (sequence, stamp) of the newest sample received (for duplicates and gaps).
+    last_seen_seq: Option<(u64, u64)>,
 }
 
 impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
@@ -414,13 +416,16 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     /// duplicates, samples out of order, and gaps in the sequence.
     pub fn observe(&mut self, s: &PlantSample) {
         match self.last_seen_seq {
-            Some(last) if s.seq <= last => self.stats.duplicate_samples += 1,
-            Some(last) => {
-                self.stats.gap_samples += s.seq - last - 1;
-                self.last_seen_seq = Some(s.seq);
+            Some((last, stamp)) if s.seq <= last && s.stamp_mono_ns <= stamp => {
+                self.stats.duplicate_samples += 1;
+                return;
             }
-            None => self.last_seen_seq = Some(s.seq),
+            // Older sequence, newer stamp: a restarted plant counts from 0 again.
+            Some((last, _)) if s.seq <= last => self.stats.plant_restarts += 1,
+            Some((last, _)) => self.stats.gap_samples += s.seq - last - 1,
+            None => {}
         }
+        self.last_seen_seq = Some((s.seq, s.stamp_mono_ns));
     }
 
     fn latch(&mut self, why: TripReason) {
@@ -1006,6 +1011,128 @@ mod tests {
         let c = t.tick(&sample(1, [1.0, 0.0, 0.0, 0.0]), 0);
         assert_eq!(c.k, 4);
         assert_eq!(t.stats.skipped_ticks, 3);
+    }
+
+    fn assert_safe(c: &ActuatorCommand) {
+        assert!(c.inputs.iter().all(|v| v.is_finite()), "{c:?}");
+        assert_eq!(c.inputs[..2], [0.0, 0.0]);
+        assert_ne!(c.flags & command_flags::TRIP, 0);
+    }
+
+    #[test]
+    fn a_nan_in_a_sample_trips_in_the_same_tick_and_nothing_non_finite_is_published() {
+        let mut t = ticker(None, 10);
+        t.tick(&sample(0, [0.9, 0.0, 0.0, 0.0]), 0);
+        let mut s = sample(1, [0.9, 0.0, 0.0, 0.0]);
+        s.outputs[2] = f64::NAN;
+        let c = t.tick(&s, 0);
+        assert_safe(&c);
+        assert_eq!(t.trip(), Some(TripReason::NonFiniteSample));
+        assert_eq!(t.state(), DaemonState::Tripped);
+        // Latched: good samples do not clear it; arm does.
+        let c = t.tick(&sample(2, [0.9, 0.0, 0.0, 0.0]), 0);
+        assert_safe(&c);
+        assert_eq!(t.request(StateRequest::Start), Err(Refusal::Tripped));
+        assert_eq!(t.request(StateRequest::Arm), Ok(DaemonState::Armed));
+        let c = t.tick(&sample(3, [1.0, 0.0, 0.0, 0.0]), 0);
+        assert_eq!(c.flags & command_flags::TRIP, 0);
+        assert_ne!(
+            c.flags & command_flags::RESET,
+            0,
+            "the first command after arm resets the plant"
+        );
+        assert_eq!(t.stats.trips, 1);
+    }
+
+    #[test]
+    fn a_nan_gain_trips_and_the_limiter_never_passes_nan() {
+        // The limiter alone passes NaN through (its comparisons are false for NaN).
+        let e = ScheduleEntry {
+            gain: Matrix2x4::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0),
+            u_ff: Vector2::zeros(),
+            x_ref: Vector4::zeros(),
+        };
+        let (u, _) = control_law(
+            &e,
+            &e.u_ff,
+            &Vector4::new(0.1, 0.0, 0.0, 0.0),
+            &Vector2::new(1.0, 1.0),
+        );
+        assert!(u[0].is_nan(), "the law's clamp is not where NaN is caught");
+        // In a schedule (bypassing the table's validation): the tick trips instead.
+        let mut t = ticker(None, 10);
+        t.schedules[0].entries_mut()[0].gain[(0, 0)] = f64::NAN;
+        let c = t.tick(&sample(0, [0.5, 0.0, 0.0, 0.0]), 0);
+        assert_safe(&c);
+        assert_eq!(t.trip(), Some(TripReason::NonFiniteCommand));
+        let mut t = ticker(None, 10);
+        t.schedules[0].entries_mut()[0].u_ff[1] = f64::INFINITY;
+        assert_safe(&t.tick(&sample(0, [0.5, 0.0, 0.0, 0.0]), 0));
+    }
+
+    #[test]
+    fn stale_samples_trip_after_the_configured_ticks() {
+        let mut t = ticker(None, 100);
+        let s = sample(0, [1.0, 0.0, 0.0, 0.0]);
+        t.tick(&s, 0);
+        // The same sample again: stale 1 and 2 are tolerated, the third trips.
+        assert_eq!(t.tick(&s, 0).flags & command_flags::TRIP, 0);
+        assert_eq!(t.tick(&s, 0).flags & command_flags::TRIP, 0);
+        assert_safe(&t.tick(&s, 0));
+        assert_eq!(t.trip(), Some(TripReason::StaleSamples));
+        // Too old counts as stale too (a hung plant keeps its last sample).
+        let mut t = ticker(None, 100).with_faults(FaultLimits {
+            stale_ticks: 2,
+            ..FaultLimits::defaults(10_000_000)
+        });
+        let mut s = sample(0, [1.0, 0.0, 0.0, 0.0]);
+        s.stamp_mono_ns = 1_000_000_000;
+        t.tick(&s, 1_000_100_000);
+        s.seq = 1;
+        t.tick(&s, 1_040_000_000);
+        assert_eq!(t.stats.old_samples, 1);
+        s.seq = 2;
+        let c = t.tick(&s, 1_080_000_000);
+        assert_safe(&c);
+        // A stamp after the tick is counted and not fresh.
+        let mut t = ticker(None, 100);
+        let mut s = sample(0, [1.0, 0.0, 0.0, 0.0]);
+        s.stamp_mono_ns = 2_000;
+        t.tick(&s, 1_000);
+        assert_eq!(t.stats.future_samples, 1);
+    }
+
+    #[test]
+    fn duplicates_gaps_and_a_restarted_plant_are_told_apart() {
+        let mut t = ticker(None, 10);
+        t.observe(&sample(5, [0.0; 4]));
+        t.observe(&sample(5, [0.0; 4]));
+        t.observe(&sample(9, [0.0; 4]));
+        let mut restarted = sample(0, [0.0; 4]);
+        restarted.stamp_mono_ns = u64::MAX / 2;
+        t.observe(&restarted);
+        assert_eq!(
+            (
+                t.stats.duplicate_samples,
+                t.stats.gap_samples,
+                t.stats.plant_restarts
+            ),
+            (1, 3, 1)
+        );
+    }
+
+    #[test]
+    fn a_following_error_beyond_its_limit_trips() {
+        let mut t = ticker(None, 10).with_faults(FaultLimits {
+            following_error: Some(Vector4::new(0.2, 1.0, 1.0, 1.0)),
+            ..FaultLimits::defaults(10_000_000)
+        });
+        assert_eq!(
+            t.tick(&sample(0, [0.9, 0.0, 0.0, 0.0]), 0).flags & command_flags::TRIP,
+            0
+        );
+        assert_safe(&t.tick(&sample(1, [0.7, 0.0, 0.0, 0.0]), 0));
+        assert_eq!(t.trip(), Some(TripReason::FollowingError { state: 0 }));
     }
 
     #[test]

@@ -151,6 +151,15 @@ impl<M, const NX: usize, const NU: usize, const NY: usize, const NXB: usize> Mod
 where
     M: Actuated<NX, NU> + Model<NX, NU, NY>,
 {
+    fn actuator_velocity(&self, xb: &SVector<f64, NXB>, i: usize) -> f64 {
+        // The backlash joint's actuator is the motor side; the others are the base's.
+        if i == self.params.joint {
+            xb[NX + 1]
+        } else {
+            xb[self.base.dofs() + i]
+        }
+    }
+
     fn output(&self, xb: &SVector<f64, NXB>) -> SVector<f64, NY> {
         let (x, theta_m, w_m) = Self::split(xb);
         let mut y = self.base.output(&x);

@@ -71,6 +71,8 @@ fn service_name(instance: &str, topic: &str) -> Result<ServiceName, BusError> {
 /// SIGTERM themselves).
 pub fn node(instance: &str, role: &str) -> Result<BusNode, BusError> {
     check_instance(instance)?;
+    // A crashed predecessor's ports would block ours (one publisher per service).
+    clean_dead_nodes(instance);
     let name = format!("{role}-{instance}");
     let node_name = NodeName::new(&name).map_err(ice(format!("node name {name:?}")))?;
     // iceoryx2's built-in defaults, explicitly: no iceoryx2.toml of the machine is read, so both
@@ -148,6 +150,42 @@ pub fn wait_events(
             detail: format!("{e:?}"),
         }),
     }
+}
+
+/// Remove the stale resources of this instance's dead nodes (a peer that crashed: iceoryx2
+/// knows it from its released file lock). Returns `(cleaned, failed)`. Not for the real-time
+/// loop: it lists the node directory.
+pub fn clean_dead_nodes(instance: &str) -> (u64, u64) {
+    use iceoryx2::node::NodeView;
+    let ours = [
+        format!("controller-{instance}"),
+        format!("plant-{instance}"),
+    ];
+    let (mut cleaned, mut failed) = (0, 0);
+    let _ = Node::<Svc>::list(&Config::default(), |state| {
+        if let NodeState::Dead(view) = state {
+            let mine = view
+                .details()
+                .as_ref()
+                .is_some_and(|d| ours.iter().any(|o| d.name().as_str() == o));
+            if mine {
+                match view.try_remove_stale_resources() {
+                    Ok(_) => cleaned += 1,
+                    Err(_) => failed += 1,
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    if cleaned + failed > 0 {
+        tracing::info!(
+            instance,
+            cleaned,
+            failed,
+            "removed the resources of dead nodes"
+        );
+    }
+    (cleaned, failed)
 }
 
 /// Map any iceoryx2 port error into a [`BusError`] with context.

@@ -114,7 +114,22 @@ pub struct RawPlantConfig {
     /// Real-time set-up of the plant process (mlockall, SCHED_FIFO, CPU).
     #[serde(default)]
     pub rt: Option<crate::rtsetup::RtRequest>,
+    /// The command watchdog of a real-time plant (`[plant.watchdog]`).
+    #[serde(default)]
+    pub watchdog: Option<RawWatchdog>,
 }
+
+/// `[plant.watchdog]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawWatchdog {
+    /// No fresh command for this many of the last command's own periods starts a controlled
+    /// stop (default 5).
+    pub periods: u32,
+}
+
+/// Default of `[plant.watchdog] periods`.
+pub const DEFAULT_WATCHDOG_PERIODS: u32 = 5;
 
 /// What the plant's outputs are.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -250,6 +265,8 @@ pub struct PlantConfig {
     pub noise: Option<NoiseConfig>,
     pub sensors: SensorConfig,
     pub rt: crate::rtsetup::RtRequest,
+    /// Command periods without a fresh command before a real-time plant's controlled stop.
+    pub watchdog_periods: u32,
 }
 
 impl PlantConfig {
@@ -267,6 +284,7 @@ impl PlantConfig {
             noise: None,
             sensors: SensorConfig::default(),
             rt: crate::rtsetup::RtRequest::default(),
+            watchdog_periods: DEFAULT_WATCHDOG_PERIODS,
         }
     }
 
@@ -411,6 +429,16 @@ impl RawPlantConfig {
         let sensors = self.validate_sensors(outputs)?;
         let rt = self.rt.clone().unwrap_or_default();
         rt.validate("plant.rt")?;
+        let watchdog_periods = match &self.watchdog {
+            None => DEFAULT_WATCHDOG_PERIODS,
+            Some(w) if w.periods == 0 => {
+                return Err(FieldError::new(
+                    "plant.watchdog.periods",
+                    "must be at least 1",
+                ));
+            }
+            Some(w) => w.periods,
+        };
         let cfg = PlantConfig {
             preset: self.model,
             mode,
@@ -421,6 +449,7 @@ impl RawPlantConfig {
             noise,
             sensors,
             rt,
+            watchdog_periods,
         };
         if let PlantMode::Realtime { step } = cfg.mode {
             cfg.check_step(step.as_secs_f64(), "plant.step")?;

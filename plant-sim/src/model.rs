@@ -72,4 +72,10 @@ pub trait Model<const NX: usize, const NU: usize, const NY: usize>: Dynamics<NX,
 
     /// Symmetric actuator limits: the plant applies `u_i` clipped to `[-b_i, b_i]`.
     fn input_bounds(&self) -> SVector<f64, NU>;
+
+    /// The velocity of the actuator of input `i` (what a controlled stop brings to rest). By
+    /// default the state is `[positions..., velocities...]` with the actuated dofs first.
+    fn actuator_velocity(&self, x: &SVector<f64, NX>, i: usize) -> f64 {
+        x[NX / 2 + i]
+    }
 }

@@ -56,16 +56,58 @@ pub struct PlantStats {
     pub commands_rejected: u64,
     /// Commands that were clipped to the actuator limits.
     pub commands_saturated: u64,
+    /// Commands received twice (same or older sequence, not newer stamp).
+    pub commands_duplicate: u64,
+    /// Commands missing in the sequence.
+    pub commands_gap: u64,
+    /// A controller restarted (its sequence began again with newer stamps).
+    pub controller_restarts: u64,
+    /// Commands ignored while a trip was latched.
+    pub commands_ignored_tripped: u64,
+    /// Stops: category 0 (zero torque at once: a TRIP or non-finite command) and category 1
+    /// (the command watchdog: decelerate, then zero torque).
+    pub stops_category0: u64,
+    pub stops_category1: u64,
+    /// The watchdog's last detection: how long no fresh command had come, ns, and the period
+    /// of the last command (0 if it never fired).
+    pub watchdog_silence_ns: u64,
+    pub watchdog_period_ns: u64,
+    /// The largest actuator speed at the stop of the process (SI units): at rest after a
+    /// controlled stop.
+    pub final_actuator_speed: f64,
     /// Plant time at the stop, in ns.
     pub plant_time_ns: u64,
 }
 
 /// Run the plant of `cfg` on instance `instance` until `stop` becomes true.
 pub fn run(cfg: &PlantConfig, instance: &str, stop: &AtomicBool) -> Result<PlantStats, PlantError> {
-    crate::with_model!(crate::presets::build(cfg), |m| run_model(
+    // A non-real-time thread removes a crashed controller's resources (iceoryx2's dead-node
+    // state), so a restarted one can join without manual clean-up.
+    let janitor_stop = std::sync::Arc::new(AtomicBool::new(false));
+    let janitor = {
+        let (stop, instance) = (janitor_stop.clone(), instance.to_string());
+        std::thread::Builder::new()
+            .name("janitor".into())
+            .spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    bus::clean_dead_nodes(&instance);
+                    std::thread::sleep(JANITOR_PERIOD);
+                }
+            })
+            .ok()
+    };
+    let r = crate::with_model!(crate::presets::build(cfg), |m| run_model(
         &m, cfg, instance, stop
-    ))
+    ));
+    janitor_stop.store(true, Ordering::Relaxed);
+    if let Some(j) = janitor {
+        let _ = j.join();
+    }
+    r
 }
+
+/// How often the janitor looks for dead nodes.
+pub const JANITOR_PERIOD: Duration = Duration::from_millis(100);
 
 /// The plant's noise sources and their generator.
 struct NoiseState<const NX: usize, const NY: usize> {
@@ -109,8 +151,31 @@ impl<const NX: usize, const NY: usize> NoiseState<NX, NY> {
     }
 }
 
+/// A latched drive fault: cleared only by a command flagged `RESET`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Fault<const NU: usize> {
+    /// Stop category 0: zero torque from the fault on.
+    ZeroTorque,
+    /// Stop category 1: each actuator decelerated with its full bound against its velocity
+    /// at the trip (`direction`), then zero torque once it reversed or came to rest.
+    ControlledStop {
+        direction: [f64; NU],
+        stopped: [bool; NU],
+    },
+}
+
+/// A velocity below this (SI units) counts as at rest for the controlled stop.
+const REST_VELOCITY: f64 = 1e-3;
+
 /// The integrated state and the input being held.
 struct PlantState<const NX: usize, const NU: usize, const NY: usize> {
+    fault: Option<Fault<NU>>,
+    watchdog_periods: u32,
+    /// Arrival stamp and period of the last fresh command (the watchdog's clock).
+    last_arrival_ns: u64,
+    last_period_ns: u64,
+    /// (sequence, stamp) of the newest command seen, for duplicates and gaps.
+    last_seen: Option<(u64, u64)>,
     t_ns: u64,
     x: SVector<f64, NX>,
     u: SVector<f64, NU>,
@@ -128,6 +193,11 @@ struct PlantState<const NX: usize, const NU: usize, const NY: usize> {
 impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
     fn new<M: Model<NX, NU, NY>>(model: &M, cfg: &PlantConfig) -> Result<Self, PlantError> {
         Ok(Self {
+            fault: None,
+            watchdog_periods: cfg.watchdog_periods,
+            last_arrival_ns: 0,
+            last_period_ns: 0,
+            last_seen: None,
             t_ns: 0,
             x: model.state_from_nominal(&cfg.x0),
             u: SVector::zeros(),
@@ -182,16 +252,52 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
         y
     }
 
-    /// Take a command's inputs, clipped to the model's limits, from now on.
+    /// Take a command's inputs, clipped to the model's limits, from now on; or, as a drive
+    /// would: a duplicate is ignored, a `TRIP` or non-finite command removes the torque at
+    /// once (category 0), and while a trip is latched only a `RESET` command is obeyed.
     fn apply<M: Model<NX, NU, NY>>(
         &mut self,
         model: &M,
         cmd: &ActuatorCommand,
         stamp_mono_ns: u64,
     ) {
+        use msgs::command_flags;
+        match self.last_seen {
+            Some((seq, stamp)) if cmd.seq <= seq => {
+                if cmd.stamp_mono_ns <= stamp {
+                    self.stats.commands_duplicate += 1;
+                    return;
+                }
+                // The sequence began again with newer stamps: a restarted controller.
+                self.stats.controller_restarts += 1;
+            }
+            Some((seq, _)) => self.stats.commands_gap += cmd.seq - seq - 1,
+            None => {}
+        }
+        self.last_seen = Some((cmd.seq, cmd.stamp_mono_ns));
+        self.last_arrival_ns = stamp_mono_ns;
+        self.last_period_ns = cmd.period_ns;
+        if cmd.flags & command_flags::RESET != 0 && self.fault.is_some() {
+            tracing::info!("plant: trip reset by the controller");
+            self.fault = None;
+        }
         let inputs = &cmd.inputs[..NU];
-        if cmd.n_inputs as usize != NU || inputs.iter().any(|v| !v.is_finite()) {
+        let bad = cmd.n_inputs as usize != NU || inputs.iter().any(|v| !v.is_finite());
+        if bad {
             self.stats.commands_rejected += 1;
+        }
+        if bad || cmd.flags & command_flags::TRIP != 0 {
+            if self.fault != Some(Fault::ZeroTorque) {
+                self.stats.stops_category0 += 1;
+            }
+            self.fault = Some(Fault::ZeroTorque);
+            self.u = SVector::zeros();
+            self.brake = false;
+            self.last_cmd = Some((cmd.seq, stamp_mono_ns));
+            return;
+        }
+        if self.fault.is_some() {
+            self.stats.commands_ignored_tripped += 1;
             return;
         }
         let bounds = model.input_bounds();
@@ -207,6 +313,54 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
         self.stats.commands_applied += 1;
         self.last_cmd = Some((cmd.seq, stamp_mono_ns));
         self.brake = cmd.flags & msgs::command_flags::DISABLED != 0;
+    }
+
+    /// The command watchdog (real time): no fresh command for `watchdog_periods` of the last
+    /// command's own period starts a controlled stop (category 1), latched.
+    fn watchdog<M: Model<NX, NU, NY>>(&mut self, model: &M, now_ns: u64) {
+        if self.fault.is_some() || self.last_cmd.is_none() || self.brake || self.last_period_ns == 0
+        {
+            return;
+        }
+        let limit = self
+            .last_period_ns
+            .saturating_mul(u64::from(self.watchdog_periods));
+        if now_ns.saturating_sub(self.last_arrival_ns) > limit {
+            let mut direction = [0.0; NU];
+            for (i, d) in direction.iter_mut().enumerate() {
+                *d = model.actuator_velocity(&self.x, i).signum();
+            }
+            tracing::warn!(
+                silent_ms = (now_ns - self.last_arrival_ns) as f64 * 1e-6,
+                "plant: no fresh command: controlled stop"
+            );
+            self.stats.watchdog_silence_ns = now_ns - self.last_arrival_ns;
+            self.stats.watchdog_period_ns = self.last_period_ns;
+            self.fault = Some(Fault::ControlledStop {
+                direction,
+                stopped: [false; NU],
+            });
+            self.stats.stops_category1 += 1;
+        }
+    }
+
+    /// The input of a controlled stop for the coming step: full bound against each moving
+    /// actuator's velocity, zero once it reversed or is at rest.
+    fn stop_input<M: Model<NX, NU, NY>>(&mut self, model: &M) {
+        let bounds = model.input_bounds();
+        if let Some(Fault::ControlledStop { direction, stopped }) = &mut self.fault {
+            for i in 0..NU {
+                let v = model.actuator_velocity(&self.x, i);
+                if !stopped[i] && (v.abs() < REST_VELOCITY || v * direction[i] <= 0.0) {
+                    stopped[i] = true;
+                }
+                self.u[i] = if stopped[i] {
+                    0.0
+                } else {
+                    -direction[i] * bounds[i]
+                };
+            }
+        }
     }
 
     fn sample<M: Model<NX, NU, NY>>(
@@ -244,6 +398,16 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
         }
         if self.brake {
             s.flags |= sample_flags::DRIVE_DISABLED;
+        }
+        match self.fault {
+            None => {}
+            Some(Fault::ZeroTorque) => s.flags |= sample_flags::TRIPPED,
+            Some(Fault::ControlledStop { stopped, .. }) => {
+                s.flags |= sample_flags::TRIPPED;
+                if stopped.iter().any(|s| !s) {
+                    s.flags |= sample_flags::STOPPING;
+                }
+            }
         }
         self.seq += 1;
         self.stats.samples += 1;
@@ -361,6 +525,9 @@ fn lockstep<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, 
         }
     }
     st.stats.plant_time_ns = st.t_ns;
+    st.stats.final_actuator_speed = (0..NU)
+        .map(|i| model.actuator_velocity(&st.x, i).abs())
+        .fold(0.0, f64::max);
     Ok(st.stats)
 }
 
@@ -452,6 +619,7 @@ fn realtime<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, 
 
         // Publish every step instant that has passed (only the newest, counting skipped ones).
         let now = monotonic_ns();
+        st.watchdog(model, now);
         let due = (now.saturating_sub(origin)) / step_ns;
         if due >= next_grid {
             st.stats.missed_steps += due - next_grid;
@@ -484,6 +652,9 @@ fn realtime<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, 
         }
     }
     st.stats.plant_time_ns = st.t_ns;
+    st.stats.final_actuator_speed = (0..NU)
+        .map(|i| model.actuator_velocity(&st.x, i).abs())
+        .fold(0.0, f64::max);
     Ok(st.stats)
 }
 
@@ -503,6 +674,7 @@ fn advance<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, N
         st.t_ns = t_ns;
         return;
     }
+    st.stop_input(model);
     let dt_s = (t_ns - st.t_ns) as f64 * 1e-9;
     let noise = &mut st.noise;
     st.x = rk4_max_step(
@@ -522,6 +694,96 @@ mod tests {
     use super::*;
     use crate::model::Dynamics;
     use nalgebra::{Matrix2, Vector1, Vector2};
+
+    use crate::config::Preset;
+    use msgs::command_flags;
+
+    fn xy_moving() -> (crate::xy_table::XyTable, PlantState<4, 2, 4>) {
+        let m = crate::xy_table::XyTable::new(crate::xy_table::XyParams::TABLE);
+        let cfg = PlantConfig::preset_defaults(Preset::XyTable, vec![0.0, 0.0, 0.3, -0.2]);
+        let st = PlantState::new(&m, &cfg).unwrap();
+        (m, st)
+    }
+
+    fn cmd(seq: u64, stamp: u64, u: [f64; 2], flags: u32) -> ActuatorCommand {
+        let mut inputs = [0.0; MAX_INPUTS];
+        inputs[..2].copy_from_slice(&u);
+        ActuatorCommand {
+            seq,
+            stamp_mono_ns: stamp,
+            period_ns: 10_000_000,
+            inputs,
+            n_inputs: 2,
+            flags,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn the_watchdog_stops_the_plant_after_five_command_periods_and_it_comes_to_rest() {
+        let (m, mut st) = xy_moving();
+        let t0 = 1_000_000_000;
+        st.apply(&m, &cmd(0, t0, [0.0, 0.0], 0), t0);
+        st.watchdog(&m, t0 + 50_000_000);
+        assert!(st.fault.is_none(), "5 periods of silence are tolerated");
+        st.watchdog(&m, t0 + 50_000_001);
+        assert!(matches!(st.fault, Some(Fault::ControlledStop { .. })));
+        assert_eq!(st.stats.stops_category1, 1);
+        let s = st.sample(&m, t0, 0);
+        assert_ne!(s.flags & sample_flags::STOPPING, 0);
+        assert_ne!(s.flags & sample_flags::TRIPPED, 0);
+        // Decelerated with the full bound against the velocity: -10 A on x (moving +), +10 on y.
+        st.stop_input(&m);
+        assert_eq!((st.u[0], st.u[1]), (-10.0, 10.0));
+        for step in 1..=1000u64 {
+            advance(&m, &mut st, step * 1_000_000, 1e-3);
+        }
+        let speed = (0..2)
+            .map(|i| m.actuator_velocity(&st.x, i).abs())
+            .fold(0.0, f64::max);
+        assert!(speed < 0.01, "at rest after the stop: {speed}");
+        assert_eq!((st.u[0], st.u[1]), (0.0, 0.0), "then zero torque");
+        let s = st.sample(&m, t0, 0);
+        assert_eq!(s.flags & sample_flags::STOPPING, 0);
+        assert_ne!(s.flags & sample_flags::TRIPPED, 0, "latched");
+        // Latched: a normal command is ignored, a RESET one clears it.
+        st.apply(&m, &cmd(1, t0 + 1, [5.0, 5.0], 0), t0 + 1);
+        assert_eq!((st.u[0], st.stats.commands_ignored_tripped), (0.0, 1));
+        st.apply(
+            &m,
+            &cmd(2, t0 + 2, [5.0, 5.0], command_flags::RESET),
+            t0 + 2,
+        );
+        assert!(st.fault.is_none());
+        assert_eq!(st.u[0], 5.0);
+    }
+
+    #[test]
+    fn a_trip_or_non_finite_command_removes_the_torque_at_once() {
+        let (m, mut st) = xy_moving();
+        st.apply(&m, &cmd(0, 10, [5.0, 5.0], 0), 10);
+        st.apply(&m, &cmd(1, 20, [5.0, 5.0], command_flags::TRIP), 20);
+        assert_eq!(st.fault, Some(Fault::ZeroTorque));
+        assert_eq!((st.u[0], st.u[1]), (0.0, 0.0));
+        let (m, mut st) = xy_moving();
+        st.apply(&m, &cmd(0, 10, [f64::NAN, 5.0], 0), 10);
+        assert_eq!(st.fault, Some(Fault::ZeroTorque));
+        assert_eq!(st.stats.commands_rejected, 1);
+        assert!(st.u.iter().all(|v| *v == 0.0));
+        assert_ne!(st.sample(&m, 0, 0).flags & sample_flags::TRIPPED, 0);
+    }
+
+    #[test]
+    fn duplicates_gaps_and_a_restarted_controller_are_told_apart() {
+        let (m, mut st) = xy_moving();
+        st.apply(&m, &cmd(3, 100, [1.0, 0.0], 0), 100);
+        st.apply(&m, &cmd(3, 100, [2.0, 0.0], 0), 101);
+        assert_eq!((st.stats.commands_duplicate, st.u[0]), (1, 1.0));
+        st.apply(&m, &cmd(6, 200, [3.0, 0.0], 0), 201);
+        assert_eq!(st.stats.commands_gap, 2);
+        st.apply(&m, &cmd(0, 900, [4.0, 0.0], command_flags::RESET), 901);
+        assert_eq!((st.stats.controller_restarts, st.u[0]), (1, 4.0));
+    }
 
     /// x' = 0: the state is the integrated noise alone.
     struct Still;

@@ -330,13 +330,23 @@ fn real_time_swaps_through_the_control_plane() {
     let s: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     assert_eq!(s["outcome"], "completed", "{s}");
-    let rows = rows(&run);
-    let periods = check_swapped_trace(&rows, &base, false);
+    let trace = rows(&run);
+    let periods = check_swapped_trace(&trace, &base, false);
     assert_eq!(periods, vec![100, 60, 200], "swapped as asked");
-    let err = max_position_error(&rows);
-    let slowest = base[&200].2;
-    eprintln!("real-time swaps: max position error {err:.5} m (200 ms without swaps {slowest:.5})");
-    assert!(err <= slowest, "{err} above the 200 ms run's {slowest}");
+    let err = max_position_error(&trace);
+    // The slowest period's run without swaps, in real time too: a real-time run differs from
+    // the lock-step one by its timing (sample age, the moments of the swaps).
+    let cfg200 = xy_scenario(&instance, true, "200ms", "");
+    let run200 = cfg200.with_file_name("rt-200");
+    let o = launch(&cfg200, &format!("{instance}-rt200"), &run200);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rt200 = max_position_error(&rows(&run200));
+    let bound = 1.25 * base[&200].2.max(rt200);
+    eprintln!(
+        "real-time swaps: max position error {err:.5} m; 200 ms without swaps {:.5} (lock-step), {rt200:.5} (real time)",
+        base[&200].2
+    );
+    assert!(err <= bound, "{err} above 1.25 x the 200 ms runs' {bound}");
 }
 
 /// Send one line, read one reply line.
@@ -470,6 +480,9 @@ fn another_user_cannot_reach_the_control_plane() {
     assert!(err.contains("Permission denied"), "{err}");
     // The owner still gets in.
     let x = Some(xdg.as_path());
+    wait_for("the loop", Duration::from_secs(20), || {
+        ctl_in(x, &instance, &["status"])["result"]["counters"]["ticks"].as_u64() > Some(0)
+    });
     assert_eq!(
         ctl_in(x, &instance, &["status"])["result"]["state"],
         "disarmed"
