@@ -181,7 +181,13 @@ fn launch_sized<const NX: usize, const NU: usize>(
         settle_ticks: a.settle_ticks,
         timeout_ticks: (a.timeout.as_nanos() / c.period.as_nanos()) as u64,
     });
-    let rows = (k_final + 2 + approach.map_or(0, |a| a.timeout_ticks)).min(MAX_TRACE_ROWS);
+    // A daemon that waits for requests or stays after the motion runs for as long as it is
+    // asked: its trace keeps up to the limit (the collector's buffer grows as needed).
+    let rows = if opts.start_disarmed || opts.stay {
+        MAX_TRACE_ROWS
+    } else {
+        (k_final + 2 + approach.map_or(0, |a| a.timeout_ticks)).min(MAX_TRACE_ROWS)
+    };
     let u_max = SVector::<f64, NU>::from_iterator(c.u_max.iter().copied());
     let faults = crate::tick::FaultLimits {
         stale_ticks: c.faults.stale_ticks,
@@ -357,7 +363,9 @@ async fn supervise<const NX: usize, const NU: usize>(
         std::sync::atomic::Ordering::Relaxed,
     );
     let (loop_link, plane_link) = crate::swap::link();
+    let stop = Arc::new(AtomicBool::new(false));
     let ctx = Arc::new(crate::plane::PlaneContext {
+        stop: stop.clone(),
         instance: opts.instance.clone(),
         model: cfg.plant.preset.name().to_string(),
         mode: match settings.drive {
@@ -374,7 +382,6 @@ async fn supervise<const NX: usize, const NU: usize>(
     let watcher = tokio::spawn(watch_state(settings.live.clone()));
     let janitor = tokio::spawn(janitor(opts.instance.clone()));
 
-    let stop = Arc::new(AtomicBool::new(false));
     let (done_tx, mut done_rx) = tokio::sync::oneshot::channel::<()>();
     let loop_stop = Arc::clone(&stop);
     let handle = std::thread::Builder::new()

@@ -130,6 +130,9 @@ pub struct PlaneContext {
     pub periods_ns: Vec<u64>,
     pub k_final: u64,
     pub started: Instant,
+    /// The run's stop flag: `stop` sets it too, so a daemon still waiting for its plant (not
+    /// ticking yet) stops as well.
+    pub stop: Arc<std::sync::atomic::AtomicBool>,
 }
 
 /// The loop's reply, or why there is none (`busy`).
@@ -407,13 +410,11 @@ pub async fn handle(line: &[u8], ctx: &PlaneContext, tx: &mpsc::Sender<ToLoop>) 
             if let Some(e) = no_args("stop") {
                 return e;
             }
-            return match to_loop(LoopRequestKind::Stop).await {
-                Ok(a) => {
-                    tracing::info!("control plane: stop");
-                    ok_reply(&id, accepted_json(&a))
-                }
-                Err((code, msg)) => error_reply(&id, code, &msg),
-            };
+            tracing::info!("control plane: stop");
+            ctx.stop.store(true, Ordering::Relaxed);
+            // The loop ends at its next tick (or its next look at the flag while it waits for
+            // the plant): the reply does not wait for it.
+            return ok_reply(&id, json!({ "stopping": true }));
         }
         other => {
             return error_reply(
@@ -564,6 +565,7 @@ mod tests {
             periods_ns: vec![60_000_000, 100_000_000],
             k_final: 10,
             started: Instant::now(),
+            stop: Arc::default(),
         }
     }
 

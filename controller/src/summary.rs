@@ -113,6 +113,8 @@ pub struct Summary {
     pub gap_samples: u64,
     pub future_samples: u64,
     pub old_samples: u64,
+    /// The plant's sample sequence began again (a restarted plant joined).
+    pub plant_restarts: u64,
     pub trace_rows: usize,
     /// Ticks with no row in the trace: beyond its capacity, or lost in the telemetry ring.
     pub trace_dropped: u64,
@@ -176,6 +178,7 @@ impl Summary {
             gap_samples: t.stats.gap_samples,
             future_samples: t.stats.future_samples,
             old_samples: t.stats.old_samples,
+            plant_restarts: t.stats.plant_restarts,
             trace_rows: tm.rows.len(),
             trace_dropped: tm.rows_beyond_capacity + tm.records_lost,
             records_lost: tm.records_lost,

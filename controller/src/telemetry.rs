@@ -232,7 +232,8 @@ impl Telemetry {
             sample_age_ns: new_histogram(),
             command_latency_ns: new_histogram(),
             round_trip_ns: new_histogram(),
-            rows: Vec::with_capacity(trace_capacity.min(1 << 20)),
+            // Grown by the collector (not the loop) beyond this.
+            rows: Vec::with_capacity(trace_capacity.min(1 << 14)),
             records: 0,
             rows_beyond_capacity: 0,
             rows_not_recorded: 0,

@@ -526,6 +526,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 self.trip = None;
                 self.stale_run = 0;
                 self.reset_pending = true;
+                // An explicit arm waits for an explicit start.
+                self.auto_start = false;
                 self.dx_hat = SVector::zeros();
             }
             (StateRequest::Start, Armed) => {
@@ -794,11 +796,13 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 if phase == Phase::Armed {
                     // Holding the initial state until `start`.
                 } else if self.settled >= a.settle_ticks {
+                    // A launch starts by itself once; after a re-arm, `start` is asked for.
                     self.phase = if self.auto_start {
                         Phase::Run
                     } else {
                         Phase::Armed
                     };
+                    self.auto_start = false;
                 } else if self.stats.approach_ticks - self.approach_started >= a.timeout_ticks {
                     self.phase = Phase::ApproachTimedOut;
                     flags |= command_flags::HOLD;

@@ -151,6 +151,18 @@ impl<M, const NX: usize, const NU: usize, const NY: usize, const NXB: usize> Mod
 where
     M: Actuated<NX, NU> + Model<NX, NU, NY>,
 {
+    fn braked(&self, xb: &SVector<f64, NXB>) -> SVector<f64, NXB> {
+        // The base's velocities and the motor's.
+        let n = self.base.dofs();
+        SVector::from_fn(|i, _| {
+            if (n..2 * n).contains(&i) || i == NX + 1 {
+                0.0
+            } else {
+                xb[i]
+            }
+        })
+    }
+
     fn actuator_velocity(&self, xb: &SVector<f64, NXB>, i: usize) -> f64 {
         // The backlash joint's actuator is the motor side; the others are the base's.
         if i == self.params.joint {

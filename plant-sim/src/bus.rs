@@ -177,13 +177,16 @@ pub fn clean_dead_nodes(instance: &str) -> (u64, u64) {
         }
         CallbackProgression::Continue
     });
-    if cleaned + failed > 0 {
+    if cleaned > 0 {
         tracing::info!(
             instance,
             cleaned,
             failed,
             "removed the resources of dead nodes"
         );
+    } else if failed > 0 {
+        // Typically a peer that is exiting and removing its own resources right now.
+        tracing::debug!(instance, failed, "dead nodes not cleaned (yet)");
     }
     (cleaned, failed)
 }

@@ -78,4 +78,9 @@ pub trait Model<const NX: usize, const NU: usize, const NY: usize>: Dynamics<NX,
     fn actuator_velocity(&self, x: &SVector<f64, NX>, i: usize) -> f64 {
         x[NX / 2 + i]
     }
+
+    /// The state held by the brakes: every velocity zero (default layout: the second half).
+    fn braked(&self, x: &SVector<f64, NX>) -> SVector<f64, NX> {
+        SVector::from_fn(|i, _| if i < NX / 2 { x[i] } else { 0.0 })
+    }
 }

@@ -72,6 +72,9 @@ pub struct PlantStats {
     /// of the last command (0 if it never fired).
     pub watchdog_silence_ns: u64,
     pub watchdog_period_ns: u64,
+    /// The silence at the watchdog's look before the one that fired (so the stop started at
+    /// the first look after the limit: this is at most the limit).
+    pub watchdog_previous_look_ns: u64,
     /// The largest actuator speed at the stop of the process (SI units): at rest after a
     /// controlled stop.
     pub final_actuator_speed: f64,
@@ -173,6 +176,8 @@ struct PlantState<const NX: usize, const NU: usize, const NY: usize> {
     watchdog_periods: u32,
     /// Arrival stamp and period of the last fresh command (the watchdog's clock).
     last_arrival_ns: u64,
+    /// The silence the watchdog saw at its last look.
+    last_look_silence_ns: u64,
     last_period_ns: u64,
     /// (sequence, stamp) of the newest command seen, for duplicates and gaps.
     last_seen: Option<(u64, u64)>,
@@ -196,6 +201,7 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
             fault: None,
             watchdog_periods: cfg.watchdog_periods,
             last_arrival_ns: 0,
+            last_look_silence_ns: 0,
             last_period_ns: 0,
             last_seen: None,
             t_ns: 0,
@@ -325,7 +331,10 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
         let limit = self
             .last_period_ns
             .saturating_mul(u64::from(self.watchdog_periods));
-        if now_ns.saturating_sub(self.last_arrival_ns) > limit {
+        let silence = now_ns.saturating_sub(self.last_arrival_ns);
+        let previous = std::mem::replace(&mut self.last_look_silence_ns, silence);
+        if silence > limit {
+            self.stats.watchdog_previous_look_ns = previous;
             let mut direction = [0.0; NU];
             for (i, d) in direction.iter_mut().enumerate() {
                 *d = model.actuator_velocity(&self.x, i).signum();
@@ -345,7 +354,9 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
     }
 
     /// The input of a controlled stop for the coming step: full bound against each moving
-    /// actuator's velocity, zero once it reversed or is at rest.
+    /// actuator's velocity, zero once it reversed or is at rest; when every actuator has
+    /// stopped, zero torque with the holding brakes on (the plant stands still), as a drive
+    /// does at the end of a category 1 stop.
     fn stop_input<M: Model<NX, NU, NY>>(&mut self, model: &M) {
         let bounds = model.input_bounds();
         if let Some(Fault::ControlledStop { direction, stopped }) = &mut self.fault {
@@ -359,6 +370,11 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
                 } else {
                     -direction[i] * bounds[i]
                 };
+            }
+            if stopped.iter().all(|s| *s) && !self.brake {
+                // Stopped (within one step's velocity change): the brakes hold it there.
+                self.brake = true;
+                self.x = model.braked(&self.x);
             }
         }
     }
