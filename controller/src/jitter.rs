@@ -154,6 +154,9 @@ fn jitter_config(opts: &JitterOptions) -> Result<String, JitterError> {
         rt.insert("cpu".into(), toml::Value::Integer(cpu as i64));
     }
     plant.insert("rt".into(), toml::Value::Table(rt));
+    let mut watchdog = toml::Table::new();
+    watchdog.insert("periods".into(), toml::Value::Integer(100_000));
+    plant.insert("watchdog".into(), toml::Value::Table(watchdog));
     let controller = doc
         .get_mut("controller")
         .and_then(|v| v.as_table_mut())
@@ -170,6 +173,13 @@ fn jitter_config(opts: &JitterOptions) -> Result<String, JitterError> {
         crt.insert("cpu".into(), toml::Value::Integer(cpu as i64));
     }
     controller.insert("rt".into(), toml::Value::Table(crt));
+    // A latency test measures stalls, it does not stop on them: the freshness trip and the
+    // plant's command watchdog are set far beyond the period (a VM's vCPU can stall for tens
+    // of milliseconds; the default 3 ticks at 1 kHz would end the test at the first one).
+    let mut faults = toml::Table::new();
+    faults.insert("stale_ticks".into(), toml::Value::Integer(100_000));
+    faults.insert("max_sample_age".into(), toml::Value::String("10s".into()));
+    controller.insert("faults".into(), toml::Value::Table(faults));
     toml::to_string(&doc).map_err(|e| bad(e.to_string()))
 }
 

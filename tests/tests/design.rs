@@ -399,3 +399,52 @@ fn bangbang_and_trajopt_print_their_json_and_write_trajectory_files() {
             .starts_with("# robotctl trajectory v1")
     );
 }
+
+#[test]
+fn every_shipped_config_passes_check() {
+    let mut checked = 0;
+    for entry in std::fs::read_dir(workspace_root().join("configs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let out = controller(&["check", "--config", path.to_str().unwrap()]);
+        assert!(
+            out.status.success(),
+            "{}: {}",
+            path.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        checked += 1;
+    }
+    assert!(checked >= 16, "only {checked} configs");
+}
+
+#[test]
+fn the_x_y_tracker_follows_the_time_optimal_reference_planned_with_the_conservative_bound() {
+    let instance = unique_instance("xy-timeopt");
+    let (cfg, _) = scenario("xy-tracker-timeopt-100ms.toml", &instance);
+    let out = launch_with(
+        &cfg,
+        &instance,
+        &cfg.with_file_name("run"),
+        &["--in-process"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = json_stdout(&out);
+    assert_eq!(s["outcome"], "completed");
+    let max = s["tracking_error_max"].as_array().unwrap();
+    // At the samples, as the thesis' 100 ms tracker figures (a few cm at most).
+    assert!(
+        max[0].as_f64().unwrap() < 0.03 && max[1].as_f64().unwrap() < 0.03,
+        "{s}"
+    );
+    assert_eq!(
+        s["saturated_ticks"], 0,
+        "the conservative plan leaves room: {s}"
+    );
+}
