@@ -90,8 +90,27 @@ pub fn scratch_dir(instance: &str) -> PathBuf {
     dir
 }
 
-/// A pair config for the IBM 7535 arm with a set-point law (the default config's gain).
+/// Fault limits for the tests that are not about faults: a shared, loaded test machine can
+/// starve a real-time pair's processes for tens of milliseconds, which the default freshness
+/// limit (3 ticks) and command watchdog (5 periods) rightly trip on. The fault tests
+/// (`tests/faults.rs`) run with the defaults, under SCHED_FIFO.
+pub const TOLERANT_FAULTS: &str = "
+[controller.faults]
+stale_ticks = 1000
+max_sample_age = \"10s\"
+
+[plant.watchdog]
+periods = 1000
+";
+
+/// A pair config for the IBM 7535 arm with a set-point law (the default config's gain), with
+/// [`TOLERANT_FAULTS`].
 pub fn arm_config(plant_mode: &str, duration: &str, extra_controller: &str) -> String {
+    arm_config_strict(plant_mode, duration, extra_controller) + TOLERANT_FAULTS
+}
+
+/// [`arm_config`] with the default fault limits.
+pub fn arm_config_strict(plant_mode: &str, duration: &str, extra_controller: &str) -> String {
     format!(
         r#"
 [plant]
@@ -192,5 +211,5 @@ pub fn config_with_mode(shipped: &str, mode_lines: &str, duration: &str) -> Stri
             }
         }
     }
-    out
+    out + TOLERANT_FAULTS
 }

@@ -103,7 +103,7 @@ fn trace(run: &Path) -> Vec<(String, u64, Vec<f64>, u32)> {
 /// default freshness limit (3 ticks) must trip on a dead peer, not on a busy test machine.
 fn scenario(instance: &str, duration: &str) -> (PathBuf, PathBuf) {
     let dir = scratch_dir(instance);
-    let text = arm_config(REALTIME, duration, "")
+    let text = arm_config_strict(REALTIME, duration, "")
         + "\n[plant.rt]\npriority = 60\n\n[controller.rt]\npriority = 60\n";
     let cfg = write(&dir, "pair.toml", &text);
     (cfg, dir.join("run"))

@@ -33,6 +33,9 @@ fn xy_scenario(instance: &str, realtime: bool, period: &str, extra: &str) -> Pat
         }
     }
     out.push_str(extra);
+    if realtime {
+        out.push_str(TOLERANT_FAULTS);
+    }
     write(&dir, &format!("pair-{period}.toml"), &out)
 }
 
