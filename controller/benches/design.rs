@@ -29,6 +29,7 @@ fn spec() -> (PlantConfig, DesignSpec) {
             end: vec![0.6, 0.4, 0.0, 0.0],
             duration_s: 10.0,
         },
+        soft_contact: None,
     };
     (plant, spec)
 }

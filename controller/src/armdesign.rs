@@ -357,6 +357,9 @@ impl Nominal {
                     t_final_ns,
                 ))
             }
+            TrajectorySpec::Designed => Err(DesignError::Unsupported(
+                "an arm design needs [design.trajectory]".into(),
+            )),
             TrajectorySpec::File(path) => {
                 let traj = reference(plant, spec)?;
                 let end_s = traj.duration_s();
@@ -620,7 +623,7 @@ pub fn design_arm(
             DesignKind::Perturbation => {
                 perturbation_gains(&smooth_arm, &nominal, spec, n_int, t_s, &q, &r, &h)?
             }
-            DesignKind::Tracker | DesignKind::Lqg => {
+            DesignKind::Tracker | DesignKind::Lqg | DesignKind::SoftContact => {
                 return Err(DesignError::Unsupported(
                     "design_arm designs kind = \"gravity_regions\" or \"perturbation\"".into(),
                 ));
@@ -909,6 +912,7 @@ mod tests {
                 end: vec![1.4, -0.6, 0.0, 0.0],
                 duration_s: 2.0,
             },
+            soft_contact: None,
         };
         (plant, spec)
     }
@@ -1144,6 +1148,7 @@ mod tests {
                 end: vec![2.5, 0.0, 0.0, 0.0],
                 duration_s: 2.52,
             },
+            soft_contact: None,
         };
         (plant, spec)
     }

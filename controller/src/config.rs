@@ -437,7 +437,13 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
         .map_err(|e| e.in_file(path))?;
     // The law reads the full state unless a table's estimator reads the outputs.
     let nx = plant.preset.n_states();
-    let estimator = matches!(&design, Some(d) if d.kind == crate::design::DesignKind::Lqg);
+    let estimator = matches!(
+        &design,
+        Some(d) if matches!(
+            d.kind,
+            crate::design::DesignKind::Lqg | crate::design::DesignKind::SoftContact
+        )
+    );
     let table_file_only =
         matches!(controller.schedule, ScheduleConfig::Table { .. }) && design.is_none();
     if !estimator && !table_file_only && plant.n_outputs() != nx {
@@ -454,7 +460,7 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
     if estimator && controller.approach.is_some() {
         return Err(FieldError::new(
             "controller.approach",
-            "the approach regulates the measured full state; an LQG scenario starts at the ideal response's initial state instead",
+            "the approach regulates the measured full state; an LQG or soft-contact scenario starts at the ideal response's initial state instead",
         )
         .in_file(path));
     }

@@ -43,7 +43,7 @@ use std::time::Duration;
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawDesign {
-    /// `"tracker"`, `"perturbation"`, `"lqg"` or `"gravity_regions"`.
+    /// `"tracker"`, `"perturbation"`, `"lqg"`, `"gravity_regions"` or `"soft_contact"`.
     pub kind: RawDesignKind,
     /// Where the designed table is kept (relative paths: to the config file's directory).
     pub table: PathBuf,
@@ -56,10 +56,15 @@ pub struct RawDesign {
     #[serde(default)]
     pub coulomb_feedforward: Option<bool>,
     /// Tracker weights, diagonals, SI units: Q (per state), R (per input), H (per state).
+    /// `kind = "soft_contact"` takes `r` only (the control weight of the pole placement).
+    #[serde(default)]
     pub q: Vec<f64>,
     pub r: Vec<f64>,
+    #[serde(default)]
     pub h: Vec<f64>,
-    pub trajectory: RawTrajectory,
+    /// The reference (every kind but `"soft_contact"`, which makes its own).
+    #[serde(default)]
+    pub trajectory: Option<RawTrajectory>,
     /// Regulator weights of the perturbation controller (kind = "perturbation").
     #[serde(default)]
     pub perturbation: Option<RawWeights>,
@@ -70,6 +75,9 @@ pub struct RawDesign {
     /// (kind = "gravity_regions", [`crate::armdesign`]).
     #[serde(default)]
     pub regions: Option<RawRegions>,
+    /// Soft positioning against the barrier (kind = "soft_contact", [`crate::softcontact`]).
+    #[serde(default)]
+    pub soft_contact: Option<crate::softcontact::RawSoftContact>,
 }
 
 /// `[design.regions]`: where the gravity-cancellation design (NASA report eqs (6)-(8),
@@ -165,6 +173,8 @@ pub enum RawDesignKind {
     Lqg,
     #[serde(rename = "gravity_regions")]
     GravityRegions,
+    #[serde(rename = "soft_contact")]
+    SoftContact,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -180,6 +190,9 @@ pub enum DesignKind {
     /// Feed-forward cancellation of gravity with piecewise-constant `D`, `E` per region (NASA
     /// report (6)-(8), Remark 1; arms, [`crate::armdesign`]).
     GravityRegions(RegionSpec),
+    /// Soft positioning of the linear motor against its barrier, with or without the force
+    /// sensor ([`crate::softcontact`]).
+    SoftContact,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -221,6 +234,8 @@ pub enum TrajectorySpec {
         duration_s: f64,
     },
     File(PathBuf),
+    /// The design makes its own reference (`kind = "soft_contact"`: [`crate::softcontact`]).
+    Designed,
 }
 
 /// A validated `[design]`.
@@ -235,6 +250,8 @@ pub struct DesignSpec {
     pub perturbation: Option<Weights>,
     pub lqg: Option<LqgSpec>,
     pub trajectory: TrajectorySpec,
+    /// The soft-contact design (kind = "soft_contact").
+    pub soft_contact: Option<crate::softcontact::SoftContactSpec>,
 }
 
 pub const DEFAULT_SUBSTEPS: u32 = 10;
@@ -479,9 +496,43 @@ impl RawDesign {
         if substeps == 0 {
             return Err(FieldError::new("design.substeps", "must be at least 1"));
         }
-        check_diag("design.q", &self.q, n)?;
-        check_diag("design.r", &self.r, m)?;
-        check_diag("design.h", &self.h, n)?;
+        let soft_contact = match (self.kind, &self.soft_contact) {
+            (RawDesignKind::SoftContact, None) => {
+                return Err(FieldError::new(
+                    "design.soft_contact",
+                    "kind = \"soft_contact\" needs [design.soft_contact]",
+                ));
+            }
+            (RawDesignKind::SoftContact, Some(s)) => Some(s.validate(plant)?),
+            (_, Some(_)) => {
+                return Err(FieldError::new(
+                    "design.soft_contact",
+                    "applies to kind = \"soft_contact\" only",
+                ));
+            }
+            (_, None) => None,
+        };
+        if soft_contact.is_some() {
+            for (name, v) in [("design.q", &self.q), ("design.h", &self.h)] {
+                if !v.is_empty() {
+                    return Err(FieldError::new(
+                        name,
+                        "is not used by kind = \"soft_contact\" (its weights come from the prescribed poles; r is the control weight)",
+                    ));
+                }
+            }
+            check_diag("design.r", &self.r, m)?;
+            if self.r[0] <= 0.0 {
+                return Err(FieldError::new(
+                    "design.r[0]",
+                    "the pole placement needs a control weight R > 0",
+                ));
+            }
+        } else {
+            check_diag("design.q", &self.q, n)?;
+            check_diag("design.r", &self.r, m)?;
+            check_diag("design.h", &self.h, n)?;
+        }
         let perturbation = match (self.kind, &self.perturbation) {
             (RawDesignKind::Perturbation, Some(_)) if arm => {
                 return Err(FieldError::new(
@@ -495,7 +546,10 @@ impl RawDesign {
                     "kind = \"perturbation\" needs the regulator weights [design.perturbation] q, r, h",
                 ));
             }
-            (RawDesignKind::Tracker | RawDesignKind::GravityRegions, Some(_)) => {
+            (
+                RawDesignKind::Tracker | RawDesignKind::GravityRegions | RawDesignKind::SoftContact,
+                Some(_),
+            ) => {
                 return Err(FieldError::new(
                     "design.perturbation",
                     "applies to kind = \"perturbation\" only",
@@ -514,11 +568,24 @@ impl RawDesign {
             (_, None) => None,
         };
         let trajectory = match &self.trajectory {
-            RawTrajectory::Quintic {
+            None if soft_contact.is_some() => TrajectorySpec::Designed,
+            Some(_) if soft_contact.is_some() => {
+                return Err(FieldError::new(
+                    "design.trajectory",
+                    "kind = \"soft_contact\" makes its own approach motion ([design.soft_contact] duration): remove [design.trajectory]",
+                ));
+            }
+            None => {
+                return Err(FieldError::new(
+                    "design.trajectory",
+                    "is required (kind = \"quintic\" or \"file\")",
+                ));
+            }
+            Some(RawTrajectory::Quintic {
                 start,
                 end,
                 duration,
-            } => {
+            }) => {
                 for (field, v) in [("start", start), ("end", end)] {
                     if v.len() != n {
                         return Err(FieldError::new(
@@ -551,7 +618,7 @@ impl RawDesign {
                     duration_s: duration.as_secs_f64(),
                 }
             }
-            RawTrajectory::File { path } => TrajectorySpec::File(resolve(base, path)),
+            Some(RawTrajectory::File { path }) => TrajectorySpec::File(resolve(base, path)),
         };
         let kind = match (self.kind, regions) {
             (RawDesignKind::Tracker, _) => DesignKind::Tracker,
@@ -561,6 +628,7 @@ impl RawDesign {
             (RawDesignKind::GravityRegions, None) => {
                 return Err(FieldError::new("design.regions", "is missing"));
             }
+            (RawDesignKind::SoftContact, _) => DesignKind::SoftContact,
         };
         Ok(DesignSpec {
             kind,
@@ -576,6 +644,7 @@ impl RawDesign {
             perturbation,
             lqg,
             trajectory,
+            soft_contact,
         })
     }
 }
@@ -590,6 +659,8 @@ pub enum DesignError {
     Table(#[from] table::TableError),
     #[error(transparent)]
     Kalman(#[from] crate::kalman::KalmanError),
+    #[error(transparent)]
+    SoftContact(Box<crate::softcontact::SoftContactError>),
     #[error("{0}")]
     Unsupported(String),
     #[error(
@@ -688,8 +759,14 @@ pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, Des
         .as_bytes(),
     );
     h.update(format!("{:?}{:?}{:?}", spec.tracker, spec.perturbation, spec.lqg).as_bytes());
+    if let Some(sc) = &spec.soft_contact {
+        // (Appended only here: the hashes of the other kinds' tables are unchanged.)
+        h.update(format!("{sc:?}").as_bytes());
+    }
     match &spec.trajectory {
-        TrajectorySpec::Quintic { .. } => h.update(format!("{:?}", spec.trajectory).as_bytes()),
+        TrajectorySpec::Quintic { .. } | TrajectorySpec::Designed => {
+            h.update(format!("{:?}", spec.trajectory).as_bytes())
+        }
         TrajectorySpec::File(p) => {
             h.update(&std::fs::read(p).map_err(|error| TrajectoryError::Read {
                 file: p.clone(),
@@ -720,6 +797,11 @@ pub fn reference(plant: &PlantConfig, spec: &DesignSpec) -> Result<Trajectory, D
             path,
             &Expect::for_preset(plant.preset, Some(dynamics_hash(plant))),
         )?,
+        TrajectorySpec::Designed => {
+            return Err(DesignError::Unsupported(
+                "this design makes its own reference; it has no trajectory".into(),
+            ));
+        }
     })
 }
 
@@ -760,6 +842,7 @@ pub fn design(
 ) -> Result<GainTable, DesignError> {
     match spec.kind {
         DesignKind::Lqg => crate::lqg::design_lqg(plant, spec, progress),
+        DesignKind::SoftContact => crate::softcontact::design_soft_contact(plant, spec, progress),
         DesignKind::GravityRegions(_) => crate::armdesign::design_arm(plant, spec, progress),
         DesignKind::Perturbation if plant.preset.is_arm() => {
             crate::armdesign::design_arm(plant, spec, progress)
@@ -830,6 +913,11 @@ fn design_xy(
             DesignKind::GravityRegions(_) => {
                 return Err(DesignError::Unsupported(
                     "the gravity-cancellation design is for the arms".into(),
+                ));
+            }
+            DesignKind::SoftContact => {
+                return Err(DesignError::Unsupported(
+                    "the soft-contact design is for the linear motor".into(),
                 ));
             }
             DesignKind::Perturbation | DesignKind::Lqg => {
@@ -945,6 +1033,7 @@ mod tests {
                 end: vec![0.6, 0.4, 0.0, 0.0],
                 duration_s: 1.125,
             },
+            soft_contact: None,
         };
         (plant, spec)
     }

@@ -175,6 +175,25 @@ fn launch_sized<const NX: usize, const NU: usize>(
             (make(period_ns)?, others)
         }
     };
+    // The outer force loop of a soft-contact force design, per period's schedule.
+    let (schedule, others) = match cfg.design.as_ref().and_then(|d| d.soft_contact.as_ref()) {
+        Some(sc) => {
+            let with = |s: Schedule<NX, NU>| -> Result<Schedule<NX, NU>, LaunchError> {
+                Ok(match crate::softcontact::force_loop(&cfg.plant, sc, &s)? {
+                    Some(fl) => s.with_force_loop(fl),
+                    None => s,
+                })
+            };
+            (
+                with(schedule)?,
+                others
+                    .into_iter()
+                    .map(with)
+                    .collect::<Result<Vec<_>, _>>()?,
+            )
+        }
+        None => (schedule, others),
+    };
     let k_final = (c.duration.as_nanos() / c.period.as_nanos()) as u64;
     let approach = c.approach.map(|a| ApproachTicks {
         tolerance: a.tolerance,
@@ -235,6 +254,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
             "lockstep",
         );
         summary.transport = "in-process";
+        summary.contact = contact_figures(cfg, &report.telemetry.rows);
         let ending = match summary.outcome {
             Outcome::ApproachTimedOut => Ending::ApproachTimedOut,
             Outcome::Tripped => Ending::Tripped,
@@ -264,6 +284,8 @@ fn launch_sized<const NX: usize, const NU: usize>(
         cfg.plant.preset.name(),
         mode,
     );
+    let mut summary = summary;
+    summary.contact = contact_figures(cfg, &report.telemetry.rows);
     let ending = match (ending, &summary.outcome) {
         (Some(sig), _) => Ending::Signal(sig),
         (None, Outcome::ApproachTimedOut) => Ending::ApproachTimedOut,
@@ -280,6 +302,27 @@ fn launch_sized<const NX: usize, const NU: usize>(
         out_dir,
         ending,
     })
+}
+
+/// The contact figures of the trace (non-real-time, after the run): the preload of a
+/// soft-contact design, `x2'` as the contacting body's velocity on the linear motor.
+fn contact_figures(
+    cfg: &PairConfig,
+    rows: &[crate::tick::TraceRow],
+) -> Option<crate::summary::ContactFigures> {
+    let preload = cfg
+        .design
+        .as_ref()
+        .and_then(|d| d.soft_contact.as_ref())
+        .map(|sc| sc.preload_n);
+    let geometry = (cfg.plant.preset == plant_sim::config::Preset::LinearMotor).then_some(
+        crate::summary::ContactGeometry {
+            position_state: 1,
+            velocity_state: 3,
+            barrier_m: plant_sim::linear_motor::MotorParams::BENCH.barrier_m,
+        },
+    );
+    crate::summary::ContactFigures::from_rows(rows, preload, geometry)
 }
 
 fn write_run_dir<const NX: usize, const NU: usize>(

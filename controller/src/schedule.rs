@@ -58,6 +58,8 @@ pub struct Schedule<const NX: usize, const NU: usize> {
     estimator: Option<Estimator<NX, NU>>,
     /// No feedback: the law reads no output.
     open_loop: bool,
+    /// The outer force loop of a soft-contact force design ([`crate::force`]).
+    force_loop: Option<crate::force::ForceLoop<NX>>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -116,6 +118,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         Ok(Self {
             estimator: None,
             open_loop: false,
+            force_loop: None,
             period_ns,
             table_id,
             entries,
@@ -241,12 +244,23 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
             entries,
             estimator: None,
             open_loop: true,
+            force_loop: None,
             ..self.clone()
         }
     }
 
     pub fn estimator(&self) -> Option<&Estimator<NX, NU>> {
         self.estimator.as_ref()
+    }
+
+    /// The outer force loop applied before the law (set-up).
+    pub fn with_force_loop(mut self, force_loop: crate::force::ForceLoop<NX>) -> Self {
+        self.force_loop = Some(force_loop);
+        self
+    }
+
+    pub fn force_loop(&self) -> Option<&crate::force::ForceLoop<NX>> {
+        self.force_loop.as_ref()
     }
 
     /// How many outputs the law reads: the estimator's, the full state, or (open loop) any.

@@ -119,6 +119,98 @@ pub struct Summary {
     /// Tick records the loop dropped because the telemetry ring was full (their latencies are
     /// missing from the histograms too).
     pub records_lost: u64,
+    /// Where the plant reports a contact force (the linear motor's barrier): the contact figures
+    /// of the trace ([`ContactFigures`]); `null` otherwise.
+    pub contact: Option<ContactFigures>,
+}
+
+/// Band of the settling time: within 5 % of the preload.
+pub const SETTLING_BAND: f64 = 0.05;
+
+/// The contact figures of a run, from its trace rows (at the controller's period: a contact
+/// transient shorter than a period, such as the stiff barrier's impact, is only sampled).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ContactFigures {
+    /// Largest contact force over the samples (N).
+    pub peak_force_n: f64,
+    /// Contact force at the last sample (N).
+    pub final_force_n: f64,
+    /// Plant time of the first sample with a contact force (s); `null`: never in contact.
+    pub first_contact_s: Option<f64>,
+    /// The contacting body's velocity at the first contact, from the true state: at the last
+    /// sample before the first one in contact (the approach speed; the sample in contact has
+    /// already been braked by the barrier); `null` without a true state or a contact.
+    pub impact_velocity_mps: Option<f64>,
+    /// From the first contact to the sample after which the contact force stays within 5 % of
+    /// the preload to the end of the trace (s); `null` if it never does, or without a preload.
+    pub settling_time_s: Option<f64>,
+    /// The preload the scenario holds (N), where it has one.
+    pub preload_n: Option<f64>,
+}
+
+/// Where the contacting body is in the true state, and the barrier (the linear motor: `x2`,
+/// `x2'`, `d`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactGeometry {
+    pub position_state: usize,
+    pub velocity_state: usize,
+    pub barrier_m: f64,
+}
+
+impl ContactFigures {
+    /// `None` when no row carries a contact force. The first contact is the first sample with a
+    /// contact force or (with `geometry` and a true state) beyond the barrier: a sample taken
+    /// while the body rebounds from its first impact is beyond the barrier with no force.
+    pub fn from_rows(
+        rows: &[TraceRow],
+        preload_n: Option<f64>,
+        geometry: Option<ContactGeometry>,
+    ) -> Option<Self> {
+        let forces: Vec<(usize, f64)> = rows
+            .iter()
+            .enumerate()
+            .filter_map(|(i, r)| r.contact_force_n.map(|f| (i, f)))
+            .collect();
+        let &(_, final_force_n) = forces.last()?;
+        let peak_force_n = forces.iter().map(|(_, f)| *f).fold(0.0, f64::max);
+        let beyond = |r: &TraceRow| match (geometry, r.true_x) {
+            (Some(g), Some(x)) => x[g.position_state] > g.barrier_m,
+            _ => false,
+        };
+        let first = rows
+            .iter()
+            .position(|r| r.contact_force_n.is_some_and(|f| f > 0.0) || beyond(r));
+        let time = |i: usize| rows[i].plant_time_ns as f64 * 1e-9;
+        let impact_velocity_mps = match (first, geometry) {
+            (Some(i), Some(g)) => rows[i.saturating_sub(1)]
+                .true_x
+                .map(|x| x[g.velocity_state]),
+            _ => None,
+        };
+        let settling_time_s = match (first, preload_n) {
+            (Some(i0), Some(p)) => {
+                let outside = |f: f64| (f - p).abs() > SETTLING_BAND * p.abs();
+                match forces.iter().rposition(|(_, f)| outside(*f)) {
+                    // Never outside after contact (nor before): settled at the first contact.
+                    None => Some(0.0),
+                    Some(j) if j + 1 < forces.len() => {
+                        let (i, _) = forces[j + 1];
+                        Some((time(i) - time(i0)).max(0.0))
+                    }
+                    Some(_) => None,
+                }
+            }
+            _ => None,
+        };
+        Some(Self {
+            peak_force_n,
+            final_force_n,
+            first_contact_s: first.map(time),
+            impact_velocity_mps,
+            settling_time_s,
+            preload_n,
+        })
+    }
 }
 
 impl Summary {
@@ -179,6 +271,7 @@ impl Summary {
             trace_rows: tm.rows.len(),
             trace_dropped: tm.rows_beyond_capacity + tm.records_lost,
             records_lost: tm.records_lost,
+            contact: None,
         }
     }
 
@@ -232,6 +325,21 @@ impl Summary {
         let _ = writeln!(s, "  publish->applied  {}", lat(&self.command_latency_us));
         let _ = writeln!(s, "  sample age        {}", lat(&self.sample_age_us));
         let _ = writeln!(s, "  tick compute      {}", lat(&self.compute_time_us));
+        if let Some(c) = &self.contact {
+            let opt = |v: Option<f64>, unit: &str, scale: f64| {
+                v.map_or("n/a".to_string(), |v| format!("{:.4} {unit}", v * scale))
+            };
+            let _ = writeln!(
+                s,
+                "  contact           peak {:.3} N, final {:.3} N (preload {}), impact velocity {}, settling time {} (5 %), first contact at {}",
+                c.peak_force_n,
+                c.final_force_n,
+                opt(c.preload_n, "N", 1.0),
+                opt(c.impact_velocity_mps, "mm/s", 1e3),
+                opt(c.settling_time_s, "s", 1.0),
+                opt(c.first_contact_s, "s", 1.0),
+            );
+        }
         let _ = writeln!(
             s,
             "  plant time {:.3} s, wall time {:.3} s (real-time factor {:.1})",
@@ -257,8 +365,10 @@ impl std::fmt::Debug for Sci {
 }
 
 /// The trace as CSV: `k,phase,plant_time_s,sample_seq,x1..xn,xref1..xrefn,u1..um,cmd_flags`,
-/// then `true1..truen`, the plant's true state where the plant has one (empty otherwise). `x` is
-/// the state the law used: measured, or estimated by an LQG compensator.
+/// then `true1..truen`, the plant's true state where the plant has one (empty otherwise), then
+/// `period_s,table_id`, and last `contact_force_n` (empty where the plant reports none). `x` is
+/// the state the law used: measured, or estimated by an LQG compensator; `xref` the reference
+/// the law used (with a soft-contact force loop's correction).
 /// Values are written with Rust's shortest round-trip formatting, so equal runs give equal files.
 pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
     let mut s = String::from("k,phase,plant_time_s,sample_seq");
@@ -275,7 +385,7 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
     for i in 1..=nx {
         let _ = write!(s, ",true{i}");
     }
-    s.push_str(",period_s,table_id\n");
+    s.push_str(",period_s,table_id,contact_force_n\n");
     for r in rows {
         let phase = match r.phase {
             Phase::Approach => "approach",
@@ -307,6 +417,12 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
             }
         }
         let _ = write!(s, ",{},{:016x}", r.period_ns as f64 * 1e-9, r.table_id);
+        match r.contact_force_n {
+            Some(f) => {
+                let _ = write!(s, ",{f}");
+            }
+            None => s.push(','),
+        }
         s.push('\n');
     }
     s

@@ -432,6 +432,7 @@ mod tests {
                 u: [0.0; MAX_INPUTS],
                 cmd_flags: 0,
                 true_x: None,
+                contact_force_n: None,
             },
             wake_latency_ns: Some(1000 + k),
             period_error_ns: None,

@@ -229,6 +229,8 @@ pub struct TraceRow {
     pub cmd_flags: u32,
     /// The plant's true state (simulators only; `None` from a hardware plant).
     pub true_x: Option<[f64; MAX_STATES]>,
+    /// The contact force the plant reports (`sample_flags::CONTACT_FORCE_VALID`), N.
+    pub contact_force_n: Option<f64>,
 }
 
 /// Counters of a run.
@@ -309,6 +311,8 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     reset_pending: bool,
     /// The newest sample sequence received (for duplicates and gaps).
     last_seen_seq: Option<u64>,
+    /// The outer force loop's state (soft-contact force designs, [`crate::force`]).
+    force: crate::force::ForceState,
 }
 
 impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
@@ -328,6 +332,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             trip: None,
             reset_pending: true,
             last_seen_seq: None,
+            force: crate::force::ForceState::default(),
             schedules: vec![schedule],
             current: 0,
             auto_start: true,
@@ -365,6 +370,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                     u: [0.0; MAX_INPUTS],
                     cmd_flags: 0,
                     true_x: None,
+                    contact_force_n: None,
                 },
                 wake_latency_ns: None,
                 period_error_ns: None,
@@ -639,6 +645,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             u: [0.0; MAX_INPUTS],
             cmd_flags: flags,
             true_x: None,
+            contact_force_n: None,
         };
         cmd
     }
@@ -720,6 +727,15 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 (self.k, e, e.u_ff, 0)
             }
         };
+        // The outer force loop of a soft-contact table corrects the law's reference.
+        let entry = &self.force.adjust(
+            schedule.force_loop(),
+            phase,
+            s,
+            self.record.row.cmd_flags,
+            &mut self.dx_hat,
+            entry,
+        );
         let x_ref = entry.x_ref;
         self.dx_hat_prev = self.dx_hat;
         // The state the law acts on: measured, or the compensator's estimate [28].
@@ -843,6 +859,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 u: inputs,
                 cmd_flags: flags,
                 true_x: (s.flags & sample_flags::TRUE_STATE_VALID != 0).then_some(s.true_state),
+                contact_force_n: (s.flags & sample_flags::CONTACT_FORCE_VALID != 0)
+                    .then_some(s.contact_force_n),
             };
         }
         cmd
