@@ -427,3 +427,95 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::{MAX_INPUTS, MAX_STATES};
+
+    fn row(t_ms: u64, x2: f64, v2: f64, f: f64) -> TraceRow {
+        let mut x = [0.0; MAX_STATES];
+        x[1] = x2;
+        x[3] = v2;
+        TraceRow {
+            phase: Phase::Run,
+            k: t_ms,
+            period_ns: 1_000_000,
+            table_id: 0,
+            plant_time_ns: t_ms * 1_000_000,
+            sample_seq: t_ms,
+            x: [0.0; MAX_STATES],
+            x_ref: [0.0; MAX_STATES],
+            u: [0.0; MAX_INPUTS],
+            cmd_flags: 0,
+            true_x: Some(x),
+            contact_force_n: Some(f),
+        }
+    }
+
+    const G: ContactGeometry = ContactGeometry {
+        position_state: 1,
+        velocity_state: 3,
+        barrier_m: 0.1,
+    };
+
+    #[test]
+    fn the_contact_figures_of_a_trace() {
+        let rows = vec![
+            row(0, 0.098, 0.02, 0.0),
+            row(1, 0.099, 0.015, 0.0),
+            // Rebounding at the sample after the impact: beyond the barrier, no force.
+            row(2, 0.10001, -0.001, 0.0),
+            row(3, 0.10002, 0.0, 3.5),
+            row(4, 0.10002, 0.0, 2.3),
+            row(5, 0.10002, 0.0, 2.05),
+            row(6, 0.10002, 0.0, 1.97),
+            row(7, 0.10002, 0.0, 2.01),
+        ];
+        let c = ContactFigures::from_rows(&rows, Some(2.0), Some(G)).unwrap();
+        assert_eq!(c.peak_force_n, 3.5);
+        assert_eq!(c.final_force_n, 2.01);
+        assert_eq!(c.first_contact_s, Some(0.002));
+        // The approach speed at the last sample before the first contact.
+        assert_eq!(c.impact_velocity_mps, Some(0.015));
+        // Within 5 % from 5 ms on; first contact at 2 ms.
+        assert!((c.settling_time_s.unwrap() - 0.003).abs() < 1e-12);
+        // Outside the band at the end: not settled; no preload: no settling time.
+        let mut late = rows.clone();
+        late.push(row(8, 0.10002, 0.0, 2.5));
+        let c = ContactFigures::from_rows(&late, Some(2.0), Some(G)).unwrap();
+        assert_eq!(c.settling_time_s, None);
+        let c = ContactFigures::from_rows(&rows, None, Some(G)).unwrap();
+        assert_eq!((c.settling_time_s, c.preload_n), (None, None));
+        // Without the geometry the first contact is the first force.
+        let c = ContactFigures::from_rows(&rows, Some(2.0), None).unwrap();
+        assert_eq!(c.first_contact_s, Some(0.003));
+        assert_eq!(c.impact_velocity_mps, None);
+    }
+
+    #[test]
+    fn no_contact_force_no_figures_and_never_in_contact_no_times() {
+        let mut r = row(0, 0.05, 0.1, 0.0);
+        r.contact_force_n = None;
+        assert_eq!(ContactFigures::from_rows(&[r], Some(2.0), Some(G)), None);
+        let c = ContactFigures::from_rows(&[row(0, 0.05, 0.1, 0.0)], Some(2.0), Some(G)).unwrap();
+        assert_eq!(
+            (c.first_contact_s, c.impact_velocity_mps, c.settling_time_s),
+            (None, None, None)
+        );
+    }
+
+    #[test]
+    fn the_trace_csv_ends_with_the_contact_force() {
+        let mut rows = vec![row(0, 0.1, 0.0, 1.25)];
+        let mut r = row(1, 0.1, 0.0, 0.0);
+        r.contact_force_n = None;
+        rows.push(r);
+        let csv = trace_csv(&rows, 4, 1);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert!(lines[0].ends_with(",period_s,table_id,contact_force_n"));
+        assert!(lines[1].ends_with(",1.25"), "{}", lines[1]);
+        assert!(lines[2].ends_with(','), "{}", lines[2]);
+        assert_eq!(lines[0].split(',').count(), lines[1].split(',').count());
+    }
+}

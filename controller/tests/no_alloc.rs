@@ -218,3 +218,55 @@ fn tracker_and_perturbation_ticks_allocate_nothing_after_set_up() {
         assert_eq!(t.stats.run_ticks, 5_000);
     }
 }
+
+#[test]
+fn soft_contact_ticks_with_the_force_loop_allocate_nothing_after_set_up() {
+    // The soft-contact force design: the compensator on the encoder and the force sensor, and
+    // the outer force loop (contact latched half-way, the integral running and clamped).
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap();
+    let mut cfg =
+        controller::config::load_pair(&root.join("configs/linear-motor-soft-force.toml")).unwrap();
+    let scratch = std::env::temp_dir().join(format!(
+        "robotctl-no-alloc-soft-{}.rctl",
+        std::process::id()
+    ));
+    cfg.design.as_mut().unwrap().table = scratch.clone();
+    let table = controller::design::load_or_design(&cfg, &scratch).unwrap();
+    let _ = std::fs::remove_file(&scratch);
+    let schedule = Schedule::<4, 1>::from_table(&table, "linear-motor", 2_000_000).unwrap();
+    let sc = cfg.design.as_ref().unwrap().soft_contact.clone().unwrap();
+    let fl = controller::softcontact::force_loop(&cfg.plant, &sc, &schedule)
+        .unwrap()
+        .unwrap();
+    let schedule = schedule.with_force_loop(fl);
+    let mut t = Ticker::new(schedule, nalgebra::Vector1::new(24.0), None, 5_000);
+    let (mut producer, collector) = records(FullPolicy::Drop, 100);
+    let before = allocations();
+    let mut s = sample(0, &Vector4::zeros());
+    s.n_outputs = 2;
+    s.n_inputs = 1;
+    s.flags |= sample_flags::CONTACT_FORCE_VALID;
+    for seq in 0..5_000u64 {
+        s.seq = seq;
+        s.outputs[0] = 0.1 * (seq as f64 / 2_500.0).min(1.0);
+        s.outputs[1] = if seq > 2_500 { 1.0 } else { 0.0 };
+        s.contact_force_n = s.outputs[1];
+        let cmd = t.tick(&s, 0);
+        producer.push(*t.last_record());
+        assert!(cmd.inputs[0].is_finite());
+    }
+    assert_eq!(
+        allocations() - before,
+        0,
+        "allocations in 5000 soft-contact ticks"
+    );
+    drop(producer);
+    assert_eq!(collector.join(0).rows.len(), 100);
+    let last = t.last_record().row;
+    assert_eq!(last.contact_force_n, Some(1.0));
+    // The force loop moved the law's reference beyond the table's end point.
+    let end = table.periods[0].x_ref_at(table.periods[0].horizon as usize, 4)[0];
+    assert!(last.x_ref[0] > end, "{} vs {end}", last.x_ref[0]);
+}
