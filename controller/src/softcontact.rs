@@ -41,9 +41,14 @@
 //!    that contact is made and the position loop alone holds a static contact force `F_end`.
 //!    At rest in contact the spring carries the barrier's reaction, `k (x1 - x2) = k_c (x2 - d) =
 //!    F` and `b u = F`, and the law `u = -K (x - x_ref)` with `x_ref = [d + delta, d + delta,
-//!    0, 0]` gives `F = S delta` with the static stiffness of the contact under the position
-//!    loop `S = (K1 + K2) / (1/b + K1/k + (K1 + K2)/k_c)` (N/m; `1/k_c = 0` for the impulsive
-//!    barrier). Without a force sensor the preload can only come from there:
+//!    0, 0]` on the exact state gives `F = S delta` with the static stiffness of the contact
+//!    under the position loop `S = (K1 + K2) / (1/b + K1/k + (K1 + K2)/k_c)` (N/m; `1/k_c = 0`
+//!    for the impulsive barrier, [`static_stiffness_npm`]). The law acts on the predictor's
+//!    estimate, though, and in contact the predictor (on the free-motion model) is biased, so the
+//!    design takes `S` from the steady state of the whole loop in contact (plant, predictor,
+//!    law: [`contact_stiffness_npm`]; 587 N/m for the shipped position-only design against 474
+//!    N/m on the exact state, 423 N/m with the force sensor). Without a force sensor the preload
+//!    can only come from there:
 //!    `F_end = preload_n` (position only). With the force sensor the reference ends closer to
 //!    the barrier, `F_end = approach_force_n` (below the preload, above the contact threshold so
 //!    that contact is detected), and the outer force loop ([`crate::force`]) establishes the
