@@ -121,6 +121,98 @@ pub struct Summary {
     /// Tick records the loop dropped because the telemetry ring was full (their latencies are
     /// missing from the histograms too).
     pub records_lost: u64,
+    /// Where the plant reports a contact force (the linear motor's barrier): the contact figures
+    /// of the trace ([`ContactFigures`]); `null` otherwise.
+    pub contact: Option<ContactFigures>,
+}
+
+/// Band of the settling time: within 5 % of the preload.
+pub const SETTLING_BAND: f64 = 0.05;
+
+/// The contact figures of a run, from its trace rows (at the controller's period: a contact
+/// transient shorter than a period, such as the stiff barrier's impact, is only sampled).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ContactFigures {
+    /// Largest contact force over the samples (N).
+    pub peak_force_n: f64,
+    /// Contact force at the last sample (N).
+    pub final_force_n: f64,
+    /// Plant time of the first sample with a contact force (s); `null`: never in contact.
+    pub first_contact_s: Option<f64>,
+    /// The contacting body's velocity at the first contact, from the true state: at the last
+    /// sample before the first one in contact (the approach speed; the sample in contact has
+    /// already been braked by the barrier); `null` without a true state or a contact.
+    pub impact_velocity_mps: Option<f64>,
+    /// From the first contact to the sample after which the contact force stays within 5 % of
+    /// the preload to the end of the trace (s); `null` if it never does, or without a preload.
+    pub settling_time_s: Option<f64>,
+    /// The preload the scenario holds (N), where it has one.
+    pub preload_n: Option<f64>,
+}
+
+/// Where the contacting body is in the true state, and the barrier (the linear motor: `x2`,
+/// `x2'`, `d`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactGeometry {
+    pub position_state: usize,
+    pub velocity_state: usize,
+    pub barrier_m: f64,
+}
+
+impl ContactFigures {
+    /// `None` when no row carries a contact force. The first contact is the first sample with a
+    /// contact force or (with `geometry` and a true state) beyond the barrier: a sample taken
+    /// while the body rebounds from its first impact is beyond the barrier with no force.
+    pub fn from_rows(
+        rows: &[TraceRow],
+        preload_n: Option<f64>,
+        geometry: Option<ContactGeometry>,
+    ) -> Option<Self> {
+        let forces: Vec<(usize, f64)> = rows
+            .iter()
+            .enumerate()
+            .filter_map(|(i, r)| r.contact_force_n.map(|f| (i, f)))
+            .collect();
+        let &(_, final_force_n) = forces.last()?;
+        let peak_force_n = forces.iter().map(|(_, f)| *f).fold(0.0, f64::max);
+        let beyond = |r: &TraceRow| match (geometry, r.true_x) {
+            (Some(g), Some(x)) => x[g.position_state] > g.barrier_m,
+            _ => false,
+        };
+        let first = rows
+            .iter()
+            .position(|r| r.contact_force_n.is_some_and(|f| f > 0.0) || beyond(r));
+        let time = |i: usize| rows[i].plant_time_ns as f64 * 1e-9;
+        let impact_velocity_mps = match (first, geometry) {
+            (Some(i), Some(g)) => rows[i.saturating_sub(1)]
+                .true_x
+                .map(|x| x[g.velocity_state]),
+            _ => None,
+        };
+        let settling_time_s = match (first, preload_n) {
+            (Some(i0), Some(p)) => {
+                let outside = |f: f64| (f - p).abs() > SETTLING_BAND * p.abs();
+                match forces.iter().rposition(|(_, f)| outside(*f)) {
+                    // Never outside after contact (nor before): settled at the first contact.
+                    None => Some(0.0),
+                    Some(j) if j + 1 < forces.len() => {
+                        let (i, _) = forces[j + 1];
+                        Some((time(i) - time(i0)).max(0.0))
+                    }
+                    Some(_) => None,
+                }
+            }
+            _ => None,
+        };
+        Some(Self {
+            peak_force_n,
+            final_force_n,
+            first_contact_s: first.map(time),
+            impact_velocity_mps,
+            settling_time_s,
+            preload_n,
+        })
+    }
 }
 
 impl Summary {
@@ -182,6 +274,7 @@ impl Summary {
             trace_rows: tm.rows.len(),
             trace_dropped: tm.rows_beyond_capacity + tm.records_lost,
             records_lost: tm.records_lost,
+            contact: None,
         }
     }
 
@@ -235,6 +328,21 @@ impl Summary {
         let _ = writeln!(s, "  publish->applied  {}", lat(&self.command_latency_us));
         let _ = writeln!(s, "  sample age        {}", lat(&self.sample_age_us));
         let _ = writeln!(s, "  tick compute      {}", lat(&self.compute_time_us));
+        if let Some(c) = &self.contact {
+            let opt = |v: Option<f64>, unit: &str, scale: f64| {
+                v.map_or("n/a".to_string(), |v| format!("{:.4} {unit}", v * scale))
+            };
+            let _ = writeln!(
+                s,
+                "  contact           peak {:.3} N, final {:.3} N (preload {}), impact velocity {}, settling time {} (5 %), first contact at {}",
+                c.peak_force_n,
+                c.final_force_n,
+                opt(c.preload_n, "N", 1.0),
+                opt(c.impact_velocity_mps, "mm/s", 1e3),
+                opt(c.settling_time_s, "s", 1.0),
+                opt(c.first_contact_s, "s", 1.0),
+            );
+        }
         let _ = writeln!(
             s,
             "  plant time {:.3} s, wall time {:.3} s (real-time factor {:.1})",
@@ -260,8 +368,10 @@ impl std::fmt::Debug for Sci {
 }
 
 /// The trace as CSV: `k,phase,plant_time_s,sample_seq,x1..xn,xref1..xrefn,u1..um,cmd_flags`,
-/// then `true1..truen`, the plant's true state where the plant has one (empty otherwise). `x` is
-/// the state the law used: measured, or estimated by an LQG compensator.
+/// then `true1..truen`, the plant's true state where the plant has one (empty otherwise), then
+/// `period_s,table_id`, and last `contact_force_n` (empty where the plant reports none). `x` is
+/// the state the law used: measured, or estimated by an LQG compensator; `xref` the reference
+/// the law used (with a soft-contact force loop's correction).
 /// Values are written with Rust's shortest round-trip formatting, so equal runs give equal files.
 pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
     let mut s = String::from("k,phase,plant_time_s,sample_seq");
@@ -278,7 +388,7 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
     for i in 1..=nx {
         let _ = write!(s, ",true{i}");
     }
-    s.push_str(",period_s,table_id\n");
+    s.push_str(",period_s,table_id,contact_force_n\n");
     for r in rows {
         let phase = match r.phase {
             Phase::Approach => "approach",
@@ -310,7 +420,105 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
             }
         }
         let _ = write!(s, ",{},{:016x}", r.period_ns as f64 * 1e-9, r.table_id);
+        match r.contact_force_n {
+            Some(f) => {
+                let _ = write!(s, ",{f}");
+            }
+            None => s.push(','),
+        }
         s.push('\n');
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::{MAX_INPUTS, MAX_STATES};
+
+    fn row(t_ms: u64, x2: f64, v2: f64, f: f64) -> TraceRow {
+        let mut x = [0.0; MAX_STATES];
+        x[1] = x2;
+        x[3] = v2;
+        TraceRow {
+            phase: Phase::Run,
+            k: t_ms,
+            period_ns: 1_000_000,
+            table_id: 0,
+            plant_time_ns: t_ms * 1_000_000,
+            sample_seq: t_ms,
+            x: [0.0; MAX_STATES],
+            x_ref: [0.0; MAX_STATES],
+            u: [0.0; MAX_INPUTS],
+            cmd_flags: 0,
+            true_x: Some(x),
+            contact_force_n: Some(f),
+        }
+    }
+
+    const G: ContactGeometry = ContactGeometry {
+        position_state: 1,
+        velocity_state: 3,
+        barrier_m: 0.1,
+    };
+
+    #[test]
+    fn the_contact_figures_of_a_trace() {
+        let rows = vec![
+            row(0, 0.098, 0.02, 0.0),
+            row(1, 0.099, 0.015, 0.0),
+            // Rebounding at the sample after the impact: beyond the barrier, no force.
+            row(2, 0.10001, -0.001, 0.0),
+            row(3, 0.10002, 0.0, 3.5),
+            row(4, 0.10002, 0.0, 2.3),
+            row(5, 0.10002, 0.0, 2.05),
+            row(6, 0.10002, 0.0, 1.97),
+            row(7, 0.10002, 0.0, 2.01),
+        ];
+        let c = ContactFigures::from_rows(&rows, Some(2.0), Some(G)).unwrap();
+        assert_eq!(c.peak_force_n, 3.5);
+        assert_eq!(c.final_force_n, 2.01);
+        assert_eq!(c.first_contact_s, Some(0.002));
+        // The approach speed at the last sample before the first contact.
+        assert_eq!(c.impact_velocity_mps, Some(0.015));
+        // Within 5 % from 5 ms on; first contact at 2 ms.
+        assert!((c.settling_time_s.unwrap() - 0.003).abs() < 1e-12);
+        // Outside the band at the end: not settled; no preload: no settling time.
+        let mut late = rows.clone();
+        late.push(row(8, 0.10002, 0.0, 2.5));
+        let c = ContactFigures::from_rows(&late, Some(2.0), Some(G)).unwrap();
+        assert_eq!(c.settling_time_s, None);
+        let c = ContactFigures::from_rows(&rows, None, Some(G)).unwrap();
+        assert_eq!((c.settling_time_s, c.preload_n), (None, None));
+        // Without the geometry the first contact is the first force.
+        let c = ContactFigures::from_rows(&rows, Some(2.0), None).unwrap();
+        assert_eq!(c.first_contact_s, Some(0.003));
+        assert_eq!(c.impact_velocity_mps, None);
+    }
+
+    #[test]
+    fn no_contact_force_no_figures_and_never_in_contact_no_times() {
+        let mut r = row(0, 0.05, 0.1, 0.0);
+        r.contact_force_n = None;
+        assert_eq!(ContactFigures::from_rows(&[r], Some(2.0), Some(G)), None);
+        let c = ContactFigures::from_rows(&[row(0, 0.05, 0.1, 0.0)], Some(2.0), Some(G)).unwrap();
+        assert_eq!(
+            (c.first_contact_s, c.impact_velocity_mps, c.settling_time_s),
+            (None, None, None)
+        );
+    }
+
+    #[test]
+    fn the_trace_csv_ends_with_the_contact_force() {
+        let mut rows = vec![row(0, 0.1, 0.0, 1.25)];
+        let mut r = row(1, 0.1, 0.0, 0.0);
+        r.contact_force_n = None;
+        rows.push(r);
+        let csv = trace_csv(&rows, 4, 1);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert!(lines[0].ends_with(",period_s,table_id,contact_force_n"));
+        assert!(lines[1].ends_with(",1.25"), "{}", lines[1]);
+        assert!(lines[2].ends_with(','), "{}", lines[2]);
+        assert_eq!(lines[0].split(',').count(), lines[1].split(',').count());
+    }
 }
