@@ -225,6 +225,13 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         &self.entries[i]
     }
 
+    /// A compensator for the tests (a table's comes with `from_table`).
+    #[cfg(test)]
+    pub(crate) fn with_estimator(mut self, e: Estimator<NX, NU>) -> Self {
+        self.estimator = Some(e);
+        self
+    }
+
     /// Fault injection for the tests (a validated schedule holds no NaN otherwise).
     #[cfg(test)]
     pub(crate) fn entries_mut(&mut self) -> &mut [ScheduleEntry<NX, NU>] {

@@ -384,6 +384,53 @@ mod tests {
     }
 
     #[test]
+    fn a_swap_off_the_grid_re_expresses_the_prediction_for_the_shorter_interval() {
+        use crate::schedule::{Estimator, EstimatorEntry};
+        use nalgebra::{Matrix2, Matrix2x1};
+        // dx_hat' = dx_hat + 0.5 (y - x_ref): the prediction moves half-way to the measured
+        // deviation each interval (a = I - h c with c = I, h = 0.5 I).
+        let est = || Estimator {
+            p: 2,
+            entries: vec![EstimatorEntry {
+                a: Matrix2::identity() * 0.5,
+                h: Matrix2::identity() * 0.5,
+                gamma: Matrix2x1::zeros(),
+                c: Matrix2::identity(),
+            }],
+        };
+        let mut t = Ticker::new(
+            schedule(100).with_estimator(est()),
+            Vector1::new(1e9),
+            None,
+            12,
+        )
+        .with_other_periods(vec![schedule(60).with_estimator(est())]);
+        let mut s = Swapper::new(vec![ScriptedSwap {
+            at_ns: 100_000_000,
+            period_ns: 60_000_000,
+        }]);
+        // The measured position is 1 above the reference at every sample.
+        let meas = |seq: u64, t_ns: u64| {
+            let mut m = sample(seq, t_ns);
+            m.outputs[0] += 1.0;
+            m
+        };
+        assert_eq!(s.before_tick(&mut t, None), 100_000_000);
+        t.tick(&meas(0, 0), 0);
+        // At k = 1 (0.1 s): the 60 ms grid's next instant is 0.12 s, a fifth of the old interval.
+        assert_eq!(s.before_tick(&mut t, None), 20_000_000);
+        t.tick(&meas(1, 100_000_000), 0);
+        // The estimate used at 0.1 s was 0.5; the prediction for 0.2 s is 0.5 a + 0.5 = 0.75.
+        assert!((t.last_record().row.x[0] - (0.1 + 0.5)).abs() < 1e-12);
+        s.before_tick(&mut t, None);
+        t.tick(&meas(2, 120_000_000), 0);
+        // For 0.12 s: 0.5 + (0.75 - 0.5) * 0.2 = 0.55, on the 60 ms table, k = 2.
+        let row = t.last_record().row;
+        assert_eq!((row.period_ns, row.k), (60_000_000, 2));
+        assert!((row.x[0] - (0.12 + 0.55)).abs() < 1e-12, "{row:?}");
+    }
+
+    #[test]
     fn states_follow_requests() {
         let mut t = ticker(100, &[]).start_disarmed();
         assert_eq!(t.state(), DaemonState::Disarmed);
