@@ -118,10 +118,10 @@
 
 use crate::design::{
     DesignError, DesignKind, DesignSpec, RegionGains, RegionSpec, Regions, TrajectorySpec,
-    design_hash, reference,
+    reference,
 };
 use crate::dlq::{self, Discretized};
-use crate::table::{GainTable, PeriodTable, TableHeader};
+use crate::table::{GainTable, PeriodTable};
 use crate::trajectory::{Trajectory, common_final_time_ns};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector2, Vector4};
 use plant_sim::arm::{ArmParams, TwoLinkArm};
@@ -643,20 +643,7 @@ pub fn design_arm(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    let table = GainTable {
-        header: TableHeader {
-            n_states: 4,
-            n_inputs: 2,
-            n_outputs: 0,
-            model: plant.preset.name().to_string(),
-            design_hash: design_hash(plant, spec)?,
-            t_final_ns,
-            created_by: format!("controller {}", env!("CARGO_PKG_VERSION")),
-        },
-        periods,
-    };
-    table.validate()?;
-    Ok(table)
+    crate::design::assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)
 }
 
 /// (a): per interval the gain of the region holding `x_ref[k]`, and the hold gain.
@@ -1193,10 +1180,10 @@ mod tests {
             assert!((x - want).amax() < 1e-12, "k = {k}: {x} vs {want}");
         }
         // The design hash covers the file's contents.
-        let h0 = design_hash(&plant, &fspec).unwrap();
+        let h0 = crate::design::design_hash(&plant, &fspec).unwrap();
         let other = quintic_file(&plant, [0.0, 0.0], [2.5, 0.0], 2.52, 2e-3, "ibm-2.52.csv");
         assert_eq!(other, file);
-        assert_ne!(h0, design_hash(&plant, &fspec).unwrap());
+        assert_ne!(h0, crate::design::design_hash(&plant, &fspec).unwrap());
     }
 
     #[test]

@@ -741,6 +741,31 @@ pub fn dynamics_hash(plant: &PlantConfig) -> String {
     plant_sim::presets::dynamics_hash(plant)
 }
 
+/// The gain table of a design: its header (`(n_states, n_inputs, n_outputs)`, the model, the
+/// design hash, the final time) over the designed periods, validated.
+pub(crate) fn assemble_table(
+    plant: &PlantConfig,
+    spec: &DesignSpec,
+    (n_states, n_inputs, n_outputs): (u32, u32, u32),
+    t_final_ns: u64,
+    periods: Vec<PeriodTable>,
+) -> Result<GainTable, DesignError> {
+    let table = GainTable {
+        header: TableHeader {
+            n_states,
+            n_inputs,
+            n_outputs,
+            model: plant.preset.name().to_string(),
+            design_hash: design_hash(plant, spec)?,
+            t_final_ns,
+            created_by: format!("controller {}", env!("CARGO_PKG_VERSION")),
+        },
+        periods,
+    };
+    table.validate()?;
+    Ok(table)
+}
+
 /// A stable hash of everything the table depends on: the model's parameters, the design (the
 /// trajectory file's contents included) and the table format.
 pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, DesignError> {
@@ -989,20 +1014,7 @@ fn design_xy(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    let table = GainTable {
-        header: TableHeader {
-            n_states: 4,
-            n_inputs: 2,
-            n_outputs: 0,
-            model: plant.preset.name().to_string(),
-            design_hash: design_hash(plant, spec)?,
-            t_final_ns,
-            created_by: format!("controller {}", env!("CARGO_PKG_VERSION")),
-        },
-        periods,
-    };
-    table.validate()?;
-    Ok(table)
+    crate::design::assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)
 }
 
 #[cfg(test)]

@@ -25,11 +25,11 @@
 //!    `Phi_k - H_k C_k`, `H_k`, `Gamma_k`, `C_k` [28]: the tick is a few small products.
 
 use crate::armdesign::Nominal;
-use crate::design::{DesignError, DesignSpec, design_hash};
+use crate::design::{DesignError, DesignSpec};
 use crate::dlq::{self, Discretized};
 use crate::kalman;
 use crate::linearize::jacobians;
-use crate::table::{EstimatorTable, GainTable, PeriodTable, TableHeader};
+use crate::table::{EstimatorTable, GainTable, PeriodTable};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
 use plant_sim::config::PlantConfig;
 use plant_sim::integrate::rk4_substeps;
@@ -140,20 +140,7 @@ pub fn design_lqg(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    let table = GainTable {
-        header: TableHeader {
-            n_states: 4,
-            n_inputs: 2,
-            n_outputs: p as u32,
-            model: plant.preset.name().to_string(),
-            design_hash: design_hash(plant, spec)?,
-            t_final_ns,
-            created_by: format!("controller {}", env!("CARGO_PKG_VERSION")),
-        },
-        periods,
-    };
-    table.validate()?;
-    Ok(table)
+    crate::design::assemble_table(plant, spec, (4, 2, p as u32), t_final_ns, periods)
 }
 
 /// The predictor over the intervals with `P` outputs (the first `P` states measured).

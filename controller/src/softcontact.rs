@@ -64,13 +64,13 @@
 //!    spring force `k (x1_r - x2_r)` must stay below the contact threshold, or free motion would
 //!    be taken for contact.
 
-use crate::design::{DesignError, DesignSpec, design_hash};
+use crate::design::{DesignError, DesignSpec};
 use crate::dlq;
 use crate::force::{ForceLoop, ForceLoopError};
 use crate::kalman;
 use crate::place::{self, C64, PlaceError};
 use crate::schedule::Schedule;
-use crate::table::{EstimatorTable, GainTable, PeriodTable, TableHeader};
+use crate::table::{EstimatorTable, GainTable, PeriodTable};
 use crate::trajectory::common_final_time_ns;
 use nalgebra::{
     Complex, DMatrix, Matrix1, Matrix1x4, Matrix2, Matrix4, Matrix4x2, SMatrix, Vector4,
@@ -846,20 +846,7 @@ pub fn design_soft_contact(
         );
         progress(done + 1, spec.periods_ns.len());
     }
-    let table = GainTable {
-        header: TableHeader {
-            n_states: 4,
-            n_inputs: 1,
-            n_outputs: 2,
-            model: plant.preset.name().to_string(),
-            design_hash: design_hash(plant, spec)?,
-            t_final_ns,
-            created_by: format!("controller {}", env!("CARGO_PKG_VERSION")),
-        },
-        periods,
-    };
-    table.validate()?;
-    Ok(table)
+    crate::design::assemble_table(plant, spec, (4, 1, 2), t_final_ns, periods)
 }
 
 /// The force loop of a schedule of a force design (`None` for the position-only design): its
