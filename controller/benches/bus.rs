@@ -1,13 +1,13 @@
 //! `cargo bench -p controller --bench bus`: the bus round trip (publish a sample, receive it,
 //! publish a command, receive it) between two threads over iceoryx2 shared memory, through the
-//! project's bus layer (`plant_sim::bus`: its services, settings and payloads) and through a
+//! project's bus layer (`bus`: its services, settings and payloads) and through a
 //! raw iceoryx2 ping-pong of the same payloads with default service settings; the ratio is the
 //! overhead of the project's layer. Both sides poll (no events), so this is the data path.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use iceoryx2::prelude::*;
 use msgs::{ActuatorCommand, MAX_INPUTS, PlantSample};
-use plant_sim::bus;
+use bus;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 

@@ -6,7 +6,7 @@ use controller::design::{DesignKind, DesignSpec, TrajectorySpec, Weights, design
 use controller::dlq::discretize_tv;
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Matrix2, Matrix4, SVector, Vector4};
-use plant_sim::config::{PlantConfig, Preset};
+use plant_model::config::{PlantConfig, Preset};
 use std::hint::black_box;
 
 fn spec() -> (PlantConfig, DesignSpec) {
@@ -42,7 +42,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| design(black_box(&plant), black_box(&spec), |_, _| {}).expect("valid"))
     });
     let (a, bm) =
-        plant_sim::xy_table::XyTable::new(plant_sim::xy_table::XyParams::TABLE).linear_part();
+        plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE).linear_part();
     let q = Matrix4::from_diagonal(&Vector4::new(1e4, 1e4, 0.0, 0.0));
     c.bench_function(
         "discretize one interval (time-varying, 10 sub-steps, tracker integrals)",

@@ -7,7 +7,7 @@ use controller::timeopt::bangbang::{self, BangBangOptions, Pattern};
 use controller::timeopt::param::{self, InitialGuess, ParamOptions};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Vector2, Vector4};
-use plant_sim::arm::{ArmParams, TwoLinkArm};
+use plant_model::arm::{ArmParams, TwoLinkArm};
 use std::hint::black_box;
 
 fn transfer() -> Transfer<4, 2> {

@@ -124,9 +124,9 @@ use crate::dlq::{self, Discretized};
 use crate::table::{GainTable, PeriodTable};
 use crate::trajectory::{Trajectory, common_final_time_ns};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector2, Vector4};
-use plant_sim::arm::{ArmParams, TwoLinkArm};
-use plant_sim::config::PlantConfig;
-use plant_sim::presets::AnyModel;
+use plant_model::arm::{ArmParams, TwoLinkArm};
+use plant_model::config::PlantConfig;
+use plant_model::presets::AnyModel;
 
 /// A gain `K` (2 inputs x 4 states).
 pub type Gain = SMatrix<f64, 2, 4>;
@@ -143,8 +143,8 @@ pub fn nominal_arm(plant: &PlantConfig) -> Result<TwoLinkArm, DesignError> {
         noise: None,
         ..plant.clone()
     };
-    match plant_sim::presets::build(&nominal) {
-        AnyModel::Arm(arm) | AnyModel::ArmAngles(plant_sim::arm::ArmAngles(arm)) => Ok(arm),
+    match plant_model::presets::build(&nominal) {
+        AnyModel::Arm(arm) | AnyModel::ArmAngles(plant_model::arm::ArmAngles(arm)) => Ok(arm),
         _ => Err(DesignError::Unsupported(format!(
             "the arm designs are for the arms, not {}",
             plant.preset.name()
@@ -736,9 +736,9 @@ mod tests {
     use crate::design::Weights;
     use crate::linearize::numerical_jacobians;
     use crate::trajectory::TrajectoryMeta;
-    use plant_sim::config::Preset;
-    use plant_sim::integrate::rk4_substeps;
-    use plant_sim::model::Dynamics;
+    use plant_model::config::Preset;
+    use plant_model::integrate::rk4_substeps;
+    use plant_model::model::Dynamics;
     use std::path::{Path, PathBuf};
 
     /// A deterministic spread of states, velocities away from zero (outside the stick band).

@@ -2,7 +2,7 @@
 //! typed values. Every table denies unknown fields; an error names the file and the field.
 
 use crate::design::{DesignSpec, RawDesign};
-use plant_sim::config::{
+use plant_model::config::{
     ConfigError, FieldError, PlantConfig, PlantMode, RawPlantConfig, de_duration, de_opt_duration,
     parse_error, read_file,
 };
@@ -43,7 +43,7 @@ pub struct RawControllerConfig {
     pub approach: Option<RawApproach>,
     /// Real-time set-up of the loop thread (mlockall, SCHED_FIFO, CPU).
     #[serde(default)]
-    pub rt: Option<plant_sim::rtsetup::RtRequest>,
+    pub rt: Option<bus::rtsetup::RtRequest>,
     /// Period swaps at motion times (`[[controller.swap]]`), to another period of the table.
     #[serde(default)]
     pub swap: Vec<RawSwap>,
@@ -168,7 +168,7 @@ pub struct ControllerConfig {
     pub bus_timeout: Duration,
     pub schedule: ScheduleConfig,
     pub approach: Option<ApproachConfig>,
-    pub rt: plant_sim::rtsetup::RtRequest,
+    pub rt: bus::rtsetup::RtRequest,
     /// Scripted period swaps, by motion time.
     pub swaps: Vec<crate::swap::ScriptedSwap>,
     pub faults: FaultsConfig,

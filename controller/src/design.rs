@@ -34,7 +34,7 @@ use crate::dlq::{self, Discretized, DlqError, TrackerIntegrals};
 use crate::table::{self, GainTable, PeriodTable, TableHeader};
 use crate::trajectory::{self, Expect, Trajectory, TrajectoryError, TrajectoryMeta};
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
-use plant_sim::config::{FieldError, PlantConfig, Preset, de_duration};
+use plant_model::config::{FieldError, PlantConfig, Preset, de_duration};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -140,7 +140,7 @@ pub struct RegionSpec {
 #[serde(deny_unknown_fields)]
 pub struct RawLqg {
     /// `"full-state"` (36) or `"angles"` (37): what the compensator measures.
-    pub outputs: plant_sim::config::OutputsName,
+    pub outputs: plant_model::config::OutputsName,
     /// Diagonal of `Sigma_0`, the initial-state covariance [41].
     pub sigma0: Vec<f64>,
     /// Diagonal of the system-noise intensity `Xi` (continuous, as the plant's
@@ -369,9 +369,9 @@ impl RawDesign {
                     ));
                 }
                 let angles_only = match l.outputs {
-                    plant_sim::config::OutputsName::Angles => true,
-                    plant_sim::config::OutputsName::FullState
-                    | plant_sim::config::OutputsName::Sensors => false,
+                    plant_model::config::OutputsName::Angles => true,
+                    plant_model::config::OutputsName::FullState
+                    | plant_model::config::OutputsName::Sensors => false,
                 };
                 let p = if angles_only { 2 } else { n };
                 if plant.n_outputs() != p {
@@ -753,15 +753,15 @@ pub fn load_or_design(
     Ok(t)
 }
 
-/// A stable identifier of the model's parameters ([`plant_sim::presets::model_hash`]).
+/// A stable identifier of the model's parameters ([`plant_model::presets::model_hash`]).
 pub fn model_hash(plant: &PlantConfig) -> String {
-    plant_sim::presets::model_hash(plant)
+    plant_model::presets::model_hash(plant)
 }
 
 /// The hash of the nominal dynamics a trajectory file carries (outputs, sensors, noise and
 /// backlash of the running plant left out).
 pub fn dynamics_hash(plant: &PlantConfig) -> String {
-    plant_sim::presets::dynamics_hash(plant)
+    plant_model::presets::dynamics_hash(plant)
 }
 
 /// The gain table of a design: its header (`(n_states, n_inputs, n_outputs)`, the model, the
@@ -904,7 +904,7 @@ fn design_xy(
     spec: &DesignSpec,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<GainTable, DesignError> {
-    let xy = plant_sim::xy_table::XyTable::new(plant_sim::xy_table::XyParams::TABLE);
+    let xy = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
     let (a, b) = xy.linear_part();
     let bounds = plant.preset.input_bounds();
     let coulomb = if spec.coulomb_feedforward {
@@ -1111,7 +1111,7 @@ mod tests {
         spec.coulomb_feedforward = false;
         let t = design(&plant, &spec, |_, _| {}).unwrap();
         let p = t.period(60_000_000).unwrap();
-        let xy = plant_sim::xy_table::XyTable::new(plant_sim::xy_table::XyParams::TABLE);
+        let xy = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
         let (a, b) = xy.linear_part();
         let d = dlq::discretize_lti(&a, &b, &Matrix4::zeros(), &Matrix2::zeros(), 0.06).unwrap();
         let mut x = Vector4::zeros();
@@ -1186,13 +1186,13 @@ mod tests {
         other.tracker.h[0] = 1.0;
         assert_ne!(h0, design_hash(&plant, &other).unwrap());
         let mut with_backlash = plant.clone();
-        with_backlash.backlash = Some(plant_sim::backlash::BacklashParams {
+        with_backlash.backlash = Some(plant_model::backlash::BacklashParams {
             joint: 0,
             width: 1e-3,
             motor_inertia: 0.2,
             stiffness: 1e4,
             damping: 1.0,
-            encoder: plant_sim::backlash::EncoderSide::Motor,
+            encoder: plant_model::backlash::EncoderSide::Motor,
         });
         assert_ne!(h0, design_hash(&with_backlash, &spec).unwrap());
     }
@@ -1223,7 +1223,7 @@ mod tests {
                 u: vec![-3.0, -2.0],
             },
         ];
-        let tol = plant_sim::integrate::Tolerances::default();
+        let tol = plant_model::integrate::Tolerances::default();
         let r = simulate(&plant, &pieces, 0.8, tol, true).unwrap();
         let csv = trajectory_csv(&plant, &pieces, &r.trajectory);
         let expect = Expect::for_preset(Preset::XyTable, Some(dynamics_hash(&plant)));

@@ -401,7 +401,7 @@ mod tests {
 
     /// The X-Y table's linear part (29a) with the preset's parameters.
     fn xy() -> (Matrix4<f64>, Matrix4x2<f64>) {
-        plant_sim::xy_table::XyTable::new(plant_sim::xy_table::XyParams::TABLE).linear_part()
+        plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE).linear_part()
     }
 
     #[test]

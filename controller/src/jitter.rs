@@ -18,7 +18,7 @@ pub enum JitterError {
     #[error("{path}: {what}")]
     Config { path: PathBuf, what: String },
     #[error(transparent)]
-    Load(#[from] plant_sim::config::ConfigError),
+    Load(#[from] plant_model::config::ConfigError),
     #[error(transparent)]
     Launch(#[from] LaunchError),
     #[error(transparent)]
@@ -116,7 +116,7 @@ pub struct Report {
     /// `command_latency` over `raw_event_one_way`, at p50 and at p99.
     pub command_latency_over_raw_p50: Option<f64>,
     pub command_latency_over_raw_p99: Option<f64>,
-    pub rt_setup: Vec<plant_sim::rtsetup::RtItem>,
+    pub rt_setup: Vec<bus::rtsetup::RtItem>,
     /// The histograms plotted, relative to the report's directory.
     pub plot: String,
 }
@@ -303,7 +303,7 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         None
     };
     let cpu = loop_cpu(opts);
-    let rt = |cpu: Option<usize>| plant_sim::rtsetup::RtRequest {
+    let rt = |cpu: Option<usize>| bus::rtsetup::RtRequest {
         mlockall: true,
         priority: Some(opts.priority),
         cpu,

@@ -150,7 +150,7 @@ pub fn predictor_steady<const N: usize, const P: usize>(
 mod tests {
     use super::*;
     use nalgebra::{Matrix1, Matrix1x2, Matrix2, Vector2};
-    use plant_sim::noise::{Gaussian, rng};
+    use plant_model::noise::{Gaussian, rng};
 
     #[test]
     fn the_noise_integral_matches_its_closed_form_and_both_methods_agree() {

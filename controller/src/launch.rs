@@ -23,7 +23,7 @@ use crate::summary::{GainTableRef, Outcome, Summary};
 use crate::tick::{ApproachTicks, Ticker};
 use crate::trace::TraceOut;
 use nalgebra::SVector;
-use plant_sim::config::PlantMode;
+use plant_model::config::PlantMode;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -437,11 +437,11 @@ fn contact_spec(cfg: &PairConfig) -> crate::summary::ContactSpec {
         .as_ref()
         .and_then(|d| d.soft_contact.as_ref())
         .map(|sc| sc.preload_n);
-    let geometry = (cfg.plant.preset == plant_sim::config::Preset::LinearMotor).then_some(
+    let geometry = (cfg.plant.preset == plant_model::config::Preset::LinearMotor).then_some(
         crate::summary::ContactGeometry {
             position_state: 1,
             velocity_state: 3,
-            barrier_m: plant_sim::linear_motor::MotorParams::BENCH.barrier_m,
+            barrier_m: plant_model::linear_motor::MotorParams::BENCH.barrier_m,
         },
     );
     crate::summary::ContactSpec {
@@ -587,7 +587,7 @@ async fn supervise<const NX: usize, const NU: usize>(
     // The loop's node is gone with its thread; the plant's with its process (`launch`): the
     // last one out removes the instance's iceoryx2 domain.
     let instance = opts.instance.clone();
-    let _ = tokio::task::spawn_blocking(move || plant_sim::bus::release_domain(&instance)).await;
+    let _ = tokio::task::spawn_blocking(move || bus::release_domain(&instance)).await;
     let report = joined.map_err(|_| LaunchError::LoopPanicked)??;
     match ended {
         Ended::PlantExited(status) => Err(LaunchError::PlantExited(status)),
@@ -618,8 +618,8 @@ async fn watch_state(live: Arc<crate::telemetry::Live>) {
 async fn janitor(instance: String) {
     loop {
         let i = instance.clone();
-        let _ = tokio::task::spawn_blocking(move || plant_sim::bus::clean_dead_nodes(&i)).await;
-        tokio::time::sleep(plant_sim::process::JANITOR_PERIOD).await;
+        let _ = tokio::task::spawn_blocking(move || bus::clean_dead_nodes(&i)).await;
+        tokio::time::sleep(bus::JANITOR_PERIOD).await;
     }
 }
 

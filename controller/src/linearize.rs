@@ -6,7 +6,7 @@
 //! rounding (`eps / h`) error at about `1e-10` relative.
 
 use nalgebra::{SMatrix, SVector};
-use plant_sim::model::{Dynamics, Model};
+use plant_model::model::{Dynamics, Model};
 
 /// Central-difference step for a component of size `v`.
 fn step(v: f64) -> f64 {
@@ -74,7 +74,7 @@ pub fn output_jacobian<const N: usize, const M: usize, const P: usize, Mo: Model
 mod tests {
     use super::*;
     use nalgebra::{Vector2, Vector4};
-    use plant_sim::arm::{ArmParams, TwoLinkArm};
+    use plant_model::arm::{ArmParams, TwoLinkArm};
 
     fn states() -> Vec<(Vector4<f64>, Vector2<f64>)> {
         // A deterministic spread of states and inputs, velocities away from zero.
@@ -131,7 +131,7 @@ mod tests {
 
     #[test]
     fn the_x_y_table_linearizes_to_its_linear_part() {
-        let xy = plant_sim::xy_table::XyTable::new(plant_sim::xy_table::XyParams::TABLE);
+        let xy = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
         let (a, b) = xy.linear_part();
         let x = Vector4::new(0.1, 0.2, 0.5, -0.3);
         let (nx, nu) = numerical_jacobians(&xy, 0.0, &x, &Vector2::new(1.0, 2.0));

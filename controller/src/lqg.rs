@@ -31,8 +31,8 @@ use crate::kalman;
 use crate::linearize::jacobians;
 use crate::table::{EstimatorTable, GainTable, PeriodTable};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
-use plant_sim::config::PlantConfig;
-use plant_sim::integrate::rk4_substeps;
+use plant_model::config::PlantConfig;
+use plant_model::integrate::rk4_substeps;
 
 fn diag4(v: &[f64]) -> Matrix4<f64> {
     Matrix4::from_diagonal(&Vector4::new(v[0], v[1], v[2], v[3]))

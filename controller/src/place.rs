@@ -1685,7 +1685,7 @@ mod tests {
         // Two axes: each a mass with viscous friction; sampled, the free motions give the
         // eigenvalue 1 twice (diagonalizable, controllable with two inputs: one 2x2 step).
         let (a, b) =
-            plant_sim::xy_table::XyTable::new(plant_sim::xy_table::XyParams::TABLE).linear_part();
+            plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE).linear_part();
         let d = dlq::discretize_lti(
             &a,
             &b,

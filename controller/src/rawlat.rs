@@ -14,8 +14,8 @@ use crate::tick::new_histogram;
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
 use msgs::ActuatorCommand;
-use plant_sim::clock::{monotonic_ns, sleep_until_ns};
-use plant_sim::rtsetup::{RtItem, RtRequest};
+use bus::clock::{monotonic_ns, sleep_until_ns};
+use bus::rtsetup::{RtItem, RtRequest};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -109,7 +109,7 @@ pub fn measure(
             .name("rawlat-receiver".into())
             .spawn(
                 move || -> Result<(Histogram<u64>, u64, Vec<RtItem>), RawLatencyError> {
-                    let setup = plant_sim::rtsetup::apply(&rt);
+                    let setup = bus::rtsetup::apply(&rt);
                     let node = node(&format!("rawlat-rx-{}", std::process::id()))?;
                     let (ps, ev) = services(&node, &service)?;
                     let sub = ps
@@ -141,7 +141,7 @@ pub fn measure(
         std::thread::sleep(Duration::from_millis(1));
     }
     let sender = || -> Result<(u64, Vec<RtItem>), RawLatencyError> {
-        let setup = plant_sim::rtsetup::apply(sender_rt);
+        let setup = bus::rtsetup::apply(sender_rt);
         let node = node(&format!("rawlat-tx-{}", std::process::id()))?;
         let (ps, ev) = services(&node, &service)?;
         let publisher = ps.publisher_builder().create().map_err(ice("publisher"))?;

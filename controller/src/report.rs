@@ -884,7 +884,7 @@ pub fn plot_trajectory(
         .take_while(|l| l.starts_with('#'))
         .find_map(|l| l.trim_start_matches('#').trim().strip_prefix("model = "))
         .ok_or_else(|| invalid(trajectory, "no `# model = ...` header line"))?;
-    let preset = plant_sim::config::Preset::ALL
+    let preset = plant_model::config::Preset::ALL
         .iter()
         .copied()
         .find(|p| p.name() == model.trim())

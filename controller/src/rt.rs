@@ -18,8 +18,8 @@ use crate::telemetry::{
 use crate::tick::{Ticker, check_sizes};
 use crate::trace::TraceOut;
 use msgs::{PlantSample, StepRequest};
-use plant_sim::bus::{self, BusError};
-use plant_sim::clock::{monotonic_ns, sleep_until_ns};
+use bus::{self, BusError};
+use bus::clock::{monotonic_ns, sleep_until_ns};
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -56,7 +56,7 @@ pub struct LoopSettings {
     pub drive: Drive,
     pub bus_timeout: Duration,
     /// Applied to the loop thread before its ports are made.
-    pub rt: plant_sim::rtsetup::RtRequest,
+    pub rt: bus::rtsetup::RtRequest,
     /// Trace rows kept in memory when `trace_out` is `None` (the histograms take every tick
     /// regardless).
     pub trace_capacity: usize,
@@ -80,7 +80,7 @@ pub struct LoopReport<const NX: usize, const NU: usize> {
     /// The histograms and the trace, from the collector thread.
     pub telemetry: Telemetry,
     /// What became of the real-time set-up.
-    pub rt_setup: Vec<plant_sim::rtsetup::RtItem>,
+    pub rt_setup: Vec<bus::rtsetup::RtItem>,
     /// Deadlines missed (ticks skipped because the loop woke a period or more late).
     pub missed_deadlines: u64,
     /// The run was stopped from outside before the schedule finished.
@@ -97,7 +97,7 @@ pub fn run_loop<const NX: usize, const NU: usize>(
     stop: &AtomicBool,
     on_ready: impl FnOnce(),
 ) -> Result<LoopReport<NX, NU>, LoopError> {
-    let rt_setup = plant_sim::rtsetup::apply(&settings.rt);
+    let rt_setup = bus::rtsetup::apply(&settings.rt);
     for item in rt_setup.iter().filter(|i| i.requested) {
         tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "loop real-time set-up");
     }
@@ -203,7 +203,7 @@ fn realtime<const NX: usize, const NU: usize>(
         .notifier_builder()
         .create()
         .map_err(bus::port_error("command notifier"))?;
-    let slack = plant_sim::clock::minimise_timer_slack();
+    let slack = bus::clock::minimise_timer_slack();
     tracing::info!(timer_slack_1ns = slack, "real-time loop set up");
 
     // Wait for the bus: the plant publishes its first sample as soon as it is up.

@@ -167,7 +167,7 @@ fn period_arg(period_s: f64) -> Value {
 pub fn run(cfg: &PairConfig, opts: &SoakOptions) -> Result<SoakReport, SoakError> {
     if !matches!(
         cfg.plant.mode,
-        plant_sim::config::PlantMode::Realtime { .. }
+        plant_model::config::PlantMode::Realtime { .. }
     ) {
         return Err(SoakError::NotRealtime {
             path: cfg.path.clone(),

@@ -75,8 +75,8 @@ use crate::trajectory::common_final_time_ns;
 use nalgebra::{
     Complex, DMatrix, Matrix1, Matrix1x4, Matrix2, Matrix4, Matrix4x2, SMatrix, Vector4,
 };
-use plant_sim::config::{FieldError, PlantConfig, Preset, de_duration, de_opt_duration};
-use plant_sim::linear_motor::{Contact, MotorParams};
+use plant_model::config::{FieldError, PlantConfig, Preset, de_duration, de_opt_duration};
+use plant_model::linear_motor::{Contact, MotorParams};
 use serde::Deserialize;
 use std::time::Duration;
 
@@ -179,7 +179,7 @@ impl RawSoftContact {
                 ),
             ));
         }
-        if plant.outputs != plant_sim::config::OutputsName::Sensors {
+        if plant.outputs != plant_model::config::OutputsName::Sensors {
             return Err(FieldError::new(
                 "plant.outputs",
                 "a soft-contact design reads the report's sensors (encoder and force sensor): set outputs = \"sensors\"",

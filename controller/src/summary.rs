@@ -132,7 +132,7 @@ pub struct Summary {
     /// Plant time over wall time: 1 in real time, the speed-up in lock-step.
     pub real_time_factor: f64,
     /// The loop thread's real-time set-up: each step requested, applied, and why not.
-    pub rt_setup: Vec<plant_sim::rtsetup::RtItem>,
+    pub rt_setup: Vec<bus::rtsetup::RtItem>,
     pub plant_time_final_s: f64,
     pub wall_time_s: f64,
     /// Why the controller tripped (the last trip), if it did.

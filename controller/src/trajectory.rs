@@ -24,7 +24,7 @@
 //! ```text
 //! # robotctl trajectory v1
 //! # model = xy-table
-//! # model_hash = 0123abcd  (plant_sim::presets::dynamics_hash: the nominal dynamics)
+//! # model_hash = 0123abcd  (plant_model::presets::dynamics_hash: the nominal dynamics)
 //! # bounds = 10,10
 //! t_s,x1,x2,x3,x4,u1,u2
 //! 0,0,0,0,0,0,0
@@ -39,7 +39,7 @@
 //! (`|u_i| <= bounds[i]`). Empty lines are ignored (except as the first line). Numbers are
 //! written with Rust's shortest round-trip formatting, so writing and reading back is exact.
 
-use plant_sim::config::Preset;
+use plant_model::config::Preset;
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};

@@ -11,11 +11,11 @@ use controller::schedule::Schedule;
 use controller::tick::Ticker;
 use msgs::PlantSample;
 use nalgebra::{SVector, Vector2};
-use plant_sim::integrate::rk4_substeps_with;
-use plant_sim::model::Model;
-use plant_sim::noise::{Gaussian, rng};
-use plant_sim::presets::AnyModel;
-use plant_sim::sensors::quantize;
+use plant_model::integrate::rk4_substeps_with;
+use plant_model::model::Model;
+use plant_model::noise::{Gaussian, rng};
+use plant_model::presets::AnyModel;
+use plant_model::sensors::quantize;
 use std::path::Path;
 
 struct Deviation {
@@ -59,7 +59,7 @@ fn run_with(config: &str, open_loop: bool) -> Deviation {
     let reference = design::reference(&cfg.plant, &spec)
         .unwrap()
         .time_scaled(table.header.t_final_ns as f64 * 1e-9);
-    match plant_sim::presets::build(&cfg.plant) {
+    match plant_model::presets::build(&cfg.plant) {
         AnyModel::XyTableBacklash(m) => simulate(&m, &cfg, ticker, &reference),
         AnyModel::XyTable(m) => simulate(&m, &cfg, ticker, &reference),
         AnyModel::Arm(m) => simulate(&m, &cfg, ticker, &reference),

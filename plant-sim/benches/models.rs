@@ -3,7 +3,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use msgs::{ActuatorCommand, MAX_INPUTS, StepRequest};
-use plant_sim::config::{PlantConfig, PlantMode, Preset};
+use plant_model::config::{PlantConfig, PlantMode, Preset};
 use plant_sim::process::stepper;
 use std::hint::black_box;
 

@@ -15,14 +15,14 @@
 //! Test injections (`[plant.hardware.device.inject]` or the command line): every n-th sensor
 //! frame dropped, corrupted, duplicated or held back behind the next one, and a blackout.
 
-use crate::clock::{monotonic_ns, sleep_until_ns};
-use crate::config::{PlantConfig, PlantMode};
-use crate::hw::config::{BackendConfig, Blackout, DeviceConfig, Inject};
+use bus::clock::{monotonic_ns, sleep_until_ns};
+use plant_model::config::{PlantConfig, PlantMode};
+use plant_model::hardware::{BackendConfig, Blackout, DeviceConfig, Inject};
 use crate::hw::frame::{
     ACTUATOR_LEN, ActuatorFrame, Fresh, SENSOR_LEN, SensorFrame, SeqCheck, control, status,
 };
 use crate::hw::{HwError, LinkStats, io};
-use crate::model::Model;
+use plant_model::model::Model;
 use crate::process::{PlantError, PlantState, PlantStats, advance};
 use msgs::{ActuatorCommand, MAX_OUTPUTS, command_flags, sample_flags};
 use std::io::ErrorKind;
@@ -83,7 +83,7 @@ pub fn run(
         }
         .into());
     };
-    crate::with_model!(crate::presets::build(cfg), |m| device_loop(
+    plant_model::with_model!(plant_model::presets::build(cfg), |m| device_loop(
         &m,
         cfg,
         &hw.calibration,
@@ -96,7 +96,7 @@ pub fn run(
 fn device_loop<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>>(
     model: &M,
     cfg: &PlantConfig,
-    cal: &crate::hw::calibration::Calibration,
+    cal: &plant_model::calibration::Calibration,
     dev: &DeviceConfig,
     opts: &DeviceOptions,
     stop: &AtomicBool,
@@ -122,7 +122,7 @@ fn device_loop<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, N
         .max(1);
     let delay = dev.sensor_delay_cycles as usize;
     let mut ring =
-        [([0i32; MAX_OUTPUTS], 0u16); crate::hw::config::MAX_SENSOR_DELAY_CYCLES as usize + 1];
+        [([0i32; MAX_OUTPUTS], 0u16); plant_model::hardware::MAX_SENSOR_DELAY_CYCLES as usize + 1];
     let mut stats = DeviceStats::default();
     let mut seq_in = SeqCheck::default();
     let mut seq_out: u64 = 0;

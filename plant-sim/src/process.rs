@@ -9,13 +9,13 @@
 //!   with a fixed number of RK4 sub-steps, and is answered with the sample at the interval's end.
 //!   The same config gives the same plant times, states, outputs and inputs to the bit.
 
-use crate::bus::{self, BusError};
-use crate::clock::{monotonic_ns, ns_to_timespec};
-use crate::config::{NoiseConfig, PlantConfig, PlantMode, SensorConfig};
-use crate::integrate::{rk4_max_step, rk4_substeps_with};
-use crate::model::Model;
-use crate::noise::{self, CovarianceError, Gaussian};
-use crate::sys;
+use bus::{self, BusError};
+use bus::clock::{monotonic_ns, ns_to_timespec};
+use plant_model::config::{NoiseConfig, PlantConfig, PlantMode, SensorConfig};
+use plant_model::integrate::{rk4_max_step, rk4_substeps_with};
+use plant_model::model::Model;
+use plant_model::noise::{self, CovarianceError, Gaussian};
+use bus::sys;
 use msgs::{
     ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, StepRequest, sample_flags,
 };
@@ -99,17 +99,17 @@ pub fn run(cfg: &PlantConfig, instance: &str, stop: &AtomicBool) -> Result<Plant
             .spawn(move || {
                 while !stop.load(Ordering::Relaxed) {
                     bus::clean_dead_nodes(&instance);
-                    std::thread::sleep(JANITOR_PERIOD);
+                    std::thread::sleep(bus::JANITOR_PERIOD);
                 }
             })
             .ok()
     };
     let r = if let Some(hw) = &cfg.hardware {
-        crate::with_model!(crate::presets::build(cfg), |m| crate::hw::plant::run(
+        plant_model::with_model!(plant_model::presets::build(cfg), |m| crate::hw::plant::run(
             &m, cfg, hw, instance, stop
         ))
     } else {
-        crate::with_model!(crate::presets::build(cfg), |m| run_model(
+        plant_model::with_model!(plant_model::presets::build(cfg), |m| run_model(
             &m, cfg, instance, stop
         ))
     };
@@ -119,9 +119,6 @@ pub fn run(cfg: &PlantConfig, instance: &str, stop: &AtomicBool) -> Result<Plant
     }
     r
 }
-
-/// How often the janitor looks for dead nodes.
-pub const JANITOR_PERIOD: Duration = Duration::from_millis(100);
 
 /// The plant's noise sources and their generator.
 pub(crate) struct NoiseState<const NX: usize, const NY: usize> {
@@ -270,7 +267,7 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
             y += g.draw(&mut self.noise.rng, 1.0);
         }
         for (i, kind) in model.output_kinds().iter().enumerate() {
-            y[i] = crate::sensors::quantize(y[i], self.sensors.quantum(*kind));
+            y[i] = plant_model::sensors::quantize(y[i], self.sensors.quantum(*kind));
         }
         y
     }
@@ -477,7 +474,7 @@ fn run_model<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU,
     stop: &AtomicBool,
 ) -> Result<PlantStats, PlantError> {
     let state = PlantState::<NX, NU, NY>::new(model, cfg)?;
-    for item in crate::rtsetup::apply(&cfg.rt) {
+    for item in bus::rtsetup::apply(&cfg.rt) {
         if item.requested {
             tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "plant real-time set-up");
         }
@@ -522,7 +519,7 @@ pub fn stepper(cfg: &PlantConfig) -> Result<Box<dyn Stepper>, PlantError> {
     let PlantMode::Lockstep { substeps } = cfg.mode else {
         return Err(PlantError::NotLockstep);
     };
-    crate::with_model!(crate::presets::build(cfg), |m| {
+    plant_model::with_model!(plant_model::presets::build(cfg), |m| {
         let state = PlantState::new(&m, cfg)?;
         Ok(Box::new(ModelStepper {
             model: m,
@@ -630,7 +627,7 @@ fn realtime<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, 
         )
         .map_err(os("epoll_ctl(listener)"))?;
 
-    let slack = crate::clock::minimise_timer_slack();
+    let slack = bus::clock::minimise_timer_slack();
     let step_ns = u64::try_from(step.as_nanos()).unwrap_or(u64::MAX).max(1);
     let step_s = step.as_secs_f64();
     let origin = monotonic_ns();
@@ -755,14 +752,14 @@ pub(crate) fn advance<const NX: usize, const NU: usize, const NY: usize, M: Mode
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::Dynamics;
+    use plant_model::model::Dynamics;
     use nalgebra::{Matrix2, Vector1, Vector2};
 
-    use crate::config::Preset;
+    use plant_model::config::Preset;
     use msgs::command_flags;
 
-    fn xy_moving() -> (crate::xy_table::XyTable, PlantState<4, 2, 4>) {
-        let m = crate::xy_table::XyTable::new(crate::xy_table::XyParams::TABLE);
+    fn xy_moving() -> (plant_model::xy_table::XyTable, PlantState<4, 2, 4>) {
+        let m = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
         let cfg = PlantConfig::preset_defaults(Preset::XyTable, vec![0.0, 0.0, 0.3, -0.2]);
         let st = PlantState::new(&m, &cfg).unwrap();
         (m, st)

@@ -5,9 +5,9 @@
 //! at `t_s` (the first row at 0), held until the next row or the final time. Lines starting with
 //! `#` and empty lines are skipped.
 
-use crate::config::PlantConfig;
-use crate::integrate::{AdaptiveStats, Dopri5, IntegrateError, Tolerances};
-use crate::model::Model;
+use plant_model::config::PlantConfig;
+use plant_model::integrate::{AdaptiveStats, Dopri5, IntegrateError, Tolerances};
+use plant_model::model::Model;
 use nalgebra::SVector;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -185,7 +185,7 @@ pub fn simulate(
             preset.n_inputs()
         )));
     }
-    let (x, stats, trajectory) = crate::with_model!(crate::presets::build(cfg), |m| run(
+    let (x, stats, trajectory) = plant_model::with_model!(plant_model::presets::build(cfg), |m| run(
         &m, x0, pieces, t_final, tol, record
     ))?;
     Ok(SimResult {
@@ -247,7 +247,7 @@ pub fn trajectory_csv(
         .collect();
     let _ = writeln!(s, "# robotctl trajectory v1");
     let _ = writeln!(s, "# model = {}", preset.name());
-    let _ = writeln!(s, "# model_hash = {}", crate::presets::dynamics_hash(cfg));
+    let _ = writeln!(s, "# model_hash = {}", plant_model::presets::dynamics_hash(cfg));
     let _ = writeln!(s, "# bounds = {}", bounds.join(","));
     s.push_str("t_s");
     let nx = traj.first().map_or(preset.n_states(), |(_, x)| x.len());
@@ -275,7 +275,7 @@ pub fn trajectory_csv(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::presets::Preset;
+    use plant_model::presets::Preset;
 
     fn defaults(preset: Preset, x0: &[f64]) -> PlantConfig {
         PlantConfig::preset_defaults(preset, x0.to_vec())

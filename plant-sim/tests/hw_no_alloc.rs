@@ -4,7 +4,7 @@
 
 use msgs::{MAX_INPUTS, MAX_OUTPUTS};
 use plant_sim::hw::HardwareBackend;
-use plant_sim::hw::calibration::{ActuatorCal, Calibration, SensorCal};
+use plant_model::calibration::{ActuatorCal, Calibration, SensorCal};
 use plant_sim::hw::frame::{ActuatorFrame, SENSOR_LEN, SensorFrame, control};
 use plant_sim::hw::loopback::Loopback;
 use plant_sim::hw::udp::UdpBackend;

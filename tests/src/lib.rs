@@ -215,7 +215,7 @@ pub fn config_with_mode(shipped: &str, mode_lines: &str, duration: &str) -> Stri
 }
 
 /// The files of an instance's iceoryx2 domain (prefix `rctl_<instance>_`, see
-/// `plant_sim::bus::config`): in `/dev/shm` and anywhere under iceoryx2's root folder, plus the
+/// `bus::config`): in `/dev/shm` and anywhere under iceoryx2's root folder, plus the
 /// node directories that hold one. Only this instance's: tests run in parallel.
 pub fn domain_entries(instance: &str) -> Vec<PathBuf> {
     let prefix = format!("rctl_{instance}_");

@@ -429,7 +429,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         } => {
             let cfg = controller::config::load_pair(&config)?;
             let instance = instance.unwrap_or_else(|| format!("soak-{}", std::process::id()));
-            plant_sim::bus::check_instance(&instance)?;
+            bus::check_instance(&instance)?;
             let opts = controller::soak::SoakOptions {
                 instance,
                 duration: duration.into(),
@@ -577,7 +577,7 @@ fn ctl(
             }
         }
     };
-    plant_sim::bus::check_instance(&instance)?;
+    bus::check_instance(&instance)?;
     let args = match (request, arg) {
         ("set-period", Some(p)) => serde_json::json!({ "period": p }),
         ("record", Some(a)) => serde_json::json!({ "action": a }),
@@ -624,7 +624,7 @@ fn run_pair(
     let instance = common
         .instance
         .unwrap_or_else(|| format!("pair-{}", std::process::id()));
-    plant_sim::bus::check_instance(&instance)?;
+    bus::check_instance(&instance)?;
     if in_process && (common.wait || common.stay) {
         anyhow::bail!("--wait and --stay need the control plane, which an in-process run has not");
     }

@@ -27,7 +27,7 @@
 use super::sqp::{self, Nlp, NlpEval, SqpOptions};
 use super::{Record, SegSim, Segment, TimeOptError, Transfer, simulate_segments};
 use nalgebra::{DMatrix, DVector, SVector};
-use plant_sim::model::Dynamics;
+use plant_model::model::Dynamics;
 use std::time::Instant;
 
 /// The structure of a bang-bang control: initial signs (`+1` or `-1`) and switch counts.
@@ -549,7 +549,7 @@ mod tests {
     use super::*;
     use crate::timeopt::testmodels::DoubleIntegrator;
     use nalgebra::{Vector1, Vector2, Vector4};
-    use plant_sim::arm::{ArmParams, TwoLinkArm};
+    use plant_model::arm::{ArmParams, TwoLinkArm};
 
     #[test]
     fn switch_time_gradients_match_finite_differences() {
@@ -591,7 +591,7 @@ mod tests {
         }
         // And the continuous formula: d x_f / d t_f = f(x(t_f), u(t_f)).
         let sim = simulate(&arm, &tr, &pattern, &p, step, Record::default());
-        let f = plant_sim::model::Dynamics::derivative(
+        let f = plant_model::model::Dynamics::derivative(
             &arm,
             0.0,
             &sim.x[sim.x.len() - 1],

@@ -26,9 +26,9 @@ use crate::trajectory::TrajectoryMeta;
 use anyhow::Context;
 use clap::Args;
 use nalgebra::SVector;
-use plant_sim::config::{PlantConfig, Preset};
-use plant_sim::model::Dynamics;
-use plant_sim::presets::AnyModel;
+use plant_model::config::{PlantConfig, Preset};
+use plant_model::model::Dynamics;
+use plant_model::presets::AnyModel;
 use serde_json::{Value, json};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -165,7 +165,7 @@ fn note(msg: &str) {
 
 fn preset_and_meta(name: &str) -> anyhow::Result<(Preset, TrajectoryMeta)> {
     let preset: Preset = name.parse().map_err(|e: String| anyhow::anyhow!(e))?;
-    let hash = plant_sim::presets::dynamics_hash(&PlantConfig::preset_defaults(
+    let hash = plant_model::presets::dynamics_hash(&PlantConfig::preset_defaults(
         preset,
         vec![0.0; preset.n_states()],
     ));
@@ -402,7 +402,7 @@ pub fn run_bangbang(args: &BangbangArgs) -> anyhow::Result<Value> {
 mod tests {
     use super::*;
     use clap::Parser;
-    use plant_sim::arm::{ArmParams, TwoLinkArm};
+    use plant_model::arm::{ArmParams, TwoLinkArm};
 
     #[derive(Parser)]
     struct T {
@@ -537,7 +537,7 @@ mod tests {
         );
         let expect = crate::trajectory::Expect::for_preset(
             Preset::Ibm7535,
-            Some(plant_sim::presets::dynamics_hash(
+            Some(plant_model::presets::dynamics_hash(
                 &PlantConfig::preset_defaults(Preset::Ibm7535, vec![0.0; 4]),
             )),
         );
@@ -592,7 +592,7 @@ mod tests {
     fn the_committed_conservative_reference_reads_and_reaches_its_target() {
         let expect = crate::trajectory::Expect::for_preset(
             Preset::Ibm7535,
-            Some(plant_sim::presets::dynamics_hash(
+            Some(plant_model::presets::dynamics_hash(
                 &PlantConfig::preset_defaults(Preset::Ibm7535, vec![0.0; 4]),
             )),
         );

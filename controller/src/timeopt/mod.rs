@@ -98,7 +98,7 @@ pub mod sqp;
 mod thesis;
 
 use nalgebra::{Const, Dyn, OMatrix, SMatrix, SVector};
-use plant_sim::model::Dynamics;
+use plant_model::model::Dynamics;
 
 /// Errors of the time-optimal tools.
 #[derive(Debug, thiserror::Error)]
@@ -110,7 +110,7 @@ pub enum TimeOptError {
     #[error("no solution found: {0}")]
     NotConverged(String),
     #[error(transparent)]
-    Integrate(#[from] plant_sim::integrate::IntegrateError),
+    Integrate(#[from] plant_model::integrate::IntegrateError),
     #[error(transparent)]
     Trajectory(#[from] crate::trajectory::TrajectoryError),
 }
@@ -278,7 +278,7 @@ pub fn terminal_error<const NX: usize>(x: &SVector<f64, NX>, xf: &SVector<f64, N
 #[cfg(test)]
 pub(crate) mod testmodels {
     use nalgebra::{Matrix2, Vector1, Vector2};
-    use plant_sim::model::Dynamics;
+    use plant_model::model::Dynamics;
 
     /// The double integrator `q'' = u`: from rest at 0 to rest at `d` with `|u| <= b` the
     /// time-optimal control is bang-bang, `t_f = 2 sqrt(d / b)`, one switch at `t_f / 2`.

@@ -22,7 +22,7 @@
 use super::sqp::{self, Nlp, NlpEval, SqpOptions};
 use super::{Record, Segment, TimeOptError, Transfer, simulate_segments};
 use nalgebra::{DMatrix, DVector, SVector};
-use plant_sim::model::Dynamics;
+use plant_model::model::Dynamics;
 use std::time::Instant;
 
 /// Options of [`solve`].
@@ -479,7 +479,7 @@ mod tests {
     use super::*;
     use crate::timeopt::testmodels::{DoubleIntegrator, DoubleIntegratorNumeric};
     use nalgebra::{Vector1, Vector2, Vector4};
-    use plant_sim::arm::{ArmParams, TwoLinkArm};
+    use plant_model::arm::{ArmParams, TwoLinkArm};
 
     /// Finite differences of the terminal state against the exact RK4-map sensitivities.
     #[test]

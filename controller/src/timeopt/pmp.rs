@@ -34,7 +34,7 @@ use super::bangbang::{self, BangBangSolution};
 use super::sens::jacobians_guarded;
 use super::{Record, TimeOptError, Transfer};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
-use plant_sim::model::Dynamics;
+use plant_model::model::Dynamics;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PmpOptions {

@@ -25,8 +25,8 @@ use super::param::{self, InitialGuess, ParamOptions, ParamSolution};
 use super::{TimeOptError, Transfer};
 use crate::trajectory::{Trajectory, TrajectoryMeta, common_final_time_ns};
 use nalgebra::SVector;
-use plant_sim::integrate::{Dopri5, Tolerances};
-use plant_sim::model::Dynamics;
+use plant_model::integrate::{Dopri5, Tolerances};
+use plant_model::model::Dynamics;
 
 /// Tolerances of the adaptive re-simulation.
 pub const ADAPTIVE_TOL: Tolerances = Tolerances {
@@ -131,7 +131,7 @@ pub fn xy_conservative_motion(
     bound_a: f64,
     opt: &ParamOptions,
 ) -> Result<ParamSolution<4, 2>, TimeOptError> {
-    let table = plant_sim::xy_table::XyTable::new(plant_sim::xy_table::XyParams::TABLE);
+    let table = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
     let tr = Transfer {
         x0: SVector::<f64, 4>::zeros(),
         xf: SVector::<f64, 4>::new(xf_m[0], xf_m[1], 0.0, 0.0),

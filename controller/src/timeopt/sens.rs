@@ -33,7 +33,7 @@
 //! located by linear interpolation).
 
 use nalgebra::{SMatrix, SVector};
-use plant_sim::model::Dynamics;
+use plant_model::model::Dynamics;
 
 /// A step's new state and its derivatives.
 #[derive(Debug, Clone, Copy)]
@@ -175,8 +175,8 @@ pub fn saltation<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>
 mod tests {
     use super::*;
     use nalgebra::{Vector2, Vector4};
-    use plant_sim::arm::{ArmParams, TwoLinkArm};
-    use plant_sim::integrate::rk4_step;
+    use plant_model::arm::{ArmParams, TwoLinkArm};
+    use plant_model::integrate::rk4_step;
 
     #[test]
     fn rk4_step_sensitivities_match_finite_differences() {

@@ -11,8 +11,8 @@ use super::pmp::{self, PmpOptions, PmpReport};
 use super::reference;
 use super::{TimeOptError, Transfer};
 use nalgebra::{Vector2, Vector4};
-use plant_sim::arm::{ArmParams, TwoLinkArm};
-use plant_sim::model::Dynamics;
+use plant_model::arm::{ArmParams, TwoLinkArm};
+use plant_model::model::Dynamics;
 
 fn rest_to(theta1: f64, theta2: f64) -> Transfer<4, 2> {
     Transfer {
@@ -85,7 +85,7 @@ fn resim<D: Dynamics<4, 2>>(
     tr: &Transfer<4, 2>,
     pieces: &[(Vector2<f64>, f64)],
 ) -> Vector4<f64> {
-    use plant_sim::integrate::{Dopri5, Tolerances};
+    use plant_model::integrate::{Dopri5, Tolerances};
     let mut x = tr.x0;
     let mut t = 0.0;
     for (u, len) in pieces {

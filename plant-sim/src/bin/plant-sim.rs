@@ -2,8 +2,8 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use plant_sim::config::{PlantConfig, Preset};
-use plant_sim::integrate::Tolerances;
+use plant_model::config::{PlantConfig, Preset};
+use plant_model::integrate::Tolerances;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -74,8 +74,9 @@ enum Command {
         blackout_after: Option<u64>,
         #[arg(long, value_name = "N")]
         blackout_cycles: Option<u64>,
-        #[arg(long, value_enum)]
-        blackout: Option<plant_sim::hw::config::Blackout>,
+        /// Which way the blackout cuts the link: rx, tx or both.
+        #[arg(long, value_parser = parse_blackout)]
+        blackout: Option<plant_model::hardware::Blackout>,
     },
     /// Integrate a model open loop with the adaptive integrator (Dormand-Prince 5(4)).
     Simulate {
@@ -139,8 +140,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             json,
             out,
         } => {
-            let cfg = plant_sim::config::load_plant(&config)?;
-            plant_sim::bus::check_instance(&instance)?;
+            let cfg = plant_model::config::load_plant(&config)?;
+            bus::check_instance(&instance)?;
             let stop = Arc::new(AtomicBool::new(false));
             for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
                 signal_hook::flag::register(sig, Arc::clone(&stop))
@@ -149,7 +150,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             tracing::info!(config = %config.display(), instance, model = cfg.preset.name(), "plant starting");
             let ran = plant_sim::process::run(&cfg, &instance, &stop);
             // The node is gone: if the controller is gone too, remove the instance's domain.
-            plant_sim::bus::release_domain(&instance);
+            bus::release_domain(&instance);
             let stats = ran.with_context(|| format!("plant of instance {instance:?} failed"))?;
             tracing::info!(?stats, "plant stopped");
             let text = serde_json::to_string(&stats)?;
@@ -183,18 +184,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     anyhow::bail!("the plant {pid} that started the device is gone");
                 }
             }
-            let cfg = plant_sim::config::load_plant(&config)?;
+            let cfg = plant_model::config::load_plant(&config)?;
             let stop = Arc::new(AtomicBool::new(false));
             for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
                 signal_hook::flag::register(sig, Arc::clone(&stop))
                     .context("cannot install the signal handler")?;
             }
             let configured = match &cfg.hardware.as_ref().map(|h| &h.backend) {
-                Some(plant_sim::hw::config::BackendConfig::Udp { device, .. }) => device.inject,
+                Some(plant_model::hardware::BackendConfig::Udp { device, .. }) => device.inject,
                 _ => Default::default(),
             };
             let or = |cli: Option<u64>, cfg: u64| cli.unwrap_or(cfg);
-            let inject = plant_sim::hw::config::Inject {
+            let inject = plant_model::hardware::Inject {
                 drop_every: or(drop_every, configured.drop_every),
                 corrupt_every: or(corrupt_every, configured.corrupt_every),
                 duplicate_every: or(duplicate_every, configured.duplicate_every),
@@ -226,7 +227,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         } => {
             let from_config = config
                 .as_deref()
-                .map(plant_sim::config::load_plant)
+                .map(plant_model::config::load_plant)
                 .transpose()?;
             let mut cfg = match (from_config, model) {
                 (Some(c), Some(m)) if c.preset != m => anyhow::bail!(
@@ -327,5 +328,16 @@ mod tests {
         assert_eq!(x0, Some(vec![-0.5, 0.25, -1e-3, 0.0]));
         assert_eq!(model, Some(Preset::XyTable));
         assert_eq!(t_final, 1.5);
+    }
+}
+
+/// `--blackout rx|tx|both` (the values of `[plant.hardware.device.inject] blackout`).
+fn parse_blackout(s: &str) -> Result<plant_model::hardware::Blackout, String> {
+    use plant_model::hardware::Blackout;
+    match s {
+        "rx" => Ok(Blackout::Rx),
+        "tx" => Ok(Blackout::Tx),
+        "both" => Ok(Blackout::Both),
+        other => Err(format!("{other:?} is not a blackout: write rx, tx or both")),
     }
 }

@@ -4,7 +4,7 @@
 //! is mirrored into the status: enabled or braked, and a quick stop latches a fault (at rest at
 //! once) until a fault reset. Wiring, channel order, signs and scales can be checked alone.
 
-use super::calibration::Calibration;
+use plant_model::calibration::Calibration;
 use super::frame::{ActuatorFrame, SensorFrame, control, status};
 use super::{HardwareBackend, HwError, LinkStats};
 
@@ -77,7 +77,7 @@ impl HardwareBackend for Loopback {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hw::calibration::{ActuatorCal, SensorCal};
+    use plant_model::calibration::{ActuatorCal, SensorCal};
 
     #[test]
     fn set_points_come_back_in_si_through_both_calibrations() {

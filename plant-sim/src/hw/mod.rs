@@ -5,7 +5,7 @@
 //!   (DAC or current set-points in counts, a control word), take the newest raw sensor frame
 //!   (encoder, tacho/ADC, force-sensor counts, a status word).
 //! - [`frame`]: the fixed-size frames with sequence and CRC-32; [`calibration`]: counts to SI
-//!   and back; [`config`]: `[plant.hardware]`.
+//!   and back; `plant_model::hardware`: `[plant.hardware]`.
 //! - [`udp::UdpBackend`]: frames over UDP to the stub device (`plant-sim device`), or any
 //!   device speaking the same frames; [`loopback::Loopback`]: commands mirrored into the
 //!   sensor frame, for bring-up without a device.
@@ -13,8 +13,8 @@
 //!
 //! A real driver implements [`HardwareBackend`] over its fieldbus (see ARCHITECTURE.md).
 
-pub mod calibration;
-pub mod config;
+
+
 pub mod frame;
 pub mod loopback;
 pub mod plant;

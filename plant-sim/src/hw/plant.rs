@@ -9,15 +9,15 @@
 //! arrives and its set-points go out at once. The drive's own faults (its watchdog) come in the
 //! status word and latch here too; a `RESET` command clears both and sends a fault reset.
 
-use super::config::{BackendConfig, HardwareConfig};
+use plant_model::hardware::{BackendConfig, HardwareConfig};
 use super::frame::{ActuatorFrame, SensorFrame, control, status};
 use super::loopback::Loopback;
 use super::udp::UdpBackend;
 use super::{HardwareBackend, HwError, HwStats, io};
-use crate::bus;
-use crate::clock::{monotonic_ns, ns_to_timespec};
-use crate::config::{PlantConfig, PlantMode};
-use crate::model::Model;
+use bus;
+use bus::clock::{monotonic_ns, ns_to_timespec};
+use plant_model::config::{PlantConfig, PlantMode};
+use plant_model::model::Model;
 use crate::process::{Fault, PlantError, PlantState, PlantStats, STOP_POLL, os};
 use msgs::{MAX_INPUTS, MAX_OUTPUTS, PlantSample, sample_flags};
 use nix::errno::Errno;
@@ -126,7 +126,7 @@ pub fn run<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, N
     let PlantMode::Realtime { step } = cfg.mode else {
         return Err(HwError::NotRealtime.into());
     };
-    for item in crate::rtsetup::apply(&cfg.rt) {
+    for item in bus::rtsetup::apply(&cfg.rt) {
         if item.requested {
             tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "plant real-time set-up");
         }
@@ -235,12 +235,12 @@ fn serve<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>
         .map_err(os("epoll_ctl(timerfd)"))?;
     epoll
         .add(
-            crate::sys::borrow_fd(&listener),
+            bus::sys::borrow_fd(&listener),
             EpollEvent::new(EpollFlags::EPOLLIN, TOKEN_COMMAND),
         )
         .map_err(os("epoll_ctl(listener)"))?;
 
-    let slack = crate::clock::minimise_timer_slack();
+    let slack = bus::clock::minimise_timer_slack();
     let step_ns = u64::try_from(step.as_nanos()).unwrap_or(u64::MAX).max(1);
     let origin = monotonic_ns();
     publisher
@@ -393,7 +393,7 @@ fn send<const NX: usize, const NU: usize, const NY: usize>(
     st: &mut PlantState<NX, NU, NY>,
     link: &mut Link,
     backend: &mut dyn HardwareBackend,
-    cal: &super::calibration::Calibration,
+    cal: &plant_model::calibration::Calibration,
 ) -> Result<(), HwError> {
     link.seq += 1;
     let mut f = ActuatorFrame {
@@ -428,7 +428,7 @@ fn send<const NX: usize, const NU: usize, const NY: usize>(
 fn sample<const NX: usize, const NU: usize, const NY: usize>(
     st: &mut PlantState<NX, NU, NY>,
     link: &mut Link,
-    cal: &super::calibration::Calibration,
+    cal: &plant_model::calibration::Calibration,
     stamp_mono_ns: u64,
 ) -> PlantSample {
     let mut y = [0.0; MAX_OUTPUTS];
@@ -475,9 +475,49 @@ fn sample<const NX: usize, const NU: usize, const NY: usize>(
 
 #[cfg(test)]
 mod tests {
+    /// An X-Y table over UDP (as in `plant_model::hardware`'s tests).
+    const XY_UDP: &str = r#"
+[plant]
+model = "xy-table"
+mode = "realtime"
+step = "1ms"
+x0 = [0.0, 0.0, 0.0, 0.0]
+
+[plant.hardware]
+backend = "udp"
+link_timeout_cycles = 30
+
+[[plant.hardware.actuators]]
+counts_per_unit = 3276.7
+dac_range_counts = [-32768, 32767]
+limit = 10.0
+
+[[plant.hardware.actuators]]
+counts_per_unit = 3276.7
+dac_range_counts = [-32768, 32767]
+limit = 10.0
+
+[[plant.hardware.sensors]]
+counts_per_unit = 100000
+
+[[plant.hardware.sensors]]
+counts_per_unit = 100000
+sign = -1
+
+[[plant.hardware.sensors]]
+counts_per_unit = 10000
+
+[[plant.hardware.sensors]]
+counts_per_unit = 10000
+
+[plant.hardware.device]
+spawn = true
+cycle = "1ms"
+"#;
+
     use super::*;
     use crate::hw::LinkStats;
-    use crate::xy_table::{XyParams, XyTable};
+    use plant_model::xy_table::{XyParams, XyTable};
     use msgs::{ActuatorCommand, command_flags};
     use std::collections::VecDeque;
 
@@ -503,7 +543,7 @@ mod tests {
 
     fn setup() -> (XyTable, PlantState<4, 2, 4>, HardwareConfig, Link, Script) {
         let cfg =
-            crate::config::parse_plant(Path::new("hw.toml"), crate::hw::config::tests::XY_UDP)
+            plant_model::config::parse_plant(Path::new("hw.toml"), XY_UDP)
                 .unwrap();
         let m = XyTable::new(XyParams::TABLE);
         let st = PlantState::new(&m, &cfg).unwrap();

@@ -3,37 +3,9 @@
 //! SCHED_FIFO with a priority (`thread-priority`), pinning to a CPU (`core_affinity`).
 //! Done once before the first tick, never inside it.
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
-/// `[plant.rt]` / `[controller.rt]`.
-#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RtRequest {
-    /// Lock all current and future pages in memory.
-    #[serde(default)]
-    pub mlockall: bool,
-    /// SCHED_FIFO with this priority (1-99).
-    #[serde(default)]
-    pub priority: Option<u8>,
-    /// Pin the loop thread to this CPU.
-    #[serde(default)]
-    pub cpu: Option<usize>,
-}
-
-impl RtRequest {
-    /// Check the values; the field names are given relative to `section` (e.g. `plant.rt`).
-    pub fn validate(&self, section: &str) -> Result<(), crate::config::FieldError> {
-        if let Some(p) = self.priority
-            && !(1..=99).contains(&p)
-        {
-            return Err(crate::config::FieldError::new(
-                format!("{section}.priority"),
-                format!("SCHED_FIFO priorities are 1 to 99, got {p}"),
-            ));
-        }
-        Ok(())
-    }
-}
+pub use settings::RtRequest;
 
 /// One step of the set-up and what became of it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]

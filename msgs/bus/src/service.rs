@@ -244,6 +244,9 @@ pub fn port_error<E: std::fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E)
     ice(what)
 }
 
+/// How often a process's janitor looks for the dead nodes of its instance.
+pub const JANITOR_PERIOD: std::time::Duration = std::time::Duration::from_millis(100);
+
 #[cfg(test)]
 mod tests {
     use super::*;

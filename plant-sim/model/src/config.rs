@@ -4,73 +4,11 @@
 //! controller. Every table denies unknown fields; every value is checked, and an error names the
 //! file, the field and the defect. Nothing is started on a config that fails.
 
-use serde::{Deserialize, Deserializer};
-use std::path::{Path, PathBuf};
+use serde::Deserialize;
+use std::path::Path;
 use std::time::Duration;
 
-/// A config that cannot be used, with where and why.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("{file}: cannot read: {source}")]
-    Read {
-        file: PathBuf,
-        source: std::io::Error,
-    },
-    /// Syntax errors, unknown fields, wrong types (the message names the key and the line).
-    #[error("{file}: {message}")]
-    Parse { file: PathBuf, message: String },
-    /// A value that parses but cannot be used.
-    #[error("{file}: field `{field}`: {reason}")]
-    Invalid {
-        file: PathBuf,
-        field: String,
-        reason: String,
-    },
-}
-
-/// A field-level defect before the file name is attached.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FieldError {
-    pub field: String,
-    pub reason: String,
-}
-
-impl FieldError {
-    pub fn new(field: impl Into<String>, reason: impl Into<String>) -> Self {
-        Self {
-            field: field.into(),
-            reason: reason.into(),
-        }
-    }
-
-    pub fn in_file(self, file: &Path) -> ConfigError {
-        ConfigError::Invalid {
-            file: file.to_path_buf(),
-            field: self.field,
-            reason: self.reason,
-        }
-    }
-}
-
-/// Parse a duration written as a string with its unit (`"100ms"`, `"1.5s"`, `"250us"`).
-pub fn de_duration<'de, D: Deserializer<'de>>(d: D) -> Result<Duration, D::Error> {
-    let s = String::deserialize(d)?;
-    if s.trim().starts_with('-') {
-        return Err(serde::de::Error::custom(format!(
-            "invalid duration {s:?}: a duration is negative, it must be positive"
-        )));
-    }
-    humantime::parse_duration(s.trim()).map_err(|e| {
-        serde::de::Error::custom(format!(
-            "invalid duration {s:?}: {e} (write a number with a unit, e.g. \"100ms\")"
-        ))
-    })
-}
-
-/// Optional variant of [`de_duration`].
-pub fn de_opt_duration<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duration>, D::Error> {
-    de_duration(d).map(Some)
-}
+pub use settings::{ConfigError, FieldError, de_duration, de_opt_duration, parse_error, read_file};
 
 use crate::backlash::{BacklashParams, EncoderSide};
 use crate::linear_motor::{Contact, MotorParams};
@@ -118,13 +56,13 @@ pub struct RawPlantConfig {
     pub sensors: Option<RawSensors>,
     /// Real-time set-up of the plant process (mlockall, SCHED_FIFO, CPU).
     #[serde(default)]
-    pub rt: Option<crate::rtsetup::RtRequest>,
+    pub rt: Option<settings::RtRequest>,
     /// The command watchdog of a real-time plant (`[plant.watchdog]`).
     #[serde(default)]
     pub watchdog: Option<RawWatchdog>,
     /// A hardware backend instead of the simulated model (`[plant.hardware]`).
     #[serde(default)]
-    pub hardware: Option<crate::hw::config::RawHardware>,
+    pub hardware: Option<crate::hardware::RawHardware>,
     /// Fault injection for tests (`[plant.inject]`).
     #[serde(default)]
     pub inject: Option<RawInject>,
@@ -284,12 +222,12 @@ pub struct PlantConfig {
     pub backlash: Option<BacklashParams>,
     pub noise: Option<NoiseConfig>,
     pub sensors: SensorConfig,
-    pub rt: crate::rtsetup::RtRequest,
+    pub rt: settings::RtRequest,
     /// Command periods without a fresh command before a real-time plant's controlled stop.
     pub watchdog_periods: u32,
     /// The hardware backend, when the plant drives hardware (or the stub device) instead of
     /// integrating its model.
-    pub hardware: Option<crate::hw::config::HardwareConfig>,
+    pub hardware: Option<crate::hardware::HardwareConfig>,
     /// Test fault injection: the first sample at or after this plant time (ns) carries NaN as
     /// its first output.
     pub inject_nan_output_at_ns: Option<u64>,
@@ -309,7 +247,7 @@ impl PlantConfig {
             backlash: None,
             noise: None,
             sensors: SensorConfig::default(),
-            rt: crate::rtsetup::RtRequest::default(),
+            rt: settings::RtRequest::default(),
             watchdog_periods: DEFAULT_WATCHDOG_PERIODS,
             hardware: None,
             inject_nan_output_at_ns: None,
@@ -434,7 +372,7 @@ impl RawPlantConfig {
             Some(n) => {
                 let check = |field: &str, rows: &Option<Vec<Vec<f64>>>, dim: usize| {
                     if let Some(rows) = rows {
-                        crate::noise::Gaussian::<{ msgs::MAX_STATES }>::from_rows(rows, dim)
+                        crate::noise::Gaussian::<{ crate::MAX_STATES }>::from_rows(rows, dim)
                             .map_err(|e| {
                                 FieldError::new(format!("plant.noise.{field}"), e.to_string())
                             })?;
@@ -660,32 +598,6 @@ struct PlantFile {
     #[serde(default)]
     #[allow(dead_code)]
     design: Option<toml::Table>,
-}
-
-/// Read a file, attaching its name to read errors.
-pub fn read_file(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-        file: path.to_path_buf(),
-        source,
-    })
-}
-
-/// Turn a TOML error into a one-line message that names the key, line and column.
-pub fn parse_error(path: &Path, text: &str, e: &toml::de::Error) -> ConfigError {
-    let mut message = e.message().trim().to_string();
-    if let Some(span) = e.span() {
-        let start = span.start.min(text.len());
-        let line_start = text[..start].rfind('\n').map_or(0, |p| p + 1);
-        let line_end = text[start..].find('\n').map_or(text.len(), |p| start + p);
-        let line_no = text[..start].matches('\n').count() + 1;
-        let col = start - line_start + 1;
-        let source_line = text[line_start..line_end].trim();
-        message = format!("line {line_no}, column {col} (`{source_line}`): {message}");
-    }
-    ConfigError::Parse {
-        file: path.to_path_buf(),
-        message,
-    }
 }
 
 /// Parse the plant's part of a pair config from text (`path` is used in messages only).

@@ -6,7 +6,7 @@
 //! first clamped to `±limit` and the counts then to the DAC's range. The stub device uses the
 //! same figures as its data sheet, so a round trip is exact to one count.
 
-use msgs::{MAX_INPUTS, MAX_OUTPUTS};
+use crate::{MAX_INPUTS, MAX_OUTPUTS};
 
 /// One sensor channel: encoder, tacho/ADC or force-sensor counts.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,7 +6,7 @@ use std::os::fd::BorrowedFd;
 
 /// Borrow the descriptor of an iceoryx2 listener (or any other descriptor owner) for as long as
 /// the owner lives.
-pub(crate) fn borrow_fd<T: FileDescriptorBased>(owner: &T) -> BorrowedFd<'_> {
+pub fn borrow_fd<T: FileDescriptorBased>(owner: &T) -> BorrowedFd<'_> {
     // SAFETY: `native_handle` requires that the value is not kept beyond the owner's lifetime and
     // not closed by us: it is wrapped at once in a `BorrowedFd` whose lifetime is that of `&owner`
     // (so the descriptor stays open while it exists), and a `BorrowedFd` never closes. A created

@@ -18,7 +18,7 @@
 //! watchdog_cycles = 20
 //! ```
 
-use super::calibration::{ActuatorCal, Calibration, SensorCal};
+use crate::calibration::{ActuatorCal, Calibration, SensorCal};
 use crate::config::{FieldError, PlantConfig, PlantMode, de_opt_duration};
 use serde::Deserialize;
 use std::net::SocketAddr;
@@ -98,7 +98,7 @@ pub struct RawDevice {
 }
 
 /// Which way a blackout cuts the link.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Blackout {
     /// The device receives nothing (its drive watchdog fires; the backend still hears it).
