@@ -7,7 +7,6 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use iceoryx2::prelude::*;
 use msgs::{ActuatorCommand, MAX_INPUTS, PlantSample};
-use bus;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 

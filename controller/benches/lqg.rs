@@ -2,12 +2,13 @@
 //! law, angles only) and the design of the IBM 7535 scenario's table.
 
 use controller::config::load_pair;
-use controller::design::{design, load_or_design};
-use controller::schedule::Schedule;
-use controller::tick::Ticker;
+use controller::tables::load_or_design;
 use criterion::{Criterion, criterion_group, criterion_main};
+use design::spec::design;
 use msgs::PlantSample;
 use nalgebra::Vector2;
+use runtime::schedule::Schedule;
+use runtime::tick::Ticker;
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {

@@ -2,12 +2,12 @@
 //! (set-point regulator, X-Y tracker, perturbation controller); the LQG tick is in `lqg`.
 
 use controller::config::load_pair;
-use controller::design::load_or_design;
-use controller::schedule::{Schedule, ScheduleEntry};
-use controller::tick::Ticker;
+use controller::tables::load_or_design;
 use criterion::{Criterion, criterion_group, criterion_main};
 use msgs::{MAX_OUTPUTS, PlantSample};
 use nalgebra::{Matrix2x4, Vector2, Vector4};
+use runtime::schedule::{Schedule, ScheduleEntry};
+use runtime::tick::Ticker;
 use std::hint::black_box;
 
 fn sample() -> PlantSample {

@@ -1,7 +1,7 @@
 //! A pair config: `[plant]` (read by the plant process too) and `[controller]`, validated into
 //! typed values. Every table denies unknown fields; an error names the file and the field.
 
-use crate::design::{DesignSpec, RawDesign};
+use design::spec::{DesignSpec, RawDesign};
 use plant_model::config::{
     ConfigError, FieldError, PlantConfig, PlantMode, RawPlantConfig, de_duration, de_opt_duration,
     parse_error, read_file,
@@ -80,7 +80,7 @@ pub struct FaultsConfig {
     pub stale_ticks: u32,
     pub max_sample_age: Duration,
     pub following_error: Option<Vec<f64>>,
-    pub safe_action: crate::tick::SafeAction,
+    pub safe_action: runtime::tick::SafeAction,
     pub arm_after_samples: u32,
 }
 
@@ -133,14 +133,7 @@ pub struct RawApproach {
     pub timeout: Duration,
 }
 
-/// A validated set-point schedule (the design issues add gain tables).
-#[derive(Debug, Clone, PartialEq)]
-pub struct SetpointConfig {
-    pub x_ref: Vec<f64>,
-    pub u_ff: Vec<f64>,
-    /// Row-major, `n_inputs x n_states`.
-    pub gain: Vec<Vec<f64>>,
-}
+pub use runtime::schedule::SetpointConfig;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum ScheduleConfig {
@@ -170,7 +163,7 @@ pub struct ControllerConfig {
     pub approach: Option<ApproachConfig>,
     pub rt: bus::rtsetup::RtRequest,
     /// Scripted period swaps, by motion time.
-    pub swaps: Vec<crate::swap::ScriptedSwap>,
+    pub swaps: Vec<runtime::swap::ScriptedSwap>,
     pub faults: FaultsConfig,
 }
 
@@ -376,7 +369,7 @@ impl RawControllerConfig {
                     "a swap needs a gain table with several periods (kind = \"table\")",
                 ));
             }
-            swaps.push(crate::swap::ScriptedSwap {
+            swaps.push(runtime::swap::ScriptedSwap {
                 at_ns: s.at.as_nanos() as u64,
                 period_ns: s.period.as_nanos() as u64,
             });
@@ -418,8 +411,8 @@ impl RawControllerConfig {
             }
         }
         let safe_action = match f.safe_action.as_deref() {
-            None | Some("zero-torque") => crate::tick::SafeAction::ZeroTorque,
-            Some("disable") => crate::tick::SafeAction::Disable,
+            None | Some("zero-torque") => runtime::tick::SafeAction::ZeroTorque,
+            Some("disable") => runtime::tick::SafeAction::Disable,
             Some(other) => {
                 return Err(FieldError::new(
                     "controller.faults.safe_action",
@@ -495,7 +488,7 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
         &design,
         Some(d) if matches!(
             d.kind,
-            crate::design::DesignKind::Lqg | crate::design::DesignKind::SoftContact
+            design::spec::DesignKind::Lqg | design::spec::DesignKind::SoftContact
         )
     );
     let table_file_only =

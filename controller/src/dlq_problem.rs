@@ -7,7 +7,7 @@
 //! (`u_k = -F x_k`) and `S` its Riccati solution, and `"gains"` (`F_0..F_{N-1}`) when `N` is
 //! given. Matrices are arrays of rows.
 
-use crate::dlq::{self, DlqError};
+use design::dlq::{self, DlqError};
 use nalgebra::SMatrix;
 use serde::{Deserialize, Serialize};
 
@@ -74,7 +74,7 @@ pub enum ProblemError {
     #[error(transparent)]
     Dlq(#[from] DlqError),
     #[error(transparent)]
-    Kalman(#[from] crate::kalman::KalmanError),
+    Kalman(#[from] design::kalman::KalmanError),
 }
 
 fn shape(field: &'static str, reason: String) -> ProblemError {
@@ -225,8 +225,8 @@ fn solve_sized<const N: usize, const M: usize>(p: &Problem) -> Result<Solution, 
                 _ if i == j => 1.0,
                 _ => 0.0,
             });
-            let xi_k = crate::kalman::noise_integral_lti(&to_s::<N, N>(&p.a), &to_s(xi), p.t)?;
-            let (h, pc_cov) = crate::kalman::predictor_steady(&d.phi, &c_pad, &xi_k, &th)?;
+            let xi_k = design::kalman::noise_integral_lti(&to_s::<N, N>(&p.a), &to_s(xi), p.t)?;
+            let (h, pc_cov) = design::kalman::predictor_steady(&d.phi, &c_pad, &xi_k, &th)?;
             let l: Rows = (0..N)
                 .map(|i| (0..pc).map(|j| h[(i, j)]).collect())
                 .collect();

@@ -7,7 +7,7 @@
 
 use crate::config::load_pair;
 use crate::launch::{LaunchError, LaunchOptions, launch};
-use crate::summary::{LatencyUs, Summary};
+use report::summary::{LatencyUs, Summary};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -22,7 +22,7 @@ pub enum JitterError {
     #[error(transparent)]
     Launch(#[from] LaunchError),
     #[error(transparent)]
-    Plot(#[from] crate::plot::PlotError),
+    Plot(#[from] report::plot::PlotError),
     #[error("{what}: {source}")]
     Io {
         what: String,
@@ -414,8 +414,8 @@ fn plot_histograms(
     before: Option<&[(u64, u64)]>,
     after: Option<&[(u64, u64)]>,
 ) -> Result<(), JitterError> {
-    use crate::plot::{Distribution, HistogramPanel, histograms_png};
-    use crate::telemetry::{FIGURES, HistogramsFile};
+    use report::plot::{Distribution, HistogramPanel, histograms_png};
+    use runtime::telemetry::{FIGURES, HistogramsFile};
     let path = opts.out.join("run").join("histograms.json");
     let text =
         std::fs::read_to_string(&path).map_err(io(format!("cannot read {}", path.display())))?;

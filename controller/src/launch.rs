@@ -10,20 +10,20 @@
 //! | --- | --- | --- |
 //! | `config.toml` | at the start | a copy of the config the run used |
 //! | `gain_table.rctl` | at the start | a copy of the gain table it ran with (table schedules) |
-//! | `trace.csv`, `trace.bin` | streamed during the run | the trace ([`crate::trace`]), while recording is on |
-//! | `histograms.json` | at the end | the telemetry histograms ([`crate::telemetry::HistogramsFile`]) |
+//! | `trace.csv`, `trace.bin` | streamed during the run | the trace ([`runtime::trace`]), while recording is on |
+//! | `histograms.json` | at the end | the telemetry histograms ([`runtime::telemetry::HistogramsFile`]) |
 //! | `summary.json` | at the end | [`Summary`], with the table's hashes |
 //!
 //! A launch that fails before its first recorded row removes what it had put there.
 
 use crate::config::{PairConfig, ScheduleConfig};
-use crate::rt::{Drive, LoopError, LoopSettings, run_in_process, run_loop};
-use crate::schedule::{Schedule, ScheduleError};
-use crate::summary::{GainTableRef, Outcome, Summary};
-use crate::tick::{ApproachTicks, Ticker};
-use crate::trace::TraceOut;
 use nalgebra::SVector;
 use plant_model::config::PlantMode;
+use report::summary::{GainTableRef, Outcome, Summary};
+use runtime::rt::{Drive, LoopError, LoopSettings, run_in_process, run_loop};
+use runtime::schedule::{Schedule, ScheduleError};
+use runtime::tick::{ApproachTicks, Ticker};
+use runtime::trace::TraceOut;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -53,7 +53,9 @@ pub enum LaunchError {
     #[error(transparent)]
     Schedule(#[from] ScheduleError),
     #[error(transparent)]
-    Design(#[from] crate::design::DesignError),
+    Design(#[from] design::spec::DesignError),
+    #[error(transparent)]
+    ForceLoop(#[from] crate::forceloop::ForceLoopSetupError),
     #[error(transparent)]
     Loop(#[from] LoopError),
     #[error("in-process plant: {0}")]
@@ -151,8 +153,7 @@ pub fn default_out_dir(instance: &str) -> PathBuf {
     PathBuf::from("runs").join(format!("{instance}-{stamp}"))
 }
 
-/// The name of the gain table's copy in a run directory.
-pub const GAIN_TABLE_COPY: &str = "gain_table.rctl";
+pub use report::summary::GAIN_TABLE_COPY;
 
 /// A run directory made for a launch, and what the launch put there first.
 struct RunDir {
@@ -166,7 +167,7 @@ impl RunDir {
     fn prepare(
         path: &Path,
         cfg: &PairConfig,
-        table: Option<(&Path, &crate::table::GainTable)>,
+        table: Option<(&Path, &gain_table::GainTable)>,
     ) -> Result<(Self, Option<GainTableRef>), LaunchError> {
         let show = path.display();
         let created: Vec<PathBuf> = path
@@ -187,7 +188,7 @@ impl RunDir {
             };
             // The table as loaded (its encoding is the file's bytes), so the copy is what the
             // run applies even if the source file changes meanwhile.
-            let bytes = crate::table::encode(t).map_err(|e| LaunchError::Io {
+            let bytes = gain_table::encode(t).map_err(|e| LaunchError::Io {
                 what: format!("cannot encode the gain table {}", file.display()),
                 source: std::io::Error::other(e),
             })?;
@@ -212,14 +213,14 @@ impl RunDir {
 
     /// A launch that failed: remove what it put here when nothing was recorded (best effort).
     fn discard(&self) {
-        if crate::trace::bin_has_rows(&self.path.join(crate::trace::BIN_FILE)) {
+        if runtime::trace::bin_has_rows(&self.path.join(runtime::trace::BIN_FILE)) {
             return;
         }
         for f in [
             "config.toml",
             GAIN_TABLE_COPY,
-            crate::trace::CSV_FILE,
-            crate::trace::BIN_FILE,
+            runtime::trace::CSV_FILE,
+            runtime::trace::BIN_FILE,
         ] {
             let _ = std::fs::remove_file(self.path.join(f));
         }
@@ -257,7 +258,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
     let (schedule, others) = match &c.schedule {
         ScheduleConfig::Setpoint(sp) => (Schedule::<NX, NU>::setpoint(period_ns, sp)?, Vec::new()),
         ScheduleConfig::Table { file, open_loop } => {
-            let table = crate::design::load_or_design(cfg, file)?;
+            let table = crate::tables::load_or_design(cfg, file)?;
             let name = cfg.plant.preset.name();
             let make = |p: u64| -> Result<Schedule<NX, NU>, ScheduleError> {
                 let s = Schedule::<NX, NU>::from_table(&table, name, p)?;
@@ -278,7 +279,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
     let (schedule, others) = match cfg.design.as_ref().and_then(|d| d.soft_contact.as_ref()) {
         Some(sc) => {
             let with = |s: Schedule<NX, NU>| -> Result<Schedule<NX, NU>, LaunchError> {
-                Ok(match crate::softcontact::force_loop(&cfg.plant, sc, &s)? {
+                Ok(match crate::forceloop::force_loop(&cfg.plant, sc, &s)? {
                     Some(fl) => s.with_force_loop(fl),
                     None => s,
                 })
@@ -307,7 +308,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
         timeout_ticks: (a.timeout.as_nanos() / c.period.as_nanos()) as u64,
     });
     let u_max = SVector::<f64, NU>::from_iterator(c.u_max.iter().copied());
-    let faults = crate::tick::FaultLimits {
+    let faults = runtime::tick::FaultLimits {
         stale_ticks: c.faults.stale_ticks,
         // In lock-step plant time is not wall time: a sample's age says nothing.
         max_sample_age_ns: match cfg.plant.mode {
@@ -341,7 +342,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
         cfg,
         table_used.as_ref().map(|(f, t)| (f.as_path(), t)),
     )?;
-    let live = Arc::new(crate::telemetry::Live::default());
+    let live = Arc::new(runtime::telemetry::Live::default());
     live.recording.store(opts.record, Ordering::Relaxed);
     // `status` before the first tick reports the state the daemon starts in (disarmed for
     // `--wait`), not the default code of the atomics.
@@ -388,10 +389,15 @@ fn run_sized<const NX: usize, const NU: usize>(
     ticker: Ticker<NX, NU>,
     settings: LoopSettings,
     mode: &str,
-) -> Result<(Summary, Ending, crate::telemetry::Telemetry), LaunchError> {
+) -> Result<(Summary, Ending, runtime::telemetry::Telemetry), LaunchError> {
     if opts.in_process {
         let mut plant = plant_sim::process::stepper(&cfg.plant).map_err(LaunchError::InProcess)?;
-        let report = run_in_process(ticker, plant.as_mut(), &settings, &AtomicBool::new(false))?;
+        let report = run_in_process(
+            ticker,
+            &mut InProcess(plant.as_mut()),
+            &settings,
+            &AtomicBool::new(false),
+        )?;
         let mut summary = Summary::new(
             &report,
             &opts.instance,
@@ -431,20 +437,20 @@ fn run_sized<const NX: usize, const NU: usize>(
 
 /// What the contact figures need (computed by the collector, row by row): the preload of a
 /// soft-contact design, `x2'` as the contacting body's velocity on the linear motor.
-fn contact_spec(cfg: &PairConfig) -> crate::summary::ContactSpec {
+fn contact_spec(cfg: &PairConfig) -> report::summary::ContactSpec {
     let preload = cfg
         .design
         .as_ref()
         .and_then(|d| d.soft_contact.as_ref())
         .map(|sc| sc.preload_n);
     let geometry = (cfg.plant.preset == plant_model::config::Preset::LinearMotor).then_some(
-        crate::summary::ContactGeometry {
+        report::summary::ContactGeometry {
             position_state: 1,
             velocity_state: 3,
             barrier_m: plant_model::linear_motor::MotorParams::BENCH.barrier_m,
         },
     );
-    crate::summary::ContactSpec {
+    report::summary::ContactSpec {
         preload_n: preload,
         geometry,
     }
@@ -455,7 +461,7 @@ fn contact_spec(cfg: &PairConfig) -> crate::summary::ContactSpec {
 fn write_run_dir(
     dir: &Path,
     summary: &Summary,
-    telemetry: &crate::telemetry::Telemetry,
+    telemetry: &runtime::telemetry::Telemetry,
 ) -> Result<(), LaunchError> {
     let show = dir.display();
     let json = serde_json::to_string_pretty(summary).map_err(|e| LaunchError::Io {
@@ -482,7 +488,7 @@ async fn supervise<const NX: usize, const NU: usize>(
     opts: &LaunchOptions,
     ticker: Ticker<NX, NU>,
     settings: LoopSettings,
-) -> Result<(crate::rt::LoopReport<NX, NU>, Option<i32>), LaunchError> {
+) -> Result<(runtime::rt::LoopReport<NX, NU>, Option<i32>), LaunchError> {
     use tokio::signal::unix::{SignalKind, signal};
     let mut sigint = signal(SignalKind::interrupt()).map_err(io("cannot watch SIGINT"))?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(io("cannot watch SIGTERM"))?;
@@ -520,7 +526,7 @@ async fn supervise<const NX: usize, const NU: usize>(
         u64::from(ticker.phase().code()),
         std::sync::atomic::Ordering::Relaxed,
     );
-    let (loop_link, plane_link) = crate::swap::link();
+    let (loop_link, plane_link) = runtime::swap::link();
     let stop = Arc::new(AtomicBool::new(false));
     let ctx = Arc::new(crate::plane::PlaneContext {
         stop: stop.clone(),
@@ -601,7 +607,7 @@ async fn supervise<const NX: usize, const NU: usize>(
 
 /// Log the daemon's state changes that no request caused (arrived at the start, end of the
 /// motion, trip), outside the tick: the loop only stores its phase.
-async fn watch_state(live: Arc<crate::telemetry::Live>) {
+async fn watch_state(live: Arc<runtime::telemetry::Live>) {
     let mut last = u64::MAX;
     loop {
         let code = live.phase.load(Ordering::Relaxed);
@@ -641,5 +647,14 @@ async fn stop_child(child: &mut tokio::process::Child) {
             tracing::warn!("plant did not stop within {PLANT_STOP_GRACE:?} of SIGTERM: killing it");
             let _ = child.kill().await;
         }
+    }
+}
+
+/// The plant process's stepper as the runtime's in-process plant.
+struct InProcess<'a>(&'a mut dyn plant_sim::process::Stepper);
+
+impl runtime::rt::InProcessPlant for InProcess<'_> {
+    fn step(&mut self, req: &msgs::StepRequest) -> msgs::PlantSample {
+        self.0.step(req)
     }
 }

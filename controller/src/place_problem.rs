@@ -1,4 +1,4 @@
-//! `controller place --problem p.json --json`: optimal pole placement ([`crate::place`]) from
+//! `controller place --problem p.json --json`: optimal pole placement ([`design::place`]) from
 //! and to JSON.
 //!
 //! Input: `{"G": [[..]], "H": [[..]], "R": [[..]], "poles": [[re, im], ..]}`: the discrete
@@ -9,8 +9,8 @@
 //! the order of the request. Matrices are arrays of rows. An infeasible request is a
 //! [`PlaceError`] naming the condition that fails.
 
-pub use crate::place::PlaceError;
-use crate::place::{self, C64};
+pub use design::place::PlaceError;
+use design::place::{self, C64};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
@@ -95,7 +95,7 @@ pub fn solve(problem: &PlaceProblem) -> Result<PlaceSolution, PlaceError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dlq::{self, Discretized};
+    use design::dlq::{self, Discretized};
     use nalgebra::{Matrix1, Matrix4, SMatrix, Vector4};
 
     fn problem(json: &str) -> PlaceProblem {

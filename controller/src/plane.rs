@@ -13,14 +13,14 @@
 //!   `hold`, `stop`, `record {"action": "start"|"stop"}`.
 //!
 //! The loop and the plane share state only through lock-free hand-offs: requests and replies
-//! through two SPSC rings ([`crate::swap::link`]), owned on this side by one task
+//! through two SPSC rings ([`runtime::swap::link`]), owned on this side by one task
 //! ([`loop_client`]) that every connection talks to through a channel; `status` reads the
-//! loop's relaxed atomics ([`crate::telemetry::Live`]); `stats` the collector thread's latest
+//! loop's relaxed atomics ([`runtime::telemetry::Live`]); `stats` the collector thread's latest
 //! snapshot (a lock between two non-real-time threads; the loop never takes it).
 
-use crate::swap::{Accepted, LoopReply, LoopRequest, LoopRequestKind, PlaneLink};
-use crate::telemetry::Live;
-use crate::tick::{DaemonState, Phase, StateRequest};
+use runtime::swap::{Accepted, LoopReply, LoopRequest, LoopRequestKind, PlaneLink};
+use runtime::telemetry::Live;
+use runtime::tick::{DaemonState, Phase, StateRequest};
 use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -619,7 +619,7 @@ pub fn status(ctx: &PlaneContext) -> Value {
         "at_start": phase == Phase::Armed,
         // Why it tripped (the latched trip as the last tick began), while it is tripped.
         "trip_reason": (phase == Phase::Tripped)
-            .then(|| crate::tick::TripReason::from_code(s.trip).map(|r| r.describe()))
+            .then(|| runtime::tick::TripReason::from_code(s.trip).map(|r| r.describe()))
             .flatten(),
         "period_s": s.period_ns as f64 / 1e9,
         "periods_s": ctx.periods_ns.iter().map(|p| *p as f64 / 1e9).collect::<Vec<_>>(),

@@ -10,12 +10,12 @@
 //! what the plant does before it applies a command (its epoll loop, the integration up to the
 //! arrival instant) and whatever it is doing when the command arrives.
 
-use crate::tick::new_histogram;
+use bus::clock::{monotonic_ns, sleep_until_ns};
+use bus::rtsetup::{RtItem, RtRequest};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
 use msgs::ActuatorCommand;
-use bus::clock::{monotonic_ns, sleep_until_ns};
-use bus::rtsetup::{RtItem, RtRequest};
+use runtime::tick::new_histogram;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;

@@ -94,7 +94,7 @@ pub struct SoakReport {
     pub failures: Vec<String>,
     pub counters: SoakCounters,
     /// The daemon's summary (ticks, deadline misses, freshness counters, latency percentiles).
-    pub summary: crate::summary::Summary,
+    pub summary: report::summary::Summary,
     /// The plant's own counters (`plant-sim run --out`), if it wrote them.
     pub plant: Option<Value>,
     pub out_dir: String,

@@ -6,9 +6,8 @@
 //! state between the samples, which a lock-step plant does not publish.)
 
 use controller::config::{PairConfig, ScheduleConfig, load_pair};
-use controller::design::{self, load_or_design};
-use controller::schedule::Schedule;
-use controller::tick::Ticker;
+use controller::tables::load_or_design;
+use design::spec;
 use msgs::PlantSample;
 use nalgebra::{SVector, Vector2};
 use plant_model::integrate::rk4_substeps_with;
@@ -16,6 +15,8 @@ use plant_model::model::Model;
 use plant_model::noise::{Gaussian, rng};
 use plant_model::presets::AnyModel;
 use plant_model::sensors::quantize;
+use runtime::schedule::Schedule;
+use runtime::tick::Ticker;
 use std::path::Path;
 
 struct Deviation {
@@ -56,7 +57,7 @@ fn run_with(config: &str, open_loop: bool) -> Deviation {
     let u_max = Vector2::new(cfg.controller.u_max[0], cfg.controller.u_max[1]);
     let ticker = Ticker::new(schedule, u_max, None, k_final);
     let spec = cfg.design.clone().unwrap();
-    let reference = design::reference(&cfg.plant, &spec)
+    let reference = spec::reference(&cfg.plant, &spec)
         .unwrap()
         .time_scaled(table.header.t_final_ns as f64 * 1e-9);
     match plant_model::presets::build(&cfg.plant) {
@@ -72,7 +73,7 @@ fn simulate<const NX: usize, const NY: usize, M: Model<NX, 2, NY>>(
     model: &M,
     cfg: &PairConfig,
     mut ticker: Ticker<4, 2>,
-    reference: &controller::trajectory::Trajectory,
+    reference: &design::trajectory::Trajectory,
 ) -> Deviation {
     let noise = cfg.plant.noise.as_ref().unwrap();
     let mut noise_rng = rng(noise.seed);

@@ -1,11 +1,11 @@
 //! The tick allocates nothing: thousands of ticks under a counting global allocator that counts
 //! per thread (the test harness's other threads allocate too).
 
-use controller::schedule::{Schedule, ScheduleEntry};
-use controller::telemetry::{Collector, FullPolicy, RecordProducer, spawn_collector};
-use controller::tick::{ApproachTicks, Ticker};
 use msgs::{MAX_OUTPUTS, PlantSample, sample_flags};
 use nalgebra::{Matrix2x4, Vector2, Vector4};
+use runtime::schedule::{Schedule, ScheduleEntry};
+use runtime::telemetry::{Collector, FullPolicy, RecordProducer, spawn_collector};
+use runtime::tick::{ApproachTicks, Ticker};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::Arc;
@@ -156,7 +156,7 @@ fn lqg_ticks_allocate_nothing_after_set_up() {
     let scratch =
         std::env::temp_dir().join(format!("robotctl-no-alloc-{}.rctl", std::process::id()));
     cfg.design.as_mut().unwrap().table = scratch.clone();
-    let table = controller::design::load_or_design(&cfg, &scratch).unwrap();
+    let table = controller::tables::load_or_design(&cfg, &scratch).unwrap();
     let _ = std::fs::remove_file(&scratch);
     let schedule = Schedule::<4, 2>::from_table(&table, "ibm7535", 70_000_000).unwrap();
     assert!(schedule.estimator().is_some());
@@ -194,7 +194,7 @@ fn tracker_and_perturbation_ticks_allocate_nothing_after_set_up() {
             std::process::id()
         ));
         cfg.design.as_mut().unwrap().table = scratch.clone();
-        let table = controller::design::load_or_design(&cfg, &scratch).unwrap();
+        let table = controller::tables::load_or_design(&cfg, &scratch).unwrap();
         let _ = std::fs::remove_file(&scratch);
         let schedule = Schedule::<4, 2>::from_table(&table, "xy-table", period_ns).unwrap();
         let mut t = Ticker::new(schedule, Vector2::new(10.0, 10.0), None, 5_000);
@@ -233,11 +233,11 @@ fn soft_contact_ticks_with_the_force_loop_allocate_nothing_after_set_up() {
         std::process::id()
     ));
     cfg.design.as_mut().unwrap().table = scratch.clone();
-    let table = controller::design::load_or_design(&cfg, &scratch).unwrap();
+    let table = controller::tables::load_or_design(&cfg, &scratch).unwrap();
     let _ = std::fs::remove_file(&scratch);
     let schedule = Schedule::<4, 1>::from_table(&table, "linear-motor", 2_000_000).unwrap();
     let sc = cfg.design.as_ref().unwrap().soft_contact.clone().unwrap();
-    let fl = controller::softcontact::force_loop(&cfg.plant, &sc, &schedule)
+    let fl = controller::forceloop::force_loop(&cfg.plant, &sc, &schedule)
         .unwrap()
         .unwrap();
     let schedule = schedule.with_force_loop(fl);

@@ -9,13 +9,9 @@
 //!   with a fixed number of RK4 sub-steps, and is answered with the sample at the interval's end.
 //!   The same config gives the same plant times, states, outputs and inputs to the bit.
 
-use bus::{self, BusError};
 use bus::clock::{monotonic_ns, ns_to_timespec};
-use plant_model::config::{NoiseConfig, PlantConfig, PlantMode, SensorConfig};
-use plant_model::integrate::{rk4_max_step, rk4_substeps_with};
-use plant_model::model::Model;
-use plant_model::noise::{self, CovarianceError, Gaussian};
 use bus::sys;
+use bus::{self, BusError};
 use msgs::{
     ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, StepRequest, sample_flags,
 };
@@ -23,6 +19,10 @@ use nalgebra::SVector;
 use nix::errno::Errno;
 use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags};
 use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
+use plant_model::config::{NoiseConfig, PlantConfig, PlantMode, SensorConfig};
+use plant_model::integrate::{rk4_max_step, rk4_substeps_with};
+use plant_model::model::Model;
+use plant_model::noise::{self, CovarianceError, Gaussian};
 use rand_chacha::ChaCha8Rng;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -752,11 +752,11 @@ pub(crate) fn advance<const NX: usize, const NU: usize, const NY: usize, M: Mode
 #[cfg(test)]
 mod tests {
     use super::*;
-    use plant_model::model::Dynamics;
     use nalgebra::{Matrix2, Vector1, Vector2};
+    use plant_model::model::Dynamics;
 
-    use plant_model::config::Preset;
     use msgs::command_flags;
+    use plant_model::config::Preset;
 
     fn xy_moving() -> (plant_model::xy_table::XyTable, PlantState<4, 2, 4>) {
         let m = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);

@@ -5,10 +5,10 @@
 //! at `t_s` (the first row at 0), held until the next row or the final time. Lines starting with
 //! `#` and empty lines are skipped.
 
+use nalgebra::SVector;
 use plant_model::config::PlantConfig;
 use plant_model::integrate::{AdaptiveStats, Dopri5, IntegrateError, Tolerances};
 use plant_model::model::Model;
-use nalgebra::SVector;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -185,9 +185,10 @@ pub fn simulate(
             preset.n_inputs()
         )));
     }
-    let (x, stats, trajectory) = plant_model::with_model!(plant_model::presets::build(cfg), |m| run(
-        &m, x0, pieces, t_final, tol, record
-    ))?;
+    let (x, stats, trajectory) =
+        plant_model::with_model!(plant_model::presets::build(cfg), |m| run(
+            &m, x0, pieces, t_final, tol, record
+        ))?;
     Ok(SimResult {
         model: preset.name().to_string(),
         t_final,
@@ -247,7 +248,11 @@ pub fn trajectory_csv(
         .collect();
     let _ = writeln!(s, "# robotctl trajectory v1");
     let _ = writeln!(s, "# model = {}", preset.name());
-    let _ = writeln!(s, "# model_hash = {}", plant_model::presets::dynamics_hash(cfg));
+    let _ = writeln!(
+        s,
+        "# model_hash = {}",
+        plant_model::presets::dynamics_hash(cfg)
+    );
     let _ = writeln!(s, "# bounds = {}", bounds.join(","));
     s.push_str("t_s");
     let nx = traj.first().map_or(preset.n_states(), |(_, x)| x.len());

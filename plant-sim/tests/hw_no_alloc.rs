@@ -3,8 +3,8 @@
 //! backend, thousands of cycles under a counting global allocator that counts per thread.
 
 use msgs::{MAX_INPUTS, MAX_OUTPUTS};
-use plant_sim::hw::HardwareBackend;
 use plant_model::calibration::{ActuatorCal, Calibration, SensorCal};
+use plant_sim::hw::HardwareBackend;
 use plant_sim::hw::frame::{ActuatorFrame, SENSOR_LEN, SensorFrame, control};
 use plant_sim::hw::loopback::Loopback;
 use plant_sim::hw::udp::UdpBackend;

@@ -69,7 +69,7 @@ fn col(header: &[String], name: &str) -> usize {
         .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
 }
 
-/// `trace.bin` parsed by the layout ARCHITECTURE.md and `controller::trace` document: the
+/// `trace.bin` parsed by the layout ARCHITECTURE.md and `runtime::trace` document: the
 /// columns named in the header, each record's values by column name.
 struct BinTrace {
     nx: usize,

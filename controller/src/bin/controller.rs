@@ -96,10 +96,10 @@ enum Command {
     },
     /// Time-optimal control by control parameterization (piecewise-constant input on N equal
     /// intervals, minimum final time, exact gradients, SQP).
-    Trajopt(controller::timeopt::cli::TrajoptArgs),
+    Trajopt(controller::timeopt_cli::TrajoptArgs),
     /// Time-optimal bang-bang control: switching times and final time for a given switching
     /// pattern, and the Pontryagin test of the result.
-    Bangbang(controller::timeopt::cli::BangbangArgs),
+    Bangbang(controller::timeopt_cli::BangbangArgs),
     /// Optimal pole placement: LQ weights for prescribed closed-loop poles, JSON in and out.
     Place {
         /// `{"G", "H", "R", "poles": [[re, im], ...]}`.
@@ -338,12 +338,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Trajopt(args) => {
-            let v = controller::timeopt::cli::run_trajopt(&args).context("trajopt failed")?;
+            let v = controller::timeopt_cli::run_trajopt(&args).context("trajopt failed")?;
             print_value(&v, args.json)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Bangbang(args) => {
-            let v = controller::timeopt::cli::run_bangbang(&args).context("bangbang failed")?;
+            let v = controller::timeopt_cli::run_bangbang(&args).context("bangbang failed")?;
             print_value(&v, args.json)?;
             Ok(ExitCode::SUCCESS)
         }
@@ -375,7 +375,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("{}: has no [design] section", config.display()))?;
             let path = out.unwrap_or_else(|| spec.table.clone());
             let started = std::time::Instant::now();
-            let table = controller::design::design(&cfg.plant, spec, |done, total| {
+            let table = design::spec::design(&cfg.plant, spec, |done, total| {
                 eprintln!(
                     "designed {done}/{total} periods ({:.1} s)",
                     started.elapsed().as_secs_f64()
@@ -386,8 +386,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 std::fs::create_dir_all(dir)
                     .with_context(|| format!("cannot create {}", dir.display()))?;
             }
-            controller::table::write_file(&path, &table)?;
-            let info = controller::table::info(&table);
+            gain_table::write_file(&path, &table)?;
+            let info = gain_table::info(&table);
             if json {
                 println!("{}", serde_json::to_string(&info)?);
             } else {
@@ -408,8 +408,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Table {
             command: TableCommand::Info { file, json },
         } => {
-            let table = controller::table::read_file(&file)?;
-            let info = controller::table::info(&table);
+            let table = gain_table::read_file(&file)?;
+            let info = gain_table::info(&table);
             if json {
                 println!("{}", serde_json::to_string(&info)?);
             } else {
@@ -474,7 +474,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             })
         }
         Command::Report { run_dir } => {
-            let r = controller::report::report(&run_dir)
+            let r = report::report::report(&run_dir)
                 .with_context(|| format!("cannot report on {}", run_dir.display()))?;
             for f in &r.figures {
                 println!("{}", r.dir.join(&f.file).display());
@@ -483,7 +483,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Compare { run_a, run_b, out } => {
-            let r = controller::report::compare(&run_a, &run_b, &out).with_context(|| {
+            let r = report::report::compare(&run_a, &run_b, &out).with_context(|| {
                 format!("cannot compare {} and {}", run_a.display(), run_b.display())
             })?;
             for f in &r.figures {
@@ -497,7 +497,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             switching,
             out,
         } => {
-            let r = controller::report::plot_trajectory(&trajectory, switching.as_deref(), &out)
+            let r = report::report::plot_trajectory(&trajectory, switching.as_deref(), &out)
                 .with_context(|| format!("cannot plot {}", trajectory.display()))?;
             for f in &r.figures {
                 println!("{}", r.dir.join(&f.file).display());

@@ -17,8 +17,8 @@
 //! Knows nothing about iceoryx2, processes, threads or the controller.
 
 pub mod arm;
-pub mod calibration;
 pub mod backlash;
+pub mod calibration;
 pub mod config;
 pub mod friction;
 pub mod hardware;

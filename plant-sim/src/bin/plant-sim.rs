@@ -276,6 +276,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// `--blackout rx|tx|both` (the values of `[plant.hardware.device.inject] blackout`).
+fn parse_blackout(s: &str) -> Result<plant_model::hardware::Blackout, String> {
+    use plant_model::hardware::Blackout;
+    match s {
+        "rx" => Ok(Blackout::Rx),
+        "tx" => Ok(Blackout::Tx),
+        "both" => Ok(Blackout::Both),
+        other => Err(format!("{other:?} is not a blackout: write rx, tx or both")),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -328,16 +339,5 @@ mod tests {
         assert_eq!(x0, Some(vec![-0.5, 0.25, -1e-3, 0.0]));
         assert_eq!(model, Some(Preset::XyTable));
         assert_eq!(t_final, 1.5);
-    }
-}
-
-/// `--blackout rx|tx|both` (the values of `[plant.hardware.device.inject] blackout`).
-fn parse_blackout(s: &str) -> Result<plant_model::hardware::Blackout, String> {
-    use plant_model::hardware::Blackout;
-    match s {
-        "rx" => Ok(Blackout::Rx),
-        "tx" => Ok(Blackout::Tx),
-        "both" => Ok(Blackout::Both),
-        other => Err(format!("{other:?} is not a blackout: write rx, tx or both")),
     }
 }

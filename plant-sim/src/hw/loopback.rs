@@ -4,9 +4,9 @@
 //! is mirrored into the status: enabled or braked, and a quick stop latches a fault (at rest at
 //! once) until a fault reset. Wiring, channel order, signs and scales can be checked alone.
 
-use plant_model::calibration::Calibration;
 use super::frame::{ActuatorFrame, SensorFrame, control, status};
 use super::{HardwareBackend, HwError, LinkStats};
+use plant_model::calibration::Calibration;
 
 pub struct Loopback {
     cal: Calibration,

@@ -13,8 +13,6 @@
 //!
 //! A real driver implements [`HardwareBackend`] over its fieldbus (see ARCHITECTURE.md).
 
-
-
 pub mod frame;
 pub mod loopback;
 pub mod plant;

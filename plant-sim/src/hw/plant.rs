@@ -9,20 +9,19 @@
 //! arrives and its set-points go out at once. The drive's own faults (its watchdog) come in the
 //! status word and latch here too; a `RESET` command clears both and sends a fault reset.
 
-use plant_model::hardware::{BackendConfig, HardwareConfig};
 use super::frame::{ActuatorFrame, SensorFrame, control, status};
 use super::loopback::Loopback;
 use super::udp::UdpBackend;
 use super::{HardwareBackend, HwError, HwStats, io};
-use bus;
-use bus::clock::{monotonic_ns, ns_to_timespec};
-use plant_model::config::{PlantConfig, PlantMode};
-use plant_model::model::Model;
 use crate::process::{Fault, PlantError, PlantState, PlantStats, STOP_POLL, os};
+use bus::clock::{monotonic_ns, ns_to_timespec};
 use msgs::{MAX_INPUTS, MAX_OUTPUTS, PlantSample, sample_flags};
 use nix::errno::Errno;
 use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags};
 use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
+use plant_model::config::{PlantConfig, PlantMode};
+use plant_model::hardware::{BackendConfig, HardwareConfig};
+use plant_model::model::Model;
 use std::net::SocketAddr;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -517,8 +516,8 @@ cycle = "1ms"
 
     use super::*;
     use crate::hw::LinkStats;
-    use plant_model::xy_table::{XyParams, XyTable};
     use msgs::{ActuatorCommand, command_flags};
+    use plant_model::xy_table::{XyParams, XyTable};
     use std::collections::VecDeque;
 
     /// A backend that hands out scripted sensor frames and keeps what was sent.
@@ -542,9 +541,7 @@ cycle = "1ms"
     }
 
     fn setup() -> (XyTable, PlantState<4, 2, 4>, HardwareConfig, Link, Script) {
-        let cfg =
-            plant_model::config::parse_plant(Path::new("hw.toml"), XY_UDP)
-                .unwrap();
+        let cfg = plant_model::config::parse_plant(Path::new("hw.toml"), XY_UDP).unwrap();
         let m = XyTable::new(XyParams::TABLE);
         let st = PlantState::new(&m, &cfg).unwrap();
         (

@@ -2,10 +2,10 @@
 //! (29)): control parameterization with 20 intervals (section VI) and the 3-switch bang-bang
 //! search (section V.III).
 
-use controller::timeopt::Transfer;
-use controller::timeopt::bangbang::{self, BangBangOptions, Pattern};
-use controller::timeopt::param::{self, InitialGuess, ParamOptions};
 use criterion::{Criterion, criterion_group, criterion_main};
+use design::timeopt::Transfer;
+use design::timeopt::bangbang::{self, BangBangOptions, Pattern};
+use design::timeopt::param::{self, InitialGuess, ParamOptions};
 use nalgebra::{Vector2, Vector4};
 use plant_model::arm::{ArmParams, TwoLinkArm};
 use std::hint::black_box;

@@ -190,7 +190,7 @@ pub(crate) fn segments<const NU: usize>(
 }
 
 /// Simulate the parameter vector with sensitivities.
-pub(crate) fn simulate<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+pub fn simulate<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     model: &D,
     tr: &Transfer<NX, NU>,
     pattern: &Pattern<NU>,

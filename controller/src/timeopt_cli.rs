@@ -17,14 +17,14 @@
 //! Supported presets: the arms (`ibm7535`, `ibm7535-friction`, `arm-vertical`) and `xy-table`
 //! (the linear motor's barrier impact is outside what the sensitivities handle).
 
-use super::bangbang::{self, BangBangOptions, Pattern};
-use super::param::{self, InitialGuess, ParamOptions};
-use super::pmp::{self, PmpOptions};
-use super::reference;
-use super::{TimeOptError, Transfer};
-use crate::trajectory::TrajectoryMeta;
 use anyhow::Context;
 use clap::Args;
+use design::timeopt::bangbang::{self, BangBangOptions, Pattern};
+use design::timeopt::param::{self, InitialGuess, ParamOptions};
+use design::timeopt::pmp::{self, PmpOptions};
+use design::timeopt::reference;
+use design::timeopt::{TimeOptError, Transfer};
+use design::trajectory::TrajectoryMeta;
 use nalgebra::SVector;
 use plant_model::config::{PlantConfig, Preset};
 use plant_model::model::Dynamics;
@@ -367,7 +367,7 @@ fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
             &pattern,
             &nalgebra::DVector::from_vec(pv),
             sol.max_step_s,
-            super::Record::default(),
+            design::timeopt::Record::default(),
         );
         let t = reference::trajectory_from_grid(&sim.t_s, &sim.x, |k, _| sim.u[k], meta)?;
         t.write_file(path).map_err(TimeOptError::from)?;
@@ -535,13 +535,13 @@ mod tests {
             ((tf_ref * 10.0).round() - tf_ref * 10.0).abs() < 1e-9,
             "{tf_ref}"
         );
-        let expect = crate::trajectory::Expect::for_preset(
+        let expect = design::trajectory::Expect::for_preset(
             Preset::Ibm7535,
             Some(plant_model::presets::dynamics_hash(
                 &PlantConfig::preset_defaults(Preset::Ibm7535, vec![0.0; 4]),
             )),
         );
-        let tr = crate::trajectory::Trajectory::read_file(&file, &expect).unwrap();
+        let tr = design::trajectory::Trajectory::read_file(&file, &expect).unwrap();
         assert_eq!(*tr.t_s.last().unwrap(), tf_ref);
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -590,13 +590,14 @@ mod tests {
 
     #[test]
     fn the_committed_conservative_reference_reads_and_reaches_its_target() {
-        let expect = crate::trajectory::Expect::for_preset(
+        let expect = design::trajectory::Expect::for_preset(
             Preset::Ibm7535,
             Some(plant_model::presets::dynamics_hash(
                 &PlantConfig::preset_defaults(Preset::Ibm7535, vec![0.0; 4]),
             )),
         );
-        let tr = crate::trajectory::Trajectory::read_file(&committed_reference(), &expect).unwrap();
+        let tr =
+            design::trajectory::Trajectory::read_file(&committed_reference(), &expect).unwrap();
         let tf = *tr.t_s.last().unwrap();
         let periods = (tf / 0.07).round();
         assert!(

@@ -65,10 +65,13 @@ pub const MAX_PAYLOAD_BYTES: u64 = 1 << 30;
 /// [`MAX_PAYLOAD_BYTES`] as the decoder's limit.
 const MAX_PAYLOAD_LEN: usize = 1 << 30;
 
-/// Bus maxima (`msgs::MAX_STATES`, `MAX_INPUTS`, `MAX_OUTPUTS`).
-const MAX_STATES: u32 = msgs::MAX_STATES as u32;
-const MAX_INPUTS: u32 = msgs::MAX_INPUTS as u32;
-const MAX_OUTPUTS: u32 = msgs::MAX_OUTPUTS as u32;
+/// The largest table: the bus maxima (`msgs::MAX_STATES`, `MAX_INPUTS`, `MAX_OUTPUTS`; the
+/// runtime asserts at compile time that they agree, this crate knows nothing of the bus).
+pub const MAX_STATES: u32 = 8;
+/// See [`MAX_STATES`].
+pub const MAX_INPUTS: u32 = 4;
+/// See [`MAX_STATES`].
+pub const MAX_OUTPUTS: u32 = 8;
 
 /// What every period of a table shares.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -116,13 +116,13 @@
 //! pulls the arm off by `K_hold^-1 g(q_f)` (0.03-0.04 rad with the shipped weights), so the
 //! shipped configs run for the motion's duration only.
 
-use crate::design::{
+use crate::dlq::{self, Discretized};
+use crate::spec::{
     DesignError, DesignKind, DesignSpec, RegionGains, RegionSpec, Regions, TrajectorySpec,
     reference,
 };
-use crate::dlq::{self, Discretized};
-use crate::table::{GainTable, PeriodTable};
 use crate::trajectory::{Trajectory, common_final_time_ns};
+use gain_table::{GainTable, PeriodTable};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector2, Vector4};
 use plant_model::arm::{ArmParams, TwoLinkArm};
 use plant_model::config::PlantConfig;
@@ -643,7 +643,7 @@ pub fn design_arm(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    crate::design::assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)
+    crate::spec::assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)
 }
 
 /// (a): per interval the gain of the region holding `x_ref[k]`, and the hold gain.
@@ -732,9 +732,9 @@ fn perturbation_gains(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::design::LqgSpec;
-    use crate::design::Weights;
     use crate::linearize::numerical_jacobians;
+    use crate::spec::LqgSpec;
+    use crate::spec::Weights;
     use crate::trajectory::TrajectoryMeta;
     use plant_model::config::Preset;
     use plant_model::integrate::rk4_substeps;
@@ -1087,7 +1087,7 @@ mod tests {
             t_s: Vec::new(),
             x: Vec::new(),
             u: Vec::new(),
-            meta: TrajectoryMeta::for_preset(plant.preset, crate::design::dynamics_hash(plant)),
+            meta: TrajectoryMeta::for_preset(plant.preset, crate::spec::dynamics_hash(plant)),
         };
         for i in 0..=n {
             let t = (i as f64 * dt_s).min(duration_s);
@@ -1180,10 +1180,10 @@ mod tests {
             assert!((x - want).amax() < 1e-12, "k = {k}: {x} vs {want}");
         }
         // The design hash covers the file's contents.
-        let h0 = crate::design::design_hash(&plant, &fspec).unwrap();
+        let h0 = crate::spec::design_hash(&plant, &fspec).unwrap();
         let other = quintic_file(&plant, [0.0, 0.0], [2.5, 0.0], 2.52, 2e-3, "ibm-2.52.csv");
         assert_eq!(other, file);
-        assert_ne!(h0, crate::design::design_hash(&plant, &fspec).unwrap());
+        assert_ne!(h0, crate::spec::design_hash(&plant, &fspec).unwrap());
     }
 
     #[test]
@@ -1267,7 +1267,7 @@ mod tests {
 
     fn shipped(name: &str) -> (PathBuf, String) {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../configs")
+            .join("../../configs")
             .join(name);
         let text = std::fs::read_to_string(&path).unwrap();
         (path, text)
@@ -1276,12 +1276,12 @@ mod tests {
     #[test]
     fn the_shipped_configs_validate_and_design_as_their_comments_say() {
         let (path, text) = shipped("arm-vertical-gravity-regions.toml");
-        let cfg = crate::config::parse_pair(&path, &text).unwrap();
+        let cfg = crate::testing::parse_pair(&path, &text).unwrap();
         let spec = cfg.design.clone().unwrap();
         let DesignKind::GravityRegions(regions) = spec.kind else {
             panic!("{:?}", spec.kind)
         };
-        let t = crate::design::design(&cfg.plant, &spec, |_, _| {}).unwrap();
+        let t = crate::spec::design(&cfg.plant, &spec, |_, _| {}).unwrap();
         let p = t.period(10_000_000).unwrap();
         let arm = nominal_arm(&cfg.plant).unwrap();
         let (nom, _) = Nominal::new(&arm, &cfg.plant, &spec).unwrap();
@@ -1327,10 +1327,10 @@ mod tests {
         assert!((nom.input(0.0) - arm.gravity(0.5, 0.3)).amax() < 1e-12);
 
         let (path, text) = shipped("arm-vertical-perturbation.toml");
-        let cfg = crate::config::parse_pair(&path, &text).unwrap();
+        let cfg = crate::testing::parse_pair(&path, &text).unwrap();
         let spec = cfg.design.clone().unwrap();
         assert_eq!(spec.kind, DesignKind::Perturbation);
-        let t = crate::design::design(&cfg.plant, &spec, |_, _| {}).unwrap();
+        let t = crate::spec::design(&cfg.plant, &spec, |_, _| {}).unwrap();
         let p = t.period(10_000_000).unwrap();
         let g = diag(p);
         let n = p.horizon as usize;
@@ -1355,7 +1355,7 @@ mod tests {
         let bad = |from: &str, to: &str| {
             let t = text.replace(from, to);
             assert_ne!(t, text, "{from}");
-            crate::config::parse_pair(&path, &t)
+            crate::testing::parse_pair(&path, &t)
                 .unwrap_err()
                 .to_string()
         };
@@ -1391,7 +1391,7 @@ mod tests {
         let t = format!(
             "{ptext}\n[design.perturbation]\nq = [1.0, 1.0, 1.0, 1.0]\nr = [1.0, 1.0]\nh = [1.0, 1.0, 1.0, 1.0]\n"
         );
-        let e = crate::config::parse_pair(&ppath, &t)
+        let e = crate::testing::parse_pair(&ppath, &t)
             .unwrap_err()
             .to_string();
         assert!(
@@ -1400,13 +1400,13 @@ mod tests {
         );
         // The grid must hold the reference: a grid that misses the end is refused at design.
         let t = text.replace("q_max_rad = [1.5, 0.4]", "q_max_rad = [1.3, 0.4]");
-        let cfg = crate::config::parse_pair(&path, &t).unwrap();
+        let cfg = crate::testing::parse_pair(&path, &t).unwrap();
         let e =
-            crate::design::design(&cfg.plant, cfg.design.as_ref().unwrap(), |_, _| {}).unwrap_err();
+            crate::spec::design(&cfg.plant, cfg.design.as_ref().unwrap(), |_, _| {}).unwrap_err();
         assert!(matches!(e, DesignError::OutsideRegions { .. }), "{e}");
     }
 
     fn design(plant: &PlantConfig, spec: &DesignSpec) -> Result<GainTable, DesignError> {
-        crate::design::design(plant, spec, |_, _| {})
+        crate::spec::design(plant, spec, |_, _| {})
     }
 }

@@ -17,9 +17,9 @@ use crate::telemetry::{
 };
 use crate::tick::{Ticker, check_sizes};
 use crate::trace::TraceOut;
-use msgs::{PlantSample, StepRequest};
-use bus::{self, BusError};
 use bus::clock::{monotonic_ns, sleep_until_ns};
+use bus::{self, BusError};
+use msgs::{PlantSample, StepRequest};
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -64,7 +64,7 @@ pub struct LoopSettings {
     /// keeping it in memory; rows are recorded while `live.recording` is on.
     pub trace_out: Option<TraceOut>,
     /// What the contact figures of the summary need (the collector computes them).
-    pub contact: crate::summary::ContactSpec,
+    pub contact: crate::figures::ContactSpec,
     /// Counters the loop keeps current for a supervisor.
     pub live: Arc<Live>,
     /// Period swaps scripted at motion times (`[[controller.swap]]`).
@@ -137,7 +137,7 @@ const POLL: Duration = Duration::from_millis(1);
 fn collector_for(
     out: Option<TraceOut>,
     capacity: usize,
-    contact: crate::summary::ContactSpec,
+    contact: crate::figures::ContactSpec,
     policy: FullPolicy,
     live: Arc<Live>,
 ) -> Result<(RecordProducer, crate::telemetry::Collector), LoopError> {
@@ -299,13 +299,20 @@ fn realtime<const NX: usize, const NU: usize>(
     })
 }
 
+/// A lock-step plant in this process, driven without the bus: it holds `req.command` over
+/// `req.interval_ns` of plant time and answers the sample at the end (the lock-step plant
+/// process's semantics; the daemon hands in the plant process's stepper).
+pub trait InProcessPlant {
+    fn step(&mut self, req: &StepRequest) -> PlantSample;
+}
+
 /// The lock-step loop with the plant in this process (no bus): the same tick on the same
 /// plant integration, for batch runs and design checks. Runs on the calling thread.
 /// `settings` gives the trace (`trace_out`, `trace_capacity`), the live counters and the
 /// scripted swaps; its instance, bus and real-time set-up are not used.
 pub fn run_in_process<const NX: usize, const NU: usize>(
     ticker: Ticker<NX, NU>,
-    plant: &mut dyn plant_sim::process::Stepper,
+    plant: &mut dyn InProcessPlant,
     settings: &LoopSettings,
     stop: &AtomicBool,
 ) -> Result<LoopReport<NX, NU>, LoopError> {
@@ -332,7 +339,7 @@ pub fn run_in_process<const NX: usize, const NU: usize>(
 
 fn in_process<const NX: usize, const NU: usize>(
     mut ticker: Ticker<NX, NU>,
-    plant: &mut dyn plant_sim::process::Stepper,
+    plant: &mut dyn InProcessPlant,
     records: &mut RecordProducer,
     control: &mut Control<'_>,
     stop: &AtomicBool,

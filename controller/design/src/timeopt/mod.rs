@@ -88,7 +88,7 @@
 //!
 
 pub mod bangbang;
-pub mod cli;
+
 pub mod param;
 pub mod pmp;
 pub mod reference;
@@ -163,7 +163,7 @@ pub(crate) struct Segment<const NU: usize> {
 
 /// Result of [`simulate_segments`].
 #[derive(Debug, Clone)]
-pub(crate) struct SegSim<const NX: usize, const NU: usize> {
+pub struct SegSim<const NX: usize, const NU: usize> {
     /// Times of the step points (from 0), states there, and the input of the step that starts
     /// there (the last point repeats the last input).
     pub t_s: Vec<f64>,
@@ -183,7 +183,7 @@ pub(crate) struct SegSim<const NX: usize, const NU: usize> {
 
 /// What [`simulate_segments`] records besides the states.
 #[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct Record {
+pub struct Record {
     pub sens_all: bool,
     pub transition: bool,
 }

@@ -2,9 +2,9 @@
 //! tracker over 10 s at T = 10 ms, integrals with 10 RK4 sub-steps per interval), and one
 //! interval's discretization on its own.
 
-use controller::design::{DesignKind, DesignSpec, TrajectorySpec, Weights, design};
-use controller::dlq::discretize_tv;
 use criterion::{Criterion, criterion_group, criterion_main};
+use design::dlq::discretize_tv;
+use design::spec::{DesignKind, DesignSpec, TrajectorySpec, Weights, design};
 use nalgebra::{Matrix2, Matrix4, SVector, Vector4};
 use plant_model::config::{PlantConfig, Preset};
 use std::hint::black_box;

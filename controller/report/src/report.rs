@@ -24,9 +24,9 @@
 use crate::plot::{
     Distribution, HistogramPanel, Line, LinePanel, LineStyle, PlotError, histograms_png, lines_png,
 };
-use crate::table::GainTable;
-use crate::telemetry::{FIGURES, HistogramsFile};
-use crate::trace::{TraceData, TraceError};
+use gain_table::GainTable;
+use runtime::telemetry::{FIGURES, HistogramsFile};
+use runtime::trace::{TraceData, TraceError};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -44,7 +44,7 @@ pub enum ReportError {
     #[error(transparent)]
     Trace(#[from] TraceError),
     #[error(transparent)]
-    Table(#[from] crate::table::TableError),
+    Table(#[from] gain_table::TableError),
     #[error(transparent)]
     Plot(#[from] PlotError),
 }
@@ -111,9 +111,9 @@ pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
     }
     let model = summary["model"].as_str().unwrap_or("").to_string();
     let has_trace =
-        dir.join(crate::trace::BIN_FILE).exists() || dir.join(crate::trace::CSV_FILE).exists();
+        dir.join(runtime::trace::BIN_FILE).exists() || dir.join(runtime::trace::CSV_FILE).exists();
     let trace = if has_trace {
-        Some(crate::trace::read_run_trace(dir)?)
+        Some(runtime::trace::read_run_trace(dir)?)
     } else {
         None
     };
@@ -126,9 +126,9 @@ pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
     } else {
         None
     };
-    let table_path = dir.join(crate::launch::GAIN_TABLE_COPY);
+    let table_path = dir.join(crate::summary::GAIN_TABLE_COPY);
     let table = if table_path.exists() {
-        Some(crate::table::read_file(&table_path)?)
+        Some(gain_table::read_file(&table_path)?)
     } else {
         None
     };
@@ -296,7 +296,7 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
             let mut lines = Vec::new();
             let mut devs = Vec::new();
             for (ri, r, t) in &traced {
-                let pts = |f: &dyn Fn(&crate::tick::TraceRow) -> Option<f64>| -> Vec<(f64, f64)> {
+                let pts = |f: &dyn Fn(&runtime::tick::TraceRow) -> Option<f64>| -> Vec<(f64, f64)> {
                     t.rows
                         .iter()
                         .filter_map(|row| f(row).map(|v| (motion_time(r, row.plant_time_ns), v)))
@@ -640,7 +640,7 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
 /// `K_k[i][j]`: the gain from state `j` to input `i` of interval `k` (the table's blocks are
 /// m×n row-major).
 fn gain_entry(
-    pt: &crate::table::PeriodTable,
+    pt: &gain_table::PeriodTable,
     k: usize,
     n: usize,
     m: usize,
@@ -889,11 +889,11 @@ pub fn plot_trajectory(
         .copied()
         .find(|p| p.name() == model.trim())
         .ok_or_else(|| invalid(trajectory, format!("unknown model {model:?}")))?;
-    let expect = crate::trajectory::Expect {
+    let expect = design::trajectory::Expect {
         bounds: None,
-        ..crate::trajectory::Expect::for_preset(preset, None)
+        ..design::trajectory::Expect::for_preset(preset, None)
     };
-    let tr = crate::trajectory::Trajectory::parse_csv(trajectory, &text, &expect)
+    let tr = design::trajectory::Trajectory::parse_csv(trajectory, &text, &expect)
         .map_err(|e| invalid(trajectory, e))?;
     std::fs::create_dir_all(out).map_err(|source| ReportError::Io {
         action: "create",
@@ -1068,7 +1068,7 @@ mod tests {
                 (0..2).flat_map(move |i| (0..4).map(move |j| (100 * k + 10 * i + j) as f64))
             })
             .collect();
-        let pt = crate::table::PeriodTable {
+        let pt = gain_table::PeriodTable {
             period_ns: 100_000_000,
             horizon: 2,
             gain,

@@ -25,11 +25,11 @@
 //!    `Phi_k - H_k C_k`, `H_k`, `Gamma_k`, `C_k` [28]: the tick is a few small products.
 
 use crate::armdesign::Nominal;
-use crate::design::{DesignError, DesignSpec};
 use crate::dlq::{self, Discretized};
 use crate::kalman;
 use crate::linearize::jacobians;
-use crate::table::{EstimatorTable, GainTable, PeriodTable};
+use crate::spec::{DesignError, DesignSpec};
+use gain_table::{EstimatorTable, GainTable, PeriodTable};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
 use plant_model::config::PlantConfig;
 use plant_model::integrate::rk4_substeps;
@@ -140,7 +140,7 @@ pub fn design_lqg(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    crate::design::assemble_table(plant, spec, (4, 2, p as u32), t_final_ns, periods)
+    crate::spec::assemble_table(plant, spec, (4, 2, p as u32), t_final_ns, periods)
 }
 
 /// The predictor over the intervals with `P` outputs (the first `P` states measured).

@@ -64,14 +64,12 @@
 //!    spring force `k (x1_r - x2_r)` must stay below the contact threshold, or free motion would
 //!    be taken for contact.
 
-use crate::design::{DesignError, DesignSpec};
 use crate::dlq;
-use crate::force::{ForceLoop, ForceLoopError};
 use crate::kalman;
 use crate::place::{self, C64, PlaceError};
-use crate::schedule::Schedule;
-use crate::table::{EstimatorTable, GainTable, PeriodTable};
+use crate::spec::{DesignError, DesignSpec};
 use crate::trajectory::common_final_time_ns;
+use gain_table::{EstimatorTable, GainTable, PeriodTable};
 use nalgebra::{
     Complex, DMatrix, Matrix1, Matrix1x4, Matrix2, Matrix4, Matrix4x2, SMatrix, Vector4,
 };
@@ -377,8 +375,6 @@ pub enum SoftContactError {
         max_m: f64,
         needed_m: f64,
     },
-    #[error(transparent)]
-    ForceLoop(#[from] ForceLoopError),
 }
 
 impl From<SoftContactError> for DesignError {
@@ -770,26 +766,6 @@ pub fn contact_stiffness_npm(p: &MotorParams, comp: &Compensator) -> Result<f64,
     Ok(p.k_npm * (x[0] - x[1]))
 }
 
-/// The compensator of a schedule of the linear motor (its hold gain and last predictor entry).
-pub fn schedule_compensator<const NX: usize, const NU: usize>(
-    schedule: &Schedule<NX, NU>,
-) -> Option<Compensator> {
-    if NX != 4 || NU != 1 {
-        return None;
-    }
-    let est = schedule.estimator()?;
-    let e = est.entry(u64::MAX);
-    let hc = e.h * e.c;
-    Some(Compensator {
-        phi: Matrix4::from_fn(|i, j| e.a[(i, j)] + hc[(i, j)]),
-        gamma: Vector4::from_fn(|i, _| e.gamma[(i, 0)]),
-        gain: Matrix1x4::from_fn(|_, j| schedule.entry(u64::MAX).gain[(0, j)]),
-        h: Matrix4x2::from_fn(|i, j| e.h[(i, j)]),
-        c: SMatrix::<f64, 2, 4>::from_fn(|i, j| e.c[(i, j)]),
-        t_s: schedule.period_ns() as f64 * 1e-9,
-    })
-}
-
 /// `g = 1 / (S tau_F)` (module doc, step 6).
 pub fn force_gain_m_per_ns(stiffness_npm: f64, time_constant_s: f64) -> f64 {
     1.0 / (stiffness_npm * time_constant_s)
@@ -846,59 +822,72 @@ pub fn design_soft_contact(
         );
         progress(done + 1, spec.periods_ns.len());
     }
-    crate::design::assemble_table(plant, spec, (4, 1, 2), t_final_ns, periods)
+    crate::spec::assemble_table(plant, spec, (4, 1, 2), t_final_ns, periods)
 }
 
-/// The force loop of a schedule of a force design (`None` for the position-only design): its
-/// gain from the schedule's hold gain (module doc, step 6); the force sensor is output 1.
-pub fn force_loop<const NX: usize, const NU: usize>(
+/// The parameters of the outer force loop of a force design (`None` for the position-only
+/// design), for the compensator of one period's schedule (its hold gain and last predictor
+/// entry): the gain from the static stiffness in contact (module doc, step 6); the force sensor
+/// is output 1. The runtime's force loop checks them when it is built.
+pub fn force_loop(
     plant: &PlantConfig,
     sc: &SoftContactSpec,
-    schedule: &Schedule<NX, NU>,
-) -> Result<Option<ForceLoop<NX>>, DesignError> {
+    comp: &Compensator,
+) -> Result<Option<ForceLoopParams>, DesignError> {
     let Some(f) = sc.force_loop else {
         return Ok(None);
     };
-    let comp = schedule_compensator(schedule).ok_or_else(|| {
-        DesignError::Unsupported(format!(
-            "the soft-contact force loop is for the linear motor's table with its predictor (4 states, 1 input), not {NX} states and {NU} inputs"
-        ))
-    })?;
     let p = motor_params(plant);
-    let stiffness = contact_stiffness_npm(&p, &comp)?;
-    let mut shift = nalgebra::SVector::<f64, NX>::zeros();
-    shift[0] = 1.0;
-    shift[1] = 1.0;
-    Ok(Some(
-        ForceLoop::new(
-            1,
-            nalgebra::SVector::<f64, NX>::from_fn(|i, _| if i < 4 { comp.c[(1, i)] } else { 0.0 }),
-            f.contact_threshold_n,
-            sc.preload_n,
-            force_gain_m_per_ns(stiffness, f.time_constant_s),
-            f.max_correction_m,
-            schedule.period_ns() as f64 * 1e-9,
-            shift,
-        )
-        .map_err(SoftContactError::from)?,
-    ))
+    let stiffness = contact_stiffness_npm(&p, comp)?;
+    Ok(Some(ForceLoopParams {
+        output_index: 1,
+        sensor_row: [
+            comp.c[(1, 0)],
+            comp.c[(1, 1)],
+            comp.c[(1, 2)],
+            comp.c[(1, 3)],
+        ],
+        threshold_n: f.contact_threshold_n,
+        preload_n: sc.preload_n,
+        gain_m_per_ns: force_gain_m_per_ns(stiffness, f.time_constant_s),
+        max_correction_m: f.max_correction_m,
+        period_s: comp.t_s,
+        shift: [1.0, 1.0, 0.0, 0.0],
+    }))
+}
+
+/// The outer force loop of a soft-contact force design, as the runtime's `ForceLoop::new` takes
+/// it (on the linear motor's four states).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForceLoopParams {
+    /// The measured output that is the force sensor.
+    pub output_index: usize,
+    /// The row of the output map that gives the sensor's force from the state.
+    pub sensor_row: [f64; 4],
+    pub threshold_n: f64,
+    pub preload_n: f64,
+    pub gain_m_per_ns: f64,
+    pub max_correction_m: f64,
+    pub period_s: f64,
+    /// The direction in state space a reference correction moves (both masses' positions).
+    pub shift: [f64; 4],
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::parse_pair;
+    use crate::testing::parse_pair;
     use std::path::Path;
 
-    fn shipped(name: &str) -> crate::config::PairConfig {
+    fn shipped(name: &str) -> crate::testing::Sections {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../configs")
+            .join("../../configs")
             .join(name);
         let text = std::fs::read_to_string(&path).unwrap();
         parse_pair(&path, &text).unwrap()
     }
 
-    fn design(name: &str) -> (crate::config::PairConfig, PeriodDesign) {
+    fn design(name: &str) -> (crate::testing::Sections, PeriodDesign) {
         let cfg = shipped(name);
         let spec = cfg.design.clone().unwrap();
         let sc = spec.soft_contact.clone().unwrap();
@@ -1050,33 +1039,9 @@ mod tests {
     }
 
     #[test]
-    fn the_launch_force_loop_has_the_design_gain() {
-        let cfg = shipped("linear-motor-soft-force.toml");
-        let spec = cfg.design.clone().unwrap();
-        let table = crate::design::design(&cfg.plant, &spec, |_, _| {}).unwrap();
-        let s = Schedule::<4, 1>::from_table(&table, "linear-motor", 2_000_000).unwrap();
-        let sc = spec.soft_contact.clone().unwrap();
-        let fl = force_loop(&cfg.plant, &sc, &s).unwrap().unwrap();
-        let (_, pd) = design("linear-motor-soft-force.toml");
-        let g = force_gain_m_per_ns(pd.stiffness_npm, 0.2);
-        assert!((fl.gain_m_per_ns() - g).abs() < 1e-9 * g);
-        assert_eq!(fl.preload_n(), 2.0);
-        // None for the position-only design.
-        let cfg = shipped("linear-motor-soft-position.toml");
-        let spec = cfg.design.clone().unwrap();
-        let table = crate::design::design(&cfg.plant, &spec, |_, _| {}).unwrap();
-        let s = Schedule::<4, 1>::from_table(&table, "linear-motor", 2_000_000).unwrap();
-        assert!(
-            force_loop(&cfg.plant, spec.soft_contact.as_ref().unwrap(), &s)
-                .unwrap()
-                .is_none()
-        );
-    }
-
-    #[test]
     fn bad_soft_contact_configs_are_refused_naming_the_field() {
-        let path =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/linear-motor-soft-force.toml");
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs/linear-motor-soft-force.toml");
         let good = std::fs::read_to_string(&path).unwrap();
         let cases: &[(&str, &str, &str)] = &[
             (

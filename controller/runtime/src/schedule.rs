@@ -6,9 +6,18 @@
 //! design issues fill schedules with digital optimal gains; here a constant-gain set-point
 //! schedule from the config is enough to run.
 
-use crate::config::SetpointConfig;
-use crate::table::GainTable;
+use gain_table::GainTable;
 use nalgebra::{SMatrix, SVector};
+
+/// A validated set-point schedule: `u = u_ff - K (x - x_ref)` on a fixed reference
+/// (`[controller.schedule] kind = "setpoint"`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SetpointConfig {
+    pub x_ref: Vec<f64>,
+    pub u_ff: Vec<f64>,
+    /// Row-major, `n_inputs x n_states`.
+    pub gain: Vec<Vec<f64>>,
+}
 
 /// One sampling interval of a schedule.
 #[derive(Debug, Clone, Copy, PartialEq)]

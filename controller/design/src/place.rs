@@ -1684,8 +1684,8 @@ mod tests {
     fn order_4_two_inputs_the_xy_table_with_its_double_pole() {
         // Two axes: each a mass with viscous friction; sampled, the free motions give the
         // eigenvalue 1 twice (diagonalizable, controllable with two inputs: one 2x2 step).
-        let (a, b) =
-            plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE).linear_part();
+        let (a, b) = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE)
+            .linear_part();
         let d = dlq::discretize_lti(
             &a,
             &b,

@@ -40,7 +40,7 @@
 //! the file (a run killed while writing) is not a row ([`TraceData::trailing_bytes`]).
 //!
 //! The records are written by hand with `to_le_bytes` (the project keeps bincode behind the
-//! gain table's codec, [`crate::table`]).
+//! gain table's codec, [`gain_table`]).
 
 use crate::tick::{Phase, TraceRow};
 use msgs::{MAX_INPUTS, MAX_STATES};

@@ -31,8 +31,8 @@
 //! (cm/s)^2, 1e4 per (m/s)^2); weights on the inputs (A^2) are the same in both.
 
 use crate::dlq::{self, Discretized, DlqError, TrackerIntegrals};
-use crate::table::{self, GainTable, PeriodTable, TableHeader};
 use crate::trajectory::{self, Expect, Trajectory, TrajectoryError, TrajectoryMeta};
+use gain_table::{self, GainTable, PeriodTable, TableHeader};
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 use plant_model::config::{FieldError, PlantConfig, Preset, de_duration};
 use serde::Deserialize;
@@ -659,7 +659,7 @@ pub enum DesignError {
     #[error(transparent)]
     Trajectory(#[from] TrajectoryError),
     #[error(transparent)]
-    Table(#[from] table::TableError),
+    Table(#[from] gain_table::TableError),
     #[error(transparent)]
     Kalman(#[from] crate::kalman::KalmanError),
     #[error(transparent)]
@@ -697,60 +697,6 @@ pub enum DesignError {
         q_min_rad: [f64; 2],
         q_max_rad: [f64; 2],
     },
-}
-
-/// The table a table schedule runs: read from `file`; with a `[design]`, designed (and written
-/// to `file`) when the file is missing, unreadable or stale (another model, sizes, periods or
-/// design hash). The table is complete and checked before anything uses it.
-pub fn load_or_design(
-    cfg: &crate::config::PairConfig,
-    file: &Path,
-) -> Result<GainTable, DesignError> {
-    let Some(spec) = &cfg.design else {
-        // Nothing can design it: the table must be the config's as it is.
-        let t = table::read_file(file)?;
-        let c = &cfg.controller;
-        let mut periods = vec![("controller.period".to_string(), c.period.as_nanos() as u64)];
-        periods.extend(
-            c.swaps
-                .iter()
-                .enumerate()
-                .map(|(i, s)| (format!("controller.swap[{i}].period"), s.period_ns)),
-        );
-        t.expect_runnable(
-            cfg.plant.preset.n_states(),
-            cfg.plant.preset.n_inputs(),
-            cfg.plant.preset.name(),
-            &periods,
-        )
-        .map_err(|e| table::TableError::File {
-            path: file.to_path_buf(),
-            source: Box::new(e),
-        })?;
-        return Ok(t);
-    };
-    let hash = design_hash(&cfg.plant, spec)?;
-    let (n, m) = (cfg.plant.preset.n_states(), cfg.plant.preset.n_inputs());
-    let why = match table::read_file(file) {
-        Ok(t) => match t.expect(n, m, &spec.periods_ns, cfg.plant.preset.name(), &hash) {
-            Ok(()) => return Ok(t),
-            Err(e) => e.to_string(),
-        },
-        Err(e) => e.to_string(),
-    };
-    tracing::info!(file = %file.display(), reason = %why, "designing the gain table");
-    let t = design(&cfg.plant, spec, |done, total| {
-        tracing::info!(done, total, "designed period");
-    })?;
-    if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| table::TableError::Io {
-            action: "create",
-            path: dir.to_path_buf(),
-            source,
-        })?;
-    }
-    table::write_file(file, &t)?;
-    Ok(t)
 }
 
 /// A stable identifier of the model's parameters ([`plant_model::presets::model_hash`]).
@@ -822,7 +768,7 @@ pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, Des
             })?)
         }
     };
-    h.update(&table::FORMAT_VERSION.to_le_bytes());
+    h.update(&gain_table::FORMAT_VERSION.to_le_bytes());
     Ok(h.finalize().to_hex().to_string())
 }
 
@@ -1037,7 +983,7 @@ fn design_xy(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    crate::design::assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)
+    crate::spec::assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)
 }
 
 #[cfg(test)]

@@ -116,7 +116,7 @@ pub const SNAPSHOT_INTERVAL: Duration = Duration::from_millis(200);
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct StatsSnapshot {
     /// Per figure (named as in [`FIGURES`]), its percentiles in µs (`null` while empty).
-    pub percentiles_us: std::collections::BTreeMap<String, Option<crate::summary::LatencyUs>>,
+    pub percentiles_us: std::collections::BTreeMap<String, Option<crate::figures::LatencyUs>>,
     pub histograms: HistogramsFile,
     pub records: u64,
 }
@@ -279,7 +279,7 @@ pub struct TraceStats {
     /// Contact force of the last sample that carried one, N.
     pub contact_force_final_n: Option<f64>,
     /// The contact figures (impact velocity, settling time), row by row.
-    pub contact: crate::summary::ContactTracker,
+    pub contact: crate::figures::ContactTracker,
 }
 
 impl Default for TraceStats {
@@ -291,7 +291,7 @@ impl Default for TraceStats {
             saturated_ns: 0,
             contact_force_max_n: None,
             contact_force_final_n: None,
-            contact: crate::summary::ContactTracker::default(),
+            contact: crate::figures::ContactTracker::default(),
         }
     }
 }
@@ -338,8 +338,8 @@ impl Telemetry {
     }
 
     /// The contact figures of the scenario (its preload, the contacting body's states).
-    pub fn with_contact(mut self, spec: crate::summary::ContactSpec) -> Self {
-        self.trace_stats.contact = crate::summary::ContactTracker::new(spec);
+    pub fn with_contact(mut self, spec: crate::figures::ContactSpec) -> Self {
+        self.trace_stats.contact = crate::figures::ContactTracker::new(spec);
         self
     }
 
@@ -437,7 +437,7 @@ impl Telemetry {
                 .map(|n| {
                     let h = self
                         .by_name(n)
-                        .and_then(crate::summary::LatencyUs::from_histogram);
+                        .and_then(crate::figures::LatencyUs::from_histogram);
                     (n.to_string(), h)
                 })
                 .collect(),
@@ -567,13 +567,13 @@ pub fn spawn_streaming_collector(
     policy: FullPolicy,
     live: Arc<Live>,
 ) -> std::io::Result<(RecordProducer, Collector)> {
-    spawn_streaming_collector_with(out, crate::summary::ContactSpec::default(), policy, live)
+    spawn_streaming_collector_with(out, crate::figures::ContactSpec::default(), policy, live)
 }
 
 /// [`spawn_streaming_collector`] with the scenario's contact figures.
 pub fn spawn_streaming_collector_with(
     out: Option<TraceOut>,
-    contact: crate::summary::ContactSpec,
+    contact: crate::figures::ContactSpec,
     policy: FullPolicy,
     live: Arc<Live>,
 ) -> std::io::Result<(RecordProducer, Collector)> {

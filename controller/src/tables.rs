@@ -1,0 +1,61 @@
+//! The gain table a table schedule runs: read from its file, or designed from the config's
+//! `[design]` and cached in that file when the file is missing, unreadable or stale. The design
+//! mathematics is pure (`design`); the reading, writing and logging are here.
+
+use design::spec::{DesignError, design, design_hash};
+use gain_table::GainTable;
+use std::path::Path;
+
+/// The table a table schedule runs: read from `file`; with a `[design]`, designed (and written
+/// to `file`) when the file is missing, unreadable or stale (another model, sizes, periods or
+/// design hash). The table is complete and checked before anything uses it.
+pub fn load_or_design(
+    cfg: &crate::config::PairConfig,
+    file: &Path,
+) -> Result<GainTable, DesignError> {
+    let Some(spec) = &cfg.design else {
+        // Nothing can design it: the table must be the config's as it is.
+        let t = gain_table::read_file(file)?;
+        let c = &cfg.controller;
+        let mut periods = vec![("controller.period".to_string(), c.period.as_nanos() as u64)];
+        periods.extend(
+            c.swaps
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (format!("controller.swap[{i}].period"), s.period_ns)),
+        );
+        t.expect_runnable(
+            cfg.plant.preset.n_states(),
+            cfg.plant.preset.n_inputs(),
+            cfg.plant.preset.name(),
+            &periods,
+        )
+        .map_err(|e| gain_table::TableError::File {
+            path: file.to_path_buf(),
+            source: Box::new(e),
+        })?;
+        return Ok(t);
+    };
+    let hash = design_hash(&cfg.plant, spec)?;
+    let (n, m) = (cfg.plant.preset.n_states(), cfg.plant.preset.n_inputs());
+    let why = match gain_table::read_file(file) {
+        Ok(t) => match t.expect(n, m, &spec.periods_ns, cfg.plant.preset.name(), &hash) {
+            Ok(()) => return Ok(t),
+            Err(e) => e.to_string(),
+        },
+        Err(e) => e.to_string(),
+    };
+    tracing::info!(file = %file.display(), reason = %why, "designing the gain table");
+    let t = design(&cfg.plant, spec, |done, total| {
+        tracing::info!(done, total, "designed period");
+    })?;
+    if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| gain_table::TableError::Io {
+            action: "create",
+            path: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    gain_table::write_file(file, &t)?;
+    Ok(t)
+}
