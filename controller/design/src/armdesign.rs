@@ -381,14 +381,6 @@ impl Nominal {
                         final_velocity: vf.to_vec(),
                     });
                 }
-                if !on_grid {
-                    tracing::info!(
-                        file = %path.display(),
-                        duration_s = end_s,
-                        t_final_s = t_final_ns as f64 * 1e-9,
-                        "the trajectory file ends at rest before the common final time: holding its final state until then"
-                    );
-                }
                 Ok((
                     Self {
                         arm: *arm,

@@ -812,14 +812,6 @@ pub fn design_soft_contact(
                 c: (0..n).flat_map(|_| est_c.iter().copied()).collect(),
             }),
         });
-        tracing::info!(
-            period_ms = period_ns as f64 * 1e-6,
-            gain = ?pd.gain.as_slice(),
-            delta_mm = pd.delta_m * 1e3,
-            stiffness_npm = pd.stiffness_npm,
-            in_contact_abs = ?pd.in_contact_abs,
-            "soft-contact design"
-        );
         progress(done + 1, spec.periods_ns.len());
     }
     crate::spec::assemble_table(plant, spec, (4, 1, 2), t_final_ns, periods)
