@@ -405,7 +405,7 @@ fn run_sized<const NX: usize, const NU: usize>(
             cfg.plant.preset.name(),
             "lockstep",
         );
-        summary.transport = "in-process";
+        summary.transport = "in-process".to_string();
         let ending = match summary.outcome {
             Outcome::ApproachTimedOut => Ending::ApproachTimedOut,
             Outcome::Tripped => Ending::Tripped,

@@ -13,7 +13,7 @@ use std::process::Command;
 /// Each workspace crate and what it may not reach (workspace crates and external packages).
 const RULES: &[(&str, &[&str])] = &[
     // Wire types: nothing but iceoryx2 (checked exactly in `msgs_depends_on_iceoryx2_only`).
-    ("msgs", &["tokio", "nalgebra", "serde"]),
+    ("msgs", &["tokio", "nalgebra", "plant-model", "bus"]),
     (
         "settings",
         &["iceoryx2", "msgs", "tokio", "nalgebra", "clap", "plotters"],
@@ -97,8 +97,6 @@ const RULES: &[(&str, &[&str])] = &[
             "clap",
             "plotters",
             "tracing",
-            "serde_json",
-            "toml",
         ],
     ),
     (
@@ -115,10 +113,7 @@ const RULES: &[(&str, &[&str])] = &[
             "clarabel",
         ],
     ),
-    (
-        "report",
-        &["plant-sim", "controller", "tokio", "clap"],
-    ),
+    ("report", &["plant-sim", "controller", "tokio", "clap"]),
     // The daemon and CLI is the top: nothing in the workspace depends on it but the tests.
     ("controller", &[]),
 ];
@@ -470,7 +465,11 @@ fn no_crate_has_an_import_circle() {
             circles.push(format!("{name}: {}", c.join(" -> ")));
         }
     }
-    assert!(circles.is_empty(), "import circles:\n{}", circles.join("\n"));
+    assert!(
+        circles.is_empty(),
+        "import circles:\n{}",
+        circles.join("\n")
+    );
 }
 
 #[test]
@@ -486,7 +485,9 @@ fn the_circle_check_sees_a_circle() {
     );
     g.get_mut("c").unwrap().clear();
     assert_eq!(find_circle(&g), None);
-    let p = crate_paths("use crate::tick::{Phase, TraceRow};\nuse crate::{a::B, c};\nx = $crate::d::E;");
+    let p = crate_paths(
+        "use crate::tick::{Phase, TraceRow};\nuse crate::{a::B, c};\nx = $crate::d::E;",
+    );
     assert_eq!(
         p,
         vec![

@@ -1,11 +1,22 @@
 //! Reports of robotctl runs.
 //!
+//! Read top-down:
+//! - [`pages`]: `controller report RUN_DIR` and `controller compare RUN_A RUN_B`;
+//!   [`trajplot`]: `controller plot-trajectory`.
+//! - [`figures`]: the figures of recorded runs, as the thesis draws them; [`html`]: the pages.
+//! - [`run`]: a run directory, read (the summary through its type, the trace, the copies).
 //! - [`summary`]: the run summary (`summary.json`), written and read back through one type.
-//! - [`report`]: PNG reports and HTML pages of run directories, comparisons, time-optimal plots.
-//! - [`plot`]: the figures (plotters).
+//! - [`plot`]: the figures' drawing (plotters).
 //!
 //! Knows nothing about tokio, iceoryx2 ports or the control plane.
 
+pub mod figures;
+pub mod html;
+pub mod pages;
 pub mod plot;
-pub mod report;
+pub mod run;
 pub mod summary;
+pub mod trajplot;
+
+pub use pages::{compare, report};
+pub use trajplot::plot_trajectory;

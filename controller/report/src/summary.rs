@@ -5,7 +5,7 @@
 
 use runtime::rt::LoopReport;
 use runtime::tick::{Phase, TraceRow};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -18,7 +18,7 @@ pub use runtime::figures::{
     ContactFigures, ContactGeometry, ContactSpec, ContactTracker, LatencyUs, SETTLING_BAND,
 };
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(rename_all = "snake_case")]
 pub enum Outcome {
     /// The schedule ran to its end.
@@ -31,8 +31,20 @@ pub enum Outcome {
     Tripped,
 }
 
+impl Outcome {
+    /// The name `summary.json` writes.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Outcome::Completed => "completed",
+            Outcome::Interrupted => "interrupted",
+            Outcome::ApproachTimedOut => "approach_timed_out",
+            Outcome::Tripped => "tripped",
+        }
+    }
+}
+
 /// The gain table of a run, as `summary.json` names it.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct GainTableRef {
     /// The table file the run loaded.
     pub source: String,
@@ -45,16 +57,16 @@ pub struct GainTableRef {
     pub periods_ns: Vec<u64>,
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Summary {
-    pub schema: &'static str,
+    pub schema: String,
     pub instance: String,
     pub config: String,
     pub model: String,
     /// `"realtime"` or `"lockstep"`.
     pub mode: String,
     /// `"iceoryx2"` (two processes on the bus) or `"in-process"` (lock-step, no bus).
-    pub transport: &'static str,
+    pub transport: String,
     pub period_s: f64,
     pub outcome: Outcome,
     /// Ticks of the scheduled motion that ran.
@@ -162,12 +174,12 @@ impl Summary {
         let max_err: Vec<f64> = t.max_error.iter().copied().collect();
         let ts = &tm.trace_stats;
         Self {
-            schema: SCHEMA,
+            schema: SCHEMA.to_string(),
             instance: instance.to_string(),
             config: config.display().to_string(),
             model: model.to_string(),
             mode: mode.to_string(),
-            transport: "iceoryx2",
+            transport: "iceoryx2".to_string(),
             period_s: t.schedule().period_ns() as f64 * 1e-9,
             outcome,
             ticks: t.stats.run_ticks,
@@ -343,6 +355,20 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn outcome_names_are_the_json_names() {
+        for o in [
+            Outcome::Completed,
+            Outcome::Interrupted,
+            Outcome::ApproachTimedOut,
+            Outcome::Tripped,
+        ] {
+            assert_eq!(serde_json::to_value(&o).unwrap(), o.as_str());
+            let back: Outcome = serde_json::from_value(o.as_str().into()).unwrap();
+            assert_eq!(back, o);
+        }
+    }
     use msgs::{MAX_INPUTS, MAX_STATES};
 
     fn row(t_ms: u64, x2: f64, v2: f64, f: f64) -> TraceRow {

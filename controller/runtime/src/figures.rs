@@ -5,10 +5,10 @@
 use crate::tick::TraceRow;
 use hdrhistogram::Histogram;
 use msgs::MAX_STATES;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Percentiles of a latency histogram, in microseconds.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct LatencyUs {
     pub count: u64,
     pub p50: f64,
@@ -40,7 +40,7 @@ pub const SETTLING_BAND: f64 = 0.05;
 
 /// The contact figures of a run, from its trace rows (at the controller's period: a contact
 /// transient shorter than a period, such as the stiff barrier's impact, is only sampled).
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ContactFigures {
     /// Largest contact force over the samples (N).
     pub peak_force_n: f64,

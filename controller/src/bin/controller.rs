@@ -474,7 +474,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             })
         }
         Command::Report { run_dir } => {
-            let r = report::report::report(&run_dir)
+            let r = report::report(&run_dir)
                 .with_context(|| format!("cannot report on {}", run_dir.display()))?;
             for f in &r.figures {
                 println!("{}", r.dir.join(&f.file).display());
@@ -483,7 +483,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Compare { run_a, run_b, out } => {
-            let r = report::report::compare(&run_a, &run_b, &out).with_context(|| {
+            let r = report::compare(&run_a, &run_b, &out).with_context(|| {
                 format!("cannot compare {} and {}", run_a.display(), run_b.display())
             })?;
             for f in &r.figures {
@@ -497,7 +497,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             switching,
             out,
         } => {
-            let r = report::report::plot_trajectory(&trajectory, switching.as_deref(), &out)
+            let r = report::plot_trajectory(&trajectory, switching.as_deref(), &out)
                 .with_context(|| format!("cannot plot {}", trajectory.display()))?;
             for f in &r.figures {
                 println!("{}", r.dir.join(&f.file).display());

@@ -3,12 +3,12 @@
 //! SCHED_FIFO with a priority (`thread-priority`), pinning to a CPU (`core_affinity`).
 //! Done once before the first tick, never inside it.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 pub use settings::RtRequest;
 
 /// One step of the set-up and what became of it.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RtItem {
     pub what: String,
     pub requested: bool,

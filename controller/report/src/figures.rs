@@ -1,0 +1,499 @@
+//! The figures of a report or a comparison of recorded runs.
+//!
+//! A report reads a run directory (see [`crate::launch`]: `summary.json`, the trace, the
+//! config copy, the gain table copy, `histograms.json`) and writes PNG figures
+//! ([`crate::plot`]) and a static `report.html` (no script, no network, relative image links)
+//! into `RUN_DIR/report/`. The figures, as the thesis draws them:
+//!
+//! - `tracking_x<i>.png`: prescribed (`x_ref`) against actual, per state, the measured (or
+//!   estimated) state the law used and, where the plant reported it, the true state; the
+//!   maximum deviation over the motion in the title (tracker chapter Figs. 3.1a-3.10);
+//! - `error.png`: the tracking error `x - x_ref` per state;
+//! - `input.png`: each input with its bounds `±u_max` (from the config copy);
+//! - `gains.png`: the feedback gains `K_k` over time, from the gain table copy (Figs. 3.1c,
+//!   3.5c-d), on the periods the run applied;
+//! - `contact_force.png`: the contact force, where the samples carried one (the linear motor);
+//! - `histograms.png`: the latency/jitter histograms (`histograms.json`).
+//!
+//! A comparison ([`compare`]) draws the same figures with both runs' series (the first solid,
+//! the second dashed) into a directory of its own, with `compare.html`.
+//!
+//! Time axes are motion time: plant time from the first tick of the scheduled motion (the
+//! approach, if any, is at negative times), so runs with different approaches line up.
+
+use crate::plot::{
+    Distribution, HistogramPanel, Line, LinePanel, LineStyle, histograms_png, lines_png,
+};
+use crate::run::{Figure, ReportError, RunData, axis_names};
+use runtime::telemetry::FIGURES;
+use runtime::trace::TraceData;
+use std::fmt::Write as _;
+use std::path::Path;
+
+fn motion_time(run: &RunData, plant_time_ns: u64) -> f64 {
+    (plant_time_ns as f64 - run.t0_ns as f64) * 1e-9
+}
+
+/// The style and colour of series `which` (reference, measured, true) of run `r` of a figure.
+fn series(r: usize, runs: usize, which: usize) -> (LineStyle, usize) {
+    match (runs, which) {
+        // One run: reference black dashed, measured blue, true green thin.
+        (1, 0) => (LineStyle::Dashed, 5),
+        (1, 1) => (LineStyle::Solid, 0),
+        (1, _) => (LineStyle::Thin, 2),
+        // Several: each run in its colour, the reference dashed.
+        (_, 0) => (LineStyle::Dashed, if r == 0 { 5 } else { 6 }),
+        (_, 1) => (LineStyle::Solid, [0, 1, 2, 3][r % 4]),
+        (_, _) => (LineStyle::Thin, [7, 4, 3, 2][r % 4]),
+    }
+}
+
+fn fmt_e(v: Option<f64>) -> String {
+    v.map_or_else(|| "n/a".to_string(), |v| format!("{v:.3e}"))
+}
+
+/// Max |true - x_ref| of state `i` over the motion.
+fn true_error_max(t: &TraceData, i: usize) -> Option<f64> {
+    t.run_rows()
+        .filter_map(|r| r.true_x.map(|x| (x[i] - r.x_ref[i]).abs()))
+        .reduce(f64::max)
+}
+
+/// The figures of `runs` (one for a report, two for a comparison), written into `out`.
+pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError> {
+    std::fs::create_dir_all(out).map_err(|source| ReportError::Io {
+        action: "create",
+        path: out.to_owned(),
+        source,
+    })?;
+    let mut figs = Vec::new();
+    let n = runs.len();
+    let name = |r: &RunData, what: &str| {
+        if n == 1 {
+            what.to_string()
+        } else {
+            format!("{} {}: {what}", r.tag, r.label)
+        }
+    };
+    let traced: Vec<(usize, &RunData, &TraceData)> = runs
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.trace.as_ref().map(|t| (i, r, t)))
+        .collect();
+    let first = traced.first();
+    if let Some((_, r0, t0)) = first {
+        let (states, inputs) = axis_names(&r0.model, t0.nx, t0.nu);
+        let t_label = "motion time (s)";
+        // Prescribed against actual, per state.
+        for (i, (sname, unit)) in states.iter().enumerate() {
+            let mut lines = Vec::new();
+            let mut devs = Vec::new();
+            for (ri, r, t) in &traced {
+                let pts = |f: &dyn Fn(&runtime::tick::TraceRow) -> Option<f64>| -> Vec<(f64, f64)> {
+                    t.rows
+                        .iter()
+                        .filter_map(|row| f(row).map(|v| (motion_time(r, row.plant_time_ns), v)))
+                        .collect()
+                };
+                // The second run's reference only where it differs from the first's.
+                let draw_ref = *ri == traced[0].0 || {
+                    let a = &traced[0].2.rows;
+                    a.len() != t.rows.len()
+                        || a.iter()
+                            .zip(&t.rows)
+                            .any(|(p, q)| (p.x_ref[i] - q.x_ref[i]).abs() > 1e-12)
+                };
+                if draw_ref {
+                    let (style, colour) = series(*ri, n, 0);
+                    lines.push(Line {
+                        label: name(r, "prescribed x_ref"),
+                        points: pts(&|row| Some(row.x_ref[i])),
+                        style,
+                        colour,
+                    });
+                }
+                let (style, colour) = series(*ri, n, 1);
+                lines.push(Line {
+                    label: name(
+                        r,
+                        if r.estimated {
+                            "actual (estimated, the law's x^)"
+                        } else {
+                            "actual (measured)"
+                        },
+                    ),
+                    points: pts(&|row| Some(row.x[i])),
+                    style,
+                    colour,
+                });
+                if t.rows.iter().any(|row| row.true_x.is_some()) {
+                    let (style, colour) = series(*ri, n, 2);
+                    lines.push(Line {
+                        label: name(r, "true state"),
+                        points: pts(&|row| row.true_x.map(|x| x[i])),
+                        style,
+                        colour,
+                    });
+                }
+                let max = r.summary.tracking_error_max.get(i).copied();
+                let mut d = format!("max |dev| {}", fmt_e(max));
+                if let Some(e) = true_error_max(t, i) {
+                    let _ = write!(d, " (true {e:.3e})");
+                }
+                if n > 1 {
+                    d = format!("{} {d}", r.tag);
+                }
+                devs.push(d);
+            }
+            let title = format!(
+                "{sname} ({unit}): prescribed vs actual, {}",
+                devs.join("; ")
+            );
+            let file = format!("tracking_x{}.png", i + 1);
+            lines_png(
+                &out.join(&file),
+                &[LinePanel {
+                    title,
+                    x_label: t_label.into(),
+                    y_label: format!("{sname} ({unit})"),
+                    lines,
+                    bounds: Vec::new(),
+                    bound_label: String::new(),
+                }],
+                1,
+                (900, 480),
+            )?;
+            figs.push(Figure {
+                file,
+                caption: format!("{sname}: prescribed against actual"),
+            });
+        }
+        // Tracking error.
+        let panels: Vec<LinePanel> = states
+            .iter()
+            .enumerate()
+            .map(|(i, (sname, unit))| {
+                let mut lines = Vec::new();
+                let mut rms = Vec::new();
+                for (ri, r, t) in &traced {
+                    let (style, colour) = series(*ri, n, 1);
+                    lines.push(Line {
+                        label: name(r, "x - x_ref"),
+                        points: t
+                            .rows
+                            .iter()
+                            .map(|row| (motion_time(r, row.plant_time_ns), row.x[i] - row.x_ref[i]))
+                            .collect(),
+                        style: if *ri == traced[0].0 {
+                            style
+                        } else {
+                            LineStyle::Dashed
+                        },
+                        colour,
+                    });
+                    if t.rows.iter().any(|row| row.true_x.is_some()) {
+                        let (style, colour) = series(*ri, n, 2);
+                        lines.push(Line {
+                            label: name(r, "true - x_ref"),
+                            points: t_rows_true_error(r, t, i),
+                            style,
+                            colour,
+                        });
+                    }
+                    rms.push(fmt_e(r.summary.tracking_error_rms.get(i).copied()));
+                }
+                LinePanel {
+                    title: format!("{sname} error, RMS {} {unit}", rms.join(" / ")),
+                    x_label: t_label.into(),
+                    y_label: format!("e ({unit})"),
+                    lines,
+                    bounds: Vec::new(),
+                    bound_label: String::new(),
+                }
+            })
+            .collect();
+        lines_png(&out.join("error.png"), &panels, 2, (640, 380))?;
+        figs.push(Figure {
+            file: "error.png".into(),
+            caption: "Tracking error x - x_ref per state".into(),
+        });
+        // Inputs with their bounds.
+        let panels: Vec<LinePanel> = inputs
+            .iter()
+            .enumerate()
+            .map(|(j, uname)| {
+                let mut lines = Vec::new();
+                let mut peaks = Vec::new();
+                for (ri, r, t) in &traced {
+                    let (_, colour) = series(*ri, n, 1);
+                    lines.push(Line {
+                        label: name(r, "u (held over each period)"),
+                        points: staircase(
+                            t.rows
+                                .iter()
+                                .map(|row| (motion_time(r, row.plant_time_ns), row.u[j])),
+                        ),
+                        style: if *ri == traced[0].0 {
+                            LineStyle::Solid
+                        } else {
+                            LineStyle::Dashed
+                        },
+                        colour,
+                    });
+                    peaks.push(fmt_e(r.summary.input_abs_max.get(j).copied()));
+                }
+                let bound = r0.u_max.get(j).copied();
+                LinePanel {
+                    title: format!(
+                        "{uname}: max |u| {}, bound {}",
+                        peaks.join(" / "),
+                        bound.map_or("n/a".into(), |b| format!("{b}"))
+                    ),
+                    x_label: t_label.into(),
+                    y_label: uname.clone(),
+                    lines,
+                    bounds: bound.map(|b| vec![-b, b]).unwrap_or_default(),
+                    bound_label: "±u_max".into(),
+                }
+            })
+            .collect();
+        lines_png(&out.join("input.png"), &panels, 1, (900, 360))?;
+        figs.push(Figure {
+            file: "input.png".into(),
+            caption: "Inputs with their bounds".into(),
+        });
+        // The gains over time, from the table copies: one panel per entry K[i][j] that is not
+        // zero throughout (units: the input's per the state's).
+        let mut panels = Vec::new();
+        let open = traced.iter().any(|(_, r, _)| r.summary.open_loop);
+        for (j, uname) in inputs.iter().enumerate() {
+            for (s_i, (sname, sunit)) in states.iter().enumerate() {
+                let mut lines = Vec::new();
+                for (ri, r, t) in &traced {
+                    let Some(table) = &r.table else { continue };
+                    let nx = table.header.n_states as usize;
+                    let nu = table.header.n_inputs as usize;
+                    if j >= nu || s_i >= nx {
+                        continue;
+                    }
+                    let mut periods: Vec<u64> = t.run_rows().map(|row| row.period_ns).collect();
+                    periods.sort_unstable();
+                    periods.dedup();
+                    let several = periods.len() > 1;
+                    for p in periods {
+                        let Some(pt) = table.period(p) else { continue };
+                        let pts: Vec<(f64, f64)> = (0..pt.horizon as usize)
+                            .map(|k| (k as f64 * pt.period_s(), gain_entry(pt, k, nx, nu, j, s_i)))
+                            .collect();
+                        if pts.iter().all(|(_, g)| *g == 0.0) {
+                            continue;
+                        }
+                        let what = if several {
+                            format!("K, T = {} ms", p as f64 * 1e-6)
+                        } else {
+                            format!("K, T = {} ms", pt.period_s() * 1e3)
+                        };
+                        let (_, colour) = series(*ri, n, 1);
+                        lines.push(Line {
+                            label: name(r, &what),
+                            points: staircase(pts.into_iter().chain(std::iter::once((
+                                pt.horizon as f64 * pt.period_s(),
+                                f64::NAN,
+                            )))),
+                            style: if *ri == traced[0].0 {
+                                LineStyle::Solid
+                            } else {
+                                LineStyle::Dashed
+                            },
+                            colour,
+                        });
+                    }
+                }
+                if !lines.is_empty() {
+                    let unit = uname
+                        .rsplit_once('(')
+                        .map(|(_, u)| u.trim_end_matches(')'))
+                        .unwrap_or("");
+                    panels.push(LinePanel {
+                        title: format!(
+                            "feedback {uname} from {sname}{}",
+                            if open {
+                                " (table's; open loop: not applied)"
+                            } else {
+                                ""
+                            }
+                        ),
+                        x_label: t_label.into(),
+                        y_label: format!("gain ({unit} per {sunit})"),
+                        lines,
+                        bounds: Vec::new(),
+                        bound_label: String::new(),
+                    });
+                }
+            }
+        }
+        if !panels.is_empty() {
+            lines_png(&out.join("gains.png"), &panels, 2, (640, 340))?;
+            figs.push(Figure {
+                file: "gains.png".into(),
+                caption: "Feedback gains K_k over time, from the gain table copy (entries that \
+                          are zero throughout are left out)"
+                    .into(),
+            });
+        }
+        // Contact force.
+        let mut lines = Vec::new();
+        let mut peaks = Vec::new();
+        for (ri, r, t) in &traced {
+            let pts: Vec<(f64, f64)> = t
+                .rows
+                .iter()
+                .filter_map(|row| {
+                    row.contact_force_n
+                        .map(|f| (motion_time(r, row.plant_time_ns), f))
+                })
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            let (_, colour) = series(*ri, n, 1);
+            lines.push(Line {
+                label: name(r, "contact force"),
+                points: pts,
+                style: if *ri == traced[0].0 {
+                    LineStyle::Solid
+                } else {
+                    LineStyle::Dashed
+                },
+                colour,
+            });
+            peaks.push(format!(
+                "max {} N, final {} N",
+                fmt_e(r.summary.contact_force_max_n),
+                fmt_e(r.summary.contact_force_final_n)
+            ));
+        }
+        if !lines.is_empty() {
+            lines_png(
+                &out.join("contact_force.png"),
+                &[LinePanel {
+                    title: format!("contact force: {}", peaks.join("; ")),
+                    x_label: t_label.into(),
+                    y_label: "F (N)".into(),
+                    lines,
+                    bounds: Vec::new(),
+                    bound_label: String::new(),
+                }],
+                1,
+                (900, 420),
+            )?;
+            figs.push(Figure {
+                file: "contact_force.png".into(),
+                caption: "Contact force".into(),
+            });
+        }
+    }
+    // Latency and jitter histograms.
+    let with_h: Vec<&RunData> = runs.iter().filter(|r| r.histograms.is_some()).collect();
+    if !with_h.is_empty() {
+        let panels: Vec<HistogramPanel> = FIGURES
+            .iter()
+            .map(|fig| HistogramPanel {
+                title: fig.to_string(),
+                x_label: "µs".into(),
+                series: with_h
+                    .iter()
+                    .map(|r| Distribution {
+                        label: if n == 1 {
+                            "loop".into()
+                        } else {
+                            r.label.clone()
+                        },
+                        buckets: r
+                            .histograms
+                            .as_ref()
+                            .and_then(|h| h.figures.get(*fig))
+                            .map(|b| b.iter().map(|(v, c)| (*v as f64 * 1e-3, *c)).collect())
+                            .unwrap_or_default(),
+                    })
+                    .collect(),
+            })
+            .collect();
+        histograms_png(&out.join("histograms.png"), &panels, 3)?;
+        figs.push(Figure {
+            file: "histograms.png".into(),
+            caption: "Latency and jitter histograms".into(),
+        });
+    }
+    Ok(figs)
+}
+
+/// `K_k[i][j]`: the gain from state `j` to input `i` of interval `k` (the table's blocks are
+/// m×n row-major).
+fn gain_entry(
+    pt: &gain_table::PeriodTable,
+    k: usize,
+    n: usize,
+    m: usize,
+    i: usize,
+    j: usize,
+) -> f64 {
+    pt.gain_at(k, n, m)[i * n + j]
+}
+
+/// A zero-order hold through `(t, v)` points: each value held until the next point's time (the
+/// last one is drawn as a point). A NaN value ends the previous step there and is not drawn.
+fn staircase(points: impl Iterator<Item = (f64, f64)>) -> Vec<(f64, f64)> {
+    let mut out: Vec<(f64, f64)> = Vec::new();
+    for (t, v) in points {
+        if let Some(&(_, prev)) = out.last() {
+            out.push((t, prev));
+        }
+        if v.is_finite() {
+            out.push((t, v));
+        }
+    }
+    out
+}
+
+fn t_rows_true_error(r: &RunData, t: &TraceData, i: usize) -> Vec<(f64, f64)> {
+    t.rows
+        .iter()
+        .filter_map(|row| {
+            row.true_x
+                .map(|x| (motion_time(r, row.plant_time_ns), x[i] - row.x_ref[i]))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gain_entries_are_read_row_by_input() {
+        // Two intervals of a 2x4 gain: K_k[i][j] = 100 k + 10 i + j.
+        let gain = (0..2)
+            .flat_map(|k| {
+                (0..2).flat_map(move |i| (0..4).map(move |j| (100 * k + 10 * i + j) as f64))
+            })
+            .collect();
+        let pt = gain_table::PeriodTable {
+            period_ns: 100_000_000,
+            horizon: 2,
+            gain,
+            u_ff: vec![0.0; 4],
+            x_ref: vec![0.0; 12],
+            hold_gain: vec![0.0; 8],
+            estimator: None,
+        };
+        assert_eq!(gain_entry(&pt, 1, 4, 2, 1, 3), 113.0);
+        assert_eq!(gain_entry(&pt, 0, 4, 2, 0, 2), 2.0);
+    }
+
+    #[test]
+    fn staircase_holds_each_value_until_the_next_point() {
+        let s = staircase([(0.0, 1.0), (1.0, 2.0), (2.0, f64::NAN)].into_iter());
+        assert_eq!(s, vec![(0.0, 1.0), (1.0, 1.0), (1.0, 2.0), (2.0, 2.0)]);
+    }
+}

@@ -1,0 +1,233 @@
+//! A run directory, read: `summary.json` through its type ([`crate::summary::Summary`]), the
+//! trace, the config copy, the gain table copy and `histograms.json`; and the types every report
+//! page shares (its errors, the figures it wrote).
+
+use crate::plot::PlotError;
+use crate::summary::Summary;
+use gain_table::GainTable;
+use runtime::telemetry::HistogramsFile;
+use runtime::trace::{TraceData, TraceError};
+use std::path::{Path, PathBuf};
+
+/// Why a report was not made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("cannot {action} {path}: {source}")]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {what}")]
+    Invalid { path: PathBuf, what: String },
+    #[error(transparent)]
+    Trace(#[from] TraceError),
+    #[error(transparent)]
+    Table(#[from] gain_table::TableError),
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+}
+
+/// The directory of a run's report.
+pub const REPORT_DIR: &str = "report";
+/// The index page of a report.
+pub const REPORT_HTML: &str = "report.html";
+/// The index page of a comparison.
+pub const COMPARE_HTML: &str = "compare.html";
+
+/// A run directory, read.
+#[derive(Debug, Clone)]
+pub struct RunData {
+    pub dir: PathBuf,
+    /// A short name for legends (the directory's name).
+    pub label: String,
+    /// The run's tag in a comparison's titles (`A`, `B`); empty in a report.
+    pub tag: String,
+    /// The law acted on an estimate (an LQG table in closed loop), not on the measurement.
+    pub estimated: bool,
+    pub summary: Summary,
+    /// `None` when the run recorded no trace (`--no-record`).
+    pub trace: Option<TraceData>,
+    pub histograms: Option<HistogramsFile>,
+    /// The copy of the gain table the run used (table schedules).
+    pub table: Option<GainTable>,
+    /// The input bounds of the config copy.
+    pub u_max: Vec<f64>,
+    pub model: String,
+    /// Plant time of the motion's first tick, ns (the origin of the time axes).
+    pub t0_ns: u64,
+}
+
+pub(crate) fn read_text(path: &Path) -> Result<String, ReportError> {
+    std::fs::read_to_string(path).map_err(|source| ReportError::Io {
+        action: "read",
+        path: path.to_owned(),
+        source,
+    })
+}
+
+pub(crate) fn invalid(path: &Path, what: impl std::fmt::Display) -> ReportError {
+    ReportError::Invalid {
+        path: path.to_owned(),
+        what: what.to_string(),
+    }
+}
+
+/// Read a run directory (module text).
+pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
+    let summary_path = dir.join("summary.json");
+    let summary_json: serde_json::Value = serde_json::from_str(&read_text(&summary_path)?)
+        .map_err(|e| invalid(&summary_path, format!("not JSON: {e}")))?;
+    if summary_json["schema"] != crate::summary::SCHEMA {
+        return Err(invalid(
+            &summary_path,
+            format!(
+                "schema {} is not {}",
+                summary_json["schema"],
+                crate::summary::SCHEMA
+            ),
+        ));
+    }
+    let summary: Summary = serde_json::from_value(summary_json)
+        .map_err(|e| invalid(&summary_path, format!("not a run summary: {e}")))?;
+    let model = summary.model.clone();
+    let has_trace =
+        dir.join(runtime::trace::BIN_FILE).exists() || dir.join(runtime::trace::CSV_FILE).exists();
+    let trace = if has_trace {
+        Some(runtime::trace::read_run_trace(dir)?)
+    } else {
+        None
+    };
+    let hist_path = dir.join("histograms.json");
+    let histograms = if hist_path.exists() {
+        Some(
+            serde_json::from_str(&read_text(&hist_path)?)
+                .map_err(|e| invalid(&hist_path, format!("not a histograms file: {e}")))?,
+        )
+    } else {
+        None
+    };
+    let table_path = dir.join(crate::summary::GAIN_TABLE_COPY);
+    let table = if table_path.exists() {
+        Some(gain_table::read_file(&table_path)?)
+    } else {
+        None
+    };
+    let config_path = dir.join("config.toml");
+    let u_max = if config_path.exists() {
+        let v: toml::Value = toml::from_str(&read_text(&config_path)?)
+            .map_err(|e| invalid(&config_path, format!("not TOML: {e}")))?;
+        v.get("controller")
+            .and_then(|c| c.get("u_max"))
+            .and_then(|u| u.as_array())
+            .map(|a| {
+                a.iter()
+                    .filter_map(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64)))
+                    .collect()
+            })
+            .unwrap_or_default()
+    } else {
+        Vec::new()
+    };
+    let t0_ns = trace
+        .as_ref()
+        .and_then(|t| {
+            t.run_rows()
+                .next()
+                .or(t.rows.first())
+                .map(|r| r.plant_time_ns)
+        })
+        .unwrap_or(0);
+    let estimated = !summary.open_loop
+        && table
+            .as_ref()
+            .is_some_and(|t| t.periods.iter().any(|p| p.estimator.is_some()));
+    let label = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| dir.display().to_string());
+    Ok(RunData {
+        dir: dir.to_owned(),
+        label,
+        tag: String::new(),
+        estimated,
+        summary,
+        trace,
+        histograms,
+        table,
+        u_max,
+        model,
+        t0_ns,
+    })
+}
+
+/// Names and units of a model's states and inputs, for axis labels.
+pub fn axis_names(model: &str, nx: usize, nu: usize) -> (Vec<(String, String)>, Vec<String>) {
+    let pair = |a: [&str; 4], unit: [&str; 4]| -> Vec<(String, String)> {
+        a.iter()
+            .zip(unit)
+            .map(|(n, u)| (n.to_string(), u.to_string()))
+            .collect()
+    };
+    let (states, inputs): (Vec<(String, String)>, Vec<String>) = match model {
+        "ibm7535" | "ibm7535-friction" | "arm-vertical" => (
+            pair(["q1", "q2", "q1'", "q2'"], ["rad", "rad", "rad/s", "rad/s"]),
+            vec!["tau1 (N m)".into(), "tau2 (N m)".into()],
+        ),
+        "xy-table" => (
+            pair(["X", "Y", "X'", "Y'"], ["m", "m", "m/s", "m/s"]),
+            vec!["u_X (A)".into(), "u_Y (A)".into()],
+        ),
+        "linear-motor" => (
+            pair(["x1", "x2", "x1'", "x2'"], ["m", "m", "m/s", "m/s"]),
+            vec!["v_a (V)".into()],
+        ),
+        _ => (Vec::new(), Vec::new()),
+    };
+    let states = (0..nx)
+        .map(|i| {
+            states
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| (format!("x{}", i + 1), String::new()))
+        })
+        .collect();
+    let inputs = (0..nu)
+        .map(|i| {
+            inputs
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| format!("u{}", i + 1))
+        })
+        .collect();
+    (states, inputs)
+}
+
+/// One figure written: its file name (in the report directory) and its caption.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Figure {
+    pub file: String,
+    pub caption: String,
+}
+
+/// What a report wrote.
+#[derive(Debug, Clone)]
+pub struct ReportIndex {
+    pub dir: PathBuf,
+    pub html: PathBuf,
+    pub figures: Vec<Figure>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn axis_names_cover_every_state_and_input() {
+        let (s, u) = axis_names("xy-table", 4, 2);
+        assert_eq!(s[0], ("X".to_string(), "m".to_string()));
+        assert_eq!(u[1], "u_Y (A)");
+        let (s, u) = axis_names("unknown", 3, 1);
+        assert_eq!((s[2].0.as_str(), u[0].as_str()), ("x3", "u1"));
+    }
+}
