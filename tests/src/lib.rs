@@ -1,5 +1,8 @@
 //! Helpers of the cross-process tests: the two binaries (built here if needed), unique instance
-//! names so tests never see each other's services, and scratch directories.
+//! names so tests never see each other's services, scratch directories, launching a pair and
+//! reading its summary, and ([`alloc`]) the counting allocator of the no-allocation tests.
+
+pub mod alloc;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -164,6 +167,31 @@ pub fn launch_with(config: &Path, instance: &str, out: &Path, extra: &[&str]) ->
         .env("RUST_LOG", "warn")
         .output()
         .expect("run controller launch")
+}
+
+/// Assert that a command exited 0; otherwise fail with `context` and its stderr.
+#[track_caller]
+pub fn assert_ok(out: &Output, context: impl std::fmt::Display) {
+    assert!(
+        out.status.success(),
+        "{context}: exit {:?}\nstderr: {}",
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `controller launch --json` (with `extra` flags) that must succeed: its summary.
+#[track_caller]
+pub fn launch_ok(
+    config: &Path,
+    instance: &str,
+    out: &Path,
+    extra: &[&str],
+    context: impl std::fmt::Display,
+) -> serde_json::Value {
+    let o = launch_with(config, instance, out, extra);
+    assert_ok(&o, context);
+    json_stdout(&o)
 }
 
 /// Parse the single JSON object a `--json` command printed.

@@ -5,6 +5,7 @@
 //!   reach a shipped binary);
 //! - no circle among the modules of any crate, on the graph of `crate::` paths in its sources.
 
+use pair_tests::assert_ok;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -135,11 +136,7 @@ fn metadata() -> Graph {
         .args(["metadata", "--format-version", "1", "--locked"])
         .output()
         .expect("run cargo metadata");
-    assert!(
-        out.status.success(),
-        "cargo metadata failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "cargo metadata failed");
     let v: Value = serde_json::from_slice(&out.stdout).expect("cargo metadata JSON");
     let mut names = BTreeMap::new();
     for p in v["packages"].as_array().unwrap() {

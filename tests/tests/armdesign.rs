@@ -87,11 +87,7 @@ fn both_linearizations_keep_the_vertical_arm_on_its_trajectory_and_open_loop_fal
                 let cfg = scenario(shipped, &instance, period, open_loop, None);
                 let run = cfg.with_file_name("run");
                 let out = launch_with(&cfg, &instance, &run, &["--in-process"]);
-                assert!(
-                    out.status.success(),
-                    "{shipped} {period}: {}",
-                    String::from_utf8_lossy(&out.stderr)
-                );
+                assert_ok(&out, format_args!("{shipped} {period}"));
                 let s = json_stdout(&out);
                 assert_eq!(s["outcome"], "completed", "{s}");
                 let trace = std::fs::read_to_string(run.join("trace.csv")).unwrap();
@@ -149,11 +145,7 @@ fn both_linearizations_pull_the_vertical_arm_back_onto_its_trajectory_from_an_of
         );
         let run = cfg.with_file_name("run");
         let out = launch_with(&cfg, &instance, &run, &["--in-process"]);
-        assert!(
-            out.status.success(),
-            "{shipped}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out, format_args!("{shipped}"));
         let s = json_stdout(&out);
         assert_eq!(s["outcome"], "completed", "{s}");
         let trace = std::fs::read_to_string(run.join("trace.csv")).unwrap();

@@ -44,11 +44,7 @@ fn dlq_prints_the_regulator_as_json() {
         r#"{"A": [[0,1],[0,0]], "B": [[0],[1]], "Q": [[1,0],[0,0]], "R": [[0]], "T": 0.1, "N": 3}"#,
     );
     let out = controller(&["dlq", "--problem", p.to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s = json_stdout(&out);
     assert!((s["Phi"][0][1].as_f64().unwrap() - 0.1).abs() < 1e-14);
     assert!((s["Gamma"][0][0].as_f64().unwrap() - 0.005).abs() < 1e-14);
@@ -81,18 +77,10 @@ fn design_writes_a_table_that_table_info_reads_and_a_corrupted_one_is_refused() 
         table.to_str().unwrap(),
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let designed = json_stdout(&out);
     let out = controller(&["table", "info", table.to_str().unwrap(), "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let info = json_stdout(&out);
     assert_eq!(info, designed);
     assert_eq!(info["model"], "xy-table");
@@ -127,11 +115,7 @@ fn launch_designs_the_table_caches_it_and_redesigns_when_the_design_changes() {
             &format!("{instance}-{tag}"),
             &cfg.with_file_name(format!("run-{tag}")),
         );
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out, "");
         json_stdout(&out)
     };
     let s = run("a");
@@ -168,11 +152,7 @@ fn the_perturbation_scenario_runs_within_1_cm_at_the_samples() {
     let instance = unique_instance("perturbation");
     let (cfg, _) = scenario("xy-perturbation-100ms.toml", &instance);
     let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s = json_stdout(&out);
     assert_eq!(s["outcome"], "completed");
     let max = s["tracking_error_max"].as_array().unwrap();
@@ -191,11 +171,7 @@ fn the_lqg_scenarios_design_their_compensator_and_run_on_the_measured_angles() {
         let instance = unique_instance("lqg");
         let (cfg, table) = scenario(shipped, &instance);
         let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
-        assert!(
-            out.status.success(),
-            "{shipped}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out, format_args!("{shipped}"));
         let s = json_stdout(&out);
         assert_eq!(s["outcome"], "completed");
         let info = json_stdout(&controller(&[
@@ -251,11 +227,7 @@ fn in_lock_step_the_lqg_compensator_keeps_the_arm_near_its_trajectory_where_open
                 std::fs::write(&cfg, text).unwrap();
             }
             let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
-            assert!(
-                out.status.success(),
-                "{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            assert_ok(&out, "");
             let trace =
                 std::fs::read_to_string(cfg.with_file_name("run").join("trace.csv")).unwrap();
             rms.push(rms_true_deviation(&trace));
@@ -278,11 +250,7 @@ fn in_lock_step_the_lqg_compensator_keeps_the_arm_near_its_trajectory_where_open
 fn place_prints_the_weights_and_refuses_an_infeasible_request_with_the_reason() {
     let example = workspace_root().join("configs/place/example.json");
     let out = controller(&["place", "--json", "--problem", example.to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s = json_stdout(&out);
     let problem: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&example).unwrap()).unwrap();
@@ -342,11 +310,7 @@ fn bangbang_and_trajopt_print_their_json_and_write_trajectory_files() {
         "--out",
         bb.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s = json_stdout(&out);
     // The thesis' 3-switch solution: t_f about 1.085 s, u1 switching once, u2 twice.
     assert!((f64_at(&s, "t_final") - 1.085).abs() < 0.005, "{s}");
@@ -376,11 +340,7 @@ fn bangbang_and_trajopt_print_their_json_and_write_trajectory_files() {
         "--out",
         tr.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s = json_stdout(&out);
     let u = s["u"].as_array().unwrap();
     assert_eq!(u.len(), 6);
@@ -409,12 +369,7 @@ fn every_shipped_config_passes_check() {
             continue;
         }
         let out = controller(&["check", "--config", path.to_str().unwrap()]);
-        assert!(
-            out.status.success(),
-            "{}: {}",
-            path.display(),
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out, format_args!("{}", path.display()));
         checked += 1;
     }
     assert!(checked >= 16, "only {checked} configs");
@@ -430,11 +385,7 @@ fn the_x_y_tracker_follows_the_time_optimal_reference_planned_with_the_conservat
         &cfg.with_file_name("run"),
         &["--in-process"],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s = json_stdout(&out);
     assert_eq!(s["outcome"], "completed");
     let max = s["tracking_error_max"].as_array().unwrap();

@@ -451,11 +451,7 @@ fn a_clean_shutdown_of_a_pair_leaves_nothing_in_dev_shm_or_the_iceoryx2_folder()
         let dir = scratch_dir(&instance);
         let cfg = write(&dir, "pair.toml", &arm_config(mode, "300ms", ""));
         let out = launch(&cfg, &instance, &dir.join("run"));
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out, "");
         let left = domain_entries(&instance);
         assert!(left.is_empty(), "{name}: left behind: {left:#?}");
         let socket_left = ["/run/user", "/tmp"]

@@ -42,11 +42,7 @@ fn the_published_bang_bang_motion_of_the_ibm7535_lands_near_its_target() {
         "--out",
         traj.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let r = json_stdout(&out);
     assert_eq!(f64_at(&r, "t_final"), 1.085);
     let x: Vec<f64> = r["x_final"]
@@ -146,11 +142,7 @@ fn every_preset_runs_in_both_modes() {
                 &config_with_mode(file, mode_lines, "500ms"),
             );
             let out = launch(&cfg, &instance, &dir.join("run"));
-            assert!(
-                out.status.success(),
-                "{model} {mode}: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
+            assert_ok(&out, format_args!("{model} {mode}"));
             let s = json_stdout(&out);
             assert_eq!(s["model"], model);
             assert_eq!(s["mode"], mode);

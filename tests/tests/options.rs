@@ -26,11 +26,7 @@ fn run(name: &str, text: &str) -> (serde_json::Value, String) {
     let dir = scratch_dir(&instance);
     let cfg = write(&dir, "pair.toml", text);
     let out = launch(&cfg, &instance, &dir.join("run"));
-    assert!(
-        out.status.success(),
-        "{name}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, format_args!("{name}"));
     (
         json_stdout(&out),
         std::fs::read_to_string(dir.join("run/trace.csv")).unwrap(),

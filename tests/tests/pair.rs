@@ -11,11 +11,7 @@ fn lockstep_pair_drives_the_arm_from_a_displaced_state_to_the_set_point() {
     let dir = scratch_dir(&instance);
     let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "3s", ""));
     let out = launch(&cfg, &instance, &dir.join("run"));
-    assert!(
-        out.status.success(),
-        "launch failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "launch failed");
     let s = json_stdout(&out);
     assert_eq!(s["schema"], "robotctl.summary.v1");
     assert_eq!(s["outcome"], "completed");
@@ -61,11 +57,7 @@ fn two_lockstep_runs_give_identical_traces() {
         let dir = scratch_dir(&instance);
         let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "1s", ""));
         let out = launch(&cfg, &instance, &dir.join("run"));
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out, "");
         traces.push(std::fs::read(dir.join("run/trace.csv")).unwrap());
     }
     assert!(traces[0].len() > 1000);
@@ -82,11 +74,7 @@ fn lockstep_pair_approaches_the_initial_reference_before_the_motion() {
     let approach = "[controller.approach]\ntolerance = 0.001\nsettle_ticks = 3\ntimeout = \"5s\"";
     let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "500ms", approach));
     let out = launch(&cfg, &instance, &dir.join("run"));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s = json_stdout(&out);
     assert_eq!(s["outcome"], "completed");
     let approach_ticks = s["approach_ticks"].as_u64().unwrap();
@@ -115,11 +103,7 @@ fn realtime_pair_at_100_hz_for_two_seconds_converges() {
     let dir = scratch_dir(&instance);
     let cfg = write(&dir, "pair.toml", &arm_config(REALTIME, "2s", ""));
     let out = launch(&cfg, &instance, &dir.join("run"));
-    assert!(
-        out.status.success(),
-        "launch failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "launch failed");
     let s = json_stdout(&out);
     assert_eq!(s["outcome"], "completed");
     assert_eq!(s["mode"], "realtime");
@@ -257,11 +241,7 @@ fn the_real_time_set_up_is_applied_or_reported_with_its_reason() {
         &dir.join("run"),
         &["--rt-priority", "10", "--cpu", "0", "--mlockall"],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s = json_stdout(&out);
     let items = s["rt_setup"].as_array().unwrap();
     let names: Vec<&str> = items.iter().map(|i| i["what"].as_str().unwrap()).collect();
@@ -298,18 +278,10 @@ fn in_process_lock_step_gives_the_same_trace_as_the_two_processes() {
         + "[plant.noise]\nseed = 5\nsystem_intensity = [[0,0,0,0],[0,0,0,0],[0,0,1e-3,0],[0,0,0,1e-3]]\nmeasurement_covariance = [[1e-6,0,0,0],[0,1e-6,0,0],[0,0,1e-4,0],[0,0,0,1e-4]]\n";
     let cfg = write(&dir, "pair.toml", &text);
     let two = launch(&cfg, &instance, &dir.join("two"));
-    assert!(
-        two.status.success(),
-        "{}",
-        String::from_utf8_lossy(&two.stderr)
-    );
+    assert_ok(&two, "");
     assert_eq!(json_stdout(&two)["transport"], "iceoryx2");
     let one = launch_with(&cfg, &instance, &dir.join("one"), &["--in-process"]);
-    assert!(
-        one.status.success(),
-        "{}",
-        String::from_utf8_lossy(&one.stderr)
-    );
+    assert_ok(&one, "");
     let s = json_stdout(&one);
     assert_eq!(s["transport"], "in-process");
     assert_eq!(s["outcome"], "completed");
@@ -362,11 +334,7 @@ fn the_jitter_test_writes_its_report() {
         .env("RUST_LOG", "warn")
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let r = json_stdout(&out);
     let file: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("jt/report.json")).unwrap())

@@ -326,11 +326,7 @@ fn real_time_swaps_through_the_control_plane() {
     assert_eq!(r["ok"], true, "{r}");
     assert_eq!(r["result"]["period_s"], 0.2);
     let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     assert_eq!(s["outcome"], "completed", "{s}");
@@ -408,11 +404,7 @@ fn flood_run(instance: &str, flood: bool) -> (serde_json::Value, u64) {
         assert!(round > 10);
     }
     let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     (s, errors)
@@ -493,10 +485,6 @@ fn another_user_cannot_reach_the_control_plane() {
     );
     assert_eq!(ctl_in(x, &instance, &["stop"])["ok"], true);
     let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let _ = std::fs::remove_dir_all(&tmp);
 }

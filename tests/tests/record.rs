@@ -35,11 +35,7 @@ fn tracker_scenario(instance: &str, period: &str) -> (PathBuf, PathBuf) {
 
 fn launched(config: &Path, instance: &str, run: &Path, extra: &[&str]) -> Value {
     let out = launch_with(config, instance, run, extra);
-    assert!(
-        out.status.success(),
-        "launch failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "launch failed");
     json_stdout(&out)
 }
 
@@ -288,11 +284,7 @@ fn report_and_compare_write_real_pngs_and_their_index_pages() {
     let run = dir.join("run");
     launched(&cfg, &instance, &run, &["--in-process"]);
     let out = controller(&["report", run.to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let report = run.join("report");
     let figures = [
         "tracking_x1.png",
@@ -324,11 +316,7 @@ fn report_and_compare_write_real_pngs_and_their_index_pages() {
         "--out",
         cmp.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     check_figures(&cmp, "compare.html", &figures);
     // A directory that is not a run is refused with its name.
     let out = controller(&["report", dir.to_str().unwrap()]);
@@ -364,11 +352,7 @@ fn no_record_writes_no_trace_but_the_summary_and_the_histograms() {
     assert_eq!(counted, s["ticks"].as_u64().unwrap());
     // The report still shows the histograms and the summary.
     let out = controller(&["report", run.to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     check_figures(&run.join("report"), "report.html", &["histograms.png"]);
 }
 
@@ -481,11 +465,7 @@ fn record_start_and_stop_on_the_control_plane_record_a_contiguous_stretch_and_co
     std::thread::sleep(std::time::Duration::from_millis(300));
     assert!(ctl(&["stop"]).status.success());
     let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
     let s = json_stdout(&out);
     let (h, rows) = read_csv(&run.join("trace.csv"));
     let recorded = s["trace_rows"].as_u64().unwrap();

@@ -405,11 +405,7 @@ fn designed_table() -> &'static Vec<u8> {
             .arg("--out")
             .arg(&table);
         let out = run_to_end(cmd, "controller design");
-        assert!(
-            out.status.success(),
-            "design: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out, "design");
         std::fs::read(&table).unwrap()
     })
 }
@@ -521,11 +517,7 @@ fn each_bad_gain_table_is_refused_before_anything_starts() {
     cmd.args(["table", "info"])
         .arg(cfg.with_file_name("table.rctl"));
     let out = run_to_end(cmd, "table info");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "");
 }
 
 #[test]

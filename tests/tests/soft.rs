@@ -30,11 +30,7 @@ fn run(shipped: &str, name: &str) -> Figures {
     let instance = unique_instance(name);
     let cfg = scenario(shipped, &instance);
     let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
-    assert!(
-        out.status.success(),
-        "{shipped}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, format_args!("{shipped}"));
     let s = json_stdout(&out);
     assert_eq!(s["outcome"], "completed", "{shipped}: {s}");
     assert_eq!(s["transport"], "iceoryx2");
