@@ -8,41 +8,12 @@ use plant_sim::hw::HardwareBackend;
 use plant_sim::hw::frame::{ActuatorFrame, SENSOR_LEN, SensorFrame, control};
 use plant_sim::hw::loopback::Loopback;
 use plant_sim::hw::udp::UdpBackend;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::net::UdpSocket;
 
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: defers every operation to the system allocator; only counts, per thread, with a
-// const-initialised thread-local that itself never allocates.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: pair_tests::alloc::Counting = pair_tests::alloc::Counting;
 
-fn allocations() -> u64 {
-    ALLOCS.with(|c| c.get())
-}
+use pair_tests::alloc::allocations;
 
 fn calibration() -> Calibration {
     let a = ActuatorCal {

@@ -90,6 +90,7 @@ pub fn domain_prefix(instance: &str) -> String {
 /// left (the peer is gone too), remove the domain's global management segment, the one file
 /// iceoryx2 keeps after its last node (it is shared by the nodes of a domain, and this
 /// instance's domain is its own). Returns whether it was removed. Not for the real-time loop.
+#[allow(unsafe_code)] // iceoryx2 gives no safe call to remove the management segment.
 pub fn release_domain(instance: &str) -> bool {
     let Ok(cfg) = config(instance) else {
         return false;

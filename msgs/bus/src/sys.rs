@@ -1,6 +1,8 @@
 //! The plant side's only `unsafe`: borrowing the file descriptor owned by an iceoryx2 listener so
 //! that it can be multiplexed with a timerfd in one epoll set.
 
+#![allow(unsafe_code)]
+
 use iceoryx2::prelude::FileDescriptorBased;
 use std::os::fd::BorrowedFd;
 
