@@ -34,8 +34,7 @@ fn table_schedule(config: &str) -> Schedule<4, 2> {
     cfg.design.as_mut().expect("design").table = scratch.clone();
     let table = load_or_design(&cfg, &scratch).expect("design");
     let _ = std::fs::remove_file(&scratch);
-    Schedule::from_table(&table, "xy-table", cfg.controller.period.as_nanos() as u64)
-        .expect("schedule")
+    Schedule::from_table(&table, "xy-table", cfg.controller.period_ns.get()).expect("schedule")
 }
 
 fn bench(c: &mut Criterion) {

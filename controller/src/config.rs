@@ -7,6 +7,7 @@ use plant_model::config::{
     parse_error, read_file,
 };
 use serde::Deserialize;
+use std::num::NonZeroU64;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -150,13 +151,19 @@ pub struct ApproachConfig {
     pub tolerance: f64,
     pub settle_ticks: u32,
     pub timeout: Duration,
+    /// `timeout` in ticks of the period (rounded down).
+    pub timeout_ticks: u64,
 }
 
-/// A validated `[controller]`.
+/// A validated `[controller]`: checked, typed values, each derived figure computed here once.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerConfig {
-    pub period: Duration,
+    /// The sampling period, ns (positive, on the plant's step grid in real time).
+    pub period_ns: NonZeroU64,
+    /// The scheduled motion's length.
     pub duration: Duration,
+    /// Ticks of the scheduled motion: `duration / period`, rounded down (at least 1).
+    pub motion_ticks: u64,
     pub u_max: Vec<f64>,
     pub bus_timeout: Duration,
     pub schedule: ScheduleConfig,
@@ -175,6 +182,13 @@ pub struct PairConfig {
     pub plant: PlantConfig,
     pub controller: ControllerConfig,
     pub design: Option<DesignSpec>,
+}
+
+impl ControllerConfig {
+    /// The sampling period.
+    pub fn period(&self) -> Duration {
+        Duration::from_nanos(self.period_ns.get())
+    }
 }
 
 pub const DEFAULT_BUS_TIMEOUT: Duration = Duration::from_secs(10);
@@ -241,6 +255,9 @@ impl RawControllerConfig {
                 ),
             ));
         }
+        // Positive and at most u64::MAX ns: checked above.
+        let period_ns = NonZeroU64::new(self.period.as_nanos() as u64)
+            .ok_or_else(|| FieldError::new("controller.period", "must be positive"))?;
         check_vector(
             "controller.u_max",
             &self.u_max,
@@ -330,6 +347,7 @@ impl RawControllerConfig {
                     tolerance: a.tolerance,
                     settle_ticks,
                     timeout: a.timeout,
+                    timeout_ticks: (a.timeout.as_nanos() / self.period.as_nanos()) as u64,
                 })
             }
         };
@@ -441,8 +459,9 @@ impl RawControllerConfig {
             rt,
             swaps,
             faults,
-            period: self.period,
+            period_ns,
             duration: self.duration,
+            motion_ticks: (self.duration.as_nanos() / u128::from(period_ns.get())) as u64,
             u_max: self.u_max.clone(),
             bus_timeout,
             schedule,
@@ -512,7 +531,7 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
         .in_file(path));
     }
     if let ScheduleConfig::Table { file, .. } = &mut controller.schedule {
-        let period_ns = controller.period.as_nanos() as u64;
+        let period_ns = controller.period_ns.get();
         match &design {
             Some(d) => {
                 if file.as_os_str().is_empty() {
@@ -542,7 +561,7 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
                         "controller.period",
                         format!(
                             "{:?} is not one of the design's periods ({})",
-                            controller.period,
+                            controller.period(),
                             d.periods_ns
                                 .iter()
                                 .map(|p| format!("{} ms", *p as f64 * 1e-6))
@@ -633,7 +652,8 @@ timeout = "5s"
     #[test]
     fn accepts_a_good_config() {
         let c = parse(GOOD).unwrap();
-        assert_eq!(c.controller.period, Duration::from_millis(10));
+        assert_eq!(c.controller.period(), Duration::from_millis(10));
+        assert_eq!(c.controller.period_ns.get(), 10_000_000);
         assert_eq!(
             c.controller.approach.unwrap().settle_ticks,
             DEFAULT_SETTLE_TICKS

@@ -251,7 +251,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
     opts: &LaunchOptions,
 ) -> Result<LaunchResult, LaunchError> {
     let c = &cfg.controller;
-    let period_ns = c.period.as_nanos() as u64;
+    let period_ns = c.period_ns.get();
     // The schedule of the configured period, and those of the table's other periods (all
     // made before the first tick, for period swaps).
     let mut table_used = None;
@@ -301,11 +301,11 @@ fn launch_sized<const NX: usize, const NU: usize>(
             ..
         }
     );
-    let k_final = (c.duration.as_nanos() / c.period.as_nanos()) as u64;
+    let k_final = c.motion_ticks;
     let approach = c.approach.map(|a| ApproachTicks {
         tolerance: a.tolerance,
         settle_ticks: a.settle_ticks,
-        timeout_ticks: (a.timeout.as_nanos() / c.period.as_nanos()) as u64,
+        timeout_ticks: a.timeout_ticks,
     });
     let u_max = SVector::<f64, NU>::from_iterator(c.u_max.iter().copied());
     let faults = runtime::tick::FaultLimits {

@@ -17,7 +17,7 @@ pub fn load_or_design(
         // Nothing can design it: the table must be the config's as it is.
         let t = gain_table::read_file(file)?;
         let c = &cfg.controller;
-        let mut periods = vec![("controller.period".to_string(), c.period.as_nanos() as u64)];
+        let mut periods = vec![("controller.period".to_string(), c.period_ns.get())];
         periods.extend(
             c.swaps
                 .iter()

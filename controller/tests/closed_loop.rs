@@ -47,13 +47,13 @@ fn run_with(config: &str, open_loop: bool) -> Deviation {
         cfg.controller.schedule,
         ScheduleConfig::Table { .. }
     ));
-    let period_ns = cfg.controller.period.as_nanos() as u64;
+    let period_ns = cfg.controller.period_ns.get();
     let mut schedule =
         Schedule::<4, 2>::from_table(&table, cfg.plant.preset.name(), period_ns).unwrap();
     if open_loop {
         schedule = schedule.open_loop();
     }
-    let k_final = (cfg.controller.duration.as_nanos() / cfg.controller.period.as_nanos()) as u64;
+    let k_final = cfg.controller.motion_ticks;
     let u_max = Vector2::new(cfg.controller.u_max[0], cfg.controller.u_max[1]);
     let ticker = Ticker::new(schedule, u_max, None, k_final);
     let spec = cfg.design.clone().unwrap();
@@ -82,7 +82,7 @@ fn simulate<const NX: usize, const NY: usize, M: Model<NX, 2, NY>>(
         Gaussian::<NY>::from_rows(noise.measurement_covariance.as_ref().unwrap(), NY).unwrap();
     let kinds = model.output_kinds();
     let mut x = model.state_from_nominal(&cfg.plant.x0);
-    let period_s = cfg.controller.period.as_secs_f64();
+    let period_s = cfg.controller.period().as_secs_f64();
     let fine = (period_s / 1e-3).round() as u32; // 1 ms integration steps
     let observe_every = 10; // ms
     let mut dev = Deviation {

@@ -513,7 +513,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     "config": config.display().to_string(),
                     "model": cfg.plant.preset.name(),
                     "mode": format!("{:?}", cfg.plant.mode),
-                    "period_s": c.period.as_secs_f64(),
+                    "period_s": c.period().as_secs_f64(),
                     "duration_s": c.duration.as_secs_f64(),
                     "ok": true,
                 });
@@ -524,7 +524,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     config.display(),
                     cfg.plant.preset.name(),
                     cfg.plant.mode,
-                    c.period,
+                    c.period(),
                     c.duration
                 );
             }
