@@ -1,6 +1,7 @@
 //! The robotctl daemon and CLI: supervision of a pair, the control plane, and thin commands
 //! over the libraries (`design`, `gain-table`, `runtime`, `report`).
 //!
+//! - [`cli`]: the command line, each subcommand a call into the libraries.
 //! - [`config`]: the pair config (`[plant]` + `[controller]` + `[design]`), validated.
 //! - [`launch`]: starts the plant, runs the loop, stops both, writes the run directory.
 //! - [`plane`]: the control plane (a Unix socket, JSON lines) on tokio.
@@ -9,6 +10,7 @@
 //! - [`dlq_problem`], [`place_problem`], [`timeopt_cli`]: the JSON problems and options of the
 //!   offline commands.
 
+pub mod cli;
 pub mod config;
 pub mod dlq_problem;
 pub mod forceloop;

@@ -1,0 +1,669 @@
+//! The `controller` command line: its subcommands (clap) and what each one calls. The binary
+//! (`src/bin/controller.rs`) only sets up logging and calls [`run`].
+
+use crate::launch::{LaunchOptions, LaunchResult, default_plant_bin, launch};
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "controller",
+    version,
+    about = "Digital optimal controller of a robotctl pair"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Args)]
+struct Common {
+    /// Pair config (TOML).
+    #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+    config: PathBuf,
+    /// Instance name: services are `robotctl/<instance>/...` (default: pair-<pid>).
+    #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
+    instance: Option<String>,
+    /// Run directory for summary.json, the trace, the histograms and the copies of the config
+    /// and the gain table (default runs/<instance>-<UTC>).
+    #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+    out: Option<PathBuf>,
+    /// Print one JSON object (the summary) on stdout instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Run the loop thread under SCHED_FIFO with this priority (1-99; overrides controller.rt).
+    #[arg(long, value_name = "N")]
+    rt_priority: Option<u8>,
+    /// Pin the loop thread to this CPU (overrides controller.rt).
+    #[arg(long, value_name = "N")]
+    cpu: Option<usize>,
+    /// Lock the controller's memory (mlockall; overrides controller.rt).
+    #[arg(long)]
+    mlockall: bool,
+    /// Start disarmed and wait for `arm` and `start` on the control plane (`controller ctl`).
+    #[arg(long)]
+    wait: bool,
+    /// After the motion keep holding its final point until `stop` (or a signal).
+    #[arg(long)]
+    stay: bool,
+    /// Do not record the trace (summary and histograms are still written); `record start` on
+    /// the control plane turns it on.
+    #[arg(long)]
+    no_record: bool,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Start the plant as a child process, run the scenario, stop both, print the summary.
+    Launch {
+        #[command(flatten)]
+        common: Common,
+        /// The plant-sim binary (default: beside this executable).
+        #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+        plant_bin: Option<PathBuf>,
+        /// Lock-step only: run the plant in this process, without the bus or a child process.
+        #[arg(long)]
+        in_process: bool,
+    },
+    /// Run the controller against a plant started separately on the same instance.
+    Run {
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Design the gain table of a config's `[design]` (every period it lists).
+    Design {
+        /// Pair config (TOML) with a `[design]` section.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        config: PathBuf,
+        /// Where to write the table (default: the `[design]` table path).
+        #[arg(long, value_name = "TABLE", allow_hyphen_values = true)]
+        out: Option<PathBuf>,
+        /// Print the table's header as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The digital optimal regulator of a constant system, JSON in and out.
+    Dlq {
+        /// `{"A", "B", "Q", "R", "T"}`, optionally `"N"` with `"S_N"`.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        problem: PathBuf,
+    },
+    /// Gain tables.
+    Table {
+        #[command(subcommand)]
+        command: TableCommand,
+    },
+    /// Time-optimal control by control parameterization (piecewise-constant input on N equal
+    /// intervals, minimum final time, exact gradients, SQP).
+    Trajopt(crate::timeopt_cli::TrajoptArgs),
+    /// Time-optimal bang-bang control: switching times and final time for a given switching
+    /// pattern, and the Pontryagin test of the result.
+    Bangbang(crate::timeopt_cli::BangbangArgs),
+    /// Optimal pole placement: LQ weights for prescribed closed-loop poles, JSON in and out.
+    Place {
+        /// `{"G", "H", "R", "poles": [[re, im], ...]}`.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        problem: PathBuf,
+        /// Print the solution as one line of JSON (default: pretty-printed JSON).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Send one request to a running daemon's control plane and print the reply.
+    Ctl {
+        /// The daemon's instance (default: the only one with a socket).
+        #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
+        instance: Option<String>,
+        /// Print the reply as one JSON line (default: human-readable).
+        #[arg(long)]
+        json: bool,
+        /// status, stats, set-period PERIOD, arm, disarm, start, hold, stop, record start|stop.
+        request: String,
+        /// The request's argument (set-period: a duration; record: start or stop).
+        #[arg(allow_hyphen_values = true)]
+        arg: Option<String>,
+    },
+    /// The latency/jitter test: the real-time pair at `--period` for `--duration`, against
+    /// cyclictest where installed; writes DIR/report.json.
+    JitterTest {
+        /// Pair config (TOML); its plant runs in real time with its step set to the period.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        config: PathBuf,
+        /// Sampling period, e.g. 1ms.
+        #[arg(long, value_name = "DURATION", default_value = "1ms")]
+        period: humantime::Duration,
+        /// How long the loop (and each cyclictest run) lasts, e.g. 60s.
+        #[arg(long, value_name = "DURATION", default_value = "60s")]
+        duration: humantime::Duration,
+        /// Output directory (report.json, the run, cyclictest's histograms).
+        #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
+        out: PathBuf,
+        /// SCHED_FIFO priority of the loop, the plant and cyclictest.
+        #[arg(long, value_name = "N", default_value_t = 80)]
+        rt_priority: u8,
+        /// CPU of the loop and cyclictest (the plant gets another).
+        #[arg(long, value_name = "N")]
+        cpu: Option<usize>,
+        #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
+        instance: Option<String>,
+        /// The plant-sim binary (default: beside this executable).
+        #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+        plant_bin: Option<PathBuf>,
+        /// Print the report as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Soak: the real-time pair for hours, the motion repeated, the period swapped, control-plane
+    /// traffic; counters and histograms at the end (or scripts/soak.sh).
+    Soak {
+        /// Pair config (TOML) with a real-time plant.
+        #[arg(
+            long,
+            value_name = "FILE",
+            allow_hyphen_values = true,
+            default_value = "configs/soak-1khz.toml"
+        )]
+        config: PathBuf,
+        /// How long, e.g. 1h.
+        #[arg(long, value_name = "DURATION", default_value = "1h")]
+        duration: humantime::Duration,
+        /// A period swap this often (through the table's periods in turn).
+        #[arg(long, value_name = "DURATION", default_value = "10s")]
+        swap_every: humantime::Duration,
+        /// A status request this often (a stats request every 25th).
+        #[arg(long, value_name = "DURATION", default_value = "200ms")]
+        poll_every: humantime::Duration,
+        /// Output directory (soak.json, plant.json, the run directory).
+        #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
+        out: PathBuf,
+        #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
+        instance: Option<String>,
+        /// The plant-sim binary (default: beside this executable).
+        #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+        plant_bin: Option<PathBuf>,
+        /// Print the report as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Plot a run directory: PNG figures and report.html in RUN_DIR/report/.
+    Report {
+        /// The run directory (as written by launch or run).
+        #[arg(value_name = "RUN_DIR", allow_hyphen_values = true)]
+        run_dir: PathBuf,
+    },
+    /// Overlay two runs in the report's figures, with compare.html, in DIR.
+    Compare {
+        #[arg(value_name = "RUN_A", allow_hyphen_values = true)]
+        run_a: PathBuf,
+        #[arg(value_name = "RUN_B", allow_hyphen_values = true)]
+        run_b: PathBuf,
+        /// Output directory.
+        #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
+        out: PathBuf,
+    },
+    /// Plot a time-optimal trajectory file (states and inputs) and, given the switching
+    /// functions of `bangbang --switching-out`, those too: PNGs and index.html in DIR.
+    PlotTrajectory {
+        /// The trajectory file (`trajopt --out`, `bangbang --out`).
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        trajectory: PathBuf,
+        /// The switching functions CSV (`bangbang --switching-out`).
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        switching: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
+        out: PathBuf,
+    },
+    /// Validate a config and print what it would run.
+    Check {
+        /// Pair config (TOML).
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        config: PathBuf,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum TableCommand {
+    /// Print a table's header (refusing a corrupted or inconsistent file).
+    Info {
+        /// The table file.
+        #[arg(value_name = "FILE", allow_hyphen_values = true)]
+        file: PathBuf,
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Run one command; its exit code.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Launch {
+            common,
+            plant_bin,
+            in_process,
+        } => {
+            let bin = plant_bin.unwrap_or_else(default_plant_bin);
+            run_pair(common, Some(bin), in_process)
+        }
+        Command::Run { common } => run_pair(common, None, false),
+        Command::JitterTest {
+            config,
+            period,
+            duration,
+            out,
+            rt_priority,
+            cpu,
+            instance,
+            plant_bin,
+            json,
+        } => {
+            let opts = crate::jitter::JitterOptions {
+                config,
+                period: period.into(),
+                duration: duration.into(),
+                out: out.clone(),
+                priority: rt_priority,
+                cpu,
+                plant_bin: plant_bin.unwrap_or_else(default_plant_bin),
+                instance: instance.unwrap_or_else(|| format!("jitter-{}", std::process::id())),
+            };
+            let (report, _) = crate::jitter::run(&opts).context("jitter test failed")?;
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                let show = |name: &str, f: &Option<crate::jitter::Figure>| match f {
+                    Some(f) => println!(
+                        "  {name:<16} p50 {:>9.1} us  p99 {:>9.1} us  p999 {:>9.1} us  max {:>9.1} us",
+                        f.p50, f.p99, f.p999, f.max
+                    ),
+                    None => println!("  {name:<16} n/a"),
+                };
+                println!(
+                    "jitter test: period {:?}, {:?}, SCHED_FIFO {}",
+                    opts.period, opts.duration, opts.priority
+                );
+                show("wake-up", &report.wakeup_latency);
+                show("period error", &report.period_error);
+                show("compute", &report.compute_time);
+                show("sample age", &report.sample_age);
+                show("command latency", &report.command_latency);
+                show("round trip", &report.round_trip);
+                match &report.cyclictest {
+                    Some(c) => println!(
+                        "  cyclictest       p50 {:>9.1} us  p99 {:>9.1} us  p999 {:>9.1} us  max {:>9.1} us (runs' p99 {:?})",
+                        c.merged.p50, c.merged.p99, c.merged.p999, c.merged.max, c.runs_p99
+                    ),
+                    None => println!("  cyclictest       {}", report.cyclictest_note),
+                }
+                show("raw iceoryx2", &report.raw_event_one_way);
+                if let Some(r) = report.wakeup_p99_ratio {
+                    println!("  loop wake-up p99 / cyclictest p99 = {r:.2}");
+                }
+                if let (Some(a), Some(b)) = (
+                    report.command_latency_over_raw_p50,
+                    report.command_latency_over_raw_p99,
+                ) {
+                    println!(
+                        "  command latency / raw iceoryx2 event one-way: p50 {a:.2}, p99 {b:.2}"
+                    );
+                }
+                println!(
+                    "  ticks {}, deadline misses {}, skipped {}; report {}",
+                    report.ticks,
+                    report.deadline_misses,
+                    report.skipped_ticks,
+                    out.join("report.json").display()
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Trajopt(args) => {
+            let v = crate::timeopt_cli::run_trajopt(&args).context("trajopt failed")?;
+            print_value(&v, args.json)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bangbang(args) => {
+            let v = crate::timeopt_cli::run_bangbang(&args).context("bangbang failed")?;
+            print_value(&v, args.json)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Place { problem, json } => {
+            let text = std::fs::read_to_string(&problem)
+                .with_context(|| format!("cannot read {}", problem.display()))?;
+            let p: crate::place_problem::PlaceProblem = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a place problem", problem.display()))?;
+            let s = crate::place_problem::solve(&p)
+                .with_context(|| format!("{}: no solution", problem.display()))?;
+            if json {
+                println!("{}", serde_json::to_string(&s)?);
+            } else {
+                println!("{}", serde_json::to_string_pretty(&s)?);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Ctl {
+            instance,
+            json,
+            request,
+            arg,
+        } => ctl(instance, json, &request, arg),
+        Command::Design { config, out, json } => {
+            let cfg = crate::config::load_pair(&config)?;
+            let spec = cfg
+                .design
+                .as_ref()
+                .with_context(|| format!("{}: has no [design] section", config.display()))?;
+            let path = out.unwrap_or_else(|| spec.table.clone());
+            let started = std::time::Instant::now();
+            let table = design::spec::design(&cfg.plant, spec, |done, total| {
+                eprintln!(
+                    "designed {done}/{total} periods ({:.1} s)",
+                    started.elapsed().as_secs_f64()
+                );
+            })
+            .context("design failed")?;
+            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("cannot create {}", dir.display()))?;
+            }
+            gain_table::write_file(&path, &table)?;
+            let info = gain_table::info(&table);
+            if json {
+                println!("{}", serde_json::to_string(&info)?);
+            } else {
+                println!("wrote {}\n{info}", path.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dlq { problem } => {
+            let text = std::fs::read_to_string(&problem)
+                .with_context(|| format!("cannot read {}", problem.display()))?;
+            let p: crate::dlq_problem::Problem = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a dlq problem", problem.display()))?;
+            let s = crate::dlq_problem::solve(&p)
+                .with_context(|| format!("{}: no solution", problem.display()))?;
+            println!("{}", serde_json::to_string(&s)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Table {
+            command: TableCommand::Info { file, json },
+        } => {
+            let table = gain_table::read_file(&file)?;
+            let info = gain_table::info(&table);
+            if json {
+                println!("{}", serde_json::to_string(&info)?);
+            } else {
+                println!("{}\n{info}", file.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Soak {
+            config,
+            duration,
+            swap_every,
+            poll_every,
+            out,
+            instance,
+            plant_bin,
+            json,
+        } => {
+            let cfg = crate::config::load_pair(&config)?;
+            let instance = instance.unwrap_or_else(|| format!("soak-{}", std::process::id()));
+            bus::check_instance(&instance)?;
+            let opts = crate::soak::SoakOptions {
+                instance,
+                duration: duration.into(),
+                swap_every: swap_every.into(),
+                poll_every: poll_every.into(),
+                out: out.clone(),
+                plant_bin: plant_bin.unwrap_or_else(default_plant_bin),
+            };
+            let report = crate::soak::run(&cfg, &opts).context("soak failed")?;
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                let s = &report.summary;
+                let c = &report.counters;
+                println!(
+                    "soak {} for {:.0} s: {} ticks, {} deadline misses, {} stale ticks, {} motions, {} swaps ok / {} refused, {} requests",
+                    if report.passed { "passed" } else { "FAILED" },
+                    report.wall_time_s,
+                    s.ticks + s.approach_ticks,
+                    s.missed_deadlines,
+                    s.stale_ticks,
+                    c.motions_completed,
+                    c.set_period.ok,
+                    c.set_period.refused,
+                    c.status.sent + c.stats.sent + c.set_period.sent + c.arm.sent + c.start.sent,
+                );
+                if let Some(w) = &s.wake_latency_us {
+                    println!(
+                        "  wake-up latency p50 {:.1} us  p99 {:.1} us  p999 {:.1} us  max {:.1} us",
+                        w.p50, w.p99, w.p999, w.max
+                    );
+                }
+                for f in &report.failures {
+                    println!("  failure: {f}");
+                }
+                println!("  report: {}", out.join("soak.json").display());
+            }
+            Ok(if report.passed {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
+        Command::Report { run_dir } => {
+            let r = report::report(&run_dir)
+                .with_context(|| format!("cannot report on {}", run_dir.display()))?;
+            for f in &r.figures {
+                println!("{}", r.dir.join(&f.file).display());
+            }
+            println!("{}", r.html.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Compare { run_a, run_b, out } => {
+            let r = report::compare(&run_a, &run_b, &out).with_context(|| {
+                format!("cannot compare {} and {}", run_a.display(), run_b.display())
+            })?;
+            for f in &r.figures {
+                println!("{}", r.dir.join(&f.file).display());
+            }
+            println!("{}", r.html.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::PlotTrajectory {
+            trajectory,
+            switching,
+            out,
+        } => {
+            let r = report::plot_trajectory(&trajectory, switching.as_deref(), &out)
+                .with_context(|| format!("cannot plot {}", trajectory.display()))?;
+            for f in &r.figures {
+                println!("{}", r.dir.join(&f.file).display());
+            }
+            println!("{}", r.html.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Check { config, json } => {
+            let cfg = crate::config::load_pair(&config)?;
+            let c = &cfg.controller;
+            if json {
+                let v = serde_json::json!({
+                    "config": config.display().to_string(),
+                    "model": cfg.plant.preset.name(),
+                    "mode": format!("{:?}", cfg.plant.mode),
+                    "period_s": c.period().as_secs_f64(),
+                    "duration_s": c.duration.as_secs_f64(),
+                    "ok": true,
+                });
+                println!("{v}");
+            } else {
+                println!(
+                    "{}: ok: model {}, plant {:?}, period {:?}, duration {:?}",
+                    config.display(),
+                    cfg.plant.preset.name(),
+                    cfg.plant.mode,
+                    c.period(),
+                    c.duration
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// One JSON line (`--json`), or pretty-printed.
+fn print_value(v: &serde_json::Value, json: bool) -> anyhow::Result<()> {
+    if json {
+        println!("{v}");
+    } else {
+        println!("{}", serde_json::to_string_pretty(v)?);
+    }
+    Ok(())
+}
+
+fn ctl(
+    instance: Option<String>,
+    json: bool,
+    request: &str,
+    arg: Option<String>,
+) -> anyhow::Result<ExitCode> {
+    use crate::plane;
+    let dir = plane::socket_dir();
+    let instance = match instance {
+        Some(i) => i,
+        None => {
+            let socks: Vec<String> = std::fs::read_dir(&dir)
+                .map(|d| {
+                    d.filter_map(|e| e.ok())
+                        .filter_map(|e| {
+                            e.file_name()
+                                .to_str()
+                                .and_then(|n| n.strip_suffix(".sock"))
+                                .map(str::to_string)
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            match socks.as_slice() {
+                [one] => one.clone(),
+                [] => anyhow::bail!("no daemon has a socket in {}", dir.display()),
+                many => anyhow::bail!(
+                    "several daemons in {}: pass --instance (one of {})",
+                    dir.display(),
+                    many.join(", ")
+                ),
+            }
+        }
+    };
+    bus::check_instance(&instance)?;
+    let args = match (request, arg) {
+        ("set-period", Some(p)) => serde_json::json!({ "period": p }),
+        ("record", Some(a)) => serde_json::json!({ "action": a }),
+        (_, Some(a)) => anyhow::bail!("{request} takes no argument (got {a:?})"),
+        (_, None) => serde_json::json!({}),
+    };
+    let line = serde_json::json!({"id": 1, "req": request, "args": args}).to_string();
+    let path = plane::socket_path(&instance);
+    let reply = plane::request(&path, &line, std::time::Duration::from_secs(5))
+        .with_context(|| format!("cannot talk to {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(reply.trim())
+        .with_context(|| format!("the daemon answered something else than JSON: {reply:?}"))?;
+    let ok = v["ok"] == true;
+    if json {
+        println!("{}", v);
+    } else if ok {
+        println!("{}", serde_json::to_string_pretty(&v["result"])?);
+    } else {
+        eprintln!(
+            "{request} refused ({}): {}",
+            v["error"]["code"].as_str().unwrap_or("?"),
+            v["error"]["message"].as_str().unwrap_or("?")
+        );
+    }
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+fn run_pair(
+    common: Common,
+    plant_bin: Option<PathBuf>,
+    in_process: bool,
+) -> anyhow::Result<ExitCode> {
+    let mut cfg = crate::config::load_pair(&common.config)?;
+    let rt = &mut cfg.controller.rt;
+    rt.priority = common.rt_priority.or(rt.priority);
+    rt.cpu = common.cpu.or(rt.cpu);
+    rt.mlockall |= common.mlockall;
+    rt.validate("--rt-priority")
+        .map_err(|e| anyhow::anyhow!("{}: {}", e.field, e.reason))?;
+    let instance = common
+        .instance
+        .unwrap_or_else(|| format!("pair-{}", std::process::id()));
+    bus::check_instance(&instance)?;
+    if in_process && (common.wait || common.stay) {
+        anyhow::bail!("--wait and --stay need the control plane, which an in-process run has not");
+    }
+    let opts = LaunchOptions {
+        instance: instance.clone(),
+        out: common.out,
+        plant_bin,
+        in_process,
+        start_disarmed: common.wait,
+        stay: common.stay,
+        record: !common.no_record,
+    };
+    let LaunchResult {
+        summary,
+        out_dir,
+        ending,
+    } = launch(&cfg, &opts).with_context(|| format!("run of instance {instance:?} failed"))?;
+    if common.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        print!("{}", summary.to_text());
+        println!("  run directory     {}", out_dir.display());
+    }
+    Ok(ExitCode::from(ending.exit_code()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn values_beginning_with_a_dash_are_values() {
+        let cli = Cli::try_parse_from([
+            "controller",
+            "launch",
+            "--config",
+            "-c.toml",
+            "--instance",
+            "-a",
+            "--out",
+            "-o",
+            "--plant-bin",
+            "-p",
+        ])
+        .unwrap();
+        let Command::Launch {
+            common, plant_bin, ..
+        } = cli.command
+        else {
+            panic!("not launch")
+        };
+        assert_eq!(common.config, PathBuf::from("-c.toml"));
+        assert_eq!(common.instance.as_deref(), Some("-a"));
+        assert_eq!(common.out, Some(PathBuf::from("-o")));
+        assert_eq!(plant_bin, Some(PathBuf::from("-p")));
+    }
+}
