@@ -20,7 +20,7 @@
 
 use runtime::swap::{Accepted, LoopReply, LoopRequest, LoopRequestKind, PlaneLink};
 use runtime::telemetry::Live;
-use runtime::tick::{DaemonState, Phase, StateRequest};
+use runtime::types::{DaemonState, Phase, StateRequest};
 use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -619,7 +619,7 @@ pub fn status(ctx: &PlaneContext) -> Value {
         "at_start": phase == Phase::Armed,
         // Why it tripped (the latched trip as the last tick began), while it is tripped.
         "trip_reason": (phase == Phase::Tripped)
-            .then(|| runtime::tick::TripReason::from_code(s.trip).map(|r| r.describe()))
+            .then(|| runtime::types::TripReason::from_code(s.trip).map(|r| r.describe()))
             .flatten(),
         "period_s": s.period_ns as f64 / 1e9,
         "periods_s": ctx.periods_ns.iter().map(|p| *p as f64 / 1e9).collect::<Vec<_>>(),

@@ -15,7 +15,7 @@ use bus::rtsetup::{RtItem, RtRequest};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
 use msgs::ActuatorCommand;
-use runtime::tick::new_histogram;
+use runtime::telemetry::new_histogram;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;

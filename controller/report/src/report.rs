@@ -26,7 +26,7 @@ use crate::plot::{
 };
 use gain_table::GainTable;
 use runtime::telemetry::{FIGURES, HistogramsFile};
-use runtime::trace::{TraceData, TraceError};
+use runtime::trace::{TraceData, TraceReadError};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -42,7 +42,7 @@ pub enum ReportError {
     #[error("{path}: {what}")]
     Invalid { path: PathBuf, what: String },
     #[error(transparent)]
-    Trace(#[from] TraceError),
+    Trace(#[from] TraceReadError),
     #[error(transparent)]
     Table(#[from] gain_table::TableError),
     #[error(transparent)]
@@ -296,12 +296,15 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
             let mut lines = Vec::new();
             let mut devs = Vec::new();
             for (ri, r, t) in &traced {
-                let pts = |f: &dyn Fn(&runtime::tick::TraceRow) -> Option<f64>| -> Vec<(f64, f64)> {
-                    t.rows
-                        .iter()
-                        .filter_map(|row| f(row).map(|v| (motion_time(r, row.plant_time_ns), v)))
-                        .collect()
-                };
+                let pts =
+                    |f: &dyn Fn(&runtime::types::TraceRow) -> Option<f64>| -> Vec<(f64, f64)> {
+                        t.rows
+                            .iter()
+                            .filter_map(|row| {
+                                f(row).map(|v| (motion_time(r, row.plant_time_ns), v))
+                            })
+                            .collect()
+                    };
                 // The second run's reference only where it differs from the first's.
                 let draw_ref = *ri == traced[0].0 || {
                     let a = &traced[0].2.rows;

@@ -4,7 +4,7 @@
 //! `schema` names its version.
 
 use runtime::rt::LoopReport;
-use runtime::tick::{Phase, TraceRow};
+use runtime::types::{Phase, TraceRow};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::Path;

@@ -2,7 +2,7 @@
 //! keeps no rows in memory: latency percentiles of a histogram, and the contact figures of a
 //! soft-contact run (peak force, impact velocity, settling time). The summary reports them.
 
-use crate::tick::TraceRow;
+use crate::types::TraceRow;
 use hdrhistogram::Histogram;
 use msgs::MAX_STATES;
 use serde::Serialize;

@@ -22,7 +22,7 @@
 //!   (`F_pre > F_meas`) moves the reference forward.
 //! - Anti-windup: conditional integration (the integral is frozen while the previous command was
 //!   clamped, Åström & Hägglund) and the clamp `|c| <= c_max`.
-//! - Estimator consistency: the compensator [28a] works on `x_hat - x_ref`. A rigid translation
+//! - Estimator consistency: the compensator \[28a\] works on `x_hat - x_ref`. A rigid translation
 //!   is an equilibrium direction of the free-motion model (`Phi e = e`), so shifting the
 //!   reference by `dc e` keeps it a trajectory of the model with the same feed-forward, and the
 //!   deviation estimate is re-expressed by `dx_hat -= dc e`: the absolute estimate is unchanged.
@@ -32,8 +32,7 @@
 //! Real-time: [`ForceState::adjust`] is a few scalar operations on fixed-size values, no
 //! allocation.
 
-use crate::schedule::ScheduleEntry;
-use crate::tick::Phase;
+use crate::types::Phase;
 use msgs::{MAX_OUTPUTS, PlantSample, command_flags};
 use nalgebra::SVector;
 
@@ -131,30 +130,30 @@ pub struct ForceState {
 }
 
 impl ForceState {
-    /// The entry the law applies this tick: `entry` with its reference corrected (a copy; the
-    /// entry itself when there is no force loop). `prev_cmd_flags`: the flags of the previous
-    /// command (its `SATURATED` freezes the integral); `dx_hat`: the compensator's deviation
-    /// estimate, re-expressed for the moved reference.
-    pub fn adjust<const NX: usize, const NU: usize>(
+    /// The reference the law regulates this tick: `x_ref` corrected (a copy; `x_ref` itself
+    /// when there is no force loop). `prev_cmd_flags`: the flags of the previous command (its
+    /// `SATURATED` freezes the integral); `dx_hat`: the compensator's deviation estimate,
+    /// re-expressed for the moved reference.
+    pub fn adjust<const NX: usize>(
         &mut self,
         force_loop: Option<&ForceLoop<NX>>,
         phase: Phase,
         s: &PlantSample,
         prev_cmd_flags: u32,
         dx_hat: &mut SVector<f64, NX>,
-        entry: &ScheduleEntry<NX, NU>,
-    ) -> ScheduleEntry<NX, NU> {
+        x_ref: &SVector<f64, NX>,
+    ) -> SVector<f64, NX> {
         let Some(fl) = force_loop else {
-            return *entry;
+            return *x_ref;
         };
         if !matches!(phase, Phase::Run | Phase::Done | Phase::Hold) {
             *self = ForceState::default();
-            return *entry;
+            return *x_ref;
         }
         let Some(&f_meas) = s.outputs.get(fl.output_index) else {
-            return *entry;
+            return *x_ref;
         };
-        if !self.in_contact && f_meas - fl.sensor_row.dot(&entry.x_ref) > fl.threshold_n {
+        if !self.in_contact && f_meas - fl.sensor_row.dot(x_ref) > fl.threshold_n {
             self.in_contact = true;
         }
         if self.in_contact && prev_cmd_flags & command_flags::SATURATED == 0 {
@@ -164,16 +163,14 @@ impl ForceState {
             *dx_hat -= fl.shift * (next - self.correction_m);
             self.correction_m = next;
         }
-        let mut e = *entry;
-        e.x_ref += fl.shift * self.correction_m;
-        e
+        x_ref + fl.shift * self.correction_m
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Matrix1x4, Vector1, Vector4};
+    use nalgebra::Vector4;
 
     fn fl() -> ForceLoop<4> {
         ForceLoop::new(
@@ -189,12 +186,9 @@ mod tests {
         .unwrap()
     }
 
-    fn entry() -> ScheduleEntry<4, 1> {
-        ScheduleEntry {
-            gain: Matrix1x4::new(300.0, 100.0, 20.0, 5.0),
-            u_ff: Vector1::zeros(),
-            x_ref: Vector4::new(0.1, 0.1, 0.0, 0.0),
-        }
+    /// The table's reference at the tick.
+    fn x_ref() -> Vector4<f64> {
+        Vector4::new(0.1, 0.1, 0.0, 0.0)
     }
 
     fn sample(force_n: f64) -> PlantSample {
@@ -210,14 +204,14 @@ mod tests {
         let mut st = ForceState::default();
         let mut dx = Vector4::zeros();
         for _ in 0..10 {
-            let e = st.adjust(Some(&fl()), Phase::Run, &sample(0.3), 0, &mut dx, &entry());
-            assert_eq!(e, entry());
+            let e = st.adjust(Some(&fl()), Phase::Run, &sample(0.3), 0, &mut dx, &x_ref());
+            assert_eq!(e, x_ref());
         }
         assert!(!st.in_contact);
         assert_eq!(dx, Vector4::zeros());
         // The force the reference itself needs (1 mm of deflection: 1 N) is not contact.
-        let mut accelerating = entry();
-        accelerating.x_ref[0] += 1e-3;
+        let mut accelerating = x_ref();
+        accelerating[0] += 1e-3;
         let e = st.adjust(
             Some(&fl()),
             Phase::Run,
@@ -244,19 +238,18 @@ mod tests {
         let mut st = ForceState::default();
         let mut dx = Vector4::new(1e-4, 2e-4, 0.0, 0.0);
         // 1 N measured, 2 N wanted: +g T (2 - 1) = +1e-5 m per tick on both positions.
-        let e = st.adjust(Some(&fl()), Phase::Run, &sample(1.0), 0, &mut dx, &entry());
+        let e = st.adjust(Some(&fl()), Phase::Run, &sample(1.0), 0, &mut dx, &x_ref());
         assert!(st.in_contact);
         assert!((st.correction_m - 1e-5).abs() < 1e-18);
-        assert!((e.x_ref[0] - 0.10001).abs() < 1e-15 && (e.x_ref[1] - 0.10001).abs() < 1e-15);
-        assert_eq!(e.x_ref[2], 0.0);
-        assert_eq!(e.gain, entry().gain);
+        assert!((e[0] - 0.10001).abs() < 1e-15 && (e[1] - 0.10001).abs() < 1e-15);
+        assert_eq!(e[2], 0.0);
         // The deviation estimate moves by the opposite: x_ref + dx_hat is unchanged.
         assert!((dx[0] - (1e-4 - 1e-5)).abs() < 1e-18 && (dx[1] - (2e-4 - 1e-5)).abs() < 1e-18);
         // Latched: below the threshold again (a bounce) it keeps integrating forward.
-        st.adjust(Some(&fl()), Phase::Run, &sample(0.0), 0, &mut dx, &entry());
+        st.adjust(Some(&fl()), Phase::Run, &sample(0.0), 0, &mut dx, &x_ref());
         assert!((st.correction_m - 3e-5).abs() < 1e-18);
         // 3 N: too much, the reference backs off.
-        st.adjust(Some(&fl()), Phase::Done, &sample(3.0), 0, &mut dx, &entry());
+        st.adjust(Some(&fl()), Phase::Done, &sample(3.0), 0, &mut dx, &x_ref());
         assert!((st.correction_m - 2e-5).abs() < 1e-18);
     }
 
@@ -265,13 +258,13 @@ mod tests {
         let mut st = ForceState::default();
         let mut dx = Vector4::zeros();
         // No force at all after contact: it would run away; the clamp holds it at 2 mm.
-        st.adjust(Some(&fl()), Phase::Run, &sample(1.0), 0, &mut dx, &entry());
+        st.adjust(Some(&fl()), Phase::Run, &sample(1.0), 0, &mut dx, &x_ref());
         for _ in 0..1000 {
-            st.adjust(Some(&fl()), Phase::Run, &sample(0.0), 0, &mut dx, &entry());
+            st.adjust(Some(&fl()), Phase::Run, &sample(0.0), 0, &mut dx, &x_ref());
         }
         assert_eq!(st.correction_m, 2e-3);
-        let e = st.adjust(Some(&fl()), Phase::Run, &sample(0.0), 0, &mut dx, &entry());
-        assert!((e.x_ref[0] - 0.102).abs() < 1e-15);
+        let e = st.adjust(Some(&fl()), Phase::Run, &sample(0.0), 0, &mut dx, &x_ref());
+        assert!((e[0] - 0.102).abs() < 1e-15);
         // The estimate moved with every change of the correction, not more.
         assert!((dx[0] + 2e-3).abs() < 1e-15);
         // A saturated previous command freezes it, whatever the error.
@@ -282,11 +275,11 @@ mod tests {
             &sample(5.0),
             command_flags::SATURATED,
             &mut dx,
-            &entry(),
+            &x_ref(),
         );
         assert_eq!(st.correction_m, frozen);
         // Unclamped again, it integrates again.
-        st.adjust(Some(&fl()), Phase::Run, &sample(5.0), 0, &mut dx, &entry());
+        st.adjust(Some(&fl()), Phase::Run, &sample(5.0), 0, &mut dx, &x_ref());
         assert!(st.correction_m < frozen);
     }
 
@@ -294,7 +287,7 @@ mod tests {
     fn outside_a_motion_it_resets_and_without_a_loop_it_does_nothing() {
         let mut st = ForceState::default();
         let mut dx = Vector4::zeros();
-        st.adjust(Some(&fl()), Phase::Run, &sample(1.0), 0, &mut dx, &entry());
+        st.adjust(Some(&fl()), Phase::Run, &sample(1.0), 0, &mut dx, &x_ref());
         assert!(st.in_contact);
         let e = st.adjust(
             Some(&fl()),
@@ -302,12 +295,12 @@ mod tests {
             &sample(1.0),
             0,
             &mut dx,
-            &entry(),
+            &x_ref(),
         );
         assert_eq!(st, ForceState::default());
-        assert_eq!(e, entry());
-        let e = st.adjust(None, Phase::Run, &sample(1.0), 0, &mut dx, &entry());
-        assert_eq!(e, entry());
+        assert_eq!(e, x_ref());
+        let e = st.adjust(None, Phase::Run, &sample(1.0), 0, &mut dx, &x_ref());
+        assert_eq!(e, x_ref());
         assert!(!st.in_contact);
     }
 

@@ -1,13 +1,17 @@
 //! The controller's real-time runtime: everything the loop thread runs, and what carries its
 //! records out.
 //!
-//! Read top-down:
-//! - [`schedule`]: `K[k]`, `u_ff[k]`, `x_ref[k]` on a period, and the clamped law.
-//! - [`tick`]: one tick on one sample, allocation-free; [`force`]: the outer force loop.
-//! - [`swap`]: period swaps and the loop's requests from the control plane.
+//! Read top-down (each module uses only those below it):
 //! - [`rt`]: the loop driver (real-time deadlines, lock-step over the bus, in process).
+//! - [`swap`]: period swaps and the loop's requests from the control plane.
+//! - [`tick`]: one tick on one sample, allocation-free.
+//! - [`schedule`]: `K[k]`, `u_ff[k]`, `x_ref[k]` on a period, and the clamped law.
+//! - [`force`]: the outer force loop of a soft-contact table.
 //! - [`telemetry`]: tick records out of the loop (SPSC ring), histograms, live counters.
-//! - [`trace`]: the trace on disk (`trace.csv`, `trace.bin`), streamed by the collector.
+//! - [`trace`]: the trace on disk (`trace.csv`, `trace.bin`), streamed by the collector;
+//!   [`figures`]: what the collector computes from the rows as they stream past.
+//! - [`types`]: what several of them share (phases, daemon states, requests and refusals, trip
+//!   reasons, the trace row and the tick record).
 //!
 //! Knows nothing about tokio, the design mathematics or the optimizers.
 
@@ -19,6 +23,7 @@ pub mod swap;
 pub mod telemetry;
 pub mod tick;
 pub mod trace;
+pub mod types;
 
 // A table the runtime loads fits the bus.
 const _: () = assert!(gain_table::MAX_STATES as usize == msgs::MAX_STATES);

@@ -27,7 +27,7 @@ pub struct ScheduleEntry<const NX: usize, const NU: usize> {
     pub x_ref: SVector<f64, NX>,
 }
 
-/// One interval of the linearized compensator [28a]: with `p` outputs, `h` and `c` are padded
+/// One interval of the linearized compensator \[28a\]: with `p` outputs, `h` and `c` are padded
 /// to `NX` (zero columns of `h`, zero rows of `c`), so the tick stays fixed-size.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EstimatorEntry<const NX: usize, const NU: usize> {

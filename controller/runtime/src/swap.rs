@@ -22,7 +22,8 @@
 //! schedule, its period, its table id and `k` change together between two ticks
 //! ([`crate::tick::Ticker::swap`]), and every command carries them.
 
-use crate::tick::{DaemonState, Phase, Refusal, StateRequest, Ticker};
+use crate::tick::Ticker;
+use crate::types::{DaemonState, Phase, Refusal, StateRequest};
 
 /// What the control plane asks of the loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

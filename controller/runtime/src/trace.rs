@@ -42,7 +42,7 @@
 //! The records are written by hand with `to_le_bytes` (the project keeps bincode behind the
 //! gain table's codec, [`gain_table`]).
 
-use crate::tick::{Phase, TraceRow};
+use crate::types::{Phase, TraceRow};
 use msgs::{MAX_INPUTS, MAX_STATES};
 use std::fmt::Write as _;
 use std::fs::File;
@@ -62,9 +62,22 @@ pub const ROW_TRUE_STATE: u32 = 1 << 0;
 /// `row_flags` bit: `contact_force_n` holds the sample's contact force.
 pub const ROW_CONTACT_FORCE: u32 = 1 << 1;
 
-/// Why a trace was not written or read.
+/// Why a trace was not written.
 #[derive(Debug, thiserror::Error)]
-pub enum TraceError {
+pub enum TraceWriteError {
+    #[error("cannot {action} {path}: {source}")]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("trace of {nx} states and {nu} inputs: at most {MAX_STATES} and {MAX_INPUTS}")]
+    Sizes { nx: usize, nu: usize },
+}
+
+/// Why a trace was not read.
+#[derive(Debug, thiserror::Error)]
+pub enum TraceReadError {
     #[error("cannot {action} {path}: {source}")]
     Io {
         action: &'static str,
@@ -73,8 +86,6 @@ pub enum TraceError {
     },
     #[error("{path}: {what}")]
     Format { path: PathBuf, what: String },
-    #[error("trace of {nx} states and {nu} inputs: at most {MAX_STATES} and {MAX_INPUTS}")]
-    Sizes { nx: usize, nu: usize },
 }
 
 /// The name of a phase in the CSV trace.
@@ -298,16 +309,16 @@ pub struct TraceWriter {
 
 impl TraceWriter {
     /// Create (truncate) both files in `out.dir` and write their headers.
-    pub fn create(out: &TraceOut) -> Result<Self, TraceError> {
+    pub fn create(out: &TraceOut) -> Result<Self, TraceWriteError> {
         if out.nx > MAX_STATES || out.nu > MAX_INPUTS {
-            return Err(TraceError::Sizes {
+            return Err(TraceWriteError::Sizes {
                 nx: out.nx,
                 nu: out.nu,
             });
         }
-        let open = |name: &str| -> Result<(PathBuf, BufWriter<File>), TraceError> {
+        let open = |name: &str| -> Result<(PathBuf, BufWriter<File>), TraceWriteError> {
             let path = out.dir.join(name);
-            let f = File::create(&path).map_err(|source| TraceError::Io {
+            let f = File::create(&path).map_err(|source| TraceWriteError::Io {
                 action: "create",
                 path: path.clone(),
                 source,
@@ -317,13 +328,13 @@ impl TraceWriter {
         let (csv_path, mut csv) = open(CSV_FILE)?;
         let (bin_path, mut bin) = open(BIN_FILE)?;
         csv.write_all(csv_header(out.nx, out.nu).as_bytes())
-            .map_err(|source| TraceError::Io {
+            .map_err(|source| TraceWriteError::Io {
                 action: "write",
                 path: csv_path.clone(),
                 source,
             })?;
         bin.write_all(&bin_header(out.nx, out.nu))
-            .map_err(|source| TraceError::Io {
+            .map_err(|source| TraceWriteError::Io {
                 action: "write",
                 path: bin_path.clone(),
                 source,
@@ -342,21 +353,21 @@ impl TraceWriter {
     }
 
     /// Append one row to both files.
-    pub fn write(&mut self, r: &TraceRow) -> Result<(), TraceError> {
+    pub fn write(&mut self, r: &TraceRow) -> Result<(), TraceWriteError> {
         self.line.clear();
         csv_row(&mut self.line, r, self.nx, self.nu);
         self.record.clear();
         bin_record(&mut self.record, r, self.nx, self.nu);
         self.csv
             .write_all(self.line.as_bytes())
-            .map_err(|source| TraceError::Io {
+            .map_err(|source| TraceWriteError::Io {
                 action: "write",
                 path: self.csv_path.clone(),
                 source,
             })?;
         self.bin
             .write_all(&self.record)
-            .map_err(|source| TraceError::Io {
+            .map_err(|source| TraceWriteError::Io {
                 action: "write",
                 path: self.bin_path.clone(),
                 source,
@@ -371,13 +382,13 @@ impl TraceWriter {
     }
 
     /// Flush both files; the number of rows written.
-    pub fn finish(mut self) -> Result<u64, TraceError> {
-        self.csv.flush().map_err(|source| TraceError::Io {
+    pub fn finish(mut self) -> Result<u64, TraceWriteError> {
+        self.csv.flush().map_err(|source| TraceWriteError::Io {
             action: "flush",
             path: self.csv_path.clone(),
             source,
         })?;
-        self.bin.flush().map_err(|source| TraceError::Io {
+        self.bin.flush().map_err(|source| TraceWriteError::Io {
             action: "flush",
             path: self.bin_path.clone(),
             source,
@@ -404,13 +415,13 @@ impl TraceData {
 }
 
 /// Read `trace.bin` (module text).
-pub fn read_bin(path: &Path) -> Result<TraceData, TraceError> {
-    let bytes = std::fs::read(path).map_err(|source| TraceError::Io {
+pub fn read_bin(path: &Path) -> Result<TraceData, TraceReadError> {
+    let bytes = std::fs::read(path).map_err(|source| TraceReadError::Io {
         action: "read",
         path: path.to_owned(),
         source,
     })?;
-    parse_bin(&bytes).map_err(|what| TraceError::Format {
+    parse_bin(&bytes).map_err(|what| TraceReadError::Format {
         path: path.to_owned(),
         what,
     })
@@ -557,13 +568,13 @@ pub fn bin_has_rows(path: &Path) -> bool {
 
 /// Read `trace.csv` (module text): columns by name; `contact_force_n` may be absent (traces
 /// written before it existed).
-pub fn read_csv(path: &Path) -> Result<TraceData, TraceError> {
-    let text = std::fs::read_to_string(path).map_err(|source| TraceError::Io {
+pub fn read_csv(path: &Path) -> Result<TraceData, TraceReadError> {
+    let text = std::fs::read_to_string(path).map_err(|source| TraceReadError::Io {
         action: "read",
         path: path.to_owned(),
         source,
     })?;
-    parse_csv(&text).map_err(|what| TraceError::Format {
+    parse_csv(&text).map_err(|what| TraceReadError::Format {
         path: path.to_owned(),
         what,
     })
@@ -681,7 +692,7 @@ pub fn parse_csv(text: &str) -> Result<TraceData, String> {
 }
 
 /// The trace of a run directory: the binary form where there is one, else the CSV.
-pub fn read_run_trace(dir: &Path) -> Result<TraceData, TraceError> {
+pub fn read_run_trace(dir: &Path) -> Result<TraceData, TraceReadError> {
     let bin = dir.join(BIN_FILE);
     if bin.exists() {
         read_bin(&bin)

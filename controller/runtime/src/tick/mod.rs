@@ -1,0 +1,63 @@
+//! The tick: what the controller does with one plant sample, independent of how it is driven
+//! (real-time deadlines or lock-step plant time). Pure bookkeeping and arithmetic on buffers made
+//! in [`Ticker::new`]: no allocation, no lock, no log line, no syscall (tested under a counting
+//! allocator in `tests/no_alloc.rs`). What a tick measures stays in [`Ticker::last_record`] for the
+//! driver to hand to the telemetry ring ([`crate::telemetry`]).
+//!
+//! [`Ticker::tick`] is a sequence of steps, one module each:
+//! - `checks`: the sample's freshness, finiteness and latencies, the trips it causes;
+//! - `law`: the phase's entry, the force loop, the clamped law on the state or its estimate;
+//! - `guard`: nothing non-finite is published, the following-error limit;
+//! - `phases`: the phase machine (and the state requests between ticks);
+//! - `command`: the command and its flags, or the safe action;
+//! - `record`: the tick's trace row.
+//!
+//! The state the steps share is the [`Ticker`]'s (`ticker`); its set-up values are in
+//! `settings`, the latency ring in `latency`.
+
+mod checks;
+mod command;
+mod guard;
+mod latency;
+mod law;
+mod phases;
+mod record;
+mod settings;
+mod ticker;
+
+pub use checks::{SizeError, check_sizes, sample_is_finite};
+pub use settings::{ApproachTicks, FaultLimits, SafeAction};
+pub use ticker::{TickStats, Ticker};
+
+use crate::types::Phase;
+use msgs::{ActuatorCommand, PlantSample};
+
+impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
+    /// One tick on the newest sample: the command to publish. `stamp_mono_ns` is taken just
+    /// before the call. The caller has checked the sample's sizes once (see [`check_sizes`]).
+    pub fn tick(&mut self, s: &PlantSample, stamp_mono_ns: u64) -> ActuatorCommand {
+        self.check_sample(s, stamp_mono_ns);
+        if self.phase == Phase::Tripped {
+            return self.tripped(s, stamp_mono_ns);
+        }
+        let law = self.law(s);
+        if let Some(why) = self.guard(&law) {
+            self.latch(why);
+            return self.tripped(s, stamp_mono_ns);
+        }
+        let flags = self.advance(&law);
+        let cmd = self.command(s, stamp_mono_ns, &law, flags);
+        self.record_law(s, &law, &cmd);
+        cmd
+    }
+
+    /// The safe action and its trace row.
+    fn tripped(&mut self, s: &PlantSample, stamp_mono_ns: u64) -> ActuatorCommand {
+        let cmd = self.safe_command(s, stamp_mono_ns);
+        self.record_tripped(s, &cmd);
+        cmd
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,322 @@
+//! The tick's unit tests: phases, freshness, latencies, trips and sizes.
+
+use super::*;
+use crate::schedule::{Schedule, ScheduleEntry, control_law};
+use crate::types::{DaemonState, Phase, Refusal, StateRequest, TripReason};
+use msgs::{ActuatorCommand, MAX_OUTPUTS, PlantSample, command_flags, sample_flags};
+use nalgebra::{Matrix2x4, Vector2, Vector4};
+
+pub(crate) fn sample(seq: u64, x: [f64; 4]) -> PlantSample {
+    let mut outputs = [0.0; MAX_OUTPUTS];
+    outputs[..4].copy_from_slice(&x);
+    PlantSample {
+        seq,
+        plant_time_ns: seq * 10_000_000,
+        stamp_mono_ns: 1_000 + seq * 10_000_000,
+        last_cmd_seq: seq.saturating_sub(1),
+        last_cmd_applied_mono_ns: 1_000 + seq * 10_000_000 + 300_000,
+        outputs,
+        n_outputs: 4,
+        n_states: 4,
+        n_inputs: 2,
+        flags: if seq > 0 {
+            sample_flags::COMMAND_APPLIED
+        } else {
+            0
+        },
+        ..Default::default()
+    }
+}
+
+fn ticker(approach: Option<ApproachTicks>, k_final: u64) -> Ticker<4, 2> {
+    let e = ScheduleEntry {
+        gain: Matrix2x4::new(10.0, 0.0, 1.0, 0.0, 0.0, 10.0, 0.0, 1.0),
+        u_ff: Vector2::zeros(),
+        x_ref: Vector4::new(1.0, 0.0, 0.0, 0.0),
+    };
+    let s = Schedule::new(10_000_000, vec![e], Vector2::zeros()).unwrap();
+    Ticker::new(s, Vector2::new(25.0, 9.0), approach, k_final)
+}
+
+#[test]
+fn runs_k_final_plus_one_ticks_and_tracks_the_error() {
+    let mut t = ticker(None, 3);
+    for seq in 0..4 {
+        assert_eq!(t.phase(), Phase::Run);
+        let c = t.tick(&sample(seq, [0.5, 0.0, 0.0, 0.0]), 0);
+        assert_eq!(c.k, seq);
+        assert_eq!(c.inputs[0], 5.0);
+    }
+    assert_eq!(t.phase(), Phase::Done);
+    assert_eq!(t.stats.run_ticks, 4);
+    assert_eq!(t.final_error[0], -0.5);
+    assert_eq!(t.max_error[0], 0.5);
+    assert_eq!(t.last_record().row.k, 3);
+    assert_eq!(t.last_record().row.x[0], 0.5);
+}
+
+#[test]
+fn approach_waits_for_settled_ticks_then_runs() {
+    let a = ApproachTicks {
+        tolerance: 0.01,
+        settle_ticks: 2,
+        timeout_ticks: 100,
+    };
+    let mut t = ticker(Some(a), 1);
+    let c = t.tick(&sample(0, [0.0, 0.0, 0.0, 0.0]), 0);
+    assert_ne!(c.flags & command_flags::APPROACH, 0);
+    t.tick(&sample(1, [1.0, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(t.phase(), Phase::Approach);
+    t.tick(&sample(2, [1.0, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(t.phase(), Phase::Run);
+    assert_eq!(t.stats.approach_ticks, 3);
+}
+
+#[test]
+fn approach_times_out() {
+    let a = ApproachTicks {
+        tolerance: 0.01,
+        settle_ticks: 2,
+        timeout_ticks: 3,
+    };
+    let mut t = ticker(Some(a), 1);
+    for seq in 0..3 {
+        t.tick(&sample(seq, [0.0, 0.0, 0.0, 0.0]), 0);
+    }
+    assert_eq!(t.phase(), Phase::ApproachTimedOut);
+    assert!(t.is_finished());
+}
+
+#[test]
+fn counts_stale_samples_and_measures_latency() {
+    let mut t = ticker(None, 10);
+    t.tick(&sample(0, [1.0, 0.0, 0.0, 0.0]), 0);
+    t.tick(&sample(0, [1.0, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(t.stats.stale_ticks, 1);
+    // Sample 2 reports command 1 applied; command 1 answered sample 0 (stamp 1000).
+    let s = sample(2, [1.0, 0.0, 0.0, 0.0]);
+    t.tick(&s, 0);
+    let expected = s.last_cmd_applied_mono_ns - 1_000;
+    assert_eq!(t.last_record().round_trip_ns, Some(expected));
+    // The same command reported again is not measured twice.
+    t.tick(&sample(2, [1.0, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(t.last_record().round_trip_ns, None);
+}
+
+#[test]
+fn skipping_moves_the_schedule_index() {
+    let mut t = ticker(None, 10);
+    t.tick(&sample(0, [1.0, 0.0, 0.0, 0.0]), 0);
+    t.skip(3);
+    let c = t.tick(&sample(1, [1.0, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(c.k, 4);
+    assert_eq!(t.stats.skipped_ticks, 3);
+}
+
+fn assert_safe(c: &ActuatorCommand) {
+    assert!(c.inputs.iter().all(|v| v.is_finite()), "{c:?}");
+    assert_eq!(c.inputs[..2], [0.0, 0.0]);
+    assert_ne!(c.flags & command_flags::TRIP, 0);
+}
+
+#[test]
+fn a_nan_in_a_sample_trips_in_the_same_tick_and_nothing_non_finite_is_published() {
+    let mut t = ticker(None, 10);
+    t.tick(&sample(0, [0.9, 0.0, 0.0, 0.0]), 0);
+    let mut s = sample(1, [0.9, 0.0, 0.0, 0.0]);
+    s.outputs[2] = f64::NAN;
+    let c = t.tick(&s, 0);
+    assert_safe(&c);
+    assert_eq!(t.trip(), Some(TripReason::NonFiniteSample));
+    assert_eq!(t.state(), DaemonState::Tripped);
+    // Latched: good samples do not clear it; arm does.
+    let c = t.tick(&sample(2, [0.9, 0.0, 0.0, 0.0]), 0);
+    assert_safe(&c);
+    assert_eq!(t.request(StateRequest::Start), Err(Refusal::Tripped));
+    assert_eq!(t.request(StateRequest::Arm), Ok(DaemonState::Armed));
+    let c = t.tick(&sample(3, [1.0, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(c.flags & command_flags::TRIP, 0);
+    assert_ne!(
+        c.flags & command_flags::RESET,
+        0,
+        "the first command after arm resets the plant"
+    );
+    assert_eq!(t.stats.trips, 1);
+}
+
+#[test]
+fn arm_waits_for_the_configured_valid_samples() {
+    let mut t = ticker(None, 10)
+        .with_faults(FaultLimits {
+            arm_after_samples: 3,
+            ..FaultLimits::defaults(10_000_000)
+        })
+        .start_disarmed();
+    assert_eq!(
+        t.request(StateRequest::Arm),
+        Err(Refusal::NoValidSamples),
+        "no sample yet"
+    );
+    t.tick(&sample(0, [0.9, 0.0, 0.0, 0.0]), 0);
+    t.tick(&sample(1, [0.9, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(t.request(StateRequest::Arm), Err(Refusal::NoValidSamples));
+    // A stale tick (the same sample again) starts the count anew.
+    t.tick(&sample(1, [0.9, 0.0, 0.0, 0.0]), 0);
+    t.tick(&sample(2, [0.9, 0.0, 0.0, 0.0]), 0);
+    t.tick(&sample(3, [0.9, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(t.request(StateRequest::Arm), Err(Refusal::NoValidSamples));
+    t.tick(&sample(4, [0.9, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(t.request(StateRequest::Arm), Ok(DaemonState::Armed));
+}
+
+#[test]
+fn a_plant_stop_after_the_reset_trips_but_the_stop_it_clears_does_not() {
+    let mut t = ticker(None, 10);
+    // Samples stamped 1 ms before their tick; `applied` is when the plant applied the
+    // command `last_cmd` (ms).
+    let ms = 1_000_000u64;
+    let stopped = |seq: u64, last_cmd: u64, applied: u64| {
+        let mut s = sample(seq, [0.9, 0.0, 0.0, 0.0]);
+        s.flags |= sample_flags::TRIPPED | sample_flags::COMMAND_APPLIED;
+        s.stamp_mono_ns = (100 + seq) * ms - ms;
+        s.last_cmd_seq = last_cmd;
+        s.last_cmd_applied_mono_ns = applied * ms;
+        s
+    };
+    let at = |seq: u64| (100 + seq) * ms;
+    // The plant is still tripped from before, by a previous controller whose last applied
+    // command had a larger sequence number: the first command carries RESET.
+    let c0 = t.tick(&stopped(0, 5000, 50), at(0));
+    assert_ne!(c0.flags & command_flags::RESET, 0);
+    assert_eq!(t.trip(), None, "a previous controller's stop");
+    // Samples that have not applied the RESET command yet still say TRIPPED: no trip.
+    let c1 = t.tick(&stopped(1, 5000, 50), at(1));
+    assert_eq!(t.trip(), None, "a stop from before the reset");
+    assert_eq!(c1.flags & command_flags::RESET, 0);
+    // Cleared, running; then the plant stops on its own after it applied c1.
+    let mut ok = sample(2, [0.9, 0.0, 0.0, 0.0]);
+    ok.stamp_mono_ns = at(2) - ms;
+    ok.flags |= sample_flags::COMMAND_APPLIED;
+    ok.last_cmd_seq = c1.seq;
+    ok.last_cmd_applied_mono_ns = at(1) + 1;
+    t.tick(&ok, at(2));
+    assert_eq!(t.trip(), None);
+    let c = t.tick(&stopped(3, c1.seq, 101), at(3));
+    assert_safe(&c);
+    assert_eq!(t.trip(), Some(TripReason::PlantStopped));
+    // Arm sends a new RESET; the plant's old stop does not trip again until it applied it.
+    assert_eq!(t.request(StateRequest::Arm), Ok(DaemonState::Armed));
+    let c = t.tick(&stopped(4, c1.seq, 101), at(4));
+    assert_ne!(c.flags & command_flags::RESET, 0);
+    assert_eq!(t.trip(), None);
+    let mut stopping = stopped(5, c.seq, 105);
+    stopping.flags = (stopping.flags & !sample_flags::TRIPPED) | sample_flags::STOPPING;
+    t.tick(&stopping, at(5));
+    assert_eq!(
+        t.trip(),
+        Some(TripReason::PlantStopped),
+        "STOPPING counts too"
+    );
+}
+
+#[test]
+fn a_nan_gain_trips_and_the_limiter_never_passes_nan() {
+    // The limiter alone passes NaN through (its comparisons are false for NaN).
+    let e = ScheduleEntry {
+        gain: Matrix2x4::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0),
+        u_ff: Vector2::zeros(),
+        x_ref: Vector4::zeros(),
+    };
+    let (u, _) = control_law(
+        &e,
+        &e.u_ff,
+        &Vector4::new(0.1, 0.0, 0.0, 0.0),
+        &Vector2::new(1.0, 1.0),
+    );
+    assert!(u[0].is_nan(), "the law's clamp is not where NaN is caught");
+    // In a schedule (bypassing the table's validation): the tick trips instead.
+    let mut t = ticker(None, 10);
+    t.schedules[0].entries_mut()[0].gain[(0, 0)] = f64::NAN;
+    let c = t.tick(&sample(0, [0.5, 0.0, 0.0, 0.0]), 0);
+    assert_safe(&c);
+    assert_eq!(t.trip(), Some(TripReason::NonFiniteCommand));
+    let mut t = ticker(None, 10);
+    t.schedules[0].entries_mut()[0].u_ff[1] = f64::INFINITY;
+    assert_safe(&t.tick(&sample(0, [0.5, 0.0, 0.0, 0.0]), 0));
+}
+
+#[test]
+fn stale_samples_trip_after_the_configured_ticks() {
+    let mut t = ticker(None, 100);
+    let s = sample(0, [1.0, 0.0, 0.0, 0.0]);
+    t.tick(&s, 0);
+    // The same sample again: stale 1 and 2 are tolerated, the third trips.
+    assert_eq!(t.tick(&s, 0).flags & command_flags::TRIP, 0);
+    assert_eq!(t.tick(&s, 0).flags & command_flags::TRIP, 0);
+    assert_safe(&t.tick(&s, 0));
+    assert_eq!(t.trip(), Some(TripReason::StaleSamples));
+    // Too old counts as stale too (a hung plant keeps its last sample).
+    let mut t = ticker(None, 100).with_faults(FaultLimits {
+        stale_ticks: 2,
+        ..FaultLimits::defaults(10_000_000)
+    });
+    let mut s = sample(0, [1.0, 0.0, 0.0, 0.0]);
+    s.stamp_mono_ns = 1_000_000_000;
+    t.tick(&s, 1_000_100_000);
+    s.seq = 1;
+    t.tick(&s, 1_040_000_000);
+    assert_eq!(t.stats.old_samples, 1);
+    s.seq = 2;
+    let c = t.tick(&s, 1_080_000_000);
+    assert_safe(&c);
+    // A stamp after the tick is counted and not fresh.
+    let mut t = ticker(None, 100);
+    let mut s = sample(0, [1.0, 0.0, 0.0, 0.0]);
+    s.stamp_mono_ns = 2_000;
+    t.tick(&s, 1_000);
+    assert_eq!(t.stats.future_samples, 1);
+}
+
+#[test]
+fn duplicates_gaps_and_a_restarted_plant_are_told_apart() {
+    let mut t = ticker(None, 10);
+    t.observe(&sample(5, [0.0; 4]));
+    t.observe(&sample(5, [0.0; 4]));
+    t.observe(&sample(9, [0.0; 4]));
+    let mut restarted = sample(0, [0.0; 4]);
+    restarted.stamp_mono_ns = u64::MAX / 2;
+    t.observe(&restarted);
+    assert_eq!(
+        (
+            t.stats.duplicate_samples,
+            t.stats.gap_samples,
+            t.stats.plant_restarts
+        ),
+        (1, 3, 1)
+    );
+}
+
+#[test]
+fn a_following_error_beyond_its_limit_trips() {
+    let mut t = ticker(None, 10).with_faults(FaultLimits {
+        following_error: Some(Vector4::new(0.2, 1.0, 1.0, 1.0)),
+        ..FaultLimits::defaults(10_000_000)
+    });
+    assert_eq!(
+        t.tick(&sample(0, [0.9, 0.0, 0.0, 0.0]), 0).flags & command_flags::TRIP,
+        0
+    );
+    assert_safe(&t.tick(&sample(1, [0.7, 0.0, 0.0, 0.0]), 0));
+    assert_eq!(t.trip(), Some(TripReason::FollowingError { state: 0 }));
+}
+
+#[test]
+fn sizes_are_checked() {
+    let mut s = sample(0, [0.0; 4]);
+    assert!(check_sizes::<4, 2>(&s, Some(4)).is_ok());
+    s.n_outputs = 2;
+    assert_eq!(
+        check_sizes::<4, 2>(&s, Some(4)),
+        Err(SizeError::Outputs { got: 2, need: 4 })
+    );
+}
