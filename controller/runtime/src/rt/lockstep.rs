@@ -1,0 +1,199 @@
+//! The lock-step exchange: the loop is driven by plant time. Each tick's command goes to the
+//! plant as a step request over the sampling interval, and the plant's answer is the next
+//! tick's sample; the loop waits for it (woken by the plant's response event) as long as the
+//! bus timeout.
+
+use crate::rt::driver::Exchange;
+use crate::rt::error::{RunError, SetupError};
+use crate::telemetry::Live;
+use crate::tick::Ticker;
+use bus::clock::monotonic_ns;
+use bus::{BusNode, EventService, StepService, Svc};
+use iceoryx2::pending_response::PendingResponse;
+use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use msgs::{ActuatorCommand, PlantSample, StepRequest};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// How often the set-up asks again for a step server that is not there yet.
+const RETRY: Duration = Duration::from_millis(10);
+/// The longest wait for the response event before looking at the stop flag again.
+const EVENT_WAIT: Duration = Duration::from_millis(100);
+
+/// The ports of the lock-step loop, the request in flight and the next one.
+pub(crate) struct LockStep {
+    /// The answer awaited (or received) to the last request sent.
+    pending: Option<PendingResponse<Svc, StepRequest, (), PlantSample, ()>>,
+    /// The command of the last tick, not sent yet.
+    next: Option<StepRequest>,
+    // Dropped in this order: the ports, their services, the node.
+    listener: Listener<Svc>,
+    notifier: Notifier<Svc>,
+    client: Client<Svc, StepRequest, (), PlantSample, ()>,
+    _resp_event: EventService,
+    _req_event: EventService,
+    _step: StepService,
+    _node: BusNode,
+    instance: String,
+    bus_timeout: Duration,
+}
+
+impl LockStep {
+    /// The node and the ports of instance `instance` (the plant is reached by
+    /// [`Exchange::first_sample`]).
+    pub(crate) fn connect(instance: &str, bus_timeout: Duration) -> Result<Self, SetupError> {
+        let node = bus::node(instance, "controller")?;
+        let step = bus::step_service(&node, instance)?;
+        let req_event = bus::event_service(&node, instance, msgs::TOPIC_STEP_REQUEST_EVENT)?;
+        let resp_event = bus::event_service(&node, instance, msgs::TOPIC_STEP_RESPONSE_EVENT)?;
+        let client = step
+            .client_builder()
+            .create()
+            .map_err(bus::port_error("step client"))?;
+        let notifier = req_event
+            .notifier_builder()
+            .create()
+            .map_err(bus::port_error("notifier"))?;
+        let listener = resp_event
+            .listener_builder()
+            .create()
+            .map_err(bus::port_error("listener"))?;
+        Ok(Self {
+            pending: None,
+            next: None,
+            listener,
+            notifier,
+            client,
+            _resp_event: resp_event,
+            _req_event: req_event,
+            _step: step,
+            _node: node,
+            instance: instance.to_string(),
+            bus_timeout,
+        })
+    }
+
+    fn silent(&self, what: &'static str) -> RunError {
+        RunError::PlantSilent {
+            what,
+            instance: self.instance.clone(),
+            timeout: self.bus_timeout,
+        }
+    }
+
+    /// Send `req` and wake the plant.
+    fn transmit(&mut self, req: StepRequest) -> Result<(), RunError> {
+        self.pending = Some(
+            self.client
+                .send_copy(req)
+                .map_err(bus::port_error("send step request"))?,
+        );
+        self.notifier
+            .notify()
+            .map_err(bus::port_error("notify request"))?;
+        Ok(())
+    }
+
+    /// Await the answer to the pending request; `None`: stopped first.
+    fn answer(&self, stop: &AtomicBool) -> Result<Option<PlantSample>, RunError> {
+        let Some(pending) = &self.pending else {
+            return Ok(None);
+        };
+        let deadline = monotonic_ns() + self.bus_timeout.as_nanos() as u64;
+        loop {
+            if let Some(r) = pending
+                .receive()
+                .map_err(bus::port_error("receive step response"))?
+            {
+                return Ok(Some(*r));
+            }
+            if stop.load(Ordering::Relaxed) {
+                return Ok(None);
+            }
+            if monotonic_ns() > deadline {
+                return Err(self.silent("step response"));
+            }
+            bus::wait_events(&self.listener, EVENT_WAIT, "wait for step response")?;
+        }
+    }
+}
+
+impl Exchange for LockStep {
+    /// Wait for the server, ask for the initial sample (interval 0) with the hold input, and
+    /// await it.
+    fn first_sample<const NX: usize, const NU: usize>(
+        &mut self,
+        ticker: &mut Ticker<NX, NU>,
+        stop: &AtomicBool,
+    ) -> Result<Option<PlantSample>, SetupError> {
+        let give_up = monotonic_ns() + self.bus_timeout.as_nanos() as u64;
+        let first = ticker.initial_command(monotonic_ns());
+        let pending = loop {
+            if stop.load(Ordering::Relaxed) {
+                return Err(SetupError::StoppedBeforeStart);
+            }
+            let p = self
+                .client
+                .send_copy(StepRequest {
+                    command: first,
+                    interval_ns: 0,
+                })
+                .map_err(bus::port_error("send step request"))?;
+            if p.number_of_server_connections() > 0 {
+                break p;
+            }
+            drop(p);
+            if monotonic_ns() > give_up {
+                return Err(self.silent("step server").into());
+            }
+            std::thread::sleep(RETRY);
+        };
+        self.pending = Some(pending);
+        self.notifier
+            .notify()
+            .map_err(bus::port_error("notify request"))?;
+        Ok(self.answer(stop)?)
+    }
+
+    /// Send the last tick's command and await the plant's answer (none before the first tick:
+    /// the first sample is its answer).
+    fn wait<const NX: usize, const NU: usize>(
+        &mut self,
+        _ticker: &mut Ticker<NX, NU>,
+        sample: &mut PlantSample,
+        _live: &Live,
+        stop: &AtomicBool,
+    ) -> Result<Option<u64>, RunError> {
+        if let Some(req) = self.next.take() {
+            self.transmit(req)?;
+            match self.answer(stop)? {
+                Some(s) => *sample = s,
+                None => return Ok(None),
+            }
+        }
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        Ok(Some(monotonic_ns()))
+    }
+
+    /// The command is the next request (sent when the loop waits for the next tick).
+    fn send(&mut self, cmd: ActuatorCommand, interval_ns: u64) -> Result<(), RunError> {
+        self.next = Some(StepRequest {
+            command: cmd,
+            interval_ns,
+        });
+        Ok(())
+    }
+
+    /// The plant applies the last command too: send it and await its answer.
+    fn finish(&mut self, stop: &AtomicBool) -> Result<(), RunError> {
+        if let Some(req) = self.next.take() {
+            self.transmit(req)?;
+            self.answer(stop)?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,191 @@
+//! The real-time exchange: the loop wakes at absolute CLOCK_MONOTONIC deadlines
+//! (`clock_nanosleep(TIMER_ABSTIME)`), takes the newest sample, and publishes the command with
+//! the command event that wakes the plant. A late wake-up skips the missed ticks and counts them;
+//! it never runs a burst of catch-up ticks.
+
+use crate::rt::driver::Exchange;
+use crate::rt::error::{RunError, SetupError};
+use crate::telemetry::Live;
+use crate::tick::Ticker;
+use crate::types::TickRecord;
+use bus::clock::{monotonic_ns, sleep_until_ns};
+use bus::{BusNode, CommandService, EventService, SampleService, Svc};
+use iceoryx2::identifiers::UniquePublisherId;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use msgs::{ActuatorCommand, PlantSample};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// How often the set-up looks for the plant's first sample.
+const POLL: Duration = Duration::from_millis(1);
+
+/// The ports of the real-time loop and its clock.
+pub(crate) struct Deadlines {
+    // Dropped in this order: the ports, their services, the node.
+    notifier: Notifier<Svc>,
+    publisher: Publisher<Svc, ActuatorCommand, ()>,
+    subscriber: Subscriber<Svc, PlantSample, ()>,
+    _cmd_event: EventService,
+    _commands: CommandService,
+    _samples: SampleService,
+    _node: BusNode,
+    instance: String,
+    bus_timeout: Duration,
+    /// The publisher of the samples: another one is a restarted plant.
+    source: Option<UniquePublisherId>,
+    /// The next tick's deadline, ns.
+    deadline: u64,
+    missed: u64,
+    /// (wake-up, the interval planned from it) of the last tick.
+    last_wake: Option<(u64, u64)>,
+    /// This tick's wake-up, its latency and its period error.
+    woke_ns: u64,
+    wake_latency_ns: u64,
+    period_error_ns: Option<u64>,
+}
+
+impl Deadlines {
+    /// The node and the ports of instance `instance` (the first sample is awaited by
+    /// [`Exchange::first_sample`]).
+    pub(crate) fn connect(instance: &str, bus_timeout: Duration) -> Result<Self, SetupError> {
+        let node = bus::node(instance, "controller")?;
+        let samples = bus::sample_service(&node, instance)?;
+        let commands = bus::command_service(&node, instance)?;
+        let cmd_event = bus::event_service(&node, instance, msgs::TOPIC_COMMAND_EVENT)?;
+        let subscriber = samples
+            .subscriber_builder()
+            .create()
+            .map_err(bus::port_error("sample subscriber"))?;
+        let publisher = commands
+            .publisher_builder()
+            .create()
+            .map_err(bus::port_error("command publisher"))?;
+        let notifier = cmd_event
+            .notifier_builder()
+            .create()
+            .map_err(bus::port_error("command notifier"))?;
+        let slack = bus::clock::minimise_timer_slack();
+        tracing::info!(timer_slack_1ns = slack, "real-time loop set up");
+        Ok(Self {
+            notifier,
+            publisher,
+            subscriber,
+            _cmd_event: cmd_event,
+            _commands: commands,
+            _samples: samples,
+            _node: node,
+            instance: instance.to_string(),
+            bus_timeout,
+            source: None,
+            deadline: 0,
+            missed: 0,
+            last_wake: None,
+            woke_ns: 0,
+            wake_latency_ns: 0,
+            period_error_ns: None,
+        })
+    }
+}
+
+impl Exchange for Deadlines {
+    /// Wait for the bus: the plant publishes its first sample as soon as it is up.
+    fn first_sample<const NX: usize, const NU: usize>(
+        &mut self,
+        _ticker: &mut Ticker<NX, NU>,
+        stop: &AtomicBool,
+    ) -> Result<Option<PlantSample>, SetupError> {
+        let give_up = monotonic_ns() + self.bus_timeout.as_nanos() as u64;
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Err(SetupError::StoppedBeforeStart);
+            }
+            if let Some(s) = self
+                .subscriber
+                .receive()
+                .map_err(bus::port_error("receive sample"))?
+            {
+                self.source = Some(s.header().publisher_id());
+                return Ok(Some(*s));
+            }
+            if monotonic_ns() > give_up {
+                return Err(SetupError::PlantSilent {
+                    what: "sample",
+                    instance: self.instance.clone(),
+                    timeout: self.bus_timeout,
+                });
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    /// The first tick is a period after the start.
+    fn start(&mut self, started_ns: u64, period_ns: u64) {
+        self.deadline = started_ns + period_ns;
+    }
+
+    /// Sleep until the deadline, skip the ticks missed, take the newest sample (every one
+    /// received is observed).
+    fn wait<const NX: usize, const NU: usize>(
+        &mut self,
+        ticker: &mut Ticker<NX, NU>,
+        sample: &mut PlantSample,
+        live: &Live,
+        stop: &AtomicBool,
+    ) -> Result<Option<u64>, RunError> {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        sleep_until_ns(self.deadline);
+        let now = monotonic_ns();
+        let period = ticker.schedule().period_ns();
+        self.wake_latency_ns = (now - self.deadline.min(now)).max(1);
+        self.period_error_ns = self
+            .last_wake
+            .map(|(prev, interval): (u64, u64)| (now - prev).abs_diff(interval).max(1));
+        if now >= self.deadline + period {
+            let skipped = (now - self.deadline) / period;
+            self.missed += skipped;
+            live.missed_deadlines.store(self.missed, Ordering::Relaxed);
+            self.deadline += skipped * period;
+            let _ = ticker.skip(skipped);
+        }
+        // Newest sample; older ones were overtaken (each one counted for freshness).
+        while let Some(s) = self
+            .subscriber
+            .receive()
+            .map_err(bus::port_error("receive sample"))?
+        {
+            let from = Some(s.header().publisher_id());
+            ticker.observe_from(&s, from != self.source);
+            self.source = from;
+            *sample = *s;
+        }
+        self.woke_ns = now;
+        Ok(Some(now))
+    }
+
+    /// Publish the command and raise the event that wakes the plant; the next deadline is
+    /// `interval_ns` after this one.
+    fn send(&mut self, cmd: ActuatorCommand, interval_ns: u64) -> Result<(), RunError> {
+        self.publisher
+            .send_copy(cmd)
+            .map_err(bus::port_error("publish command"))?;
+        self.notifier
+            .notify()
+            .map_err(bus::port_error("notify command"))?;
+        self.last_wake = Some((self.woke_ns, interval_ns));
+        self.deadline += interval_ns;
+        Ok(())
+    }
+
+    fn complete(&self, record: &mut TickRecord) {
+        record.wake_latency_ns = Some(self.wake_latency_ns);
+        record.period_error_ns = self.period_error_ns;
+    }
+
+    fn missed_deadlines(&self) -> u64 {
+        self.missed
+    }
+}
