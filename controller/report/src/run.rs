@@ -6,7 +6,7 @@ use crate::plot::PlotError;
 use crate::summary::Summary;
 use gain_table::GainTable;
 use runtime::telemetry::HistogramsFile;
-use runtime::trace::{TraceData, TraceError};
+use runtime::trace::{TraceData, TraceReadError};
 use std::path::{Path, PathBuf};
 
 /// Why a report was not made.
@@ -21,7 +21,7 @@ pub enum ReportError {
     #[error("{path}: {what}")]
     Invalid { path: PathBuf, what: String },
     #[error(transparent)]
-    Trace(#[from] TraceError),
+    Trace(#[from] TraceReadError),
     #[error(transparent)]
     Table(#[from] gain_table::TableError),
     #[error(transparent)]
