@@ -12,6 +12,7 @@
 
 use bus::clock::{monotonic_ns, sleep_until_ns};
 use bus::rtsetup::{RtItem, RtRequest};
+use bus::{BusError, NodeError, Port, ServiceError};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
 use msgs::ActuatorCommand;
@@ -22,19 +23,12 @@ use std::time::Duration;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RawLatencyError {
-    #[error("raw iceoryx2 latency: {what}: {detail}")]
-    Iceoryx { what: String, detail: String },
+    #[error("raw iceoryx2 latency: {0}")]
+    Bus(#[from] BusError),
     #[error("raw iceoryx2 latency: cannot start a thread: {0}")]
     Thread(std::io::Error),
     #[error("raw iceoryx2 latency: the receiver thread panicked")]
     Panicked,
-}
-
-fn ice<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> RawLatencyError + '_ {
-    move |e| RawLatencyError::Iceoryx {
-        what: what.to_string(),
-        detail: format!("{e:?}"),
-    }
 }
 
 /// What the measurement found.
@@ -54,36 +48,56 @@ type DataService =
 type EventService = iceoryx2::service::port_factory::event::PortFactory<Svc>;
 
 fn services(node: &Node<Svc>, name: &str) -> Result<(DataService, EventService), RawLatencyError> {
-    let data: ServiceName = format!("{name}/data")
-        .as_str()
-        .try_into()
-        .map_err(ice("service name"))?;
-    let event: ServiceName = format!("{name}/event")
-        .as_str()
-        .try_into()
-        .map_err(ice("service name"))?;
+    let failed = |e: ServiceError| RawLatencyError::Bus(e.into());
+    let service_name = |name: String| match ServiceName::new(&name) {
+        Ok(n) => Ok(n),
+        Err(error) => Err(failed(ServiceError::Name { name, error })),
+    };
+    let data = service_name(format!("{name}/data"))?;
+    let event = service_name(format!("{name}/event"))?;
     let ps = node
         .service_builder(&data)
         .publish_subscribe::<ActuatorCommand>()
         .subscriber_max_buffer_size(64)
         .open_or_create()
-        .map_err(ice("open the data service"))?;
+        .map_err(|error| {
+            failed(ServiceError::PublishSubscribe {
+                service: data.to_string(),
+                error,
+            })
+        })?;
     let ev = node
         .service_builder(&event)
         .event()
         .open_or_create()
-        .map_err(ice("open the event service"))?;
+        .map_err(|error| {
+            failed(ServiceError::Event {
+                service: event.to_string(),
+                error,
+            })
+        })?;
     Ok((ps, ev))
 }
 
 fn node(name: &str) -> Result<Node<Svc>, RawLatencyError> {
-    let n: NodeName = name.try_into().map_err(ice("node name"))?;
+    let failed = |e: NodeError| RawLatencyError::Bus(e.into());
+    let n = NodeName::new(name).map_err(|error| {
+        failed(NodeError::Name {
+            name: name.to_string(),
+            error,
+        })
+    })?;
     NodeBuilder::new()
         .config(&Config::default())
         .name(&n)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(ice("create a node"))
+        .map_err(|error| {
+            failed(NodeError::Create {
+                name: name.to_string(),
+                error,
+            })
+        })
 }
 
 /// Measure for `duration` at `period`; `sender_rt` and `receiver_rt` set the threads up
@@ -115,8 +129,11 @@ pub fn measure(
                     let sub = ps
                         .subscriber_builder()
                         .create()
-                        .map_err(ice("subscriber"))?;
-                    let listener = ev.listener_builder().create().map_err(ice("listener"))?;
+                        .map_err(bus::create_failed(Port::CommandSubscriber))?;
+                    let listener = ev
+                        .listener_builder()
+                        .create()
+                        .map_err(bus::create_failed(Port::CommandListener))?;
                     let mut h = new_histogram();
                     let mut received = 0u64;
                     ready.store(true, Ordering::Release);
@@ -124,7 +141,10 @@ pub fn measure(
                         // The plant's wait, without its timer: sleep until notified.
                         let _ = listener.timed_wait(|_| {}, Duration::from_millis(100));
                         let now = monotonic_ns();
-                        while let Some(s) = sub.receive().map_err(ice("receive"))? {
+                        while let Some(s) = sub
+                            .receive()
+                            .map_err(bus::receive_failed(Port::CommandSubscriber))?
+                        {
                             h.saturating_record(now.saturating_sub(s.stamp_mono_ns).max(1));
                             received += 1;
                         }
@@ -144,8 +164,14 @@ pub fn measure(
         let setup = bus::rtsetup::apply(sender_rt);
         let node = node(&format!("rawlat-tx-{}", std::process::id()))?;
         let (ps, ev) = services(&node, &service)?;
-        let publisher = ps.publisher_builder().create().map_err(ice("publisher"))?;
-        let notifier = ev.notifier_builder().create().map_err(ice("notifier"))?;
+        let publisher = ps
+            .publisher_builder()
+            .create()
+            .map_err(bus::create_failed(Port::CommandPublisher))?;
+        let notifier = ev
+            .notifier_builder()
+            .create()
+            .map_err(bus::create_failed(Port::CommandNotifier))?;
         let period_ns = period.as_nanos() as u64;
         let n = (duration.as_nanos() / period.as_nanos().max(1)) as u64;
         let mut deadline = monotonic_ns() + period_ns;
@@ -157,8 +183,12 @@ pub fn measure(
                 period_ns,
                 ..Default::default()
             };
-            publisher.send_copy(cmd).map_err(ice("publish"))?;
-            notifier.notify().map_err(ice("notify"))?;
+            publisher
+                .send_copy(cmd)
+                .map_err(bus::send_failed(Port::CommandPublisher))?;
+            notifier
+                .notify()
+                .map_err(bus::notify_failed(Port::CommandNotifier))?;
             deadline += period_ns;
         }
         Ok((n, setup))

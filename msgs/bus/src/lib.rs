@@ -1,7 +1,9 @@
 //! The plumbing both processes of the pair use, and nothing of either side's logic.
 //!
-//! - [`service`] (re-exported at the root): the instance's iceoryx2 domain, service names,
-//!   port settings and their typed errors.
+//! - [`service`] (re-exported at the root): the instance's iceoryx2 domain, service names and
+//!   port settings.
+//! - [`error`] (re-exported at the root): the bus's typed errors, one per operation, and the
+//!   [`Port`]s they name.
 //! - [`clock`]: CLOCK_MONOTONIC stamps and absolute-deadline sleep.
 //! - [`rtsetup`]: the real-time set-up of a process or thread (mlockall, SCHED_FIFO, pinning).
 //! - [`sys`]: the one `unsafe` of the bus (borrowing an iceoryx2 listener's descriptor).
@@ -9,8 +11,10 @@
 //! Knows nothing about plant models, designs, gain tables or the controller's loop.
 
 pub mod clock;
+pub mod error;
 pub mod rtsetup;
 pub mod service;
 pub mod sys;
 
+pub use error::*;
 pub use service::*;

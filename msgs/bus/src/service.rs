@@ -9,6 +9,7 @@
 //! - `robotctl/I/step`: [`StepRequest`] -> [`PlantSample`] request-response (lock-step mode);
 //! - `robotctl/I/step_request_event`, `robotctl/I/step_response_event`: wake-ups of both sides.
 
+use crate::error::{BusError, DomainError, NodeError, Port, ServiceError, WaitError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
 use msgs::{ActuatorCommand, PlantSample, StepRequest};
@@ -25,22 +26,6 @@ pub type StepService = request_response::PortFactory<Svc, StepRequest, (), Plant
 pub const SAMPLE_BUFFER: usize = 4;
 /// Commands a subscriber buffers; the newest overwrites the oldest (safe overflow).
 pub const COMMAND_BUFFER: usize = 4;
-
-#[derive(Debug, thiserror::Error)]
-pub enum BusError {
-    #[error("invalid instance name {0:?}: use 1-64 characters of letters, digits, '-' and '_'")]
-    InvalidInstance(String),
-    #[error("{what}: {detail}")]
-    Iceoryx { what: String, detail: String },
-}
-
-fn ice<E: std::fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> BusError {
-    let what = what.into();
-    move |e| BusError::Iceoryx {
-        what,
-        detail: format!("{e:?}"),
-    }
-}
 
 /// Check an instance name: it becomes part of service and node names.
 pub fn check_instance(instance: &str) -> Result<(), BusError> {
@@ -63,12 +48,10 @@ pub fn service_name_string(instance: &str, topic: &str) -> String {
 
 fn service_name(instance: &str, topic: &str) -> Result<ServiceName, BusError> {
     check_instance(instance)?;
-    let s = service_name_string(instance, topic);
-    ServiceName::new(&s).map_err(ice(format!("service name {s:?}")))
+    let name = service_name_string(instance, topic);
+    ServiceName::new(&name).map_err(|error| ServiceError::Name { name, error }.into())
 }
 
-/// A node of this process; iceoryx2's own signal handling is off (the binaries handle SIGINT and
-/// SIGTERM themselves).
 /// The iceoryx2 config of an instance: its own domain, every file it makes (in `/dev/shm` and
 /// under iceoryx2's root folder) prefixed `rctl_<instance>_`, so that one pair's resources never
 /// mix with another's, can be counted, and are all gone after a clean shutdown.
@@ -77,7 +60,7 @@ pub fn config(instance: &str) -> Result<Config, BusError> {
     let mut c = Config::default();
     let prefix = domain_prefix(instance);
     c.global.prefix =
-        FileName::new(prefix.as_bytes()).map_err(ice(format!("file prefix {prefix:?}")))?;
+        FileName::new(prefix.as_bytes()).map_err(|error| DomainError { prefix, error })?;
     Ok(c)
 }
 
@@ -114,12 +97,17 @@ pub fn release_domain(instance: &str) -> bool {
     }
 }
 
+/// A node of this process; iceoryx2's own signal handling is off (the binaries handle SIGINT and
+/// SIGTERM themselves).
 pub fn node(instance: &str, role: &str) -> Result<BusNode, BusError> {
     check_instance(instance)?;
     // A crashed predecessor's ports would block ours (one publisher per service).
     clean_dead_nodes(instance);
     let name = format!("{role}-{instance}");
-    let node_name = NodeName::new(&name).map_err(ice(format!("node name {name:?}")))?;
+    let node_name = match NodeName::new(&name) {
+        Ok(n) => n,
+        Err(error) => return Err(NodeError::Name { name, error }.into()),
+    };
     // iceoryx2's built-in defaults, explicitly: no iceoryx2.toml of the machine is read, so both
     // processes agree on the settings, which live in this module.
     NodeBuilder::new()
@@ -127,7 +115,7 @@ pub fn node(instance: &str, role: &str) -> Result<BusNode, BusError> {
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(ice(format!("cannot create iceoryx2 node {name:?}")))
+        .map_err(|error| NodeError::Create { name, error }.into())
 }
 
 pub fn sample_service(node: &BusNode, instance: &str) -> Result<SampleService, BusError> {
@@ -140,7 +128,13 @@ pub fn sample_service(node: &BusNode, instance: &str) -> Result<SampleService, B
         .max_publishers(1)
         .max_subscribers(8)
         .open_or_create()
-        .map_err(ice(format!("cannot open service {name}")))
+        .map_err(|error| {
+            ServiceError::PublishSubscribe {
+                service: name.to_string(),
+                error,
+            }
+            .into()
+        })
 }
 
 pub fn command_service(node: &BusNode, instance: &str) -> Result<CommandService, BusError> {
@@ -153,7 +147,13 @@ pub fn command_service(node: &BusNode, instance: &str) -> Result<CommandService,
         .max_publishers(1)
         .max_subscribers(8)
         .open_or_create()
-        .map_err(ice(format!("cannot open service {name}")))
+        .map_err(|error| {
+            ServiceError::PublishSubscribe {
+                service: name.to_string(),
+                error,
+            }
+            .into()
+        })
 }
 
 pub fn event_service(
@@ -165,7 +165,13 @@ pub fn event_service(
     node.service_builder(&name)
         .event()
         .open_or_create()
-        .map_err(ice(format!("cannot open service {name}")))
+        .map_err(|error| {
+            ServiceError::Event {
+                service: name.to_string(),
+                error,
+            }
+            .into()
+        })
 }
 
 pub fn step_service(node: &BusNode, instance: &str) -> Result<StepService, BusError> {
@@ -177,11 +183,31 @@ pub fn step_service(node: &BusNode, instance: &str) -> Result<StepService, BusEr
         .max_servers(1)
         .max_clients(1)
         .open_or_create()
-        .map_err(ice(format!("cannot open service {name}")))
+        .map_err(|error| {
+            ServiceError::RequestResponse {
+                service: name.to_string(),
+                error,
+            }
+            .into()
+        })
 }
 
-/// Wait up to `timeout` for events on `listener` and drain them. A signal interrupting the wait
-/// is a normal wake-up (the caller looks at its stop flag next).
+/// Wait up to `timeout` for events on `listener` (the `port`) and drain them. A signal
+/// interrupting the wait is a normal wake-up (the caller looks at its stop flag next).
+pub fn wait(
+    listener: &iceoryx2::port::listener::Listener<Svc>,
+    timeout: std::time::Duration,
+    port: Port,
+) -> Result<(), BusError> {
+    use iceoryx2::port::listener::ListenerWaitError;
+    match listener.timed_wait(|_| {}, timeout) {
+        Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+        Err(error) => Err(WaitError { port, error }.into()),
+    }
+}
+
+/// Deprecated: [`wait`] with an untyped context (a [`BusError::Untyped`], its `what` made on
+/// error only); kept, with its signature, until the controller's loop driver is converted.
 pub fn wait_events(
     listener: &iceoryx2::port::listener::Listener<Svc>,
     timeout: std::time::Duration,
@@ -190,7 +216,7 @@ pub fn wait_events(
     use iceoryx2::port::listener::ListenerWaitError;
     match listener.timed_wait(|_| {}, timeout) {
         Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
-        Err(e) => Err(BusError::Iceoryx {
+        Err(e) => Err(BusError::Untyped {
             what: what.to_string(),
             detail: format!("{e:?}"),
         }),
@@ -237,11 +263,6 @@ pub fn clean_dead_nodes(instance: &str) -> (u64, u64) {
         tracing::debug!(instance, failed, "dead nodes not cleaned (yet)");
     }
     (cleaned, failed)
-}
-
-/// Map any iceoryx2 port error into a [`BusError`] with context.
-pub fn port_error<E: std::fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> BusError {
-    ice(what)
 }
 
 /// How often a process's janitor looks for the dead nodes of its instance.

@@ -1,0 +1,105 @@
+//! The error mapping of the loops' bus calls allocates nothing: the typed helpers neither on
+//! success nor on error (their context is a `Copy` [`bus::Port`]; a message is formatted only
+//! when shown), and the deprecated `port_error` not on success (its context becomes a `String`
+//! on error only). Counted per thread under a counting global allocator.
+
+use bus::{BusError, Port};
+use iceoryx2::port::listener::ListenerWaitError;
+use iceoryx2::port::notifier::NotifierNotifyError;
+use iceoryx2::port::publisher::PublisherCreateError;
+use iceoryx2::port::{ReceiveError, SendError};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: defers every operation to the system allocator; only counts, per thread, with a
+// const-initialised thread-local that itself never allocates.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCS.with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> u64 {
+    ALLOCS.with(|c| c.get())
+}
+
+/// `n` ticks' worth of mapped results, `ok` or failed; how many were errors.
+fn ticks(n: u32, ok: bool) -> u32 {
+    let mut errors = 0;
+    for _ in 0..n {
+        let r: [Result<(), BusError>; 6] = [
+            (if ok {
+                Ok(())
+            } else {
+                Err(ReceiveError::ExceedsMaxBorrows)
+            })
+            .map_err(bus::receive_failed(Port::CommandSubscriber)),
+            (if ok {
+                Ok(())
+            } else {
+                Err(SendError::ConnectionCorrupted)
+            })
+            .map_err(bus::send_failed(Port::SamplePublisher)),
+            (if ok {
+                Ok(())
+            } else {
+                Err(NotifierNotifyError::MissedDeadline)
+            })
+            .map_err(bus::notify_failed(Port::StepResponseNotifier)),
+            (if ok {
+                Ok(())
+            } else {
+                Err(ListenerWaitError::InternalFailure)
+            })
+            .map_err(bus::wait_failed(Port::CommandListener)),
+            (if ok {
+                Ok(())
+            } else {
+                Err(PublisherCreateError::UnableToCreateDataSegment)
+            })
+            .map_err(bus::create_failed(Port::SamplePublisher)),
+            Ok::<(), SendError>(()).map_err(bus::port_error("publish sample")),
+        ];
+        errors += r.iter().filter(|r| r.is_err()).count() as u32;
+        std::hint::black_box(&r);
+    }
+    errors
+}
+
+#[test]
+fn mapping_the_loops_bus_results_allocates_nothing() {
+    // Warm-up (thread-local set-up, lazy statics).
+    ticks(10, true);
+    ticks(10, false);
+    let before = allocations();
+    assert_eq!(ticks(10_000, true), 0);
+    assert_eq!(ticks(10_000, false), 50_000);
+    assert_eq!(allocations(), before, "an allocation per tick");
+    // The counter counts: the message is made when shown.
+    let e = Err::<(), _>(SendError::ConnectionCorrupted)
+        .map_err(bus::send_failed(Port::SamplePublisher))
+        .unwrap_err();
+    let shown = e.to_string();
+    assert!(allocations() > before);
+    assert!(shown.contains("sample publisher"), "{shown}");
+}
