@@ -146,3 +146,44 @@ pub struct StepRequest {
     /// Length of the interval in ns of plant time.
     pub interval_ns: u64,
 }
+
+// The layouts, pinned at compile time: `#[repr(C)]` with the 8-byte fields first and the 4-byte
+// ones last, so there is no padding anywhere and each size is the sum of its fields. A change of
+// layout fails here first (and then needs a new `vN` of the type's name).
+const U64: usize = size_of::<u64>();
+const U32: usize = size_of::<u32>();
+const F64: usize = size_of::<f64>();
+
+const _: () = assert!(
+    size_of::<PlantSample>()
+        == 5 * U64 // seq, plant_time_ns, stamp_mono_ns, last_cmd_seq, last_cmd_applied_mono_ns
+            + (MAX_OUTPUTS + MAX_STATES + MAX_INPUTS) * F64 // outputs, true_state, applied_inputs
+            + F64 // contact_force_n
+            + 4 * U32 // n_outputs, n_states, n_inputs, flags
+);
+// With today's maxima (8 outputs, 8 states, 4 inputs): the numbers a peer's build must agree on.
+const _: () = assert!(size_of::<PlantSample>() == 224);
+const _: () = assert!(align_of::<PlantSample>() == align_of::<u64>());
+const _: () = assert!(
+    core::mem::offset_of!(PlantSample, n_outputs)
+        == 5 * U64 + (MAX_OUTPUTS + MAX_STATES + MAX_INPUTS + 1) * F64
+);
+
+const _: () = assert!(
+    size_of::<ActuatorCommand>()
+        == 6 * U64 // seq, answers_sample_seq, stamp_mono_ns, period_ns, table_id, k
+            + MAX_INPUTS * F64 // inputs
+            + 2 * U32 // n_inputs, flags
+);
+const _: () = assert!(size_of::<ActuatorCommand>() == 88);
+const _: () = assert!(align_of::<ActuatorCommand>() == align_of::<u64>());
+const _: () =
+    assert!(core::mem::offset_of!(ActuatorCommand, n_inputs) == 6 * U64 + MAX_INPUTS * F64);
+
+const _: () = assert!(
+    size_of::<StepRequest>() == size_of::<ActuatorCommand>() + U64 // command, interval_ns
+);
+const _: () = assert!(size_of::<StepRequest>() == 96);
+const _: () = assert!(align_of::<StepRequest>() == align_of::<u64>());
+const _: () =
+    assert!(core::mem::offset_of!(StepRequest, interval_ns) == size_of::<ActuatorCommand>());
