@@ -11,9 +11,11 @@ use std::time::Duration;
 pub use settings::{ConfigError, FieldError, de_duration, de_opt_duration, parse_error, read_file};
 
 use crate::backlash::{BacklashParams, EncoderSide};
+pub use crate::catalog::{OutputsName, Preset};
+use crate::hardware::{HardwareConfig, RawHardware};
 use crate::linear_motor::{Contact, MotorParams};
 use crate::model::OutputKind;
-pub use crate::presets::Preset;
+pub use crate::sensors::SensorConfig;
 
 /// How the plant is driven.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -62,7 +64,7 @@ pub struct RawPlantConfig {
     pub watchdog: Option<RawWatchdog>,
     /// A hardware backend instead of the simulated model (`[plant.hardware]`).
     #[serde(default)]
-    pub hardware: Option<crate::hardware::RawHardware>,
+    pub hardware: Option<RawHardware>,
     /// Fault injection for tests (`[plant.inject]`).
     #[serde(default)]
     pub inject: Option<RawInject>,
@@ -88,20 +90,6 @@ pub struct RawWatchdog {
 
 /// Default of `[plant.watchdog] periods`.
 pub const DEFAULT_WATCHDOG_PERIODS: u32 = 5;
-
-/// What the plant's outputs are.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum OutputsName {
-    /// What the device's sensors measure (the arms and the X-Y table: encoders and tachos, which
-    /// is the full state; the linear motor: encoder and force sensor).
-    #[default]
-    Sensors,
-    /// The whole state, for laws that need it until an estimator is in the loop.
-    FullState,
-    /// The arms: the joint encoders only, no tachos (LQG chapter (37)).
-    Angles,
-}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -189,17 +177,6 @@ pub struct NoiseConfig {
     pub measurement_covariance: Option<Vec<Vec<f64>>>,
 }
 
-/// Validated quantization steps (0: none).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct SensorConfig {
-    /// Encoder quantum of angles (rad).
-    pub angle_quantum: f64,
-    /// Encoder quantum of lengths (m).
-    pub length_quantum: f64,
-    /// Force-sensor resolution (N).
-    pub force_quantum: f64,
-}
-
 /// The plant's mode with its parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PlantMode {
@@ -227,7 +204,7 @@ pub struct PlantConfig {
     pub watchdog_periods: u32,
     /// The hardware backend, when the plant drives hardware (or the stub device) instead of
     /// integrating its model.
-    pub hardware: Option<crate::hardware::HardwareConfig>,
+    pub hardware: Option<HardwareConfig>,
     /// Test fault injection: the first sample at or after this plant time (ns) carries NaN as
     /// its first output.
     pub inject_nan_output_at_ns: Option<u64>,
@@ -424,7 +401,11 @@ impl RawPlantConfig {
         };
         cfg.hardware = match &self.hardware {
             None => None,
-            Some(h) => Some(h.validate(&cfg)?),
+            Some(h) => Some(h.validate(
+                matches!(cfg.mode, PlantMode::Realtime { .. }),
+                cfg.preset,
+                cfg.n_outputs(),
+            )?),
         };
         if let PlantMode::Realtime { step } = cfg.mode {
             cfg.check_step(step.as_secs_f64(), "plant.step")?;

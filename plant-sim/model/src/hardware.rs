@@ -19,8 +19,9 @@
 //! ```
 
 use crate::calibration::{ActuatorCal, Calibration, SensorCal};
-use crate::config::{FieldError, PlantConfig, PlantMode, de_opt_duration};
+use crate::catalog::Preset;
 use serde::Deserialize;
+use settings::{FieldError, de_opt_duration};
 use std::net::SocketAddr;
 use std::time::Duration;
 
@@ -195,22 +196,28 @@ fn address(field: &str, s: &str) -> Result<SocketAddr, FieldError> {
 }
 
 impl RawHardware {
-    /// Check against the rest of the plant's config (its inputs, outputs and mode).
-    pub fn validate(&self, plant: &PlantConfig) -> Result<HardwareConfig, FieldError> {
-        if !matches!(plant.mode, PlantMode::Realtime { .. }) {
+    /// Check against the rest of the plant's config: its mode (`realtime`), its model's inputs
+    /// and the outputs it publishes.
+    pub fn validate(
+        &self,
+        realtime: bool,
+        preset: Preset,
+        n_outputs: usize,
+    ) -> Result<HardwareConfig, FieldError> {
+        if !realtime {
             return Err(FieldError::new(
                 "plant.hardware",
                 "a hardware backend runs in real time only (plant.mode = \"realtime\")",
             ));
         }
-        let (nu, ny) = (plant.preset.n_inputs(), plant.n_outputs());
+        let (nu, ny) = (preset.n_inputs(), n_outputs);
         if self.actuators.len() != nu {
             return Err(FieldError::new(
                 "plant.hardware.actuators",
                 format!(
                     "has {} channels, model {} has {nu} inputs",
                     self.actuators.len(),
-                    plant.preset.name()
+                    preset.name()
                 ),
             ));
         }
@@ -376,11 +383,11 @@ impl RawDevice {
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use crate::config::parse_plant;
     use std::path::Path;
 
-    pub const XY_UDP: &str = r#"
+    const XY_UDP: &str = r#"
 [plant]
 model = "xy-table"
 mode = "realtime"

@@ -6,8 +6,10 @@
 //! - [`linear_motor`]: the two-mass/spring linear motor with a force sensor (Shieh & McInnis).
 //! - [`friction`]: Coulomb friction with a stick-slip treatment; [`backlash`]: a dead zone
 //!   between motor and load.
-//! - [`noise`], [`sensors`]: process and measurement noise, sensor quantization.
-//! - [`presets`]: models by name.
+//! - [`noise`], [`sensors`]: process and measurement noise, sensor quantization (and its
+//!   validated settings).
+//! - [`catalog`]: the presets by name, with their sizes and bounds, and the choice of outputs;
+//!   [`presets`]: the model a config describes, as its concrete type (`with_model!`).
 //! - [`integrate`]: fixed-step RK4 and adaptive Dormand-Prince 5(4).
 //! - [`config`]: the `[plant]` section of a pair config, validated into typed values;
 //!   [`hardware`]: its `[plant.hardware]` part; [`calibration`]: a drive's counts to SI and back.
@@ -19,6 +21,7 @@
 pub mod arm;
 pub mod backlash;
 pub mod calibration;
+pub mod catalog;
 pub mod config;
 pub mod friction;
 pub mod hardware;

@@ -1,32 +1,15 @@
-//! Model presets, by name in configs and on the command line, and the dispatch from a validated
-//! plant config to the concrete model type (with its options: outputs, contact, backlash).
+//! The dispatch from a validated plant config to the concrete model type (with its options:
+//! outputs, contact, backlash), the model hashes, and the `with_model!` dispatch over it. The
+//! presets' names and sizes are in [`crate::catalog`] ([`Preset`] is re-exported here).
 
 use crate::arm::{ArmAngles, ArmParams, TwoLinkArm};
 use crate::backlash::Backlash;
-use crate::config::{OutputsName, PlantConfig};
+use crate::catalog::OutputsName;
+pub use crate::catalog::Preset;
+use crate::config::PlantConfig;
 use crate::linear_motor::{LinearMotor, LinearMotorFullState, MotorParams};
-use crate::model::OutputKind;
+use crate::sensors::SensorConfig;
 use crate::xy_table::{XyParams, XyTable};
-use serde::Deserialize;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-pub enum Preset {
-    /// The IBM 7535 B 04 two-link arm, horizontal plane, no friction (thesis (A6)).
-    #[serde(rename = "ibm7535")]
-    Ibm7535,
-    /// The IBM 7535 with the (A6) Coulomb and viscous friction.
-    #[serde(rename = "ibm7535-friction")]
-    Ibm7535Friction,
-    /// A two-link arm in a vertical plane that can hold itself against gravity.
-    #[serde(rename = "arm-vertical")]
-    ArmVertical,
-    /// The X-Y cartesian robot of the tracker chapter (29a).
-    #[serde(rename = "xy-table")]
-    XyTable,
-    /// The NASA report's linear motor with a compliant end effector and a barrier (52)-(53).
-    #[serde(rename = "linear-motor")]
-    LinearMotor,
-}
 
 /// A plant's model as a value of its concrete type. Backlash adds two states (4 + 2 = 6).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,77 +27,6 @@ pub enum AnyModel {
 }
 
 impl Preset {
-    pub const ALL: &'static [Preset] = &[
-        Preset::Ibm7535,
-        Preset::Ibm7535Friction,
-        Preset::ArmVertical,
-        Preset::XyTable,
-        Preset::LinearMotor,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Preset::Ibm7535 => "ibm7535",
-            Preset::Ibm7535Friction => "ibm7535-friction",
-            Preset::ArmVertical => "arm-vertical",
-            Preset::XyTable => "xy-table",
-            Preset::LinearMotor => "linear-motor",
-        }
-    }
-
-    /// Number of states of the preset's model (without the states options add).
-    pub fn n_states(self) -> usize {
-        4
-    }
-
-    /// Number of inputs of the preset's model.
-    pub fn n_inputs(self) -> usize {
-        match self {
-            Preset::LinearMotor => 1,
-            _ => 2,
-        }
-    }
-
-    /// Whether the preset is one of the two-link arms.
-    pub fn is_arm(self) -> bool {
-        matches!(
-            self,
-            Preset::Ibm7535 | Preset::Ibm7535Friction | Preset::ArmVertical
-        )
-    }
-
-    /// Number of actuated joints or axes.
-    pub fn actuated_dofs(self) -> usize {
-        self.n_inputs()
-    }
-
-    /// What the outputs measure.
-    pub fn output_kinds(self, outputs: OutputsName) -> Vec<OutputKind> {
-        use OutputKind::*;
-        match (self, outputs) {
-            (Preset::LinearMotor, OutputsName::Sensors) => vec![Length, Force],
-            (_, OutputsName::Angles) => vec![Angle, Angle],
-            (Preset::LinearMotor | Preset::XyTable, _) => vec![Length, Length, Speed, Speed],
-            _ => vec![Angle, Angle, AngularRate, AngularRate],
-        }
-    }
-
-    /// Number of measured outputs.
-    pub fn n_outputs(self, outputs: OutputsName) -> usize {
-        self.output_kinds(outputs).len()
-    }
-
-    /// Actuator bounds of the physical device, `|u_i| <= b_i`.
-    pub fn input_bounds(self) -> Vec<f64> {
-        match self {
-            Preset::Ibm7535 => ArmParams::IBM7535.tau_max_nm.to_vec(),
-            Preset::Ibm7535Friction => ArmParams::IBM7535_FRICTION.tau_max_nm.to_vec(),
-            Preset::ArmVertical => ArmParams::ARM_VERTICAL.tau_max_nm.to_vec(),
-            Preset::XyTable => XyParams::TABLE.i_max_a.to_vec(),
-            Preset::LinearMotor => vec![MotorParams::BENCH.v_max],
-        }
-    }
-
     /// The preset's model with default options.
     pub fn model(self) -> AnyModel {
         build(&PlantConfig::preset_defaults(
@@ -179,10 +91,10 @@ pub fn model_hash(cfg: &PlantConfig) -> String {
 /// the backlash of the plant that will run it. Trajectory files carry it.
 pub fn dynamics_hash(cfg: &PlantConfig) -> String {
     let nominal = PlantConfig {
-        outputs: crate::config::OutputsName::FullState,
+        outputs: OutputsName::FullState,
         backlash: None,
         noise: None,
-        sensors: crate::config::SensorConfig::default(),
+        sensors: SensorConfig::default(),
         ..cfg.clone()
     };
     model_hash(&nominal)
@@ -205,20 +117,6 @@ macro_rules! with_model {
             $crate::presets::AnyModel::LinearMotorFullStateBacklash($m) => $body,
         }
     };
-}
-
-impl std::str::FromStr for Preset {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Preset::ALL
-            .iter()
-            .copied()
-            .find(|p| p.name() == s)
-            .ok_or_else(|| {
-                let names: Vec<_> = Preset::ALL.iter().map(|p| p.name()).collect();
-                format!("unknown model preset {s:?} (known: {})", names.join(", "))
-            })
-    }
 }
 
 #[cfg(test)]

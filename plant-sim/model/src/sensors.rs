@@ -1,9 +1,19 @@
-//! Sensor resolution: encoder counts and force-sensor resolution, applied to the outputs of the
-//! matching kind. Quantization rounds to the nearest multiple of the quantum (an encoder that
+//! Sensor resolution ([`SensorConfig`], the validated `[plant.sensors]`): encoder counts and
+//! force-sensor resolution, applied to the outputs of the matching kind. Quantization rounds to the nearest multiple of the quantum (an encoder that
 //! counts edges and reports the nearest count; half-way values round away from zero).
 
-use crate::config::SensorConfig;
 use crate::model::OutputKind;
+
+/// Validated quantization steps (0: none).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SensorConfig {
+    /// Encoder quantum of angles (rad).
+    pub angle_quantum: f64,
+    /// Encoder quantum of lengths (m).
+    pub length_quantum: f64,
+    /// Force-sensor resolution (N).
+    pub force_quantum: f64,
+}
 
 /// `v` rounded to the nearest multiple of `quantum`; `quantum == 0` leaves it as it is.
 pub fn quantize(v: f64, quantum: f64) -> f64 {
