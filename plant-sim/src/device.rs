@@ -15,11 +15,12 @@
 //! Test injections (`[plant.hardware.device.inject]` or the command line): every n-th sensor
 //! frame dropped, corrupted, duplicated or held back behind the next one, and a blackout.
 
+use crate::drive::{PlantState, PlantStats, advance};
+use crate::error::PlantError;
 use crate::hw::frame::{
     ACTUATOR_LEN, ActuatorFrame, Fresh, SENSOR_LEN, SensorFrame, SeqCheck, control, status,
 };
 use crate::hw::{HwError, LinkStats, io};
-use crate::process::{PlantError, PlantState, PlantStats, advance};
 use bus::clock::{monotonic_ns, sleep_until_ns};
 use msgs::{ActuatorCommand, MAX_OUTPUTS, command_flags, sample_flags};
 use plant_model::config::{PlantConfig, PlantMode};

@@ -4,8 +4,8 @@
 //! is mirrored into the status: enabled or braked, and a quick stop latches a fault (at rest at
 //! once) until a fault reset. Wiring, channel order, signs and scales can be checked alone.
 
-use super::frame::{ActuatorFrame, SensorFrame, control, status};
-use super::{HardwareBackend, HwError, LinkStats};
+use crate::hw::frame::{ActuatorFrame, SensorFrame, control, status};
+use crate::hw::{HardwareBackend, HwError, LinkStats};
 use plant_model::calibration::Calibration;
 
 pub struct Loopback {

@@ -18,7 +18,7 @@ pub mod loopback;
 pub mod plant;
 pub mod udp;
 
-use frame::{ActuatorFrame, FrameError, SensorFrame};
+use crate::hw::frame::{ActuatorFrame, FrameError, SensorFrame};
 
 #[derive(Debug, thiserror::Error)]
 pub enum HwError {

@@ -3,22 +3,22 @@
 //! come from the drive's sensor frames through the calibration, and the inputs go out as
 //! actuator frames. No true state: the samples leave `TRUE_STATE_VALID` cleared.
 //!
-//! Each plant step (timerfd at absolute instants): take the newest sensor frame, check the link
+//! The loop itself is the plant's real-time step loop ([`crate::step_loop::realtime`]); this
+//! module is its source. Each plant step: take the newest sensor frame, check the link
 //! (no fresh frame for `link_timeout_cycles` steps latches a fault: `TRIPPED | STOPPING`, quick
 //! stop requested), send the actuator frame, publish the sample. A command is applied when it
 //! arrives and its set-points go out at once. The drive's own faults (its watchdog) come in the
 //! status word and latch here too; a `RESET` command clears both and sends a fault reset.
 
-use super::frame::{ActuatorFrame, SensorFrame, control, status};
-use super::loopback::Loopback;
-use super::udp::UdpBackend;
-use super::{HardwareBackend, HwError, HwStats, io};
-use crate::process::{Fault, PlantError, PlantState, PlantStats, STOP_POLL, os};
-use bus::clock::{monotonic_ns, ns_to_timespec};
-use msgs::{MAX_INPUTS, MAX_OUTPUTS, PlantSample, sample_flags};
-use nix::errno::Errno;
-use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags};
-use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
+use crate::drive::{Fault, PlantState, PlantStats};
+use crate::error::PlantError;
+use crate::hw::frame::{ActuatorFrame, SensorFrame, control, status};
+use crate::hw::loopback::Loopback;
+use crate::hw::udp::UdpBackend;
+use crate::hw::{HardwareBackend, HwError, HwStats, io};
+use crate::step_loop::{self, Arrival, GridStep, Source};
+use msgs::{ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, PlantSample, sample_flags};
+use plant_model::calibration::Calibration;
 use plant_model::config::{PlantConfig, PlantMode};
 use plant_model::hardware::{BackendConfig, HardwareConfig};
 use plant_model::model::Model;
@@ -167,9 +167,6 @@ pub fn run<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, N
     Ok(stats)
 }
 
-const TOKEN_TIMER: u64 = 0;
-const TOKEN_COMMAND: u64 = 1;
-
 #[allow(clippy::too_many_arguments)]
 fn serve<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>>(
     model: &M,
@@ -207,121 +204,70 @@ fn serve<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>
     };
     link.last = first;
 
-    let node = bus::node(instance, "plant")?;
-    let samples = bus::sample_service(&node, instance)?;
-    let commands = bus::command_service(&node, instance)?;
-    let cmd_event = bus::event_service(&node, instance, msgs::TOPIC_COMMAND_EVENT)?;
-    let publisher = samples
-        .publisher_builder()
-        .create()
-        .map_err(bus::port_error("publisher"))?;
-    let subscriber = commands
-        .subscriber_builder()
-        .create()
-        .map_err(bus::port_error("subscriber"))?;
-    let listener = cmd_event
-        .listener_builder()
-        .create()
-        .map_err(bus::port_error("listener"))?;
-    let epoll = Epoll::new(EpollCreateFlags::EPOLL_CLOEXEC).map_err(os("epoll_create"))?;
-    let timer = TimerFd::new(
-        ClockId::CLOCK_MONOTONIC,
-        TimerFlags::TFD_NONBLOCK | TimerFlags::TFD_CLOEXEC,
-    )
-    .map_err(os("timerfd_create"))?;
-    epoll
-        .add(&timer, EpollEvent::new(EpollFlags::EPOLLIN, TOKEN_TIMER))
-        .map_err(os("epoll_ctl(timerfd)"))?;
-    epoll
-        .add(
-            bus::sys::borrow_fd(&listener),
-            EpollEvent::new(EpollFlags::EPOLLIN, TOKEN_COMMAND),
-        )
-        .map_err(os("epoll_ctl(listener)"))?;
-
-    let slack = bus::clock::minimise_timer_slack();
-    let step_ns = u64::try_from(step.as_nanos()).unwrap_or(u64::MAX).max(1);
-    let origin = monotonic_ns();
-    publisher
-        .send_copy(sample(&mut st, &mut link, cal, origin))
-        .map_err(bus::port_error("publish sample"))?;
-    let mut next_grid: u64 = 1;
-    tracing::info!(instance, step = ?step, timer_slack_1ns = slack, "hardware plant ready");
-
-    let mut events = [EpollEvent::empty(); 4];
-    while !stop.load(Ordering::Relaxed) {
-        timer
-            .set(
-                Expiration::OneShot(ns_to_timespec(origin + next_grid * step_ns)),
-                TimerSetTimeFlags::TFD_TIMER_ABSTIME,
-            )
-            .map_err(os("timerfd_settime"))?;
-        let n = match epoll.wait(&mut events, STOP_POLL.as_millis() as u16) {
-            Ok(n) => n,
-            Err(Errno::EINTR) => continue,
-            Err(e) => {
-                return Err(PlantError::Os {
-                    what: "epoll_wait",
-                    source: e,
-                });
-            }
-        };
-        let mut command_ready = false;
-        for ev in &events[..n] {
-            match ev.data() {
-                TOKEN_TIMER => {
-                    let _ = timer.wait();
-                }
-                _ => command_ready = true,
-            }
-        }
-
-        let now = monotonic_ns();
-        let due = now.saturating_sub(origin) / step_ns;
-        if due >= next_grid {
-            st.stats.missed_steps += due - next_grid;
-            st.t_ns = due * step_ns;
-            let fresh = receive(
-                &mut st,
-                &mut link,
-                backend,
-                model,
-                due,
-                hw.link_timeout_cycles,
-            )?;
-            send(&mut st, &mut link, backend, cal)?;
-            // A sample is a measurement: none while the link is silent (the controller's
-            // freshness check sees it as a plant that stopped talking).
-            if fresh {
-                publisher
-                    .send_copy(sample(&mut st, &mut link, cal, origin + due * step_ns))
-                    .map_err(bus::port_error("publish sample"))?;
-            }
-            next_grid = due + 1;
-        }
-
-        if command_ready {
-            listener
-                .try_wait(|_| {})
-                .map_err(bus::port_error("drain command events"))?;
-            let mut newest = None;
-            while let Some(c) = subscriber
-                .receive()
-                .map_err(bus::port_error("receive command"))?
-            {
-                newest = Some(*c);
-            }
-            if let Some(cmd) = newest {
-                command(&mut st, &mut link, model, &cmd, monotonic_ns());
-                send(&mut st, &mut link, backend, cal)?;
-            }
-        }
-        // As in the simulated plant: the watchdog looks after the waiting commands are taken
-        // (its stop goes out with the next step's frame).
-        st.watchdog(model, monotonic_ns());
-    }
+    let mut source = Hardware {
+        model,
+        st,
+        link,
+        backend,
+        cal,
+        timeout_cycles: hw.link_timeout_cycles,
+    };
+    step_loop::realtime(&mut source, step, instance, stop)?;
+    let Hardware { mut st, link, .. } = source;
     st.stats.plant_time_ns = st.t_ns;
     Ok((st.stats, link.hw))
+}
+
+/// The hardware backend as the real-time loop's source: the drive state, the link, and the
+/// calibration between them.
+struct Hardware<'a, M, const NX: usize, const NU: usize, const NY: usize> {
+    model: &'a M,
+    st: PlantState<NX, NU, NY>,
+    link: Link,
+    backend: &'a mut dyn HardwareBackend,
+    cal: &'a Calibration,
+    timeout_cycles: u32,
+}
+
+impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> Source
+    for Hardware<'_, M, NX, NU, NY>
+{
+    const READY: &'static str = "hardware plant ready";
+
+    fn first_sample(&mut self, mono_ns: u64) -> PlantSample {
+        sample(&mut self.st, &mut self.link, self.cal, mono_ns)
+    }
+
+    /// Take the newest sensor frame (and check the link), send the actuator frame, and give the
+    /// sample of a fresh frame.
+    fn step(&mut self, at: GridStep) -> Result<Option<PlantSample>, PlantError> {
+        self.st.stats.missed_steps += at.missed;
+        self.st.t_ns = at.plant_ns;
+        let fresh = receive(
+            &mut self.st,
+            &mut self.link,
+            self.backend,
+            self.model,
+            at.k,
+            self.timeout_cycles,
+        )?;
+        send(&mut self.st, &mut self.link, self.backend, self.cal)?;
+        // A sample is a measurement: none while the link is silent (the controller's
+        // freshness check sees it as a plant that stopped talking).
+        Ok(fresh.then(|| sample(&mut self.st, &mut self.link, self.cal, at.mono_ns)))
+    }
+
+    /// Apply the command; its set-points go out at once.
+    fn command(&mut self, cmd: &ActuatorCommand, at: Arrival) -> Result<(), PlantError> {
+        command(&mut self.st, &mut self.link, self.model, cmd, at.mono_ns);
+        send(&mut self.st, &mut self.link, self.backend, self.cal)?;
+        Ok(())
+    }
+
+    /// As in the simulated plant (its stop goes out with the next step's frame).
+    fn watchdog(&mut self, now_ns: u64) {
+        self.st.watchdog(self.model, now_ns);
+    }
 }
 
 /// Apply a command from the controller; a `RESET` clears the link fault too and starts the
@@ -330,7 +276,7 @@ fn command<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, N
     st: &mut PlantState<NX, NU, NY>,
     link: &mut Link,
     model: &M,
-    cmd: &msgs::ActuatorCommand,
+    cmd: &ActuatorCommand,
     applied_ns: u64,
 ) {
     let had_fault = st.fault.is_some() || link.fault || link.last.status & status::FAULT != 0;
@@ -392,7 +338,7 @@ fn send<const NX: usize, const NU: usize, const NY: usize>(
     st: &mut PlantState<NX, NU, NY>,
     link: &mut Link,
     backend: &mut dyn HardwareBackend,
-    cal: &plant_model::calibration::Calibration,
+    cal: &Calibration,
 ) -> Result<(), HwError> {
     link.seq += 1;
     let mut f = ActuatorFrame {
@@ -427,7 +373,7 @@ fn send<const NX: usize, const NU: usize, const NY: usize>(
 fn sample<const NX: usize, const NU: usize, const NY: usize>(
     st: &mut PlantState<NX, NU, NY>,
     link: &mut Link,
-    cal: &plant_model::calibration::Calibration,
+    cal: &Calibration,
     stamp_mono_ns: u64,
 ) -> PlantSample {
     let mut y = [0.0; MAX_OUTPUTS];
@@ -516,7 +462,7 @@ cycle = "1ms"
 
     use super::*;
     use crate::hw::LinkStats;
-    use msgs::{ActuatorCommand, command_flags};
+    use msgs::command_flags;
     use plant_model::xy_table::{XyParams, XyTable};
     use std::collections::VecDeque;
 

@@ -2,8 +2,8 @@
 //! stub device on loopback, or any device speaking [`super::frame`]). Stack buffers only: no
 //! allocation per frame.
 
-use super::frame::{ACTUATOR_LEN, ActuatorFrame, Fresh, SENSOR_LEN, SensorFrame, SeqCheck};
-use super::{HardwareBackend, HwError, LinkStats, io};
+use crate::hw::frame::{ACTUATOR_LEN, ActuatorFrame, Fresh, SENSOR_LEN, SensorFrame, SeqCheck};
+use crate::hw::{HardwareBackend, HwError, LinkStats, io};
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
 

@@ -1,0 +1,595 @@
+//! The drive state of a plant: the integrated state and the input held, the command handling
+//! of a drive (duplicates, gaps, a restarted controller, `TRIP`, `RESET`, `DISABLED`, clipping
+//! to the actuator limits), the command watchdog and the stops (category 0: zero torque;
+//! category 1: the controlled stop, ending in the holding brakes), the noise and the sensors,
+//! and the samples it gives. No bus: the sources of the step loops ([`crate::step_loop`]) and
+//! the stub device drive it, in real time with the instants their loops read.
+
+use crate::error::PlantError;
+use crate::hw::HwStats;
+use bus::clock::monotonic_ns;
+use msgs::{
+    ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, StepRequest, sample_flags,
+};
+use nalgebra::SVector;
+use plant_model::config::{NoiseConfig, PlantConfig, SensorConfig};
+use plant_model::integrate::{rk4_max_step, rk4_substeps_with};
+use plant_model::model::Model;
+use plant_model::noise::{self, CovarianceError, Gaussian};
+use rand_chacha::ChaCha8Rng;
+
+/// What the plant did, reported when it stops.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct PlantStats {
+    /// Samples published (real-time) or answered (lock-step).
+    pub samples: u64,
+    /// Real-time step instants passed without a sample because the plant woke late.
+    pub missed_steps: u64,
+    /// Commands applied.
+    pub commands_applied: u64,
+    /// Commands refused (wrong number of inputs, non-finite values).
+    pub commands_rejected: u64,
+    /// Commands that were clipped to the actuator limits.
+    pub commands_saturated: u64,
+    /// Commands received twice (same or older sequence, not newer stamp).
+    pub commands_duplicate: u64,
+    /// Commands missing in the sequence.
+    pub commands_gap: u64,
+    /// A controller restarted (its sequence began again with newer stamps).
+    pub controller_restarts: u64,
+    /// Commands ignored while a trip was latched.
+    pub commands_ignored_tripped: u64,
+    /// Stops: category 0 (zero torque at once: a TRIP or non-finite command) and category 1
+    /// (the command watchdog: decelerate, then zero torque).
+    pub stops_category0: u64,
+    pub stops_category1: u64,
+    /// The watchdog's last detection: how long no fresh command had come, ns, and the period
+    /// of the last command (0 if it never fired).
+    pub watchdog_silence_ns: u64,
+    pub watchdog_period_ns: u64,
+    /// The silence at the watchdog's look before the one that fired (so the stop started at
+    /// the first look after the limit: this is at most the limit).
+    pub watchdog_previous_look_ns: u64,
+    /// The largest actuator speed at the stop of the process (SI units): at rest after a
+    /// controlled stop.
+    pub final_actuator_speed: f64,
+    /// Plant time at the stop, in ns.
+    pub plant_time_ns: u64,
+    /// A hardware plant: its link's counters and the stub device's report.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hardware: Option<HwStats>,
+}
+
+/// The plant's noise sources and their generator.
+pub(crate) struct NoiseState<const NX: usize, const NY: usize> {
+    rng: ChaCha8Rng,
+    system: Option<Gaussian<NX>>,
+    measurement: Option<Gaussian<NY>>,
+}
+
+impl<const NX: usize, const NY: usize> NoiseState<NX, NY> {
+    fn new(cfg: Option<&NoiseConfig>, n_nominal: usize) -> Result<Self, PlantError> {
+        let bad = |e: CovarianceError| PlantError::Noise(e.to_string());
+        let Some(n) = cfg else {
+            return Ok(Self {
+                rng: noise::rng(0),
+                system: None,
+                measurement: None,
+            });
+        };
+        Ok(Self {
+            rng: noise::rng(n.seed),
+            system: n
+                .system_intensity
+                .as_ref()
+                .map(|r| Gaussian::from_rows(r, n_nominal))
+                .transpose()
+                .map_err(bad)?,
+            measurement: n
+                .measurement_covariance
+                .as_ref()
+                .map(|r| Gaussian::from_rows(r, NY))
+                .transpose()
+                .map_err(bad)?,
+        })
+    }
+
+    /// The system noise's increment over a step of `h_s`: covariance `Xi h`.
+    fn add_system(&mut self, h_s: f64, x: &mut SVector<f64, NX>) {
+        if let Some(g) = &self.system {
+            *x += g.draw(&mut self.rng, h_s.sqrt());
+        }
+    }
+}
+
+/// A latched drive fault: cleared only by a command flagged `RESET`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Fault<const NU: usize> {
+    /// Stop category 0: zero torque from the fault on.
+    ZeroTorque,
+    /// Stop category 1: each actuator decelerated with its full bound against its velocity
+    /// at the trip (`direction`), then zero torque once it reversed or came to rest.
+    ControlledStop {
+        direction: [f64; NU],
+        stopped: [bool; NU],
+    },
+}
+
+/// A velocity below this (SI units) counts as at rest for the controlled stop.
+const REST_VELOCITY: f64 = 1e-3;
+
+/// The integrated state and the input being held.
+pub(crate) struct PlantState<const NX: usize, const NU: usize, const NY: usize> {
+    pub(crate) fault: Option<Fault<NU>>,
+    pub(crate) watchdog_periods: u32,
+    /// Arrival stamp and period of the last fresh command (the watchdog's clock).
+    pub(crate) last_arrival_ns: u64,
+    /// The silence the watchdog saw at its last look.
+    pub(crate) last_look_silence_ns: u64,
+    pub(crate) last_period_ns: u64,
+    /// (sequence, stamp) of the newest command seen, for duplicates and gaps.
+    pub(crate) last_seen: Option<(u64, u64)>,
+    pub(crate) t_ns: u64,
+    pub(crate) x: SVector<f64, NX>,
+    pub(crate) u: SVector<f64, NU>,
+    pub(crate) saturated: bool,
+    /// (sequence, CLOCK_MONOTONIC stamp) of the last applied command.
+    pub(crate) last_cmd: Option<(u64, u64)>,
+    /// The drive is not enabled: no command yet, or the last one was flagged `DISABLED`.
+    pub(crate) brake: bool,
+    pub(crate) seq: u64,
+    pub(crate) stats: PlantStats,
+    pub(crate) noise: NoiseState<NX, NY>,
+    pub(crate) sensors: SensorConfig,
+    /// Test fault injection: the plant time of the sample to carry a NaN output (once).
+    pub(crate) inject_nan_at_ns: Option<u64>,
+}
+
+impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
+    pub(crate) fn new<M: Model<NX, NU, NY>>(
+        model: &M,
+        cfg: &PlantConfig,
+    ) -> Result<Self, PlantError> {
+        Ok(Self {
+            fault: None,
+            watchdog_periods: cfg.watchdog_periods,
+            inject_nan_at_ns: cfg.inject_nan_output_at_ns,
+            last_arrival_ns: 0,
+            last_look_silence_ns: 0,
+            last_period_ns: 0,
+            last_seen: None,
+            t_ns: 0,
+            x: model.state_from_nominal(&cfg.x0),
+            u: SVector::zeros(),
+            saturated: false,
+            last_cmd: None,
+            brake: true,
+            seq: 0,
+            stats: PlantStats::default(),
+            noise: NoiseState::new(cfg.noise.as_ref(), cfg.preset.n_states())?,
+            sensors: cfg.sensors,
+        })
+    }
+
+    /// One lock-step request: apply its command, integrate its interval with `substeps` RK4
+    /// steps (and the system noise), answer the sample at its end.
+    pub(crate) fn step<M: Model<NX, NU, NY>>(
+        &mut self,
+        model: &M,
+        req: &StepRequest,
+        substeps: u32,
+    ) -> PlantSample {
+        self.apply(model, &req.command, monotonic_ns());
+        if self.brake {
+            // The drive is not enabled: the plant stands still over the interval.
+            self.t_ns += req.interval_ns;
+            return self.sample(model, monotonic_ns(), sample_flags::LOCKSTEP);
+        }
+        let t0_s = self.t_ns as f64 * 1e-9;
+        let noise = &mut self.noise;
+        self.x = rk4_substeps_with(
+            model,
+            t0_s,
+            &self.x,
+            &self.u,
+            req.interval_ns as f64 * 1e-9,
+            substeps,
+            |h, x| noise.add_system(h, x),
+        );
+        self.t_ns += req.interval_ns;
+        self.sample(model, monotonic_ns(), sample_flags::LOCKSTEP)
+    }
+
+    /// What the sensors give: the outputs with measurement noise, quantized as configured.
+    fn measure<M: Model<NX, NU, NY>>(&mut self, model: &M) -> SVector<f64, NY> {
+        let mut y = model.output(&self.x);
+        if let Some(g) = &self.noise.measurement {
+            y += g.draw(&mut self.noise.rng, 1.0);
+        }
+        for (i, kind) in model.output_kinds().iter().enumerate() {
+            y[i] = plant_model::sensors::quantize(y[i], self.sensors.quantum(*kind));
+        }
+        y
+    }
+
+    /// Take a command's inputs, clipped to the model's limits, from now on; or, as a drive
+    /// would: a duplicate is ignored, a `TRIP` or non-finite command removes the torque at
+    /// once (category 0), and while a trip is latched only a `RESET` command is obeyed.
+    pub(crate) fn apply<M: Model<NX, NU, NY>>(
+        &mut self,
+        model: &M,
+        cmd: &ActuatorCommand,
+        stamp_mono_ns: u64,
+    ) {
+        use msgs::command_flags;
+        match self.last_seen {
+            Some((seq, stamp)) if cmd.seq <= seq => {
+                if cmd.stamp_mono_ns <= stamp {
+                    self.stats.commands_duplicate += 1;
+                    return;
+                }
+                // The sequence began again with newer stamps: a restarted controller.
+                self.stats.controller_restarts += 1;
+            }
+            Some((seq, _)) => self.stats.commands_gap += cmd.seq - seq - 1,
+            None => {}
+        }
+        self.last_seen = Some((cmd.seq, cmd.stamp_mono_ns));
+        self.last_arrival_ns = stamp_mono_ns;
+        self.last_period_ns = cmd.period_ns;
+        if cmd.flags & command_flags::RESET != 0 && self.fault.is_some() {
+            tracing::info!("plant: trip reset by the controller");
+            self.fault = None;
+        }
+        let inputs = &cmd.inputs[..NU];
+        let bad = cmd.n_inputs as usize != NU || inputs.iter().any(|v| !v.is_finite());
+        if bad {
+            self.stats.commands_rejected += 1;
+        }
+        if bad || cmd.flags & command_flags::TRIP != 0 {
+            if matches!(self.fault, Some(Fault::ControlledStop { .. })) {
+                // The controlled stop in progress goes on (it ends in zero torque): a
+                // controller that trips because it saw this stop does not cut it short.
+                self.stats.commands_ignored_tripped += 1;
+                return;
+            }
+            if self.fault != Some(Fault::ZeroTorque) {
+                self.stats.stops_category0 += 1;
+            }
+            self.fault = Some(Fault::ZeroTorque);
+            self.u = SVector::zeros();
+            self.brake = false;
+            self.last_cmd = Some((cmd.seq, stamp_mono_ns));
+            return;
+        }
+        if self.fault.is_some() {
+            self.stats.commands_ignored_tripped += 1;
+            return;
+        }
+        let bounds = model.input_bounds();
+        let mut saturated = false;
+        for i in 0..NU {
+            let b = bounds[i];
+            let v = inputs[i];
+            saturated |= v.abs() > b;
+            self.u[i] = v.clamp(-b, b);
+        }
+        self.saturated = saturated;
+        self.stats.commands_saturated += u64::from(saturated);
+        self.stats.commands_applied += 1;
+        self.last_cmd = Some((cmd.seq, stamp_mono_ns));
+        self.brake = cmd.flags & msgs::command_flags::DISABLED != 0;
+    }
+
+    /// The command watchdog (real time): no fresh command for `watchdog_periods` of the last
+    /// command's own period starts a controlled stop (category 1), latched.
+    pub(crate) fn watchdog<M: Model<NX, NU, NY>>(&mut self, model: &M, now_ns: u64) {
+        if self.fault.is_some() || self.last_cmd.is_none() || self.brake || self.last_period_ns == 0
+        {
+            return;
+        }
+        let limit = self
+            .last_period_ns
+            .saturating_mul(u64::from(self.watchdog_periods));
+        let silence = now_ns.saturating_sub(self.last_arrival_ns);
+        let previous = std::mem::replace(&mut self.last_look_silence_ns, silence);
+        if silence > limit {
+            self.stats.watchdog_previous_look_ns = previous;
+            tracing::warn!(
+                silent_ms = (now_ns - self.last_arrival_ns) as f64 * 1e-6,
+                "plant: no fresh command: controlled stop"
+            );
+            self.stats.watchdog_silence_ns = now_ns - self.last_arrival_ns;
+            self.stats.watchdog_period_ns = self.last_period_ns;
+            self.controlled_stop(model);
+        }
+    }
+
+    /// Start a controlled stop (category 1), latched: each actuator decelerated with its full
+    /// bound against its velocity now.
+    pub(crate) fn controlled_stop<M: Model<NX, NU, NY>>(&mut self, model: &M) {
+        let mut direction = [0.0; NU];
+        for (i, d) in direction.iter_mut().enumerate() {
+            *d = model.actuator_velocity(&self.x, i).signum();
+        }
+        self.fault = Some(Fault::ControlledStop {
+            direction,
+            stopped: [false; NU],
+        });
+        self.stats.stops_category1 += 1;
+    }
+
+    /// The input of a controlled stop for the coming step: full bound against each moving
+    /// actuator's velocity, zero once it reversed or is at rest; when every actuator has
+    /// stopped, zero torque with the holding brakes on (the plant stands still), as a drive
+    /// does at the end of a category 1 stop.
+    fn stop_input<M: Model<NX, NU, NY>>(&mut self, model: &M) {
+        let bounds = model.input_bounds();
+        if let Some(Fault::ControlledStop { direction, stopped }) = &mut self.fault {
+            for i in 0..NU {
+                let v = model.actuator_velocity(&self.x, i);
+                if !stopped[i] && (v.abs() < REST_VELOCITY || v * direction[i] <= 0.0) {
+                    stopped[i] = true;
+                }
+                self.u[i] = if stopped[i] {
+                    0.0
+                } else {
+                    -direction[i] * bounds[i]
+                };
+            }
+            if stopped.iter().all(|s| *s) && !self.brake {
+                // Stopped (within one step's velocity change): the brakes hold it there.
+                self.brake = true;
+                self.x = model.braked(&self.x);
+            }
+        }
+    }
+
+    /// `TRIPPED` with a latched fault, and `STOPPING` while a controlled stop runs.
+    pub(crate) fn fault_flags(&self) -> u32 {
+        match self.fault {
+            None => 0,
+            Some(Fault::ZeroTorque) => sample_flags::TRIPPED,
+            Some(Fault::ControlledStop { stopped, .. }) => {
+                if stopped.iter().any(|s| !s) {
+                    sample_flags::TRIPPED | sample_flags::STOPPING
+                } else {
+                    sample_flags::TRIPPED
+                }
+            }
+        }
+    }
+
+    pub(crate) fn sample<M: Model<NX, NU, NY>>(
+        &mut self,
+        model: &M,
+        stamp_mono_ns: u64,
+        extra_flags: u32,
+    ) -> PlantSample {
+        const { assert!(NX <= MAX_STATES && NU <= MAX_INPUTS && NY <= MAX_OUTPUTS) };
+        let y = self.measure(model);
+        let mut s = PlantSample {
+            seq: self.seq,
+            plant_time_ns: self.t_ns,
+            stamp_mono_ns,
+            n_outputs: NY as u32,
+            n_states: NX as u32,
+            n_inputs: NU as u32,
+            flags: sample_flags::TRUE_STATE_VALID | extra_flags,
+            ..Default::default()
+        };
+        s.outputs[..NY].copy_from_slice(y.as_slice());
+        if self.inject_nan_at_ns.is_some_and(|at| self.t_ns >= at) {
+            self.inject_nan_at_ns = None;
+            s.outputs[0] = f64::NAN;
+        }
+        s.true_state[..NX].copy_from_slice(self.x.as_slice());
+        s.applied_inputs[..NU].copy_from_slice(self.u.as_slice());
+        if let Some(f) = model.contact_force_n(&self.x) {
+            s.contact_force_n = f;
+            s.flags |= sample_flags::CONTACT_FORCE_VALID;
+        }
+        if let Some((seq, stamp)) = self.last_cmd {
+            s.last_cmd_seq = seq;
+            s.last_cmd_applied_mono_ns = stamp;
+            s.flags |= sample_flags::COMMAND_APPLIED;
+        }
+        if self.saturated {
+            s.flags |= sample_flags::SATURATED;
+        }
+        if self.brake {
+            s.flags |= sample_flags::DRIVE_DISABLED;
+        }
+        s.flags |= self.fault_flags();
+        self.seq += 1;
+        self.stats.samples += 1;
+        s
+    }
+}
+
+/// Integrate from the plant's time up to `t_ns` with steps no longer than `max_step_s`. Before
+/// the first command the plant stands still, as a drive that is not yet enabled holds its brakes
+/// (a vertical arm would otherwise fall while the controller connects).
+pub(crate) fn advance<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>>(
+    model: &M,
+    st: &mut PlantState<NX, NU, NY>,
+    t_ns: u64,
+    max_step_s: f64,
+) {
+    if t_ns <= st.t_ns {
+        return;
+    }
+    if st.brake {
+        st.t_ns = t_ns;
+        return;
+    }
+    st.stop_input(model);
+    if st.brake {
+        // The controlled stop has just ended: the brakes hold the state it reached (not one
+        // more step integrated with the brakes on).
+        st.t_ns = t_ns;
+        return;
+    }
+    let dt_s = (t_ns - st.t_ns) as f64 * 1e-9;
+    let noise = &mut st.noise;
+    st.x = rk4_max_step(
+        model,
+        st.t_ns as f64 * 1e-9,
+        &st.x,
+        &st.u,
+        dt_s,
+        max_step_s,
+        |h, x| noise.add_system(h, x),
+    );
+    st.t_ns = t_ns;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix2, Vector1, Vector2};
+    use plant_model::model::Dynamics;
+
+    use msgs::command_flags;
+    use plant_model::config::Preset;
+
+    fn xy_moving() -> (plant_model::xy_table::XyTable, PlantState<4, 2, 4>) {
+        let m = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
+        let cfg = PlantConfig::preset_defaults(Preset::XyTable, vec![0.0, 0.0, 0.3, -0.2]);
+        let st = PlantState::new(&m, &cfg).unwrap();
+        (m, st)
+    }
+
+    fn cmd(seq: u64, stamp: u64, u: [f64; 2], flags: u32) -> ActuatorCommand {
+        let mut inputs = [0.0; MAX_INPUTS];
+        inputs[..2].copy_from_slice(&u);
+        ActuatorCommand {
+            seq,
+            stamp_mono_ns: stamp,
+            period_ns: 10_000_000,
+            inputs,
+            n_inputs: 2,
+            flags,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn the_watchdog_stops_the_plant_after_five_command_periods_and_it_comes_to_rest() {
+        let (m, mut st) = xy_moving();
+        let t0 = 1_000_000_000;
+        st.apply(&m, &cmd(0, t0, [0.0, 0.0], 0), t0);
+        st.watchdog(&m, t0 + 50_000_000);
+        assert!(st.fault.is_none(), "5 periods of silence are tolerated");
+        st.watchdog(&m, t0 + 50_000_001);
+        assert!(matches!(st.fault, Some(Fault::ControlledStop { .. })));
+        assert_eq!(st.stats.stops_category1, 1);
+        let s = st.sample(&m, t0, 0);
+        assert_ne!(s.flags & sample_flags::STOPPING, 0);
+        assert_ne!(s.flags & sample_flags::TRIPPED, 0);
+        // Decelerated with the full bound against the velocity: -10 A on x (moving +), +10 on y.
+        st.stop_input(&m);
+        assert_eq!((st.u[0], st.u[1]), (-10.0, 10.0));
+        // A controller that resumes and trips on seeing the stop does not cut it short.
+        st.apply(
+            &m,
+            &cmd(1, t0 + 60_000_000, [0.0, 0.0], command_flags::TRIP),
+            t0 + 60_000_000,
+        );
+        assert!(matches!(st.fault, Some(Fault::ControlledStop { .. })));
+        assert_eq!(st.stats.stops_category0, 0);
+        st.stop_input(&m);
+        assert_eq!((st.u[0], st.u[1]), (-10.0, 10.0));
+        for step in 1..=1000u64 {
+            advance(&m, &mut st, step * 1_000_000, 1e-3);
+        }
+        let speed = (0..2)
+            .map(|i| m.actuator_velocity(&st.x, i).abs())
+            .fold(0.0, f64::max);
+        assert!(speed < 0.01, "at rest after the stop: {speed}");
+        assert_eq!((st.u[0], st.u[1]), (0.0, 0.0), "then zero torque");
+        let s = st.sample(&m, t0, 0);
+        assert_eq!(s.flags & sample_flags::STOPPING, 0);
+        assert_ne!(s.flags & sample_flags::TRIPPED, 0, "latched");
+        // Latched: a normal command is ignored, a RESET one clears it.
+        st.apply(&m, &cmd(2, t0 + 70_000_000, [5.0, 5.0], 0), t0 + 70_000_000);
+        assert_eq!((st.u[0], st.stats.commands_ignored_tripped), (0.0, 2));
+        st.apply(
+            &m,
+            &cmd(3, t0 + 80_000_000, [5.0, 5.0], command_flags::RESET),
+            t0 + 80_000_000,
+        );
+        assert!(st.fault.is_none());
+        assert_eq!(st.u[0], 5.0);
+    }
+
+    #[test]
+    fn a_trip_or_non_finite_command_removes_the_torque_at_once() {
+        let (m, mut st) = xy_moving();
+        st.apply(&m, &cmd(0, 10, [5.0, 5.0], 0), 10);
+        st.apply(&m, &cmd(1, 20, [5.0, 5.0], command_flags::TRIP), 20);
+        assert_eq!(st.fault, Some(Fault::ZeroTorque));
+        assert_eq!((st.u[0], st.u[1]), (0.0, 0.0));
+        let (m, mut st) = xy_moving();
+        st.apply(&m, &cmd(0, 10, [f64::NAN, 5.0], 0), 10);
+        assert_eq!(st.fault, Some(Fault::ZeroTorque));
+        assert_eq!(st.stats.commands_rejected, 1);
+        assert!(st.u.iter().all(|v| *v == 0.0));
+        assert_ne!(st.sample(&m, 0, 0).flags & sample_flags::TRIPPED, 0);
+    }
+
+    #[test]
+    fn duplicates_gaps_and_a_restarted_controller_are_told_apart() {
+        let (m, mut st) = xy_moving();
+        st.apply(&m, &cmd(3, 100, [1.0, 0.0], 0), 100);
+        st.apply(&m, &cmd(3, 100, [2.0, 0.0], 0), 101);
+        assert_eq!((st.stats.commands_duplicate, st.u[0]), (1, 1.0));
+        st.apply(&m, &cmd(6, 200, [3.0, 0.0], 0), 201);
+        assert_eq!(st.stats.commands_gap, 2);
+        st.apply(&m, &cmd(0, 900, [4.0, 0.0], command_flags::RESET), 901);
+        assert_eq!((st.stats.controller_restarts, st.u[0]), (1, 4.0));
+    }
+
+    /// x' = 0: the state is the integrated noise alone.
+    struct Still;
+    impl Dynamics<2, 1> for Still {
+        fn derivative(&self, _t: f64, _x: &Vector2<f64>, _u: &Vector1<f64>) -> Vector2<f64> {
+            Vector2::zeros()
+        }
+    }
+
+    #[test]
+    fn system_noise_has_covariance_xi_t_whatever_the_step() {
+        let xi = vec![vec![0.4, 0.1], vec![0.1, 0.2]];
+        let cfg = NoiseConfig {
+            seed: 3,
+            system_intensity: Some(xi),
+            measurement_covariance: None,
+        };
+        let t = 0.5;
+        for substeps in [2u32, 20, 200] {
+            let mut noise = NoiseState::<2, 2>::new(Some(&cfg), 2).unwrap();
+            let runs = 4_000;
+            let mut acc = Matrix2::zeros();
+            for _ in 0..runs {
+                let x = rk4_substeps_with(
+                    &Still,
+                    0.0,
+                    &Vector2::zeros(),
+                    &Vector1::zeros(),
+                    t,
+                    substeps,
+                    |h, x| noise.add_system(h, x),
+                );
+                acc += x * x.transpose();
+            }
+            let cov = acc / f64::from(runs);
+            let want = Matrix2::new(0.4, 0.1, 0.1, 0.2) * t;
+            // Sampling error of a (co)variance over 4000 runs: about 2 % of the largest variance.
+            assert!(
+                (cov - want).amax() < 0.08 * want.amax(),
+                "{substeps} steps: {cov} vs {want}"
+            );
+        }
+    }
+}

@@ -1,0 +1,251 @@
+//! The plant's step loops on the bus, written once over a pluggable source ([`Source`] in real
+//! time: the simulated model or the hardware backend; [`Stepper`] in lock-step: the simulated
+//! model).
+//!
+//! - Real time ([`realtime`]): the plant steps on CLOCK_MONOTONIC with its own step and
+//!   publishes a sample at every step instant (a timerfd armed at absolute instants). A command
+//!   takes effect at the moment it arrives, as a drive would apply it: the controller's event
+//!   wakes the plant (epoll over the iceoryx2 listener's descriptor and the timerfd), the
+//!   source is told of the newest waiting command with the instant it was taken, and stamps
+//!   when it applied it. The watchdog looks only after the waiting commands were taken.
+//! - Lock-step ([`lockstep`]): no wall clock. Each request is answered with the source's sample
+//!   at the end of its interval.
+//!
+//! Every port, the epoll set, the timer and the event buffer are made before the first step;
+//! inside the loops only the bus, the clock, epoll and the timerfd are called (and the source:
+//! a hardware backend's socket), and an error's context is a [`Port`] or a `&'static str`
+//! (nothing is built unless it fails).
+
+use crate::drive::PlantStats;
+use crate::error::{PlantError, os};
+use bus::Port;
+use bus::clock::{monotonic_ns, ns_to_timespec};
+use msgs::{ActuatorCommand, PlantSample, StepRequest};
+use nix::errno::Errno;
+use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags};
+use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// How often a blocked plant looks at its stop flag.
+pub(crate) const STOP_POLL: Duration = Duration::from_millis(100);
+
+/// A step instant of the real-time grid that has come.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct GridStep {
+    /// Its index on the grid (0 is the plant's start).
+    pub(crate) k: u64,
+    /// Step instants passed since the last one without a sample (the plant woke late).
+    pub(crate) missed: u64,
+    /// Its plant time, ns.
+    pub(crate) plant_ns: u64,
+    /// Its CLOCK_MONOTONIC instant, ns (the sample's stamp).
+    pub(crate) mono_ns: u64,
+}
+
+/// The moment a command was taken from the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Arrival {
+    /// CLOCK_MONOTONIC, ns.
+    pub(crate) mono_ns: u64,
+    /// Plant time, ns.
+    pub(crate) plant_ns: u64,
+}
+
+/// What the real-time loop drives: called from the loop, a source does not allocate, block or
+/// log per call (but for the rare event: a stop, a fault).
+pub(crate) trait Source {
+    /// The loop's log line once the bus is up.
+    const READY: &'static str;
+    /// The sample at plant time 0, stamped `mono_ns`, published before the first step.
+    fn first_sample(&mut self, mono_ns: u64) -> PlantSample;
+    /// A step instant has come: the source's sample of it, if it has one.
+    fn step(&mut self, at: GridStep) -> Result<Option<PlantSample>, PlantError>;
+    /// The newest waiting command, taken at `at`.
+    fn command(&mut self, cmd: &ActuatorCommand, at: Arrival) -> Result<(), PlantError>;
+    /// The command watchdog's look, after the waiting commands were taken.
+    fn watchdog(&mut self, now_ns: u64);
+}
+
+/// A lock-step plant: each request held over its interval, answered with the sample at its end.
+/// The bus's lock-step loop serves one, and the in-process plant is one (batch runs and design
+/// checks, without the bus): the same config gives the same samples.
+pub trait Stepper: Send {
+    fn step(&mut self, req: &StepRequest) -> PlantSample;
+    fn stats(&self) -> PlantStats;
+}
+
+const TOKEN_TIMER: u64 = 0;
+const TOKEN_COMMAND: u64 = 1;
+
+/// Serve the bus in real time from `source`, with a step of `step`, until `stop`.
+pub(crate) fn realtime<S: Source>(
+    source: &mut S,
+    step: Duration,
+    instance: &str,
+    stop: &AtomicBool,
+) -> Result<(), PlantError> {
+    let node = bus::node(instance, "plant")?;
+    let samples = bus::sample_service(&node, instance)?;
+    let commands = bus::command_service(&node, instance)?;
+    let cmd_event = bus::event_service(&node, instance, msgs::TOPIC_COMMAND_EVENT)?;
+    let publisher = samples
+        .publisher_builder()
+        .create()
+        .map_err(bus::create_failed(Port::SamplePublisher))?;
+    let subscriber = commands
+        .subscriber_builder()
+        .create()
+        .map_err(bus::create_failed(Port::CommandSubscriber))?;
+    let listener = cmd_event
+        .listener_builder()
+        .create()
+        .map_err(bus::create_failed(Port::CommandListener))?;
+
+    let epoll = Epoll::new(EpollCreateFlags::EPOLL_CLOEXEC).map_err(os("epoll_create"))?;
+    let timer = TimerFd::new(
+        ClockId::CLOCK_MONOTONIC,
+        TimerFlags::TFD_NONBLOCK | TimerFlags::TFD_CLOEXEC,
+    )
+    .map_err(os("timerfd_create"))?;
+    epoll
+        .add(&timer, EpollEvent::new(EpollFlags::EPOLLIN, TOKEN_TIMER))
+        .map_err(os("epoll_ctl(timerfd)"))?;
+    epoll
+        .add(
+            bus::sys::borrow_fd(&listener),
+            EpollEvent::new(EpollFlags::EPOLLIN, TOKEN_COMMAND),
+        )
+        .map_err(os("epoll_ctl(listener)"))?;
+
+    let slack = bus::clock::minimise_timer_slack();
+    let step_ns = u64::try_from(step.as_nanos()).unwrap_or(u64::MAX).max(1);
+    let origin = monotonic_ns();
+    // Sample 0 at plant time 0: the bus is up when the controller sees it.
+    publisher
+        .send_copy(source.first_sample(origin))
+        .map_err(bus::send_failed(Port::SamplePublisher))?;
+    let mut next_grid: u64 = 1;
+    tracing::info!(instance, step = ?step, timer_slack_1ns = slack, "{}", S::READY);
+
+    let mut events = [EpollEvent::empty(); 4];
+    while !stop.load(Ordering::Relaxed) {
+        timer
+            .set(
+                Expiration::OneShot(ns_to_timespec(origin + next_grid * step_ns)),
+                TimerSetTimeFlags::TFD_TIMER_ABSTIME,
+            )
+            .map_err(os("timerfd_settime"))?;
+        let n = match epoll.wait(&mut events, STOP_POLL.as_millis() as u16) {
+            Ok(n) => n,
+            Err(Errno::EINTR) => continue,
+            Err(e) => {
+                return Err(PlantError::Os {
+                    what: "epoll_wait",
+                    source: e,
+                });
+            }
+        };
+        let mut command_ready = false;
+        for ev in &events[..n] {
+            match ev.data() {
+                TOKEN_TIMER => {
+                    // Non-blocking read of the expiration count; the grid is recomputed from
+                    // the clock below, so the count itself is not needed.
+                    let _ = timer.wait();
+                }
+                _ => command_ready = true,
+            }
+        }
+
+        // Step the newest instant that has passed (counting the skipped ones).
+        let now = monotonic_ns();
+        let due = now.saturating_sub(origin) / step_ns;
+        if due >= next_grid {
+            let at = GridStep {
+                k: due,
+                missed: due - next_grid,
+                plant_ns: due * step_ns,
+                mono_ns: origin + due * step_ns,
+            };
+            if let Some(s) = source.step(at)? {
+                publisher
+                    .send_copy(s)
+                    .map_err(bus::send_failed(Port::SamplePublisher))?;
+            }
+            next_grid = due + 1;
+        }
+
+        if command_ready {
+            listener
+                .try_wait(|_| {})
+                .map_err(bus::wait_failed(Port::CommandListener))?;
+            let mut newest = None;
+            while let Some(c) = subscriber
+                .receive()
+                .map_err(bus::receive_failed(Port::CommandSubscriber))?
+            {
+                newest = Some(*c);
+            }
+            if let Some(cmd) = newest {
+                let now = monotonic_ns();
+                let at = Arrival {
+                    mono_ns: now,
+                    plant_ns: now - origin,
+                };
+                source.command(&cmd, at)?;
+            }
+        }
+        // The watchdog looks after the commands waiting have been taken: a plant that was
+        // itself held up (SIGSTOP, a stall) finds the controller's newest command fresh.
+        source.watchdog(monotonic_ns());
+    }
+    Ok(())
+}
+
+/// Serve the bus in lock-step from `stepper` until `stop` (`substeps` for the log line).
+pub(crate) fn lockstep<S: Stepper>(
+    stepper: &mut S,
+    substeps: u32,
+    instance: &str,
+    stop: &AtomicBool,
+) -> Result<(), PlantError> {
+    let node = bus::node(instance, "plant")?;
+    let step = bus::step_service(&node, instance)?;
+    let req_event = bus::event_service(&node, instance, msgs::TOPIC_STEP_REQUEST_EVENT)?;
+    let resp_event = bus::event_service(&node, instance, msgs::TOPIC_STEP_RESPONSE_EVENT)?;
+    let server = step
+        .server_builder()
+        .create()
+        .map_err(bus::create_failed(Port::StepServer))?;
+    let listener = req_event
+        .listener_builder()
+        .create()
+        .map_err(bus::create_failed(Port::StepRequestListener))?;
+    let notifier = resp_event
+        .notifier_builder()
+        .create()
+        .map_err(bus::create_failed(Port::StepResponseNotifier))?;
+    tracing::info!(instance, substeps, "lock-step plant ready");
+
+    while !stop.load(Ordering::Relaxed) {
+        bus::wait(&listener, STOP_POLL, Port::StepRequestListener)?;
+        let mut answered = false;
+        while let Some(active) = server
+            .receive()
+            .map_err(bus::receive_failed(Port::StepServer))?
+        {
+            let sample = stepper.step(active.payload());
+            active
+                .send_copy(sample)
+                .map_err(bus::send_failed(Port::StepServer))?;
+            answered = true;
+        }
+        if answered {
+            notifier
+                .notify()
+                .map_err(bus::notify_failed(Port::StepResponseNotifier))?;
+        }
+    }
+    Ok(())
+}
