@@ -238,10 +238,6 @@ pub enum BusError {
     Notify(#[from] NotifyError),
     #[error(transparent)]
     Wait(#[from] WaitError),
-    /// Deprecated: made only by [`port_error`] and [`crate::wait_events`] (untyped context and
-    /// detail), which go once their last callers use the typed helpers.
-    #[error("{what}: {detail}")]
-    Untyped { what: String, detail: String },
 }
 
 /// An iceoryx2 port-creation error, with the port it was for.
@@ -310,17 +306,6 @@ pub fn wait_failed(port: Port) -> impl FnOnce(ListenerWaitError) -> BusError {
     move |error| WaitError { port, error }.into()
 }
 
-/// Deprecated: map any iceoryx2 port error into a [`BusError::Untyped`] with context. Use the
-/// typed helpers ([`create_failed`], [`receive_failed`], [`send_failed`], [`notify_failed`],
-/// [`wait_failed`]); kept, with its signature, until the controller's loop driver is
-/// converted. The context is turned into a `String` on error only.
-pub fn port_error<E: fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> BusError {
-    move |e| BusError::Untyped {
-        what: what.into(),
-        detail: format!("{e:?}"),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -371,9 +356,6 @@ mod tests {
                 .starts_with("cannot wait for events on the command-event listener"),
             "{e}"
         );
-        // The deprecated helper keeps its message shape.
-        let e = port_error("receive request")(ListenerWaitError::InternalFailure);
-        assert_eq!(e.to_string(), "receive request: InternalFailure");
     }
 
     #[test]

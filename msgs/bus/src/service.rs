@@ -207,23 +207,6 @@ pub fn wait(
     }
 }
 
-/// Deprecated: [`wait`] with an untyped context (a [`BusError::Untyped`], its `what` made on
-/// error only); kept, with its signature, until the controller's loop driver is converted.
-pub fn wait_events(
-    listener: &iceoryx2::port::listener::Listener<Svc>,
-    timeout: std::time::Duration,
-    what: &str,
-) -> Result<(), BusError> {
-    use iceoryx2::port::listener::ListenerWaitError;
-    match listener.timed_wait(|_| {}, timeout) {
-        Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
-        Err(e) => Err(BusError::Untyped {
-            what: what.to_string(),
-            detail: format!("{e:?}"),
-        }),
-    }
-}
-
 /// Remove the stale resources of this instance's dead nodes (a peer that crashed: iceoryx2
 /// knows it from its released file lock). Returns `(cleaned, failed)`. Not for the real-time
 /// loop: it lists the node directory.

@@ -8,40 +8,11 @@ use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::notifier::NotifierNotifyError;
 use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::port::{ReceiveError, SendError};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: defers every operation to the system allocator; only counts, per thread, with a
-// const-initialised thread-local that itself never allocates.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: pair_tests::alloc::Counting = pair_tests::alloc::Counting;
 
-fn allocations() -> u64 {
-    ALLOCS.with(|c| c.get())
-}
+use pair_tests::alloc::allocations;
 
 /// `n` ticks' worth of mapped results, `ok` or failed; how many were errors.
 fn ticks(n: u32, ok: bool) -> u32 {
@@ -78,7 +49,7 @@ fn ticks(n: u32, ok: bool) -> u32 {
                 Err(PublisherCreateError::UnableToCreateDataSegment)
             })
             .map_err(bus::create_failed(Port::SamplePublisher)),
-            Ok::<(), SendError>(()).map_err(bus::port_error("publish sample")),
+            Ok::<(), SendError>(()).map_err(bus::send_failed(Port::SamplePublisher)),
         ];
         errors += r.iter().filter(|r| r.is_err()).count() as u32;
         std::hint::black_box(&r);

@@ -7,6 +7,7 @@ use crate::rt::driver::Exchange;
 use crate::rt::error::{RunError, SetupError};
 use crate::telemetry::Live;
 use crate::tick::Ticker;
+use bus::Port;
 use bus::clock::monotonic_ns;
 use bus::{BusNode, EventService, StepService, Svc};
 use iceoryx2::pending_response::PendingResponse;
@@ -51,15 +52,15 @@ impl LockStep {
         let client = step
             .client_builder()
             .create()
-            .map_err(bus::port_error("step client"))?;
+            .map_err(bus::create_failed(Port::StepClient))?;
         let notifier = req_event
             .notifier_builder()
             .create()
-            .map_err(bus::port_error("notifier"))?;
+            .map_err(bus::create_failed(Port::StepRequestNotifier))?;
         let listener = resp_event
             .listener_builder()
             .create()
-            .map_err(bus::port_error("listener"))?;
+            .map_err(bus::create_failed(Port::StepResponseListener))?;
         Ok(Self {
             pending: None,
             next: None,
@@ -88,11 +89,11 @@ impl LockStep {
         self.pending = Some(
             self.client
                 .send_copy(req)
-                .map_err(bus::port_error("send step request"))?,
+                .map_err(bus::send_failed(Port::StepClient))?,
         );
         self.notifier
             .notify()
-            .map_err(bus::port_error("notify request"))?;
+            .map_err(bus::notify_failed(Port::StepRequestNotifier))?;
         Ok(())
     }
 
@@ -105,7 +106,7 @@ impl LockStep {
         loop {
             if let Some(r) = pending
                 .receive()
-                .map_err(bus::port_error("receive step response"))?
+                .map_err(bus::receive_failed(Port::StepClient))?
             {
                 return Ok(Some(*r));
             }
@@ -115,7 +116,7 @@ impl LockStep {
             if monotonic_ns() > deadline {
                 return Err(self.silent("step response"));
             }
-            bus::wait_events(&self.listener, EVENT_WAIT, "wait for step response")?;
+            bus::wait(&self.listener, EVENT_WAIT, Port::StepResponseListener)?;
         }
     }
 }
@@ -140,7 +141,7 @@ impl Exchange for LockStep {
                     command: first,
                     interval_ns: 0,
                 })
-                .map_err(bus::port_error("send step request"))?;
+                .map_err(bus::send_failed(Port::StepClient))?;
             if p.number_of_server_connections() > 0 {
                 break p;
             }
@@ -153,7 +154,7 @@ impl Exchange for LockStep {
         self.pending = Some(pending);
         self.notifier
             .notify()
-            .map_err(bus::port_error("notify request"))?;
+            .map_err(bus::notify_failed(Port::StepRequestNotifier))?;
         Ok(self.answer(stop)?)
     }
 

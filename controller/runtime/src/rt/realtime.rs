@@ -8,6 +8,7 @@ use crate::rt::error::{RunError, SetupError};
 use crate::telemetry::Live;
 use crate::tick::Ticker;
 use crate::types::TickRecord;
+use bus::Port;
 use bus::clock::{monotonic_ns, sleep_until_ns};
 use bus::{BusNode, CommandService, EventService, SampleService, Svc};
 use iceoryx2::identifiers::UniquePublisherId;
@@ -57,15 +58,15 @@ impl Deadlines {
         let subscriber = samples
             .subscriber_builder()
             .create()
-            .map_err(bus::port_error("sample subscriber"))?;
+            .map_err(bus::create_failed(Port::SampleSubscriber))?;
         let publisher = commands
             .publisher_builder()
             .create()
-            .map_err(bus::port_error("command publisher"))?;
+            .map_err(bus::create_failed(Port::CommandPublisher))?;
         let notifier = cmd_event
             .notifier_builder()
             .create()
-            .map_err(bus::port_error("command notifier"))?;
+            .map_err(bus::create_failed(Port::CommandNotifier))?;
         let slack = bus::clock::minimise_timer_slack();
         tracing::info!(timer_slack_1ns = slack, "real-time loop set up");
         Ok(Self {
@@ -104,7 +105,7 @@ impl Exchange for Deadlines {
             if let Some(s) = self
                 .subscriber
                 .receive()
-                .map_err(bus::port_error("receive sample"))?
+                .map_err(bus::receive_failed(Port::SampleSubscriber))?
             {
                 self.source = Some(s.header().publisher_id());
                 return Ok(Some(*s));
@@ -155,7 +156,7 @@ impl Exchange for Deadlines {
         while let Some(s) = self
             .subscriber
             .receive()
-            .map_err(bus::port_error("receive sample"))?
+            .map_err(bus::receive_failed(Port::SampleSubscriber))?
         {
             let from = Some(s.header().publisher_id());
             ticker.observe_from(&s, from != self.source);
@@ -171,10 +172,10 @@ impl Exchange for Deadlines {
     fn send(&mut self, cmd: ActuatorCommand, interval_ns: u64) -> Result<(), RunError> {
         self.publisher
             .send_copy(cmd)
-            .map_err(bus::port_error("publish command"))?;
+            .map_err(bus::send_failed(Port::CommandPublisher))?;
         self.notifier
             .notify()
-            .map_err(bus::port_error("notify command"))?;
+            .map_err(bus::notify_failed(Port::CommandNotifier))?;
         self.last_wake = Some((self.woke_ns, interval_ns));
         self.deadline += interval_ns;
         Ok(())
