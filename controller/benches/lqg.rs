@@ -4,7 +4,7 @@
 use controller::config::load_pair;
 use controller::tables::load_or_design;
 use criterion::{Criterion, criterion_group, criterion_main};
-use design::spec::design;
+use design::design;
 use msgs::PlantSample;
 use nalgebra::Vector2;
 use runtime::schedule::Schedule;

@@ -2,8 +2,8 @@
 //! design's parameters ([`design::softcontact::force_loop`]) for the schedule's compensator,
 //! checked by the runtime's [`ForceLoop::new`].
 
+use design::error::DesignError;
 use design::softcontact::{Compensator, SoftContactSpec};
-use design::spec::DesignError;
 use nalgebra::{Matrix1x4, Matrix4, Matrix4x2, SMatrix, SVector, Vector4};
 use plant_model::config::PlantConfig;
 use runtime::force::{ForceLoop, ForceLoopError};
@@ -101,7 +101,7 @@ mod tests {
     fn the_launch_force_loop_has_the_design_gain() {
         let cfg = shipped("linear-motor-soft-force.toml");
         let spec = cfg.design.clone().unwrap();
-        let table = design::spec::design(&cfg.plant, &spec, |_, _| {}).unwrap();
+        let table = design::design(&cfg.plant, &spec, |_, _| {}).unwrap();
         let s = Schedule::<4, 1>::from_table(&table, "linear-motor", 2_000_000).unwrap();
         let sc = spec.soft_contact.clone().unwrap();
         let fl = force_loop(&cfg.plant, &sc, &s).unwrap().unwrap();
@@ -112,7 +112,7 @@ mod tests {
         // None for the position-only design.
         let cfg = shipped("linear-motor-soft-position.toml");
         let spec = cfg.design.clone().unwrap();
-        let table = design::spec::design(&cfg.plant, &spec, |_, _| {}).unwrap();
+        let table = design::design(&cfg.plant, &spec, |_, _| {}).unwrap();
         let s = Schedule::<4, 1>::from_table(&table, "linear-motor", 2_000_000).unwrap();
         assert!(
             force_loop(&cfg.plant, spec.soft_contact.as_ref().unwrap(), &s)

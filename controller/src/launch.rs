@@ -53,7 +53,7 @@ pub enum LaunchError {
     #[error(transparent)]
     Schedule(#[from] ScheduleError),
     #[error(transparent)]
-    Design(#[from] design::spec::DesignError),
+    Table(#[from] crate::tables::LoadError),
     #[error(transparent)]
     ForceLoop(#[from] crate::forceloop::ForceLoopSetupError),
     #[error(transparent)]

@@ -2,9 +2,37 @@
 //! `[design]` and cached in that file when the file is missing, unreadable or stale. The design
 //! mathematics is pure (`design`); the reading, writing and logging are here.
 
-use design::spec::{DesignError, design, design_hash};
+use design::design;
+use design::error::DesignError;
+use design::hash::design_hash;
 use gain_table::GainTable;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Why the table of a table schedule is not there.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// Without a `[design]`: the file is not a readable table.
+    #[error(transparent)]
+    Read(#[from] gain_table::ReadError),
+    /// Without a `[design]`: the table is not one the config can run.
+    #[error("{}: {source}", .path.display())]
+    Stale {
+        path: PathBuf,
+        source: gain_table::StaleTable,
+    },
+    /// The trajectory file the design hash covers is not readable.
+    #[error(transparent)]
+    Hash(#[from] design::trajectory::ReadError),
+    #[error(transparent)]
+    Design(#[from] DesignError),
+    #[error("cannot create {}: {source}", .path.display())]
+    CreateDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Write(#[from] gain_table::WriteError),
+}
 
 /// The table a table schedule runs: read from `file`; with a `[design]`, designed (and written
 /// to `file`) when the file is missing, unreadable or stale (another model, sizes, periods or
@@ -12,7 +40,7 @@ use std::path::Path;
 pub fn load_or_design(
     cfg: &crate::config::PairConfig,
     file: &Path,
-) -> Result<GainTable, DesignError> {
+) -> Result<GainTable, LoadError> {
     let Some(spec) = &cfg.design else {
         // Nothing can design it: the table must be the config's as it is.
         let t = gain_table::read_file(file)?;
@@ -30,9 +58,9 @@ pub fn load_or_design(
             cfg.plant.preset.name(),
             &periods,
         )
-        .map_err(|e| gain_table::TableError::File {
+        .map_err(|source| LoadError::Stale {
             path: file.to_path_buf(),
-            source: Box::new(e),
+            source,
         })?;
         return Ok(t);
     };
@@ -50,8 +78,7 @@ pub fn load_or_design(
         tracing::info!(done, total, "designed period");
     })?;
     if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| gain_table::TableError::Io {
-            action: "create",
+        std::fs::create_dir_all(dir).map_err(|source| LoadError::CreateDir {
             path: dir.to_path_buf(),
             source,
         })?;

@@ -19,19 +19,20 @@
 
 use anyhow::Context;
 use clap::Args;
+use design::timeopt::Transfer;
 use design::timeopt::bangbang::{self, BangBangOptions, Pattern};
 use design::timeopt::param::{self, InitialGuess, ParamOptions};
 use design::timeopt::pmp::{self, PmpOptions};
 use design::timeopt::reference;
-use design::timeopt::{TimeOptError, Transfer};
-use design::trajectory::TrajectoryMeta;
+use design::trajectory::{Trajectory, TrajectoryMeta};
 use nalgebra::SVector;
 use plant_model::config::{PlantConfig, Preset};
 use plant_model::model::Dynamics;
 use plant_model::presets::AnyModel;
 use serde_json::{Value, json};
-use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::io::{IsTerminal, Write as _};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// `trajopt`: time-optimal piecewise-constant control (control parameterization).
 #[derive(Debug, Clone, Args)]
@@ -247,7 +248,7 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
     };
     if let Some(path) = &args.out {
         let t = reference::param_trajectory(&chosen, meta)?;
-        t.write_file(path).map_err(TimeOptError::from)?;
+        write_trajectory(path, &t)?;
         out["out"] = json!(path.display().to_string());
     }
     Ok(out)
@@ -370,7 +371,7 @@ fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
             design::timeopt::Record::default(),
         );
         let t = reference::trajectory_from_grid(&sim.t_s, &sim.x, |k, _| sim.u[k], meta)?;
-        t.write_file(path).map_err(TimeOptError::from)?;
+        write_trajectory(path, &t)?;
         out["out"] = json!(path.display().to_string());
     }
     Ok(out)
@@ -398,10 +399,64 @@ pub fn run_bangbang(args: &BangbangArgs) -> anyhow::Result<Value> {
     }
 }
 
+/// Why a trajectory file was not written.
+#[derive(Debug, thiserror::Error)]
+pub enum WriteTrajectoryError {
+    #[error("{file}: cannot write: {source}")]
+    Write {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{file}: not written: {reason}")]
+    Refused { file: PathBuf, reason: String },
+}
+
+/// Validate a trajectory and write its file ([`Trajectory::to_csv`]) atomically: to a temporary
+/// file in the same directory, synced, then renamed over `path` (readers see the old file or the
+/// whole new one, never a part).
+pub fn write_trajectory(path: &Path, t: &Trajectory) -> Result<(), WriteTrajectoryError> {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    if let Err(e) = t.validate() {
+        return Err(WriteTrajectoryError::Refused {
+            file: path.to_path_buf(),
+            reason: e.0,
+        });
+    }
+    let Some(name) = path.file_name() else {
+        return Err(WriteTrajectoryError::Refused {
+            file: path.to_path_buf(),
+            reason: "the path names no file".into(),
+        });
+    };
+    let tmp = path.with_file_name(format!(
+        ".{}.tmp-{}-{}",
+        name.to_string_lossy(),
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    let text = t.to_csv();
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(source) = written {
+        // The write error is what matters; a leftover temporary file cannot be helped.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(WriteTrajectoryError::Write {
+            file: path.to_path_buf(),
+            source,
+        });
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use clap::Parser;
+    use design::trajectory::quintic_point_to_point;
     use plant_model::arm::{ArmParams, TwoLinkArm};
 
     #[derive(Parser)]
@@ -629,5 +684,93 @@ mod tests {
             (x - nalgebra::Vector4::new(2.5, 0.0, 0.0, 0.0)).norm() < 1e-6,
             "{x}"
         );
+    }
+
+    fn xy_meta() -> TrajectoryMeta {
+        TrajectoryMeta {
+            model: "xy-table".into(),
+            model_hash: "0123abcd".into(),
+            bounds: vec![10.0, 10.0],
+        }
+    }
+
+    fn xy_expect() -> design::trajectory::Expect {
+        design::trajectory::Expect {
+            model: Some("xy-table".into()),
+            model_hash: Some("0123abcd".into()),
+            n_states: 4,
+            n_inputs: 2,
+            bounds: Some(vec![10.0, 10.0]),
+        }
+    }
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!(
+            "controller-trajectory-{}-{name}",
+            std::process::id()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn files_round_trip_and_write_atomically() {
+        let dir = temp_dir("files");
+        let path = dir.join("ref.csv");
+        let mut tr = quintic_point_to_point(&[0.0, 0.0], &[0.6, 0.3], 1.2, 0.01);
+        tr.meta = xy_meta();
+        write_trajectory(&path, &tr).unwrap();
+        // Overwrite in place.
+        let tr2 = tr.time_scaled(1.8);
+        write_trajectory(&path, &tr2).unwrap();
+        let back = Trajectory::read_file(&path, &xy_expect()).unwrap();
+        assert_eq!(back, tr2);
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(
+            names,
+            vec![std::ffi::OsString::from("ref.csv")],
+            "no temporary file left"
+        );
+        let missing = Trajectory::read_file(&dir.join("none.csv"), &xy_expect()).unwrap_err();
+        assert!(
+            missing.to_string().contains("none.csv: cannot read"),
+            "{missing}"
+        );
+        // A write into a missing directory fails and names the file.
+        let nowhere = dir.join("no-such-dir").join("ref.csv");
+        let e = write_trajectory(&nowhere, &tr).unwrap_err();
+        assert!(e.to_string().contains("ref.csv: cannot write"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn write_file_refuses_what_cannot_be_read_back() {
+        let dir = temp_dir("refuse");
+        let path = dir.join("ref.csv");
+        // A fresh quintic has no model yet.
+        let tr = quintic_point_to_point(&[0.0, 0.0], &[0.6, 0.3], 1.2, 0.01);
+        let e = write_trajectory(&path, &tr).unwrap_err();
+        assert!(
+            e.to_string().contains("ref.csv: not written: model name"),
+            "{e}"
+        );
+        let mut tr = tr;
+        tr.meta = xy_meta();
+        tr.u[3][1] = 11.0;
+        let e = write_trajectory(&path, &tr).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("sample 3: u2 = 11 is beyond the bound 10"),
+            "{e}"
+        );
+        tr.u[3][1] = 0.0;
+        tr.t_s[5] = tr.t_s[4];
+        let e = write_trajectory(&path, &tr).unwrap_err();
+        assert!(e.to_string().contains("sample 5"), "{e}");
+        assert!(!path.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -3,8 +3,9 @@
 //! interval's discretization on its own.
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use design::design;
 use design::dlq::discretize_tv;
-use design::spec::{DesignKind, DesignSpec, TrajectorySpec, Weights, design};
+use design::spec::{DesignKind, DesignSpec, TrajectorySpec, Weights};
 use nalgebra::{Matrix2, Matrix4, SVector, Vector4};
 use plant_model::config::{PlantConfig, Preset};
 use std::hint::black_box;

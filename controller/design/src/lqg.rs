@@ -24,11 +24,13 @@
 //! 4. The table holds per interval `G_k`, `u0_k`, `x0(t_k)` and the compensator's
 //!    `Phi_k - H_k C_k`, `H_k`, `Gamma_k`, `C_k` [28]: the tick is a few small products.
 
-use crate::armdesign::Nominal;
+use crate::armdesign::{Nominal, nominal_arm};
+use crate::assemble::assemble_table;
 use crate::dlq::{self, Discretized};
+use crate::error::DesignError;
 use crate::kalman;
 use crate::linearize::jacobians;
-use crate::spec::{DesignError, DesignSpec};
+use crate::spec::DesignSpec;
 use gain_table::{EstimatorTable, GainTable, PeriodTable};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
 use plant_model::config::PlantConfig;
@@ -48,7 +50,7 @@ pub fn design_lqg(
         .lqg
         .as_ref()
         .ok_or_else(|| DesignError::Unsupported("an LQG design needs [design.lqg]".into()))?;
-    let arm = crate::armdesign::nominal_arm(plant)?;
+    let arm = nominal_arm(plant)?;
     let (nominal, t_final_ns) = Nominal::new(&arm, plant, spec)?;
     let t_f = nominal.t_final_s();
     let (q0m, r0, f0) = (
@@ -140,7 +142,7 @@ pub fn design_lqg(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    crate::spec::assemble_table(plant, spec, (4, 2, p as u32), t_final_ns, periods)
+    assemble_table(plant, spec, (4, 2, p as u32), t_final_ns, periods)
 }
 
 /// The predictor over the intervals with `P` outputs (the first `P` states measured).

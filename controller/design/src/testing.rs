@@ -1,10 +1,10 @@
 //! Test fixtures: the `[plant]` and `[design]` sections of a pair config, read as the daemon's
 //! `config::parse_pair` reads them (the controller's own section and the cross-checks between
-//! sections are the daemon's, and tested there).
+//! sections are the daemon's, and tested there), and the X-Y table's spec of the thesis.
 
-use crate::spec::{DesignSpec, RawDesign};
-use plant_model::config::{ConfigError, PlantConfig, parse_error, parse_plant};
-use std::path::Path;
+use crate::spec::{DesignKind, DesignSpec, RawDesign, TrajectorySpec, Weights};
+use plant_model::config::{ConfigError, PlantConfig, Preset, parse_error, parse_plant};
+use std::path::{Path, PathBuf};
 
 /// What the design tests read of a pair config.
 #[derive(Debug)]
@@ -44,4 +44,35 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<Sections, ConfigError> {
         controller: file.controller,
         design,
     })
+}
+
+/// The X-Y table's tracker or perturbation spec: 0.6 m, 0.4 m in 1.125 s, the weights of the
+/// thesis, at the periods (ms).
+pub fn xy_spec(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec) {
+    let plant = PlantConfig::preset_defaults(Preset::XyTable, vec![0.0; 4]);
+    let spec = DesignSpec {
+        kind,
+        table: PathBuf::from("unused.rctl"),
+        periods_ns: periods_ms.iter().map(|p| p * 1_000_000).collect(),
+        substeps: 10,
+        coulomb_feedforward: true,
+        tracker: Weights {
+            q: vec![1e4, 1e4, 0.0, 0.0],
+            r: vec![0.0, 0.0],
+            h: vec![3e3, 3e3, 1e3, 1e3],
+        },
+        lqg: None,
+        perturbation: (kind == DesignKind::Perturbation).then(|| Weights {
+            q: vec![1e4, 1e4, 0.0, 0.0],
+            r: vec![6.0, 0.5],
+            h: vec![3e3, 3e3, 1e3, 1e3],
+        }),
+        trajectory: TrajectorySpec::Quintic {
+            start: vec![0.0; 4],
+            end: vec![0.6, 0.4, 0.0, 0.0],
+            duration_s: 1.125,
+        },
+        soft_contact: None,
+    };
+    (plant, spec)
 }

@@ -44,7 +44,7 @@ pub enum ReportError {
     #[error(transparent)]
     Trace(#[from] TraceError),
     #[error(transparent)]
-    Table(#[from] gain_table::TableError),
+    Table(#[from] gain_table::ReadError),
     #[error(transparent)]
     Plot(#[from] PlotError),
 }

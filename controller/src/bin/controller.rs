@@ -375,7 +375,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("{}: has no [design] section", config.display()))?;
             let path = out.unwrap_or_else(|| spec.table.clone());
             let started = std::time::Instant::now();
-            let table = design::spec::design(&cfg.plant, spec, |done, total| {
+            let table = design::design(&cfg.plant, spec, |done, total| {
                 eprintln!(
                     "designed {done}/{total} periods ({:.1} s)",
                     started.elapsed().as_secs_f64()

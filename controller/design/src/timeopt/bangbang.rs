@@ -24,8 +24,11 @@
 //! mirror image (late). All starts run on a grid four times coarser; the converged one with the
 //! smallest `t_f` is refined on the requested grid.
 
-use super::sqp::{self, Nlp, NlpEval, SqpOptions};
-use super::{Record, SegSim, Segment, TimeOptError, Transfer, simulate_segments};
+use crate::timeopt::adaptive::resimulate_adaptive;
+use crate::timeopt::param::default_guess;
+use crate::timeopt::segments::{Record, SegSim, Segment, simulate_segments};
+use crate::timeopt::sqp::{self, Nlp, NlpEval, SqpOptions};
+use crate::timeopt::{TimeOptError, Transfer, terminal_error};
 use nalgebra::{DMatrix, DVector, SVector};
 use plant_model::model::Dynamics;
 use std::time::Instant;
@@ -379,8 +382,8 @@ fn to_solution<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
         seconds: 0.0,
         converged,
     };
-    let x_ad = super::reference::resimulate_adaptive(model, &tr.x0, &sol.pieces())?;
-    sol.terminal_error_adaptive = super::terminal_error(&x_ad, &tr.xf);
+    let x_ad = resimulate_adaptive(model, &tr.x0, &sol.pieces())?;
+    sol.terminal_error_adaptive = terminal_error(&x_ad, &tr.xf);
     sol.terminal_error = sol.terminal_error_rk4.max(sol.terminal_error_adaptive);
     sol.seconds = start.elapsed().as_secs_f64();
     Ok(sol)
@@ -402,7 +405,7 @@ fn starts<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     tr: &Transfer<NX, NU>,
     pattern: &Pattern<NU>,
 ) -> Vec<DVector<f64>> {
-    let (_, tf0) = super::param::default_guess(model, tr, 2);
+    let (_, tf0) = default_guess(model, tr, 2);
     let mut out = Vec::new();
     for factor in [1.0, 1.5, 0.75, 2.0] {
         let tf = tf0 * factor;

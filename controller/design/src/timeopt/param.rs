@@ -19,8 +19,11 @@
 //! `x_f` (used to re-plan a reference on a longer, sampled final time:
 //! [`super::reference`]).
 
-use super::sqp::{self, Nlp, NlpEval, SqpOptions};
-use super::{Record, Segment, TimeOptError, Transfer, simulate_segments};
+use crate::timeopt::adaptive::resimulate_adaptive;
+use crate::timeopt::segments::{Record, Segment, simulate_segments};
+use crate::timeopt::sens::jacobians_guarded;
+use crate::timeopt::sqp::{self, Nlp, NlpEval, SqpOptions};
+use crate::timeopt::{TimeOptError, Transfer, terminal_error};
 use nalgebra::{DMatrix, DVector, SVector};
 use plant_model::model::Dynamics;
 use std::time::Instant;
@@ -227,7 +230,7 @@ pub fn default_guess<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Si
             tr.bounds[i]
         }
     });
-    let (_, b) = super::sens::jacobians_guarded(model, 0.0, &tr.x0, &push);
+    let (_, b) = jacobians_guarded(model, 0.0, &tr.x0, &push);
     let mut tf = 0.0f64;
     let mut dir = SVector::<f64, NU>::zeros();
     if NX == 2 * NU {
@@ -448,10 +451,10 @@ fn finish<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
         .collect();
     let sim = simulate_segments(model, &tr.x0, &segs, 0, Record::default());
     let x_end = sim.x[sim.x.len() - 1];
-    let e_rk4 = super::terminal_error(&x_end, &tr.xf);
+    let e_rk4 = terminal_error(&x_end, &tr.xf);
     let pieces: Vec<(SVector<f64, NU>, f64)> = u.iter().map(|uk| (*uk, tf / n as f64)).collect();
-    let x_ad = super::reference::resimulate_adaptive(model, &tr.x0, &pieces)?;
-    let e_ad = super::terminal_error(&x_ad, &tr.xf);
+    let x_ad = resimulate_adaptive(model, &tr.x0, &pieces)?;
+    let e_ad = terminal_error(&x_ad, &tr.xf);
     let mut max_velocity = Vec::new();
     if NX.is_multiple_of(2) {
         for j in NX / 2..NX {

@@ -30,9 +30,10 @@
 //! At the initial rest state the joints break away: `f(x_0, u)` there is the breakaway
 //! acceleration, and the Jacobians are the one-sided ones of the direction of motion.
 
-use super::bangbang::{self, BangBangSolution};
-use super::sens::jacobians_guarded;
-use super::{Record, TimeOptError, Transfer};
+use crate::timeopt::bangbang::{self, BangBangSolution};
+use crate::timeopt::segments::Record;
+use crate::timeopt::sens::jacobians_guarded;
+use crate::timeopt::{TimeOptError, Transfer};
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use plant_model::model::Dynamics;
 

@@ -1,4 +1,5 @@
-//! Time-optimal solutions as reference trajectories, and the adaptive re-simulation check.
+//! Time-optimal solutions as reference trajectories (the adaptive re-simulation check is
+//! [`crate::timeopt::adaptive`]).
 //!
 //! # Time scaling
 //!
@@ -21,39 +22,13 @@
 //! starting point non-smooth; the axes are decoupled, so the slower axis sets `t_f` and the
 //! faster one has a non-unique, non-bang-bang control).
 
-use super::param::{self, InitialGuess, ParamOptions, ParamSolution};
-use super::{TimeOptError, Transfer};
+use crate::timeopt::param::{self, InitialGuess, ParamOptions, ParamSolution};
+use crate::timeopt::{TimeOptError, Transfer};
 use crate::trajectory::{Trajectory, TrajectoryMeta, common_final_time_ns};
 use nalgebra::SVector;
-use plant_model::integrate::{Dopri5, Tolerances};
 use plant_model::model::Dynamics;
 
-/// Tolerances of the adaptive re-simulation.
-pub const ADAPTIVE_TOL: Tolerances = Tolerances {
-    rtol: 1e-11,
-    atol: 1e-13,
-};
-
-/// Integrate pieces of constant input `(u, length)` from `x0` with the plant's adaptive
-/// Dormand-Prince integrator (restarted at every piece, where the input jumps).
-pub fn resimulate_adaptive<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
-    model: &D,
-    x0: &SVector<f64, NX>,
-    pieces: &[(SVector<f64, NU>, f64)],
-) -> Result<SVector<f64, NX>, TimeOptError> {
-    let mut x = *x0;
-    let mut t = 0.0;
-    for (u, len) in pieces {
-        if *len <= 0.0 {
-            continue;
-        }
-        // A fresh integrator per piece: the first step is sized for the new input.
-        let mut d = Dopri5::new(ADAPTIVE_TOL)?;
-        x = d.integrate(model, t, &x, u, t + len, |_, _| {})?;
-        t += len;
-    }
-    Ok(x)
-}
+pub use crate::timeopt::adaptive::{ADAPTIVE_TOL, resimulate_adaptive};
 
 /// A trajectory from the sub-step grid of a solution: states `x_grid` at `t_grid_s`, the input
 /// of the interval that starts at each sample (the last sample repeats the last input).

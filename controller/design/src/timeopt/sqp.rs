@@ -14,7 +14,7 @@
 //!   Newton correction of the equality constraints) against the Maratos effect, and the penalty
 //!   `rho` raised tenfold while the QP leaves slack that a larger penalty removes.
 
-use super::TimeOptError;
+use crate::timeopt::TimeOptError;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,

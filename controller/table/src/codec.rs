@@ -1,0 +1,325 @@
+//! The codec of the gain-table file: the fixed header (magic, format version, payload length,
+//! checksum) and the bincode payload (see the crate documentation). The only place that encodes
+//! or decodes it.
+
+use crate::show::show_magic;
+use crate::types::GainTable;
+use crate::validate::InvalidTable;
+
+/// The first 8 bytes of every gain-table file.
+pub const MAGIC: [u8; 8] = *b"RCTLGAIN";
+
+/// The format version this build writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Length of the fixed header before the payload: magic, version, length, checksum.
+pub const HEADER_BYTES: usize = 8 + 4 + 8 + 4;
+
+/// Largest payload written or read (1 GiB). It bounds what a crafted length prefix inside the
+/// payload can make the decoder allocate.
+pub const MAX_PAYLOAD_BYTES: u64 = 1 << 30;
+
+/// [`MAX_PAYLOAD_BYTES`] as the decoder's limit.
+const MAX_PAYLOAD_LEN: usize = 1 << 30;
+
+/// Why a table was not encoded.
+#[derive(Debug, thiserror::Error)]
+pub enum EncodeError {
+    /// The table is inconsistent: an inconsistent table is never encoded.
+    #[error(transparent)]
+    Invalid(#[from] InvalidTable),
+    #[error("cannot encode the table: {0}")]
+    Bincode(bincode::error::EncodeError),
+    #[error("the payload is {len} bytes, more than the {max}-byte limit of a gain table")]
+    TooLarge { len: u64, max: u64 },
+}
+
+/// Why bytes were not decoded as a gain table.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    #[error(
+        "not a gain table: {len} bytes, shorter than the {HEADER_BYTES}-byte header of a gain table"
+    )]
+    TooShort { len: usize },
+    #[error("not a gain table: the file starts with {} instead of \"RCTLGAIN\"", show_magic(.found))]
+    BadMagic { found: [u8; 8] },
+    #[error(
+        "unsupported gain-table format version {found}: this build reads version {supported} (redesign the table with this build)"
+    )]
+    UnsupportedVersion { found: u32, supported: u32 },
+    #[error("truncated: the header states a {stated}-byte payload, only {found} bytes follow it")]
+    Truncated { stated: u64, found: u64 },
+    #[error("trailing bytes: {extra} bytes follow the {stated}-byte payload")]
+    Trailing { stated: u64, extra: u64 },
+    #[error("the payload is {len} bytes, more than the {max}-byte limit of a gain table")]
+    TooLarge { len: u64, max: u64 },
+    #[error("corrupted: checksum of the payload is {found:08x}, the header says {stated:08x}")]
+    Checksum { stated: u32, found: u32 },
+    #[error("corrupted: cannot decode the payload: {0}")]
+    Payload(bincode::error::DecodeError),
+    #[error("corrupted: the payload decodes with {unread} bytes left over")]
+    UnreadPayload { unread: usize },
+    /// The payload decodes to an inconsistent table: a decoded table is always validated.
+    #[error(transparent)]
+    Invalid(#[from] InvalidTable),
+}
+
+/// Encodes a table into the bytes of a gain-table file (see the module documentation). The
+/// table is validated first: an inconsistent table is never encoded.
+pub fn encode(table: &GainTable) -> Result<Vec<u8>, EncodeError> {
+    table.validate()?;
+    let payload = bincode::serde::encode_to_vec(table, bincode::config::standard())
+        .map_err(EncodeError::Bincode)?;
+    let len = payload.len() as u64;
+    if len > MAX_PAYLOAD_BYTES {
+        return Err(EncodeError::TooLarge {
+            len,
+            max: MAX_PAYLOAD_BYTES,
+        });
+    }
+    let mut bytes = Vec::with_capacity(HEADER_BYTES + payload.len());
+    bytes.extend_from_slice(&MAGIC);
+    bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    bytes.extend_from_slice(&len.to_le_bytes());
+    bytes.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    bytes.extend_from_slice(&payload);
+    Ok(bytes)
+}
+
+/// Decodes the bytes of a gain-table file. Refuses, in this order: fewer bytes than the header,
+/// a wrong magic, another format version, a payload shorter than stated (truncated) or bytes
+/// after it, a payload over [`MAX_PAYLOAD_BYTES`], a checksum mismatch, a payload bincode cannot
+/// decode (or does not consume whole), and a table that does not
+/// [validate](GainTable::validate).
+pub fn decode(bytes: &[u8]) -> Result<GainTable, DecodeError> {
+    let too_short = || DecodeError::TooShort { len: bytes.len() };
+    if bytes.len() < HEADER_BYTES {
+        return Err(too_short());
+    }
+    let mut rest = bytes;
+    let magic = take::<8>(&mut rest).ok_or_else(too_short)?;
+    if *magic != MAGIC {
+        return Err(DecodeError::BadMagic { found: *magic });
+    }
+    let version = u32::from_le_bytes(*take::<4>(&mut rest).ok_or_else(too_short)?);
+    if version != FORMAT_VERSION {
+        return Err(DecodeError::UnsupportedVersion {
+            found: version,
+            supported: FORMAT_VERSION,
+        });
+    }
+    let stated = u64::from_le_bytes(*take::<8>(&mut rest).ok_or_else(too_short)?);
+    let stated_crc = u32::from_le_bytes(*take::<4>(&mut rest).ok_or_else(too_short)?);
+    let available = rest.len() as u64;
+    if available < stated {
+        return Err(DecodeError::Truncated {
+            stated,
+            found: available,
+        });
+    }
+    if available > stated {
+        return Err(DecodeError::Trailing {
+            stated,
+            extra: available - stated,
+        });
+    }
+    if stated > MAX_PAYLOAD_BYTES {
+        return Err(DecodeError::TooLarge {
+            len: stated,
+            max: MAX_PAYLOAD_BYTES,
+        });
+    }
+    let payload = rest;
+    let found_crc = crc32fast::hash(payload);
+    if found_crc != stated_crc {
+        return Err(DecodeError::Checksum {
+            stated: stated_crc,
+            found: found_crc,
+        });
+    }
+    // Same wire format as `standard()`; the limit only bounds what a length prefix may claim.
+    let config = bincode::config::standard().with_limit::<MAX_PAYLOAD_LEN>();
+    let (table, used): (GainTable, usize) =
+        bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?;
+    if used != payload.len() {
+        return Err(DecodeError::UnreadPayload {
+            unread: payload.len() - used,
+        });
+    }
+    table.validate()?;
+    Ok(table)
+}
+
+/// Takes the next `N` bytes off the front of `bytes`.
+fn take<'a, const N: usize>(bytes: &mut &'a [u8]) -> Option<&'a [u8; N]> {
+    let (head, tail) = bytes.split_first_chunk::<N>()?;
+    *bytes = tail;
+    Some(head)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::{raw_payload, sample, wrap};
+    use crate::validate::InvalidTable;
+
+    #[test]
+    fn round_trip_through_bytes_with_the_documented_layout() {
+        let table = sample();
+        let bytes = encode(&table).unwrap();
+        assert_eq!(bytes[0..8], MAGIC);
+        assert_eq!(bytes[8..12], 1u32.to_le_bytes());
+        let payload = &bytes[HEADER_BYTES..];
+        assert_eq!(bytes[12..20], (payload.len() as u64).to_le_bytes());
+        assert_eq!(bytes[20..24], crc32fast::hash(payload).to_le_bytes());
+        assert_eq!(payload, raw_payload(&table).as_slice());
+        assert_eq!(decode(&bytes).unwrap(), table);
+        // Deterministic: the same table gives the same bytes.
+        assert_eq!(encode(&table).unwrap(), bytes);
+    }
+
+    #[test]
+    fn wrong_magic_refused() {
+        let mut bytes = encode(&sample()).unwrap();
+        bytes[0..8].copy_from_slice(b"RCTLGAIM");
+        let err = decode(&bytes).unwrap_err();
+        assert!(
+            matches!(err, DecodeError::BadMagic { found } if &found == b"RCTLGAIM"),
+            "{err:?}"
+        );
+        assert!(err.to_string().contains("not a gain table"), "{err}");
+    }
+
+    #[test]
+    fn wrong_version_refused_naming_both_versions() {
+        let mut bytes = encode(&sample()).unwrap();
+        bytes[8..12].copy_from_slice(&7u32.to_le_bytes());
+        let err = decode(&bytes).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                DecodeError::UnsupportedVersion {
+                    found: 7,
+                    supported: FORMAT_VERSION
+                }
+            ),
+            "{err:?}"
+        );
+        let message = err.to_string();
+        assert!(message.contains("version 7"), "{message}");
+        assert!(message.contains("version 1"), "{message}");
+    }
+
+    #[test]
+    fn every_truncation_refused() {
+        let bytes = encode(&sample()).unwrap();
+        let payload_len = (bytes.len() - HEADER_BYTES) as u64;
+        for len in 0..bytes.len() {
+            let err = decode(&bytes[..len]).unwrap_err();
+            if len < HEADER_BYTES {
+                assert!(
+                    matches!(err, DecodeError::TooShort { len: l } if l == len),
+                    "{len}: {err:?}"
+                );
+            } else {
+                let found = (len - HEADER_BYTES) as u64;
+                assert!(
+                    matches!(err, DecodeError::Truncated { stated, found: f }
+                        if stated == payload_len && f == found),
+                    "{len}: {err:?}"
+                );
+                assert!(err.to_string().starts_with("truncated"), "{err}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_single_bit_flip_refused() {
+        let bytes = encode(&sample()).unwrap();
+        let mut flipped = bytes.clone();
+        for i in 0..bytes.len() {
+            for bit in 0..8 {
+                flipped[i] ^= 1 << bit;
+                let err = decode(&flipped).unwrap_err();
+                let expected = match i {
+                    0..8 => matches!(err, DecodeError::BadMagic { .. }),
+                    8..12 => matches!(err, DecodeError::UnsupportedVersion { .. }),
+                    12..20 => matches!(
+                        err,
+                        DecodeError::Truncated { .. } | DecodeError::Trailing { .. }
+                    ),
+                    _ => matches!(err, DecodeError::Checksum { .. }),
+                };
+                assert!(expected, "byte {i} bit {bit}: {err:?}");
+                flipped[i] ^= 1 << bit;
+            }
+        }
+        assert_eq!(flipped, bytes);
+    }
+
+    #[test]
+    fn trailing_bytes_refused() {
+        let mut bytes = encode(&sample()).unwrap();
+        let stated = (bytes.len() - HEADER_BYTES) as u64;
+        bytes.push(0);
+        let err = decode(&bytes).unwrap_err();
+        assert!(
+            matches!(err, DecodeError::Trailing { stated: s, extra: 1 } if s == stated),
+            "{err:?}"
+        );
+        // A whole second table appended is refused too.
+        let second = encode(&sample()).unwrap();
+        bytes.pop();
+        bytes.extend_from_slice(&second);
+        assert!(matches!(
+            decode(&bytes).unwrap_err(),
+            DecodeError::Trailing { .. }
+        ));
+    }
+
+    #[test]
+    fn crafted_payloads_with_a_valid_checksum_refused() {
+        // Not bincode of a table.
+        let err = decode(&wrap(&[0xff; 40])).unwrap_err();
+        assert!(matches!(err, DecodeError::Payload(_)), "{err:?}");
+        assert!(err.to_string().starts_with("corrupted"), "{err}");
+
+        // An empty payload.
+        assert!(matches!(
+            decode(&wrap(&[])).unwrap_err(),
+            DecodeError::Payload(_)
+        ));
+
+        // A table followed by a byte inside the payload.
+        let mut payload = raw_payload(&sample());
+        payload.push(0);
+        let err = decode(&wrap(&payload)).unwrap_err();
+        assert!(
+            matches!(err, DecodeError::UnreadPayload { unread: 1 }),
+            "{err:?}"
+        );
+
+        // A model name claiming 2^62 bytes: refused by the limit, without allocating.
+        let mut payload = vec![4, 2, 2, 253];
+        payload.extend_from_slice(&(1u64 << 62).to_le_bytes());
+        payload.extend_from_slice(b"xy-table");
+        let err = decode(&wrap(&payload)).unwrap_err();
+        assert!(matches!(err, DecodeError::Payload(_)), "{err:?}");
+
+        // A well-formed payload of an inconsistent table: decode validates.
+        let mut table = sample();
+        table.periods[0].gain[3] = f64::NAN;
+        let err = decode(&wrap(&raw_payload(&table))).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                DecodeError::Invalid(InvalidTable::NonFinite {
+                    array: "gain",
+                    index: 3,
+                    ..
+                })
+            ),
+            "{err:?}"
+        );
+    }
+}

@@ -1,0 +1,164 @@
+//! The gain table's types: the header, one schedule per sampling period, the estimator's
+//! arrays, and the accessors that index them (row-major blocks per interval, see the crate
+//! documentation).
+
+use serde::{Deserialize, Serialize};
+
+/// The largest table: the bus maxima (`msgs::MAX_STATES`, `MAX_INPUTS`, `MAX_OUTPUTS`; the
+/// runtime asserts at compile time that they agree, this crate knows nothing of the bus).
+pub const MAX_STATES: u32 = 8;
+/// See [`MAX_STATES`].
+pub const MAX_INPUTS: u32 = 4;
+/// See [`MAX_STATES`].
+pub const MAX_OUTPUTS: u32 = 8;
+
+/// What every period of a table shares.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TableHeader {
+    /// n, the number of states (1..=8).
+    pub n_states: u32,
+    /// m, the number of inputs (1..=4).
+    pub n_inputs: u32,
+    /// p, the number of outputs of the estimator arrays (0..=8; at least 1 when any period has an
+    /// estimator).
+    pub n_outputs: u32,
+    /// Model preset name, e.g. `"xy-table"`.
+    pub model: String,
+    /// Hex blake3 of the model parameters and the design config (computed by the designer).
+    pub design_hash: String,
+    /// Final time shared by all periods, in nanoseconds; every period divides it.
+    pub t_final_ns: u64,
+    /// The program that wrote the table, e.g. `"controller 0.1.0"`.
+    pub created_by: String,
+}
+
+/// What an estimator in the loop needs, per sampling interval `k = 0..N-1`, row-major.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EstimatorTable {
+    /// `Phi_k - H_k C_k`, N × n × n.
+    pub phi_minus_hc: Vec<f64>,
+    /// Predictor gains `H_k`, N × n × p.
+    pub h: Vec<f64>,
+    /// Input matrices `Gamma_k`, N × n × m.
+    pub gamma: Vec<f64>,
+    /// Output matrices `C_k`, N × p × n.
+    pub c: Vec<f64>,
+}
+
+/// The schedule of one sampling period.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PeriodTable {
+    /// The sampling period, in nanoseconds.
+    pub period_ns: u64,
+    /// N, the number of intervals: `t_final_ns / period_ns`.
+    pub horizon: u32,
+    /// `K_k`, N × m × n, row-major per k.
+    pub gain: Vec<f64>,
+    /// `u_ff_k`, N × m.
+    pub u_ff: Vec<f64>,
+    /// `x_ref_k`, (N + 1) × n: includes the final reference state `x_ref_N`.
+    pub x_ref: Vec<f64>,
+    /// m × n regulator gain that holds `x_ref_N` after the final time.
+    pub hold_gain: Vec<f64>,
+    /// The estimator's arrays, when the design has an estimator in the loop.
+    pub estimator: Option<EstimatorTable>,
+}
+
+/// A whole gain table: the header and one schedule per period, by increasing period.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GainTable {
+    pub header: TableHeader,
+    pub periods: Vec<PeriodTable>,
+}
+
+impl PeriodTable {
+    /// `K_k`, the m×n row-major gain of interval `k` (n states, m inputs).
+    ///
+    /// # Panics
+    /// If `k >= horizon` or the sizes are not the table's (never for a validated table with its
+    /// header's sizes and `k < horizon`).
+    #[inline]
+    pub fn gain_at(&self, k: usize, n: usize, m: usize) -> &[f64] {
+        let block = m * n;
+        &self.gain[k * block..(k + 1) * block]
+    }
+
+    /// `u_ff_k`, the feed-forward of interval `k` (m inputs). Panics as [`Self::gain_at`].
+    #[inline]
+    pub fn u_ff_at(&self, k: usize, m: usize) -> &[f64] {
+        &self.u_ff[k * m..(k + 1) * m]
+    }
+
+    /// `x_ref_k`, the reference state at step `k = 0..=N` (n states); `k = N` is the final
+    /// reference. Panics if `k > horizon`.
+    #[inline]
+    pub fn x_ref_at(&self, k: usize, n: usize) -> &[f64] {
+        &self.x_ref[k * n..(k + 1) * n]
+    }
+
+    /// The period in seconds.
+    pub fn period_s(&self) -> f64 {
+        self.period_ns as f64 / 1e9
+    }
+}
+
+impl EstimatorTable {
+    /// `Phi_k - H_k C_k`, n×n row-major. Panics if `k` is out of range.
+    #[inline]
+    pub fn phi_minus_hc_at(&self, k: usize, n: usize) -> &[f64] {
+        let block = n * n;
+        &self.phi_minus_hc[k * block..(k + 1) * block]
+    }
+
+    /// `H_k`, n×p row-major. Panics if `k` is out of range.
+    #[inline]
+    pub fn h_at(&self, k: usize, n: usize, p: usize) -> &[f64] {
+        let block = n * p;
+        &self.h[k * block..(k + 1) * block]
+    }
+
+    /// `Gamma_k`, n×m row-major. Panics if `k` is out of range.
+    #[inline]
+    pub fn gamma_at(&self, k: usize, n: usize, m: usize) -> &[f64] {
+        let block = n * m;
+        &self.gamma[k * block..(k + 1) * block]
+    }
+
+    /// `C_k`, p×n row-major. Panics if `k` is out of range.
+    #[inline]
+    pub fn c_at(&self, k: usize, p: usize, n: usize) -> &[f64] {
+        let block = p * n;
+        &self.c[k * block..(k + 1) * block]
+    }
+}
+
+impl GainTable {
+    /// The schedule of one period, if the table has it.
+    pub fn period(&self, period_ns: u64) -> Option<&PeriodTable> {
+        self.periods.iter().find(|p| p.period_ns == period_ns)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::testing::{MS, sample};
+
+    #[test]
+    fn period_lookup_and_accessors_index_the_right_blocks() {
+        let table = sample();
+        assert!(table.period(75 * MS).is_none());
+        let p = table.period(50 * MS).unwrap();
+        assert_eq!(p.period_ns, 50 * MS);
+        let (n, m, np) = (4, 2, 2);
+        assert_eq!(p.gain_at(0, n, m), &p.gain[0..8]);
+        assert_eq!(p.gain_at(19, n, m), &p.gain[152..160]);
+        assert_eq!(p.u_ff_at(3, m), &p.u_ff[6..8]);
+        assert_eq!(p.x_ref_at(20, n), &p.x_ref[80..84]);
+        let est = p.estimator.as_ref().unwrap();
+        assert_eq!(est.phi_minus_hc_at(1, n), &est.phi_minus_hc[16..32]);
+        assert_eq!(est.h_at(2, n, np), &est.h[16..24]);
+        assert_eq!(est.gamma_at(2, n, m), &est.gamma[16..24]);
+        assert_eq!(est.c_at(19, np, n), &est.c[152..160]);
+        assert_eq!(table.period(100 * MS).unwrap().horizon, 10);
+    }
+}
