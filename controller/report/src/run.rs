@@ -23,7 +23,7 @@ pub enum ReportError {
     #[error(transparent)]
     Trace(#[from] TraceReadError),
     #[error(transparent)]
-    Table(#[from] gain_table::TableError),
+    Table(#[from] gain_table::ReadError),
     #[error(transparent)]
     Plot(#[from] PlotError),
 }
