@@ -2,9 +2,13 @@
 //! typed values. Every table denies unknown fields; an error names the file and the field.
 
 use design::spec::{DesignSpec, RawDesign};
+use nalgebra::SVector;
 use plant_model::config::{
     ConfigError, FieldError, PlantConfig, PlantMode, RawPlantConfig, de_duration, de_opt_duration,
     parse_error, read_file,
+};
+use runtime::tick::{
+    DEFAULT_ARM_AFTER_SAMPLES, DEFAULT_SAMPLE_AGE_PERIODS, DEFAULT_STALE_TICKS, FaultLimits,
 };
 use serde::Deserialize;
 use std::num::NonZeroU64;
@@ -83,6 +87,27 @@ pub struct FaultsConfig {
     pub following_error: Option<Vec<f64>>,
     pub safe_action: runtime::tick::SafeAction,
     pub arm_after_samples: u32,
+}
+
+impl FaultsConfig {
+    /// The runtime's fault limits for a model of `NX` states (the following-error limits have
+    /// its size, checked at validation). In lock-step plant time is not wall time: a sample's
+    /// age says nothing there, and none is too old.
+    pub fn limits<const NX: usize>(&self, mode: PlantMode) -> FaultLimits<NX> {
+        FaultLimits {
+            stale_ticks: self.stale_ticks,
+            max_sample_age_ns: match mode {
+                PlantMode::Realtime { .. } => self.max_sample_age.as_nanos() as u64,
+                PlantMode::Lockstep { .. } => u64::MAX,
+            },
+            following_error: self
+                .following_error
+                .as_ref()
+                .map(|v| SVector::<f64, NX>::from_iterator(v.iter().copied())),
+            safe_action: self.safe_action,
+            arm_after_samples: self.arm_after_samples,
+        }
+    }
 }
 
 /// `[[controller.swap]]`: at motion time `at`, swap to the table of `period`.
@@ -399,14 +424,16 @@ impl RawControllerConfig {
             safe_action: None,
             arm_after_samples: None,
         });
-        let stale_ticks = f.stale_ticks.unwrap_or(3);
+        let stale_ticks = f.stale_ticks.unwrap_or(DEFAULT_STALE_TICKS);
         if stale_ticks == 0 {
             return Err(FieldError::new(
                 "controller.faults.stale_ticks",
                 "must be at least 1",
             ));
         }
-        let max_sample_age = f.max_sample_age.unwrap_or(self.period * 3);
+        let max_sample_age = f
+            .max_sample_age
+            .unwrap_or(self.period * DEFAULT_SAMPLE_AGE_PERIODS);
         if max_sample_age.is_zero() {
             return Err(FieldError::new(
                 "controller.faults.max_sample_age",
@@ -439,7 +466,7 @@ impl RawControllerConfig {
             }
         };
         let arm_after_samples = match f.arm_after_samples {
-            None => 3,
+            None => DEFAULT_ARM_AFTER_SAMPLES,
             Some(0) => {
                 return Err(FieldError::new(
                     "controller.faults.arm_after_samples",

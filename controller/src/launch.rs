@@ -308,21 +308,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
         timeout_ticks: a.timeout_ticks,
     });
     let u_max = SVector::<f64, NU>::from_iterator(c.u_max.iter().copied());
-    let faults = runtime::tick::FaultLimits {
-        stale_ticks: c.faults.stale_ticks,
-        // In lock-step plant time is not wall time: a sample's age says nothing.
-        max_sample_age_ns: match cfg.plant.mode {
-            PlantMode::Realtime { .. } => c.faults.max_sample_age.as_nanos() as u64,
-            PlantMode::Lockstep { .. } => u64::MAX,
-        },
-        following_error: c
-            .faults
-            .following_error
-            .as_ref()
-            .map(|v| SVector::<f64, NX>::from_iterator(v.iter().copied())),
-        safe_action: c.faults.safe_action,
-        arm_after_samples: c.faults.arm_after_samples,
-    };
+    let faults = c.faults.limits::<NX>(cfg.plant.mode);
     let mut ticker = Ticker::new(schedule, u_max, approach, k_final)
         .with_other_periods(others)
         .with_faults(faults);

@@ -26,7 +26,10 @@ mod settings;
 mod ticker;
 
 pub use checks::{SizeError, check_sizes, sample_is_finite};
-pub use settings::{ApproachTicks, FaultLimits, SafeAction};
+pub use settings::{
+    ApproachTicks, DEFAULT_ARM_AFTER_SAMPLES, DEFAULT_SAMPLE_AGE_PERIODS, DEFAULT_STALE_TICKS,
+    FaultLimits, SafeAction,
+};
 pub use ticker::{TickStats, Ticker};
 
 use crate::types::Phase;

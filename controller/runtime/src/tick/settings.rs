@@ -27,13 +27,21 @@ pub struct FaultLimits<const NX: usize> {
     pub arm_after_samples: u32,
 }
 
+/// Consecutive ticks without a fresh sample that trip, by default.
+pub const DEFAULT_STALE_TICKS: u32 = 3;
+/// A sample older than this many periods at its tick is stale, by default.
+pub const DEFAULT_SAMPLE_AGE_PERIODS: u32 = 3;
+/// Consecutive valid samples `arm` needs, by default (`controller.faults.arm_after_samples`).
+pub const DEFAULT_ARM_AFTER_SAMPLES: u32 = 3;
+
 impl<const NX: usize> FaultLimits<NX> {
-    /// Three ticks, samples older than three periods stale, no following-error limit, zero
-    /// torque, `arm` after one valid sample (a config's default is 3).
+    /// [`DEFAULT_STALE_TICKS`], samples older than [`DEFAULT_SAMPLE_AGE_PERIODS`] periods
+    /// stale, no following-error limit, zero torque, and `arm` after one valid sample: a bare
+    /// ticker's (a config's `arm_after_samples` defaults to [`DEFAULT_ARM_AFTER_SAMPLES`]).
     pub fn defaults(period_ns: u64) -> Self {
         Self {
-            stale_ticks: 3,
-            max_sample_age_ns: period_ns.saturating_mul(3),
+            stale_ticks: DEFAULT_STALE_TICKS,
+            max_sample_age_ns: period_ns.saturating_mul(u64::from(DEFAULT_SAMPLE_AGE_PERIODS)),
             following_error: None,
             safe_action: SafeAction::ZeroTorque,
             arm_after_samples: 1,
