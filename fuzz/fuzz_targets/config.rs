@@ -13,7 +13,7 @@ fuzz_target!(|data: &[u8]| {
     };
     let path = Path::new("fuzz/pair.toml");
     let pair = controller::config::parse_pair(path, text);
-    let plant = plant_sim::config::parse_plant(path, text);
+    let plant = plant_model::config::parse_plant(path, text);
     match (&pair, &plant) {
         (Ok(pair), Ok(plant)) => assert_eq!(&pair.plant, plant, "two readings of [plant]"),
         // A pair config the controller accepts has a [plant] the plant accepts.

@@ -3,7 +3,7 @@
 
 #![no_main]
 
-use controller::table;
+use gain_table as table;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -3,9 +3,9 @@
 
 #![no_main]
 
-use controller::trajectory::{Expect, Trajectory};
+use design::trajectory::{Expect, Trajectory};
 use libfuzzer_sys::fuzz_target;
-use plant_sim::config::Preset;
+use plant_model::config::Preset;
 use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {
