@@ -9,7 +9,9 @@
 //! - [`hw`]: the hardware backend (frames, UDP and loopback backends) and the hardware source
 //!   ([`hw::plant`]); [`device`]: the stub device that stands in for a drive.
 //! - [`simulate`]: open-loop integration with the adaptive integrator.
+//! - [`cli`]: the command line (`run`, `device`, `simulate`); the binary is a few lines over it.
 
+pub mod cli;
 pub mod device;
 pub mod drive;
 pub mod error;
