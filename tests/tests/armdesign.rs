@@ -86,9 +86,13 @@ fn both_linearizations_keep_the_vertical_arm_on_its_trajectory_and_open_loop_fal
                 let instance = unique_instance("armdesign");
                 let cfg = scenario(shipped, &instance, period, open_loop, None);
                 let run = cfg.with_file_name("run");
-                let out = launch_with(&cfg, &instance, &run, &["--in-process"]);
-                assert_ok(&out, format_args!("{shipped} {period}"));
-                let s = json_stdout(&out);
+                let s = launch_ok(
+                    &cfg,
+                    &instance,
+                    &run,
+                    &["--in-process"],
+                    format_args!("{shipped} {period}"),
+                );
                 assert_eq!(s["outcome"], "completed", "{s}");
                 let trace = std::fs::read_to_string(run.join("trace.csv")).unwrap();
                 let (max, last, umax) = figures(&trace);
@@ -144,9 +148,13 @@ fn both_linearizations_pull_the_vertical_arm_back_onto_its_trajectory_from_an_of
             Some("[0.55, 0.25, 0.0, 0.0]"),
         );
         let run = cfg.with_file_name("run");
-        let out = launch_with(&cfg, &instance, &run, &["--in-process"]);
-        assert_ok(&out, format_args!("{shipped}"));
-        let s = json_stdout(&out);
+        let s = launch_ok(
+            &cfg,
+            &instance,
+            &run,
+            &["--in-process"],
+            format_args!("{shipped}"),
+        );
         assert_eq!(s["outcome"], "completed", "{s}");
         let trace = std::fs::read_to_string(run.join("trace.csv")).unwrap();
         let (max, last, umax) = figures(&trace);

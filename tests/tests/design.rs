@@ -151,9 +151,7 @@ fn launch_designs_the_table_caches_it_and_redesigns_when_the_design_changes() {
 fn the_perturbation_scenario_runs_within_1_cm_at_the_samples() {
     let instance = unique_instance("perturbation");
     let (cfg, _) = scenario("xy-perturbation-100ms.toml", &instance);
-    let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
-    assert_ok(&out, "");
-    let s = json_stdout(&out);
+    let s = launch_ok(&cfg, &instance, &cfg.with_file_name("run"), &[], "");
     assert_eq!(s["outcome"], "completed");
     let max = s["tracking_error_max"].as_array().unwrap();
     assert!(
@@ -170,9 +168,13 @@ fn the_lqg_scenarios_design_their_compensator_and_run_on_the_measured_angles() {
     ] {
         let instance = unique_instance("lqg");
         let (cfg, table) = scenario(shipped, &instance);
-        let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
-        assert_ok(&out, format_args!("{shipped}"));
-        let s = json_stdout(&out);
+        let s = launch_ok(
+            &cfg,
+            &instance,
+            &cfg.with_file_name("run"),
+            &[],
+            format_args!("{shipped}"),
+        );
         assert_eq!(s["outcome"], "completed");
         let info = json_stdout(&controller(&[
             "table",

@@ -247,9 +247,7 @@ fn launch_runs_the_hil_scenario_and_the_plant_reaps_its_device() {
     let instance = unique_instance("hil-launch");
     let dir = scratch_dir(&instance);
     let cfg = write(&dir, "hil.toml", &hil_text(1000, 1000, "", TOLERANT_FAULTS));
-    let out = launch(&cfg, &instance, &dir.join("run"));
-    assert_ok(&out, "launch failed");
-    let s = json_stdout(&out);
+    let s = launch_ok(&cfg, &instance, &dir.join("run"), &[], "launch failed");
     assert_eq!(s["outcome"], "completed", "{s}");
     assert_eq!(s["ticks"], 21);
     // Positions (the velocities' errors are those of the reference's steps between ticks).
@@ -277,9 +275,7 @@ fn the_loopback_backend_mirrors_the_commands_into_the_measurements() {
         + TOLERANT_FAULTS;
     let cfg = write(&dir, "loopback.toml", &text);
     let run = dir.join("run");
-    let out = launch(&cfg, &instance, &run);
-    assert_ok(&out, "");
-    let s = json_stdout(&out);
+    let s = launch_ok(&cfg, &instance, &run, &[], "");
     assert_eq!(s["outcome"], "completed", "{s}");
     let x: Vec<Vec<f64>> = ["x1", "x2", "x3", "x4"]
         .iter()

@@ -141,9 +141,13 @@ fn every_preset_runs_in_both_modes() {
                 "pair.toml",
                 &config_with_mode(file, mode_lines, "500ms"),
             );
-            let out = launch(&cfg, &instance, &dir.join("run"));
-            assert_ok(&out, format_args!("{model} {mode}"));
-            let s = json_stdout(&out);
+            let s = launch_ok(
+                &cfg,
+                &instance,
+                &dir.join("run"),
+                &[],
+                format_args!("{model} {mode}"),
+            );
             assert_eq!(s["model"], model);
             assert_eq!(s["mode"], mode);
             assert_eq!(s["outcome"], "completed");

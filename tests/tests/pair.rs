@@ -10,9 +10,7 @@ fn lockstep_pair_drives_the_arm_from_a_displaced_state_to_the_set_point() {
     let instance = unique_instance("lockstep-setpoint");
     let dir = scratch_dir(&instance);
     let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "3s", ""));
-    let out = launch(&cfg, &instance, &dir.join("run"));
-    assert_ok(&out, "launch failed");
-    let s = json_stdout(&out);
+    let s = launch_ok(&cfg, &instance, &dir.join("run"), &[], "launch failed");
     assert_eq!(s["schema"], "robotctl.summary.v1");
     assert_eq!(s["outcome"], "completed");
     assert_eq!(s["mode"], "lockstep");
@@ -73,9 +71,7 @@ fn lockstep_pair_approaches_the_initial_reference_before_the_motion() {
     let dir = scratch_dir(&instance);
     let approach = "[controller.approach]\ntolerance = 0.001\nsettle_ticks = 3\ntimeout = \"5s\"";
     let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "500ms", approach));
-    let out = launch(&cfg, &instance, &dir.join("run"));
-    assert_ok(&out, "");
-    let s = json_stdout(&out);
+    let s = launch_ok(&cfg, &instance, &dir.join("run"), &[], "");
     assert_eq!(s["outcome"], "completed");
     let approach_ticks = s["approach_ticks"].as_u64().unwrap();
     assert!(approach_ticks > 3, "approach took {approach_ticks} ticks");
@@ -102,9 +98,7 @@ fn realtime_pair_at_100_hz_for_two_seconds_converges() {
     let instance = unique_instance("realtime-setpoint");
     let dir = scratch_dir(&instance);
     let cfg = write(&dir, "pair.toml", &arm_config(REALTIME, "2s", ""));
-    let out = launch(&cfg, &instance, &dir.join("run"));
-    assert_ok(&out, "launch failed");
-    let s = json_stdout(&out);
+    let s = launch_ok(&cfg, &instance, &dir.join("run"), &[], "launch failed");
     assert_eq!(s["outcome"], "completed");
     assert_eq!(s["mode"], "realtime");
     // Every scheduled tick k = 0..=200 either ran or was skipped by a missed deadline.

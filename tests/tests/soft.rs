@@ -29,9 +29,13 @@ struct Figures {
 fn run(shipped: &str, name: &str) -> Figures {
     let instance = unique_instance(name);
     let cfg = scenario(shipped, &instance);
-    let out = launch(&cfg, &instance, &cfg.with_file_name("run"));
-    assert_ok(&out, format_args!("{shipped}"));
-    let s = json_stdout(&out);
+    let s = launch_ok(
+        &cfg,
+        &instance,
+        &cfg.with_file_name("run"),
+        &[],
+        format_args!("{shipped}"),
+    );
     assert_eq!(s["outcome"], "completed", "{shipped}: {s}");
     assert_eq!(s["transport"], "iceoryx2");
     assert_eq!(s["mode"], "lockstep");
