@@ -154,6 +154,27 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Does lock-step predict real time? The config's pair in real time and its lock-step twin
+    /// (same model, step, reference, tables, seed), compared at the samples of the motion.
+    Fidelity {
+        /// Pair config (TOML) with a real-time plant.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        config: PathBuf,
+        /// Output directory (the two runs, fidelity.json, the plot).
+        #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
+        out: Option<PathBuf>,
+        #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
+        instance: Option<String>,
+        /// The plant-sim binary (default: beside this executable).
+        #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+        plant_bin: Option<PathBuf>,
+        /// Overlay the two runs' figures (DIR/plot/compare.html).
+        #[arg(long)]
+        plot: bool,
+        /// Print the result as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Soak: the real-time pair for hours, the motion repeated, the period swapped, control-plane
     /// traffic; counters and histograms at the end (or scripts/soak.sh).
     Soak {
@@ -251,6 +272,32 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             run_pair(common, Some(bin), in_process)
         }
         Command::Run { common } => run_pair(common, None, false),
+        Command::Fidelity {
+            config,
+            out,
+            instance,
+            plant_bin,
+            plot,
+            json,
+        } => {
+            let instance = instance.unwrap_or_else(|| format!("fidelity-{}", std::process::id()));
+            bus::check_instance(&instance)?;
+            let opts = crate::fidelity::FidelityOptions {
+                config: config.clone(),
+                out,
+                instance,
+                plant_bin: plant_bin.unwrap_or_else(default_plant_bin),
+                plot,
+            };
+            let r = crate::fidelity::run(&opts)
+                .with_context(|| format!("fidelity of {} failed", config.display()))?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                print!("{}", r.to_text());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::JitterTest {
             config,
             period,

@@ -4,12 +4,14 @@
 //! - [`pages`]: `controller report RUN_DIR` and `controller compare RUN_A RUN_B`;
 //!   [`trajplot`]: `controller plot-trajectory`.
 //! - [`figures`]: the figures of recorded runs, as the thesis draws them; [`html`]: the pages.
+//! - [`fidelity`]: a real-time trace against its lock-step twin's, sample by sample.
 //! - [`run`]: a run directory, read (the summary through its type, the trace, the copies).
 //! - [`summary`]: the run summary (`summary.json`), written and read back through one type.
 //! - [`plot`]: the figures' drawing (plotters).
 //!
 //! Knows nothing about tokio, iceoryx2 ports or the control plane.
 
+pub mod fidelity;
 pub mod figures;
 pub mod html;
 pub mod pages;
