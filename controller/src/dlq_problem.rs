@@ -6,8 +6,18 @@
 //! Output: `{"Phi", "Gamma", "Qk", "Mk", "Rk", "F", "S"}` with `F` the steady-state gain
 //! (`u_k = -F x_k`) and `S` its Riccati solution, and `"gains"` (`F_0..F_{N-1}`) when `N` is
 //! given. Matrices are arrays of rows.
+//!
+//! With `"input_delay_s"` (`0 <= tau < T`: the input computed from `x_k` acts from
+//! `t_k + tau`, [`design::dlq::delay`]) the design is that of `z_k = [x_k; u_{k-1}]`: `F`
+//! (m x (n+m), `u_k = -F z_k`, its first n columns `K_x`, its last m `K_u`), `gains` and `S`
+//! ((n+m) x (n+m)) are those of `z`, and so are `Qk` ((n+m) x (n+m)), `Mk` ((n+m) x m) and `Rk`
+//! (the interval's cost split at `tau`); `Phi` and `Gamma` stay the plant's `e^{A T}` and
+//! undelayed `Gamma`, and `"Gamma0"` (the new input's, over `[tau, T)`) and `"Gamma1"` (the old
+//! input's, over `[0, tau)`) are added: `x_{k+1} = Phi x_k + Gamma0 u_k + Gamma1 u_{k-1}`. `S_N`
+//! stays n x n (the terminal cost of `x_N`). The predictor (`L`, `P`) does not depend on the
+//! input delay. Without `"input_delay_s"` the output is exactly the undelayed one.
 
-use design::dlq::{self, DlqError};
+use design::dlq::{self, DlqError, delay};
 use nalgebra::SMatrix;
 use serde::{Deserialize, Serialize};
 
@@ -39,6 +49,9 @@ pub struct Problem {
     /// Covariance of each sample's measurement noise (p x p).
     #[serde(rename = "Theta", default)]
     pub theta: Option<Rows>,
+    /// The input delay `tau` in seconds, `0 <= tau < T`.
+    #[serde(default)]
+    pub input_delay_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -65,6 +78,12 @@ pub struct Solution {
     /// Its error covariance `P` (n x n).
     #[serde(rename = "P", skip_serializing_if = "Option::is_none")]
     pub p: Option<Rows>,
+    /// With an input delay: the new input's `Gamma0` (n x m).
+    #[serde(rename = "Gamma0", skip_serializing_if = "Option::is_none")]
+    pub gamma0: Option<Rows>,
+    /// With an input delay: the old input's `Gamma1` (n x m).
+    #[serde(rename = "Gamma1", skip_serializing_if = "Option::is_none")]
+    pub gamma1: Option<Rows>,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -160,10 +179,19 @@ pub fn solve(p: &Problem) -> Result<Solution, ProblemError> {
     if p.n == Some(0) {
         return Err(shape("N", "must be at least 1".into()));
     }
+    if let Some(tau) = p.input_delay_s {
+        // A bad T is the period's error (from the discretization).
+        if p.t.is_finite() && p.t > 0.0 && !(tau.is_finite() && tau >= 0.0 && tau < p.t) {
+            return Err(shape(
+                "input_delay_s",
+                format!("must be in [0, T) = [0, {}) s, got {tau}", p.t),
+            ));
+        }
+    }
     macro_rules! sizes {
         ($( ($nn:literal, $mm:literal) ),*) => {
             match (n, m) {
-                $( ($nn, $mm) => solve_sized::<$nn, $mm>(p), )*
+                $( ($nn, $mm) => solve_sized::<$nn, $mm, { $nn + $mm }>(p), )*
                 _ => Err(shape("A", format!("sizes n = {n}, m = {m} are beyond n <= 8, m <= 4"))),
             }
         };
@@ -204,17 +232,96 @@ pub fn solve(p: &Problem) -> Result<Solution, ProblemError> {
     )
 }
 
-fn solve_sized<const N: usize, const M: usize>(p: &Problem) -> Result<Solution, ProblemError> {
+/// `NZ = N + M`: the size of `[x_k; u_{k-1}]` with an input delay.
+fn solve_sized<const N: usize, const M: usize, const NZ: usize>(
+    p: &Problem,
+) -> Result<Solution, ProblemError> {
     let d = dlq::discretize_lti::<N, M>(&to_s(&p.a), &to_s(&p.b), &to_s(&p.q), &to_s(&p.r), p.t)?;
-    let (f, s) = dlq::regulator_steady(&d)?;
+    let mut out = match p.input_delay_s {
+        None => regulator_of(p, &d)?,
+        Some(tau) => regulator_delayed_of::<N, M, NZ>(p, tau)?,
+    };
+    (out.l, out.p) = predictor_of(p, &d)?;
+    Ok(out)
+}
+
+/// The undelayed regulator; `L`, `P` left empty.
+fn regulator_of<const N: usize, const M: usize>(
+    p: &Problem,
+    d: &dlq::Discretized<N, M>,
+) -> Result<Solution, ProblemError> {
+    let (f, s) = dlq::regulator_steady(d)?;
     let gains = match p.n {
         None => None,
         Some(horizon) => {
             let s_n = p.s_n.as_ref().map_or_else(SMatrix::zeros, to_s);
-            let (g, _) = dlq::regulator(&vec![d; horizon], &s_n)?;
+            let (g, _) = dlq::regulator(&vec![*d; horizon], &s_n)?;
             Some(g.iter().map(rows).collect())
         }
     };
+    Ok(Solution {
+        phi: rows(&d.phi),
+        gamma: rows(&d.gamma),
+        qk: rows(&d.qk),
+        mk: rows(&d.mk),
+        rk: rows(&d.rk),
+        f: rows(&f),
+        s: rows(&s),
+        gains,
+        l: None,
+        p: None,
+        gamma0: None,
+        gamma1: None,
+    })
+}
+
+/// The regulator of `[x_k; u_{k-1}]` with the input delay `tau`; `L`, `P` left empty.
+fn regulator_delayed_of<const N: usize, const M: usize, const NZ: usize>(
+    p: &Problem,
+    tau: f64,
+) -> Result<Solution, ProblemError> {
+    let d = delay::discretize_lti_delayed::<N, M>(
+        &to_s(&p.a),
+        &to_s(&p.b),
+        &to_s(&p.q),
+        &to_s(&p.r),
+        p.t,
+        tau,
+    )?;
+    let (f, s) = delay::regulator_delayed_steady::<N, M, NZ>(&d)?;
+    let gains = match p.n {
+        None => None,
+        Some(horizon) => {
+            let s_n = p.s_n.as_ref().map_or_else(SMatrix::zeros, to_s);
+            let (g, _) = delay::regulator_delayed::<N, M, NZ>(&vec![d; horizon], &s_n)?;
+            Some(g.iter().map(rows).collect())
+        }
+    };
+    let aug = d.augmented::<NZ>();
+    Ok(Solution {
+        phi: rows(&d.phi),
+        gamma: rows(&d.gamma),
+        qk: rows(&aug.qk),
+        mk: rows(&aug.mk),
+        rk: rows(&aug.rk),
+        f: rows(&f),
+        s: rows(&s),
+        gains,
+        l: None,
+        p: None,
+        gamma0: Some(rows(&d.gamma0)),
+        gamma1: Some(rows(&d.gamma1)),
+    })
+}
+
+/// The steady-state predictor gain `L` and its covariance `P`, when `C`, `Xi`, `Theta` are
+/// given.
+type Predictor = (Option<Rows>, Option<Rows>);
+
+fn predictor_of<const N: usize, const M: usize>(
+    p: &Problem,
+    d: &dlq::Discretized<N, M>,
+) -> Result<Predictor, ProblemError> {
     let (l, pcov) = match (&p.c, &p.xi, &p.theta) {
         (Some(c), Some(xi), Some(theta)) => {
             // Pad to n outputs: zero rows of C with unit measurement noise give zero gain columns.
@@ -234,18 +341,7 @@ fn solve_sized<const N: usize, const M: usize>(p: &Problem) -> Result<Solution, 
         }
         _ => (None, None),
     };
-    Ok(Solution {
-        l,
-        p: pcov,
-        phi: rows(&d.phi),
-        gamma: rows(&d.gamma),
-        qk: rows(&d.qk),
-        mk: rows(&d.mk),
-        rk: rows(&d.rk),
-        f: rows(&f),
-        s: rows(&s),
-        gains,
-    })
+    Ok((l, pcov))
 }
 
 #[cfg(test)]
@@ -338,5 +434,139 @@ mod tests {
         let residual = phi * phi * p - phi * phi * p * p / (p + theta) + xi_k - p;
         assert!(residual.abs() < 1e-12, "residual {residual}");
         assert!((s.l.unwrap()[0][0] - phi * p / (p + theta)).abs() < 1e-12);
+    }
+
+    const P1: &str = r#"{"A": [[-1]], "B": [[1]], "Q": [[1]], "R": [[1]], "T": 0.5}"#;
+    const G1: &str = r#"{"Phi":[[0.6065306597126334]],"Gamma":[[0.3934693402873666]],"Qk":[[0.31606027941427883]],"Mk":[[0.07740906087308773]],"Rk":[[0.5291215988395457]],"F":[[0.2979051311312121]],"S":[[0.4166568035157852]]}"#;
+    const P2: &str = r#"{"A": [[0,1],[0,0]], "B": [[0],[1]], "Q": [[1,0],[0,0.1]], "R": [[0.01]], "T": 0.1, "N": 3, "S_N": [[1,0],[0,1]], "C": [[1,0]], "Xi": [[0,0],[0,1]], "Theta": [[0.01]]}"#;
+    const G2: &str = r#"{"Phi":[[1.0,0.1],[0.0,1.0]],"Gamma":[[0.005000000000000001],[0.1]],"Qk":[[0.1,0.005000000000000001],[0.005000000000000001,0.010333333333333337]],"Mk":[[0.0001666666666666667],[0.0005125000000000002]],"Rk":[[0.0010338333333333334]],"F":[[7.665296221129769,4.605026499166554]],"S":[[0.5507630189779167,0.10125328487018392],[0.10125328487018392,0.0553075956740608]],"gains":[[[9.166777323056165,5.065981938866885]],[[5.456221766823461,5.580556541209479]],[[0.46719816737751124,9.13410094494597]]],"L":[[0.7610064196629692],[2.1247879256588664]],"P":[[0.01214974957537513,0.04706352045412467],[0.04706352045412467,0.3081564119752698]]}"#;
+
+    /// What `controller dlq` printed for these problems before the input delay existed (the
+    /// no-delay output is a contract: the same fields, the same numbers).
+    #[test]
+    fn without_input_delay_the_output_is_unchanged() {
+        for (json, golden) in [(P1, G1), (P2, G2)] {
+            let out = serde_json::to_string(&solve(&problem(json)).unwrap()).unwrap();
+            assert_eq!(out, golden, "{json}");
+        }
+    }
+
+    #[test]
+    fn input_delay_s_outside_zero_to_t_is_refused_naming_the_field() {
+        for tau in ["-0.001", "0.1", "0.25", "1e300"] {
+            let json = format!(
+                r#"{{"A": [[0,1],[0,0]], "B": [[0],[1]], "Q": [[1,0],[0,0]], "R": [[0.1]], "T": 0.1, "input_delay_s": {tau}}}"#
+            );
+            let e = solve(&problem(&json)).unwrap_err().to_string();
+            assert!(
+                e.contains("input_delay_s") && e.contains("[0, T)"),
+                "{tau}: {e}"
+            );
+        }
+        // A bad period is still the period's error.
+        let e = solve(&problem(
+            r#"{"A": [[0]], "B": [[1]], "Q": [[1]], "R": [[1]], "T": -1, "input_delay_s": 0}"#,
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("period"), "{e}");
+    }
+
+    #[test]
+    fn with_input_delay_the_design_is_that_of_the_state_and_the_previous_input() {
+        // The X-Y table's linear part, n = 4, m = 2: F is 2 x 6.
+        let base = r#""A": [[0,0,1,0],[0,0,0,1],[0,0,-2,0],[0,0,0,-3]],
+            "B": [[0,0],[0,0],[5,0],[0,4]], "Q": [[1,0,0,0],[0,1,0,0],[0,0,0,0],[0,0,0,0]],
+            "R": [[0,0],[0,0]], "T": 0.1, "N": 12, "S_N": [[3,0,0,0],[0,3,0,0],[0,0,1,0],[0,0,0,1]],
+            "C": [[1,0,0,0],[0,1,0,0]], "Xi": [[0,0,0,0],[0,0,0,0],[0,0,1,0],[0,0,0,1]],
+            "Theta": [[1e-4,0],[0,1e-4]]"#;
+        let undelayed = solve(&problem(&format!("{{{base}}}"))).unwrap();
+        let delayed = solve(&problem(&format!("{{{base}, \"input_delay_s\": 0.04}}"))).unwrap();
+        let shape = |m: &Rows| (m.len(), m[0].len());
+        assert_eq!(shape(&delayed.f), (2, 6));
+        assert_eq!(shape(&delayed.s), (6, 6));
+        assert_eq!(shape(&delayed.qk), (6, 6));
+        assert_eq!(shape(&delayed.mk), (6, 2));
+        assert_eq!(shape(&delayed.rk), (2, 2));
+        let gains = delayed.gains.as_ref().unwrap();
+        assert_eq!(gains.len(), 12);
+        assert!(gains.iter().all(|g| shape(g) == (2, 6)));
+        // Going backwards the finite-horizon gains settle on the steady-state one.
+        let f_max = delayed
+            .f
+            .iter()
+            .flatten()
+            .fold(0.0f64, |a, v| a.max(v.abs()));
+        for (g, f) in gains[0].iter().flatten().zip(delayed.f.iter().flatten()) {
+            assert!((g - f).abs() < 1e-6 * f_max, "{g} vs {f}");
+        }
+        // The plant's matrices, and Gamma0 + Gamma1 = Gamma.
+        assert_eq!(
+            (&delayed.phi, &delayed.gamma),
+            (&undelayed.phi, &undelayed.gamma)
+        );
+        let (g0, g1) = (delayed.gamma0.unwrap(), delayed.gamma1.unwrap());
+        assert_eq!((shape(&g0), shape(&g1)), ((4, 2), (4, 2)));
+        for i in 0..4 {
+            for j in 0..2 {
+                let sum = g0[i][j] + g1[i][j];
+                assert!((sum - delayed.gamma[i][j]).abs() < 1e-15, "{sum}");
+            }
+        }
+        // The delay is felt: K_u is not zero. The predictor does not depend on it.
+        assert!(
+            delayed
+                .f
+                .iter()
+                .any(|row| row[4..].iter().any(|v| v.abs() > 1e-3))
+        );
+        assert_eq!((&delayed.l, &delayed.p), (&undelayed.l, &undelayed.p));
+        // The JSON: the old names and the two new ones.
+        let json = serde_json::to_value(problem_solution(&format!(
+            "{{{base}, \"input_delay_s\": 0.04}}"
+        )))
+        .unwrap();
+        for key in [
+            "Phi", "Gamma", "Qk", "Mk", "Rk", "F", "S", "gains", "L", "P", "Gamma0", "Gamma1",
+        ] {
+            assert!(json.get(key).is_some(), "{key} missing");
+        }
+        assert_eq!(json["F"][0].as_array().unwrap().len(), 6);
+    }
+
+    #[test]
+    fn input_delay_zero_gives_the_undelayed_gains_with_zero_k_u() {
+        let base = r#""A": [[0,1],[-4,-0.1]], "B": [[0],[1]], "Q": [[1,0],[0,0.1]],
+            "R": [[0.01]], "T": 0.2, "N": 8, "S_N": [[1,0],[0,1]]"#;
+        let undelayed = solve(&problem(&format!("{{{base}}}"))).unwrap();
+        let zero = solve(&problem(&format!("{{{base}, \"input_delay_s\": 0}}"))).unwrap();
+        assert_eq!(
+            zero.f,
+            vec![vec![undelayed.f[0][0], undelayed.f[0][1], 0.0]]
+        );
+        for (g, g0) in zero
+            .gains
+            .unwrap()
+            .iter()
+            .zip(undelayed.gains.unwrap().iter())
+        {
+            assert_eq!(g[0][..2], g0[0][..]);
+            assert_eq!(g[0][2], 0.0);
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                let expect = if i < 2 && j < 2 {
+                    undelayed.s[i][j]
+                } else {
+                    0.0
+                };
+                assert_eq!(zero.s[i][j], expect);
+            }
+        }
+        assert_eq!(zero.gamma0.unwrap(), undelayed.gamma);
+        assert_eq!(zero.gamma1.unwrap(), vec![vec![0.0], vec![0.0]]);
+    }
+
+    fn problem_solution(json: &str) -> Solution {
+        solve(&problem(json)).unwrap()
     }
 }

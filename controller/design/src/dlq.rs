@@ -12,15 +12,21 @@
 //! integrate the transition matrices and the integrals together with RK4 over a fixed number of
 //! sub-steps (the thesis uses 10).
 //!
+//! An input delay `0 <= tau < T` (the input of `x_k` acting from `t_k + tau`): [`delay`].
+//!
 //! `R_k > 0` even when `R = 0`, as long as the weighted states move with the input within one
 //! interval: the digital problem stays regular where the continuous one is singular.
 
 use nalgebra::{DMatrix, SMatrix, SVector};
 
+pub mod delay;
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DlqError {
     #[error("the sampling period must be positive and finite, got {0} s")]
     BadPeriod(f64),
+    #[error("the input delay must be in [0, T) = [0, {t_s}) s, got {tau_s} s")]
+    BadDelay { tau_s: f64, t_s: f64 },
     #[error("{name} must be symmetric positive semidefinite: {why}")]
     BadWeight { name: &'static str, why: String },
     #[error(
