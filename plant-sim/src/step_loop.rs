@@ -129,6 +129,8 @@ pub(crate) fn realtime<S: Source>(
     tracing::info!(instance, step = ?step, timer_slack_1ns = slack, "{}", S::READY);
 
     let mut events = [EpollEvent::empty(); 4];
+    // A test's marks around the steps (`bus::probe`; nothing without one).
+    bus::probe::first();
     while !stop.load(Ordering::Relaxed) {
         timer
             .set(
@@ -200,6 +202,7 @@ pub(crate) fn realtime<S: Source>(
         // itself held up (SIGSTOP, a stall) finds the controller's newest command fresh.
         source.watchdog(monotonic_ns());
     }
+    bus::probe::last();
     Ok(())
 }
 
@@ -228,6 +231,7 @@ pub(crate) fn lockstep<S: Stepper>(
         .map_err(bus::create_failed(Port::StepResponseNotifier))?;
     tracing::info!(instance, substeps, "lock-step plant ready");
 
+    bus::probe::first();
     while !stop.load(Ordering::Relaxed) {
         bus::wait(&listener, STOP_POLL, Port::StepRequestListener)?;
         let mut answered = false;
@@ -247,5 +251,6 @@ pub(crate) fn lockstep<S: Stepper>(
                 .map_err(bus::notify_failed(Port::StepResponseNotifier))?;
         }
     }
+    bus::probe::last();
     Ok(())
 }

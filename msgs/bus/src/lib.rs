@@ -6,12 +6,15 @@
 //!   [`Port`]s they name.
 //! - [`clock`]: CLOCK_MONOTONIC stamps and absolute-deadline sleep.
 //! - [`rtsetup`]: the real-time set-up of a process or thread (mlockall, SCHED_FIFO, pinning).
+//! - [`probe`]: marks at a real-time loop's first and last iteration, for the tests that measure
+//!   a loop's thread.
 //! - [`sys`]: the one `unsafe` of the bus (borrowing an iceoryx2 listener's descriptor).
 //!
 //! Knows nothing about plant models, designs, gain tables or the controller's loop.
 
 pub mod clock;
 pub mod error;
+pub mod probe;
 pub mod rtsetup;
 pub mod service;
 pub mod sys;

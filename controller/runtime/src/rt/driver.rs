@@ -122,6 +122,8 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
     let started = monotonic_ns();
     exchange.start(started, ticker.schedule().period_ns());
     let mut interrupted = false;
+    // A test's marks around the ticks (`bus::probe`; nothing without one).
+    bus::probe::first();
     loop {
         let Some(woke_ns) = exchange.wait(&mut ticker, &mut sample, records.live(), stop)? else {
             interrupted = !ticker.is_finished();
@@ -139,6 +141,7 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
             break;
         }
     }
+    bus::probe::last();
     Ok(Ran {
         ticker,
         missed_deadlines: exchange.missed_deadlines(),

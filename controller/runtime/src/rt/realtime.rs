@@ -88,6 +88,15 @@ impl Deadlines {
             period_error_ns: None,
         })
     }
+
+    /// Connect the command publisher and notifier to the plant's subscriber and listener
+    /// (set-up: iceoryx2 would make the connections at the first tick's send and notify
+    /// otherwise, and connecting allocates). A failure here is met again, and reported, there.
+    fn connect_to_plant(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        let _ = self.publisher.update_connections();
+        let _ = self.notifier.update_connections();
+    }
 }
 
 impl Exchange for Deadlines {
@@ -108,6 +117,9 @@ impl Exchange for Deadlines {
                 .map_err(bus::receive_failed(Port::SampleSubscriber))?
             {
                 self.source = Some(s.header().publisher_id());
+                // The plant's ports are up (it publishes after making them): connect to them
+                // now, not at the first tick's send (connecting allocates).
+                self.connect_to_plant();
                 return Ok(Some(*s));
             }
             if monotonic_ns() > give_up {
