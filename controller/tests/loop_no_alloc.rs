@@ -386,8 +386,8 @@ fn both_real_time_loops_allocate_nothing_of_their_own_from_first_tick_to_last() 
         if ctl.try_ok("hold", None) {
             holds += 1;
             std::thread::sleep(Duration::from_millis(200));
-            ctl.status();
-            ctl.try_ok("start", None);
+            assert_eq!(ctl.status()["state"], "holding");
+            ctl.ok("start", None);
         }
         ctl.ok("record", Some(serde_json::json!({ "action": "start" })));
         std::thread::sleep(Duration::from_millis(1_500));
