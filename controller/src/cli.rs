@@ -145,6 +145,10 @@ enum Command {
         /// CPU of the loop and cyclictest (the plant gets another).
         #[arg(long, value_name = "N")]
         cpu: Option<usize>,
+        /// The spin of the loop's second run, e.g. 30us (default: the config's
+        /// [controller.rt] spin, else 30us; 0s: no second run).
+        #[arg(long, value_name = "DURATION")]
+        spin: Option<humantime::Duration>,
         #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
         instance: Option<String>,
         /// The plant-sim binary (default: beside this executable).
@@ -258,6 +262,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             out,
             rt_priority,
             cpu,
+            spin,
             instance,
             plant_bin,
             json,
@@ -271,6 +276,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 cpu,
                 plant_bin: plant_bin.unwrap_or_else(default_plant_bin),
                 instance: instance.unwrap_or_else(|| format!("jitter-{}", std::process::id())),
+                spin: spin.map(Into::into),
             };
             let (report, _) = crate::jitter::run(&opts).context("jitter test failed")?;
             if json {
@@ -288,6 +294,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     opts.period, opts.duration, opts.priority
                 );
                 show("wake-up", &report.wakeup_latency);
+                if let Some(r) = &report.spin_run {
+                    show(
+                        &format!("wake-up spin {:.0}us", r.spin_us),
+                        &r.wakeup_latency,
+                    );
+                }
                 show("period error", &report.period_error);
                 show("compute", &report.compute_time);
                 show("sample age", &report.sample_age);
@@ -303,6 +315,18 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 show("raw iceoryx2", &report.raw_event_one_way);
                 if let Some(r) = report.wakeup_p99_ratio {
                     println!("  loop wake-up p99 / cyclictest p99 = {r:.2}");
+                }
+                if let Some(r) = &report.spin_run {
+                    if let Some(q) = r.wakeup_p99_ratio {
+                        println!(
+                            "  loop wake-up p99 with spin {:.0}us / cyclictest p99 = {q:.2}",
+                            r.spin_us
+                        );
+                    }
+                    println!(
+                        "  with spin: ticks {}, deadline misses {}, skipped {}",
+                        r.ticks, r.deadline_misses, r.skipped_ticks
+                    );
                 }
                 if let (Some(a), Some(b)) = (
                     report.command_latency_over_raw_p50,

@@ -46,15 +46,74 @@ pub struct RawControllerConfig {
     /// Bring the plant to the reference's initial state before the motion.
     #[serde(default)]
     pub approach: Option<RawApproach>,
-    /// Real-time set-up of the loop thread (mlockall, SCHED_FIFO, CPU).
+    /// Real-time set-up of the loop thread (mlockall, SCHED_FIFO, CPU) and its wait (spin).
     #[serde(default)]
-    pub rt: Option<bus::rtsetup::RtRequest>,
+    pub rt: Option<RawControllerRt>,
     /// Period swaps at motion times (`[[controller.swap]]`), to another period of the table.
     #[serde(default)]
     pub swap: Vec<RawSwap>,
     /// Fault detection and the safe action (`[controller.faults]`).
     #[serde(default)]
     pub faults: Option<RawFaults>,
+}
+
+/// `[controller.rt]`: the loop thread's real-time set-up (the fields of `[plant.rt]`,
+/// [`bus::rtsetup::RtRequest`]) and, the controller's only, how it waits for a deadline.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawControllerRt {
+    /// Lock all current and future pages in memory.
+    #[serde(default)]
+    pub mlockall: bool,
+    /// SCHED_FIFO with this priority (1-99).
+    #[serde(default)]
+    pub priority: Option<u8>,
+    /// Pin the loop thread to this CPU.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// Real time: sleep (`clock_nanosleep`) to each deadline minus this, then spin on the clock
+    /// to the deadline, e.g. `"30us"` (default: no spin, sleep to the deadline).
+    #[serde(default, deserialize_with = "de_opt_duration")]
+    pub spin: Option<Duration>,
+}
+
+impl RawControllerRt {
+    /// The real-time set-up as `bus::rtsetup` applies it.
+    pub fn request(&self) -> bus::rtsetup::RtRequest {
+        bus::rtsetup::RtRequest {
+            mlockall: self.mlockall,
+            priority: self.priority,
+            cpu: self.cpu,
+        }
+    }
+
+    /// The spin: `0 <= spin < period`, and shorter than every period a scripted swap runs
+    /// (a spin of a whole period would never sleep).
+    fn spin(&self, period: Duration, swaps: &[RawSwap]) -> Result<Duration, FieldError> {
+        let spin = self.spin.unwrap_or(Duration::ZERO);
+        if spin >= period {
+            return Err(FieldError::new(
+                "controller.rt.spin",
+                format!(
+                    "{spin:?} is not shorter than the period {period:?} (controller.period): the loop would spin instead of sleeping"
+                ),
+            ));
+        }
+        if let Some((i, s)) = swaps
+            .iter()
+            .enumerate()
+            .find(|(_, s)| !s.period.is_zero() && spin >= s.period)
+        {
+            return Err(FieldError::new(
+                "controller.rt.spin",
+                format!(
+                    "{spin:?} is not shorter than the period {:?} of controller.swap[{i}]",
+                    s.period
+                ),
+            ));
+        }
+        Ok(spin)
+    }
 }
 
 /// `[controller.faults]`.
@@ -194,6 +253,9 @@ pub struct ControllerConfig {
     pub schedule: ScheduleConfig,
     pub approach: Option<ApproachConfig>,
     pub rt: bus::rtsetup::RtRequest,
+    /// `[controller.rt] spin`: sleep to each deadline minus this, then spin on the clock (zero:
+    /// no spin). Shorter than the period.
+    pub spin: Duration,
     /// Scripted period swaps, by motion time.
     pub swaps: Vec<runtime::swap::ScriptedSwap>,
     pub faults: FaultsConfig,
@@ -376,8 +438,10 @@ impl RawControllerConfig {
                 })
             }
         };
-        let rt = self.rt.clone().unwrap_or_default();
+        let raw_rt = self.rt.clone().unwrap_or_default();
+        let rt = raw_rt.request();
         rt.validate("controller.rt")?;
+        let spin = raw_rt.spin(self.period, &self.swap)?;
         let mut swaps = Vec::with_capacity(self.swap.len());
         for (i, s) in self.swap.iter().enumerate() {
             if s.period.is_zero() {
@@ -484,6 +548,7 @@ impl RawControllerConfig {
         };
         Ok(ControllerConfig {
             rt,
+            spin,
             swaps,
             faults,
             period_ns,
@@ -689,6 +754,68 @@ timeout = "5s"
             panic!("not a set-point schedule")
         };
         assert_eq!(s.u_ff, vec![0.0, 0.0]);
+    }
+
+    /// `[controller.rt] spin`: none by default; a duration with a unit, `0 <= spin < period`
+    /// (and below a swap's period), refused naming the field; `[plant.rt]` has no spin.
+    #[test]
+    fn controller_rt_spin_is_validated_and_the_plant_has_none() {
+        let rt = |body: &str| {
+            GOOD.replace(
+                "[controller.schedule]",
+                &format!("[controller.rt]\n{body}\n\n[controller.schedule]"),
+            )
+        };
+        assert_eq!(parse(GOOD).unwrap().controller.spin, Duration::ZERO);
+        let c = parse(&rt("priority = 10\nspin = \"30us\""))
+            .unwrap()
+            .controller;
+        assert_eq!(c.spin, Duration::from_micros(30));
+        assert_eq!(c.rt.priority, Some(10));
+        assert_eq!(
+            parse(&rt("spin = \"0s\"")).unwrap().controller.spin,
+            Duration::ZERO
+        );
+        assert_eq!(
+            parse(&rt("spin = \"9999us\"")).unwrap().controller.spin,
+            Duration::from_micros(9999)
+        );
+        for (body, needles) in [
+            (
+                "spin = \"10ms\"",
+                &[
+                    "pair.toml",
+                    "`controller.rt.spin`",
+                    "not shorter than the period 10ms",
+                ][..],
+            ),
+            (
+                "spin = \"1s\"",
+                &["`controller.rt.spin`", "not shorter"][..],
+            ),
+            (
+                "spin = \"-30us\"",
+                &["pair.toml", "spin = \"-30us\"", "negative"][..],
+            ),
+            (
+                "spin = \"30\"",
+                &["pair.toml", "spin = \"30\"", "invalid duration"][..],
+            ),
+            ("spin = 30", &["pair.toml", "spin = 30", "invalid type"][..]),
+        ] {
+            let e = parse(&rt(body)).unwrap_err();
+            for n in needles {
+                assert!(e.contains(n), "{body}: {n:?} not in {e}");
+            }
+        }
+        let plant = GOOD.replace(
+            "[controller]",
+            "[plant.rt]\nspin = \"30us\"\n\n[controller]",
+        );
+        let e = parse(&plant).unwrap_err();
+        assert!(e.contains("unknown field `spin`"), "{e}");
+        // The line of `[plant.rt]`'s `spin` (GOOD starts with a newline).
+        assert!(e.contains("line 9") && e.contains("pair.toml"), "{e}");
     }
 
     #[test]

@@ -3,7 +3,11 @@
 //! with the loop's figures; where `cyclictest` (Debian `rt-tests`) is installed, it runs it with
 //! the same period and priority for the same duration before and after the loop's run (not
 //! alongside it: two cores), so the loop is judged against the machine's own floor.
-//! `histograms.png` plots the six distributions, cyclictest's two runs over the loop's wake-up.
+//! The loop runs twice between the two cyclictest runs: sleeping to each deadline (the report's
+//! figures), then with a spin (`[controller.rt] spin`: sleep to the deadline minus the spin, then
+//! spin on the clock; `spin_run`), so both are judged against the same floor.
+//! `histograms.png` plots the six distributions, cyclictest's two runs and the spinning loop's
+//! wake-up over the loop's wake-up.
 
 use crate::config::load_pair;
 use crate::launch::{LaunchError, LaunchOptions, launch};
@@ -41,7 +45,13 @@ pub struct JitterOptions {
     pub cpu: Option<usize>,
     pub plant_bin: PathBuf,
     pub instance: String,
+    /// The spin of the second run (`None`: the config's `[controller.rt] spin`, else
+    /// [`DEFAULT_SPIN`]; zero: no second run).
+    pub spin: Option<Duration>,
 }
+
+/// The spin of the second run when neither `--spin` nor the config give one.
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(30);
 
 /// The loop's CPU (and cyclictest's, and the raw latency sender's): the one asked for, or on a
 /// machine with more than one the last one (the plant, and the raw latency receiver, get
@@ -89,6 +99,25 @@ pub struct Cyclictest {
     pub samples: u64,
 }
 
+/// The loop's second run, with a spin before each deadline.
+#[derive(Debug, Clone, Serialize)]
+pub struct SpinRun {
+    /// The spin, us.
+    pub spin_us: f64,
+    pub wakeup_latency: Option<Figure>,
+    pub period_error: Option<Figure>,
+    pub compute_time: Option<Figure>,
+    pub command_latency: Option<Figure>,
+    pub ticks: u64,
+    pub deadline_misses: u64,
+    pub skipped_ticks: u64,
+    /// This run's wake-up p99 over cyclictest's (the same cyclictest runs as
+    /// `wakeup_p99_ratio`).
+    pub wakeup_p99_ratio: Option<f64>,
+    /// Its run directory, relative to the report's directory.
+    pub run: String,
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
     pub period_s: f64,
@@ -106,8 +135,12 @@ pub struct Report {
     /// `null` where cyclictest is not installed (see `cyclictest_note`).
     pub cyclictest: Option<Cyclictest>,
     pub cyclictest_note: String,
-    /// The loop's wake-up p99 over cyclictest's.
+    /// The loop's wake-up p99 over cyclictest's (the run without spin).
     pub wakeup_p99_ratio: Option<f64>,
+    /// The loop's second run, with a spin (`null` with a spin of zero, see `spin_note`); the
+    /// figures above are the first run's, without spin.
+    pub spin_run: Option<SpinRun>,
+    pub spin_note: String,
     /// The floor of `command_latency`: a raw iceoryx2 publish + event + wake-up between two
     /// threads set up as the pair's sides, measured after the loop's run for the same duration
     /// (`null` if the measurement failed, see `raw_event_note`).
@@ -126,8 +159,36 @@ fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> JitterError {
     move |source| JitterError::Io { what, source }
 }
 
-/// The config with the period, the duration, the plant's step and the real-time set-up replaced.
-fn jitter_config(opts: &JitterOptions) -> Result<String, JitterError> {
+/// The config's `[controller.rt] spin`, if it has one.
+fn configured_spin(opts: &JitterOptions) -> Result<Option<Duration>, JitterError> {
+    let bad = |what: String| JitterError::Config {
+        path: opts.config.clone(),
+        what,
+    };
+    let text = std::fs::read_to_string(&opts.config)
+        .map_err(io(format!("cannot read {}", opts.config.display())))?;
+    let doc: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let spin = doc
+        .get("controller")
+        .and_then(|c| c.get("rt"))
+        .and_then(|r| r.get("spin"));
+    match spin {
+        None => Ok(None),
+        Some(v) => v
+            .as_str()
+            .and_then(|s| humantime::parse_duration(s.trim()).ok())
+            .map(Some)
+            .ok_or_else(|| {
+                bad(format!(
+                    "field `controller.rt.spin`: {v} is not a duration with a unit"
+                ))
+            }),
+    }
+}
+
+/// The config with the period, the duration, the plant's step and the real-time set-up replaced
+/// (the loop's spin set to `spin`, none if zero).
+fn jitter_config(opts: &JitterOptions, spin: Duration) -> Result<String, JitterError> {
     let bad = |what: String| JitterError::Config {
         path: opts.config.clone(),
         what,
@@ -171,6 +232,12 @@ fn jitter_config(opts: &JitterOptions) -> Result<String, JitterError> {
     crt.insert("mlockall".into(), toml::Value::Boolean(true));
     if let Some(cpu) = loop_cpu(opts) {
         crt.insert("cpu".into(), toml::Value::Integer(cpu as i64));
+    }
+    if !spin.is_zero() {
+        crt.insert(
+            "spin".into(),
+            toml::Value::String(format!("{}ns", spin.as_nanos())),
+        );
     }
     controller.insert("rt".into(), toml::Value::Table(crt));
     // A latency test measures stalls, it does not stop on them: the freshness trip and the
@@ -272,28 +339,43 @@ fn figure(buckets: &[(u64, u64)]) -> Option<(Figure, u64)> {
 pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
     std::fs::create_dir_all(&opts.out)
         .map_err(io(format!("cannot create {}", opts.out.display())))?;
+    let spin = match opts.spin {
+        Some(s) => s,
+        None => configured_spin(opts)?.unwrap_or(DEFAULT_SPIN),
+    };
     let cfg_path = opts.out.join("jitter-config.toml");
-    std::fs::write(&cfg_path, jitter_config(opts)?)
+    std::fs::write(&cfg_path, jitter_config(opts, Duration::ZERO)?)
         .map_err(io(format!("cannot write {}", cfg_path.display())))?;
     let cfg = load_pair(&cfg_path)?;
+    // Validated before anything runs: a spin of a period or more is refused naming the field.
+    let spin_cfg = if spin.is_zero() {
+        None
+    } else {
+        let path = opts.out.join("jitter-config-spin.toml");
+        std::fs::write(&path, jitter_config(opts, spin)?)
+            .map_err(io(format!("cannot write {}", path.display())))?;
+        Some(load_pair(&path)?)
+    };
+    let launch_opts = |dir: &str| LaunchOptions {
+        instance: opts.instance.clone(),
+        out: Some(opts.out.join(dir)),
+        plant_bin: Some(opts.plant_bin.clone()),
+        in_process: false,
+        start_disarmed: false,
+        stay: false,
+        record: true,
+    };
 
     let mut note = String::new();
     let before = cyclictest(opts, &opts.out.join("cyclictest-before.hist")).unwrap_or_else(|e| {
         note = e;
         None
     });
-    let run = launch(
-        &cfg,
-        &LaunchOptions {
-            instance: opts.instance.clone(),
-            out: Some(opts.out.join("run")),
-            plant_bin: Some(opts.plant_bin.clone()),
-            in_process: false,
-            start_disarmed: false,
-            stay: false,
-            record: true,
-        },
-    )?;
+    let run = launch(&cfg, &launch_opts("run"))?;
+    let spun = match &spin_cfg {
+        Some(c) => Some(launch(c, &launch_opts(SPIN_RUN))?.summary),
+        None => None,
+    };
     let after = if before.is_some() {
         cyclictest(opts, &opts.out.join("cyclictest-after.hist")).unwrap_or_else(|e| {
             note = e;
@@ -363,9 +445,33 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
     }
     let f = |l: &Option<LatencyUs>| l.as_ref().map(Figure::from);
     let wake = f(&s.wake_latency_us);
-    let ratio = match (&wake, &cyclic) {
+    let over_cyclictest = |wake: &Option<Figure>| match (wake, &cyclic) {
         (Some(w), Some(c)) if c.merged.p99 > 0.0 => Some(w.p99 / c.merged.p99),
         _ => None,
+    };
+    let ratio = over_cyclictest(&wake);
+    let spin_run = spun.map(|t| {
+        let wake = f(&t.wake_latency_us);
+        SpinRun {
+            spin_us: spin.as_secs_f64() * 1e6,
+            wakeup_p99_ratio: over_cyclictest(&wake),
+            wakeup_latency: wake,
+            period_error: f(&t.period_error_us),
+            compute_time: f(&t.compute_time_us),
+            command_latency: f(&t.command_latency_us),
+            ticks: t.ticks,
+            deadline_misses: t.missed_deadlines,
+            skipped_ticks: t.skipped_ticks,
+            run: SPIN_RUN.into(),
+        }
+    });
+    let spin_note = if spin_run.is_some() {
+        format!(
+            "a second run of the loop after the first, the same config with [controller.rt] spin = \"{}\": clock_nanosleep to the deadline minus the spin, then spinning on CLOCK_MONOTONIC",
+            humantime::format_duration(spin)
+        )
+    } else {
+        "spin 0: no second run".into()
     };
     let report = Report {
         period_s: opts.period.as_secs_f64(),
@@ -383,6 +489,8 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         cyclictest: cyclic,
         cyclictest_note: note,
         wakeup_p99_ratio: ratio,
+        spin_run,
+        spin_note,
         command_latency_over_raw_p50: ratio_of(&s.command_latency_us, &raw, |f| f.p50),
         command_latency_over_raw_p99: ratio_of(&s.command_latency_us, &raw, |f| f.p99),
         raw_event_one_way: raw,
@@ -400,6 +508,9 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
     Ok((report, s))
 }
 
+/// The spinning run's directory, in the report's.
+const SPIN_RUN: &str = "run-spin";
+
 fn ratio_of(a: &Option<LatencyUs>, b: &Option<Figure>, at: fn(&Figure) -> f64) -> Option<f64> {
     let a = Figure::from(a.as_ref()?);
     let b = b.as_ref()?;
@@ -416,13 +527,26 @@ fn plot_histograms(
 ) -> Result<(), JitterError> {
     use report::plot::{Distribution, HistogramPanel, histograms_png};
     use runtime::telemetry::{FIGURES, HistogramsFile};
-    let path = opts.out.join("run").join("histograms.json");
-    let text =
-        std::fs::read_to_string(&path).map_err(io(format!("cannot read {}", path.display())))?;
-    let file: HistogramsFile = serde_json::from_str(&text).map_err(|e| JitterError::Io {
-        what: format!("cannot parse {}", path.display()),
-        source: std::io::Error::other(e),
-    })?;
+    let read = |dir: &str| -> Result<HistogramsFile, JitterError> {
+        let path = opts.out.join(dir).join("histograms.json");
+        let text = std::fs::read_to_string(&path)
+            .map_err(io(format!("cannot read {}", path.display())))?;
+        serde_json::from_str(&text).map_err(|e| JitterError::Io {
+            what: format!("cannot parse {}", path.display()),
+            source: std::io::Error::other(e),
+        })
+    };
+    let file = read("run")?;
+    let spun = match &report.spin_run {
+        Some(r) => Some((r, read(&r.run)?)),
+        None => None,
+    };
+    let ns_to_us = |file: &HistogramsFile, name: &str| -> Vec<(f64, u64)> {
+        file.figures
+            .get(name)
+            .map(|b| b.iter().map(|(v, n)| (*v as f64 * 1e-3, *n)).collect())
+            .unwrap_or_default()
+    };
     let figure = |name: &str| match name {
         "wakeup_latency" => &report.wakeup_latency,
         "period_error" => &report.period_error,
@@ -434,12 +558,8 @@ fn plot_histograms(
     let panels: Vec<HistogramPanel> = FIGURES
         .iter()
         .map(|name| {
-            let buckets: Vec<(f64, u64)> = file
-                .figures
-                .get(*name)
-                .map(|b| b.iter().map(|(v, n)| (*v as f64 * 1e-3, *n)).collect())
-                .unwrap_or_default();
-            let title = match figure(name) {
+            let buckets = ns_to_us(&file, name);
+            let mut title = match figure(name) {
                 Some(f) => format!(
                     "{name}: p50 {:.1}, p99 {:.1}, max {:.0} µs",
                     f.p50, f.p99, f.max
@@ -451,6 +571,18 @@ fn plot_histograms(
                 buckets,
             }];
             if *name == "wakeup_latency" {
+                if let Some((r, spun)) = &spun {
+                    if let Some(w) = &r.wakeup_latency {
+                        title += &format!(
+                            "; spin {:.0} µs: p50 {:.2}, p99 {:.2}",
+                            r.spin_us, w.p50, w.p99
+                        );
+                    }
+                    series.push(Distribution {
+                        label: format!("loop, spin {:.0} µs", r.spin_us),
+                        buckets: ns_to_us(spun, name),
+                    });
+                }
                 for (label, run) in [("cyclictest before", before), ("cyclictest after", after)] {
                     if let Some(b) = run {
                         series.push(Distribution {
@@ -474,6 +606,7 @@ fn plot_histograms(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::ControllerConfig;
 
     #[test]
     fn percentiles_of_histogram_buckets() {
@@ -482,5 +615,53 @@ mod tests {
         assert_eq!(n, 100);
         assert_eq!((f.p50, f.p90, f.p99, f.max), (10.0, 20.0, 30.0, 1000.0));
         assert!(figure(&[]).is_none());
+    }
+
+    /// The second run's config differs from the first by `[controller.rt] spin` only, and the
+    /// spin read back from a config is the one written.
+    #[test]
+    fn the_spin_run_adds_the_spin_to_the_loops_real_time_set_up() {
+        let dir = std::env::temp_dir().join(format!("jitter-spin-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/default.toml");
+        let mut opts = JitterOptions {
+            config: shipped,
+            period: Duration::from_millis(1),
+            duration: Duration::from_secs(2),
+            out: dir.clone(),
+            priority: 80,
+            cpu: Some(0),
+            plant_bin: PathBuf::new(),
+            instance: "jitter-spin".into(),
+            spin: None,
+        };
+        assert_eq!(configured_spin(&opts).unwrap(), None);
+        let load = |name: &str, text: String| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            load_pair(&p).unwrap().controller
+        };
+        let plain = load("plain.toml", jitter_config(&opts, Duration::ZERO).unwrap());
+        let spun = load("spin.toml", jitter_config(&opts, DEFAULT_SPIN).unwrap());
+        assert_eq!(plain.spin, Duration::ZERO);
+        assert_eq!(spun.spin, DEFAULT_SPIN);
+        assert_eq!(
+            ControllerConfig {
+                spin: Duration::ZERO,
+                ..spun
+            },
+            plain
+        );
+        opts.config = dir.join("spin.toml");
+        assert_eq!(configured_spin(&opts).unwrap(), Some(DEFAULT_SPIN));
+        // A spin of the whole period is refused, naming the field.
+        let e = crate::config::parse_pair(
+            Path::new("spin.toml"),
+            &jitter_config(&opts, Duration::from_millis(1)).unwrap(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("`controller.rt.spin`"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

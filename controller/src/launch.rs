@@ -339,6 +339,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
         drive,
         bus_timeout: c.bus_timeout,
         rt: c.rt.clone(),
+        spin: c.spin,
         trace_capacity: 0,
         trace_out: Some(TraceOut {
             dir: out_dir.clone(),

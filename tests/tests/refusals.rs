@@ -300,6 +300,24 @@ fn config_cases() -> Vec<(&'static str, String, Vec<&'static str>)> {
             ],
         ),
         (
+            "spin of a whole period",
+            arm_config(LOCKSTEP, "1s", "[controller.rt]\nspin = \"10ms\""),
+            vec![
+                "pair.toml",
+                "`controller.rt.spin`",
+                "not shorter than the period 10ms",
+            ],
+        ),
+        (
+            "spin in the plant's real-time set-up",
+            arm.clone() + "[plant.rt]\nspin = \"30us\"\n",
+            vec![
+                "pair.toml",
+                "unknown field `spin`",
+                "expected one of `mlockall`, `priority`, `cpu`",
+            ],
+        ),
+        (
             "missing table file",
             edit(
                 &arm,

@@ -93,6 +93,7 @@ fn the_driver_allocates_nothing_per_tick() {
         drive: Drive::Lockstep,
         bus_timeout: Duration::from_secs(1),
         rt: Default::default(),
+        spin: Duration::ZERO,
         trace_capacity: 10_000,
         trace_out: None,
         contact: Default::default(),

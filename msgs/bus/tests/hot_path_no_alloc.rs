@@ -74,3 +74,22 @@ fn mapping_the_loops_bus_results_allocates_nothing() {
     assert!(allocations() > before);
     assert!(shown.contains("sample publisher"), "{shown}");
 }
+
+/// The loop's wait (`[controller.rt] spin`: sleep to the deadline minus the spin, then spin on
+/// the clock) allocates nothing, with and without a spin.
+#[test]
+fn the_spin_wait_allocates_nothing() {
+    let wait = |spin_ns: u64| {
+        for _ in 0..50 {
+            let deadline = bus::clock::monotonic_ns() + 100_000;
+            let woke = bus::clock::sleep_spin_until_ns(deadline, spin_ns);
+            assert!(woke >= deadline, "woke before the deadline");
+        }
+    };
+    wait(30_000);
+    let before = allocations();
+    wait(0);
+    wait(30_000);
+    wait(200_000);
+    assert_eq!(allocations(), before, "the wait allocated");
+}

@@ -50,6 +50,9 @@ pub struct LoopSettings {
     pub bus_timeout: Duration,
     /// Applied to the loop thread before its ports are made.
     pub rt: bus::rtsetup::RtRequest,
+    /// Real time: sleep to each deadline minus this, then spin on the clock to the deadline
+    /// (`[controller.rt] spin`; zero: sleep to the deadline).
+    pub spin: Duration,
     /// Trace rows kept in memory when `trace_out` is `None` (the histograms take every tick
     /// regardless).
     pub trace_capacity: usize,
@@ -95,7 +98,11 @@ pub fn run_loop<const NX: usize, const NU: usize>(
         tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "loop real-time set-up");
     }
     let control = Control::new(Swapper::new(settings.swaps.clone()), link, settings.stay);
-    let (instance, timeout) = (settings.instance.as_str(), settings.bus_timeout);
+    let (instance, timeout, spin) = (
+        settings.instance.as_str(),
+        settings.bus_timeout,
+        settings.spin,
+    );
     let (ran, telemetry) = match settings.drive {
         Drive::Realtime => run_with(
             ticker,
@@ -104,7 +111,7 @@ pub fn run_loop<const NX: usize, const NU: usize>(
             control,
             stop,
             on_ready,
-            || realtime::Deadlines::connect(instance, timeout),
+            || realtime::Deadlines::connect(instance, timeout, spin),
         ),
         Drive::Lockstep => run_with(
             ticker,

@@ -9,7 +9,7 @@ use crate::telemetry::Live;
 use crate::tick::Ticker;
 use crate::types::TickRecord;
 use bus::Port;
-use bus::clock::{monotonic_ns, sleep_until_ns};
+use bus::clock::{monotonic_ns, sleep_spin_until_ns};
 use bus::{BusNode, CommandService, EventService, SampleService, Svc};
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::notifier::Notifier;
@@ -38,6 +38,8 @@ pub(crate) struct Deadlines {
     source: Option<UniquePublisherId>,
     /// The next tick's deadline, ns.
     deadline: u64,
+    /// Sleep to the deadline minus this, then spin on the clock to it (0: sleep to it).
+    spin_ns: u64,
     missed: u64,
     /// (wake-up, the interval planned from it) of the last tick.
     last_wake: Option<(u64, u64)>,
@@ -50,7 +52,12 @@ pub(crate) struct Deadlines {
 impl Deadlines {
     /// The node and the ports of instance `instance` (the first sample is awaited by
     /// [`Exchange::first_sample`]).
-    pub(crate) fn connect(instance: &str, bus_timeout: Duration) -> Result<Self, SetupError> {
+    /// With a `spin`, each wait sleeps to the deadline minus the spin, then spins on the clock.
+    pub(crate) fn connect(
+        instance: &str,
+        bus_timeout: Duration,
+        spin: Duration,
+    ) -> Result<Self, SetupError> {
         let node = bus::node(instance, "controller")?;
         let samples = bus::sample_service(&node, instance)?;
         let commands = bus::command_service(&node, instance)?;
@@ -81,6 +88,7 @@ impl Deadlines {
             bus_timeout,
             source: None,
             deadline: 0,
+            spin_ns: spin.as_nanos().min(u128::from(u64::MAX)) as u64,
             missed: 0,
             last_wake: None,
             woke_ns: 0,
@@ -126,8 +134,9 @@ impl Exchange for Deadlines {
         self.deadline = started_ns + period_ns;
     }
 
-    /// Sleep until the deadline, skip the ticks missed, take the newest sample (every one
-    /// received is observed).
+    /// Sleep until the deadline (with the spin, if any: to the deadline minus the spin, then on
+    /// the clock), skip the ticks missed, take the newest sample (every one received is
+    /// observed).
     fn wait<const NX: usize, const NU: usize>(
         &mut self,
         ticker: &mut Ticker<NX, NU>,
@@ -138,8 +147,7 @@ impl Exchange for Deadlines {
         if stop.load(Ordering::Relaxed) {
             return Ok(None);
         }
-        sleep_until_ns(self.deadline);
-        let now = monotonic_ns();
+        let now = sleep_spin_until_ns(self.deadline, self.spin_ns);
         let period = ticker.schedule().period_ns();
         self.wake_latency_ns = (now - self.deadline.min(now)).max(1);
         self.period_error_ns = self
