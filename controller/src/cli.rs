@@ -295,10 +295,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 );
                 show("wake-up", &report.wakeup_latency);
                 if let Some(r) = &report.spin_run {
-                    show(
-                        &format!("wake-up spin {:.0}us", r.spin_us),
-                        &r.wakeup_latency,
-                    );
+                    show("wake-up (spin)", &r.wakeup_latency);
                 }
                 show("period error", &report.period_error);
                 show("compute", &report.compute_time);

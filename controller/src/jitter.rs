@@ -559,7 +559,7 @@ fn plot_histograms(
         .iter()
         .map(|name| {
             let buckets = ns_to_us(&file, name);
-            let mut title = match figure(name) {
+            let title = match figure(name) {
                 Some(f) => format!(
                     "{name}: p50 {:.1}, p99 {:.1}, max {:.0} µs",
                     f.p50, f.p99, f.max
@@ -572,14 +572,13 @@ fn plot_histograms(
             }];
             if *name == "wakeup_latency" {
                 if let Some((r, spun)) = &spun {
-                    if let Some(w) = &r.wakeup_latency {
-                        title += &format!(
-                            "; spin {:.0} µs: p50 {:.2}, p99 {:.2}",
-                            r.spin_us, w.p50, w.p99
-                        );
-                    }
+                    // Its figures in the legend (the title has the width of one panel).
+                    let label = match &r.wakeup_latency {
+                        Some(w) => format!("loop, spin {:.0} µs: p99 {:.1}", r.spin_us, w.p99),
+                        None => format!("loop, spin {:.0} µs", r.spin_us),
+                    };
                     series.push(Distribution {
-                        label: format!("loop, spin {:.0} µs", r.spin_us),
+                        label,
                         buckets: ns_to_us(spun, name),
                     });
                 }
