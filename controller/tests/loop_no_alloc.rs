@@ -317,6 +317,7 @@ fn both_real_time_loops_allocate_nothing_of_their_own_from_first_tick_to_last() 
         drive: Drive::Realtime,
         bus_timeout: Duration::from_secs(30),
         rt: Default::default(),
+        spin: Duration::ZERO,
         trace_capacity: 2_000,
         trace_out: None,
         contact: Default::default(),
