@@ -24,7 +24,8 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone)]
 pub struct FidelityOptions {
     pub config: PathBuf,
-    /// The output directory (default `runs/fidelity-<instance>-<UTC timestamp>`).
+    /// The output directory (default `runs/<instance>-<UTC timestamp>`; the CLI's instance
+    /// defaults to `fidelity-<pid>`).
     pub out: Option<PathBuf>,
     pub instance: String,
     pub plant_bin: PathBuf,
@@ -202,7 +203,7 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
     let out = opts
         .out
         .clone()
-        .unwrap_or_else(|| crate::launch::default_out_dir(&format!("fidelity-{}", opts.instance)));
+        .unwrap_or_else(|| crate::launch::default_out_dir(&opts.instance));
     let (rt_dir, ls_dir) = (out.join("realtime"), out.join("lockstep"));
     let rt = launch(
         &cfg,
