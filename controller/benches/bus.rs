@@ -27,6 +27,7 @@ fn command(seq: u64) -> ActuatorCommand {
         period_ns: 1,
         table_id: 0,
         k: 0,
+        sample_at_mono_ns: 0,
         inputs: [0.0; MAX_INPUTS],
         n_inputs: 2,
         flags: 0,

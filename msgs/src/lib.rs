@@ -75,6 +75,10 @@ pub mod command_flags {
     pub const DISABLED: u32 = 1 << 5;
     /// Clears a latched plant trip (the first command of a run, and the first after `arm`).
     pub const RESET: u32 = 1 << 6;
+    /// Carries only the sampling clock (`sample_at_mono_ns`, `period_ns`): the controller's
+    /// first sampling instant, sent before its first tick. Inputs and other flags are ignored;
+    /// the drive's state does not change.
+    pub const SYNC: u32 = 1 << 7;
 }
 
 /// One sample of the plant, published by the plant process.
@@ -113,7 +117,7 @@ pub struct PlantSample {
 /// One actuator command, published by the controller.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("robotctl.msgs.ActuatorCommand.v1")]
+#[type_name("robotctl.msgs.ActuatorCommand.v2")]
 pub struct ActuatorCommand {
     /// Sequence number, incremented by one for every command, from 0.
     pub seq: u64,
@@ -127,6 +131,10 @@ pub struct ActuatorCommand {
     pub table_id: u64,
     /// Index `k` of the sampling interval within the schedule.
     pub k: u64,
+    /// CLOCK_MONOTONIC instant of the controller's next sampling instant (its next tick), in ns:
+    /// a real-time plant samples its state exactly there, integrating to it (0: none given;
+    /// the plant keeps the last grid, `period_ns` apart). Lock-step ignores it.
+    pub sample_at_mono_ns: u64,
     /// Inputs, held by the plant until the next command (zero-order hold).
     pub inputs: [f64; MAX_INPUTS],
     /// Live number of `inputs`.
@@ -139,12 +147,16 @@ pub struct ActuatorCommand {
 /// the end of the interval. `interval_ns == 0` integrates nothing and answers the current sample.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("robotctl.msgs.StepRequest.v1")]
+#[type_name("robotctl.msgs.StepRequest.v2")]
 pub struct StepRequest {
     /// The command to apply over the interval.
     pub command: ActuatorCommand,
     /// Length of the interval in ns of plant time.
     pub interval_ns: u64,
+    /// The command's input delay τ in ns of plant time: the previous input is held over the
+    /// first τ of the interval, the command's from there on (0: from the interval's start).
+    /// Clipped to the interval.
+    pub input_delay_ns: u64,
 }
 
 // The layouts, pinned at compile time: `#[repr(C)]` with the 8-byte fields first and the 4-byte
@@ -171,19 +183,19 @@ const _: () = assert!(
 
 const _: () = assert!(
     size_of::<ActuatorCommand>()
-        == 6 * U64 // seq, answers_sample_seq, stamp_mono_ns, period_ns, table_id, k
+        == 7 * U64 // seq, answers_sample_seq, stamp_mono_ns, period_ns, table_id, k, sample_at_mono_ns
             + MAX_INPUTS * F64 // inputs
             + 2 * U32 // n_inputs, flags
 );
-const _: () = assert!(size_of::<ActuatorCommand>() == 88);
+const _: () = assert!(size_of::<ActuatorCommand>() == 96);
 const _: () = assert!(align_of::<ActuatorCommand>() == align_of::<u64>());
 const _: () =
-    assert!(core::mem::offset_of!(ActuatorCommand, n_inputs) == 6 * U64 + MAX_INPUTS * F64);
+    assert!(core::mem::offset_of!(ActuatorCommand, n_inputs) == 7 * U64 + MAX_INPUTS * F64);
 
 const _: () = assert!(
-    size_of::<StepRequest>() == size_of::<ActuatorCommand>() + U64 // command, interval_ns
+    size_of::<StepRequest>() == size_of::<ActuatorCommand>() + 2 * U64 // command, interval_ns, input_delay_ns
 );
-const _: () = assert!(size_of::<StepRequest>() == 96);
+const _: () = assert!(size_of::<StepRequest>() == 112);
 const _: () = assert!(align_of::<StepRequest>() == align_of::<u64>());
 const _: () =
     assert!(core::mem::offset_of!(StepRequest, interval_ns) == size_of::<ActuatorCommand>());

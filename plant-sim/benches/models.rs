@@ -22,11 +22,13 @@ fn bench(c: &mut Criterion) {
                 period_ns: 10_000_000,
                 table_id: 0,
                 k: 0,
+                sample_at_mono_ns: 0,
                 inputs,
                 n_inputs: preset.n_inputs() as u32,
                 flags: 0,
             },
             interval_ns: 10_000_000,
+            input_delay_ns: 0,
         };
         c.bench_function(
             &format!("one 10 ms interval, 10 RK4 sub-steps: {}", preset.name()),

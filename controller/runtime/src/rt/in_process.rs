@@ -40,6 +40,7 @@ impl<P: InProcessPlant + ?Sized> Exchange for InProcess<'_, P> {
         Ok(Some(self.plant.step(&StepRequest {
             command: first,
             interval_ns: 0,
+            input_delay_ns: 0,
         })))
     }
 
@@ -65,6 +66,7 @@ impl<P: InProcessPlant + ?Sized> Exchange for InProcess<'_, P> {
         self.next = Some(StepRequest {
             command: cmd,
             interval_ns,
+            input_delay_ns: 0,
         });
         Ok(())
     }

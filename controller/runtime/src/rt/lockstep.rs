@@ -140,6 +140,7 @@ impl Exchange for LockStep {
                 .send_copy(StepRequest {
                     command: first,
                     interval_ns: 0,
+                    input_delay_ns: 0,
                 })
                 .map_err(bus::send_failed(Port::StepClient))?;
             if p.number_of_server_connections() > 0 {
@@ -185,6 +186,7 @@ impl Exchange for LockStep {
         self.next = Some(StepRequest {
             command: cmd,
             interval_ns,
+            input_delay_ns: 0,
         });
         Ok(())
     }

@@ -34,6 +34,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             period_ns: self.schedules[self.current].period_ns(),
             table_id: self.schedules[self.current].table_id(),
             k,
+            sample_at_mono_ns: 0,
             inputs,
             n_inputs: NU as u32,
             flags,
