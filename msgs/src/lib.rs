@@ -56,6 +56,10 @@ pub mod sample_flags {
     /// The drive is not enabled (no command yet, or the last one said [`super::command_flags::DISABLED`]):
     /// the plant stands still, its brakes held.
     pub const DRIVE_DISABLED: u32 = 1 << 7;
+    /// Real time: the sample was taken at the controller's sampling instant (its
+    /// `stamp_mono_ns` is the `sample_at_mono_ns` of a command); without it the plant samples
+    /// on its own grid (no controller's grid yet, or a source that cannot sample on it).
+    pub const ON_GRID: u32 = 1 << 8;
 }
 
 /// Named bits of [`ActuatorCommand::flags`].
@@ -84,13 +88,14 @@ pub mod command_flags {
 /// One sample of the plant, published by the plant process.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("robotctl.msgs.PlantSample.v1")]
+#[type_name("robotctl.msgs.PlantSample.v2")]
 pub struct PlantSample {
     /// Sequence number, incremented by one for every published sample, from 0.
     pub seq: u64,
     /// Plant time of the sample in ns (0 at plant start; lock-step: sum of requested intervals).
     pub plant_time_ns: u64,
-    /// CLOCK_MONOTONIC stamp of the moment the sample was taken, in ns.
+    /// CLOCK_MONOTONIC stamp of the moment the sample was taken, in ns (with `ON_GRID`: the
+    /// controller's sampling instant, exactly).
     pub stamp_mono_ns: u64,
     /// Sequence number of the last command applied (valid with `COMMAND_APPLIED`).
     pub last_cmd_seq: u64,

@@ -25,6 +25,9 @@ pub struct PlantStats {
     pub samples: u64,
     /// Real-time step instants passed without a sample because the plant woke late.
     pub missed_steps: u64,
+    /// Real time: the controller's sampling instants passed without a sample because the
+    /// plant woke a period or more late.
+    pub missed_samples: u64,
     /// Commands applied.
     pub commands_applied: u64,
     /// Commands refused (wrong number of inputs, non-finite values).

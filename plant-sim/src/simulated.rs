@@ -5,7 +5,7 @@
 
 use crate::drive::{PlantState, PlantStats, advance};
 use crate::error::PlantError;
-use crate::step_loop::{Arrival, GridStep, Source, Stepper};
+use crate::step_loop::{Arrival, GridStep, SampleAt, Source, Stepper};
 use msgs::{ActuatorCommand, PlantSample, StepRequest};
 use plant_model::config::PlantConfig;
 use plant_model::model::Model;
@@ -60,13 +60,26 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
     for Simulated<M, NX, NU, NY>
 {
     const READY: &'static str = "real-time plant ready";
+    const STEPS_WITH_GRID: bool = false;
 
     fn first_sample(&mut self, mono_ns: u64) -> PlantSample {
         self.st.sample(&self.model, mono_ns, 0)
     }
 
-    fn step(&mut self, at: GridStep) -> Result<Option<PlantSample>, PlantError> {
+    /// Free-running (no controller's grid yet): integrate to the step and sample it.
+    fn step(
+        &mut self,
+        at: GridStep,
+        free_running: bool,
+    ) -> Result<Option<PlantSample>, PlantError> {
         self.st.stats.missed_steps += at.missed;
+        advance(&self.model, &mut self.st, at.plant_ns, self.max_step_s);
+        Ok(free_running.then(|| self.st.sample(&self.model, at.mono_ns, 0)))
+    }
+
+    /// Integrate to exactly the sampling instant (RK4 steps no longer than the plant's step,
+    /// the last one split to end there) and sample it.
+    fn sample(&mut self, at: SampleAt) -> Result<Option<PlantSample>, PlantError> {
         advance(&self.model, &mut self.st, at.plant_ns, self.max_step_s);
         Ok(Some(self.st.sample(&self.model, at.mono_ns, 0)))
     }
@@ -80,6 +93,10 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
 
     fn watchdog(&mut self, now_ns: u64) {
         self.st.watchdog(&self.model, now_ns);
+    }
+
+    fn missed_samples(&mut self, n: u64) {
+        self.st.stats.missed_samples = n;
     }
 }
 

@@ -2,12 +2,20 @@
 //! time: the simulated model or the hardware backend; [`Stepper`] in lock-step: the simulated
 //! model).
 //!
-//! - Real time ([`realtime`]): the plant steps on CLOCK_MONOTONIC with its own step and
-//!   publishes a sample at every step instant (a timerfd armed at absolute instants). A command
-//!   takes effect at the moment it arrives, as a drive would apply it: the controller's event
-//!   wakes the plant (epoll over the iceoryx2 listener's descriptor and the timerfd), the
-//!   source is told of the newest waiting command with the instant it was taken, and stamps
-//!   when it applied it. The watchdog looks only after the waiting commands were taken.
+//! - Real time ([`realtime`]): the plant samples at the controller's sampling instants. Every
+//!   command carries the controller's next sampling instant (`sample_at_mono_ns`; a `SYNC`
+//!   command before the first tick carries the first): the plant arms a timerfd at that
+//!   absolute CLOCK_MONOTONIC instant, integrates exactly to it (a split step, the input held
+//!   since the last command) and publishes that sample at once, stamped with the instant. Until
+//!   the next command says otherwise the grid goes on `period_ns` apart (a controller that
+//!   skipped ticks finds its samples on its grid). A command takes effect at the moment it
+//!   arrives, as a drive would apply it: the controller's event wakes the plant (epoll over the
+//!   iceoryx2 listener's descriptor and the timerfd), the source is told of the newest waiting
+//!   command with the instant it was taken, and stamps when it applied it. Before any
+//!   controller gave a grid the plant publishes on its own `step` grid (origin at its start), so
+//!   it can be watched alone; a source that needs its own steps all along (the hardware link's
+//!   cycle) keeps them besides the sampling instants. The watchdog looks only after the waiting
+//!   commands were taken.
 //! - Lock-step ([`lockstep`]): no wall clock. Each request is answered with the source's sample
 //!   at the end of its interval.
 //!
@@ -52,19 +60,83 @@ pub(crate) struct Arrival {
     pub(crate) plant_ns: u64,
 }
 
+/// A sampling instant of the controller's grid that has come.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct SampleAt {
+    /// Its plant time, ns.
+    pub(crate) plant_ns: u64,
+    /// Its CLOCK_MONOTONIC instant, ns (the sample's stamp).
+    pub(crate) mono_ns: u64,
+}
+
 /// What the real-time loop drives: called from the loop, a source does not allocate, block or
 /// log per call (but for the rare event: a stop, a fault).
 pub(crate) trait Source {
     /// The loop's log line once the bus is up.
     const READY: &'static str;
+    /// The source keeps its own `step` grid besides the controller's sampling instants (the
+    /// hardware link's cycle); otherwise its steps stop once a controller gave the grid.
+    const STEPS_WITH_GRID: bool;
     /// The sample at plant time 0, stamped `mono_ns`, published before the first step.
     fn first_sample(&mut self, mono_ns: u64) -> PlantSample;
-    /// A step instant has come: the source's sample of it, if it has one.
-    fn step(&mut self, at: GridStep) -> Result<Option<PlantSample>, PlantError>;
+    /// One of the plant's own steps has come. `free_running`: no controller has given a
+    /// sampling grid yet, and the source's sample of the step (if it has one) is published.
+    fn step(&mut self, at: GridStep, free_running: bool)
+    -> Result<Option<PlantSample>, PlantError>;
+    /// A sampling instant of the controller's grid has come: the source's sample of exactly
+    /// that instant, stamped `at.mono_ns`, if it has one.
+    fn sample(&mut self, at: SampleAt) -> Result<Option<PlantSample>, PlantError>;
     /// The newest waiting command, taken at `at`.
     fn command(&mut self, cmd: &ActuatorCommand, at: Arrival) -> Result<(), PlantError>;
     /// The command watchdog's look, after the waiting commands were taken.
     fn watchdog(&mut self, now_ns: u64);
+    /// At the loop's end: the controller's sampling instants passed without a sample because
+    /// the plant woke a period or more late.
+    fn missed_samples(&mut self, n: u64);
+}
+
+/// The controller's sampling grid, as its commands give it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct SampleGrid {
+    /// The next sampling instant, CLOCK_MONOTONIC ns.
+    pub(crate) next_ns: u64,
+    /// The grid's spacing after it (the last command's period), ns.
+    pub(crate) period_ns: u64,
+    /// The last instant sampled (0: none yet).
+    pub(crate) last_ns: u64,
+}
+
+impl SampleGrid {
+    /// A command's grid: its sampling instant, unless it is one already sampled (a duplicate,
+    /// a late command of the same tick).
+    pub(crate) fn update(grid: &mut Option<Self>, cmd: &ActuatorCommand) {
+        if cmd.sample_at_mono_ns == 0 {
+            return;
+        }
+        let last_ns = grid.map_or(0, |g| g.last_ns);
+        if cmd.sample_at_mono_ns <= last_ns {
+            return;
+        }
+        *grid = Some(Self {
+            next_ns: cmd.sample_at_mono_ns,
+            period_ns: cmd.period_ns.max(1),
+            last_ns,
+        });
+    }
+
+    /// The instant to sample now (`now_ns` or before), if one has come: the newest that has,
+    /// the ones skipped before it counted in `missed`. The grid moves on past it.
+    pub(crate) fn due(&mut self, now_ns: u64, missed: &mut u64) -> Option<u64> {
+        if self.next_ns > now_ns {
+            return None;
+        }
+        let behind = (now_ns - self.next_ns) / self.period_ns;
+        *missed += behind;
+        let at = self.next_ns + behind * self.period_ns;
+        self.last_ns = at;
+        self.next_ns = at + self.period_ns;
+        Some(at)
+    }
 }
 
 /// A lock-step plant: each request held over its interval, answered with the sample at its end.
@@ -125,16 +197,27 @@ pub(crate) fn realtime<S: Source>(
     publisher
         .send_copy(source.first_sample(origin))
         .map_err(bus::send_failed(Port::SamplePublisher))?;
-    let mut next_grid: u64 = 1;
+    let mut next_step: u64 = 1;
+    let mut grid: Option<SampleGrid> = None;
+    let mut missed_samples: u64 = 0;
     tracing::info!(instance, step = ?step, timer_slack_1ns = slack, "{}", S::READY);
 
     let mut events = [EpollEvent::empty(); 4];
     // A test's marks around the steps (`bus::probe`; nothing without one).
     bus::probe::first();
     while !stop.load(Ordering::Relaxed) {
+        // The next instant to wake at: the controller's next sampling instant, and the plant's
+        // own next step while it keeps them.
+        let own_steps = grid.is_none() || S::STEPS_WITH_GRID;
+        let step_at = origin + next_step * step_ns;
+        let wake_at = match grid {
+            Some(g) if own_steps => g.next_ns.min(step_at),
+            Some(g) => g.next_ns,
+            None => step_at,
+        };
         timer
             .set(
-                Expiration::OneShot(ns_to_timespec(origin + next_grid * step_ns)),
+                Expiration::OneShot(ns_to_timespec(wake_at)),
                 TimerSetTimeFlags::TFD_TIMER_ABSTIME,
             )
             .map_err(os("timerfd_settime"))?;
@@ -152,57 +235,82 @@ pub(crate) fn realtime<S: Source>(
         for ev in &events[..n] {
             match ev.data() {
                 TOKEN_TIMER => {
-                    // Non-blocking read of the expiration count; the grid is recomputed from
-                    // the clock below, so the count itself is not needed.
+                    // Non-blocking read of the expiration count; the instants are recomputed
+                    // from the clock below, so the count itself is not needed.
                     let _ = timer.wait();
                 }
                 _ => command_ready = true,
             }
         }
 
-        // Step the newest instant that has passed (counting the skipped ones).
-        let now = monotonic_ns();
-        let due = now.saturating_sub(origin) / step_ns;
-        if due >= next_grid {
-            let at = GridStep {
-                k: due,
-                missed: due - next_grid,
-                plant_ns: due * step_ns,
-                mono_ns: origin + due * step_ns,
-            };
-            if let Some(s) = source.step(at)? {
-                publisher
-                    .send_copy(s)
-                    .map_err(bus::send_failed(Port::SamplePublisher))?;
-            }
-            next_grid = due + 1;
-        }
-
+        // The newest waiting command: its sampling instant first (a late command's instant
+        // may have passed already: sampled below, before the command is applied).
+        let mut newest = None;
         if command_ready {
             listener
                 .try_wait(|_| {})
                 .map_err(bus::wait_failed(Port::CommandListener))?;
-            let mut newest = None;
             while let Some(c) = subscriber
                 .receive()
                 .map_err(bus::receive_failed(Port::CommandSubscriber))?
             {
                 newest = Some(*c);
             }
-            if let Some(cmd) = newest {
-                let now = monotonic_ns();
-                let at = Arrival {
-                    mono_ns: now,
-                    plant_ns: now - origin,
+        }
+        if let Some(cmd) = &newest {
+            SampleGrid::update(&mut grid, cmd);
+        }
+        let now = monotonic_ns();
+
+        // The controller's sampling instant, if it has come: integrated to exactly it (the
+        // input held since the last command) and published at once.
+        if let Some(g) = grid.as_mut()
+            && let Some(at_ns) = g.due(now, &mut missed_samples)
+            && let Some(mut s) = source.sample(SampleAt {
+                plant_ns: at_ns - origin,
+                mono_ns: at_ns,
+            })?
+        {
+            s.flags |= msgs::sample_flags::ON_GRID;
+            publisher
+                .send_copy(s)
+                .map_err(bus::send_failed(Port::SamplePublisher))?;
+        }
+
+        // The plant's own step (the newest that has passed, counting the skipped ones).
+        let due = now.saturating_sub(origin) / step_ns;
+        if due >= next_step {
+            if own_steps {
+                let at = GridStep {
+                    k: due,
+                    missed: due - next_step,
+                    plant_ns: due * step_ns,
+                    mono_ns: origin + due * step_ns,
                 };
-                source.command(&cmd, at)?;
+                if let Some(s) = source.step(at, grid.is_none())? {
+                    publisher
+                        .send_copy(s)
+                        .map_err(bus::send_failed(Port::SamplePublisher))?;
+                }
             }
+            next_step = due + 1;
+        }
+
+        if let Some(cmd) = newest
+            && cmd.flags & msgs::command_flags::SYNC == 0
+        {
+            let at = Arrival {
+                mono_ns: now,
+                plant_ns: now - origin,
+            };
+            source.command(&cmd, at)?;
         }
         // The watchdog looks after the commands waiting have been taken: a plant that was
         // itself held up (SIGSTOP, a stall) finds the controller's newest command fresh.
         source.watchdog(monotonic_ns());
     }
     bus::probe::last();
+    source.missed_samples(missed_samples);
     Ok(())
 }
 

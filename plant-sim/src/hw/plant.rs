@@ -16,7 +16,7 @@ use crate::hw::frame::{ActuatorFrame, SensorFrame, control, status};
 use crate::hw::loopback::Loopback;
 use crate::hw::udp::UdpBackend;
 use crate::hw::{HardwareBackend, HwError, HwStats, io};
-use crate::step_loop::{self, Arrival, GridStep, Source};
+use crate::step_loop::{self, Arrival, GridStep, SampleAt, Source};
 use msgs::{ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, PlantSample, sample_flags};
 use plant_model::calibration::Calibration;
 use plant_model::config::{PlantConfig, PlantMode};
@@ -233,6 +233,7 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
     for Hardware<'_, M, NX, NU, NY>
 {
     const READY: &'static str = "hardware plant ready";
+    const STEPS_WITH_GRID: bool = true;
 
     fn first_sample(&mut self, mono_ns: u64) -> PlantSample {
         sample(&mut self.st, &mut self.link, self.cal, mono_ns)
@@ -240,7 +241,11 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
 
     /// Take the newest sensor frame (and check the link), send the actuator frame, and give the
     /// sample of a fresh frame.
-    fn step(&mut self, at: GridStep) -> Result<Option<PlantSample>, PlantError> {
+    fn step(
+        &mut self,
+        at: GridStep,
+        _free_running: bool,
+    ) -> Result<Option<PlantSample>, PlantError> {
         self.st.stats.missed_steps += at.missed;
         self.st.t_ns = at.plant_ns;
         let fresh = receive(
@@ -267,6 +272,16 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
     /// As in the simulated plant (its stop goes out with the next step's frame).
     fn watchdog(&mut self, now_ns: u64) {
         self.st.watchdog(self.model, now_ns);
+    }
+
+    /// UNFINISHED: no sample latched at the controller's instant yet (the drive's SYNC);
+    /// the samples are the link cycle's (`step`).
+    fn sample(&mut self, _at: SampleAt) -> Result<Option<PlantSample>, PlantError> {
+        Ok(None)
+    }
+
+    fn missed_samples(&mut self, n: u64) {
+        self.st.stats.missed_samples = n;
     }
 }
 
