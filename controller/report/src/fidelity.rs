@@ -144,6 +144,8 @@ mod tests {
             cmd_flags: 0,
             true_x: None,
             contact_force_n: None,
+            tick_mono_ns: 0,
+            sample_stamp_mono_ns: 0,
         }
     }
 

@@ -388,6 +388,8 @@ mod tests {
             cmd_flags: 0,
             true_x: Some(x),
             contact_force_n: Some(f),
+            tick_mono_ns: 0,
+            sample_stamp_mono_ns: 0,
         }
     }
 

@@ -7,10 +7,12 @@
 //! # `trace.csv`
 //!
 //! One header line, then one line per recorded tick:
-//! `k,phase,plant_time_s,sample_seq,x1..xn,xref1..xrefn,u1..um,cmd_flags,true1..truen,period_s,table_id,contact_force_n`.
+//! `k,phase,plant_time_s,sample_seq,x1..xn,xref1..xrefn,u1..um,cmd_flags,true1..truen,period_s,table_id,contact_force_n,tick_mono_ns,sample_stamp_mono_ns`.
 //! `x` is the state the law used (measured, or estimated by an LQG compensator); `true` the
 //! plant's true state and `contact_force_n` the sample's contact force, both empty where the
-//! plant has none; `table_id` is 16 hex digits. Values are written with Rust's shortest
+//! plant has none; `table_id` is 16 hex digits; `tick_mono_ns` the tick's sampling instant
+//! (real time; 0 in lock-step) and `sample_stamp_mono_ns` the stamp of the sample it used
+//! (integers, CLOCK_MONOTONIC ns). Values are written with Rust's shortest
 //! round-trip formatting: parsing them gives the very `f64`s the loop had, and equal runs give
 //! equal files. Readers look columns up by name (columns are only ever added at the end).
 //!
@@ -35,7 +37,8 @@
 //! ([`Phase::code`]), `cmd_flags` u32, `row_flags` u32 ([`ROW_TRUE_STATE`],
 //! [`ROW_CONTACT_FORCE`]: which of the optional values are present), `x1..xn` f64,
 //! `xref1..xrefn` f64, `u1..um` f64, `true1..truen` f64 (0 where absent), `contact_force_n` f64
-//! (0 where absent). A reader finds each column by name through the header, so columns added
+//! (0 where absent). Version 2 adds `tick_mono_ns` u64 and `sample_stamp_mono_ns` u64 at the end
+//! (version 1 files read with them 0). A reader finds each column by name through the header, so columns added
 //! by a later version (at the end of a record) do not break it. A record cut short at the end of
 //! the file (a run killed while writing) is not a row ([`TraceData::trailing_bytes`]).
 //!
@@ -56,7 +59,7 @@ pub const BIN_FILE: &str = "trace.bin";
 /// First bytes of `trace.bin`.
 pub const BIN_MAGIC: [u8; 8] = *b"RCTLTRCE";
 /// Version of the binary layout (module text).
-pub const BIN_VERSION: u32 = 1;
+pub const BIN_VERSION: u32 = 2;
 /// `row_flags` bit: the `true*` columns hold the plant's true state.
 pub const ROW_TRUE_STATE: u32 = 1 << 0;
 /// `row_flags` bit: `contact_force_n` holds the sample's contact force.
@@ -139,7 +142,7 @@ pub fn csv_header(nx: usize, nu: usize) -> String {
     for i in 1..=nx {
         let _ = write!(s, ",true{i}");
     }
-    s.push_str(",period_s,table_id,contact_force_n\n");
+    s.push_str(",period_s,table_id,contact_force_n,tick_mono_ns,sample_stamp_mono_ns\n");
     s
 }
 
@@ -169,6 +172,7 @@ pub fn csv_row(out: &mut String, r: &TraceRow, nx: usize, nu: usize) {
     if let Some(f) = r.contact_force_n {
         let _ = write!(out, "{f}");
     }
+    let _ = write!(out, ",{},{}", r.tick_mono_ns, r.sample_stamp_mono_ns);
     out.push('\n');
 }
 
@@ -225,6 +229,8 @@ fn bin_columns(nx: usize, nu: usize) -> Vec<(String, Kind)> {
     c.extend((1..=nu).map(|i| (format!("u{i}"), Kind::F64)));
     c.extend((1..=nx).map(|i| (format!("true{i}"), Kind::F64)));
     c.push(("contact_force_n".into(), Kind::F64));
+    c.push(("tick_mono_ns".into(), Kind::U64));
+    c.push(("sample_stamp_mono_ns".into(), Kind::U64));
     c
 }
 
@@ -253,6 +259,9 @@ pub fn bin_record(out: &mut Vec<u8>, r: &TraceRow, nx: usize, nu: usize) {
         .chain(&truth[..nx])
         .chain(std::iter::once(&r.contact_force_n.unwrap_or(0.0)))
     {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    for v in [r.tick_mono_ns, r.sample_stamp_mono_ns] {
         out.extend_from_slice(&v.to_le_bytes());
     }
 }
@@ -440,9 +449,9 @@ pub fn parse_bin(b: &[u8]) -> Result<TraceData, String> {
         return Err("not a robotctl binary trace (no RCTLTRCE magic)".into());
     }
     let version = u32_at(b, 8)?;
-    if version != BIN_VERSION {
+    if !(1..=BIN_VERSION).contains(&version) {
         return Err(format!(
-            "binary trace version {version}, this program reads {BIN_VERSION}"
+            "binary trace version {version}, this program reads 1 to {BIN_VERSION}"
         ));
     }
     let header_len = u32_at(b, 12)? as usize;
@@ -504,6 +513,9 @@ pub fn parse_bin(b: &[u8]) -> Result<TraceData, String> {
         named("true", nx)?,
     );
     let o_f = find("contact_force_n", Kind::F64)?;
+    // Version 2's columns (absent from version 1: 0).
+    let o_tick = find("tick_mono_ns", Kind::U64).ok();
+    let o_stamp = find("sample_stamp_mono_ns", Kind::U64).ok();
     let body = &b[header_len..];
     let n = body.len() / record_len;
     let mut rows = Vec::with_capacity(n);
@@ -540,6 +552,8 @@ pub fn parse_bin(b: &[u8]) -> Result<TraceData, String> {
             cmd_flags: w_at(o_flags),
             true_x: (row_flags & ROW_TRUE_STATE != 0).then_some(truth),
             contact_force_n: (row_flags & ROW_CONTACT_FORCE != 0).then_some(f64_at(o_f)),
+            tick_mono_ns: o_tick.map_or(0, u64_at),
+            sample_stamp_mono_ns: o_stamp.map_or(0, u64_at),
         });
     }
     Ok(TraceData {
@@ -612,6 +626,7 @@ pub fn parse_csv(text: &str) -> Result<TraceData, String> {
     );
     let (c_flags, c_p, c_id) = (need("cmd_flags")?, need("period_s")?, need("table_id")?);
     let c_f = col("contact_force_n");
+    let (c_tick, c_stamp) = (col("tick_mono_ns"), col("sample_stamp_mono_ns"));
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let line_no = i + 2;
@@ -681,6 +696,8 @@ pub fn parse_csv(text: &str) -> Result<TraceData, String> {
             cmd_flags: int(c_flags)? as u32,
             true_x,
             contact_force_n,
+            tick_mono_ns: c_tick.map_or(Ok(0), int)?,
+            sample_stamp_mono_ns: c_stamp.map_or(Ok(0), int)?,
         });
     }
     Ok(TraceData {
@@ -725,6 +742,8 @@ mod tests {
             cmd_flags: (k % 4) as u32,
             true_x: with_truth.then_some(x_ref),
             contact_force_n: k.is_multiple_of(2).then_some(k as f64 * 0.125),
+            tick_mono_ns: 1_000_000_007 + k * 70_000_000,
+            sample_stamp_mono_ns: 1_000_000_007 + k * 70_000_000 - k % 2,
         }
     }
 
@@ -749,17 +768,18 @@ mod tests {
         let csv = read_csv(&dir.join(CSV_FILE)).unwrap();
         assert_eq!(csv.rows, rows);
         assert_eq!(bin.run_rows().count(), 48);
-        // The record length is what the module text says: 5*8 + 3*4 + 8*(3n + m + 1).
+        // The record length is what the module text says: 5*8 + 3*4 + 8*(3n + m + 1) for
+        // version 1, and two u64 more for version 2.
         let bytes = std::fs::read(dir.join(BIN_FILE)).unwrap();
         let header = bin_header(4, 2);
-        assert_eq!(bytes.len() - header.len(), 50 * (52 + 8 * 15));
+        assert_eq!(bytes.len() - header.len(), 50 * (52 + 8 * 15 + 16));
         assert!(bin_has_rows(&dir.join(BIN_FILE)));
         std::fs::write(dir.join("empty.bin"), bin_header(4, 2)).unwrap();
         assert!(!bin_has_rows(&dir.join("empty.bin")));
         assert!(!bin_has_rows(&dir.join("missing.bin")));
         // A record cut short is not a row.
         let cut = parse_bin(&bytes[..bytes.len() - 5]).unwrap();
-        assert_eq!((cut.rows.len(), cut.trailing_bytes), (49, 172 - 5));
+        assert_eq!((cut.rows.len(), cut.trailing_bytes), (49, 188 - 5));
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -769,7 +789,8 @@ mod tests {
         assert!(h.starts_with(
             "k,phase,plant_time_s,sample_seq,x1,x2,x3,x4,xref1,xref2,xref3,xref4,u1,u2,cmd_flags,true1"
         ));
-        assert!(h.ends_with(",period_s,table_id,contact_force_n\n"));
+        assert!(h.contains(",period_s,table_id,contact_force_n,"));
+        assert!(h.ends_with(",contact_force_n,tick_mono_ns,sample_stamp_mono_ns\n"));
         let mut line = String::new();
         csv_row(&mut line, &row(3, false), 4, 2);
         assert_eq!(line.split(',').count(), h.split(',').count());

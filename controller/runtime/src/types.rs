@@ -221,6 +221,12 @@ pub struct TraceRow {
     pub true_x: Option<[f64; MAX_STATES]>,
     /// The contact force the plant reports (`sample_flags::CONTACT_FORCE_VALID`), N.
     pub contact_force_n: Option<f64>,
+    /// Real time: the tick's sampling instant (its deadline), CLOCK_MONOTONIC ns (0 where the
+    /// drive has no deadlines: lock-step).
+    pub tick_mono_ns: u64,
+    /// `stamp_mono_ns` of the sample the tick used (real time with an on-grid plant: the
+    /// sampling instant, equal to `tick_mono_ns` for a fresh sample).
+    pub sample_stamp_mono_ns: u64,
 }
 
 /// One tick, as the non-real-time side sees it. Every latency is in ns; `None` where the drive
@@ -263,6 +269,8 @@ impl TickRecord {
             cmd_flags: 0,
             true_x: None,
             contact_force_n: None,
+            tick_mono_ns: 0,
+            sample_stamp_mono_ns: 0,
         },
         wake_latency_ns: None,
         period_error_ns: None,

@@ -26,7 +26,9 @@ pub(crate) trait Exchange {
     ) -> Result<Option<PlantSample>, SetupError>;
 
     /// The loop starts at `started_ns`, its first sample taken and checked.
-    fn start(&mut self, _started_ns: u64, _period_ns: u64) {}
+    fn start(&mut self, _started_ns: u64, _period_ns: u64) -> Result<(), RunError> {
+        Ok(())
+    }
 
     /// Wait for the next tick and leave its sample in `sample`. The wake-up stamp (the tick's
     /// compute time counts from it), or `None`: stopped.
@@ -120,7 +122,7 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
     on_ready();
 
     let started = monotonic_ns();
-    exchange.start(started, ticker.schedule().period_ns());
+    exchange.start(started, ticker.schedule().period_ns())?;
     let mut interrupted = false;
     // A test's marks around the ticks (`bus::probe`; nothing without one).
     bus::probe::first();

@@ -1,7 +1,15 @@
 //! The real-time exchange: the loop wakes at absolute CLOCK_MONOTONIC deadlines
-//! (`clock_nanosleep(TIMER_ABSTIME)`), takes the newest sample, and publishes the command with
-//! the command event that wakes the plant. A late wake-up skips the missed ticks and counts them;
-//! it never runs a burst of catch-up ticks.
+//! (`clock_nanosleep(TIMER_ABSTIME)`), takes the sample of the deadline, and publishes the
+//! command with the command event that wakes the plant. A late wake-up skips the missed ticks
+//! and counts them; it never runs a burst of catch-up ticks.
+//!
+//! The deadlines are the sampling instants: before the first tick a `SYNC` command tells the
+//! plant the first one, and every command carries the next (`sample_at_mono_ns`, the deadline
+//! after the interval the tick planned, across period swaps). A plant whose samples say
+//! `ON_GRID` samples exactly there and publishes at once; the tick waits for the sample stamped
+//! with its deadline (polling the subscriber on the clock, at most [`sample_wait_ns`] past the
+//! deadline: then it takes the newest and the checks see how old it is). A plant without the
+//! flag (its own grid) gives its newest sample at once.
 
 use crate::rt::driver::Exchange;
 use crate::rt::error::{RunError, SetupError};
@@ -22,6 +30,13 @@ use std::time::Duration;
 /// How often the set-up looks for the plant's first sample.
 const POLL: Duration = Duration::from_millis(1);
 
+/// How long past its deadline a tick waits for the sample stamped with it: a quarter of the
+/// period, at most 1 ms (a plant that wakes later than that is late; the tick goes on with the
+/// newest sample, which the freshness checks judge).
+pub(crate) fn sample_wait_ns(period_ns: u64) -> u64 {
+    (period_ns / 4).min(1_000_000)
+}
+
 /// The ports of the real-time loop and its clock.
 pub(crate) struct Deadlines {
     // Dropped in this order: the ports, their services, the node.
@@ -36,8 +51,14 @@ pub(crate) struct Deadlines {
     bus_timeout: Duration,
     /// The publisher of the samples: another one is a restarted plant.
     source: Option<UniquePublisherId>,
-    /// The next tick's deadline, ns.
+    /// The next tick's deadline, ns: its sampling instant.
     deadline: u64,
+    /// This tick's deadline (its sampling instant), ns.
+    tick_ns: u64,
+    /// The plant samples at the deadlines (its last sample said `ON_GRID`).
+    on_grid: bool,
+    /// Ticks whose sample stamped with the deadline had not come within the wait.
+    late_samples: u64,
     /// Sleep to the deadline minus this, then spin on the clock to it (0: sleep to it).
     spin_ns: u64,
     missed: u64,
@@ -88,6 +109,9 @@ impl Deadlines {
             bus_timeout,
             source: None,
             deadline: 0,
+            tick_ns: 0,
+            on_grid: false,
+            late_samples: 0,
             spin_ns: spin.as_nanos().min(u128::from(u64::MAX)) as u64,
             missed: 0,
             last_wake: None,
@@ -141,14 +165,28 @@ impl Exchange for Deadlines {
         }
     }
 
-    /// The first tick is a period after the start.
-    fn start(&mut self, started_ns: u64, period_ns: u64) {
+    /// The first tick is a period after the start: the plant is told (a `SYNC` command).
+    fn start(&mut self, started_ns: u64, period_ns: u64) -> Result<(), RunError> {
         self.deadline = started_ns + period_ns;
+        let sync = ActuatorCommand {
+            stamp_mono_ns: monotonic_ns(),
+            period_ns,
+            sample_at_mono_ns: self.deadline,
+            flags: msgs::command_flags::SYNC,
+            ..ActuatorCommand::default()
+        };
+        self.publisher
+            .send_copy(sync)
+            .map_err(bus::send_failed(Port::CommandPublisher))?;
+        self.notifier
+            .notify()
+            .map_err(bus::notify_failed(Port::CommandNotifier))?;
+        Ok(())
     }
 
     /// Sleep until the deadline (with the spin, if any: to the deadline minus the spin, then on
-    /// the clock), skip the ticks missed, take the newest sample (every one received is
-    /// observed).
+    /// the clock), skip the ticks missed, take the sample of the deadline (every one received
+    /// is observed; see the module).
     fn wait<const NX: usize, const NU: usize>(
         &mut self,
         ticker: &mut Ticker<NX, NU>,
@@ -172,24 +210,41 @@ impl Exchange for Deadlines {
             self.deadline += skipped * period;
             let _ = ticker.skip(skipped);
         }
-        // Newest sample; older ones were overtaken (each one counted for freshness).
-        while let Some(s) = self
-            .subscriber
-            .receive()
-            .map_err(bus::receive_failed(Port::SampleSubscriber))?
-        {
-            let from = Some(s.header().publisher_id());
-            ticker.observe_from(&s, from != self.source);
-            self.source = from;
-            *sample = *s;
+        // The sample of the deadline; older ones were overtaken (each one counted for
+        // freshness). An on-grid plant publishes it at the deadline: poll for it.
+        let tick_ns = self.deadline;
+        let give_up = tick_ns + sample_wait_ns(period);
+        loop {
+            while let Some(s) = self
+                .subscriber
+                .receive()
+                .map_err(bus::receive_failed(Port::SampleSubscriber))?
+            {
+                let from = Some(s.header().publisher_id());
+                ticker.observe_from(&s, from != self.source);
+                self.source = from;
+                self.on_grid = s.flags & msgs::sample_flags::ON_GRID != 0;
+                *sample = *s;
+            }
+            if !self.on_grid || sample.stamp_mono_ns >= tick_ns {
+                break;
+            }
+            if monotonic_ns() >= give_up {
+                self.late_samples += 1;
+                break;
+            }
+            core::hint::spin_loop();
         }
+        self.tick_ns = tick_ns;
         self.woke_ns = now;
-        Ok(Some(now))
+        // The tick's compute time counts from here: its sample in hand.
+        Ok(Some(monotonic_ns()))
     }
 
     /// Publish the command and raise the event that wakes the plant; the next deadline is
     /// `interval_ns` after this one.
-    fn send(&mut self, cmd: ActuatorCommand, interval_ns: u64) -> Result<(), RunError> {
+    fn send(&mut self, mut cmd: ActuatorCommand, interval_ns: u64) -> Result<(), RunError> {
+        cmd.sample_at_mono_ns = self.deadline + interval_ns;
         self.publisher
             .send_copy(cmd)
             .map_err(bus::send_failed(Port::CommandPublisher))?;
@@ -202,6 +257,7 @@ impl Exchange for Deadlines {
     }
 
     fn complete(&self, record: &mut TickRecord) {
+        record.row.tick_mono_ns = self.tick_ns;
         record.wake_latency_ns = Some(self.wake_latency_ns);
         record.period_error_ns = self.period_error_ns;
     }

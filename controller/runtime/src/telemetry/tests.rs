@@ -24,6 +24,8 @@ fn record(k: u64) -> TickRecord {
             cmd_flags: 0,
             true_x: None,
             contact_force_n: None,
+            tick_mono_ns: 0,
+            sample_stamp_mono_ns: 0,
         },
         wake_latency_ns: Some(1000 + k),
         period_error_ns: None,

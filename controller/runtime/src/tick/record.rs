@@ -33,6 +33,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             true_x: (s.flags & sample_flags::TRUE_STATE_VALID != 0).then_some(s.true_state),
             contact_force_n: (s.flags & sample_flags::CONTACT_FORCE_VALID != 0)
                 .then_some(s.contact_force_n),
+            tick_mono_ns: 0,
+            sample_stamp_mono_ns: s.stamp_mono_ns,
         };
     }
 
@@ -60,6 +62,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             cmd_flags: cmd.flags,
             true_x: None,
             contact_force_n: None,
+            tick_mono_ns: 0,
+            sample_stamp_mono_ns: s.stamp_mono_ns,
         };
     }
 }
