@@ -243,8 +243,6 @@ pub(crate) fn realtime<S: Source>(
             }
         }
 
-        // The newest waiting command: its sampling instant first (a late command's instant
-        // may have passed already: sampled below, before the command is applied).
         let mut newest = None;
         if command_ready {
             listener
@@ -257,24 +255,29 @@ pub(crate) fn realtime<S: Source>(
                 newest = Some(*c);
             }
         }
-        if let Some(cmd) = &newest {
-            SampleGrid::update(&mut grid, cmd);
-        }
         let now = monotonic_ns();
 
         // The controller's sampling instant, if it has come: integrated to exactly it (the
-        // input held since the last command) and published at once.
-        if let Some(g) = grid.as_mut()
-            && let Some(at_ns) = g.due(now, &mut missed_samples)
-            && let Some(mut s) = source.sample(SampleAt {
-                plant_ns: at_ns - origin,
-                mono_ns: at_ns,
-            })?
-        {
-            s.flags |= msgs::sample_flags::ON_GRID;
-            publisher
-                .send_copy(s)
-                .map_err(bus::send_failed(Port::SamplePublisher))?;
+        // input held since the last command) and published at once. First on the grid known
+        // before the newest command (a plant woken late by both finds its instant passed),
+        // then on the command's (a late command's instant may have passed too); both before
+        // the command is applied.
+        for update in [false, true] {
+            if update && let Some(cmd) = &newest {
+                SampleGrid::update(&mut grid, cmd);
+            }
+            if let Some(g) = grid.as_mut()
+                && let Some(at_ns) = g.due(now, &mut missed_samples)
+                && let Some(mut s) = source.sample(SampleAt {
+                    plant_ns: at_ns - origin,
+                    mono_ns: at_ns,
+                })?
+            {
+                s.flags |= msgs::sample_flags::ON_GRID;
+                publisher
+                    .send_copy(s)
+                    .map_err(bus::send_failed(Port::SamplePublisher))?;
+            }
         }
 
         // The plant's own step (the newest that has passed, counting the skipped ones).
