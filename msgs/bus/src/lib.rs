@@ -4,6 +4,10 @@
 //!   port settings.
 //! - [`error`] (re-exported at the root): the bus's typed errors, one per operation, and the
 //!   [`Port`]s they name.
+//! - [`svc`]: the bus's iceoryx2 service flavour, `ipc::Service` whose loans allocate nothing
+//!   (their shared state comes from a pool of the thread).
+//! - [`publish`] (re-exported at the root): the loops' sends and notifications, with their typed
+//!   errors.
 //! - [`clock`]: CLOCK_MONOTONIC stamps and absolute-deadline sleep.
 //! - [`rtsetup`]: the real-time set-up of a process or thread (mlockall, SCHED_FIFO, pinning).
 //! - [`probe`]: marks at a real-time loop's first and last iteration, for the tests that measure
@@ -15,9 +19,12 @@
 pub mod clock;
 pub mod error;
 pub mod probe;
+pub mod publish;
 pub mod rtsetup;
 pub mod service;
+pub mod svc;
 pub mod sys;
 
 pub use error::*;
+pub use publish::*;
 pub use service::*;

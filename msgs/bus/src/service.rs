@@ -14,8 +14,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
 use msgs::{ActuatorCommand, PlantSample, StepRequest};
 
-/// The iceoryx2 service flavour of the bus: inter-process, shared memory.
-pub type Svc = ipc::Service;
+/// The iceoryx2 service flavour of the bus: inter-process, shared memory; `ipc::Service` with
+/// pooled shared states, so that a send allocates nothing ([`crate::svc`]).
+pub type Svc = crate::svc::PairService;
 pub type BusNode = Node<Svc>;
 pub type SampleService = publish_subscribe::PortFactory<Svc, PlantSample, ()>;
 pub type CommandService = publish_subscribe::PortFactory<Svc, ActuatorCommand, ()>;
