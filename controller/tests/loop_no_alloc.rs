@@ -6,8 +6,9 @@
 //! (`status`, `stats`, `record`, `arm`, `start`, `hold`, `set-period`, `stop`), besides a
 //! scripted period swap. Each loop thread reads its own allocation count at its loop's first
 //! and last iteration (`bus::probe`), over at least 10 000 controller ticks and 10 000 plant
-//! steps. Between the two marks the only allocations are iceoryx2's one per send (see the
-//! assertion): none of the loops' own. Timing is not asserted: the fault limits are tolerant,
+//! steps. Between the two marks there is no allocation at all: none of the loops' own and none
+//! of iceoryx2's (its sends, on the bus's service flavour `bus::svc::PairService`, take a loan's
+//! shared state from the thread's pool). Timing is not asserted: the fault limits are tolerant,
 //! the test is about allocation.
 
 use bus::probe::LoopProbe;
@@ -264,7 +265,7 @@ fn ticks(s: &Value) -> u64 {
 }
 
 #[test]
-fn both_real_time_loops_allocate_nothing_of_their_own_from_first_tick_to_last() {
+fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
     const MIN_TICKS: u64 = 10_000;
     let instance = pair_tests::unique_instance("loop-no-alloc");
     let stop = Arc::new(AtomicBool::new(false));
@@ -438,28 +439,22 @@ fn both_real_time_loops_allocate_nothing_of_their_own_from_first_tick_to_last() 
     );
     assert_eq!(report.telemetry.records, ticked);
 
-    // What the loop threads allocate is iceoryx2's, and only this: iceoryx2 0.10 makes one
-    // `Rc` per loan (`Publisher::send_copy` -> `loan_uninit` -> `SampleMutUninit::new` ->
-    // `ChunkMutSharedState::new`), freed when the sample is sent, and it has no send without
-    // a loan. So one allocation per command (one a tick) on the controller's thread and one per
-    // sample on the plant's (sample 0 is sent before the loop); any other allocation on either
-    // thread, in a tick, a step, a swap, a request or a reply, fails here. Zero needs a send of
-    // iceoryx2 that does not loan through an `Rc`.
-    const ICEORYX2_ALLOCS_PER_SEND: u64 = 1;
+    // Nothing, on either loop thread, from its first tick (step) to its last: no tick, step,
+    // swap, request or reply allocates, and no send either (the bus's service flavour takes a
+    // loan's shared state from the thread's pool, where iceoryx2's `ipc::Service` makes one
+    // `Rc` per send: `bus::svc`).
     let (marks, allocs) = CONTROLLER.read();
     assert_eq!(marks, (1, 1), "the controller's loop marks");
     assert_eq!(
-        allocs,
-        ticked * ICEORYX2_ALLOCS_PER_SEND,
-        "allocations on the controller's loop thread over {ticked} ticks (one send each)"
+        allocs, 0,
+        "allocations on the controller's loop thread over {ticked} ticks"
     );
     let (marks, allocs) = PLANT.read();
     assert_eq!(marks, (1, 1), "the plant's loop marks");
-    let sent = plant_stats.samples - 1;
     assert_eq!(
-        allocs,
-        sent * ICEORYX2_ALLOCS_PER_SEND,
-        "allocations on the plant's loop thread over {sent} samples sent"
+        allocs, 0,
+        "allocations on the plant's loop thread over {} samples",
+        plant_stats.samples
     );
 }
 

@@ -122,9 +122,11 @@ pub(crate) fn realtime<S: Source>(
     let step_ns = u64::try_from(step.as_nanos()).unwrap_or(u64::MAX).max(1);
     let origin = monotonic_ns();
     // Sample 0 at plant time 0: the bus is up when the controller sees it.
-    publisher
-        .send_copy(source.first_sample(origin))
-        .map_err(bus::send_failed(Port::SamplePublisher))?;
+    bus::publish(
+        &publisher,
+        source.first_sample(origin),
+        Port::SamplePublisher,
+    )?;
     let mut next_grid: u64 = 1;
     tracing::info!(instance, step = ?step, timer_slack_1ns = slack, "{}", S::READY);
 
@@ -171,9 +173,7 @@ pub(crate) fn realtime<S: Source>(
                 mono_ns: origin + due * step_ns,
             };
             if let Some(s) = source.step(at)? {
-                publisher
-                    .send_copy(s)
-                    .map_err(bus::send_failed(Port::SamplePublisher))?;
+                bus::publish(&publisher, s, Port::SamplePublisher)?;
             }
             next_grid = due + 1;
         }
@@ -240,15 +240,11 @@ pub(crate) fn lockstep<S: Stepper>(
             .map_err(bus::receive_failed(Port::StepServer))?
         {
             let sample = stepper.step(active.payload());
-            active
-                .send_copy(sample)
-                .map_err(bus::send_failed(Port::StepServer))?;
+            bus::respond(&active, sample, Port::StepServer)?;
             answered = true;
         }
         if answered {
-            notifier
-                .notify()
-                .map_err(bus::notify_failed(Port::StepResponseNotifier))?;
+            bus::notify(&notifier, Port::StepResponseNotifier)?;
         }
     }
     bus::probe::last();

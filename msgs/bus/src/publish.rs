@@ -33,7 +33,10 @@ pub fn publish<T: Debug + ZeroCopySend>(
     let sample = publisher
         .loan_uninit()
         .map_err(|e| send_failed(port)(iceoryx2::port::SendError::from(e)))?;
-    sample.write_payload(value).send().map_err(send_failed(port))
+    sample
+        .write_payload(value)
+        .send()
+        .map_err(send_failed(port))
 }
 
 /// Send the request `value` on `client` (the `port`); its pending response.

@@ -42,12 +42,18 @@ fn publish_and_notify_allocate_nothing_from_the_first_send() {
                 seq: k,
                 ..Default::default()
             };
-            assert_eq!(bus::publish(&publisher, s, Port::SamplePublisher).unwrap(), 1);
+            assert_eq!(
+                bus::publish(&publisher, s, Port::SamplePublisher).unwrap(),
+                1
+            );
             let c = ActuatorCommand {
                 seq: k,
                 ..Default::default()
             };
-            assert_eq!(bus::publish(&cmd_pub, c, Port::CommandPublisher).unwrap(), 1);
+            assert_eq!(
+                bus::publish(&cmd_pub, c, Port::CommandPublisher).unwrap(),
+                1
+            );
             assert_eq!(bus::notify(&notifier, Port::CommandNotifier).unwrap(), 1);
             while let Some(s) = sub.receive().unwrap() {
                 assert_eq!(s.payload().seq, k);

@@ -86,14 +86,8 @@ impl LockStep {
 
     /// Send `req` and wake the plant.
     fn transmit(&mut self, req: StepRequest) -> Result<(), RunError> {
-        self.pending = Some(
-            self.client
-                .send_copy(req)
-                .map_err(bus::send_failed(Port::StepClient))?,
-        );
-        self.notifier
-            .notify()
-            .map_err(bus::notify_failed(Port::StepRequestNotifier))?;
+        self.pending = Some(bus::request(&self.client, req, Port::StepClient)?);
+        bus::notify(&self.notifier, Port::StepRequestNotifier)?;
         Ok(())
     }
 
@@ -135,14 +129,15 @@ impl Exchange for LockStep {
             if stop.load(Ordering::Relaxed) {
                 return Err(SetupError::StoppedBeforeStart);
             }
-            let p = self
-                .client
-                .send_copy(StepRequest {
+            let p = bus::request(
+                &self.client,
+                StepRequest {
                     command: first,
                     interval_ns: 0,
                     input_delay_ns: 0,
-                })
-                .map_err(bus::send_failed(Port::StepClient))?;
+                },
+                Port::StepClient,
+            )?;
             if p.number_of_server_connections() > 0 {
                 break p;
             }
@@ -153,9 +148,7 @@ impl Exchange for LockStep {
             std::thread::sleep(RETRY);
         };
         self.pending = Some(pending);
-        self.notifier
-            .notify()
-            .map_err(bus::notify_failed(Port::StepRequestNotifier))?;
+        bus::notify(&self.notifier, Port::StepRequestNotifier)?;
         Ok(self.answer(stop)?)
     }
 

@@ -190,12 +190,8 @@ impl Exchange for Deadlines {
     /// Publish the command and raise the event that wakes the plant; the next deadline is
     /// `interval_ns` after this one.
     fn send(&mut self, cmd: ActuatorCommand, interval_ns: u64) -> Result<(), RunError> {
-        self.publisher
-            .send_copy(cmd)
-            .map_err(bus::send_failed(Port::CommandPublisher))?;
-        self.notifier
-            .notify()
-            .map_err(bus::notify_failed(Port::CommandNotifier))?;
+        bus::publish(&self.publisher, cmd, Port::CommandPublisher)?;
+        bus::notify(&self.notifier, Port::CommandNotifier)?;
         self.last_wake = Some((self.woke_ns, interval_ns));
         self.deadline += interval_ns;
         Ok(())
