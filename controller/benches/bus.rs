@@ -5,7 +5,6 @@
 //! overhead of the project's layer. Both sides poll (no events), so this is the data path.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use iceoryx2::prelude::*;
 use msgs::{ActuatorCommand, MAX_INPUTS, PlantSample};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -34,16 +33,13 @@ fn command(seq: u64) -> ActuatorCommand {
     }
 }
 
-type SamplePort =
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, PlantSample, ()>;
-type CommandPort = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-    ipc::Service,
-    ActuatorCommand,
-    (),
->;
+// The bus's service flavour on both (`bus::node` makes its nodes): the layers differ in their
+// service settings.
+type SamplePort = bus::SampleService;
+type CommandPort = bus::CommandService;
 
 /// Open the two services either through the project's bus layer or raw.
-fn services(node: &Node<ipc::Service>, instance: &str, raw: bool) -> (SamplePort, CommandPort) {
+fn services(node: &bus::BusNode, instance: &str, raw: bool) -> (SamplePort, CommandPort) {
     if raw {
         let s = node
             .service_builder(
