@@ -175,12 +175,8 @@ impl Exchange for Deadlines {
             flags: msgs::command_flags::SYNC,
             ..ActuatorCommand::default()
         };
-        self.publisher
-            .send_copy(sync)
-            .map_err(bus::send_failed(Port::CommandPublisher))?;
-        self.notifier
-            .notify()
-            .map_err(bus::notify_failed(Port::CommandNotifier))?;
+        bus::publish(&self.publisher, sync, Port::CommandPublisher)?;
+        bus::notify(&self.notifier, Port::CommandNotifier)?;
         Ok(())
     }
 
@@ -245,12 +241,8 @@ impl Exchange for Deadlines {
     /// `interval_ns` after this one.
     fn send(&mut self, mut cmd: ActuatorCommand, interval_ns: u64) -> Result<(), RunError> {
         cmd.sample_at_mono_ns = self.deadline + interval_ns;
-        self.publisher
-            .send_copy(cmd)
-            .map_err(bus::send_failed(Port::CommandPublisher))?;
-        self.notifier
-            .notify()
-            .map_err(bus::notify_failed(Port::CommandNotifier))?;
+        bus::publish(&self.publisher, cmd, Port::CommandPublisher)?;
+        bus::notify(&self.notifier, Port::CommandNotifier)?;
         self.last_wake = Some((self.woke_ns, interval_ns));
         self.deadline += interval_ns;
         Ok(())
