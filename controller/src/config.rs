@@ -75,6 +75,11 @@ pub struct RawControllerRt {
     /// to the deadline, e.g. `"30us"` (default: no spin, sleep to the deadline).
     #[serde(default, deserialize_with = "de_opt_duration")]
     pub spin: Option<Duration>,
+    /// Real time: how long past its deadline a tick waits for the plant's sample of that
+    /// instant (an on-grid plant publishes it there), e.g. `"200us"` (default: a quarter of
+    /// the period, at most 1 ms). Positive, shorter than the period and every swap's.
+    #[serde(default, deserialize_with = "de_opt_duration")]
+    pub sample_wait: Option<Duration>,
 }
 
 impl RawControllerRt {
@@ -113,6 +118,31 @@ impl RawControllerRt {
             ));
         }
         Ok(spin)
+    }
+
+    /// The sample wait: `0 < wait < period` and every scripted swap's period.
+    fn sample_wait(
+        &self,
+        period: Duration,
+        swaps: &[RawSwap],
+    ) -> Result<Option<Duration>, FieldError> {
+        let Some(wait) = self.sample_wait else {
+            return Ok(None);
+        };
+        let shortest = swaps
+            .iter()
+            .map(|s| s.period)
+            .filter(|p| !p.is_zero())
+            .fold(period, Duration::min);
+        if wait.is_zero() || wait >= shortest {
+            return Err(FieldError::new(
+                "controller.rt.sample_wait",
+                format!(
+                    "{wait:?} is not between 0 and the shortest period {shortest:?} (controller.period, controller.swap): a tick would wait past the next deadline"
+                ),
+            ));
+        }
+        Ok(Some(wait))
     }
 }
 
@@ -256,6 +286,9 @@ pub struct ControllerConfig {
     /// `[controller.rt] spin`: sleep to each deadline minus this, then spin on the clock (zero:
     /// no spin). Shorter than the period.
     pub spin: Duration,
+    /// `[controller.rt] sample_wait` (`None`: the runtime's default, a quarter of the period
+    /// up to 1 ms).
+    pub sample_wait: Option<Duration>,
     /// Scripted period swaps, by motion time.
     pub swaps: Vec<runtime::swap::ScriptedSwap>,
     pub faults: FaultsConfig,
@@ -442,6 +475,7 @@ impl RawControllerConfig {
         let rt = raw_rt.request();
         rt.validate("controller.rt")?;
         let spin = raw_rt.spin(self.period, &self.swap)?;
+        let sample_wait = raw_rt.sample_wait(self.period, &self.swap)?;
         let mut swaps = Vec::with_capacity(self.swap.len());
         for (i, s) in self.swap.iter().enumerate() {
             if s.period.is_zero() {
@@ -549,6 +583,7 @@ impl RawControllerConfig {
         Ok(ControllerConfig {
             rt,
             spin,
+            sample_wait,
             swaps,
             faults,
             period_ns,
@@ -771,6 +806,17 @@ timeout = "5s"
             .unwrap()
             .controller;
         assert_eq!(c.spin, Duration::from_micros(30));
+        assert_eq!(c.sample_wait, None);
+        let w = parse(&rt("sample_wait = \"300us\"")).unwrap().controller;
+        assert_eq!(w.sample_wait, Some(Duration::from_micros(300)));
+        for bad in [
+            "sample_wait = \"0s\"",
+            "sample_wait = \"10ms\"",
+            "sample_wait = 3",
+        ] {
+            let e = parse(&rt(bad)).unwrap_err().to_string();
+            assert!(e.contains("sample_wait"), "{bad}: {e}");
+        }
         assert_eq!(c.rt.priority, Some(10));
         assert_eq!(
             parse(&rt("spin = \"0s\"")).unwrap().controller.spin,

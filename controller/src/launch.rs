@@ -340,6 +340,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
         bus_timeout: c.bus_timeout,
         rt: c.rt.clone(),
         spin: c.spin,
+        sample_wait: c.sample_wait,
         trace_capacity: 0,
         trace_out: Some(TraceOut {
             dir: out_dir.clone(),

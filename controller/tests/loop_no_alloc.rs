@@ -319,6 +319,7 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
         bus_timeout: Duration::from_secs(30),
         rt: Default::default(),
         spin: Duration::ZERO,
+        sample_wait: None,
         trace_capacity: 2_000,
         trace_out: None,
         contact: Default::default(),

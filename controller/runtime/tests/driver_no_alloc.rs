@@ -94,6 +94,7 @@ fn the_driver_allocates_nothing_per_tick() {
         bus_timeout: Duration::from_secs(1),
         rt: Default::default(),
         spin: Duration::ZERO,
+        sample_wait: None,
         trace_capacity: 10_000,
         trace_out: None,
         contact: Default::default(),

@@ -53,6 +53,9 @@ pub struct LoopSettings {
     /// Real time: sleep to each deadline minus this, then spin on the clock to the deadline
     /// (`[controller.rt] spin`; zero: sleep to the deadline).
     pub spin: Duration,
+    /// Real time: how long past its deadline a tick waits for the on-grid plant's sample of
+    /// it (`[controller.rt] sample_wait`; `None`: a quarter of the period, at most 1 ms).
+    pub sample_wait: Option<Duration>,
     /// Trace rows kept in memory when `trace_out` is `None` (the histograms take every tick
     /// regardless).
     pub trace_capacity: usize,
@@ -98,10 +101,11 @@ pub fn run_loop<const NX: usize, const NU: usize>(
         tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "loop real-time set-up");
     }
     let control = Control::new(Swapper::new(settings.swaps.clone()), link, settings.stay);
-    let (instance, timeout, spin) = (
+    let (instance, timeout, spin, sample_wait) = (
         settings.instance.as_str(),
         settings.bus_timeout,
         settings.spin,
+        settings.sample_wait,
     );
     let (ran, telemetry) = match settings.drive {
         Drive::Realtime => run_with(
@@ -111,7 +115,7 @@ pub fn run_loop<const NX: usize, const NU: usize>(
             control,
             stop,
             on_ready,
-            || realtime::Deadlines::connect(instance, timeout, spin),
+            || realtime::Deadlines::connect(instance, timeout, spin, sample_wait),
         ),
         Drive::Lockstep => run_with(
             ticker,

@@ -30,11 +30,15 @@ use std::time::Duration;
 /// How often the set-up looks for the plant's first sample.
 const POLL: Duration = Duration::from_millis(1);
 
-/// How long past its deadline a tick waits for the sample stamped with it: a quarter of the
-/// period, at most 1 ms (a plant that wakes later than that is late; the tick goes on with the
-/// newest sample, which the freshness checks judge).
-pub(crate) fn sample_wait_ns(period_ns: u64) -> u64 {
-    (period_ns / 4).min(1_000_000)
+/// How long past its deadline a tick waits for the sample stamped with it: `configured`
+/// (at most half the period: a swap may have shortened it), by default a quarter of the
+/// period, at most 1 ms (a plant that wakes later than that is late; the tick goes on with
+/// the newest sample, which the freshness checks judge).
+pub(crate) fn sample_wait_ns(period_ns: u64, configured: Option<u64>) -> u64 {
+    match configured {
+        Some(w) => w.min(period_ns / 2),
+        None => (period_ns / 4).min(1_000_000),
+    }
 }
 
 /// The ports of the real-time loop and its clock.
@@ -61,6 +65,8 @@ pub(crate) struct Deadlines {
     late_samples: u64,
     /// Sleep to the deadline minus this, then spin on the clock to it (0: sleep to it).
     spin_ns: u64,
+    /// The configured sample wait, ns (see [`sample_wait_ns`]).
+    sample_wait_ns: Option<u64>,
     missed: u64,
     /// (wake-up, the interval planned from it) of the last tick.
     last_wake: Option<(u64, u64)>,
@@ -78,6 +84,7 @@ impl Deadlines {
         instance: &str,
         bus_timeout: Duration,
         spin: Duration,
+        sample_wait: Option<Duration>,
     ) -> Result<Self, SetupError> {
         let node = bus::node(instance, "controller")?;
         let samples = bus::sample_service(&node, instance)?;
@@ -113,6 +120,7 @@ impl Deadlines {
             on_grid: false,
             late_samples: 0,
             spin_ns: spin.as_nanos().min(u128::from(u64::MAX)) as u64,
+            sample_wait_ns: sample_wait.map(|w| w.as_nanos().min(u128::from(u64::MAX)) as u64),
             missed: 0,
             last_wake: None,
             woke_ns: 0,
@@ -209,7 +217,7 @@ impl Exchange for Deadlines {
         // The sample of the deadline; older ones were overtaken (each one counted for
         // freshness). An on-grid plant publishes it at the deadline: poll for it.
         let tick_ns = self.deadline;
-        let give_up = tick_ns + sample_wait_ns(period);
+        let give_up = tick_ns + sample_wait_ns(period, self.sample_wait_ns);
         loop {
             while let Some(s) = self
                 .subscriber
