@@ -74,6 +74,10 @@ pub struct Summary {
     pub approach_ticks: u64,
     /// Deadlines the real-time loop missed (its ticks skipped, never caught up).
     pub missed_deadlines: u64,
+    /// Real time, an on-grid plant: ticks whose sample of their instant had not come within
+    /// the sample wait (`[controller.rt] sample_wait`), and used the newest instead.
+    #[serde(default)]
+    pub late_samples: u64,
     /// Scheduled ticks skipped by missed deadlines (`ticks + skipped_ticks` is the schedule's
     /// length when the run completes).
     pub skipped_ticks: u64,
@@ -185,6 +189,7 @@ impl Summary {
             ticks: t.stats.run_ticks,
             approach_ticks: t.stats.approach_ticks,
             missed_deadlines: report.missed_deadlines,
+            late_samples: report.late_samples,
             skipped_ticks: t.stats.skipped_ticks,
             stale_ticks: t.stats.stale_ticks,
             saturated_ticks: t.stats.saturated_ticks,
@@ -247,11 +252,12 @@ impl Summary {
         );
         let _ = writeln!(
             s,
-            "  ticks             {} (+{} approach), missed deadlines {}, stale {}, saturated {}",
+            "  ticks             {} (+{} approach), missed deadlines {}, stale {}, late samples {}, saturated {}",
             self.ticks,
             self.approach_ticks,
             self.missed_deadlines,
             self.stale_ticks,
+            self.late_samples,
             self.saturated_ticks
         );
         let _ = writeln!(

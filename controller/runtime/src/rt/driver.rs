@@ -55,6 +55,11 @@ pub(crate) trait Exchange {
     fn missed_deadlines(&self) -> u64 {
         0
     }
+
+    /// Ticks whose on-grid sample had not come within the sample wait.
+    fn late_samples(&self) -> u64 {
+        0
+    }
 }
 
 /// Requests, swaps and the end condition, as the loop applies them.
@@ -95,6 +100,7 @@ impl Control {
 pub(crate) struct Ran<const NX: usize, const NU: usize> {
     pub ticker: Ticker<NX, NU>,
     pub missed_deadlines: u64,
+    pub late_samples: u64,
     /// Stopped from outside before the schedule finished.
     pub interrupted: bool,
     pub wall_time: Duration,
@@ -115,6 +121,7 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
             interrupted: !ticker.is_finished(),
             ticker,
             missed_deadlines: 0,
+            late_samples: 0,
             wall_time: Duration::ZERO,
         });
     };
@@ -147,6 +154,7 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
     Ok(Ran {
         ticker,
         missed_deadlines: exchange.missed_deadlines(),
+        late_samples: exchange.late_samples(),
         interrupted,
         wall_time: Duration::from_nanos(monotonic_ns() - started),
     })

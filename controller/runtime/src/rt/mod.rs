@@ -82,6 +82,9 @@ pub struct LoopReport<const NX: usize, const NU: usize> {
     pub rt_setup: Vec<bus::rtsetup::RtItem>,
     /// Deadlines missed (ticks skipped because the loop woke a period or more late).
     pub missed_deadlines: u64,
+    /// Real time, an on-grid plant: ticks whose sample of their instant had not come within
+    /// the sample wait (they went on with the newest).
+    pub late_samples: u64,
     /// The run was stopped from outside before the schedule finished.
     pub interrupted: bool,
     pub wall_time: Duration,
@@ -190,6 +193,7 @@ fn report<const NX: usize, const NU: usize>(
         telemetry,
         rt_setup,
         missed_deadlines: ran.missed_deadlines,
+        late_samples: ran.late_samples,
         interrupted: ran.interrupted,
         wall_time: ran.wall_time,
     }

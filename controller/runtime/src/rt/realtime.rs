@@ -265,4 +265,8 @@ impl Exchange for Deadlines {
     fn missed_deadlines(&self) -> u64 {
         self.missed
     }
+
+    fn late_samples(&self) -> u64 {
+        self.late_samples
+    }
 }
