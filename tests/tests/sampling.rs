@@ -44,6 +44,19 @@ fn scenario(instance: &str) -> PathBuf {
     write(&dir, "pair.toml", &out)
 }
 
+/// A child killed when the test ends, also by a failed assertion (a `--stay` daemon would
+/// otherwise outlive it).
+struct Reaped(Option<Child>);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
 fn plant(cfg: &Path, instance: &str) -> Child {
     Command::new(&binaries().plant_sim)
         .args(["run", "--json", "--instance", instance, "--config"])
@@ -114,40 +127,41 @@ fn every_fresh_sample_is_stamped_with_the_instant_of_the_tick_that_uses_it() {
     let instance = unique_instance("sample-at-tick");
     let cfg = scenario(&instance);
     let run = cfg.with_file_name("run");
-    let mut p1 = plant(&cfg, &instance);
-    let c = Command::new(&binaries().controller)
-        .args([
-            "run",
-            "--stay",
-            "--json",
-            "--instance",
-            &instance,
-            "--config",
-        ])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&run)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut p1 = Reaped(Some(plant(&cfg, &instance)));
+    let mut c = Reaped(Some(
+        Command::new(&binaries().controller)
+            .args([
+                "run",
+                "--stay",
+                "--json",
+                "--instance",
+                &instance,
+                "--config",
+            ])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&run)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    ));
     // Through the approach and the motion's swaps to the hold, then a plant restart.
     wait_for("the hold after the motion", Duration::from_secs(60), || {
         ctl(&instance, &["status"])["result"]["state"] == "holding"
     });
     std::thread::sleep(Duration::from_millis(500));
-    p1.kill().unwrap();
-    let _ = p1.wait();
+    drop(p1.0.take().map(|mut p| p.kill().map(|()| p.wait())));
     std::thread::sleep(Duration::from_millis(300));
-    let mut p2 = plant(&cfg, &instance);
+    let mut p2 = Reaped(Some(plant(&cfg, &instance)));
     wait_for("the new plant's samples", Duration::from_secs(20), || {
         ctl(&instance, &["status"])["result"]["plant_time_s"].as_f64() < Some(0.5)
     });
     // A second of the new plant (the tracker holding the final point from its state).
     std::thread::sleep(Duration::from_secs(1));
     assert_eq!(ctl(&instance, &["stop"])["ok"], true);
-    let out = c.wait_with_output().unwrap();
+    let out = c.0.take().unwrap().wait_with_output().unwrap();
     assert!(
         out.status.success(),
         "{}",
@@ -155,12 +169,13 @@ fn every_fresh_sample_is_stamped_with_the_instant_of_the_tick_that_uses_it() {
     );
     let s: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(p2.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    )
-    .unwrap();
-    let _ = p2.wait();
+    if let Some(mut p) = p2.0.take() {
+        let _ = nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(p.id() as i32),
+            nix::sys::signal::Signal::SIGTERM,
+        );
+        let _ = p.wait();
+    }
     assert!(s["plant_restarts"].as_u64() >= Some(1), "{s}");
 
     let rows = trace(&run);
