@@ -175,6 +175,9 @@ enum Command {
         /// Overlay the two runs' figures (DIR/plot/compare.html).
         #[arg(long)]
         plot: bool,
+        /// Both runs without the plant's noise ([plant.noise] removed): the figure of merit.
+        #[arg(long)]
+        no_noise: bool,
         /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
@@ -282,6 +285,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             instance,
             plant_bin,
             plot,
+            no_noise,
             json,
         } => {
             let instance = instance.unwrap_or_else(|| format!("fidelity-{}", std::process::id()));
@@ -292,6 +296,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 instance,
                 plant_bin: plant_bin.unwrap_or_else(default_plant_bin),
                 plot,
+                no_noise,
             };
             let r = crate::fidelity::run(&opts)
                 .with_context(|| format!("fidelity of {} failed", config.display()))?;

@@ -1,4 +1,4 @@
-//! `controller fidelity --config F [--out DIR] [--json] [--plot]`: does lock-step predict real
+//! `controller fidelity --config F [--out DIR] [--json] [--plot] [--no-noise]`: does lock-step predict real
 //! time? The config's pair runs in real time (two processes on the bus, as `launch`), then its
 //! lock-step twin in this process: the same model, the same integration step (lock-step with
 //! `period / step` RK4 sub-steps per interval), the same reference, tables and seed. The two
@@ -10,7 +10,9 @@
 //!
 //! Noise makes the two differ by more than their timing: the twins draw the same seed at
 //! different instants (the real-time plant per step of the wall clock, the lock-step one per
-//! sub-step), so compare noise-free configs for the figure of merit.
+//! sub-step), so compare noise-free configs for the figure of merit: `--no-noise` runs both
+//! with the config's `[plant.noise]` removed (a copy, `DIR/config-no-noise.toml`, with its
+//! file paths made absolute).
 
 use crate::config::{PairConfig, load_pair};
 use crate::launch::{LaunchError, LaunchOptions, launch};
@@ -31,6 +33,8 @@ pub struct FidelityOptions {
     pub plant_bin: PathBuf,
     /// Overlay the two runs' figures (`controller compare`).
     pub plot: bool,
+    /// Both runs without the plant's noise (`[plant.noise]` removed).
+    pub no_noise: bool,
 }
 
 /// Why the comparison was not made.
@@ -70,6 +74,8 @@ pub enum FidelityRunError {
     },
     #[error(transparent)]
     Plot(#[from] report::run::ReportError),
+    #[error("{path}: {what}")]
+    Copy { path: PathBuf, what: String },
 }
 
 /// One run of the two.
@@ -88,6 +94,8 @@ pub struct RunRef {
 pub struct FidelityReport {
     pub schema: &'static str,
     pub config: String,
+    /// The runs had the plant's noise removed (`--no-noise`).
+    pub no_noise: bool,
     pub period_s: f64,
     /// The plant's integration step, s: the real-time plant's step, the lock-step twin's
     /// `period / substeps`.
@@ -109,8 +117,9 @@ impl FidelityReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "fidelity of {} (period {} ms, step {} ms; lock-step twin with {} sub-steps)",
+            "fidelity of {}{} (period {} ms, step {} ms; lock-step twin with {} sub-steps)",
             self.config,
+            if self.no_noise { " without noise" } else { "" },
             self.period_s * 1e3,
             self.step_s * 1e3,
             self.lockstep_substeps
@@ -196,14 +205,67 @@ fn run_ref(dir: &Path, s: &Summary) -> RunRef {
     }
 }
 
+/// The config at `path` without `[plant.noise]`, its relative file paths (`design.table`,
+/// `design.trajectory.path`, `controller.schedule.table`) made absolute, so the copy reads
+/// the same files from anywhere.
+pub fn noise_free_copy(path: &Path) -> Result<String, FidelityRunError> {
+    let bad = |what: String| FidelityRunError::Copy {
+        path: path.to_path_buf(),
+        what,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    let mut doc: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let base = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let base = std::fs::canonicalize(base).map_err(|e| bad(e.to_string()))?;
+    if let Some(p) = doc.get_mut("plant").and_then(|v| v.as_table_mut()) {
+        p.remove("noise");
+    }
+    let absolute = |t: &mut toml::Table, key: &str| {
+        if let Some(toml::Value::String(s)) = t.get_mut(key)
+            && Path::new(s.as_str()).is_relative()
+        {
+            *s = base.join(s.as_str()).display().to_string();
+        }
+    };
+    if let Some(d) = doc.get_mut("design").and_then(|v| v.as_table_mut()) {
+        absolute(d, "table");
+        if let Some(t) = d.get_mut("trajectory").and_then(|v| v.as_table_mut()) {
+            absolute(t, "path");
+        }
+    }
+    if let Some(s) = doc
+        .get_mut("controller")
+        .and_then(|v| v.as_table_mut())
+        .and_then(|c| c.get_mut("schedule"))
+        .and_then(|v| v.as_table_mut())
+    {
+        absolute(s, "table");
+    }
+    toml::to_string(&doc).map_err(|e| bad(e.to_string()))
+}
+
 /// Run both and compare them (module text).
 pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
-    let cfg = load_pair(&opts.config)?;
-    let (twin, substeps, step_ns) = lockstep_twin(&cfg)?;
     let out = opts
         .out
         .clone()
         .unwrap_or_else(|| crate::launch::default_out_dir(&opts.instance));
+    let cfg = if opts.no_noise {
+        let copy = out.join("config-no-noise.toml");
+        let write = |e: std::io::Error| FidelityRunError::Write {
+            path: copy.clone(),
+            source: e,
+        };
+        std::fs::create_dir_all(&out).map_err(write)?;
+        std::fs::write(&copy, noise_free_copy(&opts.config)?).map_err(write)?;
+        load_pair(&copy)?
+    } else {
+        load_pair(&opts.config)?
+    };
+    let (twin, substeps, step_ns) = lockstep_twin(&cfg)?;
     let (rt_dir, ls_dir) = (out.join("realtime"), out.join("lockstep"));
     let rt = launch(
         &cfg,
@@ -248,6 +310,7 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
     let report = FidelityReport {
         schema: "robotctl.fidelity.v1",
         config: opts.config.display().to_string(),
+        no_noise: opts.no_noise,
         period_s: cfg.controller.period().as_secs_f64(),
         step_s: step_ns as f64 * 1e-9,
         lockstep_substeps: substeps,
@@ -278,6 +341,33 @@ mod tests {
                 .join(name),
         )
         .unwrap()
+    }
+
+    /// `--no-noise`: the copy has no `[plant.noise]`, reads the same table from elsewhere, and
+    /// is otherwise the same config.
+    #[test]
+    fn the_noise_free_copy_drops_only_the_noise_and_keeps_the_files() {
+        let orig = shipped("soak-1khz.toml");
+        assert!(orig.plant.noise.is_some());
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/soak-1khz.toml");
+        let dir = std::env::temp_dir().join(format!("robotctl-nonoise-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let copy = dir.join("c.toml");
+        std::fs::write(&copy, noise_free_copy(&src).unwrap()).unwrap();
+        let mut c = load_pair(&copy).unwrap();
+        let mut orig = orig;
+        assert!(c.plant.noise.is_none());
+        // The table is the same file, named by an absolute path in the copy.
+        let table = |c: &mut PairConfig| match &mut c.controller.schedule {
+            crate::config::ScheduleConfig::Table { file, .. } => std::mem::take(file),
+            other => panic!("{other:?}"),
+        };
+        let (a, b) = (table(&mut c), table(&mut orig));
+        assert!(a.is_absolute() && a.ends_with("configs/../tables/soak-1khz.rctl"), "{a:?}");
+        assert!(b.ends_with("configs/../tables/soak-1khz.rctl"), "{b:?}");
+        assert_eq!(c.controller, orig.controller);
+        assert_eq!(c.plant.mode, orig.plant.mode);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
