@@ -77,7 +77,7 @@ pub struct RawControllerRt {
     pub spin: Option<Duration>,
     /// Real time: how long past its deadline a tick waits for the plant's sample of that
     /// instant (an on-grid plant publishes it there), e.g. `"200us"` (default: a quarter of
-    /// the period, at most 1 ms). Positive, shorter than the period and every swap's.
+    /// the period). Positive, shorter than the period and every swap's.
     #[serde(default, deserialize_with = "de_opt_duration")]
     pub sample_wait: Option<Duration>,
 }

@@ -363,7 +363,10 @@ mod tests {
             other => panic!("{other:?}"),
         };
         let (a, b) = (table(&mut c), table(&mut orig));
-        assert!(a.is_absolute() && a.ends_with("configs/../tables/soak-1khz.rctl"), "{a:?}");
+        assert!(
+            a.is_absolute() && a.ends_with("configs/../tables/soak-1khz.rctl"),
+            "{a:?}"
+        );
         assert!(b.ends_with("configs/../tables/soak-1khz.rctl"), "{b:?}");
         assert_eq!(c.controller, orig.controller);
         assert_eq!(c.plant.mode, orig.plant.mode);

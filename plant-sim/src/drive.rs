@@ -30,6 +30,9 @@ pub struct PlantStats {
     pub missed_samples: u64,
     /// Commands applied.
     pub commands_applied: u64,
+    /// Real time: commands that arrived before the instant the simulated plant had integrated
+    /// ahead to (the input held to the next sampling instant), applied from that instant.
+    pub commands_early: u64,
     /// Commands refused (wrong number of inputs, non-finite values).
     pub commands_rejected: u64,
     /// Commands that were clipped to the actuator limits.

@@ -85,7 +85,10 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
     }
 
     fn command(&mut self, cmd: &ActuatorCommand, at: Arrival) -> Result<(), PlantError> {
-        // Hold the old input up to the arrival, then the new one from here on.
+        // Hold the old input up to the arrival, then the new one from here on. A command that
+        // arrives before the instant the plant integrated ahead to (`ahead`: none does in the
+        // protocol) applies from that instant, and is counted.
+        self.st.stats.commands_early += u64::from(at.plant_ns < self.st.t_ns);
         advance(&self.model, &mut self.st, at.plant_ns, self.max_step_s);
         self.st.apply(&self.model, cmd, at.mono_ns);
         Ok(())
@@ -93,6 +96,11 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
 
     fn watchdog(&mut self, now_ns: u64) {
         self.st.watchdog(&self.model, now_ns);
+    }
+
+    /// Integrate ahead with the input held (see [`Source::ahead`]).
+    fn ahead(&mut self, at: SampleAt) {
+        advance(&self.model, &mut self.st, at.plant_ns, self.max_step_s);
     }
 
     fn missed_samples(&mut self, n: u64) {

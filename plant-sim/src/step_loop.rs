@@ -88,6 +88,10 @@ pub(crate) trait Source {
     fn sample(&mut self, at: SampleAt) -> Result<Option<PlantSample>, PlantError>;
     /// The newest waiting command, taken at `at`.
     fn command(&mut self, cmd: &ActuatorCommand, at: Arrival) -> Result<(), PlantError>;
+    /// A command was applied and the next sampling instant is known: the input is held to it
+    /// (the next command answers the next sample), so a simulated source may integrate ahead
+    /// to `at` now, leaving one step for the instant itself. Default: nothing.
+    fn ahead(&mut self, _at: SampleAt) {}
     /// The command watchdog's look, after the waiting commands were taken.
     fn watchdog(&mut self, now_ns: u64);
     /// At the loop's end: the controller's sampling instants passed without a sample because
@@ -305,6 +309,18 @@ pub(crate) fn realtime<S: Source>(
                 plant_ns: now - origin,
             };
             source.command(&cmd, at)?;
+            // The input is known to the next sampling instant: integrate ahead to one step
+            // before it, so the sample is published a step's integration after its instant
+            // (not the whole interval's).
+            if let Some(g) = grid
+                && let Some(ahead) = g.next_ns.checked_sub(step_ns)
+                && ahead > now
+            {
+                source.ahead(SampleAt {
+                    plant_ns: ahead - origin,
+                    mono_ns: ahead,
+                });
+            }
         }
         // The watchdog looks after the commands waiting have been taken: a plant that was
         // itself held up (SIGSTOP, a stall) finds the controller's newest command fresh.

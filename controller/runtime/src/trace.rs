@@ -11,7 +11,7 @@
 //! `x` is the state the law used (measured, or estimated by an LQG compensator); `true` the
 //! plant's true state and `contact_force_n` the sample's contact force, both empty where the
 //! plant has none; `table_id` is 16 hex digits; `tick_mono_ns` the tick's sampling instant
-//! (real time; 0 in lock-step) and `sample_stamp_mono_ns` the stamp of the sample it used
+//! and `sample_stamp_mono_ns` the stamp of the sample it used (real time; both 0 in lock-step)
 //! (integers, CLOCK_MONOTONIC ns). Values are written with Rust's shortest
 //! round-trip formatting: parsing them gives the very `f64`s the loop had, and equal runs give
 //! equal files. Readers look columns up by name (columns are only ever added at the end).

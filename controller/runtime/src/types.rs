@@ -224,8 +224,9 @@ pub struct TraceRow {
     /// Real time: the tick's sampling instant (its deadline), CLOCK_MONOTONIC ns (0 where the
     /// drive has no deadlines: lock-step).
     pub tick_mono_ns: u64,
-    /// `stamp_mono_ns` of the sample the tick used (real time with an on-grid plant: the
-    /// sampling instant, equal to `tick_mono_ns` for a fresh sample).
+    /// Real time: `stamp_mono_ns` of the sample the tick used (with an on-grid plant the
+    /// sampling instant, equal to `tick_mono_ns` for a fresh sample); 0 in lock-step (its
+    /// stamps are wall-clock instants: a lock-step trace stays the same to the bit).
     pub sample_stamp_mono_ns: u64,
 }
 

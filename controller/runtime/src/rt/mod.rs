@@ -54,7 +54,7 @@ pub struct LoopSettings {
     /// (`[controller.rt] spin`; zero: sleep to the deadline).
     pub spin: Duration,
     /// Real time: how long past its deadline a tick waits for the on-grid plant's sample of
-    /// it (`[controller.rt] sample_wait`; `None`: a quarter of the period, at most 1 ms).
+    /// it (`[controller.rt] sample_wait`; `None`: a quarter of the period).
     pub sample_wait: Option<Duration>,
     /// Trace rows kept in memory when `trace_out` is `None` (the histograms take every tick
     /// regardless).

@@ -32,12 +32,13 @@ const POLL: Duration = Duration::from_millis(1);
 
 /// How long past its deadline a tick waits for the sample stamped with it: `configured`
 /// (at most half the period: a swap may have shortened it), by default a quarter of the
-/// period, at most 1 ms (a plant that wakes later than that is late; the tick goes on with
-/// the newest sample, which the freshness checks judge).
+/// period (a plant that wakes later than that is late; the tick goes on with the newest
+/// sample, which the freshness checks judge: better a command late by a fraction of the
+/// period, computed from the sample of its instant, than one computed from a period-old one).
 pub(crate) fn sample_wait_ns(period_ns: u64, configured: Option<u64>) -> u64 {
     match configured {
         Some(w) => w.min(period_ns / 2),
-        None => (period_ns / 4).min(1_000_000),
+        None => period_ns / 4,
     }
 }
 
@@ -57,8 +58,9 @@ pub(crate) struct Deadlines {
     source: Option<UniquePublisherId>,
     /// The next tick's deadline, ns: its sampling instant.
     deadline: u64,
-    /// This tick's deadline (its sampling instant), ns.
+    /// This tick's deadline (its sampling instant), ns, and the stamp of its sample.
     tick_ns: u64,
+    sample_stamp_ns: u64,
     /// The plant samples at the deadlines (its last sample said `ON_GRID`).
     on_grid: bool,
     /// Ticks whose sample stamped with the deadline had not come within the wait.
@@ -117,6 +119,7 @@ impl Deadlines {
             source: None,
             deadline: 0,
             tick_ns: 0,
+            sample_stamp_ns: 0,
             on_grid: false,
             late_samples: 0,
             spin_ns: spin.as_nanos().min(u128::from(u64::MAX)) as u64,
@@ -173,9 +176,12 @@ impl Exchange for Deadlines {
         }
     }
 
-    /// The first tick is a period after the start: the plant is told (a `SYNC` command).
+    /// The first tick is a period after the start: the plant is told (a `SYNC` command), and
+    /// the first tick waits for the sample of its instant (a plant that cannot sample on the
+    /// grid, without `ON_GRID`, is taken at once from its first sample after that).
     fn start(&mut self, started_ns: u64, period_ns: u64) -> Result<(), RunError> {
         self.deadline = started_ns + period_ns;
+        self.on_grid = true;
         let sync = ActuatorCommand {
             stamp_mono_ns: monotonic_ns(),
             period_ns,
@@ -240,6 +246,7 @@ impl Exchange for Deadlines {
             core::hint::spin_loop();
         }
         self.tick_ns = tick_ns;
+        self.sample_stamp_ns = sample.stamp_mono_ns;
         self.woke_ns = now;
         // The tick's compute time counts from here: its sample in hand.
         Ok(Some(monotonic_ns()))
@@ -258,6 +265,7 @@ impl Exchange for Deadlines {
 
     fn complete(&self, record: &mut TickRecord) {
         record.row.tick_mono_ns = self.tick_ns;
+        record.row.sample_stamp_mono_ns = self.sample_stamp_ns;
         record.wake_latency_ns = Some(self.wake_latency_ns);
         record.period_error_ns = self.period_error_ns;
     }

@@ -34,7 +34,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             contact_force_n: (s.flags & sample_flags::CONTACT_FORCE_VALID != 0)
                 .then_some(s.contact_force_n),
             tick_mono_ns: 0,
-            sample_stamp_mono_ns: s.stamp_mono_ns,
+            sample_stamp_mono_ns: 0,
         };
     }
 
@@ -63,7 +63,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             true_x: None,
             contact_force_n: None,
             tick_mono_ns: 0,
-            sample_stamp_mono_ns: s.stamp_mono_ns,
+            sample_stamp_mono_ns: 0,
         };
     }
 }
