@@ -61,8 +61,10 @@ pub(crate) struct Deadlines {
     /// This tick's deadline (its sampling instant), ns, and the stamp of its sample.
     tick_ns: u64,
     sample_stamp_ns: u64,
-    /// The plant samples at the deadlines (its last sample said `ON_GRID`).
+    /// The plant samples at the deadlines (its last sample since the `SYNC` said `ON_GRID`).
     on_grid: bool,
+    /// When the `SYNC` was sent: samples stamped before it say nothing of the grid.
+    sync_ns: u64,
     /// Ticks whose sample stamped with the deadline had not come within the wait.
     late_samples: u64,
     /// Sleep to the deadline minus this, then spin on the clock to it (0: sleep to it).
@@ -121,6 +123,7 @@ impl Deadlines {
             tick_ns: 0,
             sample_stamp_ns: 0,
             on_grid: false,
+            sync_ns: 0,
             late_samples: 0,
             spin_ns: spin.as_nanos().min(u128::from(u64::MAX)) as u64,
             sample_wait_ns: sample_wait.map(|w| w.as_nanos().min(u128::from(u64::MAX)) as u64),
@@ -182,8 +185,9 @@ impl Exchange for Deadlines {
     fn start(&mut self, started_ns: u64, period_ns: u64) -> Result<(), RunError> {
         self.deadline = started_ns + period_ns;
         self.on_grid = true;
+        self.sync_ns = monotonic_ns();
         let sync = ActuatorCommand {
-            stamp_mono_ns: monotonic_ns(),
+            stamp_mono_ns: self.sync_ns,
             period_ns,
             sample_at_mono_ns: self.deadline,
             flags: msgs::command_flags::SYNC,
@@ -233,7 +237,9 @@ impl Exchange for Deadlines {
                 let from = Some(s.header().publisher_id());
                 ticker.observe_from(&s, from != self.source);
                 self.source = from;
-                self.on_grid = s.flags & msgs::sample_flags::ON_GRID != 0;
+                if s.stamp_mono_ns >= self.sync_ns {
+                    self.on_grid = s.flags & msgs::sample_flags::ON_GRID != 0;
+                }
                 *sample = *s;
             }
             if !self.on_grid || sample.stamp_mono_ns >= tick_ns {
