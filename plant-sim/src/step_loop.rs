@@ -15,7 +15,12 @@
 //!   controller gave a grid the plant publishes on its own `step` grid (origin at its start), so
 //!   it can be watched alone; a source that needs its own steps all along (the hardware link's
 //!   cycle) keeps them besides the sampling instants. The watchdog looks only after the waiting
-//!   commands were taken.
+//!   commands were taken. A source whose sample of an instant completes later (the hardware:
+//!   the drive latches at the instant and its answer comes over the link) is told each next
+//!   instant as soon as it is known ([`Source::schedule`]: the hardware sends its SYNC ahead),
+//!   gives the loop a descriptor to wait on besides ([`Source::fd`]: its socket), and hands the
+//!   completed sample over when that is readable ([`Source::readable`]), published `ON_GRID`
+//!   as `sample`'s. The simulated source has none of these (their defaults).
 //! - Lock-step ([`lockstep`]): no wall clock. Each request is answered with the source's sample
 //!   at the end of its interval.
 //!
@@ -32,6 +37,7 @@ use msgs::{ActuatorCommand, PlantSample, StepRequest};
 use nix::errno::Errno;
 use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags};
 use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
+use std::os::fd::BorrowedFd;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -93,6 +99,24 @@ pub(crate) trait Source {
     /// At the loop's end: the controller's sampling instants passed without a sample because
     /// the plant woke a period or more late.
     fn missed_samples(&mut self, n: u64);
+    /// The next sampling instant is known (a command gave it, or the grid moved on past the
+    /// instant sampled); called once per instant, ahead of it. A source that has to prepare
+    /// its sample does it here (the hardware sends the drive its SYNC).
+    fn schedule(&mut self, _next: SampleAt) -> Result<(), PlantError> {
+        Ok(())
+    }
+    /// A descriptor for the loop to wait on besides the timer and the commands (the hardware
+    /// link's socket); when it is readable, [`Self::readable`] is called. Asked once, before
+    /// the first step.
+    fn fd(&self) -> Option<BorrowedFd<'_>> {
+        None
+    }
+    /// The source's descriptor is readable: a sample of a sampling instant that has completed
+    /// since (stamped with that instant, published `ON_GRID`), if one has. Drains what is
+    /// readable (the descriptor is waited on level-triggered).
+    fn readable(&mut self) -> Result<Option<PlantSample>, PlantError> {
+        Ok(None)
+    }
 }
 
 /// The controller's sampling grid, as its commands give it.
@@ -149,6 +173,7 @@ pub trait Stepper: Send {
 
 const TOKEN_TIMER: u64 = 0;
 const TOKEN_COMMAND: u64 = 1;
+const TOKEN_SOURCE: u64 = 2;
 
 /// Serve the bus in real time from `source`, with a step of `step`, until `stop`.
 pub(crate) fn realtime<S: Source>(
@@ -189,6 +214,11 @@ pub(crate) fn realtime<S: Source>(
             EpollEvent::new(EpollFlags::EPOLLIN, TOKEN_COMMAND),
         )
         .map_err(os("epoll_ctl(listener)"))?;
+    if let Some(fd) = source.fd() {
+        epoll
+            .add(fd, EpollEvent::new(EpollFlags::EPOLLIN, TOKEN_SOURCE))
+            .map_err(os("epoll_ctl(source)"))?;
+    }
 
     let slack = bus::clock::minimise_timer_slack();
     let step_ns = u64::try_from(step.as_nanos()).unwrap_or(u64::MAX).max(1);
@@ -200,6 +230,8 @@ pub(crate) fn realtime<S: Source>(
     let mut next_step: u64 = 1;
     let mut grid: Option<SampleGrid> = None;
     let mut missed_samples: u64 = 0;
+    // The sampling instant last given to `Source::schedule` (0: none).
+    let mut scheduled_ns: u64 = 0;
     tracing::info!(instance, step = ?step, timer_slack_1ns = slack, "{}", S::READY);
 
     let mut events = [EpollEvent::empty(); 4];
@@ -231,7 +263,7 @@ pub(crate) fn realtime<S: Source>(
                 });
             }
         };
-        let mut command_ready = false;
+        let (mut command_ready, mut source_ready) = (false, false);
         for ev in &events[..n] {
             match ev.data() {
                 TOKEN_TIMER => {
@@ -239,6 +271,7 @@ pub(crate) fn realtime<S: Source>(
                     // from the clock below, so the count itself is not needed.
                     let _ = timer.wait();
                 }
+                TOKEN_SOURCE => source_ready = true,
                 _ => command_ready = true,
             }
         }
@@ -275,6 +308,23 @@ pub(crate) fn realtime<S: Source>(
             publisher
                 .send_copy(s)
                 .map_err(bus::send_failed(Port::SamplePublisher))?;
+        }
+        // A sample of an instant completed later (the drive's answer to its SYNC).
+        if source_ready && let Some(mut s) = source.readable()? {
+            s.flags |= msgs::sample_flags::ON_GRID;
+            publisher
+                .send_copy(s)
+                .map_err(bus::send_failed(Port::SamplePublisher))?;
+        }
+        // The next instant, once, as soon as it is known.
+        if let Some(g) = grid
+            && g.next_ns != scheduled_ns
+        {
+            scheduled_ns = g.next_ns;
+            source.schedule(SampleAt {
+                plant_ns: g.next_ns.saturating_sub(origin),
+                mono_ns: g.next_ns,
+            })?;
         }
 
         // The plant's own step (the newest that has passed, counting the skipped ones).

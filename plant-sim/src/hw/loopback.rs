@@ -3,8 +3,10 @@
 //! through both calibrations (actuator counts to SI, SI to sensor counts). The control word
 //! is mirrored into the status: enabled or braked, and a quick stop latches a fault (at rest at
 //! once) until a fault reset. Wiring, channel order, signs and scales can be checked alone.
+//! A SYNC is answered at once (the mirror has no dynamics: its reading at the instant is the
+//! last set-point), latched at the SYNC's instant.
 
-use crate::hw::frame::{ActuatorFrame, SensorFrame, control, status};
+use crate::hw::frame::{ActuatorFrame, SensorFrame, SyncFrame, control, status};
 use crate::hw::{HardwareBackend, HwError, LinkStats};
 use plant_model::calibration::Calibration;
 
@@ -14,6 +16,8 @@ pub struct Loopback {
     fault: bool,
     seq: u64,
     stats: LinkStats,
+    /// The SYNC not yet answered.
+    sync: Option<SyncFrame>,
 }
 
 impl Loopback {
@@ -24,6 +28,7 @@ impl Loopback {
             fault: false,
             seq: 0,
             stats: LinkStats::default(),
+            sync: None,
         }
     }
 }
@@ -42,6 +47,35 @@ impl HardwareBackend for Loopback {
     }
 
     fn read(&mut self) -> Result<Option<SensorFrame>, HwError> {
+        Ok(Some(self.mirror()))
+    }
+
+    fn link(&self) -> LinkStats {
+        self.stats
+    }
+
+    fn sync(&mut self, frame: &SyncFrame) -> Result<(), HwError> {
+        self.sync = Some(*frame);
+        self.stats.frames_sent += 1;
+        Ok(())
+    }
+
+    /// The answer to the last SYNC, at once.
+    fn read_sync(&mut self) -> Result<Option<SensorFrame>, HwError> {
+        let Some(sync) = self.sync.take() else {
+            return Ok(None);
+        };
+        let mut f = self.mirror();
+        f.status |= status::SYNC_ANSWER;
+        f.sync_seq = sync.seq;
+        f.latched_mono_ns = sync.sample_at_mono_ns;
+        Ok(Some(f))
+    }
+}
+
+impl Loopback {
+    /// The sensor frame of the last actuator frame.
+    fn mirror(&mut self) -> SensorFrame {
         let enabled = self.last.control & control::ENABLE != 0 && !self.fault;
         let mut f = SensorFrame {
             seq: self.seq,
@@ -66,11 +100,7 @@ impl HardwareBackend for Loopback {
         }
         self.seq += 1;
         self.stats.frames_received += 1;
-        Ok(Some(f))
-    }
-
-    fn link(&self) -> LinkStats {
-        self.stats
+        f
     }
 }
 
@@ -123,5 +153,18 @@ mod tests {
         out.control = control::FAULT_RESET;
         lb.write(&out).unwrap();
         assert_eq!(lb.read().unwrap().unwrap().status, status::BRAKE);
+        // A SYNC is answered at once, latched at its instant, once.
+        assert_eq!(lb.read_sync().unwrap(), None);
+        lb.sync(&SyncFrame {
+            seq: 4,
+            sample_at_mono_ns: 123_456,
+        })
+        .unwrap();
+        let a = lb.read_sync().unwrap().unwrap();
+        assert_eq!(
+            (a.status, a.sync_seq, a.latched_mono_ns),
+            (status::BRAKE | status::SYNC_ANSWER, 4, 123_456)
+        );
+        assert_eq!(lb.read_sync().unwrap(), None);
     }
 }

@@ -18,7 +18,8 @@ pub mod loopback;
 pub mod plant;
 pub mod udp;
 
-use crate::hw::frame::{ActuatorFrame, FrameError, SensorFrame};
+use crate::hw::frame::{ActuatorFrame, FrameError, SensorFrame, SyncFrame};
+use std::os::fd::BorrowedFd;
 
 #[derive(Debug, thiserror::Error)]
 pub enum HwError {
@@ -47,10 +48,25 @@ pub trait HardwareBackend: Send {
     /// command).
     fn write(&mut self, frame: &ActuatorFrame) -> Result<(), HwError>;
     /// The newest fresh sensor frame received since the last call, if any (older, duplicate,
-    /// corrupted frames are refused and counted).
+    /// corrupted frames are refused and counted); a SYNC answer is one too.
     fn read(&mut self) -> Result<Option<SensorFrame>, HwError>;
     /// The link's counters.
     fn link(&self) -> LinkStats;
+    /// Send a SYNC: the drive is to latch its sensors at `frame.sample_at_mono_ns` and answer
+    /// (sent ahead of the instant, as soon as it is known). A backend without it ignores it.
+    fn sync(&mut self, _frame: &SyncFrame) -> Result<(), HwError> {
+        Ok(())
+    }
+    /// The newest fresh SYNC answer (a sensor frame flagged `SYNC_ANSWER`) received since the
+    /// last call, if any; what it receives besides is kept for [`Self::read`].
+    fn read_sync(&mut self) -> Result<Option<SensorFrame>, HwError> {
+        Ok(None)
+    }
+    /// A descriptor that becomes readable when a frame may have come (the socket), for the
+    /// loop to wait on; `None`: answers come at once (loopback) or never.
+    fn fd(&self) -> Option<BorrowedFd<'_>> {
+        None
+    }
 }
 
 /// What the link saw, backend side.
@@ -108,6 +124,20 @@ pub struct HwStats {
     /// Samples published flagged `TRIPPED`, and `STOPPING`.
     pub samples_tripped: u64,
     pub samples_stopping: u64,
+    /// SYNC frames sent (one per sampling instant of the controller's grid).
+    pub syncs_sent: u64,
+    /// SYNC answers latched at their instant and published as its sample (`ON_GRID`).
+    pub sync_answers: u64,
+    /// Sampling instants that came without an answer to their SYNC (lost, corrupted, late
+    /// behind a newer frame, or never sent: the instant was already past when it was known).
+    pub sync_answers_missed: u64,
+    /// SYNC answers latched later than their instant (the SYNC reached the drive after it),
+    /// refused as a sample of the instant.
+    pub sync_answers_off_grid: u64,
+    /// From a sampling instant to its answer's arrival (the drive's latch, the frame's way
+    /// back), ns: the largest and the mean.
+    pub sync_answer_latency_max_ns: u64,
+    pub sync_answer_latency_mean_ns: u64,
     /// The spawned stub device's report (its JSON), when it is the plant's child.
     pub device: Option<serde_json::Value>,
 }

@@ -9,20 +9,31 @@
 //! stop requested), send the actuator frame, publish the sample. A command is applied when it
 //! arrives and its set-points go out at once. The drive's own faults (its watchdog) come in the
 //! status word and latch here too; a `RESET` command clears both and sends a fault reset.
+//!
+//! The controller's sampling instants (once its commands give them): each instant goes to the
+//! drive in a SYNC frame as soon as it is known (`Source::schedule`, a period ahead); the
+//! drive latches its sensors at the instant on its own clock and answers at once; the answer
+//! (matched by the SYNC's sequence, latched exactly at the instant) is published as the
+//! instant's sample, stamped with it (`ON_GRID`), when the socket becomes readable
+//! (`Source::readable`; the loopback answers at once, in `Source::sample`). With a grid the
+//! link cycle's frames still feed the link check and the drive's status but are not published:
+//! the samples are the instants'. An instant without an answer has no sample (counted).
 
 use crate::drive::{Fault, PlantState, PlantStats};
 use crate::error::PlantError;
-use crate::hw::frame::{ActuatorFrame, SensorFrame, control, status};
+use crate::hw::frame::{ActuatorFrame, SensorFrame, SyncFrame, control, status};
 use crate::hw::loopback::Loopback;
 use crate::hw::udp::UdpBackend;
 use crate::hw::{HardwareBackend, HwError, HwStats, io};
 use crate::step_loop::{self, Arrival, GridStep, SampleAt, Source};
+use bus::clock::monotonic_ns;
 use msgs::{ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, PlantSample, sample_flags};
 use plant_model::calibration::Calibration;
 use plant_model::config::{PlantConfig, PlantMode};
 use plant_model::hardware::{BackendConfig, HardwareConfig};
 use plant_model::model::Model;
 use std::net::SocketAddr;
+use std::os::fd::BorrowedFd;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -112,6 +123,21 @@ struct Link {
     clipped: bool,
     seq: u64,
     hw: HwStats,
+    /// The SYNC of the next sampling instant, sent ahead, its instant not yet come.
+    next_sync: Option<PendingSync>,
+    /// The SYNC of the instant that has come, its answer awaited.
+    awaited_sync: Option<PendingSync>,
+    /// The last SYNC's sequence.
+    sync_seq: u64,
+    /// The sum of the SYNC answers' latencies (for the mean), ns.
+    sync_latency_sum_ns: u64,
+}
+
+/// A SYNC sent, and the sampling instant it latches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct PendingSync {
+    seq: u64,
+    at: SampleAt,
 }
 
 /// Run the hardware plant until `stop`.
@@ -213,8 +239,11 @@ fn serve<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>
         timeout_cycles: hw.link_timeout_cycles,
     };
     step_loop::realtime(&mut source, step, instance, stop)?;
-    let Hardware { mut st, link, .. } = source;
+    let Hardware {
+        mut st, mut link, ..
+    } = source;
     st.stats.plant_time_ns = st.t_ns;
+    link.hw.sync_answer_latency_mean_ns = link.sync_latency_sum_ns / link.hw.sync_answers.max(1);
     Ok((st.stats, link.hw))
 }
 
@@ -244,7 +273,7 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
     fn step(
         &mut self,
         at: GridStep,
-        _free_running: bool,
+        free_running: bool,
     ) -> Result<Option<PlantSample>, PlantError> {
         self.st.stats.missed_steps += at.missed;
         self.st.t_ns = at.plant_ns;
@@ -258,8 +287,10 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
         )?;
         send(&mut self.st, &mut self.link, self.backend, self.cal)?;
         // A sample is a measurement: none while the link is silent (the controller's
-        // freshness check sees it as a plant that stopped talking).
-        Ok(fresh.then(|| sample(&mut self.st, &mut self.link, self.cal, at.mono_ns)))
+        // freshness check sees it as a plant that stopped talking). Once the controller gave
+        // its grid, the samples are its instants' (the SYNC answers).
+        Ok((fresh && free_running)
+            .then(|| sample(&mut self.st, &mut self.link, self.cal, at.mono_ns)))
     }
 
     /// Apply the command; its set-points go out at once.
@@ -274,14 +305,83 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
         self.st.watchdog(self.model, now_ns);
     }
 
-    /// UNFINISHED: no sample latched at the controller's instant yet (the drive's SYNC);
-    /// the samples are the link cycle's (`step`).
-    fn sample(&mut self, _at: SampleAt) -> Result<Option<PlantSample>, PlantError> {
-        Ok(None)
+    /// The instant has come: its SYNC's answer, if it is in already (the loopback answers at
+    /// once); otherwise it is awaited ([`Self::readable`]).
+    fn sample(&mut self, at: SampleAt) -> Result<Option<PlantSample>, PlantError> {
+        let link = &mut self.link;
+        if link.awaited_sync.take().is_some() {
+            // The previous instant's answer never came.
+            link.hw.sync_answers_missed += 1;
+        }
+        match link.next_sync.take() {
+            Some(p) if p.at.mono_ns == at.mono_ns => link.awaited_sync = Some(p),
+            // No SYNC went out for it: the instant was past when it was known (a late
+            // command), or the grid changed after the SYNC.
+            _ => {
+                link.hw.sync_answers_missed += 1;
+                return Ok(None);
+            }
+        }
+        self.answer()
+    }
+
+    /// Send the instant's SYNC, ahead.
+    fn schedule(&mut self, next: SampleAt) -> Result<(), PlantError> {
+        let link = &mut self.link;
+        link.sync_seq += 1;
+        link.next_sync = Some(PendingSync {
+            seq: link.sync_seq,
+            at: next,
+        });
+        link.hw.syncs_sent += 1;
+        self.backend.sync(&SyncFrame {
+            seq: link.sync_seq,
+            sample_at_mono_ns: next.mono_ns,
+        })?;
+        Ok(())
+    }
+
+    fn fd(&self) -> Option<BorrowedFd<'_>> {
+        self.backend.fd()
+    }
+
+    /// The socket is readable: the awaited instant's sample, if its answer came.
+    fn readable(&mut self) -> Result<Option<PlantSample>, PlantError> {
+        self.answer()
     }
 
     fn missed_samples(&mut self, n: u64) {
         self.st.stats.missed_samples = n;
+    }
+}
+
+impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize>
+    Hardware<'_, M, NX, NU, NY>
+{
+    /// Take the newest SYNC answer: the sample of the awaited instant if it answers its SYNC
+    /// and was latched exactly at it (stamped with it); an answer latched later (the SYNC
+    /// reached the drive after its instant) is refused and counted, and one of an older SYNC
+    /// is dropped.
+    fn answer(&mut self) -> Result<Option<PlantSample>, PlantError> {
+        let Some(f) = self.backend.read_sync()? else {
+            return Ok(None);
+        };
+        let link = &mut self.link;
+        let Some(p) = link.awaited_sync.filter(|p| p.seq == f.sync_seq) else {
+            return Ok(None);
+        };
+        link.awaited_sync = None;
+        if f.latched_mono_ns != p.at.mono_ns {
+            link.hw.sync_answers_off_grid += 1;
+            return Ok(None);
+        }
+        let latency_ns = monotonic_ns().saturating_sub(p.at.mono_ns);
+        link.hw.sync_answers += 1;
+        link.hw.sync_answer_latency_max_ns = link.hw.sync_answer_latency_max_ns.max(latency_ns);
+        link.sync_latency_sum_ns += latency_ns;
+        let mut s = sample_of(&mut self.st, link, self.cal, &f, p.at.mono_ns);
+        s.plant_time_ns = p.at.plant_ns;
+        Ok(Some(s))
     }
 }
 
@@ -391,8 +491,20 @@ fn sample<const NX: usize, const NU: usize, const NY: usize>(
     cal: &Calibration,
     stamp_mono_ns: u64,
 ) -> PlantSample {
+    let f = link.last;
+    sample_of(st, link, cal, &f, stamp_mono_ns)
+}
+
+/// The sample of sensor frame `frame`.
+fn sample_of<const NX: usize, const NU: usize, const NY: usize>(
+    st: &mut PlantState<NX, NU, NY>,
+    link: &mut Link,
+    cal: &Calibration,
+    frame: &SensorFrame,
+    stamp_mono_ns: u64,
+) -> PlantSample {
     let mut y = [0.0; MAX_OUTPUTS];
-    cal.decode_outputs(&link.last.counts, &mut y);
+    cal.decode_outputs(&frame.counts, &mut y);
     let mut s = PlantSample {
         seq: st.seq,
         plant_time_ns: st.t_ns,
@@ -415,7 +527,7 @@ fn sample<const NX: usize, const NU: usize, const NY: usize>(
     if st.saturated || link.clipped {
         s.flags |= sample_flags::SATURATED;
     }
-    let drive = link.last.status;
+    let drive = frame.status;
     if drive & status::BRAKE != 0 {
         s.flags |= sample_flags::DRIVE_DISABLED;
     }
@@ -477,15 +589,40 @@ cycle = "1ms"
 
     use super::*;
     use crate::hw::LinkStats;
+    use std::sync::{Arc, Mutex};
+
+    /// A [`Script`] the test keeps a hand on while the source drives it.
+    struct Shared(Arc<Mutex<Script>>);
+
+    impl HardwareBackend for Shared {
+        fn write(&mut self, frame: &ActuatorFrame) -> Result<(), HwError> {
+            self.0.lock().unwrap().write(frame)
+        }
+        fn read(&mut self) -> Result<Option<SensorFrame>, HwError> {
+            self.0.lock().unwrap().read()
+        }
+        fn link(&self) -> LinkStats {
+            LinkStats::default()
+        }
+        fn sync(&mut self, frame: &SyncFrame) -> Result<(), HwError> {
+            self.0.lock().unwrap().sync(frame)
+        }
+        fn read_sync(&mut self) -> Result<Option<SensorFrame>, HwError> {
+            self.0.lock().unwrap().read_sync()
+        }
+    }
     use msgs::command_flags;
     use plant_model::xy_table::{XyParams, XyTable};
     use std::collections::VecDeque;
 
-    /// A backend that hands out scripted sensor frames and keeps what was sent.
+    /// A backend that hands out scripted sensor frames (and SYNC answers) and keeps what was
+    /// sent.
     #[derive(Default)]
     struct Script {
         frames: VecDeque<Option<SensorFrame>>,
+        answers: VecDeque<SensorFrame>,
         sent: Vec<ActuatorFrame>,
+        syncs: Vec<SyncFrame>,
     }
 
     impl HardwareBackend for Script {
@@ -498,6 +635,13 @@ cycle = "1ms"
         }
         fn link(&self) -> LinkStats {
             LinkStats::default()
+        }
+        fn sync(&mut self, frame: &SyncFrame) -> Result<(), HwError> {
+            self.syncs.push(*frame);
+            Ok(())
+        }
+        fn read_sync(&mut self) -> Result<Option<SensorFrame>, HwError> {
+            Ok(self.answers.pop_front())
         }
     }
 
@@ -679,5 +823,119 @@ cycle = "1ms"
         );
         assert!(matches!(st.fault, Some(Fault::ControlledStop { .. })));
         assert_eq!(st.stats.commands_ignored_tripped, 1);
+    }
+
+    /// The answer to SYNC `seq`, latched at `at_ns`: 0.3 m on X.
+    fn answer(seq: u64, sync_seq: u64, at_ns: u64) -> SensorFrame {
+        let mut f = frame(seq, 0, status::ENABLED | status::SYNC_ANSWER);
+        f.counts[0] = 30_000;
+        f.sync_seq = sync_seq;
+        f.latched_mono_ns = at_ns;
+        f
+    }
+
+    #[test]
+    fn the_sync_of_each_instant_goes_ahead_and_its_answer_is_the_instant_s_sample() {
+        let (m, st, hw, link, b) = setup();
+        let script = Arc::new(Mutex::new(b));
+        let mut shared = Shared(script.clone());
+        let mut src = Hardware {
+            model: &m,
+            st,
+            link,
+            backend: &mut shared,
+            cal: &hw.calibration,
+            timeout_cycles: 30,
+        };
+        let at = |k: u64| SampleAt {
+            plant_ns: k * 100_000_000,
+            mono_ns: 7_000_000_000 + k * 100_000_000,
+        };
+        // The instant's SYNC goes out as soon as it is known.
+        src.schedule(at(1)).unwrap();
+        assert_eq!(src.link.hw.syncs_sent, 1);
+        assert_eq!(
+            script.lock().unwrap().syncs[0],
+            SyncFrame {
+                seq: 1,
+                sample_at_mono_ns: at(1).mono_ns
+            }
+        );
+        // The instant comes before the answer: nothing yet; the answer completes it.
+        assert_eq!(src.sample(at(1)).unwrap(), None);
+        script
+            .lock()
+            .unwrap()
+            .answers
+            .push_back(answer(1, 1, at(1).mono_ns));
+        let s = src.readable().unwrap().expect("the instant's sample");
+        assert_eq!(
+            (s.stamp_mono_ns, s.plant_time_ns),
+            (at(1).mono_ns, at(1).plant_ns)
+        );
+        assert_eq!(s.outputs[0], 0.3);
+        assert_eq!(s.flags & sample_flags::TRUE_STATE_VALID, 0);
+        assert_eq!(src.readable().unwrap(), None, "answered once");
+        // The loopback's way: answered by the time the instant comes.
+        src.schedule(at(2)).unwrap();
+        script
+            .lock()
+            .unwrap()
+            .answers
+            .push_back(answer(2, 2, at(2).mono_ns));
+        assert!(src.sample(at(2)).unwrap().is_some());
+        // An answer latched after its instant (the SYNC reached the drive late): refused.
+        src.schedule(at(3)).unwrap();
+        assert_eq!(src.sample(at(3)).unwrap(), None);
+        script
+            .lock()
+            .unwrap()
+            .answers
+            .push_back(answer(3, 3, at(3).mono_ns + 40_000));
+        assert_eq!(src.readable().unwrap(), None);
+        // An answer of an older SYNC is not this instant's.
+        src.schedule(at(4)).unwrap();
+        assert_eq!(src.sample(at(4)).unwrap(), None);
+        script
+            .lock()
+            .unwrap()
+            .answers
+            .push_back(answer(4, 3, at(3).mono_ns));
+        assert_eq!(src.readable().unwrap(), None);
+        // Its answer lost: missed when the next instant comes; an instant without its SYNC
+        // (the grid moved) is missed too.
+        src.schedule(at(5)).unwrap();
+        assert_eq!(src.sample(at(6)).unwrap(), None);
+        let h = &src.link.hw;
+        assert_eq!(
+            (
+                h.syncs_sent,
+                h.sync_answers,
+                h.sync_answers_off_grid,
+                h.sync_answers_missed
+            ),
+            (5, 2, 1, 2)
+        );
+        // The link cycle's frames are published only while free-running.
+        let step = |k| GridStep {
+            k,
+            missed: 0,
+            plant_ns: k * 1_000_000,
+            mono_ns: 7_000_000_000 + k * 1_000_000,
+        };
+        script
+            .lock()
+            .unwrap()
+            .frames
+            .push_back(Some(frame(10, 0, status::ENABLED)));
+        assert_eq!(src.step(step(1), false).unwrap(), None);
+        script
+            .lock()
+            .unwrap()
+            .frames
+            .push_back(Some(frame(11, 0, status::ENABLED)));
+        let s = src.step(step(2), true).unwrap().expect("free-running");
+        assert_eq!(s.flags & sample_flags::ON_GRID, 0);
+        assert_eq!(src.link.last.seq, 11);
     }
 }

@@ -2,10 +2,14 @@
 //! stub device on loopback, or any device speaking [`super::frame`]). Stack buffers only: no
 //! allocation per frame.
 
-use crate::hw::frame::{ACTUATOR_LEN, ActuatorFrame, Fresh, SENSOR_LEN, SensorFrame, SeqCheck};
+use crate::hw::frame::{
+    ACTUATOR_LEN, ActuatorFrame, Fresh, SENSOR_LEN, SYNC_LEN, SensorFrame, SeqCheck, SyncFrame,
+    status,
+};
 use crate::hw::{HardwareBackend, HwError, LinkStats, io};
 use std::io::ErrorKind;
 use std::net::{SocketAddr, UdpSocket};
+use std::os::fd::{AsFd, BorrowedFd};
 
 /// Larger than any frame, so a long datagram is seen as long (not truncated to a frame).
 const RX_BUFFER: usize = 256;
@@ -16,6 +20,10 @@ pub struct UdpBackend {
     peer: Option<SocketAddr>,
     seq: SeqCheck,
     stats: LinkStats,
+    /// The newest fresh frame received and not yet taken by [`HardwareBackend::read`].
+    newest: Option<SensorFrame>,
+    /// The newest fresh SYNC answer not yet taken by [`HardwareBackend::read_sync`].
+    sync_answer: Option<SensorFrame>,
 }
 
 impl UdpBackend {
@@ -30,6 +38,8 @@ impl UdpBackend {
             peer,
             seq: SeqCheck::default(),
             stats: LinkStats::default(),
+            newest: None,
+            sync_answer: None,
         })
     }
 
@@ -40,16 +50,13 @@ impl UdpBackend {
     pub fn peer(&self) -> Option<SocketAddr> {
         self.peer
     }
-}
 
-impl HardwareBackend for UdpBackend {
-    fn write(&mut self, frame: &ActuatorFrame) -> Result<(), HwError> {
+    /// Send a frame to the device, if it is known.
+    fn send(&mut self, buf: &[u8]) -> Result<(), HwError> {
         let Some(peer) = self.peer else {
             return Ok(());
         };
-        let mut buf = [0u8; ACTUATOR_LEN];
-        frame.encode(&mut buf);
-        match self.socket.send_to(&buf, peer) {
+        match self.socket.send_to(buf, peer) {
             Ok(_) => self.stats.frames_sent += 1,
             Err(e) if is_transient(e.kind()) => self.stats.send_errors += 1,
             Err(e) => return Err(io(format!("send to {peer}"))(e)),
@@ -57,8 +64,9 @@ impl HardwareBackend for UdpBackend {
         Ok(())
     }
 
-    fn read(&mut self) -> Result<Option<SensorFrame>, HwError> {
-        let mut newest = None;
+    /// Take every waiting datagram: the fresh ones into `newest` (and `sync_answer`), the
+    /// others refused and counted.
+    fn drain(&mut self) -> Result<(), HwError> {
         let mut buf = [0u8; RX_BUFFER];
         loop {
             let (n, from) = match self.socket.recv_from(&mut buf) {
@@ -90,14 +98,45 @@ impl HardwareBackend for UdpBackend {
             if self.peer.is_none() {
                 self.peer = Some(from);
             }
-            newest = Some(frame);
+            self.newest = Some(frame);
+            if frame.status & status::SYNC_ANSWER != 0 {
+                self.sync_answer = Some(frame);
+            }
         }
         const { assert!(SENSOR_LEN < RX_BUFFER) };
-        Ok(newest)
+        Ok(())
+    }
+}
+
+impl HardwareBackend for UdpBackend {
+    fn write(&mut self, frame: &ActuatorFrame) -> Result<(), HwError> {
+        let mut buf = [0u8; ACTUATOR_LEN];
+        frame.encode(&mut buf);
+        self.send(&buf)
+    }
+
+    fn read(&mut self) -> Result<Option<SensorFrame>, HwError> {
+        self.drain()?;
+        Ok(self.newest.take())
     }
 
     fn link(&self) -> LinkStats {
         self.stats
+    }
+
+    fn sync(&mut self, frame: &SyncFrame) -> Result<(), HwError> {
+        let mut buf = [0u8; SYNC_LEN];
+        frame.encode(&mut buf);
+        self.send(&buf)
+    }
+
+    fn read_sync(&mut self) -> Result<Option<SensorFrame>, HwError> {
+        self.drain()?;
+        Ok(self.sync_answer.take())
+    }
+
+    fn fd(&self) -> Option<BorrowedFd<'_>> {
+        Some(self.socket.as_fd())
     }
 }
 
@@ -149,6 +188,7 @@ mod tests {
         let got = b.read().unwrap().unwrap();
         assert_eq!(got.seq, 5);
         assert_eq!(b.read().unwrap(), None);
+        assert_eq!(b.read_sync().unwrap(), None, "no SYNC answer among them");
         let s = b.link();
         assert_eq!(
             (
@@ -171,5 +211,36 @@ mod tests {
             ActuatorFrame::decode(&buf[..n]),
             Ok(ActuatorFrame::default())
         );
+        // A SYNC goes out; its answer, then a cycle frame: the answer is kept for
+        // `read_sync` although `read` takes the newer cycle frame.
+        b.sync(&SyncFrame {
+            seq: 1,
+            sample_at_mono_ns: 77,
+        })
+        .unwrap();
+        let (n, _) = dev.recv_from(&mut buf).unwrap();
+        assert_eq!(
+            SyncFrame::decode(&buf[..n]),
+            Ok(SyncFrame {
+                seq: 1,
+                sample_at_mono_ns: 77
+            })
+        );
+        f.seq = 6;
+        f.status = status::SYNC_ANSWER;
+        f.sync_seq = 1;
+        f.latched_mono_ns = 77;
+        send(&f, false);
+        f.seq = 7;
+        f.status = 0;
+        send(&f, false);
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        assert_eq!(b.read().unwrap().map(|f| f.seq), Some(7));
+        let answer = b.read_sync().unwrap().unwrap();
+        assert_eq!(
+            (answer.seq, answer.sync_seq, answer.latched_mono_ns),
+            (6, 1, 77)
+        );
+        assert_eq!(b.read_sync().unwrap(), None);
     }
 }
