@@ -17,18 +17,37 @@ use std::time::{Duration, Instant};
 const PERIOD_NS: u64 = 20_000_000;
 const TICKS: u64 = 50;
 
-#[test]
-fn each_sampling_instant_is_the_device_s_sync_answer_stamped_with_it_on_grid() {
-    let instance = unique_instance("hil-sync");
+/// What the test-controller saw of a run.
+struct Run {
+    /// Instants whose sample came (on grid, stamped with the instant), and those without.
+    on_grid: u64,
+    missing: u64,
+    /// Samples published without `ON_GRID` once the grid was given.
+    off_grid_after: u64,
+    /// On-grid samples of an instant already sampled.
+    repeated: u64,
+    /// The plant's report.
+    plant: serde_json::Value,
+}
+
+/// The shipped HIL plant with `inject` lines in `[plant.hardware.device.inject]`, this test as
+/// its controller for [`TICKS`] instants.
+fn run(name: &str, inject: &str) -> Run {
+    let instance = unique_instance(name);
     let dir = scratch_dir(&instance);
     let text = std::fs::read_to_string(workspace_root().join("configs/xy-tracker-hil.toml"))
         .expect("shipped HIL config");
     // The plant's part, with a tolerant command watchdog (this test is the controller).
     let plant_part = &text[..text.find("[controller]").unwrap()];
+    let inject = if inject.is_empty() {
+        String::new()
+    } else {
+        format!("\n[plant.hardware.device.inject]\n{inject}\n")
+    };
     let cfg = write(
         &dir,
         "hil.toml",
-        &format!("{plant_part}\n[plant.watchdog]\nperiods = 1000\n"),
+        &format!("{plant_part}{inject}\n[plant.watchdog]\nperiods = 1000\n"),
     );
     let plant = Command::new(&binaries().plant_sim)
         .args(["run", "--json", "--instance", &instance, "--config"])
@@ -89,7 +108,8 @@ fn each_sampling_instant_is_the_device_s_sync_answer_stamped_with_it_on_grid() {
         ..Default::default()
     });
 
-    let (mut on_grid, mut missing, mut off_grid_after) = (0u64, 0u64, 0u64);
+    let (mut on_grid, mut missing, mut off_grid_after, mut repeated) = (0u64, 0u64, 0u64, 0u64);
+    let mut last_stamp = 0;
     let mut latency_ns = Vec::new();
     for k in 0..TICKS {
         let t_k = first_ns + k * PERIOD_NS;
@@ -107,6 +127,8 @@ fn each_sampling_instant_is_the_device_s_sync_answer_stamped_with_it_on_grid() {
                     s.stamp_mono_ns
                 );
                 assert_eq!(s.flags & sample_flags::TRUE_STATE_VALID, 0);
+                repeated += u64::from(s.stamp_mono_ns <= last_stamp);
+                last_stamp = last_stamp.max(s.stamp_mono_ns);
                 if s.stamp_mono_ns == t_k {
                     latency_ns.push(monotonic_ns() - t_k);
                     on_grid += 1;
@@ -141,26 +163,75 @@ fn each_sampling_instant_is_the_device_s_sync_answer_stamped_with_it_on_grid() {
     let hw = &p["hardware"];
     latency_ns.sort_unstable();
     eprintln!(
-        "on grid {on_grid}/{TICKS}, missing {missing}; sample of t_k at the test after t_k: \
-         median {} us, max {} us",
+        "{name}: on grid {on_grid}/{TICKS}, missing {missing}; the sample of t_k at the test \
+         after t_k: median {} us, max {} us; the answer in the plant after t_k: mean {} us, \
+         max {} us; the device served its latch up to {} us after t_k",
         latency_ns.get(latency_ns.len() / 2).copied().unwrap_or(0) / 1000,
-        latency_ns.last().copied().unwrap_or(0) / 1000
+        latency_ns.last().copied().unwrap_or(0) / 1000,
+        hw["sync_answer_latency_mean_ns"].as_u64().unwrap_or(0) / 1000,
+        hw["sync_answer_latency_max_ns"].as_u64().unwrap_or(0) / 1000,
+        hw["device"]["sync_serve_delay_max_ns"]
+            .as_u64()
+            .unwrap_or(0)
+            / 1000,
     );
-    eprintln!("plant: {hw}");
+    eprintln!("{name}: plant {hw}");
+    Run {
+        on_grid,
+        missing,
+        off_grid_after,
+        repeated,
+        plant: p,
+    }
+}
+
+fn n(v: &serde_json::Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+#[test]
+fn each_sampling_instant_is_the_device_s_sync_answer_stamped_with_it_on_grid() {
+    let r = run("hil-sync", "");
+    let hw = &r.plant["hardware"];
     // A stalled process may cost an instant or two; the rest are on grid, exactly stamped.
     assert!(
-        on_grid + 3 >= TICKS,
-        "{on_grid} of {TICKS} on grid; plant {hw}"
+        r.on_grid + 3 >= TICKS,
+        "{} of {TICKS} on grid; plant {hw}",
+        r.on_grid
     );
-    assert_eq!(
-        off_grid_after, 0,
-        "link-cycle samples published with a grid"
-    );
-    let n = |v: &serde_json::Value| v.as_u64().unwrap_or_else(|| panic!("{v}"));
+    assert_eq!((r.off_grid_after, r.repeated), (0, 0), "{hw}");
     assert!(n(&hw["syncs_sent"]) >= TICKS, "{hw}");
     assert!(n(&hw["sync_answers"]) + 3 >= TICKS, "{hw}");
     assert_eq!(n(&hw["sync_answers_off_grid"]), 0, "{hw}");
     let dev = &hw["device"];
     assert!(n(&dev["sync_answers"]) + 3 >= TICKS, "{dev}");
     assert_eq!(n(&dev["syncs_late"]), 0, "sent a period ahead: {dev}");
+}
+
+#[test]
+fn a_lost_corrupted_or_delayed_answer_leaves_its_instant_without_a_sample_and_a_duplicate_is_refused()
+ {
+    // Every n-th sensor frame, cycle frame or answer alike (about 20 cycle frames per instant:
+    // the answers are hit now and then).
+    let r = run(
+        "hil-sync-inject",
+        "drop_every = 3\ncorrupt_every = 5\nduplicate_every = 7\ndelay_every = 11",
+    );
+    let hw = &r.plant["hardware"];
+    let dev = &hw["device"];
+    assert_eq!(r.on_grid + r.missing, TICKS);
+    // An instant is sampled once, or not at all; no link-cycle sample in between.
+    assert_eq!((r.off_grid_after, r.repeated), (0, 0), "{hw}");
+    assert!(
+        r.missing > 0 && r.on_grid > TICKS / 4,
+        "{} on grid, {hw}",
+        r.on_grid
+    );
+    // What the plant published is what it counted; every missing instant is counted missed
+    // (the last one may still be awaited at the stop).
+    assert_eq!(n(&hw["sync_answers"]), r.on_grid, "{hw}");
+    let missed = n(&hw["sync_answers_missed"]);
+    assert!(missed <= r.missing && missed + 1 >= r.missing, "{hw}");
+    assert!(n(&hw["link"]["frames_duplicate"]) > 0, "{hw}");
+    assert_eq!(n(&dev["syncs_late"]), 0, "{dev}");
 }

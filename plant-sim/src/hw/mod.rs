@@ -3,7 +3,8 @@
 //!
 //! - [`HardwareBackend`]: what a drive interface does each cycle: send a raw actuator frame
 //!   (DAC or current set-points in counts, a control word), take the newest raw sensor frame
-//!   (encoder, tacho/ADC, force-sensor counts, a status word).
+//!   (encoder, tacho/ADC, force-sensor counts, a status word); and at the controller's
+//!   sampling instants, send a SYNC (latch the sensors at that instant) and take its answer.
 //! - [`frame`]: the fixed-size frames with sequence and CRC-32; [`calibration`]: counts to SI
 //!   and back; `plant_model::hardware`: `[plant.hardware]`.
 //! - [`udp::UdpBackend`]: frames over UDP to the stub device (`plant-sim device`), or any
