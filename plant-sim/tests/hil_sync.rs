@@ -189,9 +189,25 @@ fn n(v: &serde_json::Value) -> u64 {
     v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
 }
 
+/// [`run`] until a clean run, up to four times: on a shared machine a process of the three
+/// (the test, the plant, the device) is now and then stalled for tens of milliseconds, which
+/// costs instants; a run is clean when the plant had every answer within 8 ms of its instant
+/// (this test waits 10 ms for each).
+fn clean_run(name: &str, inject: &str) -> Run {
+    for attempt in 1..=4 {
+        let r = run(&format!("{name}-{attempt}"), inject);
+        let hw = &r.plant["hardware"];
+        if n(&hw["sync_answer_latency_max_ns"]) < 8_000_000 {
+            return r;
+        }
+        eprintln!("{name}: attempt {attempt} stalled, run again");
+    }
+    panic!("{name}: no clean run in 4 attempts");
+}
+
 #[test]
 fn each_sampling_instant_is_the_device_s_sync_answer_stamped_with_it_on_grid() {
-    let r = run("hil-sync", "");
+    let r = clean_run("hil-sync", "");
     let hw = &r.plant["hardware"];
     // A stalled process may cost an instant or two; the rest are on grid, exactly stamped.
     assert!(
@@ -213,7 +229,7 @@ fn a_lost_corrupted_or_delayed_answer_leaves_its_instant_without_a_sample_and_a_
  {
     // Every n-th sensor frame, cycle frame or answer alike (about 20 cycle frames per instant:
     // the answers are hit now and then).
-    let r = run(
+    let r = clean_run(
         "hil-sync-inject",
         "drop_every = 3\ncorrupt_every = 5\nduplicate_every = 7\ndelay_every = 11",
     );

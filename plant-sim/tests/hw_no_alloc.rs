@@ -1,11 +1,12 @@
 //! The hardware path's per-cycle pieces allocate nothing: the UDP backend's send and receive
-//! (with refused frames among them), the frame codec, the calibration, and the loopback
-//! backend, thousands of cycles under a counting global allocator that counts per thread.
+//! (with refused frames among them), its SYNCs and their answers, the frame codec, the
+//! calibration, and the loopback backend, thousands of cycles under a counting global
+//! allocator that counts per thread.
 
 use msgs::{MAX_INPUTS, MAX_OUTPUTS};
 use plant_model::calibration::{ActuatorCal, Calibration, SensorCal};
 use plant_sim::hw::HardwareBackend;
-use plant_sim::hw::frame::{ActuatorFrame, SENSOR_LEN, SensorFrame, control};
+use plant_sim::hw::frame::{ActuatorFrame, SENSOR_LEN, SensorFrame, SyncFrame, control, status};
 use plant_sim::hw::loopback::Loopback;
 use plant_sim::hw::udp::UdpBackend;
 use std::net::UdpSocket;
@@ -54,12 +55,17 @@ fn a_backend_cycle_allocates_nothing() {
 
     let before = allocations();
     for k in 1..=5_000u64 {
-        // The device's side: a sensor frame, every 7th corrupted, every 11th sent twice.
+        // The device's side: a sensor frame, every 7th corrupted, every 11th sent twice, every
+        // 10th the answer to a SYNC.
+        let answer = k.is_multiple_of(10);
         let f = SensorFrame {
             seq: k,
             ack_seq: k - 1,
             n_channels: 4,
             counts: [k as i32, 2, 3, 4, 0, 0, 0, 0],
+            status: if answer { status::SYNC_ANSWER } else { 0 },
+            sync_seq: k / 10,
+            latched_mono_ns: k,
             ..Default::default()
         };
         f.encode(&mut buf);
@@ -71,8 +77,20 @@ fn a_backend_cycle_allocates_nothing() {
             device.send_to(&buf, to).unwrap();
         }
         // The backend's cycle: newest frame, calibration, set-points out.
+        if let Some(f) = udp.read_sync().unwrap() {
+            cal.decode_outputs(&f.counts, &mut y);
+        }
         if let Some(f) = udp.read().unwrap() {
             cal.decode_outputs(&f.counts, &mut y);
+        }
+        let sync = SyncFrame {
+            seq: k,
+            sample_at_mono_ns: k,
+        };
+        if answer {
+            udp.sync(&sync).unwrap();
+            lb.sync(&sync).unwrap();
+            let _ = lb.read_sync().unwrap();
         }
         let mut out = ActuatorFrame {
             seq: k,
@@ -83,7 +101,8 @@ fn a_backend_cycle_allocates_nothing() {
         cal.encode_inputs(&[1.0, -(k as f64) * 1e-3], &mut out.counts);
         udp.write(&out).unwrap();
         while let Ok((n, _)) = device.recv_from(&mut dev_buf) {
-            assert!(ActuatorFrame::decode(&dev_buf[..n]).is_ok());
+            let b = &dev_buf[..n];
+            assert!(ActuatorFrame::decode(b).is_ok() || SyncFrame::decode(b).is_ok());
         }
         lb.write(&out).unwrap();
         let _ = lb.read().unwrap();
