@@ -938,4 +938,40 @@ cycle = "1ms"
         assert_eq!(s.flags & sample_flags::ON_GRID, 0);
         assert_eq!(src.link.last.seq, 11);
     }
+
+    #[test]
+    fn the_loopback_answers_the_instant_s_sync_when_it_comes() {
+        let (m, st, hw, link, _) = setup();
+        let mut lb = Loopback::new(hw.calibration.clone());
+        let mut src = Hardware {
+            model: &m,
+            st,
+            link,
+            backend: &mut lb,
+            cal: &hw.calibration,
+            timeout_cycles: 30,
+        };
+        command(
+            &mut src.st,
+            &mut src.link,
+            &m,
+            &cmd(0, [1.5, -2.0], command_flags::RESET),
+            1,
+        );
+        send(&mut src.st, &mut src.link, src.backend, src.cal).unwrap();
+        let at = SampleAt {
+            plant_ns: 5_000_000,
+            mono_ns: 9_005_000_000,
+        };
+        src.schedule(at).unwrap();
+        let s = src.sample(at).unwrap().expect("answered at once");
+        assert_eq!(
+            (s.stamp_mono_ns, s.plant_time_ns),
+            (at.mono_ns, at.plant_ns)
+        );
+        // Sensor 0 reads actuator 0 back: 1.5 A (to a DAC count), as a position.
+        assert!((s.outputs[0] - 1.5).abs() < 1e-3, "{}", s.outputs[0]);
+        assert_eq!(src.link.hw.sync_answers, 1);
+        assert_eq!(src.readable().unwrap(), None);
+    }
 }
