@@ -319,9 +319,7 @@ pub(crate) fn realtime<S: Source>(
         // A sample of an instant completed later (the drive's answer to its SYNC).
         if source_ready && let Some(mut s) = source.readable()? {
             s.flags |= msgs::sample_flags::ON_GRID;
-            publisher
-                .send_copy(s)
-                .map_err(bus::send_failed(Port::SamplePublisher))?;
+            bus::publish(&publisher, s, Port::SamplePublisher)?;
         }
         // The next instant, once, as soon as it is known.
         if let Some(g) = grid
