@@ -633,6 +633,9 @@ pub fn design_arm(
                 .flat_map(|x| [x[0], x[1], x[2], x[3]])
                 .collect(),
             hold_gain: flat(&hold).collect(),
+            input_delay_ns: 0,
+            gain_u: vec![0.0; n_int * 4],
+            hold_gain_u: vec![0.0; 4],
             estimator: None,
         });
         progress(done + 1, spec.periods_ns.len());

@@ -364,6 +364,10 @@ pub struct TrackerSolution<const N: usize, const M: usize> {
     /// `S_0`, `v_0`: the cost-to-go from the start.
     pub s0: SMatrix<f64, N, N>,
     pub v0: SVector<f64, N>,
+    /// The constant of the cost-to-go: the optimal cost from `x_0` is
+    /// `x_0' S_0 x_0 - 2 v_0' x_0 + cost0`, with `cost0` from `c_N = x_r(t_f)' H x_r(t_f)`,
+    /// `c_k = c_{k+1} + X_k - (Gamma_k' v_{k+1} + T_k')' K2_k (Gamma_k' v_{k+1} + T_k')`.
+    pub cost0: f64,
 }
 
 pub fn tracker<const N: usize, const M: usize>(
@@ -377,10 +381,13 @@ pub fn tracker<const N: usize, const M: usize>(
     let mut feedforward = vec![SVector::zeros(); n];
     let mut s = *h;
     let mut v = h * x_ref_final;
+    let mut c = x_ref_final.dot(&v);
     for k in (0..n).rev() {
         let (d, ti) = &intervals[k];
         let (f, s_k, g_inv) = riccati_step(k, d, &s)?;
-        feedforward[k] = g_inv * (d.gamma.transpose() * v + ti.t);
+        let rhs = d.gamma.transpose() * v + ti.t;
+        feedforward[k] = g_inv * rhs;
+        c += ti.x - rhs.dot(&feedforward[k]);
         v = (d.phi - d.gamma * f).transpose() * v - f.transpose() * ti.t + ti.l;
         gains[k] = f;
         s = s_k;
@@ -390,6 +397,7 @@ pub fn tracker<const N: usize, const M: usize>(
         feedforward,
         s0: s,
         v0: v,
+        cost0: c,
     })
 }
 

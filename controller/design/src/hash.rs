@@ -51,6 +51,7 @@ pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, Rea
         }
     };
     h.update(&gain_table::FORMAT_VERSION.to_le_bytes());
+    h.update(format!("input_delay_ns={}", spec.input_delay_ns).as_bytes());
     Ok(h.finalize().to_hex().to_string())
 }
 
@@ -67,6 +68,9 @@ mod tests {
         let mut other = spec.clone();
         other.tracker.h[0] = 1.0;
         assert_ne!(h0, design_hash(&plant, &other).unwrap());
+        let mut delayed = spec.clone();
+        delayed.input_delay_ns = 80_000;
+        assert_ne!(h0, design_hash(&plant, &delayed).unwrap());
         let mut with_backlash = plant.clone();
         with_backlash.backlash = Some(plant_model::backlash::BacklashParams {
             joint: 0,

@@ -138,6 +138,9 @@ pub fn design_lqg(
                 .flat_map(|k| x0_grid[k * grid].iter().copied().collect::<Vec<_>>())
                 .collect(),
             hold_gain: flat(&hold),
+            input_delay_ns: 0,
+            gain_u: vec![0.0; n_int * 4],
+            hold_gain_u: vec![0.0; 4],
             estimator: Some(estimator),
         });
         progress(done + 1, spec.periods_ns.len());

@@ -505,6 +505,9 @@ pub fn design_soft_contact(
             u_ff: pd.u_ff.clone(),
             x_ref: pd.x_ref.iter().flat_map(|x| x.iter().copied()).collect(),
             hold_gain: gain.clone(),
+            input_delay_ns: 0,
+            gain_u: vec![0.0; n],
+            hold_gain_u: vec![0.0; 1],
             estimator: Some(EstimatorTable {
                 phi_minus_hc: (0..n).flat_map(|_| est_a.iter().copied()).collect(),
                 h: (0..n).flat_map(|_| est_h.iter().copied()).collect(),

@@ -35,6 +35,11 @@ pub struct RawDesign {
     /// Coulomb friction feed-forward (29b)-(32) (default true where the model has friction).
     #[serde(default)]
     pub coulomb_feedforward: Option<bool>,
+    /// The input delay `tau` from the sampling instant to the input's application (a
+    /// humantime duration such as `"80us"`, default 0, `0 <= tau <` every period): the design
+    /// is then for an input that changes at `t_k + tau` ([`crate::dlq::delay`]).
+    #[serde(default)]
+    pub input_delay: Option<String>,
     /// Tracker weights, diagonals, SI units: Q (per state), R (per input), H (per state).
     /// `kind = "soft_contact"` takes `r` only (the control weight of the pole placement).
     #[serde(default)]
@@ -226,6 +231,8 @@ pub struct DesignSpec {
     pub periods_ns: Vec<u64>,
     pub substeps: u32,
     pub coulomb_feedforward: bool,
+    /// The input delay `tau` designed for, in nanoseconds (`[design] input_delay`; 0 without).
+    pub input_delay_ns: u64,
     pub tracker: Weights,
     pub perturbation: Option<Weights>,
     pub lqg: Option<LqgSpec>,
@@ -479,6 +486,47 @@ impl RawDesign {
         if substeps == 0 {
             return Err(FieldError::new("design.substeps", "must be at least 1"));
         }
+        let input_delay_ns = match &self.input_delay {
+            None => 0,
+            Some(text) => humantime::parse_duration(text.trim())
+                .map_err(|e| {
+                    FieldError::new(
+                        "design.input_delay",
+                        format!("invalid duration {text:?}: {e}"),
+                    )
+                })?
+                .as_nanos() as u64,
+        };
+        if let Some(&shortest) = periods_ns.first()
+            && input_delay_ns >= shortest
+        {
+            return Err(FieldError::new(
+                "design.input_delay",
+                format!(
+                    "{input_delay_ns} ns is not below the shortest period {shortest} ns (0 <= input delay < every period)"
+                ),
+            ));
+        }
+        if input_delay_ns > 0 {
+            let refused = match self.kind {
+                RawDesignKind::SoftContact => Some(
+                    "kind = \"soft_contact\" (a pole placement) is designed for an input applied at the sampling instant: remove design.input_delay or set it to \"0s\"",
+                ),
+                RawDesignKind::GravityRegions => Some(
+                    "kind = \"gravity_regions\" does not take an input delay yet: remove design.input_delay or set it to \"0s\"",
+                ),
+                RawDesignKind::Perturbation if arm => Some(
+                    "kind = \"perturbation\" on an arm does not take an input delay yet (the X-Y table's does): remove design.input_delay or set it to \"0s\"",
+                ),
+                RawDesignKind::Lqg => Some(
+                    "kind = \"lqg\" does not take an input delay yet (its predictor needs the split Gamma0, Gamma1 in the table): remove design.input_delay or set it to \"0s\"",
+                ),
+                _ => None,
+            };
+            if let Some(why) = refused {
+                return Err(FieldError::new("design.input_delay", why));
+            }
+        }
         let soft_contact = match (self.kind, &self.soft_contact) {
             (RawDesignKind::SoftContact, None) => {
                 return Err(FieldError::new(
@@ -619,6 +667,7 @@ impl RawDesign {
             periods_ns,
             substeps,
             coulomb_feedforward: self.coulomb_feedforward.unwrap_or(true),
+            input_delay_ns,
             tracker: Weights {
                 q: self.q.clone(),
                 r: self.r.clone(),

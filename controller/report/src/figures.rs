@@ -488,6 +488,9 @@ mod tests {
             u_ff: vec![0.0; 4],
             x_ref: vec![0.0; 12],
             hold_gain: vec![0.0; 8],
+            input_delay_ns: 0,
+            gain_u: vec![0.0; 8],
+            hold_gain_u: vec![0.0; 4],
             estimator: None,
         };
         assert_eq!(gain_entry(&pt, 1, 4, 2, 1, 3), 113.0);

@@ -1,16 +1,70 @@
 //! The codec of the gain-table file: the fixed header (magic, format version, payload length,
 //! checksum) and the bincode payload (see the crate documentation). The only place that encodes
 //! or decodes it.
+//!
+//! Versions: 2 (written) adds to each period the input delay and the `K_u` blocks
+//! (`input_delay_ns`, `gain_u`, `hold_gain_u`); a version 1 file is still read, migrated to a
+//! table designed for no input delay (`input_delay_ns = 0`, the `K_u` blocks zero).
 
 use crate::show::show_magic;
-use crate::types::GainTable;
+use crate::types::{EstimatorTable, GainTable, PeriodTable, TableHeader};
 use crate::validate::InvalidTable;
+use serde::Deserialize;
 
 /// The first 8 bytes of every gain-table file.
 pub const MAGIC: [u8; 8] = *b"RCTLGAIN";
 
-/// The format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The format version this build writes (it reads this one and every older one it migrates:
+/// [`OLDEST_READ_VERSION`]..=`FORMAT_VERSION`).
+pub const FORMAT_VERSION: u32 = 2;
+
+/// The oldest format version this build still reads (migrated on decode).
+pub const OLDEST_READ_VERSION: u32 = 1;
+
+/// A period of a version 1 table: no input delay, no `K_u` blocks.
+#[derive(Deserialize)]
+struct PeriodTableV1 {
+    period_ns: u64,
+    horizon: u32,
+    gain: Vec<f64>,
+    u_ff: Vec<f64>,
+    x_ref: Vec<f64>,
+    hold_gain: Vec<f64>,
+    estimator: Option<EstimatorTable>,
+}
+
+/// A version 1 table.
+#[derive(Deserialize)]
+struct GainTableV1 {
+    header: TableHeader,
+    periods: Vec<PeriodTableV1>,
+}
+
+impl GainTableV1 {
+    /// The same table in today's types: designed for no input delay.
+    fn migrate(self) -> GainTable {
+        let m = self.header.n_inputs as usize;
+        GainTable {
+            header: self.header,
+            periods: self
+                .periods
+                .into_iter()
+                .map(|p| PeriodTable {
+                    gain_u: vec![0.0; p.horizon as usize * m * m],
+                    hold_gain_u: vec![0.0; m * m],
+                    input_delay_ns: 0,
+                    period_ns: p.period_ns,
+                    horizon: p.horizon,
+                    gain: p.gain,
+                    u_ff: p.u_ff,
+                    x_ref: p.x_ref,
+                    hold_gain: p.hold_gain,
+                    estimator: p.estimator,
+                })
+                .collect(),
+        }
+    }
+}
 
 /// Length of the fixed header before the payload: magic, version, length, checksum.
 pub const HEADER_BYTES: usize = 8 + 4 + 8 + 4;
@@ -44,7 +98,7 @@ pub enum DecodeError {
     #[error("not a gain table: the file starts with {} instead of \"RCTLGAIN\"", show_magic(.found))]
     BadMagic { found: [u8; 8] },
     #[error(
-        "unsupported gain-table format version {found}: this build reads version {supported} (redesign the table with this build)"
+        "unsupported gain-table format version {found}: this build reads versions {OLDEST_READ_VERSION} to {supported} (redesign the table with this build)"
     )]
     UnsupportedVersion { found: u32, supported: u32 },
     #[error("truncated: the header states a {stated}-byte payload, only {found} bytes follow it")]
@@ -102,7 +156,7 @@ pub fn decode(bytes: &[u8]) -> Result<GainTable, DecodeError> {
         return Err(DecodeError::BadMagic { found: *magic });
     }
     let version = u32::from_le_bytes(*take::<4>(&mut rest).ok_or_else(too_short)?);
-    if version != FORMAT_VERSION {
+    if !(OLDEST_READ_VERSION..=FORMAT_VERSION).contains(&version) {
         return Err(DecodeError::UnsupportedVersion {
             found: version,
             supported: FORMAT_VERSION,
@@ -139,8 +193,13 @@ pub fn decode(bytes: &[u8]) -> Result<GainTable, DecodeError> {
     }
     // Same wire format as `standard()`; the limit only bounds what a length prefix may claim.
     let config = bincode::config::standard().with_limit::<MAX_PAYLOAD_LEN>();
-    let (table, used): (GainTable, usize) =
-        bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?;
+    let (table, used): (GainTable, usize) = if version == 1 {
+        let (old, used): (GainTableV1, usize) =
+            bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?;
+        (old.migrate(), used)
+    } else {
+        bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?
+    };
     if used != payload.len() {
         return Err(DecodeError::UnreadPayload {
             unread: payload.len() - used,
@@ -168,7 +227,7 @@ mod tests {
         let table = sample();
         let bytes = encode(&table).unwrap();
         assert_eq!(bytes[0..8], MAGIC);
-        assert_eq!(bytes[8..12], 1u32.to_le_bytes());
+        assert_eq!(bytes[8..12], 2u32.to_le_bytes());
         let payload = &bytes[HEADER_BYTES..];
         assert_eq!(bytes[12..20], (payload.len() as u64).to_le_bytes());
         assert_eq!(bytes[20..24], crc32fast::hash(payload).to_le_bytes());
@@ -207,7 +266,63 @@ mod tests {
         );
         let message = err.to_string();
         assert!(message.contains("version 7"), "{message}");
-        assert!(message.contains("version 1"), "{message}");
+        assert!(message.contains("versions 1 to 2"), "{message}");
+    }
+
+    /// A version 1 file (the payload of the old types, without the input delay and the `K_u`
+    /// blocks) decodes to the same table designed for no delay.
+    #[test]
+    fn a_version_1_table_is_read_as_one_without_input_delay() {
+        #[derive(serde::Serialize)]
+        struct P<'a> {
+            period_ns: u64,
+            horizon: u32,
+            gain: &'a [f64],
+            u_ff: &'a [f64],
+            x_ref: &'a [f64],
+            hold_gain: &'a [f64],
+            estimator: &'a Option<EstimatorTable>,
+        }
+        #[derive(serde::Serialize)]
+        struct T<'a> {
+            header: &'a TableHeader,
+            periods: Vec<P<'a>>,
+        }
+        let mut table = sample();
+        for p in &mut table.periods {
+            p.input_delay_ns = 0;
+            p.gain_u.iter_mut().for_each(|v| *v = 0.0);
+            p.hold_gain_u.iter_mut().for_each(|v| *v = 0.0);
+        }
+        let old = T {
+            header: &table.header,
+            periods: table
+                .periods
+                .iter()
+                .map(|p| P {
+                    period_ns: p.period_ns,
+                    horizon: p.horizon,
+                    gain: &p.gain,
+                    u_ff: &p.u_ff,
+                    x_ref: &p.x_ref,
+                    hold_gain: &p.hold_gain,
+                    estimator: &p.estimator,
+                })
+                .collect(),
+        };
+        let payload = bincode::serde::encode_to_vec(&old, bincode::config::standard()).unwrap();
+        let mut bytes = wrap(&payload);
+        bytes[8..12].copy_from_slice(&1u32.to_le_bytes());
+        assert_eq!(decode(&bytes).unwrap(), table);
+        // The same payload labelled version 2 is not a version 2 table.
+        bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
+        assert!(decode(&bytes).is_err());
+        // Version 0 is refused.
+        bytes[8..12].copy_from_slice(&0u32.to_le_bytes());
+        assert!(matches!(
+            decode(&bytes).unwrap_err(),
+            DecodeError::UnsupportedVersion { found: 0, .. }
+        ));
     }
 
     #[test]

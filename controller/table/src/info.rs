@@ -14,6 +14,11 @@ pub struct PeriodInfo {
     pub has_estimator: bool,
     /// Largest |entry| of the gains `K_k` and of the hold gain.
     pub max_abs_gain: f64,
+    /// The input delay the period was designed for, in seconds.
+    pub input_delay_s: f64,
+    /// Largest |entry| of the previous input's gains `K_u_k` and of the hold gain's (0 without
+    /// input delay).
+    pub max_abs_gain_u: f64,
 }
 
 /// What `controller table info FILE` prints (as JSON, or as text through `Display`).
@@ -54,6 +59,12 @@ pub fn info(table: &GainTable) -> TableInfo {
                     .iter()
                     .chain(&p.hold_gain)
                     .fold(0.0_f64, |acc, v| acc.max(v.abs())),
+                input_delay_s: p.input_delay_s(),
+                max_abs_gain_u: p
+                    .gain_u
+                    .iter()
+                    .chain(&p.hold_gain_u)
+                    .fold(0.0_f64, |acc, v| acc.max(v.abs())),
             })
             .collect(),
         created_by: h.created_by.clone(),
@@ -76,11 +87,13 @@ impl fmt::Display for TableInfo {
         for p in &self.periods {
             write!(
                 f,
-                "\n    {}: N = {}, estimator: {}, max |K| = {:.6e}",
+                "\n    {}: N = {}, estimator: {}, max |K| = {:.6e}, input delay {} us, max |K_u| = {:.6e}",
                 show_period((p.period_s * 1e9).round() as u64),
                 p.horizon,
                 if p.has_estimator { "yes" } else { "no" },
-                p.max_abs_gain
+                p.max_abs_gain,
+                p.input_delay_s * 1e6,
+                p.max_abs_gain_u
             )?;
         }
         Ok(())
@@ -97,8 +110,14 @@ mod tests {
         let mut table = sample();
         table.periods[0].gain[17] = -7.5;
         table.periods[1].hold_gain[3] = 9.25;
+        table.periods[1].hold_gain_u[2] = -3.5;
+        let u_max_0 = table.periods[0]
+            .gain_u
+            .iter()
+            .chain(&table.periods[0].hold_gain_u)
+            .fold(0.0_f64, |a, v| a.max(v.abs()));
         let info = info(&table);
-        assert_eq!(info.format_version, 1);
+        assert_eq!(info.format_version, 2);
         assert_eq!(info.model, "xy-table");
         assert_eq!(info.design_hash, table.header.design_hash);
         assert_eq!((info.n_states, info.n_inputs, info.n_outputs), (4, 2, 2));
@@ -111,13 +130,17 @@ mod tests {
                     period_s: 0.05,
                     horizon: 20,
                     has_estimator: true,
-                    max_abs_gain: 7.5
+                    max_abs_gain: 7.5,
+                    input_delay_s: 0.005,
+                    max_abs_gain_u: u_max_0,
                 },
                 PeriodInfo {
                     period_s: 0.1,
                     horizon: 10,
                     has_estimator: false,
-                    max_abs_gain: 9.25
+                    max_abs_gain: 9.25,
+                    input_delay_s: 0.01,
+                    max_abs_gain_u: 3.5,
                 },
             ]
         );
@@ -130,10 +153,12 @@ mod tests {
         );
         assert!(text.contains("50 ms: N = 20, estimator: yes"), "{text}");
         assert!(text.contains("100 ms: N = 10, estimator: no"), "{text}");
+        assert!(text.contains("input delay 10000 us"), "{text}");
 
         let json = serde_json::to_value(&info).unwrap();
         assert_eq!(json["periods"][1]["horizon"], 10);
         assert_eq!(json["t_final_s"], 1.0);
-        assert_eq!(json["format_version"], 1);
+        assert_eq!(json["format_version"], 2);
+        assert_eq!(json["periods"][0]["input_delay_s"], 0.005);
     }
 }

@@ -34,10 +34,17 @@
 //! | `u_ff` | N·m | `u_ff_k` |
 //! | `x_ref` | (N+1)·n | `x_ref_k`; the last block is the final reference `x_ref_N` |
 //! | `hold_gain` | m·n | one m×n gain, used after the final time |
+//! | `gain_u` | N·m·m | `K_u_k`, m×m: the gain on `u_{k-1} - u_ff_{k-1}` (zeros without input delay) |
+//! | `hold_gain_u` | m·m | the hold gain's `K_u` block |
 //! | `estimator.phi_minus_hc` | N·n·n | `Phi_k - H_k C_k` |
 //! | `estimator.h` | N·n·p | `H_k` |
 //! | `estimator.gamma` | N·n·m | `Gamma_k` |
 //! | `estimator.c` | N·p·n | `C_k` |
+//!
+//! Each period also holds `input_delay_ns`, the delay `tau` (`0 <= tau < period`) from the
+//! sampling instant to the input's application it was designed for; the law is then
+//! `u_k = u_ff_k - K_k (x_k - x_ref_k) - K_u_k (u_{k-1} - u_ff_{k-1})`. Format version 1 (without
+//! them) is still read, as a table without input delay.
 //!
 //! A decoded table is always [validated](GainTable::validate): after [`decode`] or
 //! [`read_file`] the accessors ([`PeriodTable::gain_at`], ...) index within bounds for the
@@ -65,8 +72,8 @@ mod types;
 mod validate;
 
 pub use codec::{
-    DecodeError, EncodeError, FORMAT_VERSION, HEADER_BYTES, MAGIC, MAX_PAYLOAD_BYTES, decode,
-    encode,
+    DecodeError, EncodeError, FORMAT_VERSION, HEADER_BYTES, MAGIC, MAX_PAYLOAD_BYTES,
+    OLDEST_READ_VERSION, decode, encode,
 };
 pub use expect::StaleTable;
 pub use file::{ReadError, WriteError, read_file, write_file};

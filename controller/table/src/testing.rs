@@ -32,6 +32,9 @@ pub(crate) fn period(period_ns: u64, with_estimator: bool, seed: u64) -> PeriodT
         u_ff: values(big_n * m, seed + 1),
         x_ref: values((big_n + 1) * n, seed + 2),
         hold_gain: values(m * n, seed + 3),
+        input_delay_ns: period_ns / 10,
+        gain_u: values(big_n * m * m, seed + 8),
+        hold_gain_u: values(m * m, seed + 9),
         estimator: with_estimator.then(|| EstimatorTable {
             phi_minus_hc: values(big_n * n * n, seed + 4),
             h: values(big_n * n * p, seed + 5),

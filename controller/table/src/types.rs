@@ -60,6 +60,15 @@ pub struct PeriodTable {
     pub x_ref: Vec<f64>,
     /// m × n regulator gain that holds `x_ref_N` after the final time.
     pub hold_gain: Vec<f64>,
+    /// The input delay `tau` the period was designed for, in nanoseconds (`0 <= tau < period`):
+    /// the input computed from the sample at `t_k` acts from `t_k + tau` (format version 2).
+    pub input_delay_ns: u64,
+    /// `K_u_k`, N × m × m, row-major per k: the gain on the previous input's deviation,
+    /// `u_k = u_ff_k - K_k (x_k - x_ref_k) - K_u_k (u_{k-1} - u_ff_{k-1})`; zeros when
+    /// `input_delay_ns = 0` (format version 2).
+    pub gain_u: Vec<f64>,
+    /// m × m: the hold gain's `K_u` block (zeros when `input_delay_ns = 0`).
+    pub hold_gain_u: Vec<f64>,
     /// The estimator's arrays, when the design has an estimator in the loop.
     pub estimator: Option<EstimatorTable>,
 }
@@ -81,6 +90,19 @@ impl PeriodTable {
     pub fn gain_at(&self, k: usize, n: usize, m: usize) -> &[f64] {
         let block = m * n;
         &self.gain[k * block..(k + 1) * block]
+    }
+
+    /// `K_u_k`, the m×m row-major gain on the previous input of interval `k`. Panics as
+    /// [`Self::gain_at`].
+    #[inline]
+    pub fn gain_u_at(&self, k: usize, m: usize) -> &[f64] {
+        let block = m * m;
+        &self.gain_u[k * block..(k + 1) * block]
+    }
+
+    /// The input delay in seconds.
+    pub fn input_delay_s(&self) -> f64 {
+        self.input_delay_ns as f64 / 1e9
     }
 
     /// `u_ff_k`, the feed-forward of interval `k` (m inputs). Panics as [`Self::gain_at`].
@@ -152,6 +174,7 @@ mod tests {
         let (n, m, np) = (4, 2, 2);
         assert_eq!(p.gain_at(0, n, m), &p.gain[0..8]);
         assert_eq!(p.gain_at(19, n, m), &p.gain[152..160]);
+        assert_eq!(p.gain_u_at(19, m), &p.gain_u[76..80]);
         assert_eq!(p.u_ff_at(3, m), &p.u_ff[6..8]);
         assert_eq!(p.x_ref_at(20, n), &p.x_ref[80..84]);
         let est = p.estimator.as_ref().unwrap();

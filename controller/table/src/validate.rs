@@ -65,6 +65,12 @@ pub enum InvalidTable {
         value: f64,
     },
     #[error(
+        "invalid table: period {}: the input delay {} is not below the period",
+        show_period(*.period_ns),
+        show_period(*.input_delay_ns)
+    )]
+    InputDelay { period_ns: u64, input_delay_ns: u64 },
+    #[error(
         "invalid table: period {} has an estimator but the header has n_outputs = 0",
         show_period(*.period_ns)
     )]
@@ -178,6 +184,14 @@ impl GainTable {
                 (big_n + 1) * n,
             )?;
             check_array(period_ns, "hold_gain", "m × n", &period.hold_gain, m * n)?;
+            if period.input_delay_ns >= period_ns {
+                return Err(InvalidTable::InputDelay {
+                    period_ns,
+                    input_delay_ns: period.input_delay_ns,
+                });
+            }
+            check_array(period_ns, "gain_u", "N × m × m", &period.gain_u, big_n * m * m)?;
+            check_array(period_ns, "hold_gain_u", "m × m", &period.hold_gain_u, m * m)?;
             if let Some(est) = &period.estimator {
                 if p == 0 {
                     return Err(InvalidTable::EstimatorWithoutOutputs { period_ns });
@@ -219,8 +233,10 @@ mod tests {
     #[test]
     fn validate_refuses_wrong_array_lengths() {
         type Pick = fn(&mut PeriodTable) -> &mut Vec<f64>;
-        let cases: [(&str, Pick, u64); 8] = [
+        let cases: [(&str, Pick, u64); 10] = [
             ("gain", |p| &mut p.gain, 20 * 2 * 4),
+            ("gain_u", |p| &mut p.gain_u, 20 * 2 * 2),
+            ("hold_gain_u", |p| &mut p.hold_gain_u, 2 * 2),
             ("u_ff", |p| &mut p.u_ff, 20 * 2),
             ("x_ref", |p| &mut p.x_ref, 21 * 4),
             ("hold_gain", |p| &mut p.hold_gain, 2 * 4),
@@ -310,6 +326,22 @@ mod tests {
                 }
             ));
 
+            for (array, index) in [("gain_u", 79), ("hold_gain_u", 3)] {
+                let mut table = sample();
+                let p = &mut table.periods[0];
+                if array == "gain_u" {
+                    p.gain_u[index] = bad;
+                } else {
+                    p.hold_gain_u[index] = bad;
+                }
+                let err = table.validate().unwrap_err();
+                assert!(
+                    matches!(err, InvalidTable::NonFinite { array: a, index: i, .. }
+                        if a == array && i == index),
+                    "{array}: {err:?}"
+                );
+            }
+
             let mut table = sample();
             table.periods[0].hold_gain[7] = bad;
             assert!(matches!(
@@ -342,6 +374,21 @@ mod tests {
             table.validate().unwrap_err(),
             InvalidTable::ZeroPeriod { index: 0 }
         ));
+    }
+
+    #[test]
+    fn validate_refuses_an_input_delay_of_a_period_or_more() {
+        let mut table = sample();
+        table.periods[1].input_delay_ns = 100 * MS;
+        let err = table.validate().unwrap_err();
+        assert!(
+            matches!(err, InvalidTable::InputDelay { period_ns, input_delay_ns }
+                if period_ns == 100 * MS && input_delay_ns == 100 * MS),
+            "{err:?}"
+        );
+        assert!(err.to_string().contains("input delay"), "{err}");
+        table.periods[1].input_delay_ns = 100 * MS - 1;
+        table.validate().unwrap();
     }
 
     #[test]

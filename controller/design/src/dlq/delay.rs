@@ -28,8 +28,8 @@
 //! embed it (`F = [F, 0]`, `S = diag(S, 0)`), so `K_u` is exactly zero and the gains are today's.
 
 use super::{
-    Discretized, DlqError, RegulatorSolution, check_period, discretize_lti, regulator,
-    regulator_steady, symmetrize,
+    Discretized, DlqError, RegulatorSolution, TrackerIntegrals, check_period, discretize_lti,
+    regulator, regulator_steady, symmetrize,
 };
 use nalgebra::{SMatrix, SVector};
 
@@ -112,6 +112,67 @@ pub fn discretize_lti_delayed<const N: usize, const M: usize>(
         w_vu: g1.transpose() * p2.mk,
         w_uu: p2.rk,
     })
+}
+
+/// The tracker integrals (28) of one interval with the input delay, split at `tau` as the cost:
+/// the linear term of the interval's cost is `-2 (l_x' x_k + l_v' u_{k-1} + t_u' u_k)`, its
+/// constant `x` (`int x_r'Q x_r`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DelayedTrackerIntegrals<const N: usize, const M: usize> {
+    pub l_x: SVector<f64, N>,
+    pub l_v: SVector<f64, M>,
+    pub t_u: SVector<f64, M>,
+    pub x: f64,
+}
+
+impl<const N: usize, const M: usize> DelayedTrackerIntegrals<N, M> {
+    /// The integrals of `[x_k; u_{k-1}]` and `u_k` as the augmented system's (`NZ = N + M`).
+    pub fn augmented<const NZ: usize>(&self) -> TrackerIntegrals<NZ, M> {
+        const { assert_augmented(N, M, NZ) };
+        TrackerIntegrals {
+            l: SVector::from_fn(|i, _| if i < N { self.l_x[i] } else { self.l_v[i - N] }),
+            t: self.t_u,
+            x: self.x,
+        }
+    }
+}
+
+/// One interval from its two pieces: `p1` (with `i1`) over `[t_k, t_k + tau)` with the old
+/// input, `p2` (with `i2`) over `[t_k + tau, t_{k+1})` with the new one, each discretized
+/// on its own (e.g. [`super::discretize_tv`] over each piece, for a time-varying system or a
+/// tracker); the second piece starts from `x(t_k + tau) = Phi1 x_k + Gamma(tau) u_{k-1}`.
+/// `tau_s > 0` (at 0 use the undelayed interval: [`DelayedDiscretized::from_undelayed`]).
+pub fn from_pieces<const N: usize, const M: usize>(
+    (p1, i1): (&Discretized<N, M>, &TrackerIntegrals<N, M>),
+    (p2, i2): (&Discretized<N, M>, &TrackerIntegrals<N, M>),
+    t_s: f64,
+    tau_s: f64,
+) -> (DelayedDiscretized<N, M>, DelayedTrackerIntegrals<N, M>) {
+    let (phi1, g1) = (p1.phi, p1.gamma);
+    let q2_phi1 = p2.qk * phi1;
+    let gamma0 = p2.gamma;
+    let gamma1 = p2.phi * g1;
+    let d = DelayedDiscretized {
+        t_s,
+        tau_s,
+        phi: p2.phi * phi1,
+        gamma: gamma0 + gamma1,
+        gamma0,
+        gamma1,
+        w_xx: symmetrize(&(p1.qk + phi1.transpose() * q2_phi1)),
+        w_xv: p1.mk + q2_phi1.transpose() * g1,
+        w_xu: phi1.transpose() * p2.mk,
+        w_vv: symmetrize(&(p1.rk + g1.transpose() * p2.qk * g1)),
+        w_vu: g1.transpose() * p2.mk,
+        w_uu: p2.rk,
+    };
+    let ti = DelayedTrackerIntegrals {
+        l_x: i1.l + phi1.transpose() * i2.l,
+        l_v: i1.t + g1.transpose() * i2.l,
+        t_u: i2.t,
+        x: i1.x + i2.x,
+    };
+    (d, ti)
 }
 
 impl<const N: usize, const M: usize> DelayedDiscretized<N, M> {
@@ -220,7 +281,10 @@ fn embed_gain<const N: usize, const M: usize, const NZ: usize>(
     out
 }
 
-fn embed_weight<const N: usize, const NZ: usize>(s: &SMatrix<f64, N, N>) -> SMatrix<f64, NZ, NZ> {
+/// `diag(s, 0)`: a weight on `x` as one on `z = [x; u_{k-1}]`.
+pub fn embed_weight<const N: usize, const NZ: usize>(
+    s: &SMatrix<f64, N, N>,
+) -> SMatrix<f64, NZ, NZ> {
     let mut out = SMatrix::<f64, NZ, NZ>::zeros();
     out.fixed_view_mut::<N, N>(0, 0).copy_from(s);
     out
