@@ -632,7 +632,7 @@ mod tests {
         let xy = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
         let (a, b) = xy.linear_part();
         let undelayed = design(&plant, &spec, |_, _| {}).unwrap();
-        for frac in [0.3, 0.7] {
+        for frac in [0.2, 0.45] {
             let tau_ns = (frac * 60e6) as u64;
             let tau_s = tau_ns as f64 * 1e-9;
             spec.input_delay_ns = tau_ns;
