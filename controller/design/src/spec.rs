@@ -713,3 +713,65 @@ pub fn reference(plant: &PlantConfig, spec: &DesignSpec) -> Result<Trajectory, D
         }
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::testing::parse_pair;
+    use std::path::{Path, PathBuf};
+
+    fn shipped(name: &str) -> (PathBuf, String) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs")
+            .join(name);
+        let text = std::fs::read_to_string(&path).unwrap();
+        (path, text)
+    }
+
+    /// The config with `input_delay = value` added to its `[design]`.
+    fn with_delay(name: &str, value: &str) -> Result<u64, String> {
+        let (path, text) = shipped(name);
+        let text = text.replacen(
+            "[design]\n",
+            &format!("[design]\ninput_delay = \"{value}\"\n"),
+            1,
+        );
+        parse_pair(&path, &text)
+            .map(|s| s.design.unwrap().input_delay_ns)
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn input_delay_defaults_to_zero_and_is_parsed_as_a_duration() {
+        let (path, text) = shipped("xy-tracker-60ms.toml");
+        let spec = parse_pair(&path, &text).unwrap().design.unwrap();
+        assert_eq!(spec.input_delay_ns, 0);
+        assert_eq!(with_delay("xy-tracker-60ms.toml", "80us"), Ok(80_000));
+        assert_eq!(with_delay("xy-tracker-60ms.toml", "0s"), Ok(0));
+        assert_eq!(with_delay("xy-perturbation-100ms.toml", "1ms"), Ok(1_000_000));
+    }
+
+    #[test]
+    fn input_delay_outside_zero_to_every_period_is_refused_naming_the_field() {
+        // The shortest period of xy-tracker-60ms.toml is 60 ms.
+        for bad in ["60ms", "70ms", "1s", "fast", "-1ms"] {
+            let e = with_delay("xy-tracker-60ms.toml", bad).unwrap_err();
+            assert!(e.contains("design.input_delay"), "{bad}: {e}");
+        }
+        assert!(with_delay("xy-tracker-60ms.toml", "59ms").is_ok());
+    }
+
+    #[test]
+    fn kinds_without_a_delayed_design_refuse_a_positive_input_delay() {
+        for name in [
+            "linear-motor-soft-position.toml",
+            "ibm7535-lqg-70ms.toml",
+            "arm-vertical-gravity-regions.toml",
+            "arm-vertical-perturbation.toml",
+        ] {
+            let e = with_delay(name, "100us").unwrap_err();
+            assert!(e.contains("design.input_delay"), "{name}: {e}");
+            // Zero is what they are designed for.
+            assert_eq!(with_delay(name, "0s"), Ok(0), "{name}");
+        }
+    }
+}
