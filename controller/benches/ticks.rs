@@ -42,6 +42,7 @@ fn bench(c: &mut Criterion) {
         10_000_000,
         vec![ScheduleEntry {
             gain: Matrix2x4::new(135.7, 34.71, 61.07, 15.62, 34.71, 13.08, 15.62, 5.885),
+            gain_u: nalgebra::SMatrix::zeros(),
             u_ff: Vector2::zeros(),
             x_ref: Vector4::zeros(),
         }],

@@ -104,6 +104,7 @@ fn schedule(period_ms: u64) -> Schedule<4, 2> {
             let u = |i: usize| (END[i] * ddp + V[i] * END[i] * dp) / B[i];
             ScheduleEntry {
                 gain,
+                gain_u: nalgebra::SMatrix::zeros(),
                 u_ff: Vector2::new(u(0), u(1)),
                 x_ref: Vector4::new(END[0] * p, END[1] * p, END[0] * dp, END[1] * dp),
             }

@@ -1,7 +1,10 @@
 //! The schedule a controller applies: per sampling interval `k`, the gain `K[k]`, the
 //! feed-forward `u_ff[k]` and the reference state `x_ref[k]`, on a fixed period.
 //!
-//! The law is `u_k = u_ff[k] - K[k] (x_k - x_ref[k])`, clamped to the actuator bounds. Past the
+//! The law is `u_k = u_ff[k] - K[k] (x_k - x_ref[k]) - K_u[k] (u_(k-1) - u_ff_(k-1))`, clamped
+//! to the actuator bounds; `K_u` (zero without input delay) acts on the previous tick's applied
+//! input in the schedule's perturbation coordinates (a table designed for an input delay `tau`,
+//! [`Schedule::input_delay_ns`]). Past the
 //! last entry the last one holds (a constant set-point schedule has exactly one entry). The
 //! design issues fill schedules with digital optimal gains; here a constant-gain set-point
 //! schedule from the config is enough to run.
@@ -23,6 +26,9 @@ pub struct SetpointConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScheduleEntry<const NX: usize, const NU: usize> {
     pub gain: SMatrix<f64, NU, NX>,
+    /// `K_u`, the gain on the previous input's deviation `u_(k-1) - u_ff_(k-1)` (zero without
+    /// input delay).
+    pub gain_u: SMatrix<f64, NU, NU>,
     pub u_ff: SVector<f64, NU>,
     pub x_ref: SVector<f64, NX>,
 }
@@ -59,6 +65,8 @@ impl<const NX: usize, const NU: usize> Estimator<NX, NU> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Schedule<const NX: usize, const NU: usize> {
     period_ns: u64,
+    /// The input delay the schedule was designed for (0: none).
+    input_delay_ns: u64,
     table_id: u64,
     entries: Vec<ScheduleEntry<NX, NU>>,
     /// Input that holds the plant at the first reference state (used by the approach).
@@ -104,7 +112,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         }
         for (k, e) in entries.iter().enumerate() {
             let finite = |s: &[f64]| s.iter().all(|v| v.is_finite());
-            if !finite(e.gain.as_slice()) {
+            if !finite(e.gain.as_slice()) || !finite(e.gain_u.as_slice()) {
                 return Err(ScheduleError::NonFinite {
                     k,
                     what: "the gain",
@@ -125,6 +133,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         }
         let table_id = content_id(period_ns, &entries);
         Ok(Self {
+            input_delay_ns: 0,
             estimator: None,
             open_loop: false,
             force_loop: None,
@@ -167,16 +176,19 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         for k in 0..n {
             entries.push(ScheduleEntry {
                 gain: SMatrix::from_row_slice(p.gain_at(k, NX, NU)),
+                gain_u: SMatrix::from_row_slice(p.gain_u_at(k, NU)),
                 u_ff: SVector::from_column_slice(p.u_ff_at(k, NU)),
                 x_ref: SVector::from_column_slice(p.x_ref_at(k, NX)),
             });
         }
         entries.push(ScheduleEntry {
             gain: SMatrix::from_row_slice(&p.hold_gain),
+            gain_u: SMatrix::from_row_slice(&p.hold_gain_u),
             u_ff: SVector::zeros(),
             x_ref: SVector::from_column_slice(p.x_ref_at(n, NX)),
         });
         let mut s = Self::new(period_ns, entries, SVector::zeros())?;
+        s.input_delay_ns = p.input_delay_ns;
         if let Some(e) = &p.estimator {
             let np = h.n_outputs as usize;
             let mut est = Vec::with_capacity(n);
@@ -207,11 +219,26 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         let gain = SMatrix::<f64, NU, NX>::from_fn(|r, col| c.gain[r][col]);
         let u_ff = SVector::<f64, NU>::from_iterator(c.u_ff.iter().copied());
         let x_ref = SVector::<f64, NX>::from_iterator(c.x_ref.iter().copied());
-        Self::new(period_ns, vec![ScheduleEntry { gain, u_ff, x_ref }], u_ff)
+        Self::new(
+            period_ns,
+            vec![ScheduleEntry {
+                gain,
+                gain_u: SMatrix::zeros(),
+                u_ff,
+                x_ref,
+            }],
+            u_ff,
+        )
     }
 
     pub fn period_ns(&self) -> u64 {
         self.period_ns
+    }
+
+    /// The input delay `tau` the schedule was designed for, ns (0: the input acts at the
+    /// sampling instant). A lock-step plant holds the previous input for it after each sample.
+    pub fn input_delay_ns(&self) -> u64 {
+        self.input_delay_ns
     }
 
     /// Identifier of the schedule's contents (carried in every command).
@@ -259,6 +286,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
             .iter()
             .map(|e| ScheduleEntry {
                 gain: SMatrix::zeros(),
+                gain_u: SMatrix::zeros(),
                 ..*e
             })
             .collect();
@@ -311,20 +339,28 @@ fn content_id<const NX: usize, const NU: usize>(
         for v in e.gain.iter().chain(e.u_ff.iter()).chain(e.x_ref.iter()) {
             eat(v.to_bits());
         }
+        // Only a non-zero K_u enters (the ids of schedules without one are unchanged).
+        if e.gain_u.iter().any(|v| *v != 0.0) {
+            for v in e.gain_u.iter() {
+                eat(v.to_bits());
+            }
+        }
     }
     h
 }
 
-/// `u = u_ff - K (x - x_ref)`, clamped to `[-u_max, u_max]` (a non-finite component comes out as
+/// `u = u_ff - K (x - x_ref) - K_u du_prev` with `du_prev = u_(k-1) - u_ff_(k-1)` (the previous
+/// applied input's deviation), clamped to `[-u_max, u_max]` (a non-finite component comes out as
 /// NaN, never clamped into a finite input: the tick trips on it). Returns the input and whether any
 /// component was clamped.
 pub fn control_law<const NX: usize, const NU: usize>(
     entry: &ScheduleEntry<NX, NU>,
     u_ff: &SVector<f64, NU>,
     x: &SVector<f64, NX>,
+    du_prev: &SVector<f64, NU>,
     u_max: &SVector<f64, NU>,
 ) -> (SVector<f64, NU>, bool) {
-    let mut u = u_ff - entry.gain * (x - entry.x_ref);
+    let mut u = u_ff - entry.gain * (x - entry.x_ref) - entry.gain_u * du_prev;
     let mut saturated = false;
     for i in 0..NU {
         let b = u_max[i];
@@ -350,6 +386,7 @@ mod tests {
     fn entry() -> ScheduleEntry<4, 2> {
         ScheduleEntry {
             gain: Matrix2x4::new(10.0, 0.0, 1.0, 0.0, 0.0, 20.0, 0.0, 2.0),
+            gain_u: SMatrix::zeros(),
             u_ff: Vector2::new(0.5, -0.5),
             x_ref: Vector4::new(1.0, 2.0, 0.0, 0.0),
         }
@@ -359,7 +396,7 @@ mod tests {
     fn law_is_feedforward_minus_gain_times_error() {
         let e = entry();
         let x = Vector4::new(1.1, 1.9, 0.2, -0.1);
-        let (u, sat) = control_law(&e, &e.u_ff, &x, &Vector2::new(100.0, 100.0));
+        let (u, sat) = control_law(&e, &e.u_ff, &x, &Vector2::zeros(), &Vector2::new(100.0, 100.0));
         // u1 = 0.5 - (10*0.1 + 1*0.2) = -0.7; u2 = -0.5 - (20*(-0.1) + 2*(-0.1)) = 1.7
         assert!(
             (u[0] + 0.7).abs() < 1e-12 && (u[1] - 1.7).abs() < 1e-12,
@@ -369,13 +406,77 @@ mod tests {
     }
 
     #[test]
+    fn law_subtracts_k_u_times_the_previous_inputs_deviation() {
+        let mut e = entry();
+        e.gain_u = nalgebra::Matrix2::new(0.5, 0.0, 0.25, -1.0);
+        let x = Vector4::new(1.1, 1.9, 0.2, -0.1);
+        let du = Vector2::new(2.0, 1.0);
+        let (u, _) = control_law(&e, &e.u_ff, &x, &du, &Vector2::new(100.0, 100.0));
+        // Today's law (-0.7, 1.7) minus K_u du = (1.0, 0.5 - 1.0).
+        assert!(
+            (u[0] + 1.7).abs() < 1e-12 && (u[1] - 2.2).abs() < 1e-12,
+            "{u}"
+        );
+    }
+
+    #[test]
+    fn from_table_reads_k_u_and_the_input_delay() {
+        let mut p = gain_table::PeriodTable {
+            period_ns: 100_000_000,
+            horizon: 2,
+            gain: vec![1.0; 16],
+            u_ff: vec![0.0; 4],
+            x_ref: vec![0.0; 12],
+            hold_gain: vec![2.0; 8],
+            input_delay_ns: 0,
+            gain_u: vec![0.0; 8],
+            hold_gain_u: vec![0.0; 4],
+            estimator: None,
+        };
+        let table = |p: &gain_table::PeriodTable| GainTable {
+            header: gain_table::TableHeader {
+                n_states: 4,
+                n_inputs: 2,
+                n_outputs: 0,
+                model: "xy-table".into(),
+                design_hash: "00".repeat(32),
+                t_final_ns: 200_000_000,
+                created_by: "test".into(),
+            },
+            periods: vec![p.clone()],
+        };
+        let s = Schedule::<4, 2>::from_table(&table(&p), "xy-table", 100_000_000).unwrap();
+        assert_eq!(s.input_delay_ns(), 0);
+        assert_eq!(s.entry(0).gain_u, SMatrix::<f64, 2, 2>::zeros());
+        p.input_delay_ns = 8_000_000;
+        p.gain_u = (0..8).map(f64::from).collect();
+        p.hold_gain_u = vec![9.0, 8.0, 7.0, 6.0];
+        let s = Schedule::<4, 2>::from_table(&table(&p), "xy-table", 100_000_000).unwrap();
+        assert_eq!(s.input_delay_ns(), 8_000_000);
+        assert_eq!(s.entry(1).gain_u, nalgebra::Matrix2::new(4.0, 5.0, 6.0, 7.0));
+        assert_eq!(s.entry(2).gain_u, nalgebra::Matrix2::new(9.0, 8.0, 7.0, 6.0));
+    }
+
+    #[test]
     fn law_clamps_to_the_bounds_and_says_so() {
         let e = entry();
         let bounds = Vector2::new(25.0, 9.0);
-        let (u, sat) = control_law(&e, &e.u_ff, &Vector4::new(-100.0, 100.0, 0.0, 0.0), &bounds);
+        let (u, sat) = control_law(
+            &e,
+            &e.u_ff,
+            &Vector4::new(-100.0, 100.0, 0.0, 0.0),
+            &Vector2::zeros(),
+            &bounds,
+        );
         assert_eq!(u, Vector2::new(25.0, -9.0));
         assert!(sat);
-        let (u, sat) = control_law(&e, &e.u_ff, &Vector4::new(100.0, -100.0, 0.0, 0.0), &bounds);
+        let (u, sat) = control_law(
+            &e,
+            &e.u_ff,
+            &Vector4::new(100.0, -100.0, 0.0, 0.0),
+            &Vector2::zeros(),
+            &bounds,
+        );
         assert_eq!(u, Vector2::new(-25.0, 9.0));
         assert!(sat);
     }

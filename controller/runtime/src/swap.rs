@@ -264,6 +264,7 @@ mod tests {
         let entries = (0..=n)
             .map(|k| ScheduleEntry {
                 gain: Matrix1x2::new(period_ms as f64, 0.0),
+                gain_u: nalgebra::SMatrix::zeros(),
                 u_ff: Vector1::new(0.0),
                 x_ref: Vector2::new((k * period_ms) as f64 * 1e-3, 1.0),
             })

@@ -72,6 +72,7 @@ fn schedule(period_ms: u64) -> Schedule<2, 1> {
     let entries = (0..=n)
         .map(|k| ScheduleEntry {
             gain: Matrix1x2::new(400.0, 40.0),
+            gain_u: nalgebra::SMatrix::zeros(),
             u_ff: Vector1::zeros(),
             x_ref: Vector2::new((k * period_ms) as f64 * 1e-3, 1.0),
         })

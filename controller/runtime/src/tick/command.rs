@@ -14,6 +14,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     pub fn initial_command(&mut self, stamp_mono_ns: u64) -> ActuatorCommand {
         let mut inputs = [0.0; MAX_INPUTS];
         inputs[..NU].copy_from_slice(self.schedule().hold_input().as_slice());
+        self.u_prev = *self.schedule().hold_input();
+        self.u_ff_prev = *self.schedule().hold_input();
         self.make_command(0, 0, stamp_mono_ns, inputs, command_flags::HOLD)
     }
 

@@ -1,6 +1,8 @@
 //! The law of a tick: the entry the phase applies (the schedule's at `k`, its first during the
 //! approach, the held point while holding), corrected by the outer force loop of a soft-contact
-//! table, then `u = u_ff - K (x - x_ref)` clamped to the actuator bounds on the measured state
+//! table, then `u = u_ff - K (x - x_ref) - K_u (u_(k-1) - u_ff_(k-1))` (the previous tick's
+//! applied input and feed-forward; `K_u` is zero without input delay) clamped to the actuator
+//! bounds on the measured state
 //! or, with an LQG table, the compensator's estimate (whose prediction for the next sample it
 //! updates). Disarmed, the law's input is not sent.
 
@@ -23,6 +25,8 @@ pub struct LawOutput<const NX: usize, const NU: usize> {
     pub x_ref: SVector<f64, NX>,
     /// The clamped input (zero disarmed).
     pub u: SVector<f64, NU>,
+    /// The feed-forward the law used (the next tick's `u_ff_(k-1)`).
+    pub u_ff: SVector<f64, NU>,
     /// The limiter clamped a component (never disarmed).
     pub saturated: bool,
     /// The command's flags so far: the phase's (`APPROACH`, `HOLD`, `DISABLED`).
@@ -66,6 +70,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         );
         let x_ref = entry.x_ref;
         self.dx_hat_prev = self.dx_hat;
+        let du_prev = self.u_prev - self.u_ff_prev;
         // The state the law acts on: measured, or the compensator's estimate [28].
         let (x, u, saturated) = match schedule.estimator() {
             None => {
@@ -77,7 +82,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                         x_ref[i]
                     }
                 });
-                let (u, sat) = control_law(&entry, &u_ff, &x, &self.u_max);
+                let (u, sat) = control_law(&entry, &u_ff, &x, &du_prev, &self.u_max);
                 (x, u, sat)
             }
             Some(est) => {
@@ -86,7 +91,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                     SVector::<f64, NX>::from_fn(|i, _| if i < est.p { s.outputs[i] } else { 0.0 });
                 let dy = y - e.c * x_ref;
                 let x_hat = x_ref + self.dx_hat;
-                let (u, sat) = control_law(&entry, &u_ff, &x_hat, &self.u_max);
+                let (u, sat) = control_law(&entry, &u_ff, &x_hat, &du_prev, &self.u_max);
                 // The prediction for the next sample, with the input really applied.
                 self.dx_hat = e.a * self.dx_hat + e.h * dy + e.gamma * (u - u_ff);
                 (x_hat, u, sat)
@@ -100,6 +105,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             x,
             x_ref,
             u: if disarmed { SVector::zeros() } else { u },
+            u_ff,
             saturated: saturated && !disarmed,
             flags,
         }

@@ -31,6 +31,7 @@ pub(crate) fn sample(seq: u64, x: [f64; 4]) -> PlantSample {
 fn ticker(approach: Option<ApproachTicks>, k_final: u64) -> Ticker<4, 2> {
     let e = ScheduleEntry {
         gain: Matrix2x4::new(10.0, 0.0, 1.0, 0.0, 0.0, 10.0, 0.0, 1.0),
+        gain_u: nalgebra::SMatrix::zeros(),
         u_ff: Vector2::zeros(),
         x_ref: Vector4::new(1.0, 0.0, 0.0, 0.0),
     };
@@ -224,6 +225,7 @@ fn a_nan_gain_trips_and_the_limiter_never_passes_nan() {
     // The limiter alone passes NaN through (its comparisons are false for NaN).
     let e = ScheduleEntry {
         gain: Matrix2x4::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0),
+        gain_u: nalgebra::SMatrix::zeros(),
         u_ff: Vector2::zeros(),
         x_ref: Vector4::zeros(),
     };
@@ -231,6 +233,7 @@ fn a_nan_gain_trips_and_the_limiter_never_passes_nan() {
         &e,
         &e.u_ff,
         &Vector4::new(0.1, 0.0, 0.0, 0.0),
+        &Vector2::zeros(),
         &Vector2::new(1.0, 1.0),
     );
     assert!(u[0].is_nan(), "the law's clamp is not where NaN is caught");
@@ -318,5 +321,58 @@ fn sizes_are_checked() {
     assert_eq!(
         check_sizes::<4, 2>(&s, Some(4)),
         Err(SizeError::Outputs { got: 2, need: 4 })
+    );
+}
+
+/// With `K_u` the law acts on the previous command's deviation from its feed-forward:
+/// `u_k = u_ff_k - K (x_k - x_ref_k) - K_u (u_(k-1) - u_ff_(k-1))`, and `u_(k-1)` carries over a
+/// period swap.
+#[test]
+fn the_law_acts_on_the_previous_inputs_deviation_and_keeps_it_across_a_swap() {
+    let entry = |k: usize, ku: f64| ScheduleEntry {
+        gain: Matrix2x4::new(10.0, 0.0, 0.0, 0.0, 0.0, 10.0, 0.0, 0.0),
+        gain_u: nalgebra::Matrix2::new(ku, 0.0, 0.0, 2.0 * ku),
+        u_ff: Vector2::new(k as f64, -(k as f64)),
+        x_ref: Vector4::zeros(),
+    };
+    let s10 = Schedule::new(
+        10_000_000,
+        (0..6).map(|k| entry(k, 0.5)).collect(),
+        Vector2::zeros(),
+    )
+    .unwrap();
+    let s20 = Schedule::new(
+        20_000_000,
+        (0..3).map(|k| entry(2 * k, 0.25)).collect(),
+        Vector2::zeros(),
+    )
+    .unwrap();
+    let mut t = Ticker::new(s10, Vector2::new(25.0, 25.0), None, 5).with_other_periods(vec![s20]);
+    let x = [0.1, -0.2, 0.0, 0.0];
+    // k = 0: u_(-1) = u_ff_(-1) = 0.
+    let c0 = t.tick(&sample(0, x), 0);
+    let u0 = Vector2::new(0.0 - 1.0, 0.0 + 2.0);
+    assert_eq!(Vector2::new(c0.inputs[0], c0.inputs[1]), u0);
+    assert_eq!(t.previous_input_deviation(), u0 - Vector2::new(0.0, 0.0));
+    // k = 1: u_ff = (1, -1); the deviation of u_0 from u_ff_0 = 0 is u_0.
+    let c1 = t.tick(&sample(1, x), 0);
+    let u1 = Vector2::new(1.0 - 1.0 - 0.5 * u0[0], -1.0 + 2.0 - 1.0 * u0[1]);
+    assert!(
+        (Vector2::new(c1.inputs[0], c1.inputs[1]) - u1).amax() < 1e-12,
+        "{:?} vs {u1}",
+        &c1.inputs[..2]
+    );
+    // Swap to 20 ms at k_new = 1 (motion time 20 ms): the deviation u_1 - u_ff_1 carries over.
+    let dev = u1 - Vector2::new(1.0, -1.0);
+    assert!((t.previous_input_deviation() - dev).amax() < 1e-12);
+    t.swap(1, 1, 1.0);
+    assert!((t.previous_input_deviation() - dev).amax() < 1e-12);
+    let c2 = t.tick(&sample(2, x), 0);
+    assert_eq!(c2.period_ns, 20_000_000);
+    let u2 = Vector2::new(2.0 - 1.0 - 0.25 * dev[0], -2.0 + 2.0 - 0.5 * dev[1]);
+    assert!(
+        (Vector2::new(c2.inputs[0], c2.inputs[1]) - u2).amax() < 1e-12,
+        "{:?} vs {u2}",
+        &c2.inputs[..2]
     );
 }

@@ -89,6 +89,10 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     pub(super) last_seen_seq: Option<(u64, u64, u64)>,
     /// The outer force loop's state (soft-contact force designs, [`crate::force`]).
     pub(super) force: ForceState,
+    /// `u_(k-1)`: the inputs of the last command published (kept across period swaps).
+    pub(super) u_prev: SVector<f64, NU>,
+    /// `u_ff_(k-1)`: the feed-forward the last tick's law used (kept across period swaps).
+    pub(super) u_ff_prev: SVector<f64, NU>,
 }
 
 impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
@@ -135,6 +139,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             max_error: SVector::zeros(),
             final_error: SVector::zeros(),
             record: TickRecord::EMPTY,
+            u_prev: SVector::zeros(),
+            u_ff_prev: SVector::zeros(),
         }
     }
 
@@ -183,6 +189,12 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     /// The latched trip, if any.
     pub fn trip(&self) -> Option<TripReason> {
         self.trip
+    }
+
+    /// `u_(k-1) - u_ff_(k-1)`: the last command's inputs less the feed-forward its law used,
+    /// what the next tick's `K_u` acts on.
+    pub fn previous_input_deviation(&self) -> SVector<f64, NU> {
+        self.u_prev - self.u_ff_prev
     }
 
     /// The schedule applied now.
