@@ -172,32 +172,47 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
     }
 
     /// One lock-step request: apply its command, integrate its interval with `substeps` RK4
-    /// steps (and the system noise), answer the sample at its end.
+    /// steps (and the system noise), answer the sample at its end. With `input_delay_ns = tau`
+    /// (clipped to the interval) the previous input is held over the interval's first `tau`
+    /// and the command's from there on: two RK4 segments, the sub-steps split in proportion
+    /// (`round(substeps tau / T)`, at least one each; deterministic). A drive that was not
+    /// enabled stands still until the command's application at `tau`.
     pub(crate) fn step<M: Model<NX, NU, NY>>(
         &mut self,
         model: &M,
         req: &StepRequest,
         substeps: u32,
     ) -> PlantSample {
+        let (u_old, braked_old) = (self.u, self.brake);
         self.apply(model, &req.command, monotonic_ns());
-        if self.brake {
-            // The drive is not enabled: the plant stands still over the interval.
-            self.t_ns += req.interval_ns;
-            return self.sample(model, monotonic_ns(), sample_flags::LOCKSTEP);
+        let tau_ns = req.input_delay_ns.min(req.interval_ns);
+        let (n1, n2) = split_substeps(substeps, tau_ns, req.interval_ns);
+        if tau_ns > 0 {
+            let (u_new, braked_new) = (self.u, self.brake);
+            (self.u, self.brake) = (u_old, braked_old);
+            self.integrate(model, tau_ns, n1);
+            (self.u, self.brake) = (u_new, braked_new);
         }
-        let t0_s = self.t_ns as f64 * 1e-9;
-        let noise = &mut self.noise;
-        self.x = rk4_substeps_with(
-            model,
-            t0_s,
-            &self.x,
-            &self.u,
-            req.interval_ns as f64 * 1e-9,
-            substeps,
-            |h, x| noise.add_system(h, x),
-        );
-        self.t_ns += req.interval_ns;
+        self.integrate(model, req.interval_ns - tau_ns, n2);
         self.sample(model, monotonic_ns(), sample_flags::LOCKSTEP)
+    }
+
+    /// `interval_ns` with the held input in `substeps` RK4 steps (standing still while braked).
+    fn integrate<M: Model<NX, NU, NY>>(&mut self, model: &M, interval_ns: u64, substeps: u32) {
+        if !self.brake && interval_ns > 0 {
+            let t0_s = self.t_ns as f64 * 1e-9;
+            let noise = &mut self.noise;
+            self.x = rk4_substeps_with(
+                model,
+                t0_s,
+                &self.x,
+                &self.u,
+                interval_ns as f64 * 1e-9,
+                substeps,
+                |h, x| noise.add_system(h, x),
+            );
+        }
+        self.t_ns += interval_ns;
     }
 
     /// What the sensors give: the outputs with measurement noise, quantized as configured.
@@ -444,6 +459,22 @@ pub(crate) fn advance<const NX: usize, const NU: usize, const NY: usize, M: Mode
     st.t_ns = t_ns;
 }
 
+/// The sub-steps of the two segments of a delayed interval: `(before tau, after tau)`, in
+/// proportion to their lengths, at least one each where the segment is not empty (all of them
+/// after tau without a delay).
+fn split_substeps(substeps: u32, tau_ns: u64, interval_ns: u64) -> (u32, u32) {
+    if tau_ns == 0 || interval_ns == 0 {
+        return (0, substeps);
+    }
+    let substeps = substeps.max(1);
+    if tau_ns >= interval_ns {
+        return (substeps, 0);
+    }
+    let share = (f64::from(substeps) * tau_ns as f64 / interval_ns as f64).round() as u32;
+    let n1 = share.clamp(1, substeps.saturating_sub(1).max(1));
+    (n1, substeps.saturating_sub(n1).max(1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -548,6 +579,101 @@ mod tests {
         assert_eq!(st.stats.commands_gap, 2);
         st.apply(&m, &cmd(0, 900, [4.0, 0.0], command_flags::RESET), 901);
         assert_eq!((st.stats.controller_restarts, st.u[0]), (1, 4.0));
+    }
+
+    /// Two frictionless double integrators, `p'' = u`, the state `[p1, p2, v1, v2]` measured.
+    struct DoubleIntegrator;
+    impl Dynamics<4, 2> for DoubleIntegrator {
+        fn derivative(
+            &self,
+            _t: f64,
+            x: &nalgebra::Vector4<f64>,
+            u: &Vector2<f64>,
+        ) -> nalgebra::Vector4<f64> {
+            nalgebra::Vector4::new(x[2], x[3], u[0], u[1])
+        }
+    }
+    impl plant_model::model::Model<4, 2, 4> for DoubleIntegrator {
+        fn output(&self, x: &nalgebra::Vector4<f64>) -> nalgebra::Vector4<f64> {
+            *x
+        }
+        fn output_kinds(&self) -> [plant_model::model::OutputKind; 4] {
+            use plant_model::model::OutputKind::{Length, Speed};
+            [Length, Length, Speed, Speed]
+        }
+        fn input_bounds(&self) -> Vector2<f64> {
+            Vector2::new(100.0, 100.0)
+        }
+    }
+
+    #[test]
+    fn the_substeps_split_in_proportion_to_the_two_segments() {
+        assert_eq!(split_substeps(10, 0, 1000), (0, 10));
+        assert_eq!(split_substeps(10, 300, 1000), (3, 7));
+        assert_eq!(split_substeps(10, 1, 1000), (1, 9));
+        assert_eq!(split_substeps(10, 999, 1000), (9, 1));
+        assert_eq!(split_substeps(1, 500, 1000), (1, 1));
+        assert_eq!(split_substeps(10, 1000, 1000), (10, 0));
+    }
+
+    /// A lock-step step with the input delay tau on `p'' = u`: the old input `a` over
+    /// `[0, tau)`, the command's `b` over `[tau, T)`, from `p0`, `v0`:
+    /// `v(T) = v0 + a tau + b (T - tau)`,
+    /// `p(T) = p0 + v0 T + a tau^2 / 2 + a tau (T - tau) + b (T - tau)^2 / 2`
+    /// (RK4 is exact on this polynomial motion), and without delay today's step.
+    #[test]
+    fn a_delayed_step_holds_the_previous_input_for_tau_then_the_commands() {
+        let m = DoubleIntegrator;
+        let cfg = PlantConfig::preset_defaults(Preset::XyTable, vec![0.1, -0.2, 0.3, 0.4]);
+        let (a, b) = ([2.0, -1.0], [-3.0, 5.0]);
+        let (t_ns, tau_ns) = (10_000_000u64, 3_000_000u64);
+        let run = |tau_ns: u64| {
+            let mut st = PlantState::<4, 2, 4>::new(&m, &cfg).unwrap();
+            // The first request (interval 0) enables the drive with the input a.
+            st.step(
+                &m,
+                &StepRequest {
+                    command: cmd(0, 10, a, command_flags::RESET),
+                    interval_ns: 0,
+                    input_delay_ns: tau_ns,
+                },
+                10,
+            );
+            let s = st.step(
+                &m,
+                &StepRequest {
+                    command: cmd(1, 20, b, 0),
+                    interval_ns: t_ns,
+                    input_delay_ns: tau_ns,
+                },
+                10,
+            );
+            (st, s)
+        };
+        let (t, tau) = (t_ns as f64 * 1e-9, tau_ns as f64 * 1e-9);
+        for (delay_ns, d) in [(tau_ns, tau), (0, 0.0)] {
+            let (st, s) = run(delay_ns);
+            assert_eq!(st.t_ns, t_ns);
+            assert_eq!((st.u[0], st.u[1]), (b[0], b[1]), "the command's input is held on");
+            for i in 0..2 {
+                let (p0, v0) = (cfg.x0[i], cfg.x0[2 + i]);
+                let l = t - d;
+                let v = v0 + a[i] * d + b[i] * l;
+                let p = p0 + v0 * t + a[i] * d * d / 2.0 + a[i] * d * l + b[i] * l * l / 2.0;
+                assert!(
+                    (s.outputs[i] - p).abs() < 1e-15 && (s.outputs[2 + i] - v).abs() < 1e-15,
+                    "tau = {d}: axis {i}: ({}, {}) vs ({p}, {v})",
+                    s.outputs[i],
+                    s.outputs[2 + i]
+                );
+            }
+        }
+        // Deterministic: the same requests give the same sample to the bit.
+        assert_eq!(run(tau_ns).1.outputs, run(tau_ns).1.outputs);
+        // A delay longer than the interval is clipped to it: the old input throughout.
+        let (_, s) = run(2 * t_ns);
+        let want = cfg.x0[2] + a[0] * t;
+        assert!((s.outputs[2] - want).abs() < 1e-15, "{} vs {want}", s.outputs[2]);
     }
 
     /// x' = 0: the state is the integrated noise alone.

@@ -41,6 +41,11 @@ pub(crate) trait Exchange {
     /// Hand the tick's command to the plant, to hold for `interval_ns`.
     fn send(&mut self, cmd: ActuatorCommand, interval_ns: u64) -> Result<(), RunError>;
 
+    /// The input delay of the schedule that computed the command just sent (called after each
+    /// [`Exchange::send`]): a lock-step plant holds the previous input for it. Real time ignores
+    /// it (the delay there is the one measured).
+    fn set_input_delay(&mut self, _input_delay_ns: u64) {}
+
     /// Add what the exchange measured of the tick to its record.
     fn complete(&self, _record: &mut TickRecord) {}
 
@@ -132,6 +137,7 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
         let interval = control.before_tick(&mut ticker, records.live());
         let cmd = ticker.tick(&sample, monotonic_ns());
         exchange.send(cmd, interval)?;
+        exchange.set_input_delay(ticker.schedule().input_delay_ns());
         let mut r = *ticker.last_record();
         r.compute_ns = Some((monotonic_ns() - woke_ns).max(1));
         exchange.complete(&mut r);

@@ -70,4 +70,11 @@ impl<P: InProcessPlant + ?Sized> Exchange for InProcess<'_, P> {
         });
         Ok(())
     }
+
+    /// The schedule's `tau` goes into the pending request.
+    fn set_input_delay(&mut self, input_delay_ns: u64) {
+        if let Some(req) = self.next.as_mut() {
+            req.input_delay_ns = input_delay_ns;
+        }
+    }
 }

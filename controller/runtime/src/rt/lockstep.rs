@@ -191,6 +191,13 @@ impl Exchange for LockStep {
         Ok(())
     }
 
+    /// The schedule's `tau` goes into the pending request.
+    fn set_input_delay(&mut self, input_delay_ns: u64) {
+        if let Some(req) = self.next.as_mut() {
+            req.input_delay_ns = input_delay_ns;
+        }
+    }
+
     /// The plant applies the last command too: send it and await its answer.
     fn finish(&mut self, stop: &AtomicBool) -> Result<(), RunError> {
         if let Some(req) = self.next.take() {
