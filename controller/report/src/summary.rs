@@ -11,6 +11,24 @@ use std::path::Path;
 
 pub const SCHEMA: &str = "robotctl.summary.v1";
 
+/// How far (a fraction of the period) the measured sampling -> applied p99 may exceed the
+/// design's input delay before the summary warns.
+pub const INPUT_DELAY_TOLERANCE: f64 = 0.02;
+
+/// The warning of a real-time run whose sampling -> applied p99 exceeds the design's input delay
+/// `tau` by more than [`INPUT_DELAY_TOLERANCE`] of the period, if it does.
+pub fn input_delay_warning(p99_us: f64, input_delay_us: f64, period_s: f64) -> Option<String> {
+    let period_us = period_s * 1e6;
+    (p99_us - input_delay_us > INPUT_DELAY_TOLERANCE * period_us).then(|| {
+        format!(
+            "sampling -> applied p99 {p99_us:.1} us exceeds the design's input delay {input_delay_us:.1} us by {:.1} % of the period ({:.1} us; tolerance {:.0} %): design for it ([design] input_delay) or shorten the loop",
+            (p99_us - input_delay_us) / period_us * 100.0,
+            period_us,
+            INPUT_DELAY_TOLERANCE * 100.0
+        )
+    })
+}
+
 /// The name of the gain table's copy in a run directory.
 pub const GAIN_TABLE_COPY: &str = "gain_table.rctl";
 
@@ -108,6 +126,20 @@ pub struct Summary {
     /// From the moment a sample was taken to the moment the plant applied the command computed
     /// from it (both CLOCK_MONOTONIC).
     pub latency_sample_to_applied_us: Option<LatencyUs>,
+    /// `latency_sample_to_applied_us` p50 over the period (at the run's end).
+    #[serde(default)]
+    pub latency_sample_to_applied_p50_over_period: Option<f64>,
+    /// `latency_sample_to_applied_us` p99 over the period.
+    #[serde(default)]
+    pub latency_sample_to_applied_p99_over_period: Option<f64>,
+    /// The input delay `tau` the schedule was designed for (`[design] input_delay`), us: the
+    /// design's sampling -> applied, beside the measured one.
+    #[serde(default)]
+    pub input_delay_us: f64,
+    /// What the run should look at (e.g. a measured sampling -> applied p99 beyond the
+    /// design's input delay by more than [`INPUT_DELAY_TOLERANCE`] of the period).
+    #[serde(default)]
+    pub warnings: Vec<String>,
     /// Real-time only: actual wake-up minus deadline.
     pub wake_latency_us: Option<LatencyUs>,
     /// From the controller's publication of a command to the plant applying it.
@@ -173,6 +205,22 @@ impl Summary {
         let final_err: Vec<f64> = t.final_error.iter().copied().collect();
         let max_err: Vec<f64> = t.max_error.iter().copied().collect();
         let ts = &tm.trace_stats;
+        let period_s = t.schedule().period_ns() as f64 * 1e-9;
+        let input_delay_us = t.schedule().input_delay_ns() as f64 * 1e-3;
+        let sample_to_applied = LatencyUs::from_histogram(&tm.round_trip_ns);
+        let over_period = |f: fn(&LatencyUs) -> f64| {
+            sample_to_applied
+                .as_ref()
+                .map(|l| f(l) * 1e-6 / period_s)
+        };
+        let warnings = match &sample_to_applied {
+            // Lock-step applies each command at its sampling instant + tau by construction: the
+            // wall-clock figures there are the exchange's, not a delay of the plant's input.
+            Some(l) if mode == "realtime" => {
+                input_delay_warning(l.p99, input_delay_us, period_s).into_iter().collect()
+            }
+            _ => Vec::new(),
+        };
         Self {
             schema: SCHEMA.to_string(),
             instance: instance.to_string(),
@@ -180,7 +228,7 @@ impl Summary {
             model: model.to_string(),
             mode: mode.to_string(),
             transport: "iceoryx2".to_string(),
-            period_s: t.schedule().period_ns() as f64 * 1e-9,
+            period_s,
             outcome,
             ticks: t.stats.run_ticks,
             approach_ticks: t.stats.approach_ticks,
@@ -199,7 +247,11 @@ impl Summary {
             contact_force_final_n: ts.contact_force_final_n,
             gain_table: None,
             open_loop: false,
-            latency_sample_to_applied_us: LatencyUs::from_histogram(&tm.round_trip_ns),
+            latency_sample_to_applied_p50_over_period: over_period(|l| l.p50),
+            latency_sample_to_applied_p99_over_period: over_period(|l| l.p99),
+            latency_sample_to_applied_us: sample_to_applied,
+            input_delay_us,
+            warnings,
             wake_latency_us: LatencyUs::from_histogram(&tm.wake_latency_ns),
             command_latency_us: LatencyUs::from_histogram(&tm.command_latency_ns),
             sample_age_us: LatencyUs::from_histogram(&tm.sample_age_ns),
@@ -297,6 +349,15 @@ impl Summary {
             "  sample->applied   {}",
             lat(&self.latency_sample_to_applied_us)
         );
+        let ratio = |r: Option<f64>| r.map_or("n/a".to_string(), |r| format!("{r:.3}"));
+        let _ = writeln!(
+            s,
+            "                    over the period: p50 {}, p99 {}; the design's input delay {:.1} us ({:.3} of the period)",
+            ratio(self.latency_sample_to_applied_p50_over_period),
+            ratio(self.latency_sample_to_applied_p99_over_period),
+            self.input_delay_us,
+            self.input_delay_us * 1e-6 / self.period_s.max(f64::MIN_POSITIVE)
+        );
         let _ = writeln!(s, "  wake-up latency   {}", lat(&self.wake_latency_us));
         let _ = writeln!(s, "  period error      {}", lat(&self.period_error_us));
         let _ = writeln!(s, "  publish->applied  {}", lat(&self.command_latency_us));
@@ -322,6 +383,9 @@ impl Summary {
             "  plant time {:.3} s, wall time {:.3} s (real-time factor {:.1})",
             self.plant_time_final_s, self.wall_time_s, self.real_time_factor
         );
+        for w in &self.warnings {
+            let _ = writeln!(s, "  warning: {w}");
+        }
         s
     }
 }
@@ -355,6 +419,106 @@ pub fn trace_csv(rows: &[TraceRow], nx: usize, nu: usize) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_input_delay_warning_needs_p99_beyond_tau_by_two_percent_of_the_period() {
+        // 10 ms period: 2 % is 200 us.
+        assert_eq!(input_delay_warning(279.0, 80.0, 0.01), None);
+        assert_eq!(input_delay_warning(280.0, 80.0, 0.01), None);
+        let w = input_delay_warning(281.0, 80.0, 0.01).unwrap();
+        assert!(w.contains("281.0 us") && w.contains("80.0 us"), "{w}");
+        assert!(w.contains("input_delay"), "{w}");
+        // 1 ms: 20 us.
+        assert!(input_delay_warning(101.0, 80.0, 0.001).is_some());
+        assert_eq!(input_delay_warning(50.0, 80.0, 0.001), None);
+    }
+
+    /// A `summary.json` written before these fields reads back with their defaults.
+    #[test]
+    fn older_summaries_read_back_without_the_input_delay_fields() {
+        let mut v = serde_json::to_value(sample_summary()).unwrap();
+        let o = v.as_object_mut().unwrap();
+        for k in [
+            "latency_sample_to_applied_p50_over_period",
+            "latency_sample_to_applied_p99_over_period",
+            "input_delay_us",
+            "warnings",
+        ] {
+            assert!(o.remove(k).is_some(), "{k}");
+        }
+        let back: Summary = serde_json::from_value(v).unwrap();
+        assert_eq!(back.input_delay_us, 0.0);
+        assert!(back.warnings.is_empty());
+        let text = sample_summary().to_text();
+        assert!(text.contains("the design's input delay 80.0 us (0.008 of the period)"), "{text}");
+        assert!(text.contains("over the period: p50 0.030, p99 0.050"), "{text}");
+        assert!(text.contains("warning: w"), "{text}");
+    }
+
+    fn sample_summary() -> Summary {
+        let lat = LatencyUs {
+            count: 10,
+            p50: 300.0,
+            p90: 400.0,
+            p99: 500.0,
+            p999: 800.0,
+            max: 900.0,
+        };
+        Summary {
+            schema: SCHEMA.into(),
+            instance: "i".into(),
+            config: "c.toml".into(),
+            model: "xy-table".into(),
+            mode: "realtime".into(),
+            transport: "iceoryx2".into(),
+            period_s: 0.01,
+            outcome: Outcome::Completed,
+            ticks: 1,
+            approach_ticks: 0,
+            missed_deadlines: 0,
+            skipped_ticks: 0,
+            stale_ticks: 0,
+            saturated_ticks: 0,
+            tracking_error_final: vec![0.0],
+            tracking_error_max: vec![0.0],
+            tracking_error_final_abs_max: 0.0,
+            tracking_error_max_abs_max: 0.0,
+            tracking_error_rms: vec![0.0],
+            input_abs_max: vec![0.0],
+            saturation_time_s: 0.0,
+            contact_force_max_n: None,
+            contact_force_final_n: None,
+            gain_table: None,
+            open_loop: false,
+            latency_sample_to_applied_us: Some(lat.clone()),
+            latency_sample_to_applied_p50_over_period: Some(0.03),
+            latency_sample_to_applied_p99_over_period: Some(0.05),
+            input_delay_us: 80.0,
+            warnings: vec!["w".into()],
+            wake_latency_us: None,
+            command_latency_us: None,
+            sample_age_us: None,
+            compute_time_us: None,
+            period_error_us: None,
+            real_time_factor: 1.0,
+            rt_setup: vec![],
+            plant_time_final_s: 0.0,
+            wall_time_s: 0.0,
+            trip_reason: None,
+            trips: 0,
+            duplicate_samples: 0,
+            gap_samples: 0,
+            future_samples: 0,
+            old_samples: 0,
+            plant_restarts: 0,
+            trace_rows: 0,
+            trace_dropped: 0,
+            trace_rows_not_recorded: 0,
+            trace_error: None,
+            records_lost: 0,
+            contact: None,
+        }
+    }
 
     #[test]
     fn outcome_names_are_the_json_names() {
