@@ -349,6 +349,15 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 show("sample age", &report.sample_age);
                 show("command latency", &report.command_latency);
                 show("round trip", &report.round_trip);
+                println!(
+                    "  sampling->applied over the period p50 {:?}, p99 {:?}; the design's input delay {:.1} us",
+                    report.round_trip_p50_over_period,
+                    report.round_trip_p99_over_period,
+                    report.input_delay_us
+                );
+                for w in &report.warnings {
+                    println!("  warning: {w}");
+                }
                 match &report.cyclictest {
                     Some(c) => println!(
                         "  cyclictest       p50 {:>9.1} us  p99 {:>9.1} us  p999 {:>9.1} us  max {:>9.1} us (runs' p99 {:?})",

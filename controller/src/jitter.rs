@@ -129,6 +129,15 @@ pub struct Report {
     pub sample_age: Option<Figure>,
     pub command_latency: Option<Figure>,
     pub round_trip: Option<Figure>,
+    /// `round_trip` (sampling -> applied) p50 over the period.
+    pub round_trip_p50_over_period: Option<f64>,
+    /// `round_trip` p99 over the period.
+    pub round_trip_p99_over_period: Option<f64>,
+    /// The input delay the config's table was designed for (`[design] input_delay`), us.
+    pub input_delay_us: f64,
+    /// The summary's warnings (e.g. `round_trip` p99 beyond `input_delay_us` by more than 2 %
+    /// of the period).
+    pub warnings: Vec<String>,
     pub ticks: u64,
     pub deadline_misses: u64,
     pub skipped_ticks: u64,
@@ -483,6 +492,10 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         sample_age: f(&s.sample_age_us),
         command_latency: f(&s.command_latency_us),
         round_trip: f(&s.latency_sample_to_applied_us),
+        round_trip_p50_over_period: s.latency_sample_to_applied_p50_over_period,
+        round_trip_p99_over_period: s.latency_sample_to_applied_p99_over_period,
+        input_delay_us: s.input_delay_us,
+        warnings: s.warnings.clone(),
         ticks: s.ticks,
         deadline_misses: s.missed_deadlines,
         skipped_ticks: s.skipped_ticks,
