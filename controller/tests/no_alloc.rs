@@ -34,7 +34,8 @@ fn sample(seq: u64, x: &Vector4<f64>) -> PlantSample {
 fn ticker() -> Ticker<4, 2> {
     let e = |r: f64| ScheduleEntry {
         gain: Matrix2x4::new(135.7, 34.71, 61.07, 15.62, 34.71, 13.08, 15.62, 5.885),
-        gain_u: nalgebra::SMatrix::zeros(),
+        // A table designed for an input delay: the law's K_u (u_(k-1) - u_ff_(k-1)) term too.
+        gain_u: nalgebra::Matrix2::new(0.1, 0.02, 0.0, 0.2),
         u_ff: Vector2::new(0.1, -0.1),
         x_ref: Vector4::new(r, -r, 0.0, 0.0),
     };
