@@ -654,7 +654,11 @@ mod tests {
         for (delay_ns, d) in [(tau_ns, tau), (0, 0.0)] {
             let (st, s) = run(delay_ns);
             assert_eq!(st.t_ns, t_ns);
-            assert_eq!((st.u[0], st.u[1]), (b[0], b[1]), "the command's input is held on");
+            assert_eq!(
+                (st.u[0], st.u[1]),
+                (b[0], b[1]),
+                "the command's input is held on"
+            );
             for i in 0..2 {
                 let (p0, v0) = (cfg.x0[i], cfg.x0[2 + i]);
                 let l = t - d;
@@ -673,7 +677,11 @@ mod tests {
         // A delay longer than the interval is clipped to it: the old input throughout.
         let (_, s) = run(2 * t_ns);
         let want = cfg.x0[2] + a[0] * t;
-        assert!((s.outputs[2] - want).abs() < 1e-15, "{} vs {want}", s.outputs[2]);
+        assert!(
+            (s.outputs[2] - want).abs() < 1e-15,
+            "{} vs {want}",
+            s.outputs[2]
+        );
     }
 
     /// x' = 0: the state is the integrated noise alone.

@@ -747,7 +747,10 @@ mod tests {
         assert_eq!(spec.input_delay_ns, 0);
         assert_eq!(with_delay("xy-tracker-60ms.toml", "80us"), Ok(80_000));
         assert_eq!(with_delay("xy-tracker-60ms.toml", "0s"), Ok(0));
-        assert_eq!(with_delay("xy-perturbation-100ms.toml", "1ms"), Ok(1_000_000));
+        assert_eq!(
+            with_delay("xy-perturbation-100ms.toml", "1ms"),
+            Ok(1_000_000)
+        );
     }
 
     #[test]

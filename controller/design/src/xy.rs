@@ -88,8 +88,7 @@ fn undelayed_law(
         diag2(&spec.tracker.r),
         diag4(&spec.tracker.h),
     );
-    let mut intervals: Vec<(Discretized<4, 2>, TrackerIntegrals<4, 2>)> =
-        Vec::with_capacity(n_int);
+    let mut intervals: Vec<(Discretized<4, 2>, TrackerIntegrals<4, 2>)> = Vec::with_capacity(n_int);
     for k in 0..n_int {
         let mut xr = |t: f64, out: &mut SVector<f64, 4>| *out = xr_at(t);
         intervals.push(dlq::discretize_tv(
@@ -178,14 +177,21 @@ pub(crate) fn delayed_law(
         diag2(&spec.tracker.r),
         diag4(&spec.tracker.h),
     );
-    let mut intervals: Vec<(Discretized<6, 2>, TrackerIntegrals<6, 2>)> =
-        Vec::with_capacity(n_int);
+    let mut intervals: Vec<(Discretized<6, 2>, TrackerIntegrals<6, 2>)> = Vec::with_capacity(n_int);
     let mut delayed: Vec<DelayedDiscretized<4, 2>> = Vec::with_capacity(n_int);
     for k in 0..n_int {
         let t0 = k as f64 * t_s;
         let piece = |start: f64, len: f64| {
             let mut xr = |t: f64, out: &mut SVector<f64, 4>| *out = xr_at(t);
-            dlq::discretize_tv(|_| (*a, *b), &q, &r, start, len, spec.substeps, Some(&mut xr))
+            dlq::discretize_tv(
+                |_| (*a, *b),
+                &q,
+                &r,
+                start,
+                len,
+                spec.substeps,
+                Some(&mut xr),
+            )
         };
         let (p1, i1) = piece(t0, tau_s)?;
         let (p2, i2) = piece(t0 + tau_s, t_s - tau_s)?;
@@ -197,11 +203,7 @@ pub(crate) fn delayed_law(
     let xr_final = xr_at(t_final_s);
     let z_final = SVector::<f64, 6>::from_fn(|i, _| if i < 4 { xr_final[i] } else { 0.0 });
     let sol = dlq::tracker(&intervals, &delay::embed_weight::<4, 6>(&h), &z_final)?;
-    let split: Vec<_> = sol
-        .gains
-        .iter()
-        .map(delay::split_gain::<4, 2, 6>)
-        .collect();
+    let split: Vec<_> = sol.gains.iter().map(delay::split_gain::<4, 2, 6>).collect();
     let times: Vec<f64> = (0..=n_int).map(|k| k as f64 * t_s).collect();
     let law = match spec.kind {
         DesignKind::Perturbation | DesignKind::Lqg => {
@@ -366,7 +368,12 @@ pub fn design_xy(
                 .iter()
                 .flat_map(|g| [g[(0, 0)], g[(0, 1)], g[(1, 0)], g[(1, 1)]])
                 .collect(),
-            hold_gain_u: vec![hold_u[(0, 0)], hold_u[(0, 1)], hold_u[(1, 0)], hold_u[(1, 1)]],
+            hold_gain_u: vec![
+                hold_u[(0, 0)],
+                hold_u[(0, 1)],
+                hold_u[(1, 0)],
+                hold_u[(1, 1)],
+            ],
             estimator: None,
         });
         progress(done + 1, spec.periods_ns.len());
@@ -491,7 +498,10 @@ mod tests {
     }
 
     /// The reference of `spec` on the common final time, as the design samples it.
-    fn reference_of(plant: &PlantConfig, spec: &DesignSpec) -> impl Fn(f64) -> Vector4<f64> + use<> {
+    fn reference_of(
+        plant: &PlantConfig,
+        spec: &DesignSpec,
+    ) -> impl Fn(f64) -> Vector4<f64> + use<> {
         let r0 = reference(plant, spec).unwrap();
         let tf = common_final_time_ns(r0.duration_s(), &spec.periods_ns).unwrap();
         let r = r0.time_scaled(tf as f64 * 1e-9);
@@ -647,7 +657,8 @@ mod tests {
             let on_reference = predicted_cost(&sol, &z0);
             let sim_on = simulated_cost(&spec, p, &xr_at, tau_s, 2000, (x0, Vector2::zeros()));
             let (dx, v0) = (Vector4::new(0.05, -0.03, 0.1, 0.0), Vector2::new(2.0, -1.0));
-            let z1 = SVector::<f64, 6>::from_fn(|i, _| if i < 4 { x0[i] + dx[i] } else { v0[i - 4] });
+            let z1 =
+                SVector::<f64, 6>::from_fn(|i, _| if i < 4 { x0[i] + dx[i] } else { v0[i - 4] });
             let predicted = predicted_cost(&sol, &z1);
             let simulated = simulated_cost(&spec, p, &xr_at, tau_s, 2000, (x0 + dx, v0));
             let rel = (predicted - simulated).abs() / simulated;

@@ -208,17 +208,14 @@ impl Summary {
         let period_s = t.schedule().period_ns() as f64 * 1e-9;
         let input_delay_us = t.schedule().input_delay_ns() as f64 * 1e-3;
         let sample_to_applied = LatencyUs::from_histogram(&tm.round_trip_ns);
-        let over_period = |f: fn(&LatencyUs) -> f64| {
-            sample_to_applied
-                .as_ref()
-                .map(|l| f(l) * 1e-6 / period_s)
-        };
+        let over_period =
+            |f: fn(&LatencyUs) -> f64| sample_to_applied.as_ref().map(|l| f(l) * 1e-6 / period_s);
         let warnings = match &sample_to_applied {
             // Lock-step applies each command at its sampling instant + tau by construction: the
             // wall-clock figures there are the exchange's, not a delay of the plant's input.
-            Some(l) if mode == "realtime" => {
-                input_delay_warning(l.p99, input_delay_us, period_s).into_iter().collect()
-            }
+            Some(l) if mode == "realtime" => input_delay_warning(l.p99, input_delay_us, period_s)
+                .into_iter()
+                .collect(),
             _ => Vec::new(),
         };
         Self {
@@ -450,8 +447,14 @@ mod tests {
         assert_eq!(back.input_delay_us, 0.0);
         assert!(back.warnings.is_empty());
         let text = sample_summary().to_text();
-        assert!(text.contains("the design's input delay 80.0 us (0.008 of the period)"), "{text}");
-        assert!(text.contains("over the period: p50 0.030, p99 0.050"), "{text}");
+        assert!(
+            text.contains("the design's input delay 80.0 us (0.008 of the period)"),
+            "{text}"
+        );
+        assert!(
+            text.contains("over the period: p50 0.030, p99 0.050"),
+            "{text}"
+        );
         assert!(text.contains("warning: w"), "{text}");
     }
 

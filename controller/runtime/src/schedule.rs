@@ -396,7 +396,13 @@ mod tests {
     fn law_is_feedforward_minus_gain_times_error() {
         let e = entry();
         let x = Vector4::new(1.1, 1.9, 0.2, -0.1);
-        let (u, sat) = control_law(&e, &e.u_ff, &x, &Vector2::zeros(), &Vector2::new(100.0, 100.0));
+        let (u, sat) = control_law(
+            &e,
+            &e.u_ff,
+            &x,
+            &Vector2::zeros(),
+            &Vector2::new(100.0, 100.0),
+        );
         // u1 = 0.5 - (10*0.1 + 1*0.2) = -0.7; u2 = -0.5 - (20*(-0.1) + 2*(-0.1)) = 1.7
         assert!(
             (u[0] + 0.7).abs() < 1e-12 && (u[1] - 1.7).abs() < 1e-12,
@@ -453,8 +459,14 @@ mod tests {
         p.hold_gain_u = vec![9.0, 8.0, 7.0, 6.0];
         let s = Schedule::<4, 2>::from_table(&table(&p), "xy-table", 100_000_000).unwrap();
         assert_eq!(s.input_delay_ns(), 8_000_000);
-        assert_eq!(s.entry(1).gain_u, nalgebra::Matrix2::new(4.0, 5.0, 6.0, 7.0));
-        assert_eq!(s.entry(2).gain_u, nalgebra::Matrix2::new(9.0, 8.0, 7.0, 6.0));
+        assert_eq!(
+            s.entry(1).gain_u,
+            nalgebra::Matrix2::new(4.0, 5.0, 6.0, 7.0)
+        );
+        assert_eq!(
+            s.entry(2).gain_u,
+            nalgebra::Matrix2::new(9.0, 8.0, 7.0, 6.0)
+        );
     }
 
     #[test]

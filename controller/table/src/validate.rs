@@ -190,8 +190,20 @@ impl GainTable {
                     input_delay_ns: period.input_delay_ns,
                 });
             }
-            check_array(period_ns, "gain_u", "N × m × m", &period.gain_u, big_n * m * m)?;
-            check_array(period_ns, "hold_gain_u", "m × m", &period.hold_gain_u, m * m)?;
+            check_array(
+                period_ns,
+                "gain_u",
+                "N × m × m",
+                &period.gain_u,
+                big_n * m * m,
+            )?;
+            check_array(
+                period_ns,
+                "hold_gain_u",
+                "m × m",
+                &period.hold_gain_u,
+                m * m,
+            )?;
             if let Some(est) = &period.estimator {
                 if p == 0 {
                     return Err(InvalidTable::EstimatorWithoutOutputs { period_ns });
