@@ -32,7 +32,7 @@ use crate::kalman;
 use crate::linearize::jacobians;
 use crate::spec::DesignSpec;
 use gain_table::{EstimatorTable, GainTable, PeriodTable};
-use nalgebra::{Matrix2, Matrix4, SMatrix, Vector4};
+use nalgebra::{Matrix2, Matrix4, SMatrix, Vector2, Vector4};
 use plant_model::config::PlantConfig;
 use plant_model::integrate::rk4_substeps;
 
@@ -67,6 +67,20 @@ pub fn design_lqg(
     for (done, &period_ns) in spec.periods_ns.iter().enumerate() {
         let t_s = period_ns as f64 * 1e-9;
         let n_int = (t_final_ns / period_ns) as usize;
+        if spec.input_delay_ns > 0 {
+            let w = Weights {
+                q0: &q0m,
+                r0: &r0,
+                f0: &f0,
+                xi: &xi,
+                sigma0: &sigma0,
+            };
+            periods.push(delayed_period(
+                &arm, &nominal, spec, lqg, &w, period_ns, n_int,
+            )?);
+            progress(done + 1, spec.periods_ns.len());
+            continue;
+        }
         // 1. The ideal input-state response.
         let mut u0 = Vec::with_capacity(n_int);
         for k in 0..n_int {
@@ -119,10 +133,14 @@ pub fn design_lqg(
         let (a_end, b_end) = jacobians(&arm, t_f, &x_end, &nominal.hold_input());
         let hold_d = dlq::discretize_lti(&a_end, &b_end, &q0m, &r0, t_s)?;
         let (hold, _) = dlq::regulator_steady(&hold_d)?;
+        let predictor: Vec<PredictorInterval> = intervals
+            .iter()
+            .map(|d| (d.phi, d.gamma, SMatrix::zeros()))
+            .collect();
         let estimator = if lqg.angles_only {
-            estimator_table::<2>(&intervals, &xis, &lqg.theta, &sigma0)?
+            estimator_table::<2>(&predictor, &xis, &lqg.theta, &sigma0)?
         } else {
-            estimator_table::<4>(&intervals, &xis, &lqg.theta, &sigma0)?
+            estimator_table::<4>(&predictor, &xis, &lqg.theta, &sigma0)?
         };
         let flat = |m: &SMatrix<f64, 2, 4>| {
             (0..2)
@@ -148,9 +166,157 @@ pub fn design_lqg(
     assemble_table(plant, spec, (4, 2, p as u32), t_final_ns, periods)
 }
 
+/// The design's weights and noise model.
+struct Weights<'a> {
+    q0: &'a Matrix4<f64>,
+    r0: &'a Matrix2<f64>,
+    f0: &'a Matrix4<f64>,
+    xi: &'a Matrix4<f64>,
+    sigma0: &'a Matrix4<f64>,
+}
+
+/// One period's table for the input delay `tau = spec.input_delay_ns > 0`
+/// ([`crate::dlq::delay`]): the ideal response `x0` is the model's to `u0` applied at
+/// `t_k + tau` (`u0_{k-1}` over `[t_k, t_k + tau)`, `u0_{-1} = 0`, the input before the motion
+/// as the tick counts it); each interval is linearized and discretized in its two pieces (the
+/// old input's and the new one's, `substeps` each) and joined ([`dlq::delay::from_pieces`]),
+/// the noise integral too (`Xi = Phi2 Xi1 Phi2' + Xi2`); the regulator acts on
+/// `[dx_k; du_{k-1}]` (`K_x`, `K_u`), and the predictor adds `Gamma1_k du_{k-1}` (its gain is the
+/// undelayed recursion's on the joined `Phi_k`: the input does not enter the covariances).
+fn delayed_period(
+    arm: &plant_model::arm::TwoLinkArm,
+    nominal: &Nominal,
+    spec: &DesignSpec,
+    lqg: &crate::spec::LqgSpec,
+    w: &Weights<'_>,
+    period_ns: u64,
+    n_int: usize,
+) -> Result<PeriodTable, DesignError> {
+    use crate::dlq::TrackerIntegrals;
+    use crate::dlq::delay;
+    let t_s = period_ns as f64 * 1e-9;
+    let tau_s = spec.input_delay_ns as f64 * 1e-9;
+    let substeps = spec.substeps;
+    let mut u0 = Vec::with_capacity(n_int);
+    for k in 0..n_int {
+        let u = nominal.interval_input(k, t_s);
+        for j in 0..2 {
+            if u[j].abs() > lqg.plan_bounds[j] {
+                return Err(DesignError::BeyondBounds {
+                    period_ms: t_s * 1e3,
+                    k,
+                    input: j + 1,
+                    value: u[j],
+                    bound: lqg.plan_bounds[j],
+                });
+            }
+        }
+        u0.push(u);
+    }
+    // x0 on the half sub-steps of each piece: (start, step, input, states).
+    let grid = 2 * substeps as usize;
+    let mut pieces: Vec<(f64, f64, Vector2<f64>, Vec<Vector4<f64>>)> =
+        Vec::with_capacity(2 * n_int);
+    let mut x = nominal.initial_state();
+    let mut u_prev = Vector2::zeros();
+    for (k, u) in u0.iter().enumerate() {
+        let t_k = k as f64 * t_s;
+        for (start, len, input) in [(t_k, tau_s, u_prev), (t_k + tau_s, t_s - tau_s, *u)] {
+            let h = len / grid as f64;
+            let mut states = Vec::with_capacity(grid + 1);
+            states.push(x);
+            for j in 0..grid {
+                x = rk4_substeps(arm, start + j as f64 * h, &x, &input, h, 20);
+                states.push(x);
+            }
+            pieces.push((start, h, input, states));
+        }
+        u_prev = *u;
+    }
+    let x_end = x;
+    let mut delayed = Vec::with_capacity(n_int);
+    let mut predictor: Vec<PredictorInterval> = Vec::with_capacity(n_int);
+    let mut xis = Vec::with_capacity(n_int);
+    let zero_ti = TrackerIntegrals {
+        l: Vector4::zeros(),
+        t: Vector2::zeros(),
+        x: 0.0,
+    };
+    for k in 0..n_int {
+        let mut parts = [(
+            Discretized::<4, 2> {
+                phi: Matrix4::zeros(),
+                gamma: SMatrix::zeros(),
+                qk: Matrix4::zeros(),
+                mk: SMatrix::zeros(),
+                rk: Matrix2::zeros(),
+            },
+            Matrix4::zeros(),
+        ); 2];
+        for (i, part) in parts.iter_mut().enumerate() {
+            let (start, h, input, states) = &pieces[2 * k + i];
+            let ab = |t: f64| {
+                let j = (((t - start) / h).round().max(0.0) as usize).min(grid);
+                jacobians(arm, t, &states[j], input)
+            };
+            let len = h * grid as f64;
+            let (d, _) = dlq::discretize_tv(ab, w.q0, w.r0, *start, len, substeps, None)?;
+            let xi_p = kalman::noise_integral_tv(|t| ab(t).0, w.xi, *start, len, substeps);
+            *part = (d, xi_p);
+        }
+        let [(p1, xi1), (p2, xi2)] = parts;
+        let (d, _) = delay::from_pieces((&p1, &zero_ti), (&p2, &zero_ti), t_s, tau_s);
+        xis.push(p2.phi * xi1 * p2.phi.transpose() + xi2);
+        predictor.push((d.phi, d.gamma0, d.gamma1));
+        delayed.push(d);
+    }
+    let (gains, _) = delay::regulator_delayed::<4, 2, 6>(&delayed, w.f0)?;
+    let gains: Vec<_> = gains.iter().map(delay::split_gain::<4, 2, 6>).collect();
+    let (a_end, b_end) = jacobians(arm, nominal.t_final_s(), &x_end, &nominal.hold_input());
+    let hold_d = delay::discretize_lti_delayed(&a_end, &b_end, w.q0, w.r0, t_s, tau_s)?;
+    let (hold, _) = delay::regulator_delayed_steady::<4, 2, 6>(&hold_d)?;
+    let hold = delay::split_gain::<4, 2, 6>(&hold);
+    let estimator = if lqg.angles_only {
+        estimator_table::<2>(&predictor, &xis, &lqg.theta, w.sigma0)?
+    } else {
+        estimator_table::<4>(&predictor, &xis, &lqg.theta, w.sigma0)?
+    };
+    let rows = |m: &dyn Fn(usize, usize) -> f64, r: usize, c: usize| {
+        (0..r)
+            .flat_map(|i| (0..c).map(move |j| (i, j)))
+            .map(|(i, j)| m(i, j))
+            .collect::<Vec<_>>()
+    };
+    let x_ref = (0..n_int)
+        .flat_map(|k| pieces[2 * k].3[0].iter().copied().collect::<Vec<_>>())
+        .chain(x_end.iter().copied())
+        .collect();
+    Ok(PeriodTable {
+        period_ns,
+        horizon: n_int as u32,
+        gain: gains
+            .iter()
+            .flat_map(|g| rows(&|i, j| g.kx[(i, j)], 2, 4))
+            .collect(),
+        u_ff: u0.iter().flat_map(|u| [u[0], u[1]]).collect(),
+        x_ref,
+        hold_gain: rows(&|i, j| hold.kx[(i, j)], 2, 4),
+        input_delay_ns: spec.input_delay_ns,
+        gain_u: gains
+            .iter()
+            .flat_map(|g| rows(&|i, j| g.ku[(i, j)], 2, 2))
+            .collect(),
+        hold_gain_u: rows(&|i, j| hold.ku[(i, j)], 2, 2),
+        estimator: Some(estimator),
+    })
+}
+
+/// Per interval `Phi_k`, `Gamma_k` (or `Gamma0_k`) and `Gamma1_k` (zero without input delay).
+type PredictorInterval = (Matrix4<f64>, SMatrix<f64, 4, 2>, SMatrix<f64, 4, 2>);
+
 /// The predictor over the intervals with `P` outputs (the first `P` states measured).
 fn estimator_table<const P: usize>(
-    intervals: &[Discretized<4, 2>],
+    intervals: &[PredictorInterval],
     xis: &[Matrix4<f64>],
     theta: &[f64],
     sigma0: &Matrix4<f64>,
@@ -160,7 +326,7 @@ fn estimator_table<const P: usize>(
     let rows: Vec<_> = intervals
         .iter()
         .zip(xis)
-        .map(|(d, x)| (d.phi, c, *x))
+        .map(|(d, x)| (d.0, c, *x))
         .collect();
     let (h, _) = kalman::predictor(&rows, &theta, sigma0)?;
     let n = intervals.len();
@@ -168,10 +334,17 @@ fn estimator_table<const P: usize>(
         phi_minus_hc: Vec::with_capacity(n * 16),
         h: Vec::with_capacity(n * 4 * P),
         gamma: Vec::with_capacity(n * 8),
+        gamma1: Vec::with_capacity(n * 8),
         c: Vec::with_capacity(n * P * 4),
     };
+    let block = |m: &SMatrix<f64, 4, 2>| {
+        (0..4)
+            .flat_map(|i| (0..2).map(move |j| (i, j)))
+            .map(|(i, j)| m[(i, j)])
+            .collect::<Vec<_>>()
+    };
     for k in 0..n {
-        let a = intervals[k].phi - h[k] * c;
+        let a = intervals[k].0 - h[k] * c;
         t.phi_minus_hc
             .extend((0..4).flat_map(|i| (0..4).map(move |j| a[(i, j)])));
         t.h.extend(
@@ -179,11 +352,8 @@ fn estimator_table<const P: usize>(
                 .flat_map(|i| (0..P).map(move |j| (i, j)))
                 .map(|(i, j)| h[k][(i, j)]),
         );
-        t.gamma.extend(
-            (0..4)
-                .flat_map(|i| (0..2).map(move |j| (i, j)))
-                .map(|(i, j)| intervals[k].gamma[(i, j)]),
-        );
+        t.gamma.extend(block(&intervals[k].1));
+        t.gamma1.extend(block(&intervals[k].2));
         t.c.extend(
             (0..P)
                 .flat_map(|i| (0..4).map(move |j| (i, j)))

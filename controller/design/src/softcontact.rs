@@ -512,6 +512,7 @@ pub fn design_soft_contact(
                 phi_minus_hc: (0..n).flat_map(|_| est_a.iter().copied()).collect(),
                 h: (0..n).flat_map(|_| est_h.iter().copied()).collect(),
                 gamma: (0..n).flat_map(|_| est_g.iter().copied()).collect(),
+                gamma1: vec![0.0; n * 4],
                 c: (0..n).flat_map(|_| est_c.iter().copied()).collect(),
             }),
         });

@@ -518,9 +518,6 @@ impl RawDesign {
                 RawDesignKind::Perturbation if arm => Some(
                     "kind = \"perturbation\" on an arm does not take an input delay yet (the X-Y table's does): remove design.input_delay or set it to \"0s\"",
                 ),
-                RawDesignKind::Lqg => Some(
-                    "kind = \"lqg\" does not take an input delay yet (its predictor needs the split Gamma0, Gamma1 in the table): remove design.input_delay or set it to \"0s\"",
-                ),
                 _ => None,
             };
             if let Some(why) = refused {
@@ -767,7 +764,6 @@ mod tests {
     fn kinds_without_a_delayed_design_refuse_a_positive_input_delay() {
         for name in [
             "linear-motor-soft-position.toml",
-            "ibm7535-lqg-70ms.toml",
             "arm-vertical-gravity-regions.toml",
             "arm-vertical-perturbation.toml",
         ] {

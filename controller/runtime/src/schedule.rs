@@ -41,8 +41,10 @@ pub struct EstimatorEntry<const NX: usize, const NU: usize> {
     pub a: SMatrix<f64, NX, NX>,
     /// `H_k`, the predictor gain.
     pub h: SMatrix<f64, NX, NX>,
-    /// `Gamma_k`.
+    /// `Gamma_k` (with an input delay `Gamma0_k`, the input's from `t_k + tau`).
     pub gamma: SMatrix<f64, NX, NU>,
+    /// `Gamma1_k`, the previous input's over `[t_k, t_k + tau)` (zero without input delay).
+    pub gamma1: SMatrix<f64, NX, NU>,
     /// `C_k`.
     pub c: SMatrix<f64, NX, NX>,
 }
@@ -199,6 +201,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
                     a: SMatrix::from_row_slice(e.phi_minus_hc_at(k, NX)),
                     h: SMatrix::from_fn(|i, j| if j < np { hk[i * np + j] } else { 0.0 }),
                     gamma: SMatrix::from_row_slice(e.gamma_at(k, NX, NU)),
+                    gamma1: SMatrix::from_row_slice(e.gamma1_at(k, NX, NU)),
                     c: SMatrix::from_fn(|i, j| if i < np { ck[i * NX + j] } else { 0.0 }),
                 });
             }

@@ -397,6 +397,7 @@ mod tests {
                 a: Matrix2::identity() * 0.5,
                 h: Matrix2::identity() * 0.5,
                 gamma: Matrix2x1::zeros(),
+                gamma1: Matrix2x1::zeros(),
                 c: Matrix2::identity(),
             }],
         };

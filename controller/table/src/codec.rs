@@ -3,7 +3,8 @@
 //! or decodes it.
 //!
 //! Versions: 2 (written) adds to each period the input delay and the `K_u` blocks
-//! (`input_delay_ns`, `gain_u`, `hold_gain_u`); a version 1 file is still read, migrated to a
+//! (`input_delay_ns`, `gain_u`, `hold_gain_u`) and to the estimator the previous input's
+//! `gamma1`; a version 1 file is still read, migrated to a
 //! table designed for no input delay (`input_delay_ns = 0`, the `K_u` blocks zero).
 
 use crate::show::show_magic;
@@ -21,6 +22,15 @@ pub const FORMAT_VERSION: u32 = 2;
 /// The oldest format version this build still reads (migrated on decode).
 pub const OLDEST_READ_VERSION: u32 = 1;
 
+/// The estimator of a version 1 table: no `Gamma1`.
+#[derive(Deserialize)]
+struct EstimatorTableV1 {
+    phi_minus_hc: Vec<f64>,
+    h: Vec<f64>,
+    gamma: Vec<f64>,
+    c: Vec<f64>,
+}
+
 /// A period of a version 1 table: no input delay, no `K_u` blocks.
 #[derive(Deserialize)]
 struct PeriodTableV1 {
@@ -30,7 +40,7 @@ struct PeriodTableV1 {
     u_ff: Vec<f64>,
     x_ref: Vec<f64>,
     hold_gain: Vec<f64>,
-    estimator: Option<EstimatorTable>,
+    estimator: Option<EstimatorTableV1>,
 }
 
 /// A version 1 table.
@@ -59,7 +69,13 @@ impl GainTableV1 {
                     u_ff: p.u_ff,
                     x_ref: p.x_ref,
                     hold_gain: p.hold_gain,
-                    estimator: p.estimator,
+                    estimator: p.estimator.map(|e| EstimatorTable {
+                        gamma1: vec![0.0; e.gamma.len()],
+                        phi_minus_hc: e.phi_minus_hc,
+                        h: e.h,
+                        gamma: e.gamma,
+                        c: e.c,
+                    }),
                 })
                 .collect(),
         }
@@ -274,6 +290,13 @@ mod tests {
     #[test]
     fn a_version_1_table_is_read_as_one_without_input_delay() {
         #[derive(serde::Serialize)]
+        struct E<'a> {
+            phi_minus_hc: &'a [f64],
+            h: &'a [f64],
+            gamma: &'a [f64],
+            c: &'a [f64],
+        }
+        #[derive(serde::Serialize)]
         struct P<'a> {
             period_ns: u64,
             horizon: u32,
@@ -281,7 +304,7 @@ mod tests {
             u_ff: &'a [f64],
             x_ref: &'a [f64],
             hold_gain: &'a [f64],
-            estimator: &'a Option<EstimatorTable>,
+            estimator: Option<E<'a>>,
         }
         #[derive(serde::Serialize)]
         struct T<'a> {
@@ -293,6 +316,9 @@ mod tests {
             p.input_delay_ns = 0;
             p.gain_u.iter_mut().for_each(|v| *v = 0.0);
             p.hold_gain_u.iter_mut().for_each(|v| *v = 0.0);
+            if let Some(e) = p.estimator.as_mut() {
+                e.gamma1.iter_mut().for_each(|v| *v = 0.0);
+            }
         }
         let old = T {
             header: &table.header,
@@ -306,7 +332,12 @@ mod tests {
                     u_ff: &p.u_ff,
                     x_ref: &p.x_ref,
                     hold_gain: &p.hold_gain,
-                    estimator: &p.estimator,
+                    estimator: p.estimator.as_ref().map(|e| E {
+                        phi_minus_hc: &e.phi_minus_hc,
+                        h: &e.h,
+                        gamma: &e.gamma,
+                        c: &e.c,
+                    }),
                 })
                 .collect(),
         };

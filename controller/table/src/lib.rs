@@ -38,7 +38,8 @@
 //! | `hold_gain_u` | m·m | the hold gain's `K_u` block |
 //! | `estimator.phi_minus_hc` | N·n·n | `Phi_k - H_k C_k` |
 //! | `estimator.h` | N·n·p | `H_k` |
-//! | `estimator.gamma` | N·n·m | `Gamma_k` |
+//! | `estimator.gamma` | N·n·m | `Gamma_k` (with an input delay `Gamma0_k`) |
+//! | `estimator.gamma1` | N·n·m | `Gamma1_k`, the previous input's (zeros without input delay) |
 //! | `estimator.c` | N·p·n | `C_k` |
 //!
 //! Each period also holds `input_delay_ns`, the delay `tau` (`0 <= tau < period`) from the

@@ -39,6 +39,7 @@ pub(crate) fn period(period_ns: u64, with_estimator: bool, seed: u64) -> PeriodT
             phi_minus_hc: values(big_n * n * n, seed + 4),
             h: values(big_n * n * p, seed + 5),
             gamma: values(big_n * n * m, seed + 6),
+            gamma1: values(big_n * n * m, seed + 10),
             c: values(big_n * p * n, seed + 7),
         }),
     }

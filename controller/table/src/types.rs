@@ -39,8 +39,12 @@ pub struct EstimatorTable {
     pub phi_minus_hc: Vec<f64>,
     /// Predictor gains `H_k`, N × n × p.
     pub h: Vec<f64>,
-    /// Input matrices `Gamma_k`, N × n × m.
+    /// Input matrices `Gamma_k`, N × n × m (with an input delay: `Gamma0_k`, the input's over
+    /// `[t_k + tau, t_{k+1})`).
     pub gamma: Vec<f64>,
+    /// The previous input's `Gamma1_k` (over `[t_k, t_k + tau)`), N × n × m: the prediction
+    /// adds `Gamma1_k (u_{k-1} - u0_{k-1})`; zeros without input delay (format version 2).
+    pub gamma1: Vec<f64>,
     /// Output matrices `C_k`, N × p × n.
     pub c: Vec<f64>,
 }
@@ -144,6 +148,13 @@ impl EstimatorTable {
     pub fn gamma_at(&self, k: usize, n: usize, m: usize) -> &[f64] {
         let block = n * m;
         &self.gamma[k * block..(k + 1) * block]
+    }
+
+    /// `Gamma1_k`, n×m row-major. Panics if `k` is out of range.
+    #[inline]
+    pub fn gamma1_at(&self, k: usize, n: usize, m: usize) -> &[f64] {
+        let block = n * m;
+        &self.gamma1[k * block..(k + 1) * block]
     }
 
     /// `C_k`, p×n row-major. Panics if `k` is out of range.

@@ -223,6 +223,13 @@ impl GainTable {
                     &est.gamma,
                     big_n * n * m,
                 )?;
+                check_array(
+                    period_ns,
+                    "estimator.gamma1",
+                    "N × n × m",
+                    &est.gamma1,
+                    big_n * n * m,
+                )?;
                 check_array(period_ns, "estimator.c", "N × p × n", &est.c, big_n * p * n)?;
             }
         }
@@ -245,7 +252,12 @@ mod tests {
     #[test]
     fn validate_refuses_wrong_array_lengths() {
         type Pick = fn(&mut PeriodTable) -> &mut Vec<f64>;
-        let cases: [(&str, Pick, u64); 10] = [
+        let cases: [(&str, Pick, u64); 11] = [
+            (
+                "estimator.gamma1",
+                |p| &mut p.estimator.as_mut().unwrap().gamma1,
+                20 * 4 * 2,
+            ),
             ("gain", |p| &mut p.gain, 20 * 2 * 4),
             ("gain_u", |p| &mut p.gain_u, 20 * 2 * 2),
             ("hold_gain_u", |p| &mut p.hold_gain_u, 2 * 2),

@@ -681,3 +681,105 @@ fn design_regions_fields_are_validated_by_name() {
 fn design(plant: &PlantConfig, spec: &DesignSpec) -> Result<GainTable, DesignError> {
     crate::design(plant, spec, |_, _| {})
 }
+
+/// The LQG compensator as the tick runs it (the estimate, `u = u0 - K_x (x^ - x0) -
+/// K_u (u_(k-1) - u0_(k-1))` clamped, the prediction with `Gamma1`) on the nonlinear arm whose
+/// input changes at `t_k + tau_s` (the previous one held before), from `x0(0) + offset`:
+/// the RMS joint-angle error against the table's `x0` over the samples.
+fn run_lqg_delayed(plant: &PlantConfig, p: &PeriodTable, tau_s: f64, offset: [f64; 2]) -> f64 {
+    type M42 = SMatrix<f64, 4, 2>;
+    let arm = nominal_arm(plant).unwrap();
+    let b = plant.preset.input_bounds();
+    let e = p.estimator.as_ref().unwrap();
+    let t_s = p.period_s();
+    let mut x = Vector4::from_column_slice(p.x_ref_at(0, 4));
+    x[0] += offset[0];
+    x[1] += offset[1];
+    let (mut dx_hat, mut u_prev, mut u_ff_prev) =
+        (Vector4::zeros(), Vector2::zeros(), Vector2::zeros());
+    let mut sum = 0.0f64;
+    for k in 0..p.horizon as usize {
+        let xr = Vector4::from_column_slice(p.x_ref_at(k, 4));
+        sum += (x[0] - xr[0]).powi(2) + (x[1] - xr[1]).powi(2);
+        let kx = Gain::from_row_slice(p.gain_at(k, 4, 2));
+        let ku = Matrix2::from_row_slice(p.gain_u_at(k, 2));
+        let u_ff = Vector2::from_column_slice(p.u_ff_at(k, 2));
+        let a = Matrix4::from_row_slice(e.phi_minus_hc_at(k, 4));
+        let h = Matrix4::from_row_slice(e.h_at(k, 4, 4));
+        let c = Matrix4::from_row_slice(e.c_at(k, 4, 4));
+        let (g0, g1) = (
+            M42::from_row_slice(e.gamma_at(k, 4, 2)),
+            M42::from_row_slice(e.gamma1_at(k, 4, 2)),
+        );
+        let du_prev = u_prev - u_ff_prev;
+        let dy = x - c * xr;
+        let x_hat = xr + dx_hat;
+        let mut u = u_ff - kx * (x_hat - xr) - ku * du_prev;
+        for j in 0..2 {
+            u[j] = u[j].clamp(-b[j], b[j]);
+        }
+        dx_hat = a * dx_hat + h * dy + g0 * (u - u_ff) + g1 * du_prev;
+        let t_k = k as f64 * t_s;
+        x = rk4_substeps(&arm, t_k, &x, &u_prev, tau_s, 10);
+        x = rk4_substeps(&arm, t_k + tau_s, &x, &u, t_s - tau_s, 10);
+        (u_prev, u_ff_prev) = (u, u_ff);
+    }
+    let xr = p.x_ref_at(p.horizon as usize, 4);
+    sum += (x[0] - xr[0]).powi(2) + (x[1] - xr[1]).powi(2);
+    (sum / (2.0 * (p.horizon as f64 + 1.0))).sqrt()
+}
+
+/// `[design] input_delay` on the LQG compensator: without it `K_u` and `Gamma1` are zero;
+/// with half the period the table's `x0` is the response of the delayed model to `u0`, and its
+/// compensator keeps the delayed nonlinear arm nearer its nominal than the undelayed design's.
+#[test]
+fn the_lqg_compensator_for_an_input_delay_beats_the_undelayed_one_on_the_delayed_arm() {
+    let (plant, mut spec) = ibm_lqg();
+    let undelayed = design(&plant, &spec).unwrap();
+    let p0 = &undelayed.periods[0];
+    assert_eq!(p0.input_delay_ns, 0);
+    assert!(p0.gain_u.iter().chain(&p0.hold_gain_u).all(|v| *v == 0.0));
+    assert!(
+        p0.estimator
+            .as_ref()
+            .unwrap()
+            .gamma1
+            .iter()
+            .all(|v| *v == 0.0)
+    );
+    let tau_s = 0.035;
+    spec.input_delay_ns = 35_000_000;
+    let delayed = design(&plant, &spec).unwrap();
+    let p = &delayed.periods[0];
+    assert_eq!(p.input_delay_ns, 35_000_000);
+    assert!(p.gain_u.iter().any(|v| *v != 0.0));
+    assert!(
+        p.estimator
+            .as_ref()
+            .unwrap()
+            .gamma1
+            .iter()
+            .any(|v| *v != 0.0)
+    );
+    // x0 is the delayed model's response to u0 (u0_{-1} = 0).
+    let arm = nominal_arm(&plant).unwrap();
+    let mut x = Vector4::from_column_slice(p.x_ref_at(0, 4));
+    let mut u_prev = Vector2::zeros();
+    for k in 0..p.horizon as usize {
+        let u = Vector2::from_column_slice(p.u_ff_at(k, 2));
+        let t_k = k as f64 * 0.07;
+        x = rk4_substeps(&arm, t_k, &x, &u_prev, tau_s, 400);
+        x = rk4_substeps(&arm, t_k + tau_s, &x, &u, 0.07 - tau_s, 400);
+        u_prev = u;
+        let want = Vector4::from_column_slice(p.x_ref_at(k + 1, 4));
+        assert!((x - want).amax() < 1e-9, "k = {k}: {x} vs {want}");
+    }
+    let offset = [0.05, -0.05];
+    let with = run_lqg_delayed(&plant, p, tau_s, offset);
+    let without = run_lqg_delayed(&plant, p0, tau_s, offset);
+    let nominal = run_lqg_delayed(&plant, p0, 0.0, offset);
+    eprintln!(
+        "LQG, 70 ms, tau = 35 ms: RMS angle error {with:.4e} rad (designed for tau), {without:.4e} (designed for 0; on the undelayed arm {nominal:.4e})"
+    );
+    assert!(with < without, "{with} not below {without}");
+}

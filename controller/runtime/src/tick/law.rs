@@ -92,8 +92,10 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 let dy = y - e.c * x_ref;
                 let x_hat = x_ref + self.dx_hat;
                 let (u, sat) = control_law(&entry, &u_ff, &x_hat, &du_prev, &self.u_max);
-                // The prediction for the next sample, with the input really applied.
-                self.dx_hat = e.a * self.dx_hat + e.h * dy + e.gamma * (u - u_ff);
+                // The prediction for the next sample, with the inputs really applied (with an
+                // input delay, the previous one over the interval's first tau).
+                self.dx_hat =
+                    e.a * self.dx_hat + e.h * dy + e.gamma * (u - u_ff) + e.gamma1 * du_prev;
                 (x_hat, u, sat)
             }
         };
