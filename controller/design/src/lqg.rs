@@ -166,6 +166,10 @@ pub fn design_lqg(
     assemble_table(plant, spec, (4, 2, p as u32), t_final_ns, periods)
 }
 
+/// One piece of an interval: its start, half sub-step, input and the states `x0` on its half
+/// sub-steps.
+type Piece = (f64, f64, Vector2<f64>, Vec<Vector4<f64>>);
+
 /// The design's weights and noise model.
 struct Weights<'a> {
     q0: &'a Matrix4<f64>,
@@ -215,8 +219,7 @@ fn delayed_period(
     }
     // x0 on the half sub-steps of each piece: (start, step, input, states).
     let grid = 2 * substeps as usize;
-    let mut pieces: Vec<(f64, f64, Vector2<f64>, Vec<Vector4<f64>>)> =
-        Vec::with_capacity(2 * n_int);
+    let mut pieces: Vec<Piece> = Vec::with_capacity(2 * n_int);
     let mut x = nominal.initial_state();
     let mut u_prev = Vector2::zeros();
     for (k, u) in u0.iter().enumerate() {
