@@ -525,6 +525,7 @@ async fn supervise<const NX: usize, const NU: usize>(
         },
         live: settings.live.clone(),
         periods_ns: ticker.periods_ns().collect(),
+        input_delay_ns: ticker.schedule().input_delay_ns(),
         k_final: ticker.k_final(),
         started: std::time::Instant::now(),
     });

@@ -128,6 +128,8 @@ pub struct PlaneContext {
     pub live: Arc<Live>,
     /// The periods with a table (a swap to another is refused), ns.
     pub periods_ns: Vec<u64>,
+    /// The input delay the table was designed for (`[design] input_delay`), ns.
+    pub input_delay_ns: u64,
     pub k_final: u64,
     pub started: Instant,
     /// The run's stop flag: `stop` sets it too, so a daemon still waiting for its plant (not
@@ -494,6 +496,27 @@ pub fn parse_request(line: &[u8]) -> Result<(Value, Request), RequestError> {
     Ok((id, request))
 }
 
+/// `stats`: the collector's snapshot, and beside it the design's input delay and the
+/// sampling -> applied figures (`round_trip`) over the current period.
+fn stats_reply(snap: Option<runtime::telemetry::StatsSnapshot>, ctx: &PlaneContext) -> Value {
+    let period_us = ctx.live.period_ns.load(Ordering::Relaxed) as f64 * 1e-3;
+    let round_trip = snap
+        .as_ref()
+        .and_then(|s| s.percentiles_us.get("round_trip").cloned().flatten());
+    let over = |f: fn(&runtime::figures::LatencyUs) -> f64| {
+        round_trip
+            .as_ref()
+            .filter(|_| period_us > 0.0)
+            .map(|l| f(l) / period_us)
+    };
+    json!({
+        "stats": snap,
+        "input_delay_us": ctx.input_delay_ns as f64 * 1e-3,
+        "round_trip_p50_over_period": over(|l| l.p50),
+        "round_trip_p99_over_period": over(|l| l.p99),
+    })
+}
+
 /// One request line to its reply line.
 pub async fn handle(line: &[u8], ctx: &PlaneContext, tx: &mpsc::Sender<ToLoop>) -> String {
     let (id, request) = match parse_request(line) {
@@ -504,7 +527,7 @@ pub async fn handle(line: &[u8], ctx: &PlaneContext, tx: &mpsc::Sender<ToLoop>) 
         Request::Status => return ok_reply(&id, status(ctx)),
         Request::Stats => {
             let snap = ctx.live.snapshot.lock().ok().and_then(|s| s.clone());
-            return ok_reply(&id, json!({ "stats": snap }));
+            return ok_reply(&id, stats_reply(snap, ctx));
         }
         Request::Record(on) => {
             ctx.live.recording.store(on, Ordering::Relaxed);
@@ -678,6 +701,7 @@ mod tests {
             mode: "lockstep".into(),
             live: Arc::default(),
             periods_ns: vec![60_000_000, 100_000_000],
+            input_delay_ns: 80_000,
             k_final: 10,
             started: Instant::now(),
             stop: Arc::default(),
@@ -694,6 +718,17 @@ mod tests {
         let reply = rt.block_on(handle(line.as_bytes(), &c, &tx));
         assert!(reply.ends_with('\n'));
         serde_json::from_str(&reply).unwrap()
+    }
+
+    #[test]
+    fn stats_carries_the_design_input_delay_beside_the_snapshot() {
+        let r = run(r#"{"id": 1, "req": "stats"}"#);
+        assert_eq!(r["ok"], true, "{r}");
+        let res = &r["result"];
+        assert_eq!(res["input_delay_us"], 80.0, "{r}");
+        // No snapshot yet: no figures, no ratios.
+        assert!(res["stats"].is_null() && res["round_trip_p99_over_period"].is_null());
+        assert!(res.get("round_trip_p50_over_period").is_some(), "{r}");
     }
 
     #[test]

@@ -290,6 +290,7 @@ fn both_real_time_loops_allocate_nothing_of_their_own_from_first_tick_to_last() 
         mode: "realtime".into(),
         live: live.clone(),
         periods_ns: periods_ns.clone(),
+        input_delay_ns: 0,
         k_final: MOTION_MS / PERIODS_MS[0],
         started: Instant::now(),
         stop: stop.clone(),
