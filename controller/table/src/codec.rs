@@ -114,7 +114,7 @@ pub enum DecodeError {
     #[error("not a gain table: the file starts with {} instead of \"RCTLGAIN\"", show_magic(.found))]
     BadMagic { found: [u8; 8] },
     #[error(
-        "unsupported gain-table format version {found}: this build reads versions {OLDEST_READ_VERSION} to {supported} (redesign the table with this build)"
+        "unsupported gain-table format version {found}: this build reads version {OLDEST_READ_VERSION} (migrated) to version {supported} (redesign the table with this build)"
     )]
     UnsupportedVersion { found: u32, supported: u32 },
     #[error("truncated: the header states a {stated}-byte payload, only {found} bytes follow it")]
@@ -282,7 +282,7 @@ mod tests {
         );
         let message = err.to_string();
         assert!(message.contains("version 7"), "{message}");
-        assert!(message.contains("versions 1 to 2"), "{message}");
+        assert!(message.contains("version 1 (migrated) to version 2"), "{message}");
     }
 
     /// A version 1 file (the payload of the old types, without the input delay and the `K_u`
