@@ -282,7 +282,10 @@ mod tests {
         );
         let message = err.to_string();
         assert!(message.contains("version 7"), "{message}");
-        assert!(message.contains("version 1 (migrated) to version 2"), "{message}");
+        assert!(
+            message.contains("version 1 (migrated) to version 2"),
+            "{message}"
+        );
     }
 
     /// A version 1 file (the payload of the old types, without the input delay and the `K_u`

@@ -50,22 +50,24 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         }
         let flags = self.advance(&law);
         let cmd = self.command(s, stamp_mono_ns, &law, flags);
-        self.remember_input(&cmd, &law.u_ff);
+        // Disarmed, no input is applied and none was planned: no deviation to correct.
+        let planned = (law.phase != Phase::Disarmed).then_some(&law.u_ff);
+        self.remember_input(&cmd, planned);
         self.record_law(s, &law, &cmd);
         cmd
     }
 
-    /// `u_(k-1)` and `u_ff_(k-1)` for the next tick's `K_u`.
-    fn remember_input(&mut self, cmd: &ActuatorCommand, u_ff: &nalgebra::SVector<f64, NU>) {
+    /// `u_(k-1)` and `u_ff_(k-1)` for the next tick's `K_u`: the command's inputs and the
+    /// feed-forward its law planned (without one, the inputs themselves: no deviation).
+    fn remember_input(&mut self, cmd: &ActuatorCommand, u_ff: Option<&nalgebra::SVector<f64, NU>>) {
         self.u_prev = nalgebra::SVector::from_fn(|i, _| cmd.inputs[i]);
-        self.u_ff_prev = *u_ff;
+        self.u_ff_prev = u_ff.copied().unwrap_or(self.u_prev);
     }
 
     /// The safe action and its trace row.
     fn tripped(&mut self, s: &PlantSample, stamp_mono_ns: u64) -> ActuatorCommand {
         let cmd = self.safe_command(s, stamp_mono_ns);
-        let u_ff = self.u_ff_prev;
-        self.remember_input(&cmd, &u_ff);
+        self.remember_input(&cmd, None);
         self.record_tripped(s, &cmd);
         cmd
     }

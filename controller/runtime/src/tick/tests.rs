@@ -376,3 +376,23 @@ fn the_law_acts_on_the_previous_inputs_deviation_and_keeps_it_across_a_swap() {
         &c2.inputs[..2]
     );
 }
+
+/// Disarmed (nothing applied, nothing planned) and tripped ticks leave no deviation for `K_u`.
+#[test]
+fn disarmed_and_tripped_ticks_leave_no_previous_input_deviation() {
+    let e = ScheduleEntry {
+        gain: Matrix2x4::zeros(),
+        gain_u: nalgebra::Matrix2::identity(),
+        u_ff: Vector2::new(3.0, -2.0),
+        x_ref: Vector4::zeros(),
+    };
+    let s = Schedule::new(10_000_000, vec![e], Vector2::zeros()).unwrap();
+    let mut t = Ticker::new(s, Vector2::new(25.0, 25.0), None, 5).start_disarmed();
+    let c = t.tick(&sample(0, [0.0; 4]), 0);
+    assert_ne!(c.flags & command_flags::DISABLED, 0);
+    assert_eq!(t.previous_input_deviation(), Vector2::zeros());
+    let mut t = ticker(None, 5);
+    t.tick(&sample(0, [f64::NAN, 0.0, 0.0, 0.0]), 0);
+    assert_eq!(t.phase(), Phase::Tripped);
+    assert_eq!(t.previous_input_deviation(), Vector2::zeros());
+}

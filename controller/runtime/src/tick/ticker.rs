@@ -91,7 +91,8 @@ pub struct Ticker<const NX: usize, const NU: usize> {
     pub(super) force: ForceState,
     /// `u_(k-1)`: the inputs of the last command published (kept across period swaps).
     pub(super) u_prev: SVector<f64, NU>,
-    /// `u_ff_(k-1)`: the feed-forward the last tick's law used (kept across period swaps).
+    /// `u_ff_(k-1)`: the feed-forward the last tick's law used (kept across period swaps);
+    /// after a disarmed or tripped tick, `u_(k-1)` itself (no deviation to correct).
     pub(super) u_ff_prev: SVector<f64, NU>,
 }
 
