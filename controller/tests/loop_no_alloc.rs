@@ -105,6 +105,7 @@ fn schedule(period_ms: u64) -> Schedule<4, 2> {
             let u = |i: usize| (END[i] * ddp + V[i] * END[i] * dp) / B[i];
             ScheduleEntry {
                 gain,
+                gain_u: nalgebra::SMatrix::zeros(),
                 u_ff: Vector2::new(u(0), u(1)),
                 x_ref: Vector4::new(END[0] * p, END[1] * p, END[0] * dp, END[1] * dp),
             }
@@ -290,6 +291,7 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
         mode: "realtime".into(),
         live: live.clone(),
         periods_ns: periods_ns.clone(),
+        input_delay_ns: 0,
         k_final: MOTION_MS / PERIODS_MS[0],
         started: Instant::now(),
         stop: stop.clone(),

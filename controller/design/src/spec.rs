@@ -35,6 +35,11 @@ pub struct RawDesign {
     /// Coulomb friction feed-forward (29b)-(32) (default true where the model has friction).
     #[serde(default)]
     pub coulomb_feedforward: Option<bool>,
+    /// The input delay `tau` from the sampling instant to the input's application (a
+    /// humantime duration such as `"80us"`, default 0, `0 <= tau <` every period): the design
+    /// is then for an input that changes at `t_k + tau` ([`crate::dlq::delay`]).
+    #[serde(default)]
+    pub input_delay: Option<String>,
     /// Tracker weights, diagonals, SI units: Q (per state), R (per input), H (per state).
     /// `kind = "soft_contact"` takes `r` only (the control weight of the pole placement).
     #[serde(default)]
@@ -226,6 +231,8 @@ pub struct DesignSpec {
     pub periods_ns: Vec<u64>,
     pub substeps: u32,
     pub coulomb_feedforward: bool,
+    /// The input delay `tau` designed for, in nanoseconds (`[design] input_delay`; 0 without).
+    pub input_delay_ns: u64,
     pub tracker: Weights,
     pub perturbation: Option<Weights>,
     pub lqg: Option<LqgSpec>,
@@ -479,6 +486,44 @@ impl RawDesign {
         if substeps == 0 {
             return Err(FieldError::new("design.substeps", "must be at least 1"));
         }
+        let input_delay_ns = match &self.input_delay {
+            None => 0,
+            Some(text) => humantime::parse_duration(text.trim())
+                .map_err(|e| {
+                    FieldError::new(
+                        "design.input_delay",
+                        format!("invalid duration {text:?}: {e}"),
+                    )
+                })?
+                .as_nanos() as u64,
+        };
+        if let Some(&shortest) = periods_ns.first()
+            && input_delay_ns >= shortest
+        {
+            return Err(FieldError::new(
+                "design.input_delay",
+                format!(
+                    "{input_delay_ns} ns is not below the shortest period {shortest} ns (0 <= input delay < every period)"
+                ),
+            ));
+        }
+        if input_delay_ns > 0 {
+            let refused = match self.kind {
+                RawDesignKind::SoftContact => Some(
+                    "kind = \"soft_contact\" (a pole placement) is designed for an input applied at the sampling instant: remove design.input_delay or set it to \"0s\"",
+                ),
+                RawDesignKind::GravityRegions => Some(
+                    "kind = \"gravity_regions\" does not take an input delay yet: remove design.input_delay or set it to \"0s\"",
+                ),
+                RawDesignKind::Perturbation if arm => Some(
+                    "kind = \"perturbation\" on an arm does not take an input delay yet (the X-Y table's does): remove design.input_delay or set it to \"0s\"",
+                ),
+                _ => None,
+            };
+            if let Some(why) = refused {
+                return Err(FieldError::new("design.input_delay", why));
+            }
+        }
         let soft_contact = match (self.kind, &self.soft_contact) {
             (RawDesignKind::SoftContact, None) => {
                 return Err(FieldError::new(
@@ -619,6 +664,7 @@ impl RawDesign {
             periods_ns,
             substeps,
             coulomb_feedforward: self.coulomb_feedforward.unwrap_or(true),
+            input_delay_ns,
             tracker: Weights {
                 q: self.q.clone(),
                 r: self.r.clone(),
@@ -663,4 +709,68 @@ pub fn reference(plant: &PlantConfig, spec: &DesignSpec) -> Result<Trajectory, D
             ));
         }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::testing::parse_pair;
+    use std::path::{Path, PathBuf};
+
+    fn shipped(name: &str) -> (PathBuf, String) {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs")
+            .join(name);
+        let text = std::fs::read_to_string(&path).unwrap();
+        (path, text)
+    }
+
+    /// The config with `input_delay = value` added to its `[design]`.
+    fn with_delay(name: &str, value: &str) -> Result<u64, String> {
+        let (path, text) = shipped(name);
+        let text = text.replacen(
+            "[design]\n",
+            &format!("[design]\ninput_delay = \"{value}\"\n"),
+            1,
+        );
+        parse_pair(&path, &text)
+            .map(|s| s.design.unwrap().input_delay_ns)
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn input_delay_defaults_to_zero_and_is_parsed_as_a_duration() {
+        let (path, text) = shipped("xy-tracker-60ms.toml");
+        let spec = parse_pair(&path, &text).unwrap().design.unwrap();
+        assert_eq!(spec.input_delay_ns, 0);
+        assert_eq!(with_delay("xy-tracker-60ms.toml", "80us"), Ok(80_000));
+        assert_eq!(with_delay("xy-tracker-60ms.toml", "0s"), Ok(0));
+        assert_eq!(
+            with_delay("xy-perturbation-100ms.toml", "1ms"),
+            Ok(1_000_000)
+        );
+    }
+
+    #[test]
+    fn input_delay_outside_zero_to_every_period_is_refused_naming_the_field() {
+        // The shortest period of xy-tracker-60ms.toml is 60 ms.
+        for bad in ["60ms", "70ms", "1s", "fast", "-1ms"] {
+            let e = with_delay("xy-tracker-60ms.toml", bad).unwrap_err();
+            assert!(e.contains("design.input_delay"), "{bad}: {e}");
+        }
+        assert!(with_delay("xy-tracker-60ms.toml", "59ms").is_ok());
+    }
+
+    #[test]
+    fn kinds_without_a_delayed_design_refuse_a_positive_input_delay() {
+        for name in [
+            "linear-motor-soft-position.toml",
+            "arm-vertical-gravity-regions.toml",
+            "arm-vertical-perturbation.toml",
+        ] {
+            let e = with_delay(name, "100us").unwrap_err();
+            assert!(e.contains("design.input_delay"), "{name}: {e}");
+            // Zero is what they are designed for.
+            assert_eq!(with_delay(name, "0s"), Ok(0), "{name}");
+        }
+    }
 }

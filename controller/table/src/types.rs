@@ -39,8 +39,12 @@ pub struct EstimatorTable {
     pub phi_minus_hc: Vec<f64>,
     /// Predictor gains `H_k`, N × n × p.
     pub h: Vec<f64>,
-    /// Input matrices `Gamma_k`, N × n × m.
+    /// Input matrices `Gamma_k`, N × n × m (with an input delay: `Gamma0_k`, the input's over
+    /// `[t_k + tau, t_{k+1})`).
     pub gamma: Vec<f64>,
+    /// The previous input's `Gamma1_k` (over `[t_k, t_k + tau)`), N × n × m: the prediction
+    /// adds `Gamma1_k (u_{k-1} - u0_{k-1})`; zeros without input delay (format version 2).
+    pub gamma1: Vec<f64>,
     /// Output matrices `C_k`, N × p × n.
     pub c: Vec<f64>,
 }
@@ -60,6 +64,15 @@ pub struct PeriodTable {
     pub x_ref: Vec<f64>,
     /// m × n regulator gain that holds `x_ref_N` after the final time.
     pub hold_gain: Vec<f64>,
+    /// The input delay `tau` the period was designed for, in nanoseconds (`0 <= tau < period`):
+    /// the input computed from the sample at `t_k` acts from `t_k + tau` (format version 2).
+    pub input_delay_ns: u64,
+    /// `K_u_k`, N × m × m, row-major per k: the gain on the previous input's deviation,
+    /// `u_k = u_ff_k - K_k (x_k - x_ref_k) - K_u_k (u_{k-1} - u_ff_{k-1})`; zeros when
+    /// `input_delay_ns = 0` (format version 2).
+    pub gain_u: Vec<f64>,
+    /// m × m: the hold gain's `K_u` block (zeros when `input_delay_ns = 0`).
+    pub hold_gain_u: Vec<f64>,
     /// The estimator's arrays, when the design has an estimator in the loop.
     pub estimator: Option<EstimatorTable>,
 }
@@ -81,6 +94,19 @@ impl PeriodTable {
     pub fn gain_at(&self, k: usize, n: usize, m: usize) -> &[f64] {
         let block = m * n;
         &self.gain[k * block..(k + 1) * block]
+    }
+
+    /// `K_u_k`, the m×m row-major gain on the previous input of interval `k`. Panics as
+    /// [`Self::gain_at`].
+    #[inline]
+    pub fn gain_u_at(&self, k: usize, m: usize) -> &[f64] {
+        let block = m * m;
+        &self.gain_u[k * block..(k + 1) * block]
+    }
+
+    /// The input delay in seconds.
+    pub fn input_delay_s(&self) -> f64 {
+        self.input_delay_ns as f64 / 1e9
     }
 
     /// `u_ff_k`, the feed-forward of interval `k` (m inputs). Panics as [`Self::gain_at`].
@@ -124,6 +150,13 @@ impl EstimatorTable {
         &self.gamma[k * block..(k + 1) * block]
     }
 
+    /// `Gamma1_k`, n×m row-major. Panics if `k` is out of range.
+    #[inline]
+    pub fn gamma1_at(&self, k: usize, n: usize, m: usize) -> &[f64] {
+        let block = n * m;
+        &self.gamma1[k * block..(k + 1) * block]
+    }
+
     /// `C_k`, p×n row-major. Panics if `k` is out of range.
     #[inline]
     pub fn c_at(&self, k: usize, p: usize, n: usize) -> &[f64] {
@@ -152,6 +185,7 @@ mod tests {
         let (n, m, np) = (4, 2, 2);
         assert_eq!(p.gain_at(0, n, m), &p.gain[0..8]);
         assert_eq!(p.gain_at(19, n, m), &p.gain[152..160]);
+        assert_eq!(p.gain_u_at(19, m), &p.gain_u[76..80]);
         assert_eq!(p.u_ff_at(3, m), &p.u_ff[6..8]);
         assert_eq!(p.x_ref_at(20, n), &p.x_ref[80..84]);
         let est = p.estimator.as_ref().unwrap();
