@@ -11,4 +11,4 @@ args=("$@")
 has() { for a in "${args[@]}"; do case "$a" in "$1"|"$1"=*) return 0 ;; esac; done; return 1; }
 has --config || args=(--config configs/default.toml "${args[@]}")
 has --out || args=(--out "runs/jitter-$(date -u +%Y%m%dT%H%M%SZ)" "${args[@]}")
-exec ./target/release/controller jitter-test "${args[@]}"
+exec "${CARGO_TARGET_DIR:-target}/release/controller" jitter-test "${args[@]}"

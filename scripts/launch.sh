@@ -13,4 +13,4 @@ done
 if [ "$has_config" = 0 ]; then
   args=(--config configs/default.toml "${args[@]}")
 fi
-exec ./target/release/controller launch "${args[@]}"
+exec "${CARGO_TARGET_DIR:-target}/release/controller" launch "${args[@]}"

@@ -380,6 +380,16 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         "  command latency / raw iceoryx2 event one-way: p50 {a:.2}, p99 {b:.2}"
                     );
                 }
+                match report.motion_s {
+                    Some(m) => println!(
+                        "  motions: {} completed of {} started ({m} s each, repeated for the test)",
+                        report.motions_completed, report.motions_started
+                    ),
+                    None => println!(
+                        "  motions: {} completed of {} started (the config once, for the test)",
+                        report.motions_completed, report.motions_started
+                    ),
+                }
                 println!(
                     "  ticks {}, deadline misses {}, skipped {}; report {}",
                     report.ticks,

@@ -8,6 +8,15 @@
 //! spin on the clock; `spin_run`), so both are judged against the same floor.
 //! `histograms.png` plots the six distributions, cyclictest's two runs and the spinning loop's
 //! wake-up over the loop's wake-up.
+//!
+//! A config whose schedule is a motion (a gain table) shorter than the test is repeated for the
+//! test's duration, each run through the daemon's control plane as the soak does: the daemon
+//! stays after the motion (`--stay`), and at the end of each motion this test asks `arm` (the
+//! approach back to the motion's start, `[controller.approach]`) and, once armed, `start`; at the
+//! test's duration it lets the running motion end and asks `stop`. Nothing is added to the loop:
+//! the requests take the rings the control plane always uses. `report.json` counts the motions
+//! (`motions_started`, `motions_completed`). A set-point config, or a motion as long as the test,
+//! runs once for the test's duration as before.
 
 use crate::config::load_pair;
 use crate::launch::{LaunchError, LaunchOptions, launch};
@@ -15,7 +24,7 @@ use report::summary::{LatencyUs, Summary};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 #[derive(Debug, thiserror::Error)]
 pub enum JitterError {
@@ -32,6 +41,10 @@ pub enum JitterError {
         what: String,
         source: std::io::Error,
     },
+    #[error("the control plane of instance {instance:?} did not come up within {waited:?}")]
+    PlaneNotUp { instance: String, waited: Duration },
+    #[error("the daemon's thread panicked")]
+    Panicked,
 }
 
 pub struct JitterOptions {
@@ -116,6 +129,9 @@ pub struct SpinRun {
     pub wakeup_p99_ratio: Option<f64>,
     /// Its run directory, relative to the report's directory.
     pub run: String,
+    /// Motions begun and run to their end in this run (see [`Report::motions_completed`]).
+    pub motions_started: u64,
+    pub motions_completed: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -152,11 +168,31 @@ pub struct Report {
     pub rt_setup: Vec<bus::rtsetup::RtItem>,
     /// The histograms plotted, relative to the report's directory.
     pub plot: String,
+    /// The length of one motion, s (`controller.duration`), when the motion is repeated for
+    /// the test's duration (`null`: the config ran once, for the test's duration).
+    pub motion_s: Option<f64>,
+    /// Motions begun in the first run (the loop without spin): the launch's own, and each
+    /// `start` after a re-arm.
+    pub motions_started: u64,
+    /// Motions of the first run that ran to their end (`done`).
+    pub motions_completed: u64,
+    /// How the motions were run.
+    pub motions_note: String,
 }
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> JitterError {
     let what = what.into();
     move |source| JitterError::Io { what, source }
+}
+
+/// The config as a TOML document.
+fn read_doc(opts: &JitterOptions) -> Result<toml::Table, JitterError> {
+    let text = std::fs::read_to_string(&opts.config)
+        .map_err(io(format!("cannot read {}", opts.config.display())))?;
+    toml::from_str(&text).map_err(|e| JitterError::Config {
+        path: opts.config.clone(),
+        what: e.to_string(),
+    })
 }
 
 /// The config's `[controller.rt] spin`, if it has one.
@@ -165,9 +201,7 @@ fn configured_spin(opts: &JitterOptions) -> Result<Option<Duration>, JitterError
         path: opts.config.clone(),
         what,
     };
-    let text = std::fs::read_to_string(&opts.config)
-        .map_err(io(format!("cannot read {}", opts.config.display())))?;
-    let doc: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let doc = read_doc(opts)?;
     let spin = doc
         .get("controller")
         .and_then(|c| c.get("rt"))
@@ -186,16 +220,79 @@ fn configured_spin(opts: &JitterOptions) -> Result<Option<Duration>, JitterError
     }
 }
 
-/// The config with the period, the duration, the plant's step and the real-time set-up replaced
-/// (the loop's spin set to `spin`, none if zero).
-fn jitter_config(opts: &JitterOptions, spin: Duration) -> Result<String, JitterError> {
+/// The length of the config's motion when the test repeats it: a table schedule (a motion with
+/// an end) whose `controller.duration` is shorter than the test's.
+fn motion_to_repeat(opts: &JitterOptions) -> Result<Option<Duration>, JitterError> {
+    let doc = read_doc(opts)?;
+    let controller = doc.get("controller");
+    let kind = controller
+        .and_then(|c| c.get("schedule"))
+        .and_then(|s| s.get("kind"))
+        .and_then(toml::Value::as_str);
+    if kind != Some("table") {
+        return Ok(None);
+    }
+    let Some(v) = controller.and_then(|c| c.get("duration")) else {
+        return Ok(None);
+    };
+    let motion = v
+        .as_str()
+        .and_then(|s| humantime::parse_duration(s.trim()).ok())
+        .ok_or_else(|| JitterError::Config {
+            path: opts.config.clone(),
+            what: format!("field `controller.duration`: {v} is not a duration with a unit"),
+        })?;
+    Ok((motion < opts.duration).then_some(motion))
+}
+
+/// The relative paths of the config (the table, the trajectory file) made relative to the
+/// config's directory, so that the test's copy in another directory finds the same files.
+fn anchor_paths(doc: &mut toml::Table, base: &Path) {
+    let anchor = |v: Option<&mut toml::Value>| {
+        if let Some(toml::Value::String(s)) = v
+            && Path::new(s.as_str()).is_relative()
+        {
+            *s = base.join(s.as_str()).display().to_string();
+        }
+    };
+    fn table<'a>(doc: &'a mut toml::Table, key: &str) -> Option<&'a mut toml::Table> {
+        doc.get_mut(key).and_then(toml::Value::as_table_mut)
+    }
+    if let Some(design) = table(doc, "design") {
+        anchor(design.get_mut("table"));
+        if let Some(trajectory) = design
+            .get_mut("trajectory")
+            .and_then(toml::Value::as_table_mut)
+        {
+            anchor(trajectory.get_mut("path"));
+        }
+    }
+    if let Some(schedule) = table(doc, "controller")
+        .and_then(|c| c.get_mut("schedule"))
+        .and_then(toml::Value::as_table_mut)
+    {
+        anchor(schedule.get_mut("file"));
+    }
+}
+
+/// The config with the period, the duration (unless the motion is repeated: `repeat`), the
+/// plant's step and the real-time set-up replaced (the loop's spin set to `spin`, none if zero),
+/// its relative paths anchored to its directory.
+fn jitter_config(opts: &JitterOptions, spin: Duration, repeat: bool) -> Result<String, JitterError> {
     let bad = |what: String| JitterError::Config {
         path: opts.config.clone(),
         what,
     };
-    let text = std::fs::read_to_string(&opts.config)
-        .map_err(io(format!("cannot read {}", opts.config.display())))?;
-    let mut doc: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let mut doc = read_doc(opts)?;
+    let dir = opts
+        .config
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    anchor_paths(
+        &mut doc,
+        &std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf()),
+    );
     let us = |d: Duration| toml::Value::String(format!("{}us", d.as_micros()));
     let plant = doc
         .get_mut("plant")
@@ -223,7 +320,9 @@ fn jitter_config(opts: &JitterOptions, spin: Duration) -> Result<String, JitterE
         .and_then(|v| v.as_table_mut())
         .ok_or_else(|| bad("no [controller]".into()))?;
     controller.insert("period".into(), us(opts.period));
-    controller.insert("duration".into(), us(opts.duration));
+    if !repeat {
+        controller.insert("duration".into(), us(opts.duration));
+    }
     let mut crt = toml::Table::new();
     crt.insert(
         "priority".into(),
@@ -343,16 +442,20 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         Some(s) => s,
         None => configured_spin(opts)?.unwrap_or(DEFAULT_SPIN),
     };
+    let motion = motion_to_repeat(opts)?;
     let cfg_path = opts.out.join("jitter-config.toml");
-    std::fs::write(&cfg_path, jitter_config(opts, Duration::ZERO)?)
-        .map_err(io(format!("cannot write {}", cfg_path.display())))?;
+    std::fs::write(
+        &cfg_path,
+        jitter_config(opts, Duration::ZERO, motion.is_some())?,
+    )
+    .map_err(io(format!("cannot write {}", cfg_path.display())))?;
     let cfg = load_pair(&cfg_path)?;
     // Validated before anything runs: a spin of a period or more is refused naming the field.
     let spin_cfg = if spin.is_zero() {
         None
     } else {
         let path = opts.out.join("jitter-config-spin.toml");
-        std::fs::write(&path, jitter_config(opts, spin)?)
+        std::fs::write(&path, jitter_config(opts, spin, motion.is_some())?)
             .map_err(io(format!("cannot write {}", path.display())))?;
         Some(load_pair(&path)?)
     };
@@ -371,9 +474,9 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         note = e;
         None
     });
-    let run = launch(&cfg, &launch_opts("run"))?;
+    let (s, motions) = run_loop(&cfg, opts, launch_opts("run"), motion)?;
     let spun = match &spin_cfg {
-        Some(c) => Some(launch(c, &launch_opts(SPIN_RUN))?.summary),
+        Some(c) => Some(run_loop(c, opts, launch_opts(SPIN_RUN), motion)?),
         None => None,
     };
     let after = if before.is_some() {
@@ -417,7 +520,6 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         }
         Err(e) => (None, e.to_string()),
     };
-    let s = run.summary;
     let cyclic = match (&before, &after) {
         (Some(a), Some(b)) => {
             let merged: Vec<_> = a.iter().chain(b.iter()).copied().collect();
@@ -450,7 +552,7 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         _ => None,
     };
     let ratio = over_cyclictest(&wake);
-    let spin_run = spun.map(|t| {
+    let spin_run = spun.map(|(t, m)| {
         let wake = f(&t.wake_latency_us);
         SpinRun {
             spin_us: spin.as_secs_f64() * 1e6,
@@ -463,6 +565,8 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
             deadline_misses: t.missed_deadlines,
             skipped_ticks: t.skipped_ticks,
             run: SPIN_RUN.into(),
+            motions_started: m.started,
+            motions_completed: m.completed,
         }
     });
     let spin_note = if spin_run.is_some() {
@@ -497,6 +601,16 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         raw_event_note: raw_note,
         rt_setup: s.rt_setup.clone(),
         plot: "histograms.png".into(),
+        motion_s: motion.map(|m| m.as_secs_f64()),
+        motions_started: motions.started,
+        motions_completed: motions.completed,
+        motions_note: match motion {
+            Some(m) => format!(
+                "the {:?} motion repeated for the test's duration through the control plane: at its end `arm` (the approach back to its start), once armed `start`; the motion running at the end ran to its end before `stop`",
+                m
+            ),
+            None => "the config ran once, for the test's duration (controller.duration set to it)".into(),
+        },
     };
     plot_histograms(opts, &report, before.as_deref(), after.as_deref())?;
     let json = serde_json::to_string_pretty(&report).map_err(|e| JitterError::Io {
@@ -510,6 +624,129 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
 
 /// The spinning run's directory, in the report's.
 const SPIN_RUN: &str = "run-spin";
+
+/// Motions begun and run to their end in one run of the loop.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Motions {
+    started: u64,
+    completed: u64,
+}
+
+/// The control plane's status poll while a motion is repeated.
+const POLL: Duration = Duration::from_millis(50);
+/// How long a control-plane request may take.
+const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long the control plane may take to come up (the daemon designs a missing table first).
+const PLANE_UP: Duration = Duration::from_secs(120);
+
+/// One run of the loop: the config once (`motion` `None`), or the daemon staying after its
+/// motion while [`repeat_motions`] runs it again and again for the test's duration.
+fn run_loop(
+    cfg: &crate::config::PairConfig,
+    opts: &JitterOptions,
+    lo: LaunchOptions,
+    motion: Option<Duration>,
+) -> Result<(Summary, Motions), JitterError> {
+    let Some(motion) = motion else {
+        let s = launch(cfg, &lo)?.summary;
+        let completed = u64::from(s.outcome == report::summary::Outcome::Completed);
+        return Ok((
+            s,
+            Motions {
+                started: 1,
+                completed,
+            },
+        ));
+    };
+    let daemon = {
+        let cfg = cfg.clone();
+        let lo = LaunchOptions { stay: true, ..lo };
+        std::thread::Builder::new()
+            .name("jitter-daemon".into())
+            .spawn(move || launch(&cfg, &lo))
+            .map_err(io("cannot start the daemon's thread"))?
+    };
+    let socket = crate::plane::socket_path(&opts.instance);
+    let motions = repeat_motions(&socket, &opts.instance, opts.duration, motion, &daemon);
+    if !daemon.is_finished() {
+        // Whatever happened (a plane that never came up included), the daemon ends.
+        ask(&socket, "stop");
+    }
+    let summary = daemon.join().map_err(|_| JitterError::Panicked)??.summary;
+    Ok((summary, motions?))
+}
+
+/// One control-plane request without arguments; its `result` if it was answered `ok`.
+fn ask(socket: &Path, req: &str) -> Option<serde_json::Value> {
+    let line = serde_json::json!({ "id": 1, "req": req }).to_string();
+    let reply = crate::plane::request(socket, &line, REPLY_TIMEOUT).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&reply).ok()?;
+    (v.get("ok").and_then(serde_json::Value::as_bool) == Some(true))
+        .then(|| v.get("result").cloned().unwrap_or(serde_json::Value::Null))
+}
+
+/// Drive the daemon's control plane for `duration` from the moment it comes up: at the end of
+/// each motion (`done`) `arm`, once armed (back at the start) `start`. At the end of the
+/// duration the motion that is running ends first (waited for up to its length and a second),
+/// a daemon approaching or armed stops at once. Counts the motions begun and completed (the
+/// phases seen every [`POLL`]: a motion lasts far longer, `done` and `armed` wait for us).
+fn repeat_motions(
+    socket: &Path,
+    instance: &str,
+    duration: Duration,
+    motion: Duration,
+    daemon: &std::thread::JoinHandle<Result<crate::launch::LaunchResult, LaunchError>>,
+) -> Result<Motions, JitterError> {
+    let waited = Instant::now();
+    while ask(socket, "status").is_none() {
+        if daemon.is_finished() {
+            return Ok(Motions::default());
+        }
+        if waited.elapsed() > PLANE_UP {
+            return Err(JitterError::PlaneNotUp {
+                instance: instance.to_string(),
+                waited: PLANE_UP,
+            });
+        }
+        std::thread::sleep(POLL);
+    }
+    let end = Instant::now() + duration;
+    let last = end + motion + Duration::from_secs(1);
+    let mut m = Motions::default();
+    let mut last_phase = String::new();
+    while !daemon.is_finished() {
+        let now = Instant::now();
+        if let Some(st) = ask(socket, "status") {
+            let phase = st
+                .get("phase")
+                .and_then(serde_json::Value::as_str)
+                .unwrap_or("");
+            if phase != last_phase {
+                match phase {
+                    "run" => m.started += 1,
+                    "done" => m.completed += 1,
+                    _ => {}
+                }
+                last_phase = phase.to_string();
+            }
+            match phase {
+                "run" if now >= last => break,
+                "run" => {}
+                _ if now >= end => break,
+                "done" => {
+                    ask(socket, "arm");
+                }
+                "armed" => {
+                    ask(socket, "start");
+                }
+                "tripped" | "approach_timed_out" => break,
+                _ => {}
+            }
+        }
+        std::thread::sleep(POLL);
+    }
+    Ok(m)
+}
 
 fn ratio_of(a: &Option<LatencyUs>, b: &Option<Figure>, at: fn(&Figure) -> f64) -> Option<f64> {
     let a = Figure::from(a.as_ref()?);
@@ -640,8 +877,8 @@ mod tests {
             std::fs::write(&p, text).unwrap();
             load_pair(&p).unwrap().controller
         };
-        let plain = load("plain.toml", jitter_config(&opts, Duration::ZERO).unwrap());
-        let spun = load("spin.toml", jitter_config(&opts, DEFAULT_SPIN).unwrap());
+        let plain = load("plain.toml", jitter_config(&opts, Duration::ZERO, false).unwrap());
+        let spun = load("spin.toml", jitter_config(&opts, DEFAULT_SPIN, false).unwrap());
         assert_eq!(plain.spin, Duration::ZERO);
         assert_eq!(spun.spin, DEFAULT_SPIN);
         assert_eq!(
@@ -656,11 +893,69 @@ mod tests {
         // A spin of the whole period is refused, naming the field.
         let e = crate::config::parse_pair(
             Path::new("spin.toml"),
-            &jitter_config(&opts, Duration::from_millis(1)).unwrap(),
+            &jitter_config(&opts, Duration::from_millis(1), false).unwrap(),
         )
         .unwrap_err()
         .to_string();
         assert!(e.contains("`controller.rt.spin`"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The default's motion (1.2 s, a gain table) is repeated for a longer test: its copy keeps
+    /// the motion's duration and finds the same table; a set-point config runs once for the
+    /// test's duration, as does a motion as long as the test.
+    #[test]
+    fn a_motion_shorter_than_the_test_is_repeated_and_its_copy_finds_the_same_table() {
+        let dir = std::env::temp_dir().join(format!("jitter-repeat-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let mut opts = JitterOptions {
+            config: configs.join("default.toml"),
+            period: Duration::from_millis(1),
+            duration: Duration::from_secs(10),
+            out: dir.clone(),
+            priority: 80,
+            cpu: Some(0),
+            plant_bin: PathBuf::new(),
+            instance: "jitter-repeat".into(),
+            spin: None,
+        };
+        let motion = motion_to_repeat(&opts).unwrap();
+        assert_eq!(motion, Some(Duration::from_millis(1200)));
+        let shipped = load_pair(&opts.config).unwrap();
+        let copy = dir.join("copy.toml");
+        std::fs::write(&copy, jitter_config(&opts, Duration::ZERO, true).unwrap()).unwrap();
+        let repeated = load_pair(&copy).unwrap();
+        assert_eq!(repeated.controller.duration, Duration::from_millis(1200));
+        assert_eq!(repeated.controller.period(), Duration::from_millis(1));
+        // The path without its `..` (the tables directory need not exist yet).
+        let table = |c: &crate::config::PairConfig| match &c.controller.schedule {
+            crate::config::ScheduleConfig::Table { file, .. } => {
+                let mut p = PathBuf::new();
+                for part in std::path::absolute(file).unwrap().components() {
+                    match part {
+                        std::path::Component::ParentDir => {
+                            p.pop();
+                        }
+                        std::path::Component::CurDir => {}
+                        other => p.push(other),
+                    }
+                }
+                p
+            }
+            other => panic!("not a table schedule: {other:?}"),
+        };
+        assert_eq!(table(&repeated), table(&shipped));
+        std::fs::write(&copy, jitter_config(&opts, Duration::ZERO, false).unwrap()).unwrap();
+        assert_eq!(
+            load_pair(&copy).unwrap().controller.duration,
+            Duration::from_secs(10)
+        );
+        opts.duration = Duration::from_millis(1200);
+        assert_eq!(motion_to_repeat(&opts).unwrap(), None);
+        opts.duration = Duration::from_secs(10);
+        opts.config = configs.join("ibm7535-setpoint.toml");
+        assert_eq!(motion_to_repeat(&opts).unwrap(), None);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -127,7 +127,7 @@ fn simulate_refuses_bad_input_naming_the_line() {
 #[test]
 fn every_preset_runs_in_both_modes() {
     let shipped = [
-        ("default.toml", "ibm7535"),
+        ("ibm7535-setpoint.toml", "ibm7535"),
         ("ibm7535-friction.toml", "ibm7535-friction"),
         ("arm-vertical.toml", "arm-vertical"),
         ("xy-table.toml", "xy-table"),

@@ -137,7 +137,7 @@ fn simulate_refuses_noise() {
 #[test]
 fn every_option_on_every_preset_in_both_modes() {
     let presets = [
-        ("default.toml", "encoder_counts_per_rev = 4096"),
+        ("ibm7535-setpoint.toml", "encoder_counts_per_rev = 4096"),
         ("ibm7535-friction.toml", "encoder_counts_per_rev = 4096"),
         ("arm-vertical.toml", "encoder_counts_per_rev = 4096"),
         ("xy-table.toml", "encoder_counts_per_m = 100000"),
