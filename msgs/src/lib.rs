@@ -60,6 +60,12 @@ pub mod sample_flags {
     /// `stamp_mono_ns` is the `sample_at_mono_ns` of a command); without it the plant samples
     /// on its own grid (no controller's grid yet, or a source that cannot sample on it).
     pub const ON_GRID: u32 = 1 << 8;
+    /// Real time, a plant on the controller's grid: the sample of an instant was lost (a
+    /// hardware drive's SYNC answer that did not come within
+    /// `SYNC_ANSWER_TIMEOUT_CYCLES` of the backend's cycle) and this is the plant's newest
+    /// measurement instead, stamped when it was taken. The controller takes it at once, as a
+    /// late sample.
+    pub const SUBSTITUTE: u32 = 1 << 9;
 }
 
 /// Named bits of [`ActuatorCommand::flags`].

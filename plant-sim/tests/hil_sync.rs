@@ -22,8 +22,11 @@ struct Run {
     /// Instants whose sample came (on grid, stamped with the instant), and those without.
     on_grid: u64,
     missing: u64,
-    /// Samples published without `ON_GRID` once the grid was given.
+    /// Samples published without `ON_GRID` once the grid was given (substitutes apart).
     off_grid_after: u64,
+    /// Substitutes for a lost answer (`SUBSTITUTE`, stamped when measured, after the lost
+    /// instant and before the next).
+    substitutes: u64,
     /// On-grid samples of an instant already sampled.
     repeated: u64,
     /// The plant's report.
@@ -109,6 +112,7 @@ fn run(name: &str, inject: &str) -> Run {
     });
 
     let (mut on_grid, mut missing, mut off_grid_after, mut repeated) = (0u64, 0u64, 0u64, 0u64);
+    let mut substitutes = 0u64;
     let mut last_stamp = 0;
     let mut latency_ns = Vec::new();
     for k in 0..TICKS {
@@ -117,6 +121,16 @@ fn run(name: &str, inject: &str) -> Run {
         let mut got = false;
         while monotonic_ns() < t_k + 10_000_000 && !got {
             while let Some(s) = subscriber.receive().unwrap() {
+                if s.flags & sample_flags::SUBSTITUTE != 0 {
+                    assert_eq!(s.flags & sample_flags::ON_GRID, 0);
+                    assert!(
+                        s.stamp_mono_ns > first_ns && s.stamp_mono_ns < t_k + PERIOD_NS,
+                        "a substitute measured at {} (t_k {t_k})",
+                        s.stamp_mono_ns
+                    );
+                    substitutes += 1;
+                    continue;
+                }
                 if s.flags & sample_flags::ON_GRID == 0 {
                     off_grid_after += u64::from(s.stamp_mono_ns >= first_ns);
                     continue;
@@ -180,6 +194,7 @@ fn run(name: &str, inject: &str) -> Run {
         on_grid,
         missing,
         off_grid_after,
+        substitutes,
         repeated,
         plant: p,
     }
@@ -209,6 +224,7 @@ fn clean_run(name: &str, inject: &str) -> Run {
 fn each_sampling_instant_is_the_device_s_sync_answer_stamped_with_it_on_grid() {
     let r = clean_run("hil-sync", "");
     let hw = &r.plant["hardware"];
+    assert!(r.substitutes <= r.missing, "{hw}");
     // A stalled process may cost an instant or two; the rest are on grid, exactly stamped.
     assert!(
         r.on_grid + 3 >= TICKS,
@@ -225,7 +241,7 @@ fn each_sampling_instant_is_the_device_s_sync_answer_stamped_with_it_on_grid() {
 }
 
 #[test]
-fn a_lost_corrupted_or_delayed_answer_leaves_its_instant_without_a_sample_and_a_duplicate_is_refused()
+fn a_lost_or_corrupted_answer_is_stood_in_for_by_the_newest_measurement_and_a_duplicate_is_refused()
  {
     // Every n-th sensor frame, cycle frame or answer alike (about 20 cycle frames per instant:
     // the answers are hit now and then).
@@ -236,8 +252,12 @@ fn a_lost_corrupted_or_delayed_answer_leaves_its_instant_without_a_sample_and_a_
     let hw = &r.plant["hardware"];
     let dev = &hw["device"];
     assert_eq!(r.on_grid + r.missing, TICKS);
-    // An instant is sampled once, or not at all; no link-cycle sample in between.
+    // An instant is sampled once, or not at all; no link-cycle sample in between, but a
+    // substitute (the newest measurement, flagged) for each answer lost after its SYNC went
+    // out, as the plant counted them.
     assert_eq!((r.off_grid_after, r.repeated), (0, 0), "{hw}");
+    assert_eq!(r.substitutes, n(&hw["sync_substitutes"]), "{hw}");
+    assert!(r.substitutes > 0 && r.substitutes <= r.missing, "{hw}");
     assert!(
         r.missing > 0 && r.on_grid > TICKS / 4,
         "{} on grid, {hw}",

@@ -517,6 +517,7 @@ mod tests {
             trips: 0,
             duplicate_samples: 0,
             gap_samples: 0,
+            late_samples: 0,
             future_samples: 0,
             old_samples: 0,
             plant_restarts: 0,

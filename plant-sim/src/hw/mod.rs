@@ -132,6 +132,10 @@ pub struct HwStats {
     /// Sampling instants that came without an answer to their SYNC (lost, corrupted, late
     /// behind a newer frame, or never sent: the instant was already past when it was known).
     pub sync_answers_missed: u64,
+    /// Of those, the instants whose answer was lost after its SYNC went out (none within
+    /// [`plant::SYNC_ANSWER_TIMEOUT_CYCLES`] steps): the newest streamed measurement was
+    /// published in its place, flagged `SUBSTITUTE`.
+    pub sync_substitutes: u64,
     /// SYNC answers latched later than their instant (the SYNC reached the drive after it),
     /// refused as a sample of the instant.
     pub sync_answers_off_grid: u64,

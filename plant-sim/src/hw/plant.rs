@@ -103,6 +103,13 @@ impl Drop for DeviceChild {
     }
 }
 
+/// Plant steps (the backend's cycles) after its instant by which a SYNC's answer has come: a
+/// drive latches at the instant and answers in its next cycle (the stub device at once, its
+/// answer 0.3-0.5 ms after the instant on this machine, a few ms under load; an injected delay
+/// holds a frame back one cycle). Later, the answer counts as lost and the newest streamed
+/// measurement stands in for it (`sample_flags::SUBSTITUTE`).
+pub const SYNC_ANSWER_TIMEOUT_CYCLES: u64 = 3;
+
 /// The link as the loop tracks it.
 #[derive(Default)]
 struct Link {
@@ -237,6 +244,7 @@ fn serve<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, NY>
         backend,
         cal,
         timeout_cycles: hw.link_timeout_cycles,
+        step_ns: u64::try_from(step.as_nanos()).unwrap_or(u64::MAX).max(1),
     };
     step_loop::realtime(&mut source, step, instance, stop)?;
     let Hardware {
@@ -256,6 +264,8 @@ struct Hardware<'a, M, const NX: usize, const NU: usize, const NY: usize> {
     backend: &'a mut dyn HardwareBackend,
     cal: &'a Calibration,
     timeout_cycles: u32,
+    /// The backend's cycle (the plant's step), ns.
+    step_ns: u64,
 }
 
 impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> Source
@@ -289,8 +299,30 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
         // A sample is a measurement: none while the link is silent (the controller's
         // freshness check sees it as a plant that stopped talking). Once the controller gave
         // its grid, the samples are its instants' (the SYNC answers).
-        Ok((fresh && free_running)
-            .then(|| sample(&mut self.st, &mut self.link, self.cal, at.mono_ns)))
+        if free_running {
+            return Ok(fresh.then(|| sample(&mut self.st, &mut self.link, self.cal, at.mono_ns)));
+        }
+        // An answer that has not come within SYNC_ANSWER_TIMEOUT_CYCLES steps of its instant
+        // is lost (dropped or corrupted on the link): the newest streamed measurement stands
+        // in for it, stamped when the drive took it, so that the controller's tick does not
+        // wait out its whole sample wait and then use the previous instant's sample.
+        let link = &mut self.link;
+        let Some(p) = link.awaited_sync else {
+            return Ok(None);
+        };
+        if at.mono_ns < p.at.mono_ns + SYNC_ANSWER_TIMEOUT_CYCLES * self.step_ns
+            || link.last.latched_mono_ns == 0
+            || link.fault
+        {
+            return Ok(None);
+        }
+        link.awaited_sync = None;
+        link.hw.sync_answers_missed += 1;
+        link.hw.sync_substitutes += 1;
+        let stamp = link.last.latched_mono_ns;
+        let mut s = sample(&mut self.st, &mut self.link, self.cal, stamp);
+        s.flags |= msgs::sample_flags::SUBSTITUTE;
+        Ok(Some(s))
     }
 
     /// Apply the command; its set-points go out at once.
@@ -846,6 +878,7 @@ cycle = "1ms"
             backend: &mut shared,
             cal: &hw.calibration,
             timeout_cycles: 30,
+            step_ns: 1_000_000,
         };
         let at = |k: u64| SampleAt {
             plant_ns: k * 100_000_000,
@@ -940,6 +973,76 @@ cycle = "1ms"
     }
 
     #[test]
+    fn a_lost_answer_is_stood_in_for_by_the_newest_measurement_after_the_timeout() {
+        let (m, st, hw, link, b) = setup();
+        let script = Arc::new(Mutex::new(b));
+        let mut shared = Shared(script.clone());
+        let mut src = Hardware {
+            model: &m,
+            st,
+            link,
+            backend: &mut shared,
+            cal: &hw.calibration,
+            timeout_cycles: 30,
+            step_ns: 1_000_000,
+        };
+        let t0 = 7_000_000_000;
+        let at = SampleAt {
+            plant_ns: 100_000_000,
+            mono_ns: t0 + 100_000_000,
+        };
+        let step = |k: u64| GridStep {
+            k,
+            missed: 0,
+            plant_ns: 100_000_000 + k * 1_000_000,
+            mono_ns: at.mono_ns + k * 1_000_000,
+        };
+        // The streamed frame the drive sends every cycle, taken 0.5 ms after the instant.
+        let streamed = |seq: u64| {
+            let mut f = frame(seq, 0, status::ENABLED);
+            f.counts[0] = 20_000;
+            f.latched_mono_ns = at.mono_ns + 500_000;
+            f
+        };
+        src.schedule(at).unwrap();
+        assert_eq!(src.sample(at).unwrap(), None);
+        // Within the timeout: the answer is still awaited.
+        for k in 1..SYNC_ANSWER_TIMEOUT_CYCLES {
+            script
+                .lock()
+                .unwrap()
+                .frames
+                .push_back(Some(streamed(k)));
+            assert_eq!(src.step(step(k), false).unwrap(), None, "step {k}");
+        }
+        // At the timeout: the newest measurement, stamped when it was taken, flagged.
+        let k = SYNC_ANSWER_TIMEOUT_CYCLES;
+        script
+            .lock()
+            .unwrap()
+            .frames
+            .push_back(Some(streamed(k)));
+        let s = src.step(step(k), false).unwrap().expect("the substitute");
+        assert_eq!(s.stamp_mono_ns, at.mono_ns + 500_000);
+        assert_eq!(s.outputs[0], 0.2);
+        assert_ne!(s.flags & sample_flags::SUBSTITUTE, 0);
+        assert_eq!(s.flags & sample_flags::ON_GRID, 0);
+        assert_eq!(
+            (src.link.hw.sync_answers_missed, src.link.hw.sync_substitutes),
+            (1, 1)
+        );
+        // Once: the next steps give nothing, nor does the answer if it comes after all.
+        assert_eq!(src.step(step(k + 1), false).unwrap(), None);
+        script
+            .lock()
+            .unwrap()
+            .answers
+            .push_back(answer(9, 1, at.mono_ns));
+        assert_eq!(src.readable().unwrap(), None);
+        assert_eq!(src.link.hw.sync_answers, 0);
+    }
+
+    #[test]
     fn the_loopback_answers_the_instant_s_sync_when_it_comes() {
         let (m, st, hw, link, _) = setup();
         let mut lb = Loopback::new(hw.calibration.clone());
@@ -950,6 +1053,7 @@ cycle = "1ms"
             backend: &mut lb,
             cal: &hw.calibration,
             timeout_cycles: 30,
+            step_ns: 1_000_000,
         };
         command(
             &mut src.st,

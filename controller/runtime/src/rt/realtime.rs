@@ -7,9 +7,13 @@
 //! plant the first one, and every command carries the next (`sample_at_mono_ns`, the deadline
 //! after the interval the tick planned, across period swaps). A plant whose samples say
 //! `ON_GRID` samples exactly there and publishes at once; the tick waits for the sample stamped
-//! with its deadline (polling the subscriber on the clock, at most [`sample_wait_ns`] past the
-//! deadline: then it takes the newest and the checks see how old it is). A plant without the
-//! flag (its own grid) gives its newest sample at once.
+//! with its deadline (polling the subscriber: spinning for [`SAMPLE_SPIN_NS`], then on the
+//! clock every [`SAMPLE_POLL_NS`] so that a late plant gets the CPU; at most
+//! [`sample_wait_ns`] past the deadline: then it takes the newest and the checks see how old
+//! it is). A sample flagged `SUBSTITUTE` (the plant lost the instant's sample, e.g. a SYNC
+//! answer lost on the link, and stands in with its newest measurement) is taken at once. Both
+//! count as late samples. A plant without `ON_GRID` (its own grid) gives its newest sample at
+//! once.
 
 use crate::rt::driver::Exchange;
 use crate::rt::error::{RunError, SetupError};
@@ -29,6 +33,11 @@ use std::time::Duration;
 
 /// How often the set-up looks for the plant's first sample.
 const POLL: Duration = Duration::from_millis(1);
+
+/// How long past its deadline a tick spins for its sample before it polls on the clock.
+const SAMPLE_SPIN_NS: u64 = 200_000;
+/// The poll's interval after that.
+const SAMPLE_POLL_NS: u64 = 100_000;
 
 /// How long past its deadline a tick waits for the sample stamped with it: `configured`
 /// (at most half the period: a swap may have shortened it), by default a quarter of the
@@ -228,6 +237,8 @@ impl Exchange for Deadlines {
         // freshness). An on-grid plant publishes it at the deadline: poll for it.
         let tick_ns = self.deadline;
         let give_up = tick_ns + sample_wait_ns(period, self.sample_wait_ns);
+        let spin_until = tick_ns + SAMPLE_SPIN_NS;
+        let mut substitute = false;
         loop {
             while let Some(s) = self
                 .subscriber
@@ -238,18 +249,30 @@ impl Exchange for Deadlines {
                 ticker.observe_from(&s, from != self.source);
                 self.source = from;
                 if s.stamp_mono_ns >= self.sync_ns {
-                    self.on_grid = s.flags & msgs::sample_flags::ON_GRID != 0;
+                    if s.flags & msgs::sample_flags::SUBSTITUTE != 0 {
+                        // The plant lost an instant's sample and stands in for it: take it.
+                        substitute = true;
+                    } else {
+                        self.on_grid = s.flags & msgs::sample_flags::ON_GRID != 0;
+                    }
                 }
                 *sample = *s;
             }
             if !self.on_grid || sample.stamp_mono_ns >= tick_ns {
                 break;
             }
-            if monotonic_ns() >= give_up {
+            let now = monotonic_ns();
+            if substitute || now >= give_up {
                 self.late_samples += 1;
                 break;
             }
-            core::hint::spin_loop();
+            // Spin first (the sample is due within microseconds of the instant), then poll
+            // on the clock, leaving the CPU to a plant that is late.
+            if now < spin_until {
+                core::hint::spin_loop();
+            } else {
+                bus::clock::sleep_until_ns((now + SAMPLE_POLL_NS).min(give_up));
+            }
         }
         self.tick_ns = tick_ns;
         self.sample_stamp_ns = sample.stamp_mono_ns;
