@@ -178,6 +178,10 @@ enum Command {
         /// Both runs without the plant's noise ([plant.noise] removed): the figure of merit.
         #[arg(long)]
         no_noise: bool,
+        /// Both runs at this period (one of the config's gain table) instead of
+        /// controller.period, e.g. 1ms.
+        #[arg(long, value_name = "DURATION")]
+        period: Option<humantime::Duration>,
         /// Print the result as one JSON object on stdout.
         #[arg(long)]
         json: bool,
@@ -286,6 +290,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             plant_bin,
             plot,
             no_noise,
+            period,
             json,
         } => {
             let instance = instance.unwrap_or_else(|| format!("fidelity-{}", std::process::id()));
@@ -297,6 +302,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 plant_bin: plant_bin.unwrap_or_else(default_plant_bin),
                 plot,
                 no_noise,
+                period: period.map(Into::into),
             };
             let r = crate::fidelity::run(&opts)
                 .with_context(|| format!("fidelity of {} failed", config.display()))?;
@@ -354,10 +360,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 show("sample age", &report.sample_age);
                 show("command latency", &report.command_latency);
                 show("round trip", &report.round_trip);
+                let opt = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
                 println!(
-                    "  sampling->applied over the period p50 {:?}, p99 {:?}; the design's input delay {:.1} us",
-                    report.round_trip_p50_over_period,
-                    report.round_trip_p99_over_period,
+                    "  sampling->applied over the period p50 {}, p99 {}; the design's input delay {:.1} us",
+                    opt(report.round_trip_p50_over_period),
+                    opt(report.round_trip_p99_over_period),
                     report.input_delay_us
                 );
                 for w in &report.warnings {
@@ -392,6 +399,13 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 ) {
                     println!(
                         "  command latency / raw iceoryx2 event one-way: p50 {a:.2}, p99 {b:.2}"
+                    );
+                }
+                if let (Some(a), Some(b)) =
+                    (report.sample_age_over_raw_p50, report.round_trip_over_raw_p50)
+                {
+                    println!(
+                        "  over raw iceoryx2 event one-way p50: sample age p50 {a:.2}, sampling->applied p50 {b:.2}"
                     );
                 }
                 match report.motion_s {

@@ -35,6 +35,8 @@ pub struct FidelityOptions {
     pub plot: bool,
     /// Both runs without the plant's noise (`[plant.noise]` removed).
     pub no_noise: bool,
+    /// Both runs at this period instead of `controller.period` (one of the table's).
+    pub period: Option<std::time::Duration>,
 }
 
 /// Why the comparison was not made.
@@ -209,6 +211,16 @@ fn run_ref(dir: &Path, s: &Summary) -> RunRef {
 /// `design.trajectory.path`, `controller.schedule.table`) made absolute, so the copy reads
 /// the same files from anywhere.
 pub fn noise_free_copy(path: &Path) -> Result<String, FidelityRunError> {
+    config_copy(path, true, None)
+}
+
+/// The config at `path` with `[plant.noise]` removed (`no_noise`) and `controller.period` set
+/// to `period` (if given), its relative paths made absolute (see [`noise_free_copy`]).
+pub fn config_copy(
+    path: &Path,
+    no_noise: bool,
+    period: Option<std::time::Duration>,
+) -> Result<String, FidelityRunError> {
     let bad = |what: String| FidelityRunError::Copy {
         path: path.to_path_buf(),
         what,
@@ -220,8 +232,18 @@ pub fn noise_free_copy(path: &Path) -> Result<String, FidelityRunError> {
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     let base = std::fs::canonicalize(base).map_err(|e| bad(e.to_string()))?;
-    if let Some(p) = doc.get_mut("plant").and_then(|v| v.as_table_mut()) {
+    if no_noise && let Some(p) = doc.get_mut("plant").and_then(|v| v.as_table_mut()) {
         p.remove("noise");
+    }
+    if let Some(period) = period {
+        let c = doc
+            .get_mut("controller")
+            .and_then(|v| v.as_table_mut())
+            .ok_or_else(|| bad("no [controller] table".into()))?;
+        c.insert(
+            "period".into(),
+            toml::Value::String(format!("{}ns", period.as_nanos())),
+        );
     }
     let absolute = |t: &mut toml::Table, key: &str| {
         if let Some(toml::Value::String(s)) = t.get_mut(key)
@@ -253,14 +275,19 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
         .out
         .clone()
         .unwrap_or_else(|| crate::launch::default_out_dir(&opts.instance));
-    let cfg = if opts.no_noise {
-        let copy = out.join("config-no-noise.toml");
+    let cfg = if opts.no_noise || opts.period.is_some() {
+        let copy = out.join(if opts.no_noise {
+            "config-no-noise.toml"
+        } else {
+            "config-period.toml"
+        });
         let write = |e: std::io::Error| FidelityRunError::Write {
             path: copy.clone(),
             source: e,
         };
         std::fs::create_dir_all(&out).map_err(write)?;
-        std::fs::write(&copy, noise_free_copy(&opts.config)?).map_err(write)?;
+        std::fs::write(&copy, config_copy(&opts.config, opts.no_noise, opts.period)?)
+            .map_err(write)?;
         load_pair(&copy)?
     } else {
         load_pair(&opts.config)?
@@ -370,6 +397,24 @@ mod tests {
         assert!(b.ends_with("configs/../tables/soak-1khz.rctl"), "{b:?}");
         assert_eq!(c.controller, orig.controller);
         assert_eq!(c.plant.mode, orig.plant.mode);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// `--period`: the copy runs at the period given, its noise kept unless asked.
+    #[test]
+    fn the_period_copy_changes_only_the_period() {
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/default.toml");
+        let dir = std::env::temp_dir().join(format!("robotctl-period-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let copy = dir.join("c.toml");
+        let period = std::time::Duration::from_millis(1);
+        std::fs::write(&copy, config_copy(&src, false, Some(period)).unwrap()).unwrap();
+        let c = load_pair(&copy).unwrap();
+        let orig = shipped("default.toml");
+        assert_eq!(c.controller.period(), period);
+        assert_eq!(orig.controller.period(), std::time::Duration::from_millis(10));
+        assert_eq!(c.plant.noise, orig.plant.noise);
+        assert_eq!(c.controller.duration, orig.controller.duration);
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -174,6 +174,11 @@ pub struct Report {
     /// `command_latency` over `raw_event_one_way`, at p50 and at p99.
     pub command_latency_over_raw_p50: Option<f64>,
     pub command_latency_over_raw_p99: Option<f64>,
+    /// `sample_age` (the sampling instant to the tick that reads it) over
+    /// `raw_event_one_way`, at p50.
+    pub sample_age_over_raw_p50: Option<f64>,
+    /// `round_trip` (sampling -> applied) over `raw_event_one_way`, at p50.
+    pub round_trip_over_raw_p50: Option<f64>,
     pub rt_setup: Vec<bus::rtsetup::RtItem>,
     /// The histograms plotted, relative to the report's directory.
     pub plot: String,
@@ -610,6 +615,8 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         spin_note,
         command_latency_over_raw_p50: ratio_of(&s.command_latency_us, &raw, |f| f.p50),
         command_latency_over_raw_p99: ratio_of(&s.command_latency_us, &raw, |f| f.p99),
+        sample_age_over_raw_p50: ratio_of(&s.sample_age_us, &raw, |f| f.p50),
+        round_trip_over_raw_p50: ratio_of(&s.latency_sample_to_applied_us, &raw, |f| f.p50),
         raw_event_one_way: raw,
         raw_event_note: raw_note,
         rt_setup: s.rt_setup.clone(),
