@@ -363,7 +363,18 @@ pub fn control_law<const NX: usize, const NU: usize>(
     du_prev: &SVector<f64, NU>,
     u_max: &SVector<f64, NU>,
 ) -> (SVector<f64, NU>, bool) {
-    let mut u = u_ff - entry.gain * (x - entry.x_ref) - entry.gain_u * du_prev;
+    clamp(
+        u_ff - entry.gain * (x - entry.x_ref) - entry.gain_u * du_prev,
+        u_max,
+    )
+}
+
+/// `u` clamped to `|u_i| <= u_max_i`, and whether a component was; a component that is not
+/// finite becomes NaN (the caller trips on it).
+pub fn clamp<const NU: usize>(
+    mut u: SVector<f64, NU>,
+    u_max: &SVector<f64, NU>,
+) -> (SVector<f64, NU>, bool) {
     let mut saturated = false;
     for i in 0..NU {
         let b = u_max[i];

@@ -6,7 +6,7 @@
 //! or, with an LQG table, the compensator's estimate (whose prediction for the next sample it
 //! updates). Disarmed, the law's input is not sent.
 
-use crate::schedule::control_law;
+use crate::schedule::{clamp, control_law};
 use crate::tick::ticker::Ticker;
 use crate::types::Phase;
 use msgs::{PlantSample, command_flags};
@@ -71,8 +71,27 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         let x_ref = entry.x_ref;
         self.dx_hat_prev = self.dx_hat;
         let du_prev = self.u_prev - self.u_ff_prev;
+        // A tick without a fresh sample (the previous one again: the plant's sample of this
+        // instant did not come within the wait; or too old, or stamped after the tick) does
+        // not feed the old state back as if it were this instant's (at 1 kHz the high-gain
+        // tracker would answer the reference's motion over a period as an error): it holds the
+        // previous correction, u = u_ff + (u_(k-1) - u_ff_(k-1)). The compensator's input
+        // comes from its prediction, made before this sample; its next prediction leaves the
+        // measurement out.
+        let stale = self.stale_run > 0;
         // The state the law acts on: measured, or the compensator's estimate [28].
         let (x, u, saturated) = match schedule.estimator() {
+            None if stale => {
+                let x = SVector::<f64, NX>::from_fn(|i, _| {
+                    if i < s.n_outputs as usize {
+                        s.outputs[i]
+                    } else {
+                        x_ref[i]
+                    }
+                });
+                let (u, sat) = clamp(u_ff + du_prev, &self.u_max);
+                (x, u, sat)
+            }
             None => {
                 // Open loop may read fewer outputs than states: the rest count as on reference.
                 let x = SVector::<f64, NX>::from_fn(|i, _| {
@@ -93,9 +112,17 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 let x_hat = x_ref + self.dx_hat;
                 let (u, sat) = control_law(&entry, &u_ff, &x_hat, &du_prev, &self.u_max);
                 // The prediction for the next sample, with the inputs really applied (with an
-                // input delay, the previous one over the interval's first tau).
-                self.dx_hat =
-                    e.a * self.dx_hat + e.h * dy + e.gamma * (u - u_ff) + e.gamma1 * du_prev;
+                // input delay, the previous one over the interval's first tau); without a
+                // fresh measurement Phi = (Phi - H C) + H C alone.
+                let correction = if stale {
+                    e.h * e.c * self.dx_hat
+                } else {
+                    e.h * dy
+                };
+                self.dx_hat = e.a * self.dx_hat
+                    + correction
+                    + e.gamma * (u - u_ff)
+                    + e.gamma1 * du_prev;
                 (x_hat, u, sat)
             }
         };

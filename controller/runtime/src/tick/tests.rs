@@ -396,3 +396,86 @@ fn disarmed_and_tripped_ticks_leave_no_previous_input_deviation() {
     assert_eq!(t.phase(), Phase::Tripped);
     assert_eq!(t.previous_input_deviation(), Vector2::zeros());
 }
+
+/// A tick without a fresh sample (the previous one again) holds the previous correction on the
+/// new feed-forward, u_k = u_ff_k + (u_(k-1) - u_ff_(k-1)), instead of feeding the old state
+/// back against this instant's reference; the next fresh sample is fed back again.
+#[test]
+fn a_stale_tick_holds_the_previous_correction_on_the_new_feed_forward() {
+    let entry = |u_ff: [f64; 2], x_ref: f64| ScheduleEntry {
+        gain: Matrix2x4::new(10.0, 0.0, 1.0, 0.0, 0.0, 10.0, 0.0, 1.0),
+        gain_u: nalgebra::SMatrix::zeros(),
+        u_ff: Vector2::new(u_ff[0], u_ff[1]),
+        x_ref: Vector4::new(x_ref, 0.0, 0.0, 0.0),
+    };
+    let entries = vec![
+        entry([1.0, 0.0], 0.0),
+        entry([2.0, 0.5], 0.1),
+        entry([3.0, 1.0], 0.2),
+    ];
+    let s = Schedule::new(10_000_000, entries, Vector2::zeros()).unwrap();
+    let mut t = Ticker::new(s, Vector2::new(25.0, 9.0), None, 2);
+    let x = sample(0, [0.05, 0.02, 0.0, 0.0]);
+    // k = 0: u = u_ff - K (x - x_ref) = (1 - 0.5, 0 - 0.2).
+    let c0 = t.tick(&x, 0);
+    assert_eq!(&c0.inputs[..2], &[0.5, -0.2]);
+    // k = 1, the same sample: the correction (-0.5, -0.2) held on u_ff_1 = (2, 0.5); with the
+    // old state fed back it would have been (2 - 10 (0.05 - 0.1), 0.5 - 0.2) = (2.5, 0.3).
+    let c1 = t.tick(&x, 0);
+    assert_eq!(t.stats.stale_ticks, 1);
+    assert!((c1.inputs[0] - 1.5).abs() < 1e-12 && (c1.inputs[1] - 0.3).abs() < 1e-12);
+    // k = 2, fresh again: fed back.
+    let c2 = t.tick(&sample(2, [0.25, 0.0, 0.0, 0.0]), 0);
+    assert!((c2.inputs[0] - 2.5).abs() < 1e-12 && (c2.inputs[1] - 1.0).abs() < 1e-12);
+}
+
+/// The compensator on a stale tick predicts without the measurement: dx_hat' = Phi dx_hat +
+/// Gamma (u - u_ff), Phi = (Phi - H C) + H C.
+#[test]
+fn a_stale_tick_s_prediction_leaves_the_measurement_out() {
+    use crate::schedule::{Estimator, EstimatorEntry};
+    use nalgebra::{Matrix4, Matrix4x2};
+    let phi = Matrix4::new(
+        1.0, 0.0, 0.01, 0.0, 0.0, 1.0, 0.0, 0.01, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+    );
+    let h = Matrix4::identity() * 0.3;
+    let gamma = Matrix4x2::new(0.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.01);
+    let est = Estimator {
+        p: 4,
+        entries: vec![EstimatorEntry {
+            a: phi - h,
+            h,
+            gamma,
+            gamma1: Matrix4x2::zeros(),
+            c: Matrix4::identity(),
+        }],
+    };
+    let e = ScheduleEntry {
+        gain: Matrix2x4::new(10.0, 0.0, 1.0, 0.0, 0.0, 10.0, 0.0, 1.0),
+        gain_u: nalgebra::SMatrix::zeros(),
+        u_ff: Vector2::zeros(),
+        x_ref: Vector4::zeros(),
+    };
+    let s = Schedule::new(10_000_000, vec![e; 3], Vector2::zeros())
+        .unwrap()
+        .with_estimator(est);
+    let mut t = Ticker::new(s, Vector2::new(25.0, 9.0), None, 2);
+    let y = sample(0, [0.1, -0.1, 0.0, 0.0]);
+    // k = 0, fresh: dx_hat_1 = (Phi - H) 0 + H y + Gamma u_0 with u_0 = -K 0 = 0.
+    t.tick(&y, 0);
+    let dx1 = h * Vector4::new(0.1, -0.1, 0.0, 0.0);
+    // k = 1, stale: u_1 = -K dx_hat_1 all the same (the one-step prediction does not use
+    // y_1); dx_hat_2 = Phi dx_hat_1 + Gamma u_1, y_1 left out.
+    let c1 = t.tick(&y, 0);
+    let u1 = -(e.gain * dx1);
+    assert!((c1.inputs[0] - u1[0]).abs() < 1e-12 && (c1.inputs[1] - u1[1]).abs() < 1e-12);
+    let dx2 = phi * dx1 + gamma * u1;
+    // k = 2, fresh: u_2 = -K dx_hat_2 (x_ref = 0) shows the prediction.
+    let c2 = t.tick(&sample(2, [0.0; 4]), 0);
+    let u2 = -(e.gain * dx2);
+    assert!(
+        (c2.inputs[0] - u2[0]).abs() < 1e-12 && (c2.inputs[1] - u2[1]).abs() < 1e-12,
+        "{:?} vs {u2}",
+        &c2.inputs[..2]
+    );
+}
