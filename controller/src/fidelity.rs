@@ -145,6 +145,13 @@ impl FidelityReport {
             "  samples    {} matched, {} real-time without a twin, {} lock-step without a twin",
             f.matched_samples, f.unmatched_realtime, f.unmatched_lockstep
         );
+        if f.realtime_without_their_sample > 0 {
+            let _ = writeln!(
+                s,
+                "             {} real-time ticks without the sample of their instant (late: the previous one taken), left out",
+                f.realtime_without_their_sample
+            );
+        }
         let _ = writeln!(
             s,
             "  {:<8} {:>14} {:>14} {:>18} {:>10}",

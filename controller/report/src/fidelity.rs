@@ -35,6 +35,13 @@ pub struct Fidelity {
     /// (a real-time run's skipped ticks show as lock-step samples without a twin).
     pub unmatched_realtime: usize,
     pub unmatched_lockstep: usize,
+    /// Real-time motion rows left out of the comparison: their tick had no sample of its own
+    /// instant (`sample_stamp_mono_ns` is not `tick_mono_ns`: the plant's sample was late and
+    /// the tick went on with the previous one, or a restarted plant's first sample). Their state
+    /// is an earlier instant's; the effect of the late tick on the plant shows in the samples
+    /// after it, which are compared.
+    #[serde(default)]
+    pub realtime_without_their_sample: usize,
     /// Per state, in the model's order.
     pub states: Vec<StateFidelity>,
     /// The largest of the states' ratios.
@@ -84,7 +91,13 @@ pub fn compare_traces(
     let mut max = vec![0.0f64; nx];
     let mut sq = vec![0.0f64; nx];
     let mut matched = 0usize;
+    let (mut own_sample_missing, mut late_with_twin) = (0usize, 0usize);
     for (key, a) in &rt {
+        if a.tick_mono_ns != 0 && a.sample_stamp_mono_ns != a.tick_mono_ns {
+            own_sample_missing += 1;
+            late_with_twin += usize::from(ls.contains_key(key));
+            continue;
+        }
         if let Some(b) = ls.get(key) {
             matched += 1;
             for i in 0..nx {
@@ -114,8 +127,9 @@ pub fn compare_traces(
     let max_ratio = states.iter().filter_map(|s| s.ratio).reduce(f64::max);
     Ok(Fidelity {
         matched_samples: matched,
-        unmatched_realtime: rt.len() - matched,
-        unmatched_lockstep: ls.len() - matched,
+        unmatched_realtime: rt.len() - matched - own_sample_missing,
+        realtime_without_their_sample: own_sample_missing,
+        unmatched_lockstep: ls.len() - matched - late_with_twin,
         states,
         max_ratio,
     })
@@ -185,6 +199,39 @@ mod tests {
         // The second state tracks exactly in both: no ratio.
         assert_eq!(f.states[1].ratio, None);
         assert_eq!(f.max_ratio, s.ratio);
+    }
+
+    /// A real-time tick that went on with the previous sample (its stamp is not the tick's
+    /// instant) is left out and counted; the rows with their own sample are compared.
+    #[test]
+    fn a_tick_without_its_own_sample_is_left_out_and_counted() {
+        let ls = trace(vec![
+            row(Phase::Run, 0, 0.0, 0.0),
+            row(Phase::Run, 1, 1.0, 0.0),
+            row(Phase::Run, 2, 2.0, 0.0),
+        ]);
+        let on_time = |mut r: TraceRow, late_ns: u64| {
+            r.tick_mono_ns = 5_000_000_000 + r.k * 10_000_000;
+            r.sample_stamp_mono_ns = r.tick_mono_ns - late_ns;
+            r
+        };
+        // k = 1 carries k = 0's state: the late sample, 10 ms old.
+        let rt = trace(vec![
+            on_time(row(Phase::Run, 0, 0.0, 0.0), 0),
+            on_time(row(Phase::Run, 1, 0.0, 0.0), 10_000_000),
+            on_time(row(Phase::Run, 2, 2.1, 0.0), 0),
+        ]);
+        let f = compare_traces(&rt, &ls).unwrap();
+        assert_eq!(
+            (
+                f.matched_samples,
+                f.realtime_without_their_sample,
+                f.unmatched_realtime,
+                f.unmatched_lockstep
+            ),
+            (2, 1, 0, 0)
+        );
+        assert!((f.states[0].max_abs_diff - 0.1).abs() < 1e-12);
     }
 
     #[test]
