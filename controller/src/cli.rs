@@ -401,9 +401,10 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         "  command latency / raw iceoryx2 event one-way: p50 {a:.2}, p99 {b:.2}"
                     );
                 }
-                if let (Some(a), Some(b)) =
-                    (report.sample_age_over_raw_p50, report.round_trip_over_raw_p50)
-                {
+                if let (Some(a), Some(b)) = (
+                    report.sample_age_over_raw_p50,
+                    report.round_trip_over_raw_p50,
+                ) {
                     println!(
                         "  over raw iceoryx2 event one-way p50: sample age p50 {a:.2}, sampling->applied p50 {b:.2}"
                     );

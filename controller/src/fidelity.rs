@@ -293,8 +293,11 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
             source: e,
         };
         std::fs::create_dir_all(&out).map_err(write)?;
-        std::fs::write(&copy, config_copy(&opts.config, opts.no_noise, opts.period)?)
-            .map_err(write)?;
+        std::fs::write(
+            &copy,
+            config_copy(&opts.config, opts.no_noise, opts.period)?,
+        )
+        .map_err(write)?;
         load_pair(&copy)?
     } else {
         load_pair(&opts.config)?
@@ -419,7 +422,10 @@ mod tests {
         let c = load_pair(&copy).unwrap();
         let orig = shipped("default.toml");
         assert_eq!(c.controller.period(), period);
-        assert_eq!(orig.controller.period(), std::time::Duration::from_millis(10));
+        assert_eq!(
+            orig.controller.period(),
+            std::time::Duration::from_millis(10)
+        );
         assert_eq!(c.plant.noise, orig.plant.noise);
         assert_eq!(c.controller.duration, orig.controller.duration);
         let _ = std::fs::remove_dir_all(&dir);

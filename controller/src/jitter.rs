@@ -292,7 +292,11 @@ fn anchor_paths(doc: &mut toml::Table, base: &Path) {
 /// The config with the period, the duration (unless the motion is repeated: `repeat`), the
 /// plant's step and the real-time set-up replaced (the loop's spin set to `spin`, none if zero),
 /// its relative paths anchored to its directory.
-fn jitter_config(opts: &JitterOptions, spin: Duration, repeat: bool) -> Result<String, JitterError> {
+fn jitter_config(
+    opts: &JitterOptions,
+    spin: Duration,
+    repeat: bool,
+) -> Result<String, JitterError> {
     let bad = |what: String| JitterError::Config {
         path: opts.config.clone(),
         what,
@@ -629,7 +633,8 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
                 "the {:?} motion repeated for the test's duration through the control plane: at its end `arm` (the approach back to its start), once armed `start`; the motion running at the end ran to its end before `stop`",
                 m
             ),
-            None => "the config ran once, for the test's duration (controller.duration set to it)".into(),
+            None => "the config ran once, for the test's duration (controller.duration set to it)"
+                .into(),
         },
     };
     plot_histograms(opts, &report, before.as_deref(), after.as_deref())?;
@@ -897,8 +902,14 @@ mod tests {
             std::fs::write(&p, text).unwrap();
             load_pair(&p).unwrap().controller
         };
-        let plain = load("plain.toml", jitter_config(&opts, Duration::ZERO, false).unwrap());
-        let spun = load("spin.toml", jitter_config(&opts, DEFAULT_SPIN, false).unwrap());
+        let plain = load(
+            "plain.toml",
+            jitter_config(&opts, Duration::ZERO, false).unwrap(),
+        );
+        let spun = load(
+            "spin.toml",
+            jitter_config(&opts, DEFAULT_SPIN, false).unwrap(),
+        );
         assert_eq!(plain.spin, Duration::ZERO);
         assert_eq!(spun.spin, DEFAULT_SPIN);
         assert_eq!(

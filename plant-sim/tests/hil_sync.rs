@@ -24,8 +24,8 @@ struct Run {
     missing: u64,
     /// Samples published without `ON_GRID` once the grid was given (substitutes apart).
     off_grid_after: u64,
-    /// Substitutes for a lost answer (`SUBSTITUTE`, stamped when measured, after the lost
-    /// instant and before the next).
+    /// Substitutes for a lost answer (`SUBSTITUTE`, stamped when measured: after the instant
+    /// before the lost one, before the next).
     substitutes: u64,
     /// On-grid samples of an instant already sampled.
     repeated: u64,
@@ -124,7 +124,10 @@ fn run(name: &str, inject: &str) -> Run {
                 if s.flags & sample_flags::SUBSTITUTE != 0 {
                     assert_eq!(s.flags & sample_flags::ON_GRID, 0);
                     assert!(
-                        s.stamp_mono_ns > first_ns && s.stamp_mono_ns < t_k + PERIOD_NS,
+                        // The newest measurement the plant had at the timeout: taken after
+                        // the previous instant (the cycle frames come every 1 ms, a reading
+                        // one cycle old, every 3rd frame dropped), before the next.
+                        s.stamp_mono_ns + PERIOD_NS > t_k && s.stamp_mono_ns < t_k + PERIOD_NS,
                         "a substitute measured at {} (t_k {t_k})",
                         s.stamp_mono_ns
                     );
@@ -242,7 +245,7 @@ fn each_sampling_instant_is_the_device_s_sync_answer_stamped_with_it_on_grid() {
 
 #[test]
 fn a_lost_or_corrupted_answer_is_stood_in_for_by_the_newest_measurement_and_a_duplicate_is_refused()
- {
+{
     // Every n-th sensor frame, cycle frame or answer alike (about 20 cycle frames per instant:
     // the answers are hit now and then).
     let r = clean_run(

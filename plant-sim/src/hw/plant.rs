@@ -1008,27 +1008,22 @@ cycle = "1ms"
         assert_eq!(src.sample(at).unwrap(), None);
         // Within the timeout: the answer is still awaited.
         for k in 1..SYNC_ANSWER_TIMEOUT_CYCLES {
-            script
-                .lock()
-                .unwrap()
-                .frames
-                .push_back(Some(streamed(k)));
+            script.lock().unwrap().frames.push_back(Some(streamed(k)));
             assert_eq!(src.step(step(k), false).unwrap(), None, "step {k}");
         }
         // At the timeout: the newest measurement, stamped when it was taken, flagged.
         let k = SYNC_ANSWER_TIMEOUT_CYCLES;
-        script
-            .lock()
-            .unwrap()
-            .frames
-            .push_back(Some(streamed(k)));
+        script.lock().unwrap().frames.push_back(Some(streamed(k)));
         let s = src.step(step(k), false).unwrap().expect("the substitute");
         assert_eq!(s.stamp_mono_ns, at.mono_ns + 500_000);
         assert_eq!(s.outputs[0], 0.2);
         assert_ne!(s.flags & sample_flags::SUBSTITUTE, 0);
         assert_eq!(s.flags & sample_flags::ON_GRID, 0);
         assert_eq!(
-            (src.link.hw.sync_answers_missed, src.link.hw.sync_substitutes),
+            (
+                src.link.hw.sync_answers_missed,
+                src.link.hw.sync_substitutes
+            ),
             (1, 1)
         );
         // Once: the next steps give nothing, nor does the answer if it comes after all.

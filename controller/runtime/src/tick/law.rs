@@ -119,10 +119,8 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 } else {
                     e.h * dy
                 };
-                self.dx_hat = e.a * self.dx_hat
-                    + correction
-                    + e.gamma * (u - u_ff)
-                    + e.gamma1 * du_prev;
+                self.dx_hat =
+                    e.a * self.dx_hat + correction + e.gamma * (u - u_ff) + e.gamma1 * du_prev;
                 (x_hat, u, sat)
             }
         };
