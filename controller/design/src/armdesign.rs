@@ -117,7 +117,8 @@
 //! shipped configs run for the motion's duration only.
 
 use crate::assemble::assemble_table;
-use crate::dlq::{self, Discretized};
+use crate::dlq::delay::{self, DelayedGain};
+use crate::dlq::{self, Discretized, TrackerIntegrals};
 use crate::error::DesignError;
 use crate::linearize::jacobians;
 use crate::spec::{
@@ -471,10 +472,24 @@ impl Nominal {
     /// `tau*` over `[k T, (k+1) T]` (Simpson's rule on the quintic's inverse dynamics; exact
     /// for the piecewise-constant input of a file).
     pub fn interval_input(&self, k: usize, t_s: f64) -> Vector2<f64> {
-        let (a, b) = (k as f64 * t_s, (k + 1) as f64 * t_s);
+        self.window_input(k as f64 * t_s, (k + 1) as f64 * t_s)
+    }
+
+    /// The mean of the nominal input over `[a, b]` (as [`Self::interval_input`]; after the
+    /// end, the hold input).
+    pub fn window_input(&self, a: f64, b: f64) -> Vector2<f64> {
         match &self.source {
             Source::Quintic { .. } => {
-                (self.input(a) + self.input(0.5 * (a + b)) * 4.0 + self.input(b)) / 6.0
+                let simpson = |a: f64, b: f64| {
+                    (self.input(a) + self.input(0.5 * (a + b)) * 4.0 + self.input(b)) / 6.0
+                };
+                // A window across the end is split there (the input's slope jumps at it).
+                let t_f = self.t_final_s;
+                if a < t_f && t_f < b {
+                    (simpson(a, t_f) * (t_f - a) + simpson(t_f, b) * (b - t_f)) / (b - a)
+                } else {
+                    simpson(a, b)
+                }
             }
             Source::File { traj, end_s } => {
                 let mut sum = Vector2::zeros();
@@ -590,13 +605,20 @@ pub fn design_arm(
     );
     let bounds = plant.preset.input_bounds();
     let mut periods = Vec::with_capacity(spec.periods_ns.len());
+    let tau_s = spec.input_delay_ns as f64 * 1e-9;
     for (done, &period_ns) in spec.periods_ns.iter().enumerate() {
         let t_s = period_ns as f64 * 1e-9;
         let n_int = (t_final_ns / period_ns) as usize;
-        let x_ref: Vec<Vector4<f64>> = (0..=n_int).map(|k| nominal.state(k as f64 * t_s)).collect();
+        // The feed-forward of interval k acts over [t_k + tau, t_(k+1) + tau): the mean of the
+        // nominal input over that window (tau = 0: the interval's).
         let mut u_ff = Vec::with_capacity(n_int);
         for k in 0..n_int {
-            let u = nominal.interval_input(k, t_s);
+            let t_k = k as f64 * t_s;
+            let u = if tau_s > 0.0 {
+                nominal.window_input(t_k + tau_s, t_k + t_s + tau_s)
+            } else {
+                nominal.interval_input(k, t_s)
+            };
             for j in 0..2 {
                 if u[j].abs() > bounds[j] {
                     return Err(DesignError::BeyondBounds {
@@ -610,14 +632,41 @@ pub fn design_arm(
             }
             u_ff.push(u);
         }
-        let (gains, hold) = match spec.kind {
-            DesignKind::GravityRegions(regions) => {
-                gravity_region_gains(&smooth_arm, &nominal, &regions, &x_ref, t_s, &q, &r, &h)?
+        let x_ref: Vec<Vector4<f64>> = (0..=n_int).map(|k| nominal.state(k as f64 * t_s)).collect();
+        let delayed = tau_s > 0.0;
+        let zero_u = || (vec![Matrix2::zeros(); n_int], Matrix2::zeros());
+        let ((gains, hold), (gains_u, hold_u)) = match (spec.kind, delayed) {
+            (DesignKind::GravityRegions(regions), false) => (
+                gravity_region_gains(&smooth_arm, &nominal, &regions, &x_ref, t_s, &q, &r, &h)?,
+                zero_u(),
+            ),
+            (DesignKind::Perturbation, false) => (
+                perturbation_gains(&smooth_arm, &nominal, spec, n_int, t_s, &q, &r, &h)?,
+                zero_u(),
+            ),
+            (DesignKind::GravityRegions(regions), true) => {
+                unzip_delayed(gravity_region_gains_delayed(
+                    &smooth_arm,
+                    &nominal,
+                    &regions,
+                    &x_ref,
+                    (t_s, tau_s),
+                    &q,
+                    &r,
+                    &h,
+                )?)
             }
-            DesignKind::Perturbation => {
-                perturbation_gains(&smooth_arm, &nominal, spec, n_int, t_s, &q, &r, &h)?
-            }
-            DesignKind::Tracker | DesignKind::Lqg | DesignKind::SoftContact => {
+            (DesignKind::Perturbation, true) => unzip_delayed(perturbation_gains_delayed(
+                &smooth_arm,
+                &nominal,
+                n_int,
+                spec.substeps,
+                (t_s, tau_s),
+                &q,
+                &r,
+                &h,
+            )?),
+            (DesignKind::Tracker | DesignKind::Lqg | DesignKind::SoftContact, _) => {
                 return Err(DesignError::Unsupported(
                     "design_arm designs kind = \"gravity_regions\" or \"perturbation\"".into(),
                 ));
@@ -633,14 +682,129 @@ pub fn design_arm(
                 .flat_map(|x| [x[0], x[1], x[2], x[3]])
                 .collect(),
             hold_gain: flat(&hold).collect(),
-            input_delay_ns: 0,
-            gain_u: vec![0.0; n_int * 4],
-            hold_gain_u: vec![0.0; 4],
+            input_delay_ns: spec.input_delay_ns,
+            gain_u: gains_u.iter().flat_map(flat_u).collect(),
+            hold_gain_u: flat_u(&hold_u).collect(),
             estimator: None,
         });
         progress(done + 1, spec.periods_ns.len());
     }
     assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)
+}
+
+fn flat_u(m: &Matrix2<f64>) -> impl Iterator<Item = f64> + '_ {
+    (0..2).flat_map(move |i| (0..2).map(move |j| m[(i, j)]))
+}
+
+/// Per-interval delayed gains and the hold's, as (`K_x`, hold `K_x`), (`K_u`, hold `K_u`).
+type DelayedGains = (Vec<DelayedGain<4, 2>>, DelayedGain<4, 2>);
+
+fn unzip_delayed(
+    (gains, hold): DelayedGains,
+) -> ((Vec<Gain>, Gain), (Vec<Matrix2<f64>>, Matrix2<f64>)) {
+    (
+        (gains.iter().map(|g| g.kx).collect(), hold.kx),
+        (gains.iter().map(|g| g.ku).collect(), hold.ku),
+    )
+}
+
+/// (b) for the input delay `tau`: the perturbation model (16)-(17) along the nominal, the
+/// deviation of the input `du = u - u_ff` held from `t_k + tau` (the feed-forward being the
+/// nominal input's mean over `[t_k + tau, t_(k+1) + tau)`), so that over `[t_k, t_k + tau)`
+/// the previous interval's deviation acts: each interval discretized in its two pieces and
+/// joined ([`delay::from_pieces`]), the finite-horizon regulator on `[dx_k; du_(k-1)]`; the
+/// hold's at the final rest state.
+#[allow(clippy::too_many_arguments)]
+fn perturbation_gains_delayed(
+    arm: &TwoLinkArm,
+    nominal: &Nominal,
+    n_int: usize,
+    substeps: u32,
+    (t_s, tau_s): (f64, f64),
+    q: &Matrix4<f64>,
+    r: &Matrix2<f64>,
+    h: &Matrix4<f64>,
+) -> Result<DelayedGains, DesignError> {
+    let zero_ti = TrackerIntegrals {
+        l: Vector4::zeros(),
+        t: Vector2::zeros(),
+        x: 0.0,
+    };
+    let ab = |t: f64| jacobians(arm, t, &nominal.state(t), &nominal.smooth_input(t));
+    let intervals = (0..n_int)
+        .map(|k| {
+            let t_k = k as f64 * t_s;
+            let p1 = dlq::discretize_tv(ab, q, r, t_k, tau_s, substeps, None)?.0;
+            let p2 = dlq::discretize_tv(ab, q, r, t_k + tau_s, t_s - tau_s, substeps, None)?.0;
+            Ok(delay::from_pieces((&p1, &zero_ti), (&p2, &zero_ti), t_s, tau_s).0)
+        })
+        .collect::<Result<Vec<_>, DesignError>>()?;
+    let (gains, _) = delay::regulator_delayed::<4, 2, 6>(&intervals, h)?;
+    let t_f = nominal.t_final_s();
+    let (a_end, b_end) = jacobians(arm, t_f, &nominal.state(t_f), &nominal.hold_input());
+    let hold_d = delay::discretize_lti_delayed(&a_end, &b_end, q, r, t_s, tau_s)?;
+    let (hold, _) = delay::regulator_delayed_steady::<4, 2, 6>(&hold_d)?;
+    Ok((
+        gains.iter().map(delay::split_gain::<4, 2, 6>).collect(),
+        delay::split_gain::<4, 2, 6>(&hold),
+    ))
+}
+
+/// (a) for the input delay: each region's gravity-cancelled model discretized with the delay
+/// ([`delay::discretize_lti_delayed`]), its steady gain or the finite-horizon recursion over
+/// the regions of the reference (the feed-forward shifted as in (b)).
+#[allow(clippy::too_many_arguments)]
+fn gravity_region_gains_delayed(
+    arm: &TwoLinkArm,
+    nominal: &Nominal,
+    regions: &RegionSpec,
+    x_ref: &[Vector4<f64>],
+    (t_s, tau_s): (f64, f64),
+    q: &Matrix4<f64>,
+    r: &Matrix2<f64>,
+    h: &Matrix4<f64>,
+) -> Result<DelayedGains, DesignError> {
+    let n_int = x_ref.len() - 1;
+    let t_f = nominal.t_final_s();
+    let mut models = std::collections::BTreeMap::new();
+    let mut region_at = Vec::with_capacity(n_int + 1);
+    for (k, x) in x_ref.iter().enumerate() {
+        let id = region_of(
+            &regions.regions,
+            t_f,
+            k,
+            k as f64 * t_s,
+            &Vector2::new(x[0], x[1]),
+        )?;
+        if let std::collections::btree_map::Entry::Vacant(e) = models.entry(id) {
+            let (qc, dqc) = region_point(&regions.regions, nominal, id);
+            let (a, b) = gravity_cancelled_model(arm, &qc, &dqc)?;
+            let d = delay::discretize_lti_delayed(&a, &b, q, r, t_s, tau_s)?;
+            let (f, _) = delay::regulator_delayed_steady::<4, 2, 6>(&d)?;
+            e.insert((d, delay::split_gain::<4, 2, 6>(&f)));
+        }
+        region_at.push(id);
+    }
+    let model = |id: usize| {
+        models
+            .get(&id)
+            .copied()
+            .ok_or_else(|| DesignError::Unsupported(format!("region {id} was not designed")))
+    };
+    let hold = model(region_at[n_int])?.1;
+    let gains = match regions.gains {
+        RegionGains::Steady => (0..n_int)
+            .map(|k| model(region_at[k]).map(|m| m.1))
+            .collect::<Result<Vec<_>, _>>()?,
+        RegionGains::FiniteHorizon => {
+            let intervals = (0..n_int)
+                .map(|k| model(region_at[k]).map(|m| m.0))
+                .collect::<Result<Vec<_>, _>>()?;
+            let (f, _) = delay::regulator_delayed::<4, 2, 6>(&intervals, h)?;
+            f.iter().map(delay::split_gain::<4, 2, 6>).collect()
+        }
+    };
+    Ok((gains, hold))
 }
 
 /// (a): per interval the gain of the region holding `x_ref[k]`, and the hold gain.

@@ -512,12 +512,6 @@ impl RawDesign {
                 RawDesignKind::SoftContact => Some(
                     "kind = \"soft_contact\" (a pole placement) is designed for an input applied at the sampling instant: remove design.input_delay or set it to \"0s\"",
                 ),
-                RawDesignKind::GravityRegions => Some(
-                    "kind = \"gravity_regions\" does not take an input delay yet: remove design.input_delay or set it to \"0s\"",
-                ),
-                RawDesignKind::Perturbation if arm => Some(
-                    "kind = \"perturbation\" on an arm does not take an input delay yet (the X-Y table's does): remove design.input_delay or set it to \"0s\"",
-                ),
                 _ => None,
             };
             if let Some(why) = refused {
@@ -762,15 +756,17 @@ mod tests {
 
     #[test]
     fn kinds_without_a_delayed_design_refuse_a_positive_input_delay() {
+        // Soft contact is a pole placement: designed for an input at the sampling instant.
+        let name = "linear-motor-soft-position.toml";
+        let e = with_delay(name, "100us").unwrap_err();
+        assert!(e.contains("design.input_delay"), "{name}: {e}");
+        assert_eq!(with_delay(name, "0s"), Ok(0), "{name}");
+        // The arm's LQ regulators take it.
         for name in [
-            "linear-motor-soft-position.toml",
             "arm-vertical-gravity-regions.toml",
             "arm-vertical-perturbation.toml",
         ] {
-            let e = with_delay(name, "100us").unwrap_err();
-            assert!(e.contains("design.input_delay"), "{name}: {e}");
-            // Zero is what they are designed for.
-            assert_eq!(with_delay(name, "0s"), Ok(0), "{name}");
+            assert_eq!(with_delay(name, "100us"), Ok(100_000), "{name}");
         }
     }
 }
