@@ -699,9 +699,10 @@ fn flat_u(m: &Matrix2<f64>) -> impl Iterator<Item = f64> + '_ {
 /// Per-interval delayed gains and the hold's, as (`K_x`, hold `K_x`), (`K_u`, hold `K_u`).
 type DelayedGains = (Vec<DelayedGain<4, 2>>, DelayedGain<4, 2>);
 
-fn unzip_delayed(
-    (gains, hold): DelayedGains,
-) -> ((Vec<Gain>, Gain), (Vec<Matrix2<f64>>, Matrix2<f64>)) {
+/// Per-interval gains and the hold's: `K_x` ones, `K_u` ones.
+type GainBlocks = ((Vec<Gain>, Gain), (Vec<Matrix2<f64>>, Matrix2<f64>));
+
+fn unzip_delayed((gains, hold): DelayedGains) -> GainBlocks {
     (
         (gains.iter().map(|g| g.kx).collect(), hold.kx),
         (gains.iter().map(|g| g.ku).collect(), hold.ku),
