@@ -307,9 +307,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let r = crate::fidelity::run(&opts)
                 .with_context(|| format!("fidelity of {} failed", config.display()))?;
             if json {
-                println!("{}", serde_json::to_string(&r)?);
+                bus::outln!("{}", serde_json::to_string(&r)?);
             } else {
-                print!("{}", r.to_text());
+                bus::out!("{}", r.to_text());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -338,18 +338,23 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             let (report, _) = crate::jitter::run(&opts).context("jitter test failed")?;
             if json {
-                println!("{}", serde_json::to_string(&report)?);
+                bus::outln!("{}", serde_json::to_string(&report)?);
             } else {
                 let show = |name: &str, f: &Option<crate::jitter::Figure>| match f {
-                    Some(f) => println!(
+                    Some(f) => bus::outln!(
                         "  {name:<16} p50 {:>9.1} us  p99 {:>9.1} us  p999 {:>9.1} us  max {:>9.1} us",
-                        f.p50, f.p99, f.p999, f.max
+                        f.p50,
+                        f.p99,
+                        f.p999,
+                        f.max
                     ),
-                    None => println!("  {name:<16} n/a"),
+                    None => bus::outln!("  {name:<16} n/a"),
                 };
-                println!(
+                bus::outln!(
                     "jitter test: period {:?}, {:?}, SCHED_FIFO {}",
-                    opts.period, opts.duration, opts.priority
+                    opts.period,
+                    opts.duration,
+                    opts.priority
                 );
                 show("wake-up", &report.wakeup_latency);
                 if let Some(r) = &report.spin_run {
@@ -361,43 +366,49 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 show("command latency", &report.command_latency);
                 show("round trip", &report.round_trip);
                 let opt = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
-                println!(
+                bus::outln!(
                     "  sampling->applied over the period p50 {}, p99 {}; the design's input delay {:.1} us",
                     opt(report.round_trip_p50_over_period),
                     opt(report.round_trip_p99_over_period),
                     report.input_delay_us
                 );
                 for w in &report.warnings {
-                    println!("  warning: {w}");
+                    bus::outln!("  warning: {w}");
                 }
                 match &report.cyclictest {
-                    Some(c) => println!(
+                    Some(c) => bus::outln!(
                         "  cyclictest       p50 {:>9.1} us  p99 {:>9.1} us  p999 {:>9.1} us  max {:>9.1} us (runs' p99 {:?})",
-                        c.merged.p50, c.merged.p99, c.merged.p999, c.merged.max, c.runs_p99
+                        c.merged.p50,
+                        c.merged.p99,
+                        c.merged.p999,
+                        c.merged.max,
+                        c.runs_p99
                     ),
-                    None => println!("  cyclictest       {}", report.cyclictest_note),
+                    None => bus::outln!("  cyclictest       {}", report.cyclictest_note),
                 }
                 show("raw iceoryx2", &report.raw_event_one_way);
                 if let Some(r) = report.wakeup_p99_ratio {
-                    println!("  loop wake-up p99 / cyclictest p99 = {r:.2}");
+                    bus::outln!("  loop wake-up p99 / cyclictest p99 = {r:.2}");
                 }
                 if let Some(r) = &report.spin_run {
                     if let Some(q) = r.wakeup_p99_ratio {
-                        println!(
+                        bus::outln!(
                             "  loop wake-up p99 with spin {:.0}us / cyclictest p99 = {q:.2}",
                             r.spin_us
                         );
                     }
-                    println!(
+                    bus::outln!(
                         "  with spin: ticks {}, deadline misses {}, skipped {}",
-                        r.ticks, r.deadline_misses, r.skipped_ticks
+                        r.ticks,
+                        r.deadline_misses,
+                        r.skipped_ticks
                     );
                 }
                 if let (Some(a), Some(b)) = (
                     report.command_latency_over_raw_p50,
                     report.command_latency_over_raw_p99,
                 ) {
-                    println!(
+                    bus::outln!(
                         "  command latency / raw iceoryx2 event one-way: p50 {a:.2}, p99 {b:.2}"
                     );
                 }
@@ -405,21 +416,23 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     report.sample_age_over_raw_p50,
                     report.round_trip_over_raw_p50,
                 ) {
-                    println!(
+                    bus::outln!(
                         "  over raw iceoryx2 event one-way p50: sample age p50 {a:.2}, sampling->applied p50 {b:.2}"
                     );
                 }
                 match report.motion_s {
-                    Some(m) => println!(
+                    Some(m) => bus::outln!(
                         "  motions: {} completed of {} started ({m} s each, repeated for the test)",
-                        report.motions_completed, report.motions_started
+                        report.motions_completed,
+                        report.motions_started
                     ),
-                    None => println!(
+                    None => bus::outln!(
                         "  motions: {} completed of {} started (the config once, for the test)",
-                        report.motions_completed, report.motions_started
+                        report.motions_completed,
+                        report.motions_started
                     ),
                 }
-                println!(
+                bus::outln!(
                     "  ticks {}, deadline misses {}, skipped {}; report {}",
                     report.ticks,
                     report.deadline_misses,
@@ -447,9 +460,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let s = crate::place_problem::solve(&p)
                 .with_context(|| format!("{}: no solution", problem.display()))?;
             if json {
-                println!("{}", serde_json::to_string(&s)?);
+                bus::outln!("{}", serde_json::to_string(&s)?);
             } else {
-                println!("{}", serde_json::to_string_pretty(&s)?);
+                bus::outln!("{}", serde_json::to_string_pretty(&s)?);
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -481,9 +494,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             gain_table::write_file(&path, &table)?;
             let info = gain_table::info(&table);
             if json {
-                println!("{}", serde_json::to_string(&info)?);
+                bus::outln!("{}", serde_json::to_string(&info)?);
             } else {
-                println!("wrote {}\n{info}", path.display());
+                bus::outln!("wrote {}\n{info}", path.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -494,7 +507,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("{}: not a dlq problem", problem.display()))?;
             let s = crate::dlq_problem::solve(&p)
                 .with_context(|| format!("{}: no solution", problem.display()))?;
-            println!("{}", serde_json::to_string(&s)?);
+            bus::outln!("{}", serde_json::to_string(&s)?);
             Ok(ExitCode::SUCCESS)
         }
         Command::Table {
@@ -503,9 +516,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let table = gain_table::read_file(&file)?;
             let info = gain_table::info(&table);
             if json {
-                println!("{}", serde_json::to_string(&info)?);
+                bus::outln!("{}", serde_json::to_string(&info)?);
             } else {
-                println!("{}\n{info}", file.display());
+                bus::outln!("{}\n{info}", file.display());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -532,11 +545,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             let report = crate::soak::run(&cfg, &opts).context("soak failed")?;
             if json {
-                println!("{}", serde_json::to_string(&report)?);
+                bus::outln!("{}", serde_json::to_string(&report)?);
             } else {
                 let s = &report.summary;
                 let c = &report.counters;
-                println!(
+                bus::outln!(
                     "soak {} for {:.0} s: {} ticks, {} deadline misses, {} stale ticks, {} motions, {} swaps ok / {} refused, {} requests",
                     if report.passed { "passed" } else { "FAILED" },
                     report.wall_time_s,
@@ -549,15 +562,18 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     c.status.sent + c.stats.sent + c.set_period.sent + c.arm.sent + c.start.sent,
                 );
                 if let Some(w) = &s.wake_latency_us {
-                    println!(
+                    bus::outln!(
                         "  wake-up latency p50 {:.1} us  p99 {:.1} us  p999 {:.1} us  max {:.1} us",
-                        w.p50, w.p99, w.p999, w.max
+                        w.p50,
+                        w.p99,
+                        w.p999,
+                        w.max
                     );
                 }
                 for f in &report.failures {
-                    println!("  failure: {f}");
+                    bus::outln!("  failure: {f}");
                 }
-                println!("  report: {}", out.join("soak.json").display());
+                bus::outln!("  report: {}", out.join("soak.json").display());
             }
             Ok(if report.passed {
                 ExitCode::SUCCESS
@@ -569,9 +585,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let r = report::report(&run_dir)
                 .with_context(|| format!("cannot report on {}", run_dir.display()))?;
             for f in &r.figures {
-                println!("{}", r.dir.join(&f.file).display());
+                bus::outln!("{}", r.dir.join(&f.file).display());
             }
-            println!("{}", r.html.display());
+            bus::outln!("{}", r.html.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Compare { run_a, run_b, out } => {
@@ -579,9 +595,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 format!("cannot compare {} and {}", run_a.display(), run_b.display())
             })?;
             for f in &r.figures {
-                println!("{}", r.dir.join(&f.file).display());
+                bus::outln!("{}", r.dir.join(&f.file).display());
             }
-            println!("{}", r.html.display());
+            bus::outln!("{}", r.html.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::PlotTrajectory {
@@ -592,9 +608,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let r = report::plot_trajectory(&trajectory, switching.as_deref(), &out)
                 .with_context(|| format!("cannot plot {}", trajectory.display()))?;
             for f in &r.figures {
-                println!("{}", r.dir.join(&f.file).display());
+                bus::outln!("{}", r.dir.join(&f.file).display());
             }
-            println!("{}", r.html.display());
+            bus::outln!("{}", r.html.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Check { config, json } => {
@@ -609,9 +625,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     "duration_s": c.duration.as_secs_f64(),
                     "ok": true,
                 });
-                println!("{v}");
+                bus::outln!("{v}");
             } else {
-                println!(
+                bus::outln!(
                     "{}: ok: model {}, plant {:?}, period {:?}, duration {:?}",
                     config.display(),
                     cfg.plant.preset.name(),
@@ -628,9 +644,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 /// One JSON line (`--json`), or pretty-printed.
 fn print_value(v: &serde_json::Value, json: bool) -> anyhow::Result<()> {
     if json {
-        println!("{v}");
+        bus::outln!("{v}");
     } else {
-        println!("{}", serde_json::to_string_pretty(v)?);
+        bus::outln!("{}", serde_json::to_string_pretty(v)?);
     }
     Ok(())
 }
@@ -684,9 +700,9 @@ fn ctl(
         .with_context(|| format!("the daemon answered something else than JSON: {reply:?}"))?;
     let ok = v["ok"] == true;
     if json {
-        println!("{}", v);
+        bus::outln!("{}", v);
     } else if ok {
-        println!("{}", serde_json::to_string_pretty(&v["result"])?);
+        bus::outln!("{}", serde_json::to_string_pretty(&v["result"])?);
     } else {
         eprintln!(
             "{request} refused ({}): {}",
@@ -735,10 +751,10 @@ fn run_pair(
         ending,
     } = launch(&cfg, &opts).with_context(|| format!("run of instance {instance:?} failed"))?;
     if common.json {
-        println!("{}", serde_json::to_string(&summary)?);
+        bus::outln!("{}", serde_json::to_string(&summary)?);
     } else {
-        print!("{}", summary.to_text());
-        println!("  run directory     {}", out_dir.display());
+        bus::out!("{}", summary.to_text());
+        bus::outln!("  run directory     {}", out_dir.display());
     }
     Ok(ExitCode::from(ending.exit_code()))
 }

@@ -481,6 +481,9 @@ async fn supervise<const NX: usize, const NU: usize>(
     let mut sigint = signal(SignalKind::interrupt()).map_err(io("cannot watch SIGINT"))?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(io("cannot watch SIGTERM"))?;
 
+    // The control plane's socket first: a second daemon of the instance, or a socket
+    // directory that is not safely ours, is refused before anything runs.
+    let (listener, socket) = crate::plane::bind(&opts.instance)?;
     let mut child = match &opts.plant_bin {
         None => None,
         Some(bin) => {
@@ -506,9 +509,7 @@ async fn supervise<const NX: usize, const NU: usize>(
         }
     };
 
-    // The control plane: its socket first (a second daemon of the instance is refused before
-    // anything runs), then the rings to the loop.
-    let (listener, socket) = crate::plane::bind(&opts.instance)?;
+    // The rings to the loop (the socket was bound before the plant started).
     // `status` before the first tick: the state the loop starts in.
     settings.live.phase.store(
         u64::from(ticker.phase().code()),

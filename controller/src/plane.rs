@@ -78,30 +78,73 @@ pub fn check_peer(peer_uid: u32, own_uid: u32) -> Result<(), String> {
 /// Make the socket directory (0700, ours) and bind the socket (0600). A stale socket (nobody
 /// listening) is removed; a live one is an error (the instance runs already).
 pub fn bind(instance: &str) -> Result<(UnixListener, PathBuf), PlaneError> {
-    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
-    let dir = socket_dir();
+    bind_in(&socket_dir(), instance)
+}
+
+/// The socket directory `dir`, made safely ours: created with mode 0700 where it is absent,
+/// never followed where it is a symbolic link (opened `O_NOFOLLOW | O_DIRECTORY`), and the
+/// opened directory checked (owned by this user, mode 0700) before anything is made in it.
+/// Nothing is changed in a directory that fails a check (no chmod: a link planted by another
+/// user must not get its target's mode changed). Its parents are not ours to check.
+pub fn private_dir(dir: &Path) -> Result<(), PlaneError> {
+    use nix::fcntl::{OFlag, open};
+    use nix::sys::stat::{Mode, fstat};
+    use std::os::unix::fs::DirBuilderExt;
     let derr = |what: String| PlaneError::Directory {
-        dir: dir.clone(),
+        dir: dir.to_path_buf(),
         what,
     };
-    std::fs::DirBuilder::new()
-        .recursive(true)
-        .mode(0o700)
-        .create(&dir)
-        .map_err(|e| derr(format!("cannot create: {e}")))?;
-    let meta = std::fs::metadata(&dir).map_err(|e| derr(format!("cannot stat: {e}")))?;
+    if let Some(parent) = dir.parent()
+        && !parent.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(parent)
+            .map_err(|e| derr(format!("cannot create its parent: {e}")))?;
+    }
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(derr(format!("cannot create: {e}"))),
+    }
+    let fd = open(
+        dir,
+        OFlag::O_RDONLY | OFlag::O_DIRECTORY | OFlag::O_NOFOLLOW | OFlag::O_CLOEXEC,
+        Mode::empty(),
+    )
+    .map_err(|e| match e {
+        // Linux answers a link with ENOTDIR (O_DIRECTORY) or ELOOP (O_NOFOLLOW).
+        nix::errno::Errno::ELOOP | nix::errno::Errno::ENOTDIR
+            if std::fs::symlink_metadata(dir).is_ok_and(|m| m.file_type().is_symlink()) =>
+        {
+            derr(
+            "is a symbolic link: refused (robotctl never follows a link to its socket directory; remove the link, or set XDG_RUNTIME_DIR)".into(),
+        )
+        }
+        nix::errno::Errno::ENOTDIR => derr("is not a directory: remove it, or set XDG_RUNTIME_DIR".into()),
+        e => derr(format!("cannot open: {e}")),
+    })?;
+    let st = fstat(&fd).map_err(|e| derr(format!("cannot stat: {e}")))?;
     let uid = nix::unistd::geteuid().as_raw();
-    if meta.uid() != uid {
+    if st.st_uid != uid {
         return Err(derr(format!(
-            "owned by uid {}, not by this user ({uid})",
-            meta.uid()
+            "owned by uid {}, not by this user ({uid}): refused (remove it, or set XDG_RUNTIME_DIR to a directory of yours)",
+            st.st_uid
         )));
     }
-    if meta.mode() & 0o077 != 0 {
-        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))
-            .map_err(|e| derr(format!("cannot set mode 0700: {e}")))?;
+    let mode = st.st_mode & 0o7777;
+    if mode != 0o700 {
+        return Err(derr(format!(
+            "has mode {mode:04o}, not 0700: refused (other users could reach the control sockets; `chmod 700 {}`)",
+            dir.display()
+        )));
     }
-    let path = socket_path(instance);
+    Ok(())
+}
+
+/// [`bind`] in the directory `dir` (checked by [`private_dir`]).
+pub fn bind_in(dir: &Path, instance: &str) -> Result<(UnixListener, PathBuf), PlaneError> {
+    use std::os::unix::fs::PermissionsExt;
+    private_dir(dir)?;
+    let path = dir.join(format!("{instance}.sock"));
     let serr = |what: String| PlaneError::Socket {
         path: path.clone(),
         what,
@@ -692,6 +735,98 @@ mod tests {
         let e = check_peer(1001, 1000).unwrap_err();
         assert!(e.contains("1001") && e.contains("1000"), "{e}");
         assert!(check_peer(0, 1000).is_err(), "not even root");
+    }
+
+    /// A scratch directory of this test's own.
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("robotctl-plane-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn mode_of(p: &Path) -> u32 {
+        use std::os::unix::fs::MetadataExt;
+        std::fs::symlink_metadata(p).unwrap().mode() & 0o7777
+    }
+
+    fn chmod(p: &Path, mode: u32) {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode)).unwrap();
+    }
+
+    #[tokio::test]
+    async fn an_absent_socket_directory_is_made_0700_and_the_socket_bound_0600() {
+        let base = scratch("absent");
+        let dir = base.join("robotctl");
+        let (_l, path) = bind_in(&dir, "i").unwrap();
+        assert_eq!(mode_of(&dir), 0o700);
+        assert_eq!(mode_of(&path), 0o600);
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    /// A link is never followed, even to a directory of ours: its target keeps its mode and
+    /// gets no socket.
+    #[tokio::test]
+    async fn a_symlinked_socket_directory_is_refused_and_its_target_untouched() {
+        let base = scratch("link");
+        let target = base.join("target");
+        std::fs::create_dir(&target).unwrap();
+        chmod(&target, 0o755);
+        let link = base.join("robotctl");
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        let e = bind_in(&link, "i").unwrap_err().to_string();
+        assert!(e.contains("symbolic link") && e.contains("robotctl"), "{e}");
+        assert_eq!(mode_of(&target), 0o755);
+        assert_eq!(std::fs::read_dir(&target).unwrap().count(), 0);
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    /// Another user's directory is refused and not changed: as root (CI) one made and given to
+    /// uid 65534; otherwise /tmp itself (root's).
+    #[tokio::test]
+    async fn a_socket_directory_of_another_user_is_refused_and_untouched() {
+        let base = scratch("owner");
+        let dir = if nix::unistd::geteuid().is_root() {
+            let d = base.join("robotctl");
+            std::fs::create_dir(&d).unwrap();
+            chmod(&d, 0o755);
+            nix::unistd::chown(&d, Some(nix::unistd::Uid::from_raw(65534)), None).unwrap();
+            d
+        } else {
+            PathBuf::from("/tmp")
+        };
+        let before = mode_of(&dir);
+        let e = bind_in(&dir, "robotctl-owner-test")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("owned by uid") && e.contains("not by this user"),
+            "{e}"
+        );
+        assert_eq!(mode_of(&dir), before);
+        assert!(!dir.join("robotctl-owner-test.sock").exists());
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    #[tokio::test]
+    async fn a_socket_directory_of_ours_open_to_others_is_refused_not_chmodded() {
+        let base = scratch("mode");
+        let dir = base.join("robotctl");
+        std::fs::create_dir(&dir).unwrap();
+        chmod(&dir, 0o755);
+        let e = bind_in(&dir, "i").unwrap_err().to_string();
+        assert!(
+            e.contains("mode 0755, not 0700") && e.contains("chmod 700"),
+            "{e}"
+        );
+        assert_eq!(mode_of(&dir), 0o755);
+        // A file where the directory should be.
+        let file = base.join("file");
+        std::fs::write(&file, "x").unwrap();
+        let e = bind_in(&file, "i").unwrap_err().to_string();
+        assert!(e.contains("not a directory"), "{e}");
+        let _ = std::fs::remove_dir_all(&base);
     }
 
     fn ctx() -> PlaneContext {

@@ -640,7 +640,7 @@ mod tests {
     fn write_conservative_reference() {
         let path = committed_reference();
         let v = run_trajopt(&conservative_args(&path)).unwrap();
-        println!("{v}");
+        bus::outln!("{v}");
     }
 
     #[test]

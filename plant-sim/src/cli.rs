@@ -145,7 +145,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
             if json {
-                println!("{text}");
+                bus::outln!("{text}");
             }
             Ok(())
         }
@@ -197,7 +197,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let stats = crate::device::run(&cfg, &opts, &stop)
                 .with_context(|| format!("stub device of {} failed", config.display()))?;
-            println!("{}", serde_json::to_string(&stats)?);
+            bus::outln!("{}", serde_json::to_string(&stats)?);
             Ok(())
         }
         Command::Simulate {
@@ -249,11 +249,16 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
             if json {
-                println!("{}", serde_json::to_string(&r)?);
+                bus::outln!("{}", serde_json::to_string(&r)?);
             } else {
-                println!(
+                bus::outln!(
                     "{}: t_final {} s, x_final {:?}, {} steps ({} rejected, {} evaluations)",
-                    r.model, r.t_final, r.x_final, r.steps, r.rejected_steps, r.evaluations
+                    r.model,
+                    r.t_final,
+                    r.x_final,
+                    r.steps,
+                    r.rejected_steps,
+                    r.evaluations
                 );
             }
             Ok(())

@@ -12,11 +12,17 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    match controller::cli::run(controller::cli::Cli::parse()) {
+    let code = match controller::cli::run(controller::cli::Cli::parse()) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("controller: error: {e:#}");
             ExitCode::FAILURE
         }
+    };
+    // A closed stdout pipe ends quietly with the command's status; a failed write is exit 1.
+    bus::stdout::finish();
+    if bus::stdout::failed() && code == ExitCode::SUCCESS {
+        return ExitCode::FAILURE;
     }
+    code
 }

@@ -22,6 +22,7 @@ pub mod probe;
 pub mod publish;
 pub mod rtsetup;
 pub mod service;
+pub mod stdout;
 pub mod svc;
 pub mod sys;
 

@@ -10,11 +10,18 @@ fn main() -> std::process::ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    match plant_sim::cli::run(plant_sim::cli::Cli::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+    let ok = match plant_sim::cli::run(plant_sim::cli::Cli::parse()) {
+        Ok(()) => true,
         Err(e) => {
             eprintln!("plant-sim: error: {e:#}");
-            std::process::ExitCode::FAILURE
+            false
         }
+    };
+    // A closed stdout pipe ends quietly; a failed write is exit 1.
+    bus::stdout::finish();
+    if ok && !bus::stdout::failed() {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
     }
 }
