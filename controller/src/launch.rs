@@ -27,7 +27,7 @@ use runtime::trace::TraceOut;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 #[derive(Debug, thiserror::Error)]
 pub enum LaunchError {
@@ -69,6 +69,12 @@ pub enum LaunchError {
         what: String,
         source: std::io::Error,
     },
+    #[error(
+        "instance {instance:?} is in use: a plant of it is still running after {waited_s} s (another pair's, or one started by hand); stop it (`pkill -f 'plant-sim run.*--instance {instance}'`) or use another --instance"
+    )]
+    InstanceInUse { instance: String, waited_s: u64 },
+    #[error("interrupted while waiting for a previous plant of the instance to stop")]
+    Interrupted,
 }
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> LaunchError {
@@ -468,6 +474,51 @@ fn write_run_dir(
     Ok(())
 }
 
+/// How long a relaunch waits for a previous plant of its instance to stop.
+pub const PREVIOUS_PLANT_WAIT: Duration = Duration::from_secs(10);
+
+/// Wait (up to [`PREVIOUS_PLANT_WAIT`], a message once) until no plant of the instance is
+/// alive on its bus: one is either stopping (its daemon died) or another pair's plant.
+async fn wait_for_previous_plant(
+    instance: &str,
+    sigint: &mut tokio::signal::unix::Signal,
+    sigterm: &mut tokio::signal::unix::Signal,
+) -> Result<(), LaunchError> {
+    let plant = format!("plant-{instance}");
+    let since = Instant::now();
+    let mut told = false;
+    loop {
+        let alive = {
+            let instance = instance.to_string();
+            tokio::task::spawn_blocking(move || bus::alive_nodes(&instance))
+                .await
+                .unwrap_or_default()
+        };
+        if !alive.contains(&plant) {
+            return Ok(());
+        }
+        if since.elapsed() >= PREVIOUS_PLANT_WAIT {
+            return Err(LaunchError::InstanceInUse {
+                instance: instance.to_string(),
+                waited_s: PREVIOUS_PLANT_WAIT.as_secs(),
+            });
+        }
+        if !told {
+            tracing::warn!(
+                instance,
+                "a previous plant of this instance is still running (stopping after its daemon's crash?): waiting up to {} s for it",
+                PREVIOUS_PLANT_WAIT.as_secs()
+            );
+            told = true;
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+            _ = sigint.recv() => return Err(LaunchError::Interrupted),
+            _ = sigterm.recv() => return Err(LaunchError::Interrupted),
+        }
+    }
+}
+
 /// How long the plant gets to exit after SIGTERM before it is killed.
 const PLANT_STOP_GRACE: Duration = Duration::from_secs(5);
 
@@ -487,6 +538,10 @@ async fn supervise<const NX: usize, const NU: usize>(
     let mut child = match &opts.plant_bin {
         None => None,
         Some(bin) => {
+            // A plant of this instance still stopping (its daemon crashed: it got its
+            // parent-death signal) must be gone before ours and this process touch the bus:
+            // two generations of a pair on one domain race on its services.
+            wait_for_previous_plant(&opts.instance, &mut sigint, &mut sigterm).await?;
             if !bin.exists() {
                 return Err(LaunchError::PlantBinaryMissing(bin.clone()));
             }
@@ -496,6 +551,10 @@ async fn supervise<const NX: usize, const NU: usize>(
                 .arg(&cfg.path)
                 .arg("--instance")
                 .arg(&opts.instance)
+                // The plant stops when this process dies (PR_SET_PDEATHSIG follows the
+                // spawning thread: this one, which lives as long as the daemon).
+                .arg("--parent-pid")
+                .arg(std::process::id().to_string())
                 .stdin(std::process::Stdio::null())
                 .stdout(std::process::Stdio::null())
                 .kill_on_drop(true)

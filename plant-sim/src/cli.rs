@@ -42,6 +42,10 @@ enum Command {
         /// Also write the statistics as JSON to this file when the plant stops.
         #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
         out: Option<PathBuf>,
+        /// Stop (as on SIGTERM) when this process, the one that spawned the plant, dies
+        /// (`controller launch` passes its pid; a plant started by hand has none).
+        #[arg(long, value_name = "PID")]
+        parent_pid: Option<u32>,
     },
     /// The stub device: a drive and its mechanics behind the UDP link of `[plant.hardware]`
     /// (started by the plant when `[plant.hardware.device] spawn = true`, or by hand). Prints
@@ -125,6 +129,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             instance,
             json,
             out,
+            parent_pid,
         } => {
             let cfg = plant_model::config::load_plant(&config)?;
             bus::check_instance(&instance)?;
@@ -132,6 +137,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
                 signal_hook::flag::register(sig, Arc::clone(&stop))
                     .context("cannot install the signal handler")?;
+            }
+            if let Some(pid) = parent_pid {
+                // A spawned plant does not outlive its daemon: its death is a SIGTERM here
+                // (the plant's stop), checked once for a parent that died before this line.
+                nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
+                    .context("cannot set the parent-death signal")?;
+                if nix::unistd::getppid().as_raw() as u32 != pid {
+                    anyhow::bail!("the daemon {pid} that started the plant is gone");
+                }
             }
             tracing::info!(config = %config.display(), instance, model = cfg.preset.name(), "plant starting");
             let ran = crate::process::run(&cfg, &instance, &stop);

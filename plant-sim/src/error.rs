@@ -17,6 +17,14 @@ pub enum PlantError {
     Os { what: &'static str, source: Errno },
     #[error("hardware: {0}")]
     Hardware(#[from] HwError),
+    #[error(
+        "instance {instance:?} is in use by another plant: its {port} is still there after {waited_s} s (a plant started by hand, or one that does not stop); stop it (`pkill -f 'plant-sim run.*--instance {instance}'`) or use another --instance"
+    )]
+    InstanceInUse {
+        instance: String,
+        port: bus::Port,
+        waited_s: u64,
+    },
 }
 
 pub(crate) fn os(what: &'static str) -> impl FnOnce(Errno) -> PlantError {

@@ -33,6 +33,8 @@ use crate::drive::PlantStats;
 use crate::error::{PlantError, os};
 use bus::Port;
 use bus::clock::{monotonic_ns, ns_to_timespec};
+use iceoryx2::port::publisher::PublisherCreateError;
+use iceoryx2::service::port_factory::server::ServerCreateError;
 use msgs::{ActuatorCommand, PlantSample, StepRequest};
 use nix::errno::Errno;
 use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags};
@@ -179,6 +181,51 @@ const TOKEN_TIMER: u64 = 0;
 const TOKEN_COMMAND: u64 = 1;
 const TOKEN_SOURCE: u64 = 2;
 
+/// How long a plant waits for a previous plant of its instance to stop (a relaunch after a
+/// crash of the daemon: the old plant got its parent-death signal and is stopping).
+pub const PREVIOUS_PLANT_WAIT: Duration = Duration::from_secs(10);
+
+/// Create a port that one plant of an instance may hold (`taken`: the error says another one
+/// holds it): while another plant holds it, wait for it to go (up to
+/// [`PREVIOUS_PLANT_WAIT`], a message once), then give up naming the instance.
+fn create_once_free<T, E>(
+    instance: &str,
+    port: Port,
+    stop: &AtomicBool,
+    taken: impl Fn(&E) -> bool,
+    mut create: impl FnMut() -> Result<T, E>,
+) -> Result<T, PlantError>
+where
+    E: bus::error::CreateFailure,
+{
+    let since = std::time::Instant::now();
+    let mut told = false;
+    loop {
+        match create() {
+            Ok(p) => return Ok(p),
+            Err(e) if taken(&e) && !stop.load(Ordering::Relaxed) => {
+                if since.elapsed() >= PREVIOUS_PLANT_WAIT {
+                    return Err(PlantError::InstanceInUse {
+                        instance: instance.to_string(),
+                        port,
+                        waited_s: PREVIOUS_PLANT_WAIT.as_secs(),
+                    });
+                }
+                if !told {
+                    tracing::warn!(
+                        instance,
+                        "a previous plant of this instance holds the {port}: waiting up to {} s for it to stop",
+                        PREVIOUS_PLANT_WAIT.as_secs()
+                    );
+                    told = true;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            Err(e) => return Err(bus::create_failed(port)(e).into()),
+        }
+    }
+}
+
 /// Serve the bus in real time from `source`, with a step of `step`, until `stop`.
 pub(crate) fn realtime<S: Source>(
     source: &mut S,
@@ -190,10 +237,13 @@ pub(crate) fn realtime<S: Source>(
     let samples = bus::sample_service(&node, instance)?;
     let commands = bus::command_service(&node, instance)?;
     let cmd_event = bus::event_service(&node, instance, msgs::TOPIC_COMMAND_EVENT)?;
-    let publisher = samples
-        .publisher_builder()
-        .create()
-        .map_err(bus::create_failed(Port::SamplePublisher))?;
+    let publisher = create_once_free(
+        instance,
+        Port::SamplePublisher,
+        stop,
+        |e| matches!(e, PublisherCreateError::ExceedsMaxSupportedPublishers),
+        || samples.publisher_builder().create(),
+    )?;
     let subscriber = commands
         .subscriber_builder()
         .create()
@@ -390,10 +440,13 @@ pub(crate) fn lockstep<S: Stepper>(
     let step = bus::step_service(&node, instance)?;
     let req_event = bus::event_service(&node, instance, msgs::TOPIC_STEP_REQUEST_EVENT)?;
     let resp_event = bus::event_service(&node, instance, msgs::TOPIC_STEP_RESPONSE_EVENT)?;
-    let server = step
-        .server_builder()
-        .create()
-        .map_err(bus::create_failed(Port::StepServer))?;
+    let server = create_once_free(
+        instance,
+        Port::StepServer,
+        stop,
+        |e| matches!(e, ServerCreateError::ExceedsMaxSupportedServers),
+        || step.server_builder().create(),
+    )?;
     let listener = req_event
         .listener_builder()
         .create()

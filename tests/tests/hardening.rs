@@ -100,3 +100,138 @@ fn a_full_device_on_stdout_is_an_error_with_a_message() {
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+/// The pids of the plant processes of `instance` (`plant-sim run … --instance NAME`).
+fn plants_of(instance: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+        let is_plant =
+            args.iter().any(|a| a.ends_with(b"plant-sim")) && args.iter().any(|a| *a == b"run");
+        let ours = args
+            .windows(2)
+            .any(|w| w[0] == b"--instance" && w[1] == instance.as_bytes());
+        if is_plant && ours {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+/// The daemon's tick count, asked on its control socket (`None`: no answer yet).
+fn ticks(socket: &std::path::Path) -> Option<u64> {
+    use std::io::{BufRead, Write};
+    let mut s = std::os::unix::net::UnixStream::connect(socket).ok()?;
+    s.set_read_timeout(Some(std::time::Duration::from_secs(2)))
+        .ok()?;
+    s.write_all(b"{\"id\":1,\"req\":\"status\"}\n").ok()?;
+    let mut line = String::new();
+    std::io::BufReader::new(s).read_line(&mut line).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&line).ok()?;
+    v["result"]["counters"]["ticks"].as_u64()
+}
+
+/// 20 × (launch, kill -9 of launch once it ticks, relaunch at once on the same instance):
+/// every plant a killed daemon spawned stops (its parent-death signal), each relaunch runs
+/// (waiting for a plant that is still stopping), and after a last run to its end nothing of
+/// the instance is left in /dev/shm or /tmp/iceoryx2.
+#[test]
+fn a_relaunch_after_kill_9_of_launch_works_and_leaves_no_plant_behind() {
+    let instance = unique_instance("kill9");
+    let dir = scratch_dir(&instance);
+    let runtime = dir.join("xdg");
+    std::fs::create_dir_all(&runtime).unwrap();
+    std::fs::set_permissions(&runtime, std::fs::Permissions::from_mode(0o700)).unwrap();
+    let socket = runtime.join("robotctl").join(format!("{instance}.sock"));
+    let long = write(
+        &dir,
+        "long.toml",
+        &arm_config(pair_tests::REALTIME, "60s", ""),
+    );
+    let short = write(
+        &dir,
+        "short.toml",
+        &arm_config(pair_tests::REALTIME, "300ms", ""),
+    );
+    let b = binaries();
+    let launch = |cfg: &std::path::Path, out: &str| {
+        Command::new(&b.controller)
+            .args(["launch", "--json", "--instance", &instance, "--config"])
+            .arg(cfg)
+            .arg("--out")
+            .arg(dir.join(out))
+            .arg("--plant-bin")
+            .arg(&b.plant_sim)
+            .env("XDG_RUNTIME_DIR", &runtime)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.join(format!("{out}.stderr"))).unwrap())
+            .spawn()
+            .unwrap()
+    };
+    let mut spawned_plants = Vec::new();
+    for i in 0..20 {
+        let mut daemon = launch(&long, &format!("run{i}"));
+        // Running: the daemon ticks against its plant (both have made their ports: a crash
+        // in the middle of making them is another case, see docs/hardening.md).
+        let since = std::time::Instant::now();
+        while ticks(&socket).is_none_or(|t| t < 10) {
+            if let Ok(Some(status)) = daemon.try_wait() {
+                panic!(
+                    "launch {i} ended ({status}) before its run: {}",
+                    std::fs::read_to_string(dir.join(format!("run{i}.stderr"))).unwrap()
+                );
+            }
+            assert!(
+                since.elapsed() < std::time::Duration::from_secs(30),
+                "launch {i} did not reach its run"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        spawned_plants.extend(plants_of(&instance));
+        daemon.kill().unwrap();
+        let _ = daemon.wait();
+    }
+    // A last relaunch runs to its end.
+    let out = launch(&short, "last").wait_with_output().unwrap();
+    let stderr = std::fs::read_to_string(dir.join("last.stderr")).unwrap();
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("last/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["outcome"], "completed", "{summary}");
+    // Every plant a killed daemon left has stopped.
+    spawned_plants.sort_unstable();
+    spawned_plants.dedup();
+    assert!(spawned_plants.len() >= 20, "{spawned_plants:?}");
+    let since = std::time::Instant::now();
+    loop {
+        let alive: Vec<_> = spawned_plants
+            .iter()
+            .filter(|p| {
+                // A zombie has exited (its reaper, init here, may take a second or two).
+                std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|st| {
+                    st.rsplit(')')
+                        .next()
+                        .is_some_and(|r| !r.trim_start().starts_with('Z'))
+                })
+            })
+            .collect();
+        if alive.is_empty() {
+            break;
+        }
+        assert!(
+            since.elapsed() < std::time::Duration::from_secs(15),
+            "plants still alive: {alive:?}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert!(plants_of(&instance).is_empty());
+    let left = pair_tests::domain_entries(&instance);
+    assert!(left.is_empty(), "left behind: {left:?}");
+}

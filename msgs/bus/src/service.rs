@@ -11,6 +11,9 @@
 
 use crate::error::{BusError, DomainError, NodeError, Port, ServiceError, WaitError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::builder::request_response::RequestResponseOpenOrCreateError;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
 use msgs::{ActuatorCommand, PlantSample, StepRequest};
 
@@ -120,42 +123,114 @@ pub fn node(instance: &str, role: &str) -> Result<BusNode, BusError> {
         .map_err(|error| NodeError::Create { name, error }.into())
 }
 
+/// How long a service that another process is creating or removing at the same moment (a
+/// relaunch while the previous pair's last process is still going: iceoryx2 answers
+/// `HangsInCreation`, `IsMarkedForDestruction`, `IsBeingCreatedByAnotherInstance`,
+/// `SystemInFlux`) is tried again before its error stands.
+pub const SERVICE_SETTLE: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// `open_or_create` tried again while its error is `transient` (see [`SERVICE_SETTLE`]).
+fn settled<T, E>(
+    transient: impl Fn(&E) -> bool,
+    mut f: impl FnMut() -> Result<T, E>,
+) -> Result<T, E> {
+    let since = std::time::Instant::now();
+    loop {
+        match f() {
+            Err(e) if transient(&e) && since.elapsed() < SERVICE_SETTLE => {
+                std::thread::sleep(std::time::Duration::from_millis(10));
+            }
+            r => return r,
+        }
+    }
+}
+
+fn pubsub_transient(e: &PublishSubscribeOpenOrCreateError) -> bool {
+    use iceoryx2::service::builder::publish_subscribe::{
+        PublishSubscribeCreateError as C, PublishSubscribeOpenError as O,
+    };
+    matches!(
+        e,
+        PublishSubscribeOpenOrCreateError::SystemInFlux
+            | PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                O::HangsInCreation | O::IsMarkedForDestruction
+            )
+            | PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(
+                C::IsBeingCreatedByAnotherInstance | C::AlreadyExists
+            )
+    )
+}
+
+fn event_transient(e: &EventOpenOrCreateError) -> bool {
+    use iceoryx2::service::builder::event::{EventCreateError as C, EventOpenError as O};
+    matches!(
+        e,
+        EventOpenOrCreateError::SystemInFlux
+            | EventOpenOrCreateError::EventOpenError(
+                O::HangsInCreation | O::IsMarkedForDestruction
+            )
+            | EventOpenOrCreateError::EventCreateError(
+                C::IsBeingCreatedByAnotherInstance | C::AlreadyExists
+            )
+    )
+}
+
+fn request_response_transient(e: &RequestResponseOpenOrCreateError) -> bool {
+    use iceoryx2::service::builder::request_response::{
+        RequestResponseCreateError as C, RequestResponseOpenError as O,
+    };
+    matches!(
+        e,
+        RequestResponseOpenOrCreateError::SystemInFlux
+            | RequestResponseOpenOrCreateError::RequestResponseOpenError(
+                O::HangsInCreation | O::IsMarkedForDestruction
+            )
+            | RequestResponseOpenOrCreateError::RequestResponseCreateError(
+                C::IsBeingCreatedByAnotherInstance | C::AlreadyExists
+            )
+    )
+}
+
 pub fn sample_service(node: &BusNode, instance: &str) -> Result<SampleService, BusError> {
     let name = service_name(instance, msgs::TOPIC_SAMPLE)?;
-    node.service_builder(&name)
-        .publish_subscribe::<PlantSample>()
-        .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(SAMPLE_BUFFER)
-        .history_size(1)
-        .max_publishers(1)
-        .max_subscribers(8)
-        .open_or_create()
-        .map_err(|error| {
-            ServiceError::PublishSubscribe {
-                service: name.to_string(),
-                error,
-            }
-            .into()
-        })
+    settled(pubsub_transient, || {
+        node.service_builder(&name)
+            .publish_subscribe::<PlantSample>()
+            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(SAMPLE_BUFFER)
+            .history_size(1)
+            .max_publishers(1)
+            .max_subscribers(8)
+            .open_or_create()
+    })
+    .map_err(|error| {
+        ServiceError::PublishSubscribe {
+            service: name.to_string(),
+            error,
+        }
+        .into()
+    })
 }
 
 pub fn command_service(node: &BusNode, instance: &str) -> Result<CommandService, BusError> {
     let name = service_name(instance, msgs::TOPIC_COMMAND)?;
-    node.service_builder(&name)
-        .publish_subscribe::<ActuatorCommand>()
-        .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(COMMAND_BUFFER)
-        .history_size(0)
-        .max_publishers(1)
-        .max_subscribers(8)
-        .open_or_create()
-        .map_err(|error| {
-            ServiceError::PublishSubscribe {
-                service: name.to_string(),
-                error,
-            }
-            .into()
-        })
+    settled(pubsub_transient, || {
+        node.service_builder(&name)
+            .publish_subscribe::<ActuatorCommand>()
+            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(COMMAND_BUFFER)
+            .history_size(0)
+            .max_publishers(1)
+            .max_subscribers(8)
+            .open_or_create()
+    })
+    .map_err(|error| {
+        ServiceError::PublishSubscribe {
+            service: name.to_string(),
+            error,
+        }
+        .into()
+    })
 }
 
 pub fn event_service(
@@ -164,34 +239,36 @@ pub fn event_service(
     topic: &str,
 ) -> Result<EventService, BusError> {
     let name = service_name(instance, topic)?;
-    node.service_builder(&name)
-        .event()
-        .open_or_create()
-        .map_err(|error| {
-            ServiceError::Event {
-                service: name.to_string(),
-                error,
-            }
-            .into()
-        })
+    settled(event_transient, || {
+        node.service_builder(&name).event().open_or_create()
+    })
+    .map_err(|error| {
+        ServiceError::Event {
+            service: name.to_string(),
+            error,
+        }
+        .into()
+    })
 }
 
 pub fn step_service(node: &BusNode, instance: &str) -> Result<StepService, BusError> {
     let name = service_name(instance, msgs::TOPIC_STEP)?;
-    node.service_builder(&name)
-        .request_response::<StepRequest, PlantSample>()
-        .max_active_requests_per_client(2)
-        .max_response_buffer_size(2)
-        .max_servers(1)
-        .max_clients(1)
-        .open_or_create()
-        .map_err(|error| {
-            ServiceError::RequestResponse {
-                service: name.to_string(),
-                error,
-            }
-            .into()
-        })
+    settled(request_response_transient, || {
+        node.service_builder(&name)
+            .request_response::<StepRequest, PlantSample>()
+            .max_active_requests_per_client(2)
+            .max_response_buffer_size(2)
+            .max_servers(1)
+            .max_clients(1)
+            .open_or_create()
+    })
+    .map_err(|error| {
+        ServiceError::RequestResponse {
+            service: name.to_string(),
+            error,
+        }
+        .into()
+    })
 }
 
 /// Wait up to `timeout` for events on `listener` (the `port`) and drain them. A signal
@@ -248,6 +325,27 @@ pub fn clean_dead_nodes(instance: &str) -> (u64, u64) {
         tracing::debug!(instance, failed, "dead nodes not cleaned (yet)");
     }
     (cleaned, failed)
+}
+
+/// The names of the live nodes of the instance's domain (its dead ones cleaned first), e.g.
+/// `plant-<instance>` while a plant of it runs.
+pub fn alive_nodes(instance: &str) -> Vec<String> {
+    use iceoryx2::node::NodeView;
+    clean_dead_nodes(instance);
+    let mut names = Vec::new();
+    let Ok(cfg) = config(instance) else {
+        return names;
+    };
+    let _ = Node::<Svc>::list(&cfg, |state| {
+        if let NodeState::Alive(view) = state {
+            names.push(view.details().as_ref().map_or_else(
+                || "(unnamed)".to_string(),
+                |d| d.name().as_str().to_string(),
+            ));
+        }
+        CallbackProgression::Continue
+    });
+    names
 }
 
 /// How often a process's janitor looks for the dead nodes of its instance.
