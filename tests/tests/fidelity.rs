@@ -38,11 +38,13 @@ fn fidelity_runs_both_twins_and_reports_every_state() {
     assert_eq!(r["lockstep"]["outcome"], "completed", "{r}");
     let f = &r["fidelity"];
     // 500 ms at 10 ms: 50 motion samples in the lock-step run; the real-time run's are the
-    // same instants unless a deadline was missed.
+    // same instants unless a deadline was missed, or a tick went on without the sample of its
+    // instant (late on a loaded machine: left out of the comparison and counted).
     let matched = f["matched_samples"].as_u64().unwrap();
     let unmatched = f["unmatched_lockstep"].as_u64().unwrap();
+    let late = f["realtime_without_their_sample"].as_u64().unwrap();
     assert_eq!(
-        matched + unmatched,
+        matched + unmatched + late,
         r["lockstep"]["ticks"].as_u64().unwrap(),
         "{r}"
     );
