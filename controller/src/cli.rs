@@ -694,8 +694,9 @@ fn ctl(
     };
     let line = serde_json::json!({"id": 1, "req": request, "args": args}).to_string();
     let path = plane::socket_path(&instance);
-    let reply = plane::request(&path, &line, std::time::Duration::from_secs(5))
-        .with_context(|| format!("cannot talk to {}", path.display()))?;
+    let reply =
+        plane::request_for_person(&instance, &path, &line, std::time::Duration::from_secs(5))
+            .map_err(anyhow::Error::msg)?;
     let v: serde_json::Value = serde_json::from_str(reply.trim())
         .with_context(|| format!("the daemon answered something else than JSON: {reply:?}"))?;
     let ok = v["ok"] == true;

@@ -725,6 +725,49 @@ pub fn request(path: &Path, line: &str, timeout: Duration) -> std::io::Result<St
     Ok(reply)
 }
 
+/// [`request`] for a person (`controller ctl`): the failure as a sentence that says what is
+/// wrong with the daemon of `instance`, not the socket's errno.
+pub fn request_for_person(
+    instance: &str,
+    path: &Path,
+    line: &str,
+    timeout: Duration,
+) -> Result<String, String> {
+    use std::io::ErrorKind as K;
+    use std::io::{BufRead, Write};
+    let p = path.display();
+    let mut s = std::os::unix::net::UnixStream::connect(path).map_err(|e| match e.kind() {
+        K::NotFound => format!(
+            "no daemon of instance {instance:?}: nothing listens at {p} (start one with `controller launch --instance {instance}`)"
+        ),
+        K::ConnectionRefused | K::WouldBlock => format!(
+            "no daemon answers on {p}: the socket is left from a daemon of instance {instance:?} that is not running (the next launch of the instance removes it)"
+        ),
+        K::PermissionDenied => format!(
+            "cannot reach {p}: permission denied (the daemon of instance {instance:?} runs as another user?)"
+        ),
+        _ => format!("cannot connect to {p}: {e}"),
+    })?;
+    let exchange = |s: &mut std::os::unix::net::UnixStream| -> std::io::Result<String> {
+        s.set_read_timeout(Some(timeout))?;
+        s.write_all(line.as_bytes())?;
+        s.write_all(b"\n")?;
+        let mut reply = String::new();
+        std::io::BufReader::new(&*s).read_line(&mut reply)?;
+        Ok(reply)
+    };
+    match exchange(&mut s) {
+        Ok(r) if r.is_empty() => Err(format!(
+            "the daemon of instance {instance:?} closed the connection without a reply (it is stopping?)"
+        )),
+        Ok(r) => Ok(r),
+        Err(e) if matches!(e.kind(), K::WouldBlock | K::TimedOut) => Err(format!(
+            "the daemon of instance {instance:?} did not answer within {timeout:?}"
+        )),
+        Err(e) => Err(format!("the exchange with {p} failed: {e}")),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -826,6 +869,27 @@ mod tests {
         std::fs::write(&file, "x").unwrap();
         let e = bind_in(&file, "i").unwrap_err().to_string();
         assert!(e.contains("not a directory"), "{e}");
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    /// `ctl`'s failures are sentences about the daemon: no socket, a stale one.
+    #[test]
+    fn a_missing_or_stale_daemon_is_said_as_such() {
+        let base = scratch("ctl");
+        let path = base.join("gone.sock");
+        let e = request_for_person("gone", &path, "{}", Duration::from_secs(1)).unwrap_err();
+        assert!(
+            e.contains("no daemon of instance \"gone\"") && e.contains("controller launch"),
+            "{e}"
+        );
+        // A socket file nobody listens on (its daemon killed).
+        drop(std::os::unix::net::UnixListener::bind(&path).unwrap());
+        let e = request_for_person("gone", &path, "{}", Duration::from_secs(1)).unwrap_err();
+        assert!(
+            e.contains("no daemon answers") && e.contains("not running"),
+            "{e}"
+        );
+        assert!(!e.contains("os error"), "{e}");
         let _ = std::fs::remove_dir_all(&base);
     }
 
