@@ -473,7 +473,10 @@ fn another_user_cannot_reach_the_control_plane() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     // Refused by the directory's mode 0700 (connect: permission denied) before SO_PEERCRED.
-    assert!(err.contains("Permission denied"), "{err}");
+    assert!(
+        err.contains("permission denied") && err.contains("another user"),
+        "{err}"
+    );
     // The owner still gets in.
     let x = Some(xdg.as_path());
     wait_for("the loop", Duration::from_secs(20), || {
