@@ -214,15 +214,9 @@ fn run_ref(dir: &Path, s: &Summary) -> RunRef {
     }
 }
 
-/// The config at `path` without `[plant.noise]`, its relative file paths (`design.table`,
-/// `design.trajectory.path`, `controller.schedule.table`) made absolute, so the copy reads
-/// the same files from anywhere.
-pub fn noise_free_copy(path: &Path) -> Result<String, FidelityRunError> {
-    config_copy(path, true, None)
-}
-
 /// The config at `path` with `[plant.noise]` removed (`no_noise`) and `controller.period` set
-/// to `period` (if given), its relative paths made absolute (see [`noise_free_copy`]).
+/// to `period` (if given), its relative file paths (`design.table`, `design.trajectory.path`,
+/// `controller.schedule.table`) made absolute, so the copy reads the same files from anywhere.
 pub fn config_copy(
     path: &Path,
     no_noise: bool,
@@ -390,7 +384,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("robotctl-nonoise-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let copy = dir.join("c.toml");
-        std::fs::write(&copy, noise_free_copy(&src).unwrap()).unwrap();
+        std::fs::write(&copy, config_copy(&src, true, None).unwrap()).unwrap();
         let mut c = load_pair(&copy).unwrap();
         let mut orig = orig;
         assert!(c.plant.noise.is_none());

@@ -474,8 +474,9 @@ fn write_run_dir(
     Ok(())
 }
 
-/// How long a relaunch waits for a previous plant of its instance to stop.
-pub const PREVIOUS_PLANT_WAIT: Duration = Duration::from_secs(10);
+// How long a relaunch waits for a previous plant of its instance to stop: as long as a plant
+// waits for the ports a previous one holds.
+use plant_sim::step_loop::PREVIOUS_PLANT_WAIT;
 
 /// Wait (up to [`PREVIOUS_PLANT_WAIT`], a message once) until no plant of the instance is
 /// alive on its bus: one is either stopping (its daemon died) or another pair's plant.

@@ -152,19 +152,26 @@ pub fn launch(config: &Path, instance: &str, out: &Path) -> Output {
     launch_with(config, instance, out, &[])
 }
 
-/// `controller launch --json` with extra flags (`--rt-priority`, `--in-process`, ...).
-pub fn launch_with(config: &Path, instance: &str, out: &Path, extra: &[&str]) -> Output {
+/// `controller launch --json` on a config with its plant binary and `RUST_LOG=warn`, not
+/// started: a test adds its flags, environment and standard streams.
+pub fn launch_command(config: &Path, instance: &str, out: &Path) -> Command {
     let b = binaries();
-    Command::new(&b.controller)
-        .arg("launch")
-        .args(extra)
+    let mut c = Command::new(&b.controller);
+    c.arg("launch")
         .arg("--config")
         .arg(config)
         .args(["--instance", instance, "--json", "--out"])
         .arg(out)
         .arg("--plant-bin")
         .arg(&b.plant_sim)
-        .env("RUST_LOG", "warn")
+        .env("RUST_LOG", "warn");
+    c
+}
+
+/// `controller launch --json` with extra flags (`--rt-priority`, `--in-process`, ...).
+pub fn launch_with(config: &Path, instance: &str, out: &Path, extra: &[&str]) -> Output {
+    launch_command(config, instance, out)
+        .args(extra)
         .output()
         .expect("run controller launch")
 }

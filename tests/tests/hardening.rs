@@ -2,7 +2,8 @@
 //! pipe, a full device on stdout. Each test has its own instance and directories.
 
 use pair_tests::{
-    LOCKSTEP, arm_config, binaries, scratch_dir, unique_instance, workspace_root, write,
+    LOCKSTEP, arm_config, binaries, launch_command, scratch_dir, unique_instance, workspace_root,
+    write,
 };
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::process::{Command, Stdio};
@@ -25,16 +26,8 @@ fn launch_refuses_a_symlinked_socket_directory_and_leaves_its_target_alone() {
     std::fs::set_permissions(&target, std::fs::Permissions::from_mode(0o755)).unwrap();
     std::os::unix::fs::symlink(&target, runtime.join("robotctl")).unwrap();
     let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "200ms", ""));
-    let b = binaries();
-    let out = Command::new(&b.controller)
-        .args(["launch", "--json", "--instance", &instance, "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .arg("--plant-bin")
-        .arg(&b.plant_sim)
+    let out = launch_command(&cfg, &instance, &dir.join("run"))
         .env("XDG_RUNTIME_DIR", &runtime)
-        .env("RUST_LOG", "warn")
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -55,15 +48,7 @@ fn a_closed_stdout_pipe_ends_launch_quietly_with_its_files_written() {
     let instance = unique_instance("closed-pipe");
     let dir = scratch_dir(&instance);
     let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "300ms", ""));
-    let b = binaries();
-    let mut child = Command::new(&b.controller)
-        .args(["launch", "--json", "--instance", &instance, "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .arg("--plant-bin")
-        .arg(&b.plant_sim)
-        .env("RUST_LOG", "warn")
+    let mut child = launch_command(&cfg, &instance, &dir.join("run"))
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -159,17 +144,9 @@ fn a_relaunch_after_kill_9_of_launch_works_and_leaves_no_plant_behind() {
         "short.toml",
         &arm_config(pair_tests::REALTIME, "300ms", ""),
     );
-    let b = binaries();
     let launch = |cfg: &std::path::Path, out: &str| {
-        Command::new(&b.controller)
-            .args(["launch", "--json", "--instance", &instance, "--config"])
-            .arg(cfg)
-            .arg("--out")
-            .arg(dir.join(out))
-            .arg("--plant-bin")
-            .arg(&b.plant_sim)
+        launch_command(cfg, &instance, &dir.join(out))
             .env("XDG_RUNTIME_DIR", &runtime)
-            .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(dir.join(format!("{out}.stderr"))).unwrap())
             .spawn()

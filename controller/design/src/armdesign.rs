@@ -117,8 +117,8 @@
 //! shipped configs run for the motion's duration only.
 
 use crate::assemble::assemble_table;
-use crate::dlq::delay::{self, DelayedGain};
-use crate::dlq::{self, Discretized, TrackerIntegrals};
+use crate::dlq::delay::{self, DelayedDiscretized, DelayedGain};
+use crate::dlq::{self, TrackerIntegrals};
 use crate::error::DesignError;
 use crate::linearize::jacobians;
 use crate::spec::{
@@ -468,24 +468,20 @@ impl Nominal {
         }
     }
 
-    /// The piecewise-constant nominal input of interval `k` of length `t_s`: the mean of
-    /// `tau*` over `[k T, (k+1) T]` (Simpson's rule on the quintic's inverse dynamics; exact
-    /// for the piecewise-constant input of a file).
-    pub fn interval_input(&self, k: usize, t_s: f64) -> Vector2<f64> {
-        self.window_input(k as f64 * t_s, (k + 1) as f64 * t_s)
-    }
-
-    /// The mean of the nominal input over `[a, b]` (as [`Self::interval_input`]; after the
-    /// end, the hold input).
+    /// The piecewise-constant nominal input over the window `[a, b]` (an interval `[k T,
+    /// (k+1) T]`, or one shifted by an input delay): the mean of `tau*` over it (Simpson's rule
+    /// on the quintic's inverse dynamics; exact for the piecewise-constant input of a file;
+    /// after the end, the hold input).
     pub fn window_input(&self, a: f64, b: f64) -> Vector2<f64> {
         match &self.source {
             Source::Quintic { .. } => {
                 let simpson = |a: f64, b: f64| {
                     (self.input(a) + self.input(0.5 * (a + b)) * 4.0 + self.input(b)) / 6.0
                 };
-                // A window across the end is split there (the input's slope jumps at it).
+                // A window across the end is split there (the input's slope jumps at it); an
+                // interval that ends at t_f up to rounding is not.
                 let t_f = self.t_final_s;
-                if a < t_f && t_f < b {
+                if a < t_f - 1e-12 && t_f + 1e-12 < b {
                     (simpson(a, t_f) * (t_f - a) + simpson(t_f, b) * (b - t_f)) / (b - a)
                 } else {
                     simpson(a, b)
@@ -609,54 +605,22 @@ pub fn design_arm(
     for (done, &period_ns) in spec.periods_ns.iter().enumerate() {
         let t_s = period_ns as f64 * 1e-9;
         let n_int = (t_final_ns / period_ns) as usize;
-        // The feed-forward of interval k acts over [t_k + tau, t_(k+1) + tau): the mean of the
-        // nominal input over that window (tau = 0: the interval's).
-        let mut u_ff = Vec::with_capacity(n_int);
-        for k in 0..n_int {
-            let t_k = k as f64 * t_s;
-            let u = if tau_s > 0.0 {
-                nominal.window_input(t_k + tau_s, t_k + t_s + tau_s)
-            } else {
-                nominal.interval_input(k, t_s)
-            };
-            for j in 0..2 {
-                if u[j].abs() > bounds[j] {
-                    return Err(DesignError::BeyondBounds {
-                        period_ms: t_s * 1e3,
-                        k,
-                        input: j + 1,
-                        value: u[j],
-                        bound: bounds[j],
-                    });
-                }
-            }
-            u_ff.push(u);
-        }
+        let u_ff = planned_inputs(&nominal, n_int, t_s, tau_s, &bounds)?;
         let x_ref: Vec<Vector4<f64>> = (0..=n_int).map(|k| nominal.state(k as f64 * t_s)).collect();
-        let delayed = tau_s > 0.0;
-        let zero_u = || (vec![Matrix2::zeros(); n_int], Matrix2::zeros());
-        let ((gains, hold), (gains_u, hold_u)) = match (spec.kind, delayed) {
-            (DesignKind::GravityRegions(regions), false) => (
-                gravity_region_gains(&smooth_arm, &nominal, &regions, &x_ref, t_s, &q, &r, &h)?,
-                zero_u(),
-            ),
-            (DesignKind::Perturbation, false) => (
-                perturbation_gains(&smooth_arm, &nominal, spec, n_int, t_s, &q, &r, &h)?,
-                zero_u(),
-            ),
-            (DesignKind::GravityRegions(regions), true) => {
-                unzip_delayed(gravity_region_gains_delayed(
-                    &smooth_arm,
-                    &nominal,
-                    &regions,
-                    &x_ref,
-                    (t_s, tau_s),
-                    &q,
-                    &r,
-                    &h,
-                )?)
-            }
-            (DesignKind::Perturbation, true) => unzip_delayed(perturbation_gains_delayed(
+        // One path for every tau: the delayed forms reduce exactly to the undelayed design at
+        // tau = 0 (`K_u` zero, `K_x` today's).
+        let gains = match spec.kind {
+            DesignKind::GravityRegions(regions) => gravity_region_gains(
+                &smooth_arm,
+                &nominal,
+                &regions,
+                &x_ref,
+                (t_s, tau_s),
+                &q,
+                &r,
+                &h,
+            )?,
+            DesignKind::Perturbation => perturbation_gains(
                 &smooth_arm,
                 &nominal,
                 n_int,
@@ -665,13 +629,14 @@ pub fn design_arm(
                 &q,
                 &r,
                 &h,
-            )?),
-            (DesignKind::Tracker | DesignKind::Lqg | DesignKind::SoftContact, _) => {
+            )?,
+            DesignKind::Tracker | DesignKind::Lqg | DesignKind::SoftContact => {
                 return Err(DesignError::Unsupported(
                     "design_arm designs kind = \"gravity_regions\" or \"perturbation\"".into(),
                 ));
             }
         };
+        let ((gains, hold), (gains_u, hold_u)) = unzip_delayed(gains);
         periods.push(PeriodTable {
             period_ns,
             horizon: n_int as u32,
@@ -696,6 +661,35 @@ fn flat_u(m: &Matrix2<f64>) -> impl Iterator<Item = f64> + '_ {
     (0..2).flat_map(move |i| (0..2).map(move |j| m[(i, j)]))
 }
 
+/// The feed-forward of each of `n_int` intervals of `t_s`: the nominal input's mean over
+/// `[t_k + tau_s, t_(k+1) + tau_s)`, where it acts (`tau_s = 0`: the interval's), refused
+/// beyond `bounds`.
+pub(crate) fn planned_inputs(
+    nominal: &Nominal,
+    n_int: usize,
+    t_s: f64,
+    tau_s: f64,
+    bounds: &[f64],
+) -> Result<Vec<Vector2<f64>>, DesignError> {
+    (0..n_int)
+        .map(|k| {
+            let u = nominal.window_input(k as f64 * t_s + tau_s, (k + 1) as f64 * t_s + tau_s);
+            for j in 0..2 {
+                if u[j].abs() > bounds[j] {
+                    return Err(DesignError::BeyondBounds {
+                        period_ms: t_s * 1e3,
+                        k,
+                        input: j + 1,
+                        value: u[j],
+                        bound: bounds[j],
+                    });
+                }
+            }
+            Ok(u)
+        })
+        .collect()
+}
+
 /// Per-interval delayed gains and the hold's, as (`K_x`, hold `K_x`), (`K_u`, hold `K_u`).
 type DelayedGains = (Vec<DelayedGain<4, 2>>, DelayedGain<4, 2>);
 
@@ -709,14 +703,15 @@ fn unzip_delayed((gains, hold): DelayedGains) -> GainBlocks {
     )
 }
 
-/// (b) for the input delay `tau`: the perturbation model (16)-(17) along the nominal, the
-/// deviation of the input `du = u - u_ff` held from `t_k + tau` (the feed-forward being the
-/// nominal input's mean over `[t_k + tau, t_(k+1) + tau)`), so that over `[t_k, t_k + tau)`
+/// (b): the finite-horizon digital LQ gains of the time-varying perturbation model (16)-(17)
+/// along the nominal, and the hold gain at the final rest state. With the input delay `tau`
+/// the deviation of the input `du = u - u_ff` is held from `t_k + tau` (the feed-forward being
+/// the nominal input's mean over `[t_k + tau, t_(k+1) + tau)`), so that over `[t_k, t_k + tau)`
 /// the previous interval's deviation acts: each interval discretized in its two pieces and
-/// joined ([`delay::from_pieces`]), the finite-horizon regulator on `[dx_k; du_(k-1)]`; the
-/// hold's at the final rest state.
+/// joined ([`delay::from_pieces`]), the regulator on `[dx_k; du_(k-1)]`; at `tau = 0` the
+/// undelayed design (`K_u = 0`).
 #[allow(clippy::too_many_arguments)]
-fn perturbation_gains_delayed(
+fn perturbation_gains(
     arm: &TwoLinkArm,
     nominal: &Nominal,
     n_int: usize,
@@ -735,6 +730,10 @@ fn perturbation_gains_delayed(
     let intervals = (0..n_int)
         .map(|k| {
             let t_k = k as f64 * t_s;
+            if tau_s == 0.0 {
+                let d = dlq::discretize_tv(ab, q, r, t_k, t_s, substeps, None)?.0;
+                return Ok(DelayedDiscretized::from_undelayed(&d, t_s));
+            }
             let p1 = dlq::discretize_tv(ab, q, r, t_k, tau_s, substeps, None)?.0;
             let p2 = dlq::discretize_tv(ab, q, r, t_k + tau_s, t_s - tau_s, substeps, None)?.0;
             Ok(delay::from_pieces((&p1, &zero_ti), (&p2, &zero_ti), t_s, tau_s).0)
@@ -751,11 +750,12 @@ fn perturbation_gains_delayed(
     ))
 }
 
-/// (a) for the input delay: each region's gravity-cancelled model discretized with the delay
-/// ([`delay::discretize_lti_delayed`]), its steady gain or the finite-horizon recursion over
-/// the regions of the reference (the feed-forward shifted as in (b)).
+/// (a): per interval the gain of the region holding `x_ref[k]` (its gravity-cancelled model
+/// discretized with the input delay, [`delay::discretize_lti_delayed`]: its steady gain, or the
+/// finite-horizon recursion over the regions of the reference), and the hold gain; at
+/// `tau = 0` the undelayed design (`K_u = 0`).
 #[allow(clippy::too_many_arguments)]
-fn gravity_region_gains_delayed(
+fn gravity_region_gains(
     arm: &TwoLinkArm,
     nominal: &Nominal,
     regions: &RegionSpec,
@@ -805,87 +805,6 @@ fn gravity_region_gains_delayed(
             f.iter().map(delay::split_gain::<4, 2, 6>).collect()
         }
     };
-    Ok((gains, hold))
-}
-
-/// (a): per interval the gain of the region holding `x_ref[k]`, and the hold gain.
-#[allow(clippy::too_many_arguments)]
-fn gravity_region_gains(
-    arm: &TwoLinkArm,
-    nominal: &Nominal,
-    regions: &RegionSpec,
-    x_ref: &[Vector4<f64>],
-    t_s: f64,
-    q: &Matrix4<f64>,
-    r: &Matrix2<f64>,
-    h: &Matrix4<f64>,
-) -> Result<(Vec<Gain>, Gain), DesignError> {
-    let n_int = x_ref.len() - 1;
-    let t_f = nominal.t_final_s();
-    let mut models: std::collections::BTreeMap<usize, (Discretized<4, 2>, Gain)> =
-        std::collections::BTreeMap::new();
-    let mut region_at = Vec::with_capacity(n_int + 1);
-    for (k, x) in x_ref.iter().enumerate() {
-        let id = region_of(
-            &regions.regions,
-            t_f,
-            k,
-            k as f64 * t_s,
-            &Vector2::new(x[0], x[1]),
-        )?;
-        if let std::collections::btree_map::Entry::Vacant(e) = models.entry(id) {
-            let (qc, dqc) = region_point(&regions.regions, nominal, id);
-            let (a, b) = gravity_cancelled_model(arm, &qc, &dqc)?;
-            let d = dlq::discretize_lti(&a, &b, q, r, t_s)?;
-            let (f, _) = dlq::regulator_steady(&d)?;
-            e.insert((d, f));
-        }
-        region_at.push(id);
-    }
-    let model = |id: usize| {
-        models
-            .get(&id)
-            .copied()
-            .ok_or_else(|| DesignError::Unsupported(format!("region {id} was not designed")))
-    };
-    let hold = model(region_at[n_int])?.1;
-    let gains = match regions.gains {
-        RegionGains::Steady => (0..n_int)
-            .map(|k| model(region_at[k]).map(|m| m.1))
-            .collect::<Result<Vec<_>, _>>()?,
-        RegionGains::FiniteHorizon => {
-            let intervals = (0..n_int)
-                .map(|k| model(region_at[k]).map(|m| m.0))
-                .collect::<Result<Vec<_>, _>>()?;
-            dlq::regulator(&intervals, h)?.0
-        }
-    };
-    Ok((gains, hold))
-}
-
-/// (b): the finite-horizon digital LQ gains of the time-varying perturbation model (16)-(17)
-/// discretized per interval, and the hold gain at the final rest state.
-#[allow(clippy::too_many_arguments)]
-fn perturbation_gains(
-    arm: &TwoLinkArm,
-    nominal: &Nominal,
-    spec: &DesignSpec,
-    n_int: usize,
-    t_s: f64,
-    q: &Matrix4<f64>,
-    r: &Matrix2<f64>,
-    h: &Matrix4<f64>,
-) -> Result<(Vec<Gain>, Gain), DesignError> {
-    let ab = |t: f64| jacobians(arm, t, &nominal.state(t), &nominal.smooth_input(t));
-    let intervals = (0..n_int)
-        .map(|k| {
-            dlq::discretize_tv(ab, q, r, k as f64 * t_s, t_s, spec.substeps, None).map(|d| d.0)
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let (gains, _) = dlq::regulator(&intervals, h)?;
-    let t_f = nominal.t_final_s();
-    let (a_end, b_end) = jacobians(arm, t_f, &nominal.state(t_f), &nominal.hold_input());
-    let (hold, _) = dlq::regulator_steady(&dlq::discretize_lti(&a_end, &b_end, q, r, t_s)?)?;
     Ok((gains, hold))
 }
 

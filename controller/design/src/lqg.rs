@@ -24,7 +24,7 @@
 //! 4. The table holds per interval `G_k`, `u0_k`, `x0(t_k)` and the compensator's
 //!    `Phi_k - H_k C_k`, `H_k`, `Gamma_k`, `C_k` [28]: the tick is a few small products.
 
-use crate::armdesign::{Nominal, nominal_arm};
+use crate::armdesign::{Nominal, nominal_arm, planned_inputs};
 use crate::assemble::assemble_table;
 use crate::dlq::{self, Discretized};
 use crate::error::DesignError;
@@ -82,22 +82,7 @@ pub fn design_lqg(
             continue;
         }
         // 1. The ideal input-state response.
-        let mut u0 = Vec::with_capacity(n_int);
-        for k in 0..n_int {
-            let u = nominal.interval_input(k, t_s);
-            for j in 0..2 {
-                if u[j].abs() > lqg.plan_bounds[j] {
-                    return Err(DesignError::BeyondBounds {
-                        period_ms: t_s * 1e3,
-                        k,
-                        input: j + 1,
-                        value: u[j],
-                        bound: lqg.plan_bounds[j],
-                    });
-                }
-            }
-            u0.push(u);
-        }
+        let u0 = planned_inputs(&nominal, n_int, t_s, 0.0, &lqg.plan_bounds)?;
         // x0 on the grid of half sub-steps (where RK4 evaluates the linearization).
         let grid = 2 * substeps as usize;
         let h_grid = t_s / grid as f64;
@@ -201,22 +186,8 @@ fn delayed_period(
     let t_s = period_ns as f64 * 1e-9;
     let tau_s = spec.input_delay_ns as f64 * 1e-9;
     let substeps = spec.substeps;
-    let mut u0 = Vec::with_capacity(n_int);
-    for k in 0..n_int {
-        let u = nominal.interval_input(k, t_s);
-        for j in 0..2 {
-            if u[j].abs() > lqg.plan_bounds[j] {
-                return Err(DesignError::BeyondBounds {
-                    period_ms: t_s * 1e3,
-                    k,
-                    input: j + 1,
-                    value: u[j],
-                    bound: lqg.plan_bounds[j],
-                });
-            }
-        }
-        u0.push(u);
-    }
+    // The ideal input acts from t_k + tau, so its response is the delayed model's (below).
+    let u0 = planned_inputs(nominal, n_int, t_s, 0.0, &lqg.plan_bounds)?;
     // x0 on the half sub-steps of each piece: (start, step, input, states).
     let grid = 2 * substeps as usize;
     let mut pieces: Vec<Piece> = Vec::with_capacity(2 * n_int);

@@ -41,11 +41,6 @@ pub fn failed() -> bool {
     STATE.load(Ordering::Relaxed) == FAILED
 }
 
-/// Whether stdout was a pipe closed by its reader.
-pub fn closed() -> bool {
-    STATE.load(Ordering::Relaxed) == CLOSED
-}
-
 fn settle(r: std::io::Result<()>) {
     match r {
         Ok(()) => {}
