@@ -1,9 +1,10 @@
 //! The `controller` command line: its subcommands (clap) and what each one calls. The binary
 //! (`src/bin/controller.rs`) only sets up logging and calls [`run`].
 
-use crate::launch::{LaunchOptions, LaunchResult, default_plant_bin, launch};
+use crate::launch::{LaunchOptions, LaunchResult, TableCheck, default_plant_bin, launch};
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
+use plant_model::config::PlantMode;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -615,26 +616,59 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Check { config, json } => {
             let cfg = crate::config::load_pair(&config)?;
+            let found = crate::launch::check(&cfg)
+                .with_context(|| format!("{}: launch would refuse it", config.display()))?;
             let c = &cfg.controller;
+            let ms = |ns: &u64| format!("{} ms", *ns as f64 / 1e6);
             if json {
-                let v = serde_json::json!({
+                let mut v = serde_json::json!({
                     "config": config.display().to_string(),
                     "model": cfg.plant.preset.name(),
-                    "mode": format!("{:?}", cfg.plant.mode),
+                    "mode": cfg.plant.mode.name(),
                     "period_s": c.period().as_secs_f64(),
                     "duration_s": c.duration.as_secs_f64(),
                     "ok": true,
                 });
+                match cfg.plant.mode {
+                    PlantMode::Realtime { step } => v["step_s"] = step.as_secs_f64().into(),
+                    PlantMode::Lockstep { substeps } => v["substeps"] = substeps.into(),
+                }
+                if let Some((file, t)) = &found.table {
+                    v["table"] = match t {
+                        TableCheck::Ready { periods_ns } => serde_json::json!({
+                            "file": file.display().to_string(),
+                            "status": "ready",
+                            "periods_s": periods_ns.iter().map(|p| *p as f64 / 1e9).collect::<Vec<_>>(),
+                        }),
+                        TableCheck::WillDesign(why) => serde_json::json!({
+                            "file": file.display().to_string(),
+                            "status": "launch-will-design",
+                            "reason": why,
+                        }),
+                    };
+                }
                 bus::outln!("{v}");
             } else {
                 bus::outln!(
-                    "{}: ok: model {}, plant {:?}, period {:?}, duration {:?}",
+                    "{}: ok: model {}, plant in {}, period {:?}, duration {:?}",
                     config.display(),
                     cfg.plant.preset.name(),
                     cfg.plant.mode,
                     c.period(),
                     c.duration
                 );
+                match &found.table {
+                    Some((file, TableCheck::Ready { periods_ns })) => bus::outln!(
+                        "  gain table {}: ready ({})",
+                        file.display(),
+                        periods_ns.iter().map(ms).collect::<Vec<_>>().join(", ")
+                    ),
+                    Some((file, TableCheck::WillDesign(why))) => bus::outln!(
+                        "  gain table {}: launch will design it ({why})",
+                        file.display()
+                    ),
+                    None => {}
+                }
             }
             Ok(ExitCode::SUCCESS)
         }

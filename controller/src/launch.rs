@@ -60,6 +60,10 @@ pub enum LaunchError {
     Loop(#[from] LoopError),
     #[error("in-process plant: {0}")]
     InProcess(plant_sim::process::PlantError),
+    /// The plant's model or noise cannot be built from the config (the plant process would
+    /// refuse it at its start).
+    #[error("plant: {0}")]
+    PlantSetup(plant_sim::process::PlantError),
     #[error("the real-time loop thread panicked")]
     LoopPanicked,
     #[error(transparent)]
@@ -252,22 +256,33 @@ pub fn launch(cfg: &PairConfig, opts: &LaunchOptions) -> Result<LaunchResult, La
     }
 }
 
-fn launch_sized<const NX: usize, const NU: usize>(
+/// Everything a run applies, made and checked before anything starts: the schedules of every
+/// period (the configured one and those a swap may take), their force loops, the ticker.
+struct Prepared<const NX: usize, const NU: usize> {
+    ticker: Ticker<NX, NU>,
+    open_loop: bool,
+}
+
+/// Build what a run applies from a validated config and its table (a table schedule's, already
+/// matched to the config). `launch` and `check` both come through here, so `check` refuses
+/// what `launch` would.
+fn prepare_sized<const NX: usize, const NU: usize>(
     cfg: &PairConfig,
-    opts: &LaunchOptions,
-) -> Result<LaunchResult, LaunchError> {
+    table: Option<&gain_table::GainTable>,
+    start_disarmed: bool,
+) -> Result<Prepared<NX, NU>, LaunchError> {
     let c = &cfg.controller;
     let period_ns = c.period_ns.get();
     // The schedule of the configured period, and those of the table's other periods (all
     // made before the first tick, for period swaps).
-    let mut table_used = None;
-    let (schedule, others) = match &c.schedule {
-        ScheduleConfig::Setpoint(sp) => (Schedule::<NX, NU>::setpoint(period_ns, sp)?, Vec::new()),
-        ScheduleConfig::Table { file, open_loop } => {
-            let table = crate::tables::load_or_design(cfg, file)?;
+    let (schedule, others) = match (&c.schedule, table) {
+        (ScheduleConfig::Setpoint(sp), _) => {
+            (Schedule::<NX, NU>::setpoint(period_ns, sp)?, Vec::new())
+        }
+        (ScheduleConfig::Table { open_loop, .. }, Some(table)) => {
             let name = cfg.plant.preset.name();
             let make = |p: u64| -> Result<Schedule<NX, NU>, ScheduleError> {
-                let s = Schedule::<NX, NU>::from_table(&table, name, p)?;
+                let s = Schedule::<NX, NU>::from_table(table, name, p)?;
                 Ok(if *open_loop { s.open_loop() } else { s })
             };
             let others = table
@@ -276,9 +291,13 @@ fn launch_sized<const NX: usize, const NU: usize>(
                 .filter(|p| p.period_ns != period_ns)
                 .map(|p| make(p.period_ns))
                 .collect::<Result<Vec<_>, _>>()?;
-            let first = make(period_ns)?;
-            table_used = Some((file.clone(), table));
-            (first, others)
+            (make(period_ns)?, others)
+        }
+        (ScheduleConfig::Table { file, .. }, None) => {
+            return Err(LaunchError::Io {
+                what: format!("the gain table {} is not loaded", file.display()),
+                source: std::io::Error::from(std::io::ErrorKind::NotFound),
+            });
         }
     };
     // The outer force loop of a soft-contact force design, per period's schedule.
@@ -318,9 +337,91 @@ fn launch_sized<const NX: usize, const NU: usize>(
     let mut ticker = Ticker::new(schedule, u_max, approach, k_final)
         .with_other_periods(others)
         .with_faults(faults);
-    if opts.start_disarmed {
+    if start_disarmed {
         ticker = ticker.start_disarmed();
     }
+    Ok(Prepared { ticker, open_loop })
+}
+
+/// What `check` found, beyond the config itself.
+#[derive(Debug)]
+pub struct CheckReport {
+    /// A table schedule's table file and what it holds.
+    pub table: Option<(PathBuf, TableCheck)>,
+}
+
+/// A table schedule's table as `check` finds it.
+#[derive(Debug)]
+pub enum TableCheck {
+    /// The table the run applies, with its periods (ns); its schedules were built and checked.
+    Ready { periods_ns: Vec<u64> },
+    /// With a `[design]`: missing, unreadable or stale; `launch` will design it (why).
+    WillDesign(String),
+}
+
+/// Every validation `launch` makes before it starts anything, and nothing else: the model's
+/// sizes, the plant's set-up (its model and noise, as the plant process builds them), the
+/// table (read and matched, never designed or written) and everything built from it.
+pub fn check(cfg: &PairConfig) -> Result<CheckReport, LaunchError> {
+    let p = cfg.plant.preset;
+    match (p.n_states(), p.n_inputs()) {
+        (4, 2) => check_sized::<4, 2>(cfg),
+        (4, 1) => check_sized::<4, 1>(cfg),
+        (nx, nu) => Err(LaunchError::UnsupportedSizes {
+            model: p.name(),
+            nx,
+            nu,
+        }),
+    }
+}
+
+fn check_sized<const NX: usize, const NU: usize>(
+    cfg: &PairConfig,
+) -> Result<CheckReport, LaunchError> {
+    plant_sim::process::validate(&cfg.plant).map_err(LaunchError::PlantSetup)?;
+    let table = match &cfg.controller.schedule {
+        ScheduleConfig::Setpoint(_) => None,
+        ScheduleConfig::Table { file, .. } => {
+            Some((file.clone(), crate::tables::inspect(cfg, file)?))
+        }
+    };
+    let status = match &table {
+        None => None,
+        Some((file, crate::tables::TableStatus::Ready(t))) => {
+            prepare_sized::<NX, NU>(cfg, Some(t), false)?;
+            Some((
+                file.clone(),
+                TableCheck::Ready {
+                    periods_ns: t.periods.iter().map(|p| p.period_ns).collect(),
+                },
+            ))
+        }
+        Some((file, crate::tables::TableStatus::WillDesign(why))) => {
+            Some((file.clone(), TableCheck::WillDesign(why.clone())))
+        }
+    };
+    if table.is_none() {
+        prepare_sized::<NX, NU>(cfg, None, false)?;
+    }
+    Ok(CheckReport { table: status })
+}
+
+fn launch_sized<const NX: usize, const NU: usize>(
+    cfg: &PairConfig,
+    opts: &LaunchOptions,
+) -> Result<LaunchResult, LaunchError> {
+    let table_used = match &cfg.controller.schedule {
+        ScheduleConfig::Setpoint(_) => None,
+        ScheduleConfig::Table { file, .. } => {
+            Some((file.clone(), crate::tables::load_or_design(cfg, file)?))
+        }
+    };
+    let Prepared { ticker, open_loop } = prepare_sized::<NX, NU>(
+        cfg,
+        table_used.as_ref().map(|(_, t)| t),
+        opts.start_disarmed,
+    )?;
+    let c = &cfg.controller;
     let (drive, mode) = match cfg.plant.mode {
         PlantMode::Realtime { .. } => (Drive::Realtime, "realtime"),
         PlantMode::Lockstep { .. } => (Drive::Lockstep, "lockstep"),

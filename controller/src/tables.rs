@@ -34,13 +34,21 @@ pub enum LoadError {
     Write(#[from] gain_table::WriteError),
 }
 
-/// The table a table schedule runs: read from `file`; with a `[design]`, designed (and written
-/// to `file`) when the file is missing, unreadable or stale (another model, sizes, periods or
-/// design hash). The table is complete and checked before anything uses it.
-pub fn load_or_design(
-    cfg: &crate::config::PairConfig,
-    file: &Path,
-) -> Result<GainTable, LoadError> {
+/// What a table schedule's file holds for its config, found without designing or writing
+/// anything (`check`; and the first step of [`load_or_design`]).
+#[derive(Debug)]
+pub enum TableStatus {
+    /// The file is a table the config runs as it is.
+    Ready(GainTable),
+    /// With a `[design]`: the file is missing, unreadable or stale, and `launch` will design
+    /// the table and write it there; why.
+    WillDesign(String),
+}
+
+/// Read `file` and match it against the config: without a `[design]` it must be the config's
+/// table as it is (model, sizes, every period the run may use), else the error says why; with
+/// one, a missing, unreadable or stale file is [`TableStatus::WillDesign`].
+pub fn inspect(cfg: &crate::config::PairConfig, file: &Path) -> Result<TableStatus, LoadError> {
     let Some(spec) = &cfg.design else {
         // Nothing can design it: the table must be the config's as it is.
         let t = gain_table::read_file(file)?;
@@ -62,16 +70,32 @@ pub fn load_or_design(
             path: file.to_path_buf(),
             source,
         })?;
-        return Ok(t);
+        return Ok(TableStatus::Ready(t));
     };
     let hash = design_hash(&cfg.plant, spec)?;
     let (n, m) = (cfg.plant.preset.n_states(), cfg.plant.preset.n_inputs());
-    let why = match gain_table::read_file(file) {
+    Ok(match gain_table::read_file(file) {
         Ok(t) => match t.expect(n, m, &spec.periods_ns, cfg.plant.preset.name(), &hash) {
-            Ok(()) => return Ok(t),
-            Err(e) => e.to_string(),
+            Ok(()) => TableStatus::Ready(t),
+            Err(e) => TableStatus::WillDesign(e.to_string()),
         },
-        Err(e) => e.to_string(),
+        Err(e) => TableStatus::WillDesign(e.to_string()),
+    })
+}
+
+/// The table a table schedule runs: read from `file`; with a `[design]`, designed (and written
+/// to `file`) when the file is missing, unreadable or stale (another model, sizes, periods or
+/// design hash). The table is complete and checked before anything uses it.
+pub fn load_or_design(
+    cfg: &crate::config::PairConfig,
+    file: &Path,
+) -> Result<GainTable, LoadError> {
+    let why = match inspect(cfg, file)? {
+        TableStatus::Ready(t) => return Ok(t),
+        TableStatus::WillDesign(why) => why,
+    };
+    let Some(spec) = &cfg.design else {
+        unreachable!("a table is designed only from a [design]")
     };
     tracing::info!(file = %file.display(), reason = %why, "designing the gain table");
     let t = design(&cfg.plant, spec, |done, total| {

@@ -74,6 +74,14 @@ fn run_model<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU,
     }
 }
 
+/// Build the plant of `cfg` as the plant process would (its model, sensors and noise), without
+/// a bus or a clock: what `controller check` runs so that it refuses what the plant would.
+pub fn validate(cfg: &PlantConfig) -> Result<(), PlantError> {
+    plant_model::with_model!(plant_model::presets::build(cfg), |m| {
+        Simulated::new(m, cfg).map(drop)
+    })
+}
+
 /// The in-process lock-step plant of `cfg` (its mode must be lock-step).
 pub fn stepper(cfg: &PlantConfig) -> Result<Box<dyn Stepper>, PlantError> {
     let PlantMode::Lockstep { substeps } = cfg.mode else {

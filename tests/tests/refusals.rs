@@ -318,6 +318,28 @@ fn config_cases() -> Vec<(&'static str, String, Vec<&'static str>)> {
             ],
         ),
         (
+            "a real-time plant step below the documented minimum",
+            arm_config("mode = \"realtime\"\nstep = \"1ns\"", "1s", ""),
+            vec![
+                "pair.toml",
+                "`plant.step`",
+                "shorter than the shortest real-time step 10µs",
+            ],
+        ),
+        (
+            "an initial state no manipulator has",
+            edit(
+                &arm,
+                "x0 = [0.3, -0.2, 0.0, 0.0]",
+                "x0 = [1e308, -0.2, 0.0, 0.0]",
+            ),
+            vec![
+                "pair.toml",
+                "`plant.x0[0]`",
+                "beyond the largest initial state magnitude",
+            ],
+        ),
+        (
             "missing table file",
             edit(
                 &arm,
@@ -358,6 +380,50 @@ fn check_refuses_each_bad_config_with_the_same_message() {
             );
         }
     }
+}
+
+/// With a `[design]` and no table file yet, `check` says that `launch` will design it, and
+/// writes nothing (no table, no directory).
+#[test]
+fn check_reports_a_table_launch_will_design_and_writes_nothing() {
+    let text = shipped("xy-tracker-100ms.toml").replace(
+        "table = \"../tables/xy-tracker.rctl\"",
+        "table = \"tables/table.rctl\"",
+    );
+    let cfg = config_file("check-will-design", &text);
+    let dir = cfg.parent().unwrap();
+    for json in [false, true] {
+        let mut cmd = Command::new(&binaries().controller);
+        cmd.arg("check").arg("--config").arg(&cfg);
+        if json {
+            cmd.arg("--json");
+        }
+        let out = run_to_end(cmd, "check");
+        assert_ok(&out, "check");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        if json {
+            let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+            assert_eq!(v["table"]["status"], "launch-will-design", "{v}");
+            assert_eq!(v["mode"], "lockstep", "{v}");
+            assert!(
+                v["table"]["reason"]
+                    .as_str()
+                    .is_some_and(|r| r.contains("table.rctl")),
+                "{v}"
+            );
+        } else {
+            assert!(stdout.contains("launch will design it"), "{stdout}");
+        }
+    }
+    let left: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        left,
+        vec![std::ffi::OsString::from("pair.toml")],
+        "check wrote something"
+    );
 }
 
 #[test]
@@ -526,11 +592,34 @@ fn each_bad_gain_table_is_refused_before_anything_starts() {
         let cfg = config_file("bad-table", &text);
         std::fs::write(cfg.with_file_name("table.rctl"), &bytes).unwrap();
         assert_refused_before_anything_starts(what, &cfg, &needles, false);
+        // `check` runs the validations `launch` runs: it refuses the same table, as it says.
+        let mut cmd = Command::new(&binaries().controller);
+        cmd.args(["check", "--config"]).arg(&cfg);
+        let out = run_to_end(cmd, &format!("{what}: check"));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{what}: check accepted it");
+        for needle in &needles {
+            assert!(
+                stderr.contains(needle),
+                "{what}: check: {needle:?} not in {stderr}"
+            );
+        }
     }
     // The good table with the matching config is accepted (the cases above are refusals of
-    // their defect, not of the set-up).
+    // their defect, not of the set-up), by `check` too, which names its periods.
     let cfg = config_file("good-table", &table_config("xy-table", "100ms"));
     std::fs::write(cfg.with_file_name("table.rctl"), good).unwrap();
+    let mut cmd = Command::new(&binaries().controller);
+    cmd.args(["check", "--json", "--config"]).arg(&cfg);
+    let out = run_to_end(cmd, "check of the good table");
+    assert_ok(&out, "check");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["table"]["status"], "ready", "{v}");
+    assert_eq!(
+        v["table"]["periods_s"],
+        serde_json::json!([0.06, 0.1, 0.2]),
+        "{v}"
+    );
     let mut cmd = Command::new(&binaries().controller);
     cmd.args(["table", "info"])
         .arg(cfg.with_file_name("table.rctl"));

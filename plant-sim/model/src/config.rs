@@ -186,6 +186,28 @@ pub enum PlantMode {
     Lockstep { substeps: u32 },
 }
 
+impl PlantMode {
+    /// The name configs write (`plant.mode`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            PlantMode::Realtime { .. } => "realtime",
+            PlantMode::Lockstep { .. } => "lockstep",
+        }
+    }
+}
+
+/// For a person: "real time, step 500µs" or "lock-step, 10 RK4 substeps per period".
+impl std::fmt::Display for PlantMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PlantMode::Realtime { step } => write!(f, "real time, step {step:?}"),
+            PlantMode::Lockstep { substeps } => {
+                write!(f, "lock-step, {substeps} RK4 substeps per period")
+            }
+        }
+    }
+}
+
 /// A validated `[plant]` section.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantConfig {
@@ -279,6 +301,14 @@ impl PlantConfig {
 
 pub const DEFAULT_STEP: Duration = Duration::from_millis(1);
 pub const DEFAULT_SUBSTEPS: u32 = 10;
+/// The shortest real-time plant step, `plant.step`: a timerfd step below it would be late at
+/// every wake-up (a general-purpose kernel wakes a thread tens of microseconds late), so the
+/// plant would sample off its grid all the time.
+pub const MIN_REALTIME_STEP: Duration = Duration::from_micros(10);
+/// The largest magnitude of an initial state component, `plant.x0`, in SI units (rad, m,
+/// rad/s, m/s): beyond it the state is not a manipulator's (a joint at 1000 rad/s turns at
+/// 9 500 rpm), and a run from it trips at its first tick on a non-finite input.
+pub const MAX_STATE_ABS: f64 = 1e3;
 
 impl RawPlantConfig {
     /// Check every value; field names are given as `plant.<field>`.
@@ -294,6 +324,14 @@ impl RawPlantConfig {
                 let step = self.step.unwrap_or(DEFAULT_STEP);
                 if step.is_zero() {
                     return Err(FieldError::new("plant.step", "must be positive"));
+                }
+                if step < MIN_REALTIME_STEP {
+                    return Err(FieldError::new(
+                        "plant.step",
+                        format!(
+                            "{step:?} is shorter than the shortest real-time step {MIN_REALTIME_STEP:?}: the plant's timer cannot keep it (use lock-step with `substeps` for a finer integration)"
+                        ),
+                    ));
                 }
                 if step > Duration::from_secs(1) {
                     return Err(FieldError::new(
@@ -330,6 +368,15 @@ impl RawPlantConfig {
         }
         if let Some(i) = self.x0.iter().position(|v| !v.is_finite()) {
             return Err(FieldError::new(format!("plant.x0[{i}]"), "must be finite"));
+        }
+        if let Some(i) = self.x0.iter().position(|v| v.abs() > MAX_STATE_ABS) {
+            return Err(FieldError::new(
+                format!("plant.x0[{i}]"),
+                format!(
+                    "{:e} is beyond the largest initial state magnitude {MAX_STATE_ABS:e} (SI units: rad, m, rad/s, m/s)",
+                    self.x0[i]
+                ),
+            ));
         }
         let outputs = self.outputs.unwrap_or_default();
         if outputs == OutputsName::Angles && !self.model.is_arm() {
@@ -778,5 +825,31 @@ x0 = [0.0, 0.0, 0.0, 0.0]
         let rt =
             "[plant]\nmodel = \"ibm7535\"\nmode = \"realtime\"\nstep = \"fast\"\nx0 = [0,0,0,0]\n";
         assert!(parse(rt).unwrap_err().contains("invalid duration"));
+    }
+
+    /// The issue-21 cases `check` said ok to: a 1 ns real-time step and `x0 = [1e308, ...]`.
+    /// Both are refused naming the field and the documented bound; the bounds themselves pass.
+    #[test]
+    fn a_step_below_the_minimum_and_an_implausible_x0_are_refused() {
+        let rt = |step: &str| {
+            format!(
+                "[plant]\nmodel = \"ibm7535\"\nmode = \"realtime\"\nstep = \"{step}\"\nx0 = [0,0,0,0]\n"
+            )
+        };
+        let err = parse(&rt("1ns")).unwrap_err();
+        assert!(
+            err.contains("plant.step") && err.contains("shortest real-time step 10µs"),
+            "{err}"
+        );
+        assert!(parse(&rt("9999ns")).is_err());
+        assert!(parse(&rt("10us")).is_ok());
+        let err =
+            parse(&GOOD.replace("[0.5, -0.3, 0.0, 0.0]", "[1e308, -0.3, 0.0, 0.0]")).unwrap_err();
+        assert!(
+            err.contains("plant.x0[0]") && err.contains("1e308") && err.contains("1e3"),
+            "{err}"
+        );
+        assert!(parse(&GOOD.replace("[0.5, -0.3, 0.0, 0.0]", "[0.5, -1000.0, 0.0, 0.0]")).is_ok());
+        assert!(parse(&GOOD.replace("[0.5, -0.3, 0.0, 0.0]", "[0.5, -1000.5, 0.0, 0.0]")).is_err());
     }
 }
