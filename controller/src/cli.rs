@@ -780,18 +780,20 @@ fn run_pair(
         stay: common.stay,
         record: !common.no_record,
     };
-    let LaunchResult {
-        summary,
-        out_dir,
-        ending,
-    } = launch(&cfg, &opts).with_context(|| format!("run of instance {instance:?} failed"))?;
+    let result: LaunchResult =
+        launch(&cfg, &opts).with_context(|| format!("run of instance {instance:?} failed"))?;
+    // The summary reaches stdout whatever happened to the run's files or the plant (its
+    // `errors` say what); only a run that could not start has none.
     if common.json {
-        bus::outln!("{}", serde_json::to_string(&summary)?);
+        bus::outln!("{}", serde_json::to_string(&result.summary)?);
     } else {
-        bus::out!("{}", summary.to_text());
-        bus::outln!("  run directory     {}", out_dir.display());
+        bus::out!("{}", result.summary.to_text());
+        bus::outln!("  run directory     {}", result.out_dir.display());
     }
-    Ok(ExitCode::from(ending.exit_code()))
+    for e in &result.summary.errors {
+        tracing::error!("{e}");
+    }
+    Ok(ExitCode::from(result.exit_code()))
 }
 
 #[cfg(test)]

@@ -14,7 +14,11 @@
 //! | `histograms.json` | at the end | the telemetry histograms ([`runtime::telemetry::HistogramsFile`]) |
 //! | `summary.json` | at the end | [`Summary`], with the table's hashes |
 //!
-//! A launch that fails before its first recorded row removes what it had put there.
+//! A launch that fails before its first recorded row removes what it had put there. Every file
+//! but the streamed trace is written under a temporary name and renamed ([`write_atomically`]):
+//! whole or absent. A file that cannot be written is a sentence in the summary's `errors`,
+//! which still reaches stdout; so does a plant that exits during the run
+//! (`outcome` `plant_exited`).
 
 use crate::config::{PairConfig, ScheduleConfig};
 use nalgebra::SVector;
@@ -40,8 +44,6 @@ pub enum LaunchError {
         bin: PathBuf,
         source: std::io::Error,
     },
-    #[error("the plant process exited during the run ({0})")]
-    PlantExited(String),
     #[error(
         "model {model} has {nx} states and {nu} inputs: the controller is not built for these sizes"
     )]
@@ -128,6 +130,8 @@ pub enum Ending {
     ApproachTimedOut,
     Tripped,
     Signal(i32),
+    /// The plant process exited before the run ended.
+    PlantExited,
 }
 
 impl Ending {
@@ -135,7 +139,7 @@ impl Ending {
     pub fn exit_code(self) -> u8 {
         match self {
             Ending::Completed => 0,
-            Ending::ApproachTimedOut | Ending::Tripped => 1,
+            Ending::ApproachTimedOut | Ending::Tripped | Ending::PlantExited => 1,
             Ending::Signal(n) => 128u8.saturating_add(n as u8),
         }
     }
@@ -145,6 +149,42 @@ pub struct LaunchResult {
     pub summary: Summary,
     pub out_dir: PathBuf,
     pub ending: Ending,
+}
+
+impl LaunchResult {
+    /// The process exit status: the ending's, and 1 for a run that completed but whose files
+    /// could not all be written (`summary.errors`).
+    pub fn exit_code(&self) -> u8 {
+        match self.ending.exit_code() {
+            0 if !self.summary.errors.is_empty() => 1,
+            code => code,
+        }
+    }
+}
+
+/// Write `bytes` to `path` under a temporary name in the same directory, then rename it: a
+/// reader sees the old file or the whole new one, never a part (a full disk leaves no empty
+/// file behind: the temporary is removed).
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let name = path
+        .file_name()
+        .ok_or_else(|| std::io::Error::other("no file name"))?;
+    let tmp = path.with_file_name(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
 }
 
 /// The plant binary beside the running executable (both are built into the same target dir).
@@ -191,7 +231,9 @@ impl RunDir {
             created,
         };
         let copied = (|| {
-            std::fs::copy(&cfg.path, path.join("config.toml"))
+            let text = std::fs::read(&cfg.path)
+                .map_err(io(format!("cannot read the config {}", cfg.path.display())))?;
+            write_atomically(&path.join("config.toml"), &text)
                 .map_err(io(format!("cannot copy the config into {show}")))?;
             let Some((file, t)) = table else {
                 return Ok(None);
@@ -202,7 +244,7 @@ impl RunDir {
                 what: format!("cannot encode the gain table {}", file.display()),
                 source: std::io::Error::other(e),
             })?;
-            std::fs::write(path.join(GAIN_TABLE_COPY), &bytes)
+            write_atomically(&path.join(GAIN_TABLE_COPY), &bytes)
                 .map_err(io(format!("cannot copy the gain table into {show}")))?;
             Ok(Some(GainTableRef {
                 source: file.display().to_string(),
@@ -469,7 +511,13 @@ fn launch_sized<const NX: usize, const NU: usize>(
     };
     summary.gain_table = gain_table;
     summary.open_loop = open_loop;
-    write_run_dir(&out_dir, &summary, &telemetry)?;
+    if let Some(e) = &summary.trace_error {
+        summary
+            .errors
+            .push(format!("the trace stopped at a write error: {e}"));
+    }
+    // A file that cannot be written is said in the summary, which still reaches stdout.
+    write_run_dir(&out_dir, &mut summary, &telemetry);
     Ok(LaunchResult {
         summary,
         out_dir,
@@ -512,15 +560,24 @@ fn run_sized<const NX: usize, const NU: usize>(
         .enable_all()
         .build()
         .map_err(io("cannot start the supervision runtime"))?;
-    let (report, ending) = runtime.block_on(supervise(cfg, opts, ticker, settings))?;
+    let (report, ending, plant_exit) = runtime.block_on(supervise(cfg, opts, ticker, settings))?;
 
-    let summary = Summary::new(
+    let mut summary = Summary::new(
         &report,
         &opts.instance,
         &cfg.path,
         cfg.plant.preset.name(),
         mode,
     );
+    if let Some(status) = plant_exit {
+        summary.errors.push(format!(
+            "the plant process exited during the run ({status})"
+        ));
+        if summary.outcome != Outcome::Completed {
+            summary.outcome = Outcome::PlantExited;
+        }
+        return Ok((summary, Ending::PlantExited, report.telemetry));
+    }
     let ending = match (ending, &summary.outcome) {
         (Some(sig), _) => Ending::Signal(sig),
         (None, Outcome::ApproachTimedOut) => Ending::ApproachTimedOut,
@@ -551,28 +608,27 @@ fn contact_spec(cfg: &PairConfig) -> report::summary::ContactSpec {
     }
 }
 
-/// The files written at the end: `summary.json` and `histograms.json` (the trace was
-/// streamed, the config and the table copied at the start).
-fn write_run_dir(
-    dir: &Path,
-    summary: &Summary,
-    telemetry: &runtime::telemetry::Telemetry,
-) -> Result<(), LaunchError> {
-    let show = dir.display();
-    let json = serde_json::to_string_pretty(summary).map_err(|e| LaunchError::Io {
-        what: "cannot serialise the summary".into(),
-        source: std::io::Error::other(e),
-    })?;
-    std::fs::write(dir.join("summary.json"), json + "\n")
-        .map_err(io(format!("cannot write {show}/summary.json")))?;
-    let histograms =
-        serde_json::to_string(&telemetry.histograms()).map_err(|e| LaunchError::Io {
-            what: "cannot serialise the histograms".into(),
-            source: std::io::Error::other(e),
-        })?;
-    std::fs::write(dir.join("histograms.json"), histograms + "\n")
-        .map_err(io(format!("cannot write {show}/histograms.json")))?;
-    Ok(())
+/// The files written at the end, each under a temporary name and renamed: `histograms.json`,
+/// then `summary.json` (the trace was streamed, the config and the table copied at the start).
+/// A file that cannot be written is added to `summary.errors`: `summary.json` lists the
+/// histograms' failure, the summary on stdout its own too.
+fn write_run_dir(dir: &Path, summary: &mut Summary, telemetry: &runtime::telemetry::Telemetry) {
+    let write = |name: &str, json: Result<String, serde_json::Error>| -> Option<String> {
+        let path = dir.join(name);
+        json.map_err(std::io::Error::other)
+            .and_then(|j| write_atomically(&path, (j + "\n").as_bytes()))
+            .err()
+            .map(|e| format!("cannot write {}: {e}", path.display()))
+    };
+    if let Some(e) = write(
+        "histograms.json",
+        serde_json::to_string(&telemetry.histograms()),
+    ) {
+        summary.errors.push(e);
+    }
+    if let Some(e) = write("summary.json", serde_json::to_string_pretty(&*summary)) {
+        summary.errors.push(e);
+    }
 }
 
 // How long a relaunch waits for a previous plant of its instance to stop: as long as a plant
@@ -629,7 +685,7 @@ async fn supervise<const NX: usize, const NU: usize>(
     opts: &LaunchOptions,
     ticker: Ticker<NX, NU>,
     settings: LoopSettings,
-) -> Result<(runtime::rt::LoopReport<NX, NU>, Option<i32>), LaunchError> {
+) -> Result<(runtime::rt::LoopReport<NX, NU>, Option<i32>, Option<String>), LaunchError> {
     use tokio::signal::unix::{SignalKind, signal};
     let mut sigint = signal(SignalKind::interrupt()).map_err(io("cannot watch SIGINT"))?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(io("cannot watch SIGTERM"))?;
@@ -746,13 +802,14 @@ async fn supervise<const NX: usize, const NU: usize>(
     let instance = opts.instance.clone();
     let _ = tokio::task::spawn_blocking(move || bus::release_domain(&instance)).await;
     let report = joined.map_err(|_| LaunchError::LoopPanicked)??;
+    // The run is summarised whatever ended it: a plant that exited is in the summary.
     match ended {
-        Ended::PlantExited(status) => Err(LaunchError::PlantExited(status)),
+        Ended::PlantExited(status) => Ok((report, None, Some(status))),
         Ended::Signal(sig) => {
             tracing::info!(signal = sig, "stopped on signal");
-            Ok((report, Some(sig)))
+            Ok((report, Some(sig), None))
         }
-        Ended::Loop => Ok((report, None)),
+        Ended::Loop => Ok((report, None, None)),
     }
 }
 

@@ -155,12 +155,19 @@ pub fn launch(config: &Path, instance: &str, out: &Path) -> Output {
 /// `controller launch --json` on a config with its plant binary and `RUST_LOG=warn`, not
 /// started: a test adds its flags, environment and standard streams.
 pub fn launch_command(config: &Path, instance: &str, out: &Path) -> Command {
+    let mut c = launch_command_text(config, instance, out);
+    c.arg("--json");
+    c
+}
+
+/// [`launch_command`] without `--json`: the summary in its text form.
+pub fn launch_command_text(config: &Path, instance: &str, out: &Path) -> Command {
     let b = binaries();
     let mut c = Command::new(&b.controller);
     c.arg("launch")
         .arg("--config")
         .arg(config)
-        .args(["--instance", instance, "--json", "--out"])
+        .args(["--instance", instance, "--out"])
         .arg(out)
         .arg("--plant-bin")
         .arg(&b.plant_sim)
@@ -284,4 +291,40 @@ pub fn open_fds(pid: u32) -> usize {
     std::fs::read_dir(format!("/proc/{pid}/fd"))
         .map(|d| d.count())
         .unwrap_or(0)
+}
+
+/// The pids of the plant processes of `instance` (`plant-sim run … --instance NAME`).
+pub fn plants_of(instance: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+        let is_plant =
+            args.iter().any(|a| a.ends_with(b"plant-sim")) && args.iter().any(|a| *a == b"run");
+        let ours = args
+            .windows(2)
+            .any(|w| w[0] == b"--instance" && w[1] == instance.as_bytes());
+        if is_plant && ours {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+/// The daemon's tick count, asked on its control socket (`None`: no answer yet).
+pub fn daemon_ticks(socket: &std::path::Path) -> Option<u64> {
+    use std::io::{BufRead, Write};
+    let mut s = std::os::unix::net::UnixStream::connect(socket).ok()?;
+    s.set_read_timeout(Some(std::time::Duration::from_secs(2)))
+        .ok()?;
+    s.write_all(b"{\"id\":1,\"req\":\"status\"}\n").ok()?;
+    let mut line = String::new();
+    std::io::BufReader::new(s).read_line(&mut line).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&line).ok()?;
+    v["result"]["counters"]["ticks"].as_u64()
 }

@@ -2,8 +2,8 @@
 //! pipe, a full device on stdout. Each test has its own instance and directories.
 
 use pair_tests::{
-    LOCKSTEP, arm_config, binaries, launch_command, scratch_dir, unique_instance, workspace_root,
-    write,
+    LOCKSTEP, arm_config, binaries, daemon_ticks, launch_command, plants_of, scratch_dir,
+    unique_instance, workspace_root, write,
 };
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::process::{Command, Stdio};
@@ -86,42 +86,6 @@ fn a_full_device_on_stdout_is_an_error_with_a_message() {
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
-/// The pids of the plant processes of `instance` (`plant-sim run … --instance NAME`).
-fn plants_of(instance: &str) -> Vec<u32> {
-    let mut pids = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
-            continue;
-        };
-        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
-        let is_plant =
-            args.iter().any(|a| a.ends_with(b"plant-sim")) && args.iter().any(|a| *a == b"run");
-        let ours = args
-            .windows(2)
-            .any(|w| w[0] == b"--instance" && w[1] == instance.as_bytes());
-        if is_plant && ours {
-            pids.push(pid);
-        }
-    }
-    pids
-}
-
-/// The daemon's tick count, asked on its control socket (`None`: no answer yet).
-fn ticks(socket: &std::path::Path) -> Option<u64> {
-    use std::io::{BufRead, Write};
-    let mut s = std::os::unix::net::UnixStream::connect(socket).ok()?;
-    s.set_read_timeout(Some(std::time::Duration::from_secs(2)))
-        .ok()?;
-    s.write_all(b"{\"id\":1,\"req\":\"status\"}\n").ok()?;
-    let mut line = String::new();
-    std::io::BufReader::new(s).read_line(&mut line).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&line).ok()?;
-    v["result"]["counters"]["ticks"].as_u64()
-}
-
 /// 20 × (launch, kill -9 of launch once it ticks, relaunch at once on the same instance):
 /// every plant a killed daemon spawned stops (its parent-death signal), each relaunch runs
 /// (waiting for a plant that is still stopping), and after a last run to its end nothing of
@@ -158,7 +122,7 @@ fn a_relaunch_after_kill_9_of_launch_works_and_leaves_no_plant_behind() {
         // Running: the daemon ticks against its plant (both have made their ports: a crash
         // in the middle of making them is another case, see docs/hardening.md).
         let since = std::time::Instant::now();
-        while ticks(&socket).is_none_or(|t| t < 10) {
+        while daemon_ticks(&socket).is_none_or(|t| t < 10) {
             if let Ok(Some(status)) = daemon.try_wait() {
                 panic!(
                     "launch {i} ended ({status}) before its run: {}",

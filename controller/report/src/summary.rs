@@ -47,6 +47,8 @@ pub enum Outcome {
     ApproachTimedOut,
     /// A fault tripped the controller (see `trip_reason`).
     Tripped,
+    /// The plant process `launch` started exited before the run ended (see `errors`).
+    PlantExited,
 }
 
 impl Outcome {
@@ -57,6 +59,7 @@ impl Outcome {
             Outcome::Interrupted => "interrupted",
             Outcome::ApproachTimedOut => "approach_timed_out",
             Outcome::Tripped => "tripped",
+            Outcome::PlantExited => "plant_exited",
         }
     }
 }
@@ -144,6 +147,11 @@ pub struct Summary {
     /// design's input delay by more than [`INPUT_DELAY_TOLERANCE`] of the period).
     #[serde(default)]
     pub warnings: Vec<String>,
+    /// What went wrong around the run, each a sentence: the plant exited, a file of the run
+    /// directory could not be written (the summary still reaches stdout with them), the trace
+    /// stopped on a write error. Empty for a run without failures.
+    #[serde(default)]
+    pub errors: Vec<String>,
     /// Real-time only: actual wake-up minus deadline.
     pub wake_latency_us: Option<LatencyUs>,
     /// From the controller's publication of a command to the plant applying it.
@@ -254,6 +262,7 @@ impl Summary {
             latency_sample_to_applied_us: sample_to_applied,
             input_delay_us,
             warnings,
+            errors: Vec::new(),
             wake_latency_us: LatencyUs::from_histogram(&tm.wake_latency_ns),
             command_latency_us: LatencyUs::from_histogram(&tm.command_latency_ns),
             sample_age_us: LatencyUs::from_histogram(&tm.sample_age_ns),
@@ -389,6 +398,9 @@ impl Summary {
         for w in &self.warnings {
             let _ = writeln!(s, "  warning: {w}");
         }
+        for e in &self.errors {
+            let _ = writeln!(s, "  error: {e}");
+        }
         s
     }
 }
@@ -446,6 +458,7 @@ mod tests {
             "latency_sample_to_applied_p99_over_period",
             "input_delay_us",
             "warnings",
+            "errors",
         ] {
             assert!(o.remove(k).is_some(), "{k}");
         }
@@ -504,6 +517,7 @@ mod tests {
             latency_sample_to_applied_p99_over_period: Some(0.05),
             input_delay_us: 80.0,
             warnings: vec!["w".into()],
+            errors: vec![],
             wake_latency_us: None,
             command_latency_us: None,
             sample_age_us: None,
