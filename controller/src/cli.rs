@@ -453,10 +453,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Place { problem, json } => {
-            let text = std::fs::read_to_string(&problem)
-                .with_context(|| format!("cannot read {}", problem.display()))?;
-            let p: crate::place_problem::PlaceProblem = serde_json::from_str(&text)
-                .with_context(|| format!("{}: not a place problem", problem.display()))?;
+            let p: crate::place_problem::PlaceProblem = read_problem(&problem, "place")?;
             let s = crate::place_problem::solve(&p)
                 .with_context(|| format!("{}: no solution", problem.display()))?;
             if json {
@@ -501,12 +498,14 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Dlq { problem } => {
-            let text = std::fs::read_to_string(&problem)
-                .with_context(|| format!("cannot read {}", problem.display()))?;
-            let p: crate::dlq_problem::Problem = serde_json::from_str(&text)
-                .with_context(|| format!("{}: not a dlq problem", problem.display()))?;
-            let s = crate::dlq_problem::solve(&p)
-                .with_context(|| format!("{}: no solution", problem.display()))?;
+            let p: crate::dlq_problem::Problem = read_problem(&problem, "dlq")?;
+            // A problem refused as given (a shape, a count) is no failed solution.
+            let s = crate::dlq_problem::solve(&p).map_err(|e| match e {
+                crate::dlq_problem::ProblemError::Shape { .. } => {
+                    anyhow::anyhow!("{}: {e}", problem.display())
+                }
+                e => anyhow::Error::new(e).context(format!("{}: no solution", problem.display())),
+            })?;
             bus::outln!("{}", serde_json::to_string(&s)?);
             Ok(ExitCode::SUCCESS)
         }
@@ -639,6 +638,27 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+/// A JSON problem file of `dlq` or `place` (`kind`): at most
+/// [`MAX_PROBLEM_BYTES`](crate::dlq_problem::MAX_PROBLEM_BYTES), checked before it is read;
+/// a parse error quotes at most `settings::MAX_QUOTE_CHARS` characters of the file.
+fn read_problem<T: serde::de::DeserializeOwned>(
+    path: &std::path::Path,
+    kind: &str,
+) -> anyhow::Result<T> {
+    let text = settings::read_text_bounded(
+        path,
+        "a JSON problem file",
+        crate::dlq_problem::MAX_PROBLEM_BYTES,
+    )?;
+    serde_json::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: not a {kind} problem: {}",
+            path.display(),
+            settings::clip_message(&e.to_string())
+        )
+    })
 }
 
 /// One JSON line (`--json`), or pretty-printed.

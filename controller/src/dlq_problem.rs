@@ -23,6 +23,15 @@ use serde::{Deserialize, Serialize};
 
 type Rows = Vec<Vec<f64>>;
 
+/// The largest JSON problem file `dlq` and `place` read, 1 MiB: a problem is a few matrices of
+/// at most 8 x 8 (a few kB). Checked on the file's size before it is read.
+pub const MAX_PROBLEM_BYTES: u64 = 1 << 20;
+
+/// The longest horizon `"N"` of a `dlq` problem, 100 000 intervals (100 s at 1 kHz): the design
+/// holds an interval's discretization, gain and Riccati solution for each (about 2.5 kB at
+/// n = 8, m = 4: 250 MB at the bound) and prints N gains. Checked before anything is allocated.
+pub const MAX_DLQ_HORIZON: usize = 100_000;
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Problem {
@@ -178,6 +187,14 @@ pub fn solve(p: &Problem) -> Result<Solution, ProblemError> {
     }
     if p.n == Some(0) {
         return Err(shape("N", "must be at least 1".into()));
+    }
+    if let Some(n) = p.n
+        && n > MAX_DLQ_HORIZON
+    {
+        return Err(shape(
+            "N",
+            format!("{n} intervals is more than the {MAX_DLQ_HORIZON} a dlq problem may have"),
+        ));
     }
     if let Some(tau) = p.input_delay_s {
         // A bad T is the period's error (from the discretization).
@@ -568,5 +585,26 @@ mod tests {
 
     fn problem_solution(json: &str) -> Solution {
         solve(&problem(json)).unwrap()
+    }
+
+    /// N = 1e12 and 2^61 (an abort on a 104 TB allocation and a capacity overflow before the
+    /// bound) are refused naming the field and the bound, before anything is allocated.
+    #[test]
+    fn a_horizon_beyond_the_bound_is_refused_before_it_is_allocated() {
+        let base = r#""A": [[0, 1], [0, 0]], "B": [[0], [1]], "Q": [[1, 0], [0, 1]], "R": [[1]], "T": 0.1"#;
+        for n in [
+            1_000_000_000_000usize,
+            1 << 61,
+            usize::MAX,
+            MAX_DLQ_HORIZON + 1,
+        ] {
+            let err = solve(&problem(&format!("{{{base}, \"N\": {n}}}"))).unwrap_err();
+            assert_eq!(
+                err.to_string(),
+                format!("N: {n} intervals is more than the 100000 a dlq problem may have")
+            );
+        }
+        let s = solve(&problem(&format!("{{{base}, \"N\": 2}}"))).unwrap();
+        assert_eq!(s.gains.unwrap().len(), 2);
     }
 }

@@ -56,23 +56,23 @@ pub enum FidelityRunError {
         period_ns: u64,
         step_ns: u64,
     },
-    #[error("the {which} run failed: {source}")]
+    #[error("the {which} run failed: {error}")]
     Run {
         which: &'static str,
-        source: Box<LaunchError>,
+        error: Box<LaunchError>,
     },
-    #[error("the {which} run recorded no trace in {dir}: {source}")]
+    #[error("the {which} run recorded no trace in {dir}: {error}")]
     Trace {
         which: &'static str,
         dir: PathBuf,
-        source: runtime::trace::TraceReadError,
+        error: runtime::trace::TraceReadError,
     },
     #[error(transparent)]
     Compare(#[from] FidelityError),
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}: {error}")]
     Write {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error(transparent)]
     Plot(#[from] report::run::ReportError),
@@ -226,8 +226,9 @@ pub fn config_copy(
         path: path.to_path_buf(),
         what,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
-    let mut doc: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let text = settings::read_file(path)?;
+    let mut doc: toml::Table =
+        toml::from_str(&text).map_err(|e| bad(settings::toml_message(&text, &e)))?;
     let base = path
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
@@ -284,7 +285,7 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
         });
         let write = |e: std::io::Error| FidelityRunError::Write {
             path: copy.clone(),
-            source: e,
+            error: e,
         };
         std::fs::create_dir_all(&out).map_err(write)?;
         std::fs::write(
@@ -308,7 +309,7 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
     )
     .map_err(|e| FidelityRunError::Run {
         which: "real-time",
-        source: Box::new(e),
+        error: Box::new(e),
     })?;
     let ls = launch(
         &twin,
@@ -320,13 +321,13 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
     )
     .map_err(|e| FidelityRunError::Run {
         which: "lock-step",
-        source: Box::new(e),
+        error: Box::new(e),
     })?;
     let read = |which: &'static str, dir: &Path| {
-        runtime::trace::read_run_trace(dir).map_err(|source| FidelityRunError::Trace {
+        runtime::trace::read_run_trace(dir).map_err(|error| FidelityRunError::Trace {
             which,
             dir: dir.to_path_buf(),
-            source,
+            error,
         })
     };
     let fidelity = compare_traces(&read("real-time", &rt_dir)?, &read("lock-step", &ls_dir)?)?;
@@ -354,10 +355,9 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
     let path = out.join("fidelity.json");
     let json = serde_json::to_string_pretty(&report).map_err(|e| FidelityRunError::Write {
         path: path.clone(),
-        source: std::io::Error::other(e),
+        error: std::io::Error::other(e),
     })?;
-    std::fs::write(&path, json + "\n")
-        .map_err(|source| FidelityRunError::Write { path, source })?;
+    std::fs::write(&path, json + "\n").map_err(|error| FidelityRunError::Write { path, error })?;
     Ok(report)
 }
 

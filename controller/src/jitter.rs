@@ -20,6 +20,7 @@
 
 use crate::config::load_pair;
 use crate::launch::{LaunchError, LaunchOptions, launch};
+use report::run::MAX_RUN_FILE_BYTES;
 use report::summary::{LatencyUs, Summary};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -36,11 +37,8 @@ pub enum JitterError {
     Launch(#[from] LaunchError),
     #[error(transparent)]
     Plot(#[from] report::plot::PlotError),
-    #[error("{what}: {source}")]
-    Io {
-        what: String,
-        source: std::io::Error,
-    },
+    #[error("{what}: {error}")]
+    Io { what: String, error: std::io::Error },
     #[error("the control plane of instance {instance:?} did not come up within {waited:?}")]
     PlaneNotUp { instance: String, waited: Duration },
     #[error("the daemon's thread panicked")]
@@ -196,16 +194,15 @@ pub struct Report {
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> JitterError {
     let what = what.into();
-    move |source| JitterError::Io { what, source }
+    move |error| JitterError::Io { what, error }
 }
 
 /// The config as a TOML document.
 fn read_doc(opts: &JitterOptions) -> Result<toml::Table, JitterError> {
-    let text = std::fs::read_to_string(&opts.config)
-        .map_err(io(format!("cannot read {}", opts.config.display())))?;
+    let text = settings::read_file(&opts.config)?;
     toml::from_str(&text).map_err(|e| JitterError::Config {
         path: opts.config.clone(),
-        what: e.to_string(),
+        what: settings::toml_message(&text, &e),
     })
 }
 
@@ -389,8 +386,8 @@ fn cyclictest(opts: &JitterOptions, hist: &Path) -> Result<Option<Vec<(u64, u64)
             String::from_utf8_lossy(&out.stderr).trim()
         ));
     }
-    let text = std::fs::read_to_string(hist)
-        .map_err(|e| format!("cannot read {}: {e}", hist.display()))?;
+    let text = settings::read_text_bounded(hist, "a cyclictest histogram", MAX_RUN_FILE_BYTES)
+        .map_err(|e| e.to_string())?;
     let mut buckets = Vec::new();
     let mut max = 0u64;
     let mut overflows = 0u64;
@@ -640,7 +637,7 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
     plot_histograms(opts, &report, before.as_deref(), after.as_deref())?;
     let json = serde_json::to_string_pretty(&report).map_err(|e| JitterError::Io {
         what: "serialise the report".into(),
-        source: std::io::Error::other(e),
+        error: std::io::Error::other(e),
     })?;
     std::fs::write(opts.out.join("report.json"), json + "\n")
         .map_err(io("cannot write report.json"))?;
@@ -791,11 +788,14 @@ fn plot_histograms(
     use runtime::telemetry::{FIGURES, HistogramsFile};
     let read = |dir: &str| -> Result<HistogramsFile, JitterError> {
         let path = opts.out.join(dir).join("histograms.json");
-        let text = std::fs::read_to_string(&path)
-            .map_err(io(format!("cannot read {}", path.display())))?;
+        let text = settings::read_text_bounded(&path, "a histograms file", MAX_RUN_FILE_BYTES)
+            .map_err(|e| JitterError::Config {
+                path: path.clone(),
+                what: e.to_string(),
+            })?;
         serde_json::from_str(&text).map_err(|e| JitterError::Io {
             what: format!("cannot parse {}", path.display()),
-            source: std::io::Error::other(e),
+            error: std::io::Error::other(e),
         })
     };
     let file = read("run")?;

@@ -35,11 +35,8 @@ pub enum LaunchError {
         "plant binary not found at {0}: build both binaries (scripts/launch.sh does) or pass --plant-bin"
     )]
     PlantBinaryMissing(PathBuf),
-    #[error("cannot start the plant {bin}: {source}")]
-    PlantSpawn {
-        bin: PathBuf,
-        source: std::io::Error,
-    },
+    #[error("cannot start the plant {bin}: {error}")]
+    PlantSpawn { bin: PathBuf, error: std::io::Error },
     #[error("the plant process exited during the run ({0})")]
     PlantExited(String),
     #[error(
@@ -64,11 +61,8 @@ pub enum LaunchError {
     LoopPanicked,
     #[error(transparent)]
     Plane(#[from] crate::plane::PlaneError),
-    #[error("{what}: {source}")]
-    Io {
-        what: String,
-        source: std::io::Error,
-    },
+    #[error("{what}: {error}")]
+    Io { what: String, error: std::io::Error },
     #[error(
         "instance {instance:?} is in use: a plant of it is still running after {waited_s} s (another pair's, or one started by hand); stop it (`pkill -f 'plant-sim run.*--instance {instance}'`) or use another --instance"
     )]
@@ -79,7 +73,7 @@ pub enum LaunchError {
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> LaunchError {
     let what = what.into();
-    move |source| LaunchError::Io { what, source }
+    move |error| LaunchError::Io { what, error }
 }
 
 /// What to run.
@@ -196,7 +190,7 @@ impl RunDir {
             // run applies even if the source file changes meanwhile.
             let bytes = gain_table::encode(t).map_err(|e| LaunchError::Io {
                 what: format!("cannot encode the gain table {}", file.display()),
-                source: std::io::Error::other(e),
+                error: std::io::Error::other(e),
             })?;
             std::fs::write(path.join(GAIN_TABLE_COPY), &bytes)
                 .map_err(io(format!("cannot copy the gain table into {show}")))?;
@@ -460,14 +454,14 @@ fn write_run_dir(
     let show = dir.display();
     let json = serde_json::to_string_pretty(summary).map_err(|e| LaunchError::Io {
         what: "cannot serialise the summary".into(),
-        source: std::io::Error::other(e),
+        error: std::io::Error::other(e),
     })?;
     std::fs::write(dir.join("summary.json"), json + "\n")
         .map_err(io(format!("cannot write {show}/summary.json")))?;
     let histograms =
         serde_json::to_string(&telemetry.histograms()).map_err(|e| LaunchError::Io {
             what: "cannot serialise the histograms".into(),
-            source: std::io::Error::other(e),
+            error: std::io::Error::other(e),
         })?;
     std::fs::write(dir.join("histograms.json"), histograms + "\n")
         .map_err(io(format!("cannot write {show}/histograms.json")))?;
@@ -560,9 +554,9 @@ async fn supervise<const NX: usize, const NU: usize>(
                 .stdout(std::process::Stdio::null())
                 .kill_on_drop(true)
                 .spawn()
-                .map_err(|source| LaunchError::PlantSpawn {
+                .map_err(|error| LaunchError::PlantSpawn {
                     bin: bin.clone(),
-                    source,
+                    error,
                 })?;
             tracing::info!(pid = child.id(), bin = %bin.display(), "plant started");
             Some(child)

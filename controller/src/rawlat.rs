@@ -24,11 +24,18 @@ use std::time::Duration;
 #[derive(Debug, thiserror::Error)]
 pub enum RawLatencyError {
     #[error("raw iceoryx2 latency: {0}")]
-    Bus(#[from] BusError),
+    Bus(BusError),
     #[error("raw iceoryx2 latency: cannot start a thread: {0}")]
     Thread(std::io::Error),
     #[error("raw iceoryx2 latency: the receiver thread panicked")]
     Panicked,
+}
+
+// By hand, not `#[from]`: the cause is in the message, so it is not also the `source()`.
+impl From<BusError> for RawLatencyError {
+    fn from(e: BusError) -> Self {
+        Self::Bus(e)
+    }
 }
 
 /// What the measurement found.

@@ -23,23 +23,27 @@ pub enum SoakError {
     NotRealtime { path: PathBuf },
     #[error("plant binary {0} not found (build it: cargo build --release -p plant-sim)")]
     PlantBinaryMissing(PathBuf),
-    #[error("{what}")]
-    Io {
-        what: String,
-        #[source]
-        source: std::io::Error,
-    },
+    #[error("{what}: {error}")]
+    Io { what: String, error: std::io::Error },
     #[error("the control plane of instance {instance:?} did not come up within {waited:?}")]
     PlaneNotUp { instance: String, waited: Duration },
-    #[error("the daemon failed")]
-    Launch(#[from] crate::launch::LaunchError),
+    #[error("the daemon failed: {0}")]
+    Launch(crate::launch::LaunchError),
     #[error("the daemon's thread panicked")]
     Panicked,
 }
 
+// By hand, not `#[from]`: the cause is in the message, so it is not also the `source()`
+// (a chain printer would repeat it; ARCHITECTURE.md, "Errors").
+impl From<crate::launch::LaunchError> for SoakError {
+    fn from(e: crate::launch::LaunchError) -> Self {
+        Self::Launch(e)
+    }
+}
+
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> SoakError {
     let what = what.into();
-    move |source| SoakError::Io { what, source }
+    move |error| SoakError::Io { what, error }
 }
 
 #[derive(Debug, Clone)]
@@ -225,9 +229,13 @@ pub fn run(cfg: &PairConfig, opts: &SoakOptions) -> Result<SoakReport, SoakError
     } = result??;
     traffic?;
 
-    let plant_stats = std::fs::read_to_string(&plant_json)
-        .ok()
-        .and_then(|t| serde_json::from_str::<Value>(&t).ok());
+    let plant_stats = settings::read_text_bounded(
+        &plant_json,
+        "the plant's stats",
+        report::run::MAX_RUN_FILE_BYTES,
+    )
+    .ok()
+    .and_then(|t| serde_json::from_str::<Value>(&t).ok());
     let mut failures = Vec::new();
     if summary.trips > 0 {
         failures.push(format!(
@@ -298,7 +306,7 @@ pub fn run(cfg: &PairConfig, opts: &SoakOptions) -> Result<SoakReport, SoakError
 fn write_json(path: &Path, v: &impl Serialize) -> Result<(), SoakError> {
     let text = serde_json::to_string_pretty(v).map_err(|e| SoakError::Io {
         what: "cannot serialise the soak report".into(),
-        source: std::io::Error::other(e),
+        error: std::io::Error::other(e),
     })?;
     std::fs::write(path, text + "\n").map_err(io(format!("cannot write {}", path.display())))
 }

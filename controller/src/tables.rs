@@ -15,20 +15,20 @@ pub enum LoadError {
     #[error(transparent)]
     Read(#[from] gain_table::ReadError),
     /// Without a `[design]`: the table is not one the config can run.
-    #[error("{}: {source}", .path.display())]
+    #[error("{}: {error}", .path.display())]
     Stale {
         path: PathBuf,
-        source: gain_table::StaleTable,
+        error: gain_table::StaleTable,
     },
     /// The trajectory file the design hash covers is not readable.
     #[error(transparent)]
     Hash(#[from] design::trajectory::ReadError),
     #[error(transparent)]
     Design(#[from] DesignError),
-    #[error("cannot create {}: {source}", .path.display())]
+    #[error("cannot create {}: {error}", .path.display())]
     CreateDir {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error(transparent)]
     Write(#[from] gain_table::WriteError),
@@ -58,9 +58,9 @@ pub fn load_or_design(
             cfg.plant.preset.name(),
             &periods,
         )
-        .map_err(|source| LoadError::Stale {
+        .map_err(|error| LoadError::Stale {
             path: file.to_path_buf(),
-            source,
+            error,
         })?;
         return Ok(t);
     };
@@ -78,9 +78,9 @@ pub fn load_or_design(
         tracing::info!(done, total, "designed period");
     })?;
     if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| LoadError::CreateDir {
+        std::fs::create_dir_all(dir).map_err(|error| LoadError::CreateDir {
             path: dir.to_path_buf(),
-            source,
+            error,
         })?;
     }
     gain_table::write_file(file, &t)?;

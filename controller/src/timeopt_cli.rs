@@ -121,7 +121,7 @@ fn parse_list(what: &str, s: &str) -> anyhow::Result<Vec<f64>> {
             let v = v.trim();
             let x: f64 = v
                 .parse()
-                .with_context(|| format!("{what}: {v:?} is not a number"))?;
+                .with_context(|| format!("{what}: {:?} is not a number", settings::clip(v)))?;
             anyhow::ensure!(x.is_finite(), "{what}: {v:?} is not finite");
             Ok(x)
         })
@@ -133,7 +133,10 @@ fn parse_signs(s: &str) -> anyhow::Result<Vec<f64>> {
         .map(|v| match v.trim() {
             "+" | "+1" | "1" => Ok(1.0),
             "-" | "-1" => Ok(-1.0),
-            other => anyhow::bail!("initial-signs: {other:?} is neither + nor -"),
+            other => anyhow::bail!(
+                "initial-signs: {:?} is neither + nor -",
+                settings::clip(other)
+            ),
         })
         .collect()
 }
@@ -142,7 +145,7 @@ fn parse_periods(s: &str) -> anyhow::Result<Vec<u64>> {
     s.split(',')
         .map(|p| {
             let d = humantime::parse_duration(p.trim())
-                .with_context(|| format!("periods: {p:?} is not a duration"))?;
+                .with_context(|| format!("periods: {:?} is not a duration", settings::clip(p)))?;
             u64::try_from(d.as_nanos()).context("periods: too long")
         })
         .collect()
@@ -272,7 +275,7 @@ fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         .map(|s| {
             s.trim()
                 .parse::<usize>()
-                .with_context(|| format!("switches: {s:?} is not a count"))
+                .with_context(|| format!("switches: {:?} is not a count", settings::clip(s)))
         })
         .collect::<anyhow::Result<Vec<usize>>>()?;
     anyhow::ensure!(
@@ -402,10 +405,10 @@ pub fn run_bangbang(args: &BangbangArgs) -> anyhow::Result<Value> {
 /// Why a trajectory file was not written.
 #[derive(Debug, thiserror::Error)]
 pub enum WriteTrajectoryError {
-    #[error("{file}: cannot write: {source}")]
+    #[error("{file}: cannot write: {error}")]
     Write {
         file: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{file}: not written: {reason}")]
     Refused { file: PathBuf, reason: String },
@@ -441,12 +444,12 @@ pub fn write_trajectory(path: &Path, t: &Trajectory) -> Result<(), WriteTrajecto
         f.sync_all()?;
         std::fs::rename(&tmp, path)
     })();
-    if let Err(source) = written {
+    if let Err(error) = written {
         // The write error is what matters; a leftover temporary file cannot be helped.
         let _ = std::fs::remove_file(&tmp);
         return Err(WriteTrajectoryError::Write {
             file: path.to_path_buf(),
-            source,
+            error,
         });
     }
     Ok(())

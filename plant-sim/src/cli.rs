@@ -248,8 +248,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 cfg.x0 = x0;
             }
             let preset = cfg.preset;
-            let text = std::fs::read_to_string(&input)
-                .with_context(|| format!("cannot read {}", input.display()))?;
+            let text = settings::read_text_bounded(
+                &input,
+                "an input file",
+                crate::simulate::MAX_INPUT_BYTES,
+            )?;
             let pieces = crate::simulate::parse_input_csv(&input, &text, &preset.input_bounds())?;
             let tol = Tolerances { rtol, atol };
             let r = crate::simulate::simulate(&cfg, &pieces, t_final, tol, out.is_some())

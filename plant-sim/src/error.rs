@@ -13,10 +13,10 @@ pub enum PlantError {
     Noise(String),
     #[error("an in-process plant runs in lock-step mode only (plant.mode = \"lockstep\")")]
     NotLockstep,
-    #[error("{what}: {source}")]
-    Os { what: &'static str, source: Errno },
+    #[error("{what}: {error}")]
+    Os { what: &'static str, error: Errno },
     #[error("hardware: {0}")]
-    Hardware(#[from] HwError),
+    Hardware(HwError),
     #[error(
         "instance {instance:?} is in use by another plant: its {port} is still there after {waited_s} s (a plant started by hand, or one that does not stop); stop it (`pkill -f 'plant-sim run.*--instance {instance}'`) or use another --instance"
     )]
@@ -27,6 +27,14 @@ pub enum PlantError {
     },
 }
 
+// By hand, not `#[from]`: the cause is in the message, so it is not also the `source()`
+// (a chain printer would repeat it; ARCHITECTURE.md, "Errors").
+impl From<HwError> for PlantError {
+    fn from(e: HwError) -> Self {
+        Self::Hardware(e)
+    }
+}
+
 pub(crate) fn os(what: &'static str) -> impl FnOnce(Errno) -> PlantError {
-    move |source| PlantError::Os { what, source }
+    move |error| PlantError::Os { what, error }
 }

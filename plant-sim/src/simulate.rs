@@ -26,6 +26,14 @@ pub enum SimulateError {
     Integrate(#[from] IntegrateError),
 }
 
+/// The largest input file `simulate --input` reads, 32 MiB (a million rows of a 4-input model);
+/// checked on the file's size before it is read, and the read stops after the limit.
+pub const MAX_INPUT_BYTES: u64 = 32 << 20;
+
+/// The most lines of an input file, checked before any is parsed: a piece every millisecond for
+/// 1000 s.
+pub const MAX_INPUT_LINES: usize = 1_000_000;
+
 /// One piece of constant input, from `t_s` on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InputPiece {
@@ -45,6 +53,13 @@ pub fn parse_input_csv(
         reason,
     };
     let m = bounds.len();
+    let lines = text.lines().count();
+    if lines > MAX_INPUT_LINES {
+        return Err(err(
+            MAX_INPUT_LINES + 1,
+            format!("the file has {lines} lines, more than the {MAX_INPUT_LINES} of an input file"),
+        ));
+    }
     let mut header_seen = false;
     let mut pieces: Vec<InputPiece> = Vec::new();
     for (i, raw) in text.lines().enumerate() {
@@ -53,7 +68,8 @@ pub fn parse_input_csv(
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let cols: Vec<&str> = line.split(',').map(str::trim).collect();
+        // At most one column more than a row has: a line of a million commas is not split whole.
+        let cols: Vec<&str> = line.split(',').map(str::trim).take(m + 2).collect();
         if !header_seen {
             let expected: Vec<String> = std::iter::once("t_s".to_string())
                 .chain((1..=m).map(|j| format!("u{j}")))
@@ -62,7 +78,8 @@ pub fn parse_input_csv(
                 return Err(err(
                     line_no,
                     format!(
-                        "header is {line:?}, expected {:?} for a model with {m} inputs",
+                        "header is {:?}, expected {:?} for a model with {m} inputs",
+                        settings::clip(line),
                         expected.join(",")
                     ),
                 ));
@@ -73,14 +90,21 @@ pub fn parse_input_csv(
         if cols.len() != m + 1 {
             return Err(err(
                 line_no,
-                format!("has {} columns, expected {}", cols.len(), m + 1),
+                format!(
+                    "has {} columns, expected {}",
+                    line.split(',').count(),
+                    m + 1
+                ),
             ));
         }
         let mut vals = Vec::with_capacity(m + 1);
         for (j, c) in cols.iter().enumerate() {
-            let v: f64 = c
-                .parse()
-                .map_err(|_| err(line_no, format!("column {} is not a number: {c:?}", j + 1)))?;
+            let v: f64 = c.parse().map_err(|_| {
+                err(
+                    line_no,
+                    format!("column {} is not a number: {:?}", j + 1, settings::clip(c)),
+                )
+            })?;
             if !v.is_finite() {
                 return Err(err(line_no, format!("column {} is not finite", j + 1)));
             }
@@ -488,5 +512,28 @@ mod tests {
             "{} steps: the integrator chattered",
             r.steps
         );
+    }
+
+    #[test]
+    fn an_input_over_its_line_bound_or_with_a_long_cell_is_refused_briefly() {
+        let many = format!("t_s,u1,u2\n{}", "\n".repeat(MAX_INPUT_LINES));
+        let err = parse(&many).unwrap_err();
+        assert_eq!(
+            err,
+            format!(
+                "u.csv: line 1000001: the file has {} lines, more than the 1000000 of an input file",
+                MAX_INPUT_LINES + 1
+            )
+        );
+        // A row of a million columns is not split whole, and the cell is quoted clipped.
+        let wide = format!("t_s,u1,u2\n0,1,{}\n", "1,".repeat(1_000_000));
+        assert_eq!(
+            parse(&wide).unwrap_err(),
+            "u.csv: line 2: has 1000003 columns, expected 3"
+        );
+        let long = format!("t_s,u1,u2\n0,1,{}\n", "x".repeat(100_000));
+        let err = parse(&long).unwrap_err();
+        assert!(err.len() < 150, "{err}");
+        assert!(err.ends_with(&format!("{}…\"", "x".repeat(80))), "{err}");
     }
 }

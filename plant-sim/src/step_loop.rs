@@ -315,7 +315,7 @@ pub(crate) fn realtime<S: Source>(
             Err(e) => {
                 return Err(PlantError::Os {
                     what: "epoll_wait",
-                    source: e,
+                    error: e,
                 });
             }
         };

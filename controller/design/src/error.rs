@@ -64,11 +64,11 @@ pub enum DesignError {
 /// Why a soft-contact design fails.
 #[derive(Debug, thiserror::Error)]
 pub enum SoftContactError {
-    #[error("period {period_ms} ms: the prescribed poles {poles}: {source}")]
+    #[error("period {period_ms} ms: the prescribed poles {poles}: {error}")]
     Place {
         period_ms: f64,
         poles: Poles,
-        source: PlaceError,
+        error: PlaceError,
     },
     #[error(
         "period {period_ms} ms: the position loop pushes away from its reference (K1 + K2 = {sum} <= 0): no static contact force"

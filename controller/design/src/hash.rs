@@ -43,12 +43,7 @@ pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, Rea
         TrajectorySpec::Quintic { .. } | TrajectorySpec::Designed => {
             h.update(format!("{:?}", spec.trajectory).as_bytes())
         }
-        TrajectorySpec::File(p) => {
-            h.update(&std::fs::read(p).map_err(|error| ReadError::Read {
-                file: p.clone(),
-                error,
-            })?)
-        }
+        TrajectorySpec::File(p) => h.update(&crate::trajectory::csv::read_bytes(p)?),
     };
     h.update(&gain_table::FORMAT_VERSION.to_le_bytes());
     h.update(format!("input_delay_ns={}", spec.input_delay_ns).as_bytes());

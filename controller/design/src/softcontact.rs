@@ -235,10 +235,10 @@ pub fn design_period(
         &DMatrix::from_element(1, 1, r),
         &z,
     )
-    .map_err(|source| SoftContactError::Place {
+    .map_err(|error| SoftContactError::Place {
         period_ms,
         poles: place::Poles(z.clone()),
-        source,
+        error,
     })?;
     let gain = Matrix1x4::from_fn(|_, j| placed.f[(0, j)]);
 

@@ -19,6 +19,11 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+/// The longest quintic reference (`[design.trajectory] duration`), 1000 s: it is sampled every
+/// millisecond, so at most [`MAX_TRAJECTORY_LINES`](crate::trajectory::csv::MAX_TRAJECTORY_LINES)
+/// samples, as a trajectory file.
+pub const MAX_QUINTIC_DURATION: std::time::Duration = std::time::Duration::from_secs(1000);
+
 /// `[design]` as written.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -242,6 +247,10 @@ pub struct DesignSpec {
 }
 
 pub const DEFAULT_SUBSTEPS: u32 = 10;
+
+/// The most sub-steps of an interval's discretization (`design.substeps`): each interval's
+/// integrals take that many steps, for every interval of every period.
+pub const MAX_SUBSTEPS: u32 = 10_000;
 
 fn resolve(base: &Path, p: &Path) -> PathBuf {
     if p.is_absolute() {
@@ -486,6 +495,12 @@ impl RawDesign {
         if substeps == 0 {
             return Err(FieldError::new("design.substeps", "must be at least 1"));
         }
+        if substeps > MAX_SUBSTEPS {
+            return Err(FieldError::new(
+                "design.substeps",
+                format!("{substeps} is more than {MAX_SUBSTEPS} sub-steps an interval"),
+            ));
+        }
         let input_delay_ns = match &self.input_delay {
             None => 0,
             Some(text) => humantime::parse_duration(text.trim())
@@ -634,6 +649,14 @@ impl RawDesign {
                         "must be positive",
                     ));
                 }
+                if *duration > MAX_QUINTIC_DURATION {
+                    return Err(FieldError::new(
+                        "design.trajectory.duration",
+                        format!(
+                            "{duration:?} is longer than the {MAX_QUINTIC_DURATION:?} of a quintic (sampled every millisecond)"
+                        ),
+                    ));
+                }
                 TrajectorySpec::Quintic {
                     start: start.clone(),
                     end: end.clone(),
@@ -768,5 +791,32 @@ mod tests {
         ] {
             assert_eq!(with_delay(name, "100us"), Ok(100_000), "{name}");
         }
+    }
+
+    #[test]
+    fn counts_beyond_their_bounds_are_refused_naming_the_field() {
+        let (path, text) = shipped("xy-tracker-100ms.toml");
+        assert!(
+            text.contains("duration = \"1125ms\""),
+            "the shipped quintic"
+        );
+        let long = text.replacen("duration = \"1125ms\"", "duration = \"1001s\"", 1);
+        let err = parse_pair(&path, &long).unwrap_err().to_string();
+        assert!(
+            err.contains(
+                "field `design.trajectory.duration`: 1001s is longer than the 1000s of a quintic"
+            ),
+            "{err}"
+        );
+        assert!(
+            text.contains("substeps = 10\nq ="),
+            "the shipped design's substeps"
+        );
+        let many = text.replacen("substeps = 10\nq =", "substeps = 10001\nq =", 1);
+        let err = parse_pair(&path, &many).unwrap_err().to_string();
+        assert!(
+            err.contains("field `design.substeps`: 10001 is more than 10000 sub-steps an interval"),
+            "{err}"
+        );
     }
 }

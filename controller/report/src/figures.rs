@@ -61,10 +61,10 @@ fn true_error_max(t: &TraceData, i: usize) -> Option<f64> {
 
 /// The figures of `runs` (one for a report, two for a comparison), written into `out`.
 pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError> {
-    std::fs::create_dir_all(out).map_err(|source| ReportError::Io {
+    std::fs::create_dir_all(out).map_err(|error| ReportError::Io {
         action: "create",
         path: out.to_owned(),
-        source,
+        error,
     })?;
     let mut figs = Vec::new();
     let n = runs.len();

@@ -132,10 +132,10 @@ pub(crate) fn html_page(title: &str, runs: &[RunData], figs: &[Figure]) -> Strin
 }
 
 pub(crate) fn write_html(path: &Path, text: &str) -> Result<(), ReportError> {
-    std::fs::write(path, text).map_err(|source| ReportError::Io {
+    std::fs::write(path, text).map_err(|error| ReportError::Io {
         action: "write",
         path: path.to_owned(),
-        source,
+        error,
     })
 }
 

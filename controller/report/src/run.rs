@@ -12,11 +12,11 @@ use std::path::{Path, PathBuf};
 /// Why a report was not made.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
-    #[error("cannot {action} {path}: {source}")]
+    #[error("cannot {action} {path}: {error}")]
     Io {
         action: &'static str,
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: {what}")]
     Invalid { path: PathBuf, what: String },
@@ -26,6 +26,9 @@ pub enum ReportError {
     Table(#[from] gain_table::ReadError),
     #[error(transparent)]
     Plot(#[from] PlotError),
+    /// Not read: missing, unreadable, over its limit, not UTF-8.
+    #[error(transparent)]
+    File(#[from] settings::FileError),
 }
 
 /// The directory of a run's report.
@@ -58,12 +61,14 @@ pub struct RunData {
     pub t0_ns: u64,
 }
 
-pub(crate) fn read_text(path: &Path) -> Result<String, ReportError> {
-    std::fs::read_to_string(path).map_err(|source| ReportError::Io {
-        action: "read",
-        path: path.to_owned(),
-        source,
-    })
+/// The largest JSON or TOML file of a run directory read (`summary.json`, `histograms.json`,
+/// the config's copy), 16 MiB: a summary is a few kB, the histograms some hundred kB.
+pub const MAX_RUN_FILE_BYTES: u64 = 16 << 20;
+
+/// A text file of a run directory (at most [`MAX_RUN_FILE_BYTES`]), or a trajectory or
+/// switching-function file (`plot-trajectory`, at most `design`'s `MAX_TRAJECTORY_BYTES`).
+pub(crate) fn read_text(path: &Path, max_bytes: u64) -> Result<String, ReportError> {
+    Ok(settings::read_text_bounded(path, "a run file", max_bytes)?)
 }
 
 pub(crate) fn invalid(path: &Path, what: impl std::fmt::Display) -> ReportError {
@@ -76,8 +81,13 @@ pub(crate) fn invalid(path: &Path, what: impl std::fmt::Display) -> ReportError 
 /// Read a run directory (module text).
 pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
     let summary_path = dir.join("summary.json");
-    let summary_json: serde_json::Value = serde_json::from_str(&read_text(&summary_path)?)
-        .map_err(|e| invalid(&summary_path, format!("not JSON: {e}")))?;
+    let summary_json: serde_json::Value =
+        serde_json::from_str(&read_text(&summary_path, MAX_RUN_FILE_BYTES)?).map_err(|e| {
+            invalid(
+                &summary_path,
+                format!("not JSON: {}", settings::clip_message(&e.to_string())),
+            )
+        })?;
     if summary_json["schema"] != crate::summary::SCHEMA {
         return Err(invalid(
             &summary_path,
@@ -88,8 +98,15 @@ pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
             ),
         ));
     }
-    let summary: Summary = serde_json::from_value(summary_json)
-        .map_err(|e| invalid(&summary_path, format!("not a run summary: {e}")))?;
+    let summary: Summary = serde_json::from_value(summary_json).map_err(|e| {
+        invalid(
+            &summary_path,
+            format!(
+                "not a run summary: {}",
+                settings::clip_message(&e.to_string())
+            ),
+        )
+    })?;
     let model = summary.model.clone();
     let has_trace =
         dir.join(runtime::trace::BIN_FILE).exists() || dir.join(runtime::trace::CSV_FILE).exists();
@@ -101,8 +118,15 @@ pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
     let hist_path = dir.join("histograms.json");
     let histograms = if hist_path.exists() {
         Some(
-            serde_json::from_str(&read_text(&hist_path)?)
-                .map_err(|e| invalid(&hist_path, format!("not a histograms file: {e}")))?,
+            serde_json::from_str(&read_text(&hist_path, MAX_RUN_FILE_BYTES)?).map_err(|e| {
+                invalid(
+                    &hist_path,
+                    format!(
+                        "not a histograms file: {}",
+                        settings::clip_message(&e.to_string())
+                    ),
+                )
+            })?,
         )
     } else {
         None
@@ -115,8 +139,13 @@ pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
     };
     let config_path = dir.join("config.toml");
     let u_max = if config_path.exists() {
-        let v: toml::Value = toml::from_str(&read_text(&config_path)?)
-            .map_err(|e| invalid(&config_path, format!("not TOML: {e}")))?;
+        let text = read_text(&config_path, MAX_RUN_FILE_BYTES)?;
+        let v: toml::Value = toml::from_str(&text).map_err(|e| {
+            invalid(
+                &config_path,
+                format!("not TOML: {}", settings::toml_message(&text, &e)),
+            )
+        })?;
         v.get("controller")
             .and_then(|c| c.get("u_max"))
             .and_then(|u| u.as_array())

@@ -16,7 +16,7 @@ pub fn plot_trajectory(
     switching: Option<&Path>,
     out: &Path,
 ) -> Result<ReportIndex, ReportError> {
-    let text = read_text(trajectory)?;
+    let text = read_text(trajectory, design::trajectory::csv::MAX_TRAJECTORY_BYTES)?;
     let model = text
         .lines()
         .take_while(|l| l.starts_with('#'))
@@ -33,10 +33,10 @@ pub fn plot_trajectory(
     };
     let tr = design::trajectory::Trajectory::parse_csv(trajectory, &text, &expect)
         .map_err(|e| invalid(trajectory, e))?;
-    std::fs::create_dir_all(out).map_err(|source| ReportError::Io {
+    std::fs::create_dir_all(out).map_err(|error| ReportError::Io {
         action: "create",
         path: out.to_owned(),
-        source,
+        error,
     })?;
     let (states, inputs) = axis_names(preset.name(), tr.n_states(), tr.n_inputs());
     let t_label = "t (s)";
@@ -102,7 +102,7 @@ pub fn plot_trajectory(
         caption: "Inputs (bang-bang) with their bounds".into(),
     });
     if let Some(sw) = switching {
-        let text = read_text(sw)?;
+        let text = read_text(sw, design::trajectory::csv::MAX_TRAJECTORY_BYTES)?;
         let mut lines = text.lines();
         let header: Vec<&str> = lines
             .next()

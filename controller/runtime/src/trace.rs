@@ -68,11 +68,11 @@ pub const ROW_CONTACT_FORCE: u32 = 1 << 1;
 /// Why a trace was not written.
 #[derive(Debug, thiserror::Error)]
 pub enum TraceWriteError {
-    #[error("cannot {action} {path}: {source}")]
+    #[error("cannot {action} {path}: {error}")]
     Io {
         action: &'static str,
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("trace of {nx} states and {nu} inputs: at most {MAX_STATES} and {MAX_INPUTS}")]
     Sizes { nx: usize, nu: usize },
@@ -81,15 +81,18 @@ pub enum TraceWriteError {
 /// Why a trace was not read.
 #[derive(Debug, thiserror::Error)]
 pub enum TraceReadError {
-    #[error("cannot {action} {path}: {source}")]
-    Io {
-        action: &'static str,
-        path: PathBuf,
-        source: std::io::Error,
-    },
     #[error("{path}: {what}")]
     Format { path: PathBuf, what: String },
+    /// Not read: missing, unreadable, over [`MAX_TRACE_BYTES`], not UTF-8.
+    #[error(transparent)]
+    File(#[from] settings::FileError),
 }
+
+/// The largest trace file read back (`trace.bin`, `trace.csv` of a run directory: `report`,
+/// `compare`, `fidelity`), 1 GiB: about 4 million rows of `trace.bin` (over an hour at 1 kHz).
+/// A longer run is recorded in part (`--no-record`, `record start`/`stop`). Checked on the
+/// file's size before it is read.
+pub const MAX_TRACE_BYTES: u64 = 1 << 30;
 
 /// The name of a phase in the CSV trace.
 pub fn phase_name(p: Phase) -> &'static str {
@@ -327,26 +330,26 @@ impl TraceWriter {
         }
         let open = |name: &str| -> Result<(PathBuf, BufWriter<File>), TraceWriteError> {
             let path = out.dir.join(name);
-            let f = File::create(&path).map_err(|source| TraceWriteError::Io {
+            let f = File::create(&path).map_err(|error| TraceWriteError::Io {
                 action: "create",
                 path: path.clone(),
-                source,
+                error,
             })?;
             Ok((path, BufWriter::with_capacity(1 << 16, f)))
         };
         let (csv_path, mut csv) = open(CSV_FILE)?;
         let (bin_path, mut bin) = open(BIN_FILE)?;
         csv.write_all(csv_header(out.nx, out.nu).as_bytes())
-            .map_err(|source| TraceWriteError::Io {
+            .map_err(|error| TraceWriteError::Io {
                 action: "write",
                 path: csv_path.clone(),
-                source,
+                error,
             })?;
         bin.write_all(&bin_header(out.nx, out.nu))
-            .map_err(|source| TraceWriteError::Io {
+            .map_err(|error| TraceWriteError::Io {
                 action: "write",
                 path: bin_path.clone(),
-                source,
+                error,
             })?;
         Ok(Self {
             csv,
@@ -369,17 +372,17 @@ impl TraceWriter {
         bin_record(&mut self.record, r, self.nx, self.nu);
         self.csv
             .write_all(self.line.as_bytes())
-            .map_err(|source| TraceWriteError::Io {
+            .map_err(|error| TraceWriteError::Io {
                 action: "write",
                 path: self.csv_path.clone(),
-                source,
+                error,
             })?;
         self.bin
             .write_all(&self.record)
-            .map_err(|source| TraceWriteError::Io {
+            .map_err(|error| TraceWriteError::Io {
                 action: "write",
                 path: self.bin_path.clone(),
-                source,
+                error,
             })?;
         self.rows += 1;
         Ok(())
@@ -392,15 +395,15 @@ impl TraceWriter {
 
     /// Flush both files; the number of rows written.
     pub fn finish(mut self) -> Result<u64, TraceWriteError> {
-        self.csv.flush().map_err(|source| TraceWriteError::Io {
+        self.csv.flush().map_err(|error| TraceWriteError::Io {
             action: "flush",
             path: self.csv_path.clone(),
-            source,
+            error,
         })?;
-        self.bin.flush().map_err(|source| TraceWriteError::Io {
+        self.bin.flush().map_err(|error| TraceWriteError::Io {
             action: "flush",
             path: self.bin_path.clone(),
-            source,
+            error,
         })?;
         Ok(self.rows)
     }
@@ -425,11 +428,7 @@ impl TraceData {
 
 /// Read `trace.bin` (module text).
 pub fn read_bin(path: &Path) -> Result<TraceData, TraceReadError> {
-    let bytes = std::fs::read(path).map_err(|source| TraceReadError::Io {
-        action: "read",
-        path: path.to_owned(),
-        source,
-    })?;
+    let bytes = settings::read_bounded(path, "a trace file", MAX_TRACE_BYTES)?;
     parse_bin(&bytes).map_err(|what| TraceReadError::Format {
         path: path.to_owned(),
         what,
@@ -583,11 +582,7 @@ pub fn bin_has_rows(path: &Path) -> bool {
 /// Read `trace.csv` (module text): columns by name; `contact_force_n` may be absent (traces
 /// written before it existed).
 pub fn read_csv(path: &Path) -> Result<TraceData, TraceReadError> {
-    let text = std::fs::read_to_string(path).map_err(|source| TraceReadError::Io {
-        action: "read",
-        path: path.to_owned(),
-        source,
-    })?;
+    let text = settings::read_text_bounded(path, "a trace file", MAX_TRACE_BYTES)?;
     parse_csv(&text).map_err(|what| TraceReadError::Format {
         path: path.to_owned(),
         what,

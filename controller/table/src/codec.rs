@@ -162,10 +162,25 @@ pub fn encode(table: &GainTable) -> Result<Vec<u8>, EncodeError> {
 /// decode (or does not consume whole), and a table that does not
 /// [validate](GainTable::validate).
 pub fn decode(bytes: &[u8]) -> Result<GainTable, DecodeError> {
+    let header = decode_header(bytes)?;
+    let payload = &bytes[HEADER_BYTES..];
+    check_payload_len(header.payload_len, payload.len() as u64)?;
+    decode_payload(&header, payload)
+}
+
+/// The fixed header of a gain-table file, its magic and version checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct FileHeader {
+    pub version: u32,
+    /// The payload length the header states (not checked yet: [`check_payload_len`]).
+    pub payload_len: u64,
+    pub checksum: u32,
+}
+
+/// The header from the first [`HEADER_BYTES`] of `bytes` (what follows is not looked at):
+/// refuses fewer bytes, a wrong magic (before anything else is read), another version.
+pub(crate) fn decode_header(bytes: &[u8]) -> Result<FileHeader, DecodeError> {
     let too_short = || DecodeError::TooShort { len: bytes.len() };
-    if bytes.len() < HEADER_BYTES {
-        return Err(too_short());
-    }
     let mut rest = bytes;
     let magic = take::<8>(&mut rest).ok_or_else(too_short)?;
     if *magic != MAGIC {
@@ -178,9 +193,19 @@ pub fn decode(bytes: &[u8]) -> Result<GainTable, DecodeError> {
             supported: FORMAT_VERSION,
         });
     }
-    let stated = u64::from_le_bytes(*take::<8>(&mut rest).ok_or_else(too_short)?);
-    let stated_crc = u32::from_le_bytes(*take::<4>(&mut rest).ok_or_else(too_short)?);
-    let available = rest.len() as u64;
+    let payload_len = u64::from_le_bytes(*take::<8>(&mut rest).ok_or_else(too_short)?);
+    let checksum = u32::from_le_bytes(*take::<4>(&mut rest).ok_or_else(too_short)?);
+    Ok(FileHeader {
+        version,
+        payload_len,
+        checksum,
+    })
+}
+
+/// The stated payload length against the `available` bytes after the header (a file's size
+/// minus the header, before the payload is read): refuses fewer (truncated), more (trailing),
+/// and a length over [`MAX_PAYLOAD_BYTES`].
+pub(crate) fn check_payload_len(stated: u64, available: u64) -> Result<(), DecodeError> {
     if available < stated {
         return Err(DecodeError::Truncated {
             stated,
@@ -199,17 +224,24 @@ pub fn decode(bytes: &[u8]) -> Result<GainTable, DecodeError> {
             max: MAX_PAYLOAD_BYTES,
         });
     }
-    let payload = rest;
+    Ok(())
+}
+
+/// The table from a payload of the length its header states: checksum, bincode, validation.
+pub(crate) fn decode_payload(
+    header: &FileHeader,
+    payload: &[u8],
+) -> Result<GainTable, DecodeError> {
     let found_crc = crc32fast::hash(payload);
-    if found_crc != stated_crc {
+    if found_crc != header.checksum {
         return Err(DecodeError::Checksum {
-            stated: stated_crc,
+            stated: header.checksum,
             found: found_crc,
         });
     }
     // Same wire format as `standard()`; the limit only bounds what a length prefix may claim.
     let config = bincode::config::standard().with_limit::<MAX_PAYLOAD_LEN>();
-    let (table, used): (GainTable, usize) = if version == 1 {
+    let (table, used): (GainTable, usize) = if header.version == 1 {
         let (old, used): (GainTableV1, usize) =
             bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?;
         (old.migrate(), used)

@@ -1,36 +1,39 @@
 //! The gain-table file: read and decoded, or encoded and written atomically. Errors name the
 //! file.
 
-use crate::codec::{DecodeError, EncodeError, decode, encode};
+use crate::codec::{
+    DecodeError, EncodeError, HEADER_BYTES, MAX_PAYLOAD_BYTES, check_payload_len, decode_header,
+    decode_payload, encode,
+};
 use crate::types::GainTable;
-use std::io::Write as _;
+use std::io::{Read as _, Write as _};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Why a gain-table file was not read ([`read_file`]).
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
-    #[error("cannot read {}: {source}", .path.display())]
+    #[error("cannot read {}: {error}", .path.display())]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
-    #[error("{}: {source}", .path.display())]
-    Decode { path: PathBuf, source: DecodeError },
+    #[error("{}: {error}", .path.display())]
+    Decode { path: PathBuf, error: DecodeError },
 }
 
 /// Why a gain-table file was not written ([`write_file`]).
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
-    #[error("{}: {source}", .path.display())]
-    Encode { path: PathBuf, source: EncodeError },
+    #[error("{}: {error}", .path.display())]
+    Encode { path: PathBuf, error: EncodeError },
     /// A step of the atomic write failed (`action`: create, write, flush, rename the temporary
     /// file onto, flush the directory).
-    #[error("cannot {action} {}: {source}", .path.display())]
+    #[error("cannot {action} {}: {error}", .path.display())]
     Io {
         action: &'static str,
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
 }
 
@@ -43,21 +46,21 @@ static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 pub fn write_file(path: &Path, table: &GainTable) -> Result<(), WriteError> {
     let bytes = encode(table).map_err(|e| WriteError::Encode {
         path: path.to_owned(),
-        source: e,
+        error: e,
     })?;
     let io = |action: &'static str, p: &Path| {
         let p = p.to_owned();
-        move |source| WriteError::Io {
+        move |error| WriteError::Io {
             action,
             path: p,
-            source,
+            error,
         }
     };
     let Some(name) = path.file_name() else {
         return Err(WriteError::Io {
             action: "write",
             path: path.to_owned(),
-            source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name"),
+            error: std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file name"),
         });
     };
     let dir = match path.parent() {
@@ -96,15 +99,55 @@ pub fn write_file(path: &Path, table: &GainTable) -> Result<(), WriteError> {
 }
 
 /// Reads and decodes a gain-table file. Errors name the file.
+///
+/// The header is read first, alone: a file that is not a gain table (a wrong magic: any other
+/// file, `/dev/zero`, a huge sparse file) is refused after its first [`HEADER_BYTES`] bytes, and
+/// the payload length it states is compared with the file's size (truncated, trailing bytes)
+/// and with [`MAX_PAYLOAD_BYTES`] before the payload is read. The payload is then read through
+/// `Read::take`, so a file without a size (a device, a FIFO) or one growing meanwhile is read
+/// no further than the stated length and one byte.
 pub fn read_file(path: &Path) -> Result<GainTable, ReadError> {
-    let bytes = std::fs::read(path).map_err(|source| ReadError::Io {
+    let io = |error| ReadError::Io {
         path: path.to_owned(),
-        source,
-    })?;
-    decode(&bytes).map_err(|source| ReadError::Decode {
+        error,
+    };
+    let bad = |error| ReadError::Decode {
         path: path.to_owned(),
-        source,
-    })
+        error,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let meta = file.metadata().map_err(io)?;
+    let mut reader = std::io::BufReader::new(file);
+    let mut head = Vec::with_capacity(HEADER_BYTES);
+    (&mut reader)
+        .take(HEADER_BYTES as u64)
+        .read_to_end(&mut head)
+        .map_err(io)?;
+    let header = decode_header(&head).map_err(bad)?;
+    if meta.is_file() {
+        let available = meta.len().saturating_sub(HEADER_BYTES as u64);
+        check_payload_len(header.payload_len, available).map_err(bad)?;
+    } else if header.payload_len > MAX_PAYLOAD_BYTES {
+        return Err(bad(DecodeError::TooLarge {
+            len: header.payload_len,
+            max: MAX_PAYLOAD_BYTES,
+        }));
+    }
+    // At most MAX_PAYLOAD_BYTES, and for a regular file no more than it holds.
+    let stated = header.payload_len;
+    let capacity = if meta.is_file() {
+        stated
+    } else {
+        stated.min(1 << 20)
+    };
+    let mut payload = Vec::with_capacity(usize::try_from(capacity).unwrap_or(0));
+    reader
+        .take(stated.saturating_add(1))
+        .read_to_end(&mut payload)
+        .map_err(io)?;
+    // The file changed since its size was read, or has no size.
+    check_payload_len(stated, payload.len() as u64).map_err(bad)?;
+    decode_payload(&header, &payload).map_err(bad)
 }
 
 #[cfg(test)]
@@ -146,7 +189,7 @@ mod tests {
         assert!(matches!(
             &err,
             WriteError::Encode {
-                source: EncodeError::Invalid(InvalidTable::ArrayLength { array: "u_ff", .. }),
+                error: EncodeError::Invalid(InvalidTable::ArrayLength { array: "u_ff", .. }),
                 ..
             }
         ));
@@ -169,8 +212,8 @@ mod tests {
         std::fs::write(&path, &bytes).unwrap();
         let err = read_file(&path).unwrap_err();
         assert!(
-            matches!(&err, ReadError::Decode { path: p, source }
-                if p == &path && matches!(source, DecodeError::Checksum { .. })),
+            matches!(&err, ReadError::Decode { path: p, error }
+                if p == &path && matches!(error, DecodeError::Checksum { .. })),
             "{err:?}"
         );
         let message = err.to_string();
@@ -189,5 +232,129 @@ mod tests {
             "{err:?}"
         );
         assert!(err.to_string().contains("no-such-dir"), "{err}");
+    }
+
+    /// What `table info` meets: nothing of a file that is not a gain table is read past its
+    /// header, and a header's length is compared with the file's size before the payload.
+    #[test]
+    fn a_file_that_is_not_a_table_is_refused_from_its_header() {
+        let dir = TempDir::new("not-a-table");
+
+        // /dev/zero: 24 zero bytes, a wrong magic.
+        let err = read_file(Path::new("/dev/zero")).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "/dev/zero: not a gain table: the file starts with \"\\0\\0\\0\\0\\0\\0\\0\\0\" instead of \"RCTLGAIN\""
+        );
+
+        // A 3 GB sparse file (nothing of it is written or read but its header).
+        let sparse = dir.0.join("sparse.gains");
+        std::fs::File::create(&sparse)
+            .unwrap()
+            .set_len(3 << 30)
+            .unwrap();
+        let err = read_file(&sparse).unwrap_err();
+        assert!(
+            matches!(&err, ReadError::Decode { error: DecodeError::BadMagic { found }, .. } if found == &[0; 8]),
+            "{err:?}"
+        );
+
+        // A text file.
+        let text = dir.0.join("config.gains");
+        std::fs::write(&text, "[plant]\npreset = \"xy-table\"\n").unwrap();
+        let err = read_file(&text).unwrap_err();
+        assert!(
+            err.to_string()
+                .ends_with("config.gains: not a gain table: the file starts with \"[plant]\\n\" instead of \"RCTLGAIN\""),
+            "{err}"
+        );
+
+        // Shorter than a header.
+        let short = dir.0.join("short.gains");
+        std::fs::write(&short, b"RCTLGAIN").unwrap();
+        assert!(matches!(
+            read_file(&short).unwrap_err(),
+            ReadError::Decode {
+                error: DecodeError::TooShort { len: 8 },
+                ..
+            }
+        ));
+    }
+
+    #[test]
+    fn a_stated_length_other_than_the_files_is_refused_before_the_payload() {
+        let dir = TempDir::new("length");
+        let bytes = encode(&sample()).unwrap();
+        let payload = (bytes.len() - HEADER_BYTES) as u64;
+
+        // The header states 1 GiB; the file is the real table's size (payload not read).
+        let mut long = bytes.clone();
+        long[12..20].copy_from_slice(&(1u64 << 30).to_le_bytes());
+        let path = dir.0.join("long.gains");
+        std::fs::write(&path, &long).unwrap();
+        let err = read_file(&path).unwrap_err();
+        assert!(
+            matches!(&err, ReadError::Decode { error: DecodeError::Truncated { stated, found }, .. }
+                if *stated == 1 << 30 && *found == payload),
+            "{err:?}"
+        );
+        assert!(
+            err.to_string().ends_with(&format!(
+                "long.gains: truncated: the header states a 1073741824-byte payload, only {payload} bytes follow it"
+            )),
+            "{err}"
+        );
+
+        // The right header in a file grown sparse to 3 GB: trailing bytes, said at once.
+        let grown = dir.0.join("grown.gains");
+        std::fs::write(&grown, &bytes).unwrap();
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&grown)
+            .unwrap();
+        f.set_len(3 << 30).unwrap();
+        let err = read_file(&grown).unwrap_err();
+        assert!(
+            matches!(&err, ReadError::Decode { error: DecodeError::Trailing { stated, extra }, .. }
+                if *stated == payload && *extra == (3 << 30) - bytes.len() as u64),
+            "{err:?}"
+        );
+
+        // A header stating more than the limit, in a file that long (sparse): over the limit.
+        let mut huge = bytes.clone();
+        let stated = MAX_PAYLOAD_BYTES + 1;
+        huge[12..20].copy_from_slice(&stated.to_le_bytes());
+        let path = dir.0.join("huge.gains");
+        std::fs::write(&path, &huge[..HEADER_BYTES]).unwrap();
+        let f = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+        f.set_len(HEADER_BYTES as u64 + stated).unwrap();
+        let err = read_file(&path).unwrap_err();
+        assert!(
+            matches!(&err, ReadError::Decode { error: DecodeError::TooLarge { len, .. }, .. } if *len == stated),
+            "{err:?}"
+        );
+    }
+
+    /// The binaries print anyhow's chain (`{:#}`): the OS error of a missing table appears in
+    /// it exactly once (it is in the message, not also the error's `source()`).
+    #[test]
+    fn a_missing_table_prints_its_os_error_once() {
+        let dir = TempDir::new("missing-once");
+        let path = dir.0.join("missing.gains");
+        let os = std::io::Error::from_raw_os_error(2).to_string();
+        let err = read_file(&path).unwrap_err();
+        assert!(std::error::Error::source(&err).is_none());
+        let chained = format!("{:#}", anyhow::Error::new(err).context("table info"));
+        assert_eq!(chained.matches(&os).count(), 1, "{chained}");
+        assert_eq!(
+            chained,
+            format!("table info: cannot read {}: {os}", path.display())
+        );
+
+        // A decode error too: its text once.
+        let corrupt = dir.0.join("corrupt.gains");
+        std::fs::write(&corrupt, b"RCTLGAIN\x07\0\0\0").unwrap();
+        let chained = format!("{:#}", anyhow::Error::new(read_file(&corrupt).unwrap_err()));
+        assert_eq!(chained.matches("format version 7").count(), 1, "{chained}");
     }
 }

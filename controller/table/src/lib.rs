@@ -80,7 +80,8 @@ pub use expect::StaleTable;
 pub use file::{ReadError, WriteError, read_file, write_file};
 pub use info::{PeriodInfo, TableInfo, info};
 pub use types::{
-    EstimatorTable, GainTable, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PeriodTable, TableHeader,
+    EstimatorTable, GainTable, MAX_HORIZON, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PeriodTable,
+    TableHeader,
 };
 pub use validate::InvalidTable;
 

@@ -12,6 +12,13 @@ pub const MAX_INPUTS: u32 = 4;
 /// See [`MAX_STATES`].
 pub const MAX_OUTPUTS: u32 = 8;
 
+/// The longest horizon N of a period (`t_final / period`), 1 000 000 intervals: 1000 s at
+/// 1 kHz. A design holds each interval's discretization and gains (the X-Y tracker's about
+/// 0.5 kB an interval, 500 MB at the bound), so the design refuses a longer one before it
+/// allocates (`design::trajectory::common_final_time_ns`), and a decoded table with a longer
+/// one is invalid.
+pub const MAX_HORIZON: u32 = 1_000_000;
+
 /// What every period of a table shares.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TableHeader {

@@ -2,7 +2,7 @@
 //! every array of its exact length and finite ([`GainTable::validate`]).
 
 use crate::show::show_period;
-use crate::types::{GainTable, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES};
+use crate::types::{GainTable, MAX_HORIZON, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES};
 
 /// Why a table is inconsistent ([`GainTable::validate`]).
 #[derive(Debug, thiserror::Error)]
@@ -34,6 +34,11 @@ pub enum InvalidTable {
         show_period(*.t_final_ns)
     )]
     PeriodNotDividing { period_ns: u64, t_final_ns: u64 },
+    #[error(
+        "invalid table: period {}: the final time is {horizon} periods, more than the {MAX_HORIZON} intervals of a gain table",
+        show_period(*.period_ns)
+    )]
+    HorizonTooLong { period_ns: u64, horizon: u64 },
     #[error(
         "invalid table: period {}: horizon N = {found}, expected {expected} (final time / period)",
         show_period(*.period_ns)
@@ -165,6 +170,12 @@ impl GainTable {
                 });
             }
             let expected = h.t_final_ns / period_ns;
+            if expected > u64::from(MAX_HORIZON) {
+                return Err(InvalidTable::HorizonTooLong {
+                    period_ns,
+                    horizon: expected,
+                });
+            }
             if u64::from(period.horizon) != expected {
                 return Err(InvalidTable::HorizonMismatch {
                     period_ns,
@@ -494,5 +505,22 @@ mod tests {
             table.validate().unwrap_err(),
             InvalidTable::ZeroFinalTime
         ));
+    }
+
+    #[test]
+    fn validate_refuses_a_horizon_beyond_the_bound() {
+        let mut table = sample();
+        table.header.t_final_ns = (u64::from(MAX_HORIZON) + 1) * 50 * MS;
+        table.periods.truncate(1);
+        table.periods[0].period_ns = 50 * MS;
+        let err = table.validate().unwrap_err();
+        assert!(
+            matches!(err, InvalidTable::HorizonTooLong { horizon, .. } if horizon == u64::from(MAX_HORIZON) + 1),
+            "{err:?}"
+        );
+        assert_eq!(
+            err.to_string(),
+            "invalid table: period 50 ms: the final time is 1000001 periods, more than the 1000000 intervals of a gain table"
+        );
     }
 }

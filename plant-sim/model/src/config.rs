@@ -280,6 +280,10 @@ impl PlantConfig {
 pub const DEFAULT_STEP: Duration = Duration::from_millis(1);
 pub const DEFAULT_SUBSTEPS: u32 = 10;
 
+/// The most RK4 sub-steps of a lock-step interval (`plant.substeps`): a step request integrates
+/// them in one go, so a count beyond this stalls the pair's every step.
+pub const MAX_SUBSTEPS: u32 = 100_000;
+
 impl RawPlantConfig {
     /// Check every value; field names are given as `plant.<field>`.
     pub fn validate(&self) -> Result<PlantConfig, FieldError> {
@@ -313,6 +317,12 @@ impl RawPlantConfig {
                 let substeps = self.substeps.unwrap_or(DEFAULT_SUBSTEPS);
                 if substeps == 0 {
                     return Err(FieldError::new("plant.substeps", "must be at least 1"));
+                }
+                if substeps > MAX_SUBSTEPS {
+                    return Err(FieldError::new(
+                        "plant.substeps",
+                        format!("{substeps} is more than {MAX_SUBSTEPS} sub-steps an interval"),
+                    ));
                 }
                 PlantMode::Lockstep { substeps }
             }
@@ -778,5 +788,15 @@ x0 = [0.0, 0.0, 0.0, 0.0]
         let rt =
             "[plant]\nmodel = \"ibm7535\"\nmode = \"realtime\"\nstep = \"fast\"\nx0 = [0,0,0,0]\n";
         assert!(parse(rt).unwrap_err().contains("invalid duration"));
+    }
+
+    #[test]
+    fn substeps_beyond_the_bound_are_refused() {
+        let err = parse(&GOOD.replace("substeps = 10", "substeps = 4000000000")).unwrap_err();
+        assert_eq!(
+            err,
+            "test.toml: field `plant.substeps`: 4000000000 is more than 100000 sub-steps an interval"
+        );
+        assert!(parse(&GOOD.replace("substeps = 10", "substeps = 100000")).is_ok());
     }
 }

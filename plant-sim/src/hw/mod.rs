@@ -24,11 +24,8 @@ use std::os::fd::BorrowedFd;
 
 #[derive(Debug, thiserror::Error)]
 pub enum HwError {
-    #[error("{what}: {source}")]
-    Io {
-        what: String,
-        source: std::io::Error,
-    },
+    #[error("{what}: {error}")]
+    Io { what: String, error: std::io::Error },
     #[error("no sensor frame from the device within {waited_ms} ms ({detail})")]
     NoDevice { waited_ms: u64, detail: String },
     #[error("a hardware plant runs in real time only (plant.mode = \"realtime\")")]
@@ -39,7 +36,7 @@ pub enum HwError {
 
 pub(crate) fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> HwError {
     let what = what.into();
-    move |source| HwError::Io { what, source }
+    move |error| HwError::Io { what, error }
 }
 
 /// A drive interface as the plant loop sees it. Called from the real-time loop: an

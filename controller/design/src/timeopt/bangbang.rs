@@ -33,6 +33,10 @@ use nalgebra::{DMatrix, DVector, SVector};
 use plant_model::model::Dynamics;
 use std::time::Instant;
 
+/// The most switches of one input a bang-bang search takes (`bangbang --switches`): the
+/// thesis's time-optimal motions switch once or twice; each switch is a variable of the search.
+pub const MAX_SWITCHES: usize = 100;
+
 /// The structure of a bang-bang control: initial signs (`+1` or `-1`) and switch counts.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pattern<const NU: usize> {
@@ -453,6 +457,11 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     }
     if !(opt.max_step_s.is_finite() && opt.max_step_s > 0.0) {
         return Err(TimeOptError::Invalid("max_step_s must be positive".into()));
+    }
+    if let Some(k) = pattern.switches.iter().find(|&&k| k > MAX_SWITCHES) {
+        return Err(TimeOptError::Invalid(format!(
+            "switches: {k} is more than the {MAX_SWITCHES} switches an input may have"
+        )));
     }
     let np = pattern.total() + 1;
     let tol = 1e-9;

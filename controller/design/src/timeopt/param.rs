@@ -260,13 +260,29 @@ pub fn default_guess<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Si
     (u, tf)
 }
 
+/// The most intervals N of a control parameterization (`trajopt --intervals`): the SQP's
+/// variables are the N x m inputs and the final time, its sensitivities n x (N m + 1).
+pub const MAX_INTERVALS: usize = 10_000;
+
+/// The most RK4 steps (intervals x sub-steps) of a control parameterization.
+pub const MAX_RK4_STEPS: usize = 1_000_000;
+
 fn validate(opt: &ParamOptions, nx: usize) -> Result<(), TimeOptError> {
     let bad = |m: String| Err(TimeOptError::Invalid(m));
     if opt.intervals == 0 || opt.substeps == 0 {
         return bad("intervals and substeps must be at least 1".into());
     }
-    if opt.intervals * opt.substeps > 1_000_000 {
-        return bad("more than 10^6 RK4 steps".into());
+    if opt.intervals > MAX_INTERVALS {
+        return bad(format!(
+            "intervals: {} is more than the {MAX_INTERVALS} intervals of a parameterization",
+            opt.intervals
+        ));
+    }
+    if opt.intervals.saturating_mul(opt.substeps) > MAX_RK4_STEPS {
+        return bad(format!(
+            "intervals x substeps = {} x {} is more than {MAX_RK4_STEPS} RK4 steps",
+            opt.intervals, opt.substeps
+        ));
     }
     if let Some(v) = &opt.vmax {
         if !nx.is_multiple_of(2) || v.len() != nx / 2 {
@@ -583,5 +599,25 @@ mod tests {
         assert!(s.t_final_s >= 1.5 - 1e-6, "{}", s.t_final_s);
         assert!(s.t_final_s < 1.6, "{}", s.t_final_s);
         assert!(s.terminal_error < 1e-7);
+    }
+
+    /// Counts beyond the bounds are refused, and a product that overflows is not wrapped.
+    #[test]
+    fn intervals_and_substeps_beyond_their_bounds_are_refused() {
+        let with = |intervals, substeps| ParamOptions {
+            intervals,
+            substeps,
+            ..ParamOptions::default()
+        };
+        let msg = |o: &ParamOptions| validate(o, 4).unwrap_err().to_string();
+        assert!(
+            msg(&with(1 << 61, 10))
+                .contains("intervals: 2305843009213693952 is more than the 10000"),
+            "{}",
+            msg(&with(1 << 61, 10))
+        );
+        assert!(msg(&with(10_000, 1 << 61)).contains("is more than 1000000 RK4 steps"));
+        assert!(msg(&with(10_000, usize::MAX)).contains("is more than 1000000 RK4 steps"));
+        assert!(validate(&with(MAX_INTERVALS, 100), 4).is_ok());
     }
 }

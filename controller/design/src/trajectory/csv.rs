@@ -22,6 +22,7 @@
 //! written with Rust's shortest round-trip formatting, so writing and reading back is exact.
 
 use crate::trajectory::{Expect, Trajectory, TrajectoryMeta, is_hex};
+use settings::clip;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -37,12 +38,29 @@ pub enum ReadError {
         line: usize,
         reason: String,
     },
-    // The I/O error is in the message, not a `source`, so a chain printer does not repeat it.
-    #[error("{file}: cannot read: {error}")]
-    Read {
-        file: PathBuf,
-        error: std::io::Error,
-    },
+    /// Not read: missing, unreadable, over [`MAX_TRAJECTORY_BYTES`], not UTF-8 (the cause is
+    /// in the message, not a `source`, so a chain printer does not repeat it).
+    #[error(transparent)]
+    Read(#[from] settings::FileError),
+}
+
+/// The largest trajectory file read, 32 MiB: a million samples (1000 s at 1 ms) of a 4-state,
+/// 2-input reference at about 30 bytes a row. The shipped references are under 100 kB.
+/// Checked on the file's size before it is read, and the read stops after the limit.
+pub const MAX_TRAJECTORY_BYTES: u64 = 32 << 20;
+
+/// The most lines of a trajectory file (header and samples), checked before any is parsed: a
+/// sample every millisecond for 1000 s.
+pub const MAX_TRAJECTORY_LINES: usize = 1_000_000;
+
+/// Read a trajectory file's bytes (at most [`MAX_TRAJECTORY_BYTES`]); the design hash covers
+/// them.
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>, ReadError> {
+    Ok(settings::read_bounded(
+        path,
+        "a trajectory file",
+        MAX_TRAJECTORY_BYTES,
+    )?)
 }
 
 /// The column header `t_s,x1,...,xn,u1,...,um`.
@@ -110,6 +128,14 @@ impl Trajectory {
         };
         let (n, m) = (expect.n_states, expect.n_inputs);
         let last_line = text.lines().count().max(1);
+        if last_line > MAX_TRAJECTORY_LINES {
+            return Err(err(
+                MAX_TRAJECTORY_LINES + 1,
+                format!(
+                    "the file has {last_line} lines, more than the {MAX_TRAJECTORY_LINES} of a trajectory file"
+                ),
+            ));
+        }
         let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l));
 
         match lines.next() {
@@ -117,7 +143,7 @@ impl Trajectory {
             Some((no, l)) => {
                 return Err(err(
                     no,
-                    format!("the first line is {l:?}, expected {MAGIC:?}"),
+                    format!("the first line is {:?}, expected {MAGIC:?}", clip(l)),
                 ));
             }
             None => {
@@ -147,7 +173,7 @@ impl Trajectory {
             let Some((key, value)) = rest.split_once('=') else {
                 return Err(err(
                     no,
-                    format!("{line:?} is not a `# key = value` header line"),
+                    format!("{:?} is not a `# key = value` header line", clip(line)),
                 ));
             };
             let (key, value) = (key.trim(), value.trim());
@@ -164,7 +190,7 @@ impl Trajectory {
                     {
                         return Err(err(
                             no,
-                            format!("model: expected {want:?}, found {value:?}"),
+                            format!("model: expected {want:?}, found {:?}", clip(value)),
                         ));
                     }
                     model = Some((no, value.to_string()));
@@ -174,7 +200,10 @@ impl Trajectory {
                         return Err(duplicate(no, key, first));
                     }
                     if !is_hex(value) {
-                        return Err(err(no, format!("model_hash {value:?} is not hexadecimal")));
+                        return Err(err(
+                            no,
+                            format!("model_hash {:?} is not hexadecimal", clip(value)),
+                        ));
                     }
                     if let Some(want) = &expect.model_hash
                         && want != value
@@ -197,7 +226,10 @@ impl Trajectory {
                     if !value.is_empty() {
                         for (j, cell) in value.split(',').map(str::trim).enumerate() {
                             let b: f64 = cell.parse().map_err(|_| {
-                                err(no, format!("bound {} is not a number: {cell:?}", j + 1))
+                                err(
+                                    no,
+                                    format!("bound {} is not a number: {:?}", j + 1, clip(cell)),
+                                )
                             })?;
                             if b.is_nan() || b < 0.0 {
                                 return Err(err(
@@ -227,7 +259,10 @@ impl Trajectory {
                 other => {
                     return Err(err(
                         no,
-                        format!("unknown header key {other:?} (known: model, model_hash, bounds)"),
+                        format!(
+                            "unknown header key {:?} (known: model, model_hash, bounds)",
+                            clip(other)
+                        ),
                     ));
                 }
             }
@@ -254,8 +289,9 @@ impl Trajectory {
             return Err(err(
                 header_no,
                 format!(
-                    "the column header is {header:?}, expected {expected_header:?} \
-                     ({n} states, {m} inputs)"
+                    "the column header is {:?}, expected {expected_header:?} \
+                     ({n} states, {m} inputs)",
+                    clip(header)
                 ),
             ));
         }
@@ -285,7 +321,7 @@ impl Trajectory {
                 let v: f64 = cell.parse().map_err(|_| {
                     err(
                         no,
-                        format!("{} is not a number: {cell:?}", column_name(j, n)),
+                        format!("{} is not a number: {:?}", column_name(j, n), clip(cell)),
                     )
                 })?;
                 if !v.is_finite() {
@@ -354,10 +390,7 @@ impl Trajectory {
 
     /// Read and parse a trajectory file (see [`Trajectory::parse_csv`]).
     pub fn read_file(path: &Path, expect: &Expect) -> Result<Trajectory, ReadError> {
-        let text = std::fs::read_to_string(path).map_err(|error| ReadError::Read {
-            file: path.to_path_buf(),
-            error,
-        })?;
+        let text = settings::read_text_bounded(path, "a trajectory file", MAX_TRAJECTORY_BYTES)?;
         Self::parse_csv(path, &text, expect)
     }
 }
@@ -716,5 +749,43 @@ t_s,x1,x2,x3,x4,u1,u2
             4,
             "bound 2 is not a number",
         );
+    }
+
+    #[test]
+    fn csv_over_its_line_bound_or_with_a_long_line_is_refused_briefly() {
+        let many = format!("{SAMPLE}{}", "\n".repeat(MAX_TRAJECTORY_LINES));
+        assert_refused(
+            &many,
+            &xy_expect(),
+            MAX_TRAJECTORY_LINES + 1,
+            "more than the 1000000",
+        );
+        let long = edit(1, Some(&"#".repeat(100_000)));
+        match Trajectory::parse_csv(Path::new("ref.csv"), &long, &xy_expect()) {
+            Ok(_) => panic!("accepted a long first line"),
+            Err(e) => {
+                let msg = e.to_string();
+                assert!(msg.len() < 200, "{msg}");
+                assert!(msg.contains(&format!("\"{}…\"", "#".repeat(80))), "{msg}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_file_over_the_limit_is_refused_by_its_size() {
+        let path =
+            std::env::temp_dir().join(format!("robotctl-csv-limit-{}.csv", std::process::id()));
+        std::fs::File::create(&path)
+            .unwrap()
+            .set_len(MAX_TRAJECTORY_BYTES + 1)
+            .unwrap();
+        let err = Trajectory::read_file(&path, &xy_expect()).unwrap_err();
+        let _ = std::fs::remove_file(&path);
+        assert!(
+            err.to_string()
+                .ends_with(": 33554433 bytes, over the 33554432-byte limit of a trajectory file: refused without reading it"),
+            "{err}"
+        );
+        assert!(read_bytes(&path).is_err());
     }
 }

@@ -50,7 +50,19 @@ pub fn common_final_time_ns(duration_s: f64, periods_ns: &[u64]) -> Result<u64, 
     }
     let multiples = (duration_ns as u64).div_ceil(lcm).max(1);
     match multiples.checked_mul(lcm) {
-        Some(t_ns) => Ok(t_ns),
+        Some(t_ns) => {
+            // Before anything is designed (allocated) over the horizon.
+            let shortest = periods_ns.iter().copied().min().unwrap_or(1);
+            let horizon = t_ns / shortest;
+            if horizon > u64::from(gain_table::MAX_HORIZON) {
+                return bad(format!(
+                    "the final time {} s is {horizon} periods of {shortest} ns, more than the {} intervals of a gain table (gain_table::MAX_HORIZON)",
+                    t_ns as f64 / 1e9,
+                    gain_table::MAX_HORIZON
+                ));
+            }
+            Ok(t_ns)
+        }
         None => bad(format!(
             "{multiples} times the least common multiple {lcm} ns overflows"
         )),
@@ -96,5 +108,22 @@ mod tests {
         assert!(msg(common_final_time_ns(f64::NAN, &[100])).contains("positive"));
         assert!(msg(common_final_time_ns(1.0, &[u64::MAX, u64::MAX - 1])).contains("overflows"));
         assert!(msg(common_final_time_ns(1e30, &[100])).contains("overflows"));
+    }
+
+    #[test]
+    fn a_final_time_beyond_the_tables_horizon_is_refused() {
+        // 1000 s at 1 ms is the bound; a millisecond more is over it.
+        assert_eq!(
+            common_final_time_ns(1000.0, &[1_000_000]).unwrap(),
+            1_000_000_000_000
+        );
+        let err = common_final_time_ns(1000.001, &[1_000_000, 2_000_000]).unwrap_err();
+        assert!(
+            err.to_string().contains(
+                "is 1000002 periods of 1000000 ns, more than the 1000000 intervals of a gain table"
+            ),
+            "{err}"
+        );
+        assert!(common_final_time_ns(1e12, &[1_000_000]).is_err());
     }
 }
