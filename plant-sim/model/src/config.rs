@@ -310,6 +310,10 @@ pub const MIN_REALTIME_STEP: Duration = Duration::from_micros(10);
 /// 9 500 rpm), and a run from it trips at its first tick on a non-finite input.
 pub const MAX_STATE_ABS: f64 = 1e3;
 
+/// The most RK4 sub-steps of a lock-step interval (`plant.substeps`): a step request integrates
+/// them in one go, so a count beyond this stalls the pair's every step.
+pub const MAX_SUBSTEPS: u32 = 100_000;
+
 impl RawPlantConfig {
     /// Check every value; field names are given as `plant.<field>`.
     pub fn validate(&self) -> Result<PlantConfig, FieldError> {
@@ -351,6 +355,12 @@ impl RawPlantConfig {
                 let substeps = self.substeps.unwrap_or(DEFAULT_SUBSTEPS);
                 if substeps == 0 {
                     return Err(FieldError::new("plant.substeps", "must be at least 1"));
+                }
+                if substeps > MAX_SUBSTEPS {
+                    return Err(FieldError::new(
+                        "plant.substeps",
+                        format!("{substeps} is more than {MAX_SUBSTEPS} sub-steps an interval"),
+                    ));
                 }
                 PlantMode::Lockstep { substeps }
             }
@@ -851,5 +861,15 @@ x0 = [0.0, 0.0, 0.0, 0.0]
         );
         assert!(parse(&GOOD.replace("[0.5, -0.3, 0.0, 0.0]", "[0.5, -1000.0, 0.0, 0.0]")).is_ok());
         assert!(parse(&GOOD.replace("[0.5, -0.3, 0.0, 0.0]", "[0.5, -1000.5, 0.0, 0.0]")).is_err());
+    }
+
+    #[test]
+    fn substeps_beyond_the_bound_are_refused() {
+        let err = parse(&GOOD.replace("substeps = 10", "substeps = 4000000000")).unwrap_err();
+        assert_eq!(
+            err,
+            "test.toml: field `plant.substeps`: 4000000000 is more than 100000 sub-steps an interval"
+        );
+        assert!(parse(&GOOD.replace("substeps = 10", "substeps = 100000")).is_ok());
     }
 }
