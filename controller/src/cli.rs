@@ -118,11 +118,35 @@ enum Command {
         /// Print the reply as one JSON line (default: human-readable).
         #[arg(long)]
         json: bool,
-        /// status, stats, set-period PERIOD, arm, disarm, start, hold, stop, record start|stop.
+        /// status, stats [buckets], set-period PERIOD, arm, disarm, start, hold, stop, record start|stop.
         request: String,
-        /// The request's argument (set-period: a duration; record: start or stop).
+        /// The request's argument (set-period: a duration; record: start or stop; stats:
+        /// `buckets` for the raw histogram buckets too).
         #[arg(allow_hyphen_values = true)]
         arg: Option<String>,
+    },
+    /// A test tool: flood a running daemon's control plane (N connections opened at once, then
+    /// requests at a total rate) and print what it answered, as JSON.
+    #[command(hide = true)]
+    PlaneFlood {
+        /// The daemon's instance.
+        #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
+        instance: String,
+        /// Connections opened before the first request.
+        #[arg(long, value_name = "N", default_value_t = 50)]
+        connections: usize,
+        /// Requests per second over all connections together.
+        #[arg(long, value_name = "N", default_value_t = 10_000.0)]
+        rate: f64,
+        /// How long.
+        #[arg(long, value_name = "DURATION", default_value = "2s")]
+        duration: humantime::Duration,
+        /// The request: a name (`stats`, `status`, ...) sent without arguments.
+        #[arg(long, value_name = "REQ", default_value = "stats")]
+        request: String,
+        /// Print the report as one JSON line (default: pretty-printed).
+        #[arg(long)]
+        json: bool,
     },
     /// The latency/jitter test: the real-time pair at `--period` for `--duration`, against
     /// cyclictest where installed; writes DIR/report.json.
@@ -472,6 +496,26 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             request,
             arg,
         } => ctl(instance, json, &request, arg),
+        Command::PlaneFlood {
+            instance,
+            connections,
+            rate,
+            duration,
+            request,
+            json,
+        } => {
+            bus::check_instance(&instance)?;
+            let opts = crate::flood::FloodOptions {
+                socket: crate::plane::socket_path(&instance),
+                connections,
+                rate_per_s: rate,
+                duration: duration.into(),
+                line: serde_json::json!({ "id": 1, "req": request }).to_string(),
+            };
+            let report = crate::flood::run(&opts)?;
+            print_value(&serde_json::to_value(&report)?, json)?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Design { config, out, json } => {
             let cfg = crate::config::load_pair(&config)?;
             let spec = cfg
@@ -689,6 +733,12 @@ fn ctl(
     let args = match (request, arg) {
         ("set-period", Some(p)) => serde_json::json!({ "period": p }),
         ("record", Some(a)) => serde_json::json!({ "action": a }),
+        ("stats", Some(a)) if a == "buckets" || a == "--buckets" => {
+            serde_json::json!({ "buckets": true })
+        }
+        ("stats", Some(a)) => {
+            anyhow::bail!("stats takes only `buckets` (the raw histogram buckets too), got {a:?}")
+        }
         (_, Some(a)) => anyhow::bail!("{request} takes no argument (got {a:?})"),
         (_, None) => serde_json::json!({}),
     };

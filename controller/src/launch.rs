@@ -407,8 +407,14 @@ fn run_sized<const NX: usize, const NU: usize>(
         };
         return Ok((summary, ending, report.telemetry));
     }
+    // The supervision and the control plane run on this thread (lowered in `supervise` once
+    // the plant and the loop thread are started: they inherit their creator's scheduling);
+    // the runtime's blocking threads (janitor, joins) lower themselves as they start.
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
+        .on_thread_start(|| {
+            let _ = bus::rtsetup::lower_this_thread("tokio blocking");
+        })
         .build()
         .map_err(io("cannot start the supervision runtime"))?;
     let (report, ending) = runtime.block_on(supervise(cfg, opts, ticker, settings))?;
@@ -590,6 +596,7 @@ async fn supervise<const NX: usize, const NU: usize>(
         input_delay_ns: ticker.schedule().input_delay_ns(),
         k_final: ticker.k_final(),
         started: std::time::Instant::now(),
+        load: Default::default(),
     });
     tracing::info!(socket = %socket.display(), "control plane listening");
     let plane = tokio::spawn(crate::plane::serve(listener, ctx, plane_link));
@@ -606,6 +613,12 @@ async fn supervise<const NX: usize, const NU: usize>(
             r
         })
         .map_err(io("cannot spawn the real-time thread"))?;
+    // This thread serves the control plane and supervises: below both loops from here on
+    // (SCHED_OTHER, nice `bus::rtsetup::NON_RT_NICE`), so a flood of requests cannot take the
+    // CPU from the loop or the plant. Not before: the plant process and the loop thread were
+    // made from this thread and inherited its scheduling (a loop without real-time permission
+    // stays at nice 0). A failure is logged once; the daemon runs on.
+    let _ = bus::rtsetup::lower_this_thread("control plane");
 
     enum Ended {
         Loop,

@@ -6,6 +6,7 @@
 //! - [`launch`]: starts the plant, runs the loop, stops both, writes the run directory.
 //! - [`plane`]: the control plane (a Unix socket, JSON lines) on tokio.
 //! - [`fidelity`]: a real-time run against its lock-step twin.
+//! - [`flood`]: a control-plane flood (a test tool: `controller plane-flood`).
 //! - [`soak`], [`jitter`], [`rawlat`]: the long run, the latency and jitter test, the raw bus
 //!   latency.
 //! - [`dlq_problem`], [`place_problem`], [`timeopt_cli`]: the JSON problems and options of the
@@ -15,6 +16,7 @@ pub mod cli;
 pub mod config;
 pub mod dlq_problem;
 pub mod fidelity;
+pub mod flood;
 pub mod forceloop;
 pub mod jitter;
 pub mod launch;

@@ -7,10 +7,32 @@
 //! - Request: `{"id": n, "req": "...", "args": {...}}`; reply `{"id": n, "ok": true, "result":
 //!   ...}` or `{"id": n, "ok": false, "error": {"code": "...", "message": "..."}}`. A line over
 //!   [`MAX_REQUEST_BYTES`], malformed JSON, an unknown request or bad arguments get an error
-//!   reply (the connection stays open); each connection is rate-limited ([`RATE_PER_S`],
-//!   burst [`RATE_BURST`]).
-//! - Requests: `status`, `stats`, `set-period {"period": "60ms"}`, `arm`, `disarm`, `start`,
-//!   `hold`, `stop`, `record {"action": "start"|"stop"}`.
+//!   reply (the connection stays open).
+//! - Requests: `status`, `stats` (`{"buckets": true}` adds the raw histogram buckets),
+//!   `set-period {"period": "60ms"}`, `arm`, `disarm`, `start`, `hold`, `stop`,
+//!   `record {"action": "start"|"stop"}`.
+//!
+//! # Limits
+//!
+//! | limit | value | over it |
+//! | --- | --- | --- |
+//! | request line | [`MAX_REQUEST_BYTES`] (4096 bytes) | `too_large` reply, the line skipped |
+//! | requests of one connection | [`RATE_PER_S`] (200/s), burst [`RATE_BURST`] (100) | `rate_limited` reply |
+//! | requests of all connections together | [`DAEMON_RATE_PER_S`] (2000/s), burst [`DAEMON_RATE_BURST`] (400) | `rate_limited` reply |
+//! | connections open at once | [`MAX_CONNECTIONS`] (16) | one `too_many_connections` reply at accept, then closed |
+//!
+//! Sized for the daemon's own clients with room to spare: `controller soak` and `jitter-test`
+//! make one connection per request, about 6 requests/s (a `status` every 200 ms, a `stats`
+//! every 25th, swaps, `arm`/`start`); a fleet bridge holds one connection per pair and may use
+//! all of its connection's 200/s; `ctl` is one short connection. Together about 210/s on two
+//! connections: the daemon-wide limit is ten times that, the cap eight times. A refused
+//! request costs a read and one write of a reply made once (no allocation, no parsing); a
+//! refused connection one write, without a task. Both are counted ([`PlaneLoad`]: `status`
+//! and `stats` carry them as `plane`).
+//!
+//! The plane and the supervision share the daemon's main thread, which runs at `SCHED_OTHER`
+//! nice [`bus::rtsetup::NON_RT_NICE`] once the loop thread and the plant are started, below
+//! both loops (`crate::launch`); so does the telemetry collector.
 //!
 //! The loop and the plane share state only through lock-free hand-offs: requests and replies
 //! through two SPSC rings ([`runtime::swap::link`]), owned on this side by one task
@@ -25,7 +47,7 @@ use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{UnixListener, UnixStream};
@@ -36,6 +58,14 @@ pub const MAX_REQUEST_BYTES: usize = 4096;
 /// Requests per second a connection may sustain, and its burst.
 pub const RATE_PER_S: f64 = 200.0;
 pub const RATE_BURST: f64 = 100.0;
+/// Requests per second all connections together may sustain (a token bucket the connections
+/// share), and their burst: ten times what the soak and a fleet bridge ask together (module
+/// docs, "Limits").
+pub const DAEMON_RATE_PER_S: u64 = 2000;
+pub const DAEMON_RATE_BURST: u64 = 400;
+/// Connections open at once; the next one gets one `too_many_connections` error reply and is
+/// closed at accept.
+pub const MAX_CONNECTIONS: u64 = 16;
 /// How long a request waits for the loop's reply (the loop takes requests at every tick).
 pub const LOOP_REPLY_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -178,6 +208,150 @@ pub struct PlaneContext {
     /// The run's stop flag: `stop` sets it too, so a daemon still waiting for its plant (not
     /// ticking yet) stops as well.
     pub stop: Arc<std::sync::atomic::AtomicBool>,
+    /// The plane's own counters and its daemon-wide rate limit.
+    pub load: PlaneLoad,
+}
+
+/// The plane's counters (relaxed atomics: figures, not synchronisation) and the token bucket
+/// all connections share.
+#[derive(Debug, Default)]
+pub struct PlaneLoad {
+    /// Connections open now.
+    pub connections: AtomicU64,
+    /// Connections accepted and served since the start.
+    pub connections_accepted: AtomicU64,
+    /// Connections refused at accept: [`MAX_CONNECTIONS`] were open.
+    pub connections_refused: AtomicU64,
+    /// Request lines read (refused ones included).
+    pub requests: AtomicU64,
+    /// Request lines refused by a rate limit (their connection's or the daemon's).
+    pub requests_refused: AtomicU64,
+    /// Of those, refused by the daemon-wide limit.
+    pub requests_refused_daemon: AtomicU64,
+    /// The daemon-wide limit.
+    pub rate: DaemonRate,
+}
+
+impl PlaneLoad {
+    /// The counters and the limits, as `status` and `stats` show them (`plane`).
+    pub fn json(&self) -> Value {
+        let c = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        json!({
+            "connections": c(&self.connections),
+            "connections_accepted": c(&self.connections_accepted),
+            "connections_refused": c(&self.connections_refused),
+            "requests": c(&self.requests),
+            "requests_refused": c(&self.requests_refused),
+            "requests_refused_daemon": c(&self.requests_refused_daemon),
+            "limits": {
+                "connections": MAX_CONNECTIONS,
+                "rate_per_s": DAEMON_RATE_PER_S,
+                "rate_burst": DAEMON_RATE_BURST,
+                "connection_rate_per_s": RATE_PER_S,
+                "connection_rate_burst": RATE_BURST,
+            },
+        })
+    }
+}
+
+/// The daemon-wide token bucket as a generic cell rate algorithm on one atomic: the
+/// theoretical arrival time of the next request (ns since the bucket's origin) moves on by
+/// `1 / rate` per request allowed, and a request is allowed while it is no more than the
+/// burst's worth ahead of now. No lock, no allocation; a compare-exchange retried only when
+/// another thread allowed one meanwhile.
+#[derive(Debug)]
+pub struct DaemonRate {
+    origin: Instant,
+    tat_ns: AtomicU64,
+}
+
+impl Default for DaemonRate {
+    fn default() -> Self {
+        Self {
+            origin: Instant::now(),
+            tat_ns: AtomicU64::new(0),
+        }
+    }
+}
+
+impl DaemonRate {
+    const INTERVAL_NS: u64 = 1_000_000_000 / DAEMON_RATE_PER_S;
+    const TOLERANCE_NS: u64 = (DAEMON_RATE_BURST - 1) * Self::INTERVAL_NS;
+
+    /// One request now: allowed (and counted against the bucket) or not.
+    pub fn allow(&self) -> bool {
+        let now = u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        self.allow_at(now)
+    }
+
+    /// One request at `now_ns` (since the origin).
+    fn allow_at(&self, now_ns: u64) -> bool {
+        let mut tat = self.tat_ns.load(Ordering::Relaxed);
+        loop {
+            let base = tat.max(now_ns);
+            if base - now_ns > Self::TOLERANCE_NS {
+                return false;
+            }
+            match self.tat_ns.compare_exchange_weak(
+                tat,
+                base + Self::INTERVAL_NS,
+                Ordering::Relaxed,
+                Ordering::Relaxed,
+            ) {
+                Ok(_) => return true,
+                Err(t) => tat = t,
+            }
+        }
+    }
+}
+
+/// An open connection, counted in [`PlaneLoad::connections`] while it lives.
+struct Counted(Arc<PlaneContext>);
+
+impl Drop for Counted {
+    fn drop(&mut self) {
+        self.0.load.connections.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+/// The refusal of a connection over [`MAX_CONNECTIONS`] (one line, made once).
+pub fn too_many_connections_reply() -> &'static str {
+    static LINE: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    LINE.get_or_init(|| {
+        error_reply(
+            &Value::Null,
+            "too_many_connections",
+            &format!(
+                "the daemon has {MAX_CONNECTIONS} control-plane connections open, its most: this one is closed (close another, or try again later)"
+            ),
+        )
+    })
+}
+
+/// The refusal of a request over its connection's limit (one line, made once).
+fn connection_rate_reply() -> &'static str {
+    static LINE: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    LINE.get_or_init(|| {
+        error_reply(
+            &Value::Null,
+            "rate_limited",
+            &format!("more than {RATE_PER_S} requests per second on this connection"),
+        )
+    })
+}
+
+/// The refusal of a request over the daemon-wide limit (one line, made once).
+fn daemon_rate_reply() -> &'static str {
+    static LINE: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    LINE.get_or_init(|| {
+        error_reply(
+            &Value::Null,
+            "rate_limited",
+            &format!(
+                "more than {DAEMON_RATE_PER_S} requests per second on all connections together (the daemon's limit): try again later"
+            ),
+        )
+    })
 }
 
 /// The loop's reply, or why there is none (`busy`).
@@ -228,9 +402,24 @@ pub async fn serve(listener: UnixListener, ctx: Arc<PlaneContext>, link: PlaneLi
         let Ok((stream, _)) = listener.accept().await else {
             continue;
         };
+        let load = &ctx.load;
+        if load.connections.load(Ordering::Relaxed) >= MAX_CONNECTIONS {
+            // Refused here, without a task: one write (a fresh socket has room for it), then
+            // closed.
+            load.connections_refused.fetch_add(1, Ordering::Relaxed);
+            if let Ok(s) = stream.into_std() {
+                use std::io::Write;
+                let _ = (&s).write(too_many_connections_reply().as_bytes());
+            }
+            continue;
+        }
+        load.connections.fetch_add(1, Ordering::Relaxed);
+        load.connections_accepted.fetch_add(1, Ordering::Relaxed);
+        let counted = Counted(ctx.clone());
         let ctx = ctx.clone();
         let tx = tx.clone();
         tokio::spawn(async move {
+            let _counted = counted;
             let peer = stream.peer_cred().map(|c| c.uid());
             match peer {
                 Ok(uid) => match check_peer(uid, own_uid) {
@@ -292,6 +481,21 @@ impl Rate {
     }
 }
 
+/// A reply line: made for the request, or one of the refusals made once.
+enum Reply {
+    Made(String),
+    Fixed(&'static str),
+}
+
+impl Reply {
+    fn as_bytes(&self) -> &[u8] {
+        match self {
+            Reply::Made(s) => s.as_bytes(),
+            Reply::Fixed(s) => s.as_bytes(),
+        }
+    }
+}
+
 async fn connection(stream: UnixStream, ctx: Arc<PlaneContext>, tx: mpsc::Sender<ToLoop>) {
     let (read, mut write) = stream.into_split();
     let mut reader = BufReader::new(read);
@@ -321,21 +525,27 @@ async fn connection(stream: UnixStream, ctx: Arc<PlaneContext>, tx: mpsc::Sender
                     Ok(_) => {}
                 }
             }
-            error_reply(
+            ctx.load.requests.fetch_add(1, Ordering::Relaxed);
+            Reply::Made(error_reply(
                 &Value::Null,
                 "too_large",
                 &format!(
                     "the request line is longer than {MAX_REQUEST_BYTES} bytes; a request is at most {MAX_REQUEST_BYTES} bytes"
                 ),
-            )
-        } else if !rate.allow() {
-            error_reply(
-                &Value::Null,
-                "rate_limited",
-                &format!("more than {RATE_PER_S} requests per second on this connection"),
-            )
+            ))
         } else {
-            handle(&buf, &ctx, &tx).await
+            let load = &ctx.load;
+            load.requests.fetch_add(1, Ordering::Relaxed);
+            if !rate.allow() {
+                load.requests_refused.fetch_add(1, Ordering::Relaxed);
+                Reply::Fixed(connection_rate_reply())
+            } else if !load.rate.allow() {
+                load.requests_refused.fetch_add(1, Ordering::Relaxed);
+                load.requests_refused_daemon.fetch_add(1, Ordering::Relaxed);
+                Reply::Fixed(daemon_rate_reply())
+            } else {
+                Reply::Made(handle(&buf, &ctx, &tx).await)
+            }
         };
         if write.write_all(reply.as_bytes()).await.is_err() {
             return;
@@ -347,7 +557,10 @@ async fn connection(stream: UnixStream, ctx: Arc<PlaneContext>, tx: mpsc::Sender
 #[derive(Debug, Clone, PartialEq)]
 pub enum Request {
     Status,
-    Stats,
+    /// `stats`, `{"buckets": true}` to add the raw histogram buckets.
+    Stats {
+        buckets: bool,
+    },
     /// `record {"action": "start"|"stop"}`: true to start.
     Record(bool),
     /// `set-period {"period": "60ms"}`: the text as given and its value in ns (positive; whether
@@ -454,8 +667,28 @@ pub fn parse_request(line: &[u8]) -> Result<(Value, Request), RequestError> {
             Request::Status
         }
         "stats" => {
-            no_args(req)?;
-            Request::Stats
+            let a = args.as_object();
+            if let Some(k) = a.and_then(|a| a.keys().find(|k| k.as_str() != "buckets")) {
+                return Err(fail(
+                    &id,
+                    "bad_args",
+                    format!(
+                        "stats: unknown argument {k:?}; stats takes only {{\"buckets\": true}} (the raw histogram buckets)"
+                    ),
+                ));
+            }
+            let buckets = match a.and_then(|a| a.get("buckets")) {
+                None => false,
+                Some(Value::Bool(b)) => *b,
+                Some(other) => {
+                    return Err(fail(
+                        &id,
+                        "bad_args",
+                        format!("stats: argument \"buckets\" must be true or false, got {other}"),
+                    ));
+                }
+            };
+            Request::Stats { buckets }
         }
         "record" => match args.get("action").and_then(Value::as_str) {
             Some("start") => Request::Record(true),
@@ -539,13 +772,29 @@ pub fn parse_request(line: &[u8]) -> Result<(Value, Request), RequestError> {
     Ok((id, request))
 }
 
-/// `stats`: the collector's snapshot, and beside it the design's input delay and the
-/// sampling -> applied figures (`round_trip`) over the current period.
-fn stats_reply(snap: Option<runtime::telemetry::StatsSnapshot>, ctx: &PlaneContext) -> Value {
+/// `stats`: the collector's snapshot (its percentiles and record count; its raw histogram
+/// buckets, `histograms`, only with `buckets`), and beside it the design's input delay, the
+/// sampling -> applied figures (`round_trip`) over the current period and the plane's counters.
+/// Only what the reply shows is copied out of the snapshot: by default not the buckets (some
+/// 100 KB of them on a long run).
+fn stats_reply(ctx: &PlaneContext, buckets: bool) -> Value {
+    let (snap, round_trip) = match ctx.live.snapshot.lock() {
+        Ok(g) => match g.as_ref() {
+            Some(s) => {
+                let mut v = json!({
+                    "percentiles_us": s.percentiles_us,
+                    "records": s.records,
+                });
+                if buckets {
+                    v["histograms"] = serde_json::to_value(&s.histograms).unwrap_or(Value::Null);
+                }
+                (v, s.percentiles_us.get("round_trip").cloned().flatten())
+            }
+            None => (Value::Null, None),
+        },
+        Err(_) => (Value::Null, None),
+    };
     let period_us = ctx.live.period_ns.load(Ordering::Relaxed) as f64 * 1e-3;
-    let round_trip = snap
-        .as_ref()
-        .and_then(|s| s.percentiles_us.get("round_trip").cloned().flatten());
     let over = |f: fn(&runtime::figures::LatencyUs) -> f64| {
         round_trip
             .as_ref()
@@ -557,6 +806,7 @@ fn stats_reply(snap: Option<runtime::telemetry::StatsSnapshot>, ctx: &PlaneConte
         "input_delay_us": ctx.input_delay_ns as f64 * 1e-3,
         "round_trip_p50_over_period": over(|l| l.p50),
         "round_trip_p99_over_period": over(|l| l.p99),
+        "plane": ctx.load.json(),
     })
 }
 
@@ -568,10 +818,7 @@ pub async fn handle(line: &[u8], ctx: &PlaneContext, tx: &mpsc::Sender<ToLoop>) 
     };
     let state_req = match request {
         Request::Status => return ok_reply(&id, status(ctx)),
-        Request::Stats => {
-            let snap = ctx.live.snapshot.lock().ok().and_then(|s| s.clone());
-            return ok_reply(&id, stats_reply(snap, ctx));
-        }
+        Request::Stats { buckets } => return ok_reply(&id, stats_reply(ctx, buckets)),
         Request::Record(on) => {
             ctx.live.recording.store(on, Ordering::Relaxed);
             tracing::info!(recording = on, "control plane: record");
@@ -709,20 +956,36 @@ pub fn status(ctx: &PlaneContext) -> Value {
         },
         "telemetry_us": pct,
         "k_final": ctx.k_final,
+        "plane": ctx.load.json(),
     })
 }
 
 /// The client side (`controller ctl`): one request, one reply line.
 pub fn request(path: &Path, line: &str, timeout: Duration) -> std::io::Result<String> {
-    use std::io::{BufRead, Write};
     let mut s = std::os::unix::net::UnixStream::connect(path)?;
+    exchange(&mut s, line, timeout)
+}
+
+/// Write the line, read one reply line. A daemon that refused the connection at accept
+/// (`too_many_connections`) wrote its reply and closed: the write may then fail (a broken
+/// pipe), and the reply waiting to be read is the answer all the same.
+fn exchange(
+    s: &mut std::os::unix::net::UnixStream,
+    line: &str,
+    timeout: Duration,
+) -> std::io::Result<String> {
+    use std::io::{BufRead, Write};
     s.set_read_timeout(Some(timeout))?;
-    s.write_all(line.as_bytes())?;
-    s.write_all(b"\n")?;
-    let mut r = std::io::BufReader::new(s);
+    let written = s
+        .write_all(line.as_bytes())
+        .and_then(|()| s.write_all(b"\n"));
     let mut reply = String::new();
-    r.read_line(&mut reply)?;
-    Ok(reply)
+    let read = std::io::BufReader::new(&*s).read_line(&mut reply);
+    match (written, read) {
+        (_, Ok(_)) if !reply.is_empty() => Ok(reply),
+        (Err(e), _) => Err(e),
+        (Ok(()), r) => r.map(|_| reply),
+    }
 }
 
 /// [`request`] for a person (`controller ctl`): the failure as a sentence that says what is
@@ -734,7 +997,6 @@ pub fn request_for_person(
     timeout: Duration,
 ) -> Result<String, String> {
     use std::io::ErrorKind as K;
-    use std::io::{BufRead, Write};
     let p = path.display();
     let mut s = std::os::unix::net::UnixStream::connect(path).map_err(|e| match e.kind() {
         K::NotFound => format!(
@@ -748,15 +1010,7 @@ pub fn request_for_person(
         ),
         _ => format!("cannot connect to {p}: {e}"),
     })?;
-    let exchange = |s: &mut std::os::unix::net::UnixStream| -> std::io::Result<String> {
-        s.set_read_timeout(Some(timeout))?;
-        s.write_all(line.as_bytes())?;
-        s.write_all(b"\n")?;
-        let mut reply = String::new();
-        std::io::BufReader::new(&*s).read_line(&mut reply)?;
-        Ok(reply)
-    };
-    match exchange(&mut s) {
+    match exchange(&mut s, line, timeout) {
         Ok(r) if r.is_empty() => Err(format!(
             "the daemon of instance {instance:?} closed the connection without a reply (it is stopping?)"
         )),
@@ -904,6 +1158,7 @@ mod tests {
             k_final: 10,
             started: Instant::now(),
             stop: Arc::default(),
+            load: PlaneLoad::default(),
         }
     }
 
@@ -1026,6 +1281,16 @@ mod tests {
                 &["stop", "\"args\" must be an object"],
             ),
             (
+                r#"{"id": 11, "req": "stats", "args": {"buckets": 1}}"#,
+                "bad_args",
+                &["stats", "\"buckets\" must be true or false", "1"],
+            ),
+            (
+                r#"{"id": 12, "req": "stats", "args": {"raw": true}}"#,
+                "bad_args",
+                &["stats: unknown argument \"raw\"", "{\"buckets\": true}"],
+            ),
+            (
                 r#"{"id": 9, "req": "status", "extra": 1}"#,
                 "malformed",
                 &["unknown field \"extra\""],
@@ -1072,7 +1337,15 @@ mod tests {
     fn parse_request_accepts_every_request() {
         let ok = |line: &str| parse_request(line.as_bytes()).unwrap().1;
         assert_eq!(ok(r#"{"id": 1, "req": "status"}"#), Request::Status);
-        assert_eq!(ok(r#"{"req": "stats", "args": {}}"#), Request::Stats);
+        assert_eq!(
+            ok(r#"{"req": "stats", "args": {}}"#),
+            Request::Stats { buckets: false }
+        );
+        assert_eq!(ok(r#"{"req": "stats"}"#), Request::Stats { buckets: false });
+        assert_eq!(
+            ok(r#"{"req": "stats", "args": {"buckets": true}}"#),
+            Request::Stats { buckets: true }
+        );
         assert_eq!(
             ok(r#"{"id": 2, "req": "set-period", "args": {"period": "60ms"}}"#),
             Request::SetPeriod {
@@ -1105,6 +1378,74 @@ mod tests {
         assert_eq!(r["result"]["periods_s"], json!([0.06, 0.1]));
         let r = run(r#"{"id": 2, "req": "record", "args": {"action": "stop"}}"#);
         assert_eq!(r["result"]["recording"], false);
+    }
+
+    /// `stats` carries the percentiles and the plane's counters; the raw buckets only when
+    /// asked.
+    #[test]
+    fn stats_has_the_buckets_only_when_asked() {
+        let c = ctx();
+        let mut t = runtime::telemetry::Telemetry::new(0);
+        let mut rec = runtime::types::TickRecord::EMPTY;
+        rec.round_trip_ns = Some(150_000);
+        t.add(&rec, 0);
+        *c.live.snapshot.lock().unwrap() = Some(t.stats());
+        let plain = stats_reply(&c, false);
+        assert!(
+            plain["stats"]["percentiles_us"]["round_trip"].is_object(),
+            "{plain}"
+        );
+        assert_eq!(plain["stats"]["records"], 1);
+        assert!(plain["stats"].get("histograms").is_none(), "{plain}");
+        assert_eq!(plain["plane"]["limits"]["connections"], MAX_CONNECTIONS);
+        let full = stats_reply(&c, true);
+        assert_eq!(
+            full["stats"]["histograms"]["figures"]["round_trip"]
+                .as_array()
+                .map(Vec::len),
+            Some(1),
+            "{full}"
+        );
+        assert_eq!(
+            full["stats"]["percentiles_us"],
+            plain["stats"]["percentiles_us"]
+        );
+    }
+
+    /// The daemon-wide bucket: its burst at once, then one request per `1 / rate`, shared by
+    /// every thread (connection) that asks.
+    #[test]
+    fn the_daemon_wide_limit_is_shared_and_refills_at_its_rate() {
+        let r = DaemonRate::default();
+        let t0 = 1_000_000_000;
+        let allowed = (0..1000).filter(|_| r.allow_at(t0)).count();
+        assert_eq!(allowed as u64, DAEMON_RATE_BURST);
+        let step = 1_000_000_000 / DAEMON_RATE_PER_S;
+        assert!(!r.allow_at(t0 + step - 1));
+        assert!(r.allow_at(t0 + step));
+        assert!(!r.allow_at(t0 + step));
+        // A second later: a second's worth, capped at the burst.
+        let later = t0 + 10 * 1_000_000_000;
+        assert_eq!(
+            (0..10_000).filter(|_| r.allow_at(later)).count() as u64,
+            DAEMON_RATE_BURST
+        );
+        // Four threads at once share one burst.
+        let shared = Arc::new(DaemonRate::default());
+        let counts: Vec<usize> = (0..4)
+            .map(|_| {
+                let s = shared.clone();
+                std::thread::spawn(move || (0..1000).filter(|_| s.allow_at(5)).count())
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .map(|h| h.join().unwrap())
+            .collect();
+        assert_eq!(counts.iter().sum::<usize>() as u64, DAEMON_RATE_BURST);
+        // The refusals are lines made once.
+        assert!(std::ptr::eq(daemon_rate_reply(), daemon_rate_reply()));
+        let v: Value = serde_json::from_str(too_many_connections_reply()).unwrap();
+        assert_eq!(v["error"]["code"], "too_many_connections");
     }
 
     #[test]

@@ -295,6 +295,7 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
         k_final: MOTION_MS / PERIODS_MS[0],
         started: Instant::now(),
         stop: stop.clone(),
+        load: Default::default(),
     });
     let (plane_quit, quit_rx) = tokio::sync::oneshot::channel::<()>();
     let plane = std::thread::Builder::new()

@@ -2,6 +2,10 @@
 //! with the reason (typically a missing permission): `mlockall` (no page faults later),
 //! SCHED_FIFO with a priority (`thread-priority`), pinning to a CPU (`core_affinity`).
 //! Done once before the first tick, never inside it.
+//!
+//! The other side of it: the threads of a process that are not its real-time loop (the
+//! controller's control plane and supervision, its telemetry collector) put themselves below
+//! both loops with [`lower_this_thread`]: `SCHED_OTHER` at nice [`NON_RT_NICE`].
 
 use serde::{Deserialize, Serialize};
 
@@ -92,9 +96,71 @@ pub fn apply(req: &RtRequest) -> Vec<RtItem> {
     out
 }
 
+/// The nice value of the non-real-time threads ([`lower_this_thread`]).
+///
+/// `SCHED_OTHER` at nice 10, not `SCHED_IDLE` nor `SCHED_BATCH`: below a loop at `SCHED_FIFO`
+/// whatever its nice (any real-time thread preempts any normal one), and below a loop left at
+/// `SCHED_OTHER` nice 0 (no real-time permission) by CFS weights of 1024 to 110, about 9 to 1
+/// when both want the CPU; yet not starved on a busy machine as `SCHED_IDLE` (weight 3) would
+/// be, where `ctl`, the soak's polls and the collector's draining of the ring must still get
+/// through. `SCHED_BATCH` changes only wake-up preemption, which the nice value already settles.
+pub const NON_RT_NICE: i32 = 10;
+
+/// Put the calling thread at `SCHED_OTHER`, nice [`NON_RT_NICE`] (set from the thread itself:
+/// a thread inherits its creator's policy and nice, so one made by a loop at `SCHED_FIFO` would
+/// otherwise run at the loop's priority). `what` names the thread for the log. A failure is
+/// logged once per process (a warning), never fatal: the thread runs on where it was.
+pub fn lower_this_thread(what: &str) -> Result<(), String> {
+    static TOLD: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    crate::sys::set_this_thread_normal(NON_RT_NICE).map_err(|e| {
+        let why = format!(
+            "cannot put the {what} thread at SCHED_OTHER nice {NON_RT_NICE}: {e}; it keeps its inherited priority"
+        );
+        if !TOLD.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            tracing::warn!("{why}");
+        }
+        why
+    })
+}
+
+/// The calling thread's scheduling: its policy (`SCHED_OTHER` = 0, `SCHED_FIFO` = 1) and nice.
+pub fn this_thread_scheduling() -> Result<(i32, i32), String> {
+    crate::sys::this_thread_scheduling().map_err(|e| e.to_string())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A thread made by a thread at SCHED_FIFO (where permitted) inherits it; lowering itself
+    /// puts it at SCHED_OTHER nice 10, and its creator keeps its own scheduling.
+    #[test]
+    fn a_thread_lowers_itself_below_a_real_time_creator() {
+        let (creator, child) = std::thread::spawn(|| {
+            let rt = apply(&RtRequest {
+                priority: Some(10),
+                ..Default::default()
+            });
+            let child = std::thread::spawn(|| {
+                let inherited = this_thread_scheduling().unwrap();
+                lower_this_thread("test").unwrap();
+                (inherited, this_thread_scheduling().unwrap())
+            })
+            .join()
+            .unwrap();
+            ((rt[1].applied, this_thread_scheduling().unwrap()), child)
+        })
+        .join()
+        .unwrap();
+        let ((fifo, creator_now), (inherited, lowered)) = (creator, child);
+        assert_eq!(lowered, (0, NON_RT_NICE), "SCHED_OTHER, nice 10");
+        if fifo {
+            assert_eq!(inherited.0, 1, "inherited SCHED_FIFO");
+            assert_eq!(creator_now.0, 1, "the creator is still at SCHED_FIFO");
+        } else {
+            assert_eq!(inherited, creator_now);
+        }
+    }
 
     #[test]
     fn nothing_requested_reports_three_items_not_applied() {

@@ -156,6 +156,9 @@ pub fn spawn_collector_with(
     let handle = std::thread::Builder::new()
         .name("telemetry".into())
         .spawn(move || {
+            // Below both loops: made by the loop thread, it would inherit its SCHED_FIFO (a
+            // failure is logged once by `lower_this_thread`; the collector runs on regardless).
+            let _ = bus::rtsetup::lower_this_thread("telemetry collector");
             let mut last_snapshot = std::time::Instant::now();
             loop {
                 let mut got = false;
