@@ -18,7 +18,7 @@
 //! | --- | --- | --- |
 //! | request line | [`MAX_REQUEST_BYTES`] (4096 bytes) | `too_large` reply, the line skipped |
 //! | requests of one connection | [`RATE_PER_S`] (200/s), burst [`RATE_BURST`] (100) | `rate_limited` reply |
-//! | requests of all connections together | [`DAEMON_RATE_PER_S`] (2000/s), burst [`DAEMON_RATE_BURST`] (400) | `rate_limited` reply |
+//! | requests of all connections together | [`DAEMON_RATE_PER_S`] (2000/s), burst [`DAEMON_RATE_BURST`] (400) | `rate_limited` reply, except `stop`, `hold` and `disarm` |
 //! | connections open at once | [`MAX_CONNECTIONS`] (16) | one `too_many_connections` reply at accept, then closed |
 //!
 //! Sized for the daemon's own clients with room to spare: `controller soak` and `jitter-test`
@@ -481,6 +481,22 @@ impl Rate {
     }
 }
 
+/// The requests the daemon-wide limit never refuses: those that stop or hold the motion
+/// (`stop`, `hold`, `disarm`), so that a flood on other connections cannot keep an operator from
+/// stopping the pair (their own connection's limit still applies). A look for the names' bytes
+/// first: the parser runs only on a line that has one, never on a flood of `stats`.
+fn stops_the_motion(line: &[u8]) -> bool {
+    const NAMES: [&[u8]; 3] = [b"\"stop\"", b"\"hold\"", b"\"disarm\""];
+    NAMES.iter().any(|n| line.windows(n.len()).any(|w| w == *n))
+        && matches!(
+            parse_request(line),
+            Ok((
+                _,
+                Request::Stop | Request::State(StateRequest::Hold | StateRequest::Disarm)
+            ))
+        )
+}
+
 /// A reply line: made for the request, or one of the refusals made once.
 enum Reply {
     Made(String),
@@ -539,7 +555,7 @@ async fn connection(stream: UnixStream, ctx: Arc<PlaneContext>, tx: mpsc::Sender
             if !rate.allow() {
                 load.requests_refused.fetch_add(1, Ordering::Relaxed);
                 Reply::Fixed(connection_rate_reply())
-            } else if !load.rate.allow() {
+            } else if !load.rate.allow() && !stops_the_motion(&buf) {
                 load.requests_refused.fetch_add(1, Ordering::Relaxed);
                 load.requests_refused_daemon.fetch_add(1, Ordering::Relaxed);
                 Reply::Fixed(daemon_rate_reply())
@@ -1442,6 +1458,23 @@ mod tests {
             .map(|h| h.join().unwrap())
             .collect();
         assert_eq!(counts.iter().sum::<usize>() as u64, DAEMON_RATE_BURST);
+        // Stopping and holding pass the daemon-wide limit; nothing else does.
+        for line in [
+            r#"{"id": 1, "req": "stop"}"#,
+            r#"{"req":"hold"}"#,
+            r#"{"id": 2, "req": "disarm", "args": {}}"#,
+        ] {
+            assert!(stops_the_motion(line.as_bytes()), "{line}");
+        }
+        for line in [
+            r#"{"id": 1, "req": "stats"}"#,
+            r#"{"id": 1, "req": "arm"}"#,
+            r#"{"id": 1, "req": "stats", "args": {"stop": true}}"#,
+            r#"{"id": 1, "req": "record", "args": {"action": "stop"}}"#,
+            r#"{"id": "stop", "req": "status"}"#,
+        ] {
+            assert!(!stops_the_motion(line.as_bytes()), "{line}");
+        }
         // The refusals are lines made once.
         assert!(std::ptr::eq(daemon_rate_reply(), daemon_rate_reply()));
         let v: Value = serde_json::from_str(too_many_connections_reply()).unwrap();

@@ -53,7 +53,8 @@ struct Conn(BufReader<UnixStream>);
 impl Conn {
     fn open(instance: &str) -> Self {
         let s = UnixStream::connect(socket(instance)).unwrap();
-        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        // Generous: on a loaded machine the plane, at nice 10, waits behind every nice-0 process.
+        s.set_read_timeout(Some(Duration::from_secs(120))).unwrap();
         Self(BufReader::new(s))
     }
 
@@ -103,6 +104,53 @@ const STATS: &str = r#"{"id": 2, "req": "stats"}"#;
 const FLOOD_PER_CONNECTION: usize = 300;
 /// Connections tried past the cap.
 const OVER_CAP: usize = 4;
+/// Request lines one connection sends at once, past its own limit (burst 100, 200/s).
+const ONE_CONNECTION_LINES: usize = 2000;
+
+/// The replies to a flood: answered, refused (of them by the daemon-wide limit), the largest
+/// answer in bytes.
+#[derive(Debug, Default)]
+struct Tally {
+    ok: u64,
+    refused: u64,
+    daemon_wide: u64,
+    largest: usize,
+}
+
+impl Tally {
+    fn add(&mut self, o: Tally) {
+        self.ok += o.ok;
+        self.refused += o.refused;
+        self.daemon_wide += o.daemon_wide;
+        self.largest = self.largest.max(o.largest);
+    }
+}
+
+/// `n` `stats` lines sent at once on `c`, then their `n` replies read: each answered without
+/// the buckets, or refused by one of the two rate limits with its sentence.
+fn flood(mut c: Conn, n: usize) -> Tally {
+    let lines = format!("{STATS}\n").repeat(n);
+    c.0.get_mut().write_all(lines.as_bytes()).unwrap();
+    let mut t = Tally::default();
+    for _ in 0..n {
+        let (bytes, v) = c.read();
+        if v["ok"] == true {
+            t.ok += 1;
+            t.largest = t.largest.max(bytes);
+            assert!(v["result"]["stats"].get("histograms").is_none(), "{v}");
+        } else {
+            assert_eq!(v["error"]["code"], "rate_limited", "{v}");
+            let m = v["error"]["message"].as_str().unwrap();
+            t.refused += 1;
+            if m.contains("more than 2000 requests per second on all connections together") {
+                t.daemon_wide += 1;
+            } else {
+                assert_eq!(m, "more than 200 requests per second on this connection");
+            }
+        }
+    }
+    t
+}
 
 #[test]
 fn a_stats_flood_past_the_limits_trips_nothing_and_its_refusals_are_counted() {
@@ -198,47 +246,34 @@ fn a_stats_flood_past_the_limits_trips_nothing_and_its_refusals_are_counted() {
         );
     }
 
+    // `ctl` over the cap says the daemon's sentence (its write may meet the closed socket).
+    let o = std::process::Command::new(&binaries().controller)
+        .args(["ctl", "--instance", &instance, "status"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success()
+            && err.contains("status refused (too_many_connections): the daemon has 16"),
+        "{err}"
+    );
+
     // The flood: every held connection sends its lines at once, then reads its replies.
     let floods: Vec<_> = held
         .drain(..)
-        .map(|mut c| {
-            std::thread::spawn(move || {
-                let lines = format!("{STATS}\n").repeat(FLOOD_PER_CONNECTION);
-                c.0.get_mut().write_all(lines.as_bytes()).unwrap();
-                let (mut ok, mut refused, mut daemon_wide, mut largest) = (0u64, 0u64, 0u64, 0);
-                for _ in 0..FLOOD_PER_CONNECTION {
-                    let (bytes, v) = c.read();
-                    if v["ok"] == true {
-                        ok += 1;
-                        largest = largest.max(bytes);
-                        assert!(v["result"]["stats"].get("histograms").is_none(), "{v}");
-                    } else {
-                        assert_eq!(v["error"]["code"], "rate_limited", "{v}");
-                        let m = v["error"]["message"].as_str().unwrap();
-                        refused += 1;
-                        if m.contains("all connections together") {
-                            daemon_wide += 1;
-                        } else {
-                            assert!(m.contains("on this connection"), "{m}");
-                        }
-                    }
-                }
-                (ok, refused, daemon_wide, largest)
-            })
-        })
+        .map(|c| std::thread::spawn(move || flood(c, FLOOD_PER_CONNECTION)))
         .collect();
-    let (mut ok, mut refused, mut daemon_wide, mut largest) = (0, 0, 0, 0);
+    let mut t = Tally::default();
     for f in floods {
-        let (o, r, d, l) = f.join().unwrap();
-        (ok, refused, daemon_wide, largest) =
-            (ok + o, refused + r, daemon_wide + d, largest.max(l));
+        t.add(f.join().unwrap());
     }
+    let Tally {
+        ok,
+        refused,
+        daemon_wide,
+        largest,
+    } = t;
     assert_eq!(ok + refused, (cap * FLOOD_PER_CONNECTION) as u64);
-    assert!(
-        refused > 0,
-        "a flood of {} lines at once got no refusal",
-        cap * FLOOD_PER_CONNECTION
-    );
     assert!(largest < 8 * 1024, "a flood reply of {largest} bytes");
 
     // A normal `status` answers once the flood's connections are closed; the pair is fine.
@@ -255,8 +290,33 @@ fn a_stats_flood_past_the_limits_trips_nothing_and_its_refusals_are_counted() {
         },
     );
     assert_ne!(st["state"], "tripped", "{st}");
+    // One connection past its own limit: many lines at once, refused past its burst unless
+    // the plane is slower than the limit itself.
+    let one = flood(Conn::open(&instance), ONE_CONNECTION_LINES);
+    assert!(
+        one.refused > 0,
+        "{ONE_CONNECTION_LINES} lines at once on one connection: {one:?}"
+    );
+    assert_eq!(one.ok + one.refused, ONE_CONNECTION_LINES as u64);
+    let refused = refused + one.refused;
+    let daemon_wide = daemon_wide + one.daemon_wide;
+    wait_for(
+        "the connection to close",
+        Duration::from_secs(10),
+        || match asker.status() {
+            Some(s) if s["plane"]["connections"] == 1 => {
+                st = s;
+                true
+            }
+            _ => false,
+        },
+    );
     let plane = &st["plane"];
-    assert_eq!(plane["connections_refused"], OVER_CAP as u64, "{plane}");
+    assert_eq!(
+        plane["connections_refused"],
+        OVER_CAP as u64 + 1,
+        "and ctl's: {plane}"
+    );
     assert_eq!(
         plane["requests_refused"].as_u64(),
         Some(refused + asker.refused),
@@ -269,12 +329,17 @@ fn a_stats_flood_past_the_limits_trips_nothing_and_its_refusals_are_counted() {
         "{daemon_wide} daemon-wide refusals seen: {plane}"
     );
     assert!(
-        plane["requests"].as_u64() >= Some((cap * FLOOD_PER_CONNECTION) as u64),
+        plane["requests"].as_u64()
+            >= Some((cap * FLOOD_PER_CONNECTION + ONE_CONNECTION_LINES) as u64),
         "{plane}"
     );
     eprintln!(
-        "flood of {} stats lines on {cap} connections: {ok} answered, {refused} refused ({daemon_wide} by the daemon-wide limit); {OVER_CAP} connections over the cap refused; plane {plane}",
-        cap * FLOOD_PER_CONNECTION
+        "flood of {} stats lines on {cap} connections: {ok} answered, {} refused; {ONE_CONNECTION_LINES} on one: {} answered, {} refused; {daemon_wide} of the refusals by the daemon-wide limit; {} connections over the cap refused; plane {plane}",
+        cap * FLOOD_PER_CONNECTION,
+        refused - one.refused,
+        one.ok,
+        one.refused,
+        OVER_CAP + 1
     );
 
     // The motion runs to its end (holding: `--stay`), then `stop`.
