@@ -26,8 +26,11 @@
 //! every 25th, swaps, `arm`/`start`); a fleet bridge holds one connection per pair and may use
 //! all of its connection's 200/s; `ctl` is one short connection. Together about 210/s on two
 //! connections: the daemon-wide limit is ten times that, the cap eight times. A refused
-//! request costs a read and one write of a reply made once (no allocation, no parsing); a
-//! refused connection one write, without a task. Both are counted ([`PlaneLoad`]: `status`
+//! request costs a read and one write of a reply made once (no allocation, no parsing), and
+//! its connection is not read again for 5 ms (one interval of its own limit): a client that
+//! pipelines past a limit gets at most 200 refusals a second per connection, so the plane's
+//! work under any flood is at most the daemon-wide rate plus 200 refusals a second for each of
+//! the 16 connections. A refused connection costs one write, without a task. Both are counted ([`PlaneLoad`]: `status`
 //! and `stats` carry them as `plane`).
 //!
 //! The plane and the supervision share the daemon's main thread, which runs at `SCHED_OTHER`
@@ -566,8 +569,17 @@ async fn connection(stream: UnixStream, ctx: Arc<PlaneContext>, tx: mpsc::Sender
         if write.write_all(reply.as_bytes()).await.is_err() {
             return;
         }
+        if matches!(reply, Reply::Fixed(_)) {
+            // Refused: this connection is not read again for one interval of its own limit,
+            // so a client pipelining past a limit makes the plane write at most RATE_PER_S
+            // refusals a second per connection (without it, as many as the thread can).
+            tokio::time::sleep(REFUSED_PAUSE).await;
+        }
     }
 }
+
+/// How long a connection is not read after a refused request: one interval of its limit.
+const REFUSED_PAUSE: Duration = Duration::from_micros((1e6 / RATE_PER_S) as u64);
 
 /// A checked request: what [`handle`] acts on.
 #[derive(Debug, Clone, PartialEq)]

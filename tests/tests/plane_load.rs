@@ -104,8 +104,9 @@ const STATS: &str = r#"{"id": 2, "req": "stats"}"#;
 const FLOOD_PER_CONNECTION: usize = 300;
 /// Connections tried past the cap.
 const OVER_CAP: usize = 4;
-/// Request lines one connection sends at once, past its own limit (burst 100, 200/s).
-const ONE_CONNECTION_LINES: usize = 2000;
+/// Request lines one connection sends at once, past its own limit (burst 100, 200/s; after a
+/// refusal the daemon reads the connection again 5 ms later).
+const ONE_CONNECTION_LINES: usize = 400;
 
 /// The replies to a flood: answered, refused (of them by the daemon-wide limit), the largest
 /// answer in bytes.
