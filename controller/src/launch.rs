@@ -65,6 +65,8 @@ pub enum LaunchError {
     PlantSetup(plant_sim::process::PlantError),
     #[error("the real-time loop thread panicked")]
     LoopPanicked,
+    #[error("the supervision thread panicked")]
+    SupervisorPanicked,
     #[error(transparent)]
     Plane(#[from] crate::plane::PlaneError),
     #[error("{what}: {error}")]
@@ -550,17 +552,30 @@ fn run_sized<const NX: usize, const NU: usize>(
         };
         return Ok((summary, ending, report.telemetry));
     }
-    // The supervision and the control plane run on this thread (lowered in `supervise` once
-    // the plant and the loop thread are started: they inherit their creator's scheduling);
-    // the runtime's blocking threads (janitor, joins) lower themselves as they start.
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .on_thread_start(|| {
-            let _ = bus::rtsetup::lower_this_thread("tokio blocking");
-        })
-        .build()
-        .map_err(io("cannot start the supervision runtime"))?;
-    let (report, ending, plant_exit) = runtime.block_on(supervise(cfg, opts, ticker, settings))?;
+    // The supervision and the control plane run on a thread of their own for the run (lowered
+    // in `supervise` once the plant and the loop thread are started: they inherit their
+    // creator's scheduling; an unprivileged thread cannot raise itself back, so the caller's
+    // thread, which may launch again, is never lowered). The plant's parent-death signal
+    // follows this thread, which outlives the plant: `supervise` stops it before it returns.
+    // The runtime's blocking threads (janitor, joins) lower themselves as they start.
+    let supervised = std::thread::scope(|scope| {
+        std::thread::Builder::new()
+            .name("supervisor".into())
+            .spawn_scoped(scope, move || {
+                let runtime = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .on_thread_start(|| {
+                        let _ = bus::rtsetup::lower_this_thread("tokio blocking");
+                    })
+                    .build()
+                    .map_err(io("cannot start the supervision runtime"))?;
+                runtime.block_on(supervise(cfg, opts, ticker, settings))
+            })
+            .map_err(io("cannot spawn the supervision thread"))?
+            .join()
+            .map_err(|_| LaunchError::SupervisorPanicked)?
+    });
+    let (report, ending, plant_exit) = supervised?;
 
     let mut summary = Summary::new(
         &report,

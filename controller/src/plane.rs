@@ -33,7 +33,7 @@
 //! the 16 connections. A refused connection costs one write, without a task. Both are counted ([`PlaneLoad`]: `status`
 //! and `stats` carry them as `plane`).
 //!
-//! The plane and the supervision share the daemon's main thread, which runs at `SCHED_OTHER`
+//! The plane and the supervision share the run's "supervisor" thread, which runs at `SCHED_OTHER`
 //! nice [`bus::rtsetup::NON_RT_NICE`] once the loop thread and the plant are started, below
 //! both loops (`crate::launch`); so does the telemetry collector.
 //!

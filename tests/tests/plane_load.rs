@@ -409,13 +409,9 @@ fn the_plane_and_the_collector_run_below_both_loops() {
             .is_some_and(|s| s["counters"]["ticks"].as_u64() > Some(5))
     });
     let daemon = threads(pid);
-    let plant_pid: u32 = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children"))
-        .unwrap()
-        .split_whitespace()
-        .next()
-        .expect("the plant is the daemon's child")
-        .parse()
-        .unwrap();
+    let plants = pair_tests::plants_of(&instance);
+    assert_eq!(plants.len(), 1, "the daemon's plant: {plants:?}");
+    let plant_pid = plants[0];
     let plant = threads(plant_pid);
     assert!(asker.ask(r#"{"id": 5, "req": "stop"}"#).is_some());
     let out = std::mem::replace(
@@ -433,9 +429,16 @@ fn the_plane_and_the_collector_run_below_both_loops() {
             .cloned()
             .unwrap_or_else(|| panic!("no thread {name} in {ts:?}"))
     };
-    // The main thread (the plane and the supervision) and the collector: SCHED_OTHER, nice 10.
+    // The supervisor thread (the plane and the supervision) and the collector: SCHED_OTHER,
+    // nice 10. The main thread, which may launch again (fidelity, jitter-test), is not lowered.
+    let supervisor = one(&daemon, "supervisor");
+    assert_eq!(
+        (supervisor.2, supervisor.3),
+        (0, 10),
+        "the plane's thread {supervisor:?}"
+    );
     let main = daemon.iter().find(|t| t.1 == pid).unwrap();
-    assert_eq!((main.2, main.3), (0, 10), "the plane's thread {main:?}");
+    assert_eq!((main.2, main.3), (0, 0), "the main thread {main:?}");
     let collector = one(&daemon, "telemetry");
     assert_eq!((collector.2, collector.3), (0, 10), "{collector:?}");
     // The runtime's blocking threads too.
