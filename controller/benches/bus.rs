@@ -76,6 +76,9 @@ fn round_trip(c: &mut Criterion, raw: bool) {
         std::process::id(),
         if raw { "raw" } else { "bus" }
     );
+    // Declared before the ports and the responder: dropped after them, it removes the
+    // instance's files in /dev/shm and /tmp/iceoryx2, also when the bench panics midway.
+    let _domain = bus::DomainGuard::new(&instance).expect("instance name");
     let stop = Arc::new(AtomicBool::new(false));
     let ready = Arc::new(AtomicBool::new(false));
     let (stop2, ready2, inst2) = (Arc::clone(&stop), Arc::clone(&ready), instance.clone());
@@ -93,6 +96,7 @@ fn round_trip(c: &mut Criterion, raw: bool) {
         }
     });
     while !ready.load(Ordering::Acquire) {
+        assert!(!responder.is_finished(), "the responder failed to start");
         std::thread::yield_now();
     }
     let node = bus::node(&instance, "bench-controller").expect("node");
@@ -110,10 +114,11 @@ fn round_trip(c: &mut Criterion, raw: bool) {
             smp.seq += 1;
             publ.send_copy(smp).expect("send");
             loop {
-                if let Some(cmd) = sub.receive().expect("receive")
-                    && cmd.answers_sample_seq == smp.seq
-                {
-                    break;
+                match sub.receive().expect("receive") {
+                    Some(cmd) if cmd.answers_sample_seq == smp.seq => break,
+                    Some(_) => {}
+                    // A responder that failed would leave this loop waiting for ever.
+                    None => assert!(!responder.is_finished(), "the responder failed"),
                 }
             }
         })

@@ -750,7 +750,19 @@ fn run_pair(
         summary,
         out_dir,
         ending,
-    } = launch(&cfg, &opts).with_context(|| format!("run of instance {instance:?} failed"))?;
+    } = match launch(&cfg, &opts) {
+        Ok(r) => r,
+        Err(e) => {
+            // Stopped by a signal before the run: the sentence, and 128 + N.
+            if let Some(code) = e.exit_code() {
+                eprintln!("controller: {e}");
+                return Ok(ExitCode::from(code));
+            }
+            return Err(
+                anyhow::Error::new(e).context(format!("run of instance {instance:?} failed"))
+            );
+        }
+    };
     if common.json {
         bus::outln!("{}", serde_json::to_string(&summary)?);
     } else {

@@ -70,11 +70,42 @@ pub enum LaunchError {
         source: std::io::Error,
     },
     #[error(
-        "instance {instance:?} is in use: a plant of it is still running after {waited_s} s (another pair's, or one started by hand); stop it (`pkill -f 'plant-sim run.*--instance {instance}'`) or use another --instance"
+        "instance {instance:?} is in use by {holders}: a plant of it is still running after {waited_s} s (another pair's, or one started by hand); stop it (`kill <pid>`) or use another --instance"
     )]
-    InstanceInUse { instance: String, waited_s: u64 },
-    #[error("interrupted while waiting for a previous plant of the instance to stop")]
-    Interrupted,
+    InstanceInUse {
+        instance: String,
+        /// `pid N (plant-<instance>)`, the live nodes of the instance.
+        holders: String,
+        waited_s: u64,
+    },
+    /// SIGINT or SIGTERM before the run began: nothing ran, nothing of the instance is left.
+    #[error("stopped by {} while waiting for {waiting}; nothing was run", signal_name(*.signal))]
+    Signalled {
+        signal: i32,
+        /// What it was waiting for, in words.
+        waiting: String,
+    },
+    #[error(transparent)]
+    Bus(#[from] bus::BusError),
+}
+
+/// `SIGINT`, `SIGTERM`, or `signal N`.
+fn signal_name(signal: i32) -> String {
+    match signal {
+        nix::libc::SIGINT => "SIGINT".into(),
+        nix::libc::SIGTERM => "SIGTERM".into(),
+        n => format!("signal {n}"),
+    }
+}
+
+impl LaunchError {
+    /// The exit status of a launch stopped by a signal before its run (128 + N), if it was.
+    pub fn exit_code(&self) -> Option<u8> {
+        match self {
+            LaunchError::Signalled { signal, .. } => Some(128u8.saturating_add(*signal as u8)),
+            _ => None,
+        }
+    }
 }
 
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> LaunchError {
@@ -499,8 +530,18 @@ async fn wait_for_previous_plant(
             return Ok(());
         }
         if since.elapsed() >= PREVIOUS_PLANT_WAIT {
+            let instance = instance.to_string();
+            let holders = {
+                let instance = instance.clone();
+                tokio::task::spawn_blocking(move || {
+                    bus::holders(&bus::domain::other_processes(&instance))
+                })
+                .await
+                .unwrap_or_default()
+            };
             return Err(LaunchError::InstanceInUse {
-                instance: instance.to_string(),
+                instance,
+                holders,
                 waited_s: PREVIOUS_PLANT_WAIT.as_secs(),
             });
         }
@@ -514,9 +555,16 @@ async fn wait_for_previous_plant(
         }
         tokio::select! {
             _ = tokio::time::sleep(Duration::from_millis(50)) => {}
-            _ = sigint.recv() => return Err(LaunchError::Interrupted),
-            _ = sigterm.recv() => return Err(LaunchError::Interrupted),
+            _ = sigint.recv() => return Err(previous_plant_signalled(nix::libc::SIGINT)),
+            _ = sigterm.recv() => return Err(previous_plant_signalled(nix::libc::SIGTERM)),
         }
+    }
+}
+
+fn previous_plant_signalled(signal: i32) -> LaunchError {
+    LaunchError::Signalled {
+        signal,
+        waiting: "a previous plant of the instance to stop".into(),
     }
 }
 
@@ -532,6 +580,10 @@ async fn supervise<const NX: usize, const NU: usize>(
     use tokio::signal::unix::{SignalKind, signal};
     let mut sigint = signal(SignalKind::interrupt()).map_err(io("cannot watch SIGINT"))?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(io("cannot watch SIGTERM"))?;
+    // Dropped last, also when this function fails or panics: once the loop's node and the
+    // plant are gone, the last process of the instance removes its files in /dev/shm and
+    // /tmp/iceoryx2.
+    let _domain = bus::DomainGuard::new(&opts.instance)?;
 
     // The control plane's socket first: a second daemon of the instance, or a socket
     // directory that is not safely ours, is refused before anything runs.
@@ -543,6 +595,13 @@ async fn supervise<const NX: usize, const NU: usize>(
             // parent-death signal) must be gone before ours and this process touch the bus:
             // two generations of a pair on one domain race on its services.
             wait_for_previous_plant(&opts.instance, &mut sigint, &mut sigterm).await?;
+            // No plant of the instance is left: refuse another user's files, and remove what
+            // a process of the instance that is gone left (a service half made by a daemon
+            // killed while making it) when no process of the instance is alive.
+            let instance = opts.instance.clone();
+            tokio::task::spawn_blocking(move || bus::domain::recover(&instance))
+                .await
+                .map_err(|_| LaunchError::LoopPanicked)??;
             if !bin.exists() {
                 return Err(LaunchError::PlantBinaryMissing(bin.clone()));
             }
@@ -596,6 +655,15 @@ async fn supervise<const NX: usize, const NU: usize>(
     let watcher = tokio::spawn(watch_state(settings.live.clone()));
     let janitor = tokio::spawn(janitor(opts.instance.clone()));
 
+    if child.is_none() {
+        tracing::info!(
+            instance = %opts.instance,
+            "waiting for the plant of the instance on the bus (up to {:?}; start it with `plant-sim run --instance {}`)",
+            settings.bus_timeout,
+            opts.instance
+        );
+    }
+    let bus_timeout = settings.bus_timeout;
     let (done_tx, mut done_rx) = tokio::sync::oneshot::channel::<()>();
     let loop_stop = Arc::clone(&stop);
     let handle = std::thread::Builder::new()
@@ -641,10 +709,24 @@ async fn supervise<const NX: usize, const NU: usize>(
         stop_child(c).await;
     }
     // The loop's node is gone with its thread; the plant's with its process (`launch`): the
-    // last one out removes the instance's iceoryx2 domain.
-    let instance = opts.instance.clone();
-    let _ = tokio::task::spawn_blocking(move || bus::release_domain(&instance)).await;
-    let report = joined.map_err(|_| LaunchError::LoopPanicked)??;
+    // guard removes the instance's iceoryx2 domain when this process is the last one out.
+    let report = match (joined.map_err(|_| LaunchError::LoopPanicked)?, &ended) {
+        // A signal before the bus came up (the plant never answered): said as such, and the
+        // exit status is the signal's.
+        (
+            Err(LoopError::Setup(runtime::rt::SetupError::StoppedBeforeStart)),
+            Ended::Signal(sig),
+        ) => {
+            return Err(LaunchError::Signalled {
+                signal: *sig,
+                waiting: format!(
+                    "the plant of instance {:?} on the bus (none answered; the wait is up to {bus_timeout:?})",
+                    opts.instance
+                ),
+            });
+        }
+        (r, _) => r?,
+    };
     match ended {
         Ended::PlantExited(status) => Err(LaunchError::PlantExited(status)),
         Ended::Signal(sig) => {

@@ -2,8 +2,8 @@
 //!
 //! Two threads of this process, set up as the pair's two sides are (the same SCHED_FIFO
 //! priority, the sender on the loop's CPU and the receiver on the plant's), talk through raw
-//! iceoryx2 services made here with iceoryx2's default settings, not through the project's bus
-//! layer: every period the sender stamps a command (`CLOCK_MONOTONIC`), publishes it and raises
+//! iceoryx2 services made here with iceoryx2's default settings (in a domain of their own,
+//! `rctl_rawlat-<pid>-<n>_`, removed at the end), not through the project's bus layer: every period the sender stamps a command (`CLOCK_MONOTONIC`), publishes it and raises
 //! an event; the receiver sleeps in the listener's blocking wait, wakes, takes the command and
 //! records `now - stamp`. That is what a command costs at the least on this machine: a publish,
 //! a notification and a scheduler wake-up of another thread. The pair's command latency adds
@@ -39,6 +39,8 @@ pub struct RawLatency {
     pub sent: u64,
     pub lost: u64,
     pub rt_setup: Vec<RtItem>,
+    /// The measurement's iceoryx2 domain (gone when `measure` returns).
+    pub domain: String,
 }
 
 type Svc = ipc::Service;
@@ -63,6 +65,7 @@ fn services(node: &Node<Svc>, name: &str) -> Result<(DataService, EventService),
         .map_err(|error| {
             failed(ServiceError::PublishSubscribe {
                 service: data.to_string(),
+                hint: String::new(),
                 error,
             })
         })?;
@@ -73,13 +76,14 @@ fn services(node: &Node<Svc>, name: &str) -> Result<(DataService, EventService),
         .map_err(|error| {
             failed(ServiceError::Event {
                 service: event.to_string(),
+                hint: String::new(),
                 error,
             })
         })?;
     Ok((ps, ev))
 }
 
-fn node(name: &str) -> Result<Node<Svc>, RawLatencyError> {
+fn node(domain: &str, name: &str) -> Result<Node<Svc>, RawLatencyError> {
     let failed = |e: NodeError| RawLatencyError::Bus(e.into());
     let n = NodeName::new(name).map_err(|error| {
         failed(NodeError::Name {
@@ -88,13 +92,14 @@ fn node(name: &str) -> Result<Node<Svc>, RawLatencyError> {
         })
     })?;
     NodeBuilder::new()
-        .config(&Config::default())
+        .config(&bus::config(domain)?)
         .name(&n)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|error| {
             failed(NodeError::Create {
                 name: name.to_string(),
+                hint: bus::domain::hint(&error, domain),
                 error,
             })
         })
@@ -110,21 +115,34 @@ pub fn measure(
     receiver_rt: &RtRequest,
 ) -> Result<RawLatency, RawLatencyError> {
     let service = format!("robotctl-rawlat/{name}");
+    // A domain of its own per measurement (iceoryx2's default settings but for the file
+    // prefix), removed when it ends, also by a panic: nothing is left in /dev/shm or
+    // /tmp/iceoryx2, and the machine's default domain (`iox2_`) is not touched.
+    let domain = {
+        static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        format!(
+            "rawlat-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        )
+    };
+    let _domain = bus::DomainGuard::new(&domain)?;
     let stop = Arc::new(AtomicBool::new(false));
     let ready = Arc::new(AtomicBool::new(false));
     let receiver = {
-        let (stop, ready, service, rt) = (
+        let (stop, ready, service, rt, domain) = (
             stop.clone(),
             ready.clone(),
             service.clone(),
             receiver_rt.clone(),
+            domain.clone(),
         );
         std::thread::Builder::new()
             .name("rawlat-receiver".into())
             .spawn(
                 move || -> Result<(Histogram<u64>, u64, Vec<RtItem>), RawLatencyError> {
                     let setup = bus::rtsetup::apply(&rt);
-                    let node = node(&format!("rawlat-rx-{}", std::process::id()))?;
+                    let node = node(&domain, &format!("rawlat-rx-{}", std::process::id()))?;
                     let (ps, ev) = services(&node, &service)?;
                     let sub = ps
                         .subscriber_builder()
@@ -162,7 +180,7 @@ pub fn measure(
     }
     let sender = || -> Result<(u64, Vec<RtItem>), RawLatencyError> {
         let setup = bus::rtsetup::apply(sender_rt);
-        let node = node(&format!("rawlat-tx-{}", std::process::id()))?;
+        let node = node(&domain, &format!("rawlat-tx-{}", std::process::id()))?;
         let (ps, ev) = services(&node, &service)?;
         let publisher = ps
             .publisher_builder()
@@ -209,6 +227,7 @@ pub fn measure(
         sent,
         lost: sent.saturating_sub(got),
         rt_setup: setup,
+        domain: domain.clone(),
     })
 }
 
@@ -232,5 +251,7 @@ mod tests {
         assert!(r.lost <= 10, "{} of 100 lost", r.lost);
         assert_eq!(r.one_way_ns.len() + r.lost, 100);
         assert!(r.one_way_ns.min() >= 1);
+        let left = bus::domain::domain_files(&r.domain);
+        assert!(left.is_empty(), "left behind: {left:?}");
     }
 }

@@ -269,6 +269,8 @@ fn ticks(s: &Value) -> u64 {
 fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
     const MIN_TICKS: u64 = 10_000;
     let instance = pair_tests::unique_instance("loop-no-alloc");
+    // Dropped last: removes the instance\'s files, also when the test fails midway.
+    let _domain = bus::DomainGuard::new(&instance).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let plant_stop = Arc::new(AtomicBool::new(false));
     let live = Arc::new(runtime::telemetry::Live::default());
@@ -416,7 +418,6 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
     let _ = plane_quit.send(());
     plane.join().unwrap();
     let _ = std::fs::remove_file(&socket);
-    bus::release_domain(&instance);
 
     let ticked = live.ticks.load(Ordering::Relaxed);
     let swaps = live.swaps.load(Ordering::Relaxed);

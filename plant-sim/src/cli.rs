@@ -8,7 +8,7 @@ use plant_model::config::{PlantConfig, Preset};
 use plant_model::integrate::Tolerances;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Parser)]
 #[command(
@@ -121,6 +121,21 @@ enum Command {
     },
 }
 
+/// The plant was stopped by a signal before it served the bus: the process exits 128 + N.
+#[derive(Debug, thiserror::Error)]
+#[error("{what} (by signal {signal}); nothing was served")]
+pub struct Signalled {
+    pub signal: i32,
+    pub what: String,
+}
+
+impl Signalled {
+    /// 128 + N.
+    pub fn exit_code(&self) -> u8 {
+        128u8.saturating_add(self.signal as u8)
+    }
+}
+
 /// Run one command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
@@ -133,9 +148,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         } => {
             let cfg = plant_model::config::load_plant(&config)?;
             bus::check_instance(&instance)?;
+            // Dropped last, also by a panic: when the plant's node is gone and no other process
+            // has one of the instance, its files in /dev/shm and /tmp/iceoryx2 are removed.
+            let _domain = bus::DomainGuard::new(&instance)?;
             let stop = Arc::new(AtomicBool::new(false));
+            let signal = Arc::new(std::sync::atomic::AtomicUsize::new(0));
             for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
                 signal_hook::flag::register(sig, Arc::clone(&stop))
+                    .context("cannot install the signal handler")?;
+                signal_hook::flag::register_usize(sig, Arc::clone(&signal), sig as usize)
                     .context("cannot install the signal handler")?;
             }
             if let Some(pid) = parent_pid {
@@ -149,9 +170,22 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             }
             tracing::info!(config = %config.display(), instance, model = cfg.preset.name(), "plant starting");
             let ran = crate::process::run(&cfg, &instance, &stop);
-            // The node is gone: if the controller is gone too, remove the instance's domain.
-            bus::release_domain(&instance);
-            let stats = ran.with_context(|| format!("plant of instance {instance:?} failed"))?;
+            let stats = match ran {
+                Ok(s) => s,
+                // Stopped by a signal before it served: the sentence, and 128 + N.
+                Err(e @ crate::process::PlantError::StoppedWaiting { .. }) => {
+                    let sig = signal.load(Ordering::Relaxed);
+                    return Err(Signalled {
+                        signal: sig as i32,
+                        what: e.to_string(),
+                    }
+                    .into());
+                }
+                Err(e) => {
+                    return Err(anyhow::Error::new(e)
+                        .context(format!("plant of instance {instance:?} failed")));
+                }
+            };
             tracing::info!(?stats, "plant stopped");
             let text = serde_json::to_string(&stats)?;
             if let Some(path) = out {

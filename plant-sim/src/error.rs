@@ -18,13 +18,20 @@ pub enum PlantError {
     #[error("hardware: {0}")]
     Hardware(#[from] HwError),
     #[error(
-        "instance {instance:?} is in use by another plant: its {port} is still there after {waited_s} s (a plant started by hand, or one that does not stop); stop it (`pkill -f 'plant-sim run.*--instance {instance}'`) or use another --instance"
+        "instance {instance:?} is in use by {holders}: the {port} is another plant's still after {waited_s} s (a plant started by hand, or one that does not stop); stop it (`kill <pid>`) or use another --instance"
     )]
     InstanceInUse {
         instance: String,
         port: bus::Port,
+        /// `pid N (plant-<instance>)`, the instance's live nodes in other processes.
+        holders: String,
         waited_s: u64,
     },
+    /// A stop (SIGINT, SIGTERM) while waiting for a previous plant's port.
+    #[error(
+        "stopped while waiting for a previous plant of instance {instance:?} to give up its {port}"
+    )]
+    StoppedWaiting { instance: String, port: bus::Port },
 }
 
 pub(crate) fn os(what: &'static str) -> impl FnOnce(Errno) -> PlantError {

@@ -203,11 +203,18 @@ where
     loop {
         match create() {
             Ok(p) => return Ok(p),
-            Err(e) if taken(&e) && !stop.load(Ordering::Relaxed) => {
+            Err(e) if taken(&e) && stop.load(Ordering::Relaxed) => {
+                return Err(PlantError::StoppedWaiting {
+                    instance: instance.to_string(),
+                    port,
+                });
+            }
+            Err(e) if taken(&e) => {
                 if since.elapsed() >= PREVIOUS_PLANT_WAIT {
                     return Err(PlantError::InstanceInUse {
                         instance: instance.to_string(),
                         port,
+                        holders: bus::holders(&bus::domain::other_processes(instance)),
                         waited_s: PREVIOUS_PLANT_WAIT.as_secs(),
                     });
                 }

@@ -37,6 +37,9 @@ struct Run {
 /// its controller for [`TICKS`] instants.
 fn run(name: &str, inject: &str) -> Run {
     let instance = unique_instance(name);
+    // Dropped last (after the ports and the plant): nothing of the instance is left in
+    // /dev/shm or /tmp/iceoryx2, also when an assertion fails midway.
+    let _domain = bus::DomainGuard::new(&instance).unwrap();
     let dir = scratch_dir(&instance);
     let text = std::fs::read_to_string(workspace_root().join("configs/xy-tracker-hil.toml"))
         .expect("shipped HIL config");
@@ -59,6 +62,7 @@ fn run(name: &str, inject: &str) -> Run {
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
+    let plant = pair_tests::Reaped::new(plant);
 
     let node = bus::node(&instance, "controller").unwrap();
     let samples = bus::sample_service(&node, &instance).unwrap();
@@ -174,7 +178,7 @@ fn run(name: &str, inject: &str) -> Run {
         nix::sys::signal::Signal::SIGTERM,
     )
     .unwrap();
-    let out = plant.wait_with_output().unwrap();
+    let out = plant.take().wait_with_output().unwrap();
     let p: serde_json::Value = serde_json::from_slice(out.stdout.trim_ascii())
         .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)));
     let hw = &p["hardware"];

@@ -4,6 +4,8 @@
 //!   port settings.
 //! - [`error`] (re-exported at the root): the bus's typed errors, one per operation, and the
 //!   [`Port`]s they name.
+//! - [`domain`]: what an instance's domain leaves in /dev/shm and /tmp/iceoryx2, the
+//!   [`DomainGuard`] that removes it, the refusal of another user's files, the live nodes.
 //! - [`svc`]: the bus's iceoryx2 service flavour, `ipc::Service` whose loans allocate nothing
 //!   (their shared state comes from a pool of the thread).
 //! - [`publish`] (re-exported at the root): the loops' sends and notifications, with their typed
@@ -17,6 +19,7 @@
 //! Knows nothing about plant models, designs, gain tables or the controller's loop.
 
 pub mod clock;
+pub mod domain;
 pub mod error;
 pub mod probe;
 pub mod publish;
@@ -26,6 +29,7 @@ pub mod stdout;
 pub mod svc;
 pub mod sys;
 
+pub use domain::{DomainGuard, check_instance, config, domain_prefix};
 pub use error::*;
 pub use publish::*;
 pub use service::*;

@@ -9,7 +9,8 @@
 //! - `robotctl/I/step`: [`StepRequest`] -> [`PlantSample`] request-response (lock-step mode);
 //! - `robotctl/I/step_request_event`, `robotctl/I/step_response_event`: wake-ups of both sides.
 
-use crate::error::{BusError, DomainError, NodeError, Port, ServiceError, WaitError};
+use crate::domain::{check_instance, config};
+use crate::error::{BusError, NodeError, Port, ServiceError, WaitError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
@@ -31,20 +32,6 @@ pub const SAMPLE_BUFFER: usize = 4;
 /// Commands a subscriber buffers; the newest overwrites the oldest (safe overflow).
 pub const COMMAND_BUFFER: usize = 4;
 
-/// Check an instance name: it becomes part of service and node names.
-pub fn check_instance(instance: &str) -> Result<(), BusError> {
-    let ok = !instance.is_empty()
-        && instance.len() <= 64
-        && instance
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-    if ok {
-        Ok(())
-    } else {
-        Err(BusError::InvalidInstance(instance.to_string()))
-    }
-}
-
 /// `robotctl/<instance>/<topic>`.
 pub fn service_name_string(instance: &str, topic: &str) -> String {
     format!("{}/{instance}/{topic}", msgs::SERVICE_PREFIX)
@@ -56,56 +43,22 @@ fn service_name(instance: &str, topic: &str) -> Result<ServiceName, BusError> {
     ServiceName::new(&name).map_err(|error| ServiceError::Name { name, error }.into())
 }
 
-/// The iceoryx2 config of an instance: its own domain, every file it makes (in `/dev/shm` and
-/// under iceoryx2's root folder) prefixed `rctl_<instance>_`, so that one pair's resources never
-/// mix with another's, can be counted, and are all gone after a clean shutdown.
-pub fn config(instance: &str) -> Result<Config, BusError> {
-    check_instance(instance)?;
-    let mut c = Config::default();
-    let prefix = domain_prefix(instance);
-    c.global.prefix =
-        FileName::new(prefix.as_bytes()).map_err(|error| DomainError { prefix, error })?;
-    Ok(c)
-}
-
-/// The prefix of every file of an instance's iceoryx2 domain.
-pub fn domain_prefix(instance: &str) -> String {
-    format!("rctl_{instance}_")
-}
-
-/// At a clean shutdown, after this process dropped its node: when no node of the instance is
-/// left (the peer is gone too), remove the domain's global management segment, the one file
-/// iceoryx2 keeps after its last node (it is shared by the nodes of a domain, and this
-/// instance's domain is its own). Returns whether it was removed. Not for the real-time loop.
-#[allow(unsafe_code)] // iceoryx2 gives no safe call to remove the management segment.
+/// At a clean shutdown, after this process dropped its nodes: when no other process has a
+/// node of the instance (the peer is gone too), remove every file of the instance's domain
+/// ([`crate::domain::sweep`]: the global management segment iceoryx2 keeps after its last node,
+/// and whatever a crashed process left). Returns whether anything was removed. Not for the
+/// real-time loop. [`crate::DomainGuard`] does it when dropped.
 pub fn release_domain(instance: &str) -> bool {
-    let Ok(cfg) = config(instance) else {
-        return false;
-    };
-    clean_dead_nodes(instance);
-    let mut alive = 0u32;
-    let _ = Node::<Svc>::list(&cfg, |_| {
-        alive += 1;
-        CallbackProgression::Continue
-    });
-    if alive > 0 {
-        return false;
-    }
-    // SAFETY: no node of this domain is left (only the pair's two processes use it); a peer
-    // starting at this very moment makes the segment again with its node.
-    match unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Svc>(&cfg) } {
-        Ok(removed) => removed,
-        Err(e) => {
-            tracing::debug!(instance, error = ?e, "cannot remove the domain's management segment");
-            false
-        }
-    }
+    crate::domain::sweep(instance).is_ok_and(|n| n > 0)
 }
 
 /// A node of this process; iceoryx2's own signal handling is off (the binaries handle SIGINT and
 /// SIGTERM themselves).
 pub fn node(instance: &str, role: &str) -> Result<BusNode, BusError> {
     check_instance(instance)?;
+    // Another user's file under the instance's prefix: refused with its name (iceoryx2 would
+    // fail on it naming no file).
+    crate::domain::check_owner(instance)?;
     // A crashed predecessor's ports would block ours (one publisher per service).
     clean_dead_nodes(instance);
     let name = format!("{role}-{instance}");
@@ -120,7 +73,10 @@ pub fn node(instance: &str, role: &str) -> Result<BusNode, BusError> {
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|error| NodeError::Create { name, error }.into())
+        .map_err(|error| {
+            let hint = crate::domain::hint(&error, instance);
+            NodeError::Create { name, error, hint }.into()
+        })
 }
 
 /// How long a service that another process is creating or removing at the same moment (a
@@ -206,6 +162,7 @@ pub fn sample_service(node: &BusNode, instance: &str) -> Result<SampleService, B
     .map_err(|error| {
         ServiceError::PublishSubscribe {
             service: name.to_string(),
+            hint: crate::domain::hint(&error, instance),
             error,
         }
         .into()
@@ -227,6 +184,7 @@ pub fn command_service(node: &BusNode, instance: &str) -> Result<CommandService,
     .map_err(|error| {
         ServiceError::PublishSubscribe {
             service: name.to_string(),
+            hint: crate::domain::hint(&error, instance),
             error,
         }
         .into()
@@ -245,6 +203,7 @@ pub fn event_service(
     .map_err(|error| {
         ServiceError::Event {
             service: name.to_string(),
+            hint: crate::domain::hint(&error, instance),
             error,
         }
         .into()
@@ -265,6 +224,7 @@ pub fn step_service(node: &BusNode, instance: &str) -> Result<StepService, BusEr
     .map_err(|error| {
         ServiceError::RequestResponse {
             service: name.to_string(),
+            hint: crate::domain::hint(&error, instance),
             error,
         }
         .into()

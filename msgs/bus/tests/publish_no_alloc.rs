@@ -18,6 +18,8 @@ const SENDS: u64 = 2_000;
 #[test]
 fn publish_and_notify_allocate_nothing_from_the_first_send() {
     let instance = pair_tests::unique_instance("publish-no-alloc");
+    // Dropped last: removes the instance\'s files, also when the test fails midway.
+    let _domain = bus::DomainGuard::new(&instance).unwrap();
     {
         let node = bus::node(&instance, "plant").unwrap();
         let samples = bus::sample_service(&node, &instance).unwrap();
@@ -69,13 +71,14 @@ fn publish_and_notify_allocate_nothing_from_the_first_send() {
         assert_eq!((got, events), (2 * SENDS, SENDS));
         assert_eq!(allocs, 0, "allocations over {SENDS} sends of each");
     }
-    bus::release_domain(&instance);
 }
 
 #[test]
 fn ipc_service_allocates_one_rc_per_send() {
     // The reason for the flavour: the same send on iceoryx2's own `ipc::Service`.
     let instance = pair_tests::unique_instance("publish-ipc-alloc");
+    // Dropped last: removes the instance\'s files, also when the test fails midway.
+    let _domain = bus::DomainGuard::new(&instance).unwrap();
     {
         let node = NodeBuilder::new()
             .config(&bus::config(&instance).unwrap())
@@ -98,12 +101,13 @@ fn ipc_service_allocates_one_rc_per_send() {
         }
         assert_eq!(allocations() - before, SENDS);
     }
-    bus::release_domain(&instance);
 }
 
 #[test]
 fn lock_step_allocates_only_the_servers_arc_per_request() {
     let instance = pair_tests::unique_instance("request-no-alloc");
+    // Dropped last: removes the instance\'s files, also when the test fails midway.
+    let _domain = bus::DomainGuard::new(&instance).unwrap();
     {
         let node = bus::node(&instance, "plant").unwrap();
         let step = bus::step_service(&node, &instance).unwrap();
@@ -145,5 +149,4 @@ fn lock_step_allocates_only_the_servers_arc_per_request() {
         // (iceoryx2 0.10, `src/port/server.rs`).
         assert_eq!(server_allocs, SENDS, "the server's allocations");
     }
-    bus::release_domain(&instance);
 }

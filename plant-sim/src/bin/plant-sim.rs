@@ -10,18 +10,24 @@ fn main() -> std::process::ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let ok = match plant_sim::cli::run(plant_sim::cli::Cli::parse()) {
-        Ok(()) => true,
-        Err(e) => {
-            eprintln!("plant-sim: error: {e:#}");
-            false
-        }
+    let code = match plant_sim::cli::run(plant_sim::cli::Cli::parse()) {
+        Ok(()) => 0,
+        // Stopped by a signal before it served: 128 + N (the sentence on stderr).
+        Err(e) => match e.downcast_ref::<plant_sim::cli::Signalled>() {
+            Some(s) => {
+                eprintln!("plant-sim: {s}");
+                s.exit_code()
+            }
+            None => {
+                eprintln!("plant-sim: error: {e:#}");
+                1
+            }
+        },
     };
     // A closed stdout pipe ends quietly; a failed write is exit 1.
     bus::stdout::finish();
-    if ok && !bus::stdout::failed() {
-        std::process::ExitCode::SUCCESS
-    } else {
-        std::process::ExitCode::FAILURE
+    if code == 0 && bus::stdout::failed() {
+        return std::process::ExitCode::FAILURE;
     }
+    std::process::ExitCode::from(code)
 }
