@@ -492,3 +492,48 @@ fn a_service_left_half_made_is_said_as_such_and_removed_by_the_next_launch() {
     assert!(!file.exists());
     assert_eq!(domain_entries(&instance), Vec::<std::path::PathBuf>::new());
 }
+
+/// A plant run by another user (uid 65534) while iceoryx2's folder /tmp/iceoryx2 is root's
+/// with mode 0750 (as iceoryx2 makes it): refused with a sentence naming the folder, its owner
+/// and mode and what to do, not iceoryx2's bare `InternalError`; nothing of the instance is
+/// left.
+#[test]
+fn a_plant_of_another_user_is_told_whose_tmp_iceoryx2_it_is() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    use std::os::unix::process::CommandExt;
+    assert!(
+        nix::unistd::geteuid().is_root(),
+        "this test runs a process as another uid: it runs as root (as CI does)"
+    );
+    let instance = unique_instance("other-user");
+    // iceoryx2's folder exists, root's (a node of this process makes it where it is absent).
+    drop(bus::node(&instance, "probe").unwrap());
+    bus::domain::sweep(&instance).unwrap();
+    let root = bus::domain::root_dir();
+    let meta = std::fs::metadata(&root).unwrap();
+    assert_eq!(meta.uid(), 0);
+    let mode = meta.permissions().mode() & 0o7777;
+    assert_eq!(mode & 0o002, 0, "{} is open to everyone", root.display());
+    let dir = scratch_dir(&instance);
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "300ms", ""));
+    let out = Command::new(&binaries().plant_sim)
+        .args(["run", "--instance", &instance, "--config"])
+        .arg(&cfg)
+        .env("RUST_LOG", "warn")
+        .current_dir("/")
+        .uid(65534)
+        .gid(65534)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "{} belongs to uid 0, not to this user (uid 65534), with mode {mode:04o}: iceoryx2 keeps the files of every program's domains there; ask uid 0 to remove it",
+            root.display()
+        )),
+        "{stderr}"
+    );
+    assert_eq!(domain_entries(&instance), Vec::<std::path::PathBuf>::new());
+}

@@ -256,9 +256,13 @@ pub fn scene(instance: &str) -> Scene {
     let ours = my_uid();
     let root = root_dir();
     let foreign_root = std::fs::metadata(&root).ok().and_then(|m| {
-        // Another user's folder that this one cannot write into (root can).
-        let writable = ours == 0 || m.mode() & 0o002 != 0;
-        (m.uid() != ours && !writable)
+        // Another user's folder that this one cannot enter and write into.
+        let usable = nix::unistd::access(
+            &root,
+            nix::unistd::AccessFlags::W_OK | nix::unistd::AccessFlags::X_OK,
+        )
+        .is_ok();
+        (m.uid() != ours && !usable)
             .then(|| (root.display().to_string(), m.uid(), m.mode() & 0o7777))
     });
     Scene {

@@ -530,6 +530,16 @@ pub fn sentence(trouble: Trouble, instance: &str, scene: &Scene) -> String {
     let cleanup = format!(
         "with no process of the instance running, `controller launch --instance {instance}` removes its leftovers (or remove /tmp/iceoryx2/services/rctl_{instance}_*, /tmp/iceoryx2/nodes/rctl_{instance}_* and /dev/shm/rctl_{instance}_*)"
     );
+    // iceoryx2's folder of another user, closed to this one: whatever iceoryx2 says of it
+    // (`InsufficientPermissions`, `InternalError` at a node's creation), that is the cause.
+    if let (Some((root, uid, mode)), Trouble::Permissions | Trouble::Internal | Trouble::NodeId) =
+        (&scene.foreign_root, trouble)
+    {
+        return format!(
+            "{root} belongs to uid {uid}, not to this user (uid {}), with mode {mode:04o}: iceoryx2 keeps the files of every program's domains there; ask uid {uid} to remove it (with no iceoryx2 program running; it is made again by the next one) or to open it to this user, or run as uid {uid}",
+            scene.ours
+        );
+    }
     match trouble {
         Trouble::Incompatible => format!(
             "instance {instance:?} has this service with other message types or settings (made by another build or version of robotctl, or another program; {alive}): stop that process, or use another --instance"
@@ -540,16 +550,10 @@ pub fn sentence(trouble: Trouble, instance: &str, scene: &Scene) -> String {
         Trouble::HalfMade => format!(
             "instance {instance:?} has this service half made or being made by another process ({alive}): stop those processes, then launch again"
         ),
-        Trouble::Permissions => match &scene.foreign_root {
-            Some((root, uid, mode)) => format!(
-                "{root} belongs to uid {uid}, not to this user (uid {}), with mode {mode:04o}: iceoryx2 keeps the files of every program's domains there; ask uid {uid} to remove it (with no iceoryx2 program running; it is made again by the next one) or to open it to this user, or run as uid {uid}",
-                scene.ours
-            ),
-            None => format!(
-                "files of instance {instance:?} in /dev/shm or /tmp/iceoryx2 cannot be opened by this user (uid {}) ({alive}): use another --instance, or run as their owner",
-                scene.ours
-            ),
-        },
+        Trouble::Permissions => format!(
+            "files of instance {instance:?} in /dev/shm or /tmp/iceoryx2 cannot be opened by this user (uid {}) ({alive}): use another --instance, or run as their owner",
+            scene.ours
+        ),
         Trouble::Internal => format!(
             "iceoryx2 failed inside, typically on a damaged file of instance {instance:?} ({} of its files in /dev/shm and /tmp/iceoryx2; {alive}); {cleanup}; or use another --instance",
             scene.files
@@ -772,6 +776,10 @@ mod tests {
         assert_eq!(
             sentence(Trouble::Permissions, "p1", &root),
             "/tmp/iceoryx2 belongs to uid 0, not to this user (uid 1000), with mode 0750: iceoryx2 keeps the files of every program's domains there; ask uid 0 to remove it (with no iceoryx2 program running; it is made again by the next one) or to open it to this user, or run as uid 0"
+        );
+        assert_eq!(
+            sentence(Trouble::Internal, "p1", &root),
+            sentence(Trouble::Permissions, "p1", &root)
         );
         let s = sentence(Trouble::Permissions, "p1", &alone);
         assert!(s.starts_with("files of instance \"p1\" in /dev/shm or /tmp/iceoryx2 cannot be opened by this user (uid 1000)"), "{s}");
