@@ -149,8 +149,14 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let cfg = plant_model::config::load_plant(&config)?;
             bus::check_instance(&instance)?;
             // Dropped last, also by a panic: when the plant's node is gone and no other process
-            // has one of the instance, its files in /dev/shm and /tmp/iceoryx2 are removed.
-            let _domain = bus::DomainGuard::new(&instance)?;
+            // has one of the instance, its files in /dev/shm and /tmp/iceoryx2 are removed. A
+            // spawned plant (`--parent-pid`) leaves that to its daemon, which does it after
+            // reaping the plant (and the next launch after a `kill -9` of the daemon): a plant
+            // still ending when a relaunch's processes start would remove their new files.
+            let _domain = match parent_pid {
+                None => Some(bus::DomainGuard::new(&instance)?),
+                Some(_) => None,
+            };
             let stop = Arc::new(AtomicBool::new(false));
             let signal = Arc::new(std::sync::atomic::AtomicUsize::new(0));
             for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {

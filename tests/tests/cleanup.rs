@@ -395,8 +395,8 @@ fn a_file_of_another_user_under_the_instance_prefix_is_refused_and_left() {
 /// ~150 ms: while they make their iceoryx2 services), then a launch on the same instance: it
 /// recovers on its own (what the killed ones left, half-made services included, is removed
 /// once no process of the instance is alive) and runs to its end, and nothing of the instance
-/// is left. (A `kill -9` of the daemon alone is cleaned by its plant: it stops on its parent's
-/// death and, the last process of the instance, removes the instance's files.)
+/// is left. (After a `kill -9` of the daemon alone its plant stops on its parent's death; a
+/// spawned plant leaves the sweep to its daemon, here to the next launch.)
 #[test]
 fn a_launch_after_kill_9_at_service_creation_recovers_without_manual_cleanup() {
     use std::os::unix::process::CommandExt;
