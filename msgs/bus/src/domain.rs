@@ -1,5 +1,5 @@
 //! What an instance's iceoryx2 domain leaves on the machine, and how it is removed: the
-//! [`DomainGuard`] every process and test of the project holds while it uses an instance, the
+//! [`DomainGuard`] every process (but a spawned plant) and test holds while it uses an instance, the
 //! sweep of an instance's files, the refusal of another user's files, and the live nodes (with
 //! their pids) that the error sentences name.
 //!
@@ -23,7 +23,7 @@
 //! Global, shared by every iceoryx2 domain and user of the machine (never removed here): the
 //! directories `/tmp/iceoryx2`, `/tmp/iceoryx2/nodes`, `/tmp/iceoryx2/services`. The default
 //! domain (prefix `iox2_`, `/dev/shm/iox2_*_global_mgmt`) is not the project's: nothing of the
-//! project uses it (the raw iceoryx2 measurement has a domain of its own, `rawlat-<name>`).
+//! project uses it (the raw iceoryx2 measurement has a domain of its own, `rawlat-<pid>-<n>`).
 
 use crate::error::{BusError, Classify, DomainError, ForeignFile, LiveNode, Scene, sentence};
 use crate::svc::PairService as Svc;
