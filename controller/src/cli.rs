@@ -850,8 +850,19 @@ fn run_pair(
         stay: common.stay,
         record: !common.no_record,
     };
-    let result: LaunchResult =
-        launch(&cfg, &opts).with_context(|| format!("run of instance {instance:?} failed"))?;
+    let result: LaunchResult = match launch(&cfg, &opts) {
+        Ok(r) => r,
+        Err(e) => {
+            // Stopped by a signal before the run: the sentence, and 128 + N.
+            if let Some(code) = e.exit_code() {
+                eprintln!("controller: {e}");
+                return Ok(ExitCode::from(code));
+            }
+            return Err(
+                anyhow::Error::new(e).context(format!("run of instance {instance:?} failed"))
+            );
+        }
+    };
     // The summary reaches stdout whatever happened to the run's files or the plant (its
     // `errors` say what); only a run that could not start has none.
     if common.json {
