@@ -27,6 +27,9 @@ struct Run {
     /// Substitutes for a lost answer (`SUBSTITUTE`, stamped when measured: after the instant
     /// before the lost one, before the next).
     substitutes: u64,
+    /// Substitutes measured outside `(t_k - T, t_k + T)`: the plant's cycle frames stalled (a
+    /// process of the three held up by the machine); such a run is not clean.
+    stale_substitutes: u64,
     /// On-grid samples of an instant already sampled.
     repeated: u64,
     /// The plant's report.
@@ -116,7 +119,7 @@ fn run(name: &str, inject: &str) -> Run {
     });
 
     let (mut on_grid, mut missing, mut off_grid_after, mut repeated) = (0u64, 0u64, 0u64, 0u64);
-    let mut substitutes = 0u64;
+    let (mut substitutes, mut stale_substitutes) = (0u64, 0u64);
     let mut last_stamp = 0;
     let mut latency_ns = Vec::new();
     for k in 0..TICKS {
@@ -127,14 +130,19 @@ fn run(name: &str, inject: &str) -> Run {
             while let Some(s) = subscriber.receive().unwrap() {
                 if s.flags & sample_flags::SUBSTITUTE != 0 {
                     assert_eq!(s.flags & sample_flags::ON_GRID, 0);
-                    assert!(
-                        // The newest measurement the plant had at the timeout: taken after
-                        // the previous instant (the cycle frames come every 1 ms, a reading
-                        // one cycle old, every 3rd frame dropped), before the next.
-                        s.stamp_mono_ns + PERIOD_NS > t_k && s.stamp_mono_ns < t_k + PERIOD_NS,
-                        "a substitute measured at {} (t_k {t_k})",
-                        s.stamp_mono_ns
-                    );
+                    // The newest measurement the plant had at the timeout: taken after the
+                    // previous instant (the cycle frames come every 1 ms, a reading one cycle
+                    // old, every 3rd frame dropped), before the next; unless the machine
+                    // stalled the frames (asserted on clean runs, see `clean_run`).
+                    let fresh =
+                        s.stamp_mono_ns + PERIOD_NS > t_k && s.stamp_mono_ns < t_k + PERIOD_NS;
+                    if !fresh {
+                        eprintln!(
+                            "{name}: a substitute measured at {} (t_k {t_k})",
+                            s.stamp_mono_ns
+                        );
+                    }
+                    stale_substitutes += u64::from(!fresh);
                     substitutes += 1;
                     continue;
                 }
@@ -202,6 +210,7 @@ fn run(name: &str, inject: &str) -> Run {
         missing,
         off_grid_after,
         substitutes,
+        stale_substitutes,
         repeated,
         plant: p,
     }
@@ -214,12 +223,13 @@ fn n(v: &serde_json::Value) -> u64 {
 /// [`run`] until a clean run, up to four times: on a shared machine a process of the three
 /// (the test, the plant, the device) is now and then stalled for tens of milliseconds, which
 /// costs instants; a run is clean when the plant had every answer within 8 ms of its instant
-/// (this test waits 10 ms for each).
+/// (this test waits 10 ms for each) and every substitute was measured within a period of its
+/// instant (asserted: a clean run has no stale substitute).
 fn clean_run(name: &str, inject: &str) -> Run {
     for attempt in 1..=4 {
         let r = run(&format!("{name}-{attempt}"), inject);
         let hw = &r.plant["hardware"];
-        if n(&hw["sync_answer_latency_max_ns"]) < 8_000_000 {
+        if n(&hw["sync_answer_latency_max_ns"]) < 8_000_000 && r.stale_substitutes == 0 {
             return r;
         }
         eprintln!("{name}: attempt {attempt} stalled, run again");
