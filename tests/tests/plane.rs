@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// The X-Y tracker scenario (one table for 60, 100 and 200 ms) in a scratch directory, with
@@ -233,11 +233,18 @@ fn ctl_in(xdg: Option<&Path>, instance: &str, args: &[&str]) -> serde_json::Valu
 }
 
 /// A daemon (`launch --wait`), in the background.
-fn daemon(cfg: &Path, instance: &str, run: &Path, extra: &[&str]) -> Child {
+fn daemon(cfg: &Path, instance: &str, run: &Path, extra: &[&str]) -> pair_tests::Reaped {
     daemon_in(None, cfg, instance, run, extra)
 }
 
-fn daemon_in(xdg: Option<&Path>, cfg: &Path, instance: &str, run: &Path, extra: &[&str]) -> Child {
+/// The daemon, stopped and reaped if the test fails before it waits for it.
+fn daemon_in(
+    xdg: Option<&Path>,
+    cfg: &Path,
+    instance: &str,
+    run: &Path,
+    extra: &[&str],
+) -> pair_tests::Reaped {
     let b = binaries();
     let mut c = Command::new(&b.controller);
     if let Some(x) = xdg {
@@ -253,9 +260,8 @@ fn daemon_in(xdg: Option<&Path>, cfg: &Path, instance: &str, run: &Path, extra: 
         .arg(&b.plant_sim)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+        .stderr(Stdio::piped());
+    pair_tests::Reaped::new(c.spawn().unwrap())
 }
 
 fn socket(instance: &str) -> PathBuf {
@@ -325,7 +331,7 @@ fn real_time_swaps_through_the_control_plane() {
     let r = ctl(&instance, &["set-period", "200ms"]);
     assert_eq!(r["ok"], true, "{r}");
     assert_eq!(r["result"]["period_s"], 0.2);
-    let out = child.wait_with_output().unwrap();
+    let out = child.take().wait_with_output().unwrap();
     assert_ok(&out, "");
     let s: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
@@ -403,7 +409,7 @@ fn flood_run(instance: &str, flood: bool) -> (serde_json::Value, u64) {
         }
         assert!(round > 10);
     }
-    let out = child.wait_with_output().unwrap();
+    let out = child.take().wait_with_output().unwrap();
     assert_ok(&out, "");
     let s: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
@@ -487,7 +493,7 @@ fn another_user_cannot_reach_the_control_plane() {
         "disarmed"
     );
     assert_eq!(ctl_in(x, &instance, &["stop"])["ok"], true);
-    let out = child.wait_with_output().unwrap();
+    let out = child.take().wait_with_output().unwrap();
     assert_ok(&out, "");
     let _ = std::fs::remove_dir_all(&tmp);
 }

@@ -7,7 +7,7 @@ use pair_tests::*;
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 /// The default config (real time, SCHED_FIFO 80 where permitted) in a scratch directory of
@@ -22,13 +22,17 @@ fn default_config(instance: &str) -> PathBuf {
 }
 
 /// `launch --stay` of the default config in the background.
-fn daemon(cfg: &Path, instance: &str) -> Child {
-    launch_command(cfg, instance, &cfg.with_file_name("run"))
-        .arg("--stay")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+/// The daemon, stopped and reaped if the test fails before it waits for it (it holds its final
+/// point with `--stay` until told).
+fn daemon(cfg: &Path, instance: &str) -> pair_tests::Reaped {
+    pair_tests::Reaped::new(
+        launch_command(cfg, instance, &cfg.with_file_name("run"))
+            .arg("--stay")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    )
 }
 
 fn socket(instance: &str) -> PathBuf {
@@ -351,7 +355,7 @@ fn a_stats_flood_past_the_limits_trips_nothing_and_its_refusals_are_counted() {
         })
     });
     assert!(asker.ask(r#"{"id": 5, "req": "stop"}"#).is_some());
-    let out = child.wait_with_output().unwrap();
+    let out = child.take().wait_with_output().unwrap();
     assert_ok(&out, "the daemon after the flood");
     let s = json_stdout(&out);
     assert_eq!(
@@ -394,7 +398,7 @@ fn threads(pid: u32) -> Vec<(String, u32, u32, i64)> {
 fn the_plane_and_the_collector_run_below_both_loops() {
     let instance = unique_instance("plane-prio");
     let cfg = default_config(&instance);
-    let mut child = daemon(&cfg, &instance);
+    let child = daemon(&cfg, &instance);
     let pid = child.id();
     let mut asker = Asker {
         instance: instance.clone(),
@@ -414,12 +418,7 @@ fn the_plane_and_the_collector_run_below_both_loops() {
     let plant_pid = plants[0];
     let plant = threads(plant_pid);
     assert!(asker.ask(r#"{"id": 5, "req": "stop"}"#).is_some());
-    let out = std::mem::replace(
-        &mut child,
-        std::process::Command::new("true").spawn().unwrap(),
-    )
-    .wait_with_output()
-    .unwrap();
+    let out = child.take().wait_with_output().unwrap();
     assert_ok(&out, "the daemon");
     let s = json_stdout(&out);
     eprintln!("daemon threads {daemon:?}; plant threads {plant:?}");
