@@ -74,6 +74,9 @@ pub fn inspect(cfg: &crate::config::PairConfig, file: &Path) -> Result<TableStat
     };
     let hash = design_hash(&cfg.plant, spec)?;
     let (n, m) = (cfg.plant.preset.n_states(), cfg.plant.preset.n_inputs());
+    if std::fs::symlink_metadata(file).is_err_and(|e| e.kind() == std::io::ErrorKind::NotFound) {
+        return Ok(TableStatus::WillDesign("there is no table file yet".into()));
+    }
     Ok(match gain_table::read_file(file) {
         Ok(t) => match t.expect(n, m, &spec.periods_ns, cfg.plant.preset.name(), &hash) {
             Ok(()) => TableStatus::Ready(t),

@@ -405,14 +405,18 @@ fn check_reports_a_table_launch_will_design_and_writes_nothing() {
             let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
             assert_eq!(v["table"]["status"], "launch-will-design", "{v}");
             assert_eq!(v["mode"], "lockstep", "{v}");
+            assert_eq!(v["table"]["reason"], "there is no table file yet", "{v}");
             assert!(
-                v["table"]["reason"]
+                v["table"]["file"]
                     .as_str()
-                    .is_some_and(|r| r.contains("table.rctl")),
+                    .is_some_and(|f| f.ends_with("tables/table.rctl")),
                 "{v}"
             );
         } else {
-            assert!(stdout.contains("launch will design it"), "{stdout}");
+            assert!(
+                stdout.contains("table.rctl: launch will design it (there is no table file yet)"),
+                "{stdout}"
+            );
         }
     }
     let left: Vec<_> = std::fs::read_dir(dir)
