@@ -369,3 +369,33 @@ impl Drop for Reaped {
         let _ = child.wait();
     }
 }
+
+/// A copy of `bin` in `dir` with mode 0755, for a test that runs it as another uid: the
+/// workspace's target directory may be under a directory closed to others (CI's fresh clone
+/// is in a `mktemp -d`, mode 0700).
+pub fn copy_for_other_users(bin: &Path, dir: &Path) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let copy = dir.join(bin.file_name().expect("a binary's file name"));
+    std::fs::copy(bin, &copy).expect("copy the binary");
+    std::fs::set_permissions(&copy, std::fs::Permissions::from_mode(0o755))
+        .expect("make the copy executable");
+    copy
+}
+
+/// `cmd.output()`, again while its freshly written binary is "text file busy": a child forked
+/// meanwhile by another test's thread holds the copy's write descriptor until it execs (the
+/// descriptor is close-on-exec), for a few milliseconds at most.
+pub fn output_when_not_busy(cmd: &mut Command) -> Output {
+    let since = std::time::Instant::now();
+    loop {
+        match cmd.output() {
+            Err(e)
+                if e.kind() == std::io::ErrorKind::ExecutableFileBusy
+                    && since.elapsed() < std::time::Duration::from_secs(5) =>
+            {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            r => return r.expect("run the command"),
+        }
+    }
+}

@@ -517,15 +517,17 @@ fn a_plant_of_another_user_is_told_whose_tmp_iceoryx2_it_is() {
     let dir = scratch_dir(&instance);
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
     let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "300ms", ""));
-    let out = Command::new(&binaries().plant_sim)
-        .args(["run", "--instance", &instance, "--config"])
-        .arg(&cfg)
-        .env("RUST_LOG", "warn")
-        .current_dir("/")
-        .uid(65534)
-        .gid(65534)
-        .output()
-        .unwrap();
+    let plant_sim = pair_tests::copy_for_other_users(&binaries().plant_sim, &dir);
+    let out = pair_tests::output_when_not_busy(
+        Command::new(&plant_sim)
+            .args(["run", "--instance", &instance, "--config"])
+            .arg(&cfg)
+            .env("RUST_LOG", "warn")
+            .current_dir("/")
+            .uid(65534)
+            .gid(65534),
+    );
+    let _ = std::fs::remove_file(&plant_sim);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert!(

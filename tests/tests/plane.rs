@@ -466,16 +466,14 @@ fn another_user_cannot_reach_the_control_plane() {
         .mode();
     assert_eq!((dir_mode & 0o777, sock_mode & 0o777), (0o700, 0o600));
     // The client binary where user nobody can run it (the checkout may be private).
-    let bin = tmp.join("controller");
-    std::fs::copy(&binaries().controller, &bin).unwrap();
-    std::fs::set_permissions(&bin, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let o = Command::new(&bin)
-        .args(["ctl", "--instance", &instance, "status"])
-        .env("XDG_RUNTIME_DIR", &xdg)
-        .uid(65534)
-        .gid(65534)
-        .output()
-        .unwrap();
+    let bin = pair_tests::copy_for_other_users(&binaries().controller, &tmp);
+    let o = pair_tests::output_when_not_busy(
+        Command::new(&bin)
+            .args(["ctl", "--instance", &instance, "status"])
+            .env("XDG_RUNTIME_DIR", &xdg)
+            .uid(65534)
+            .gid(65534),
+    );
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     // Refused by the directory's mode 0700 (connect: permission denied) before SO_PEERCRED.
