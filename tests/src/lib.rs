@@ -399,3 +399,48 @@ pub fn output_when_not_busy(cmd: &mut Command) -> Output {
         }
     }
 }
+
+/// The control-plane socket of an instance (as `controller::plane::socket_path`), under
+/// `xdg` as `XDG_RUNTIME_DIR` when given, else the environment's.
+pub fn socket_in(xdg: Option<&Path>, instance: &str) -> PathBuf {
+    let dir = match xdg
+        .map(|p| p.as_os_str().to_owned())
+        .or(std::env::var_os("XDG_RUNTIME_DIR"))
+    {
+        Some(d) if !d.is_empty() => PathBuf::from(d).join("robotctl"),
+        _ => std::env::temp_dir().join(format!("robotctl-{}", nix::unistd::geteuid().as_raw())),
+    };
+    dir.join(format!("{instance}.sock"))
+}
+
+/// Poll `f` every 10 ms until it holds; fail after `timeout`, naming `what`.
+#[track_caller]
+pub fn wait_for(what: &str, timeout: std::time::Duration, mut f: impl FnMut() -> bool) {
+    let t0 = std::time::Instant::now();
+    while !f() {
+        assert!(t0.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+/// Run a command to its end with `RUST_LOG=warn` and its output captured; one still running
+/// after `limit` (far beyond any refusal) is killed and fails the test.
+pub fn run_to_end(mut cmd: Command, what: &str, limit: std::time::Duration) -> Output {
+    use std::process::Stdio;
+    let mut child = cmd
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
+    let t0 = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            panic!("{what}: still running after {limit:?} instead of refusing");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    child.wait_with_output().unwrap()
+}

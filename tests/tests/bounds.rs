@@ -11,32 +11,11 @@
 
 use pair_tests::*;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output};
+use std::time::Duration;
 
 /// The size limit of a config file (`settings::MAX_CONFIG_BYTES`).
 const MAX_CONFIG_BYTES: u64 = 1 << 20;
-
-/// Run a command to its end with `RUST_LOG=warn`; a command still running after 120 s (far
-/// beyond any refusal: a reader that reads a sparse 3 GB file whole) is killed and fails.
-fn run_to_end(mut cmd: Command, what: &str) -> Output {
-    let mut child = cmd
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
-    let t0 = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if t0.elapsed() > Duration::from_secs(120) {
-            let _ = child.kill();
-            panic!("{what}: still running after 120 s instead of refusing");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    child.wait_with_output().unwrap()
-}
 
 fn controller(args: &[&str]) -> Command {
     let mut c = Command::new(&binaries().controller);
@@ -505,4 +484,10 @@ fn an_input_file_over_its_limit_is_refused_by_its_size() {
             input.display()
         )
     );
+}
+
+/// [`pair_tests::run_to_end`] with 120 s (a reader that read a sparse 3 GB file whole would
+/// take that long).
+fn run_to_end(cmd: Command, what: &str) -> Output {
+    pair_tests::run_to_end(cmd, what, Duration::from_secs(120))
 }

@@ -49,14 +49,6 @@ fn status(instance: &str) -> serde_json::Value {
     ctl(instance, &["status"])["result"].clone()
 }
 
-fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
 fn signal(child: &Child, sig: Signal) {
     kill(Pid::from_raw(child.id() as i32), sig).unwrap();
 }
@@ -115,7 +107,7 @@ fn kill_9_of_the_plant_trips_the_controller_and_a_restarted_plant_runs_again_aft
     let (cfg, run) = scenario(&instance, "2s");
     let mut p1 = plant(&cfg, &instance);
     let c = controller(&cfg, &instance, &run, &["--stay"]);
-    wait_for("running", Duration::from_secs(20), || {
+    pair_tests::wait_for("running", Duration::from_secs(20), || {
         let s = status(&instance);
         s["state"] == "running" && s["counters"]["ticks"].as_u64() > Some(20)
     });
@@ -123,7 +115,7 @@ fn kill_9_of_the_plant_trips_the_controller_and_a_restarted_plant_runs_again_aft
     p1.kill().unwrap(); // SIGKILL
     let _ = p1.wait();
     let killed = Instant::now();
-    wait_for("the trip", Duration::from_secs(5), || {
+    pair_tests::wait_for("the trip", Duration::from_secs(5), || {
         status(&instance)["state"] == "tripped"
     });
     eprintln!(
@@ -139,20 +131,20 @@ fn kill_9_of_the_plant_trips_the_controller_and_a_restarted_plant_runs_again_aft
     );
     // A new plant on the same instance, with no clean-up by hand.
     let p2 = plant(&cfg, &instance);
-    wait_for("the new plant's samples", Duration::from_secs(20), || {
+    pair_tests::wait_for("the new plant's samples", Duration::from_secs(20), || {
         status(&instance)["plant_time_s"].as_f64() < Some(0.5)
     });
     assert_eq!(status(&instance)["state"], "tripped", "latched until arm");
     assert_eq!(ctl(&instance, &["start"])["error"]["code"], "tripped");
     // Arm once the new plant's samples are valid for 3 ticks in a row (from its measured state).
-    wait_for("arm accepted", Duration::from_secs(10), || {
+    pair_tests::wait_for("arm accepted", Duration::from_secs(10), || {
         ctl(&instance, &["arm"])["ok"] == true
     });
-    wait_for("at_start", Duration::from_secs(10), || {
+    pair_tests::wait_for("at_start", Duration::from_secs(10), || {
         status(&instance)["at_start"] == true
     });
     assert_eq!(ctl(&instance, &["start"])["ok"], true);
-    wait_for("the motion's end", Duration::from_secs(20), || {
+    pair_tests::wait_for("the motion's end", Duration::from_secs(20), || {
         let s = status(&instance);
         assert_ne!(s["state"], "tripped", "tripped again: {s}");
         s["state"] == "holding"
@@ -191,7 +183,7 @@ fn kill_9_of_the_controller_stops_the_plant_within_5_command_periods() {
     let (cfg, run) = scenario(&instance, "3s");
     let p = plant(&cfg, &instance);
     let mut c = controller(&cfg, &instance, &run, &[]);
-    wait_for("running", Duration::from_secs(20), || {
+    pair_tests::wait_for("running", Duration::from_secs(20), || {
         let s = status(&instance);
         s["state"] == "running" && s["counters"]["ticks"].as_u64() > Some(20)
     });
@@ -202,7 +194,7 @@ fn kill_9_of_the_controller_stops_the_plant_within_5_command_periods() {
     // The controller's socket stays behind after a kill -9; a new daemon replaces it, and
     // while it is disarmed the tripped plant stays stopped.
     let c2 = controller(&cfg, &instance, &run.with_file_name("run2"), &["--wait"]);
-    wait_for("the new daemon", Duration::from_secs(20), || {
+    pair_tests::wait_for("the new daemon", Duration::from_secs(20), || {
         let s = status(&instance);
         s["state"] == "disarmed" && s["counters"]["ticks"].as_u64() > Some(10)
     });
@@ -237,17 +229,17 @@ fn sigstop_of_the_plant_trips_the_controller_and_the_trip_stays_latched_after_si
     let (cfg, run) = scenario(&instance, "3s");
     let p = plant(&cfg, &instance);
     let c = controller(&cfg, &instance, &run, &["--stay"]);
-    wait_for("running", Duration::from_secs(20), || {
+    pair_tests::wait_for("running", Duration::from_secs(20), || {
         let s = status(&instance);
         s["state"] == "running" && s["counters"]["ticks"].as_u64() > Some(20)
     });
     signal(&p, Signal::SIGSTOP);
-    wait_for("the trip", Duration::from_secs(5), || {
+    pair_tests::wait_for("the trip", Duration::from_secs(5), || {
         status(&instance)["state"] == "tripped"
     });
     signal(&p, Signal::SIGCONT);
     let t = status(&instance)["plant_time_s"].as_f64().unwrap();
-    wait_for("samples again", Duration::from_secs(5), || {
+    pair_tests::wait_for("samples again", Duration::from_secs(5), || {
         status(&instance)["plant_time_s"].as_f64() > Some(t + 0.1)
     });
     assert_eq!(
@@ -271,7 +263,7 @@ fn sigstop_of_the_controller_starts_the_plant_s_controlled_stop_which_stays_latc
     let (cfg, run) = scenario(&instance, "3s");
     let p = plant(&cfg, &instance);
     let c = controller(&cfg, &instance, &run, &["--stay"]);
-    wait_for("running", Duration::from_secs(20), || {
+    pair_tests::wait_for("running", Duration::from_secs(20), || {
         let s = status(&instance);
         s["state"] == "running" && s["counters"]["ticks"].as_u64() > Some(20)
     });
@@ -330,7 +322,7 @@ fn a_hundred_plant_crashes_leave_nothing_behind_and_the_controller_s_descriptors
     let mut p = plant(&cfg, &instance);
     let c = controller(&cfg, &instance, &dir.join("run"), &["--stay"]);
     let restarts = || status(&instance)["counters"]["plant_restarts"].as_u64();
-    wait_for("the pair", Duration::from_secs(30), || {
+    pair_tests::wait_for("the pair", Duration::from_secs(30), || {
         let s = status(&instance);
         s["counters"]["ticks"].as_u64() > Some(0) && s["plant_time_s"].as_f64() > Some(0.05)
     });
@@ -345,7 +337,7 @@ fn a_hundred_plant_crashes_leave_nothing_behind_and_the_controller_s_descriptors
         let _ = p.wait();
         p = plant(&cfg, &instance);
         // The controller sees the new plant's samples (their sequence begins again).
-        wait_for(
+        pair_tests::wait_for(
             &format!("plant {i}'s samples"),
             Duration::from_secs(30),
             || {
@@ -400,7 +392,7 @@ fn a_hundred_controller_crashes_leave_nothing_behind_and_the_plant_s_descriptors
         s["counters"]["ticks"].as_u64() > Some(2)
     };
     let mut c = controller(&cfg, &instance, &dir.join("run"), &["--wait"]);
-    wait_for("the pair", Duration::from_secs(30), || up(&instance));
+    pair_tests::wait_for("the pair", Duration::from_secs(30), || up(&instance));
     let start = resources(&instance, &p);
     eprintln!(
         "cycles: at the start {} domain entries, {} plant descriptors",
@@ -411,7 +403,7 @@ fn a_hundred_controller_crashes_leave_nothing_behind_and_the_plant_s_descriptors
         c.kill().unwrap(); // SIGKILL
         let _ = c.wait();
         c = controller(&cfg, &instance, &dir.join(format!("run{i}")), &["--wait"]);
-        wait_for(&format!("controller {i}"), Duration::from_secs(30), || {
+        pair_tests::wait_for(&format!("controller {i}"), Duration::from_secs(30), || {
             up(&instance)
         });
     }

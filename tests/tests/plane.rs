@@ -265,26 +265,7 @@ fn daemon_in(
 }
 
 fn socket(instance: &str) -> PathBuf {
-    socket_in(None, instance)
-}
-
-fn socket_in(xdg: Option<&Path>, instance: &str) -> PathBuf {
-    let dir = match xdg
-        .map(|p| p.as_os_str().to_owned())
-        .or(std::env::var_os("XDG_RUNTIME_DIR"))
-    {
-        Some(d) if !d.is_empty() => PathBuf::from(d).join("robotctl"),
-        _ => std::env::temp_dir().join(format!("robotctl-{}", nix::unistd::geteuid().as_raw())),
-    };
-    dir.join(format!("{instance}.sock"))
-}
-
-fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    pair_tests::socket_in(None, instance)
 }
 
 fn status(instance: &str) -> serde_json::Value {
@@ -300,10 +281,10 @@ fn real_time_swaps_through_the_control_plane() {
     let cfg = xy_scenario(&instance, true, "100ms", "");
     let run = cfg.with_file_name("swapped-rt");
     let child = daemon(&cfg, &instance, &run, &["--wait"]);
-    wait_for("the socket", Duration::from_secs(20), || {
+    pair_tests::wait_for("the socket", Duration::from_secs(20), || {
         socket(&instance).exists()
     });
-    wait_for("the loop", Duration::from_secs(20), || {
+    pair_tests::wait_for("the loop", Duration::from_secs(20), || {
         // `arm` needs 3 valid samples (controller.faults.arm_after_samples).
         ctl(&instance, &["status"])["result"]["counters"]["ticks"].as_u64() > Some(5)
     });
@@ -318,7 +299,7 @@ fn real_time_swaps_through_the_control_plane() {
     assert_eq!(r["error"]["code"], "unavailable_period", "{r}");
     assert!(r["error"]["message"].as_str().unwrap().contains("60ms"));
     assert_eq!(ctl(&instance, &["arm"])["ok"], true);
-    wait_for("at_start", Duration::from_secs(10), || {
+    pair_tests::wait_for("at_start", Duration::from_secs(10), || {
         status(&instance)["at_start"] == true
     });
     let r = ctl(&instance, &["start"]);
@@ -368,12 +349,12 @@ fn flood_run(instance: &str, flood: bool) -> (serde_json::Value, u64) {
     let cfg = xy_scenario(instance, true, "60ms", "");
     let run = cfg.with_file_name(format!("flood-{flood}"));
     let child = daemon(&cfg, instance, &run, &[]);
-    wait_for("the socket", Duration::from_secs(20), || {
+    pair_tests::wait_for("the socket", Duration::from_secs(20), || {
         socket(instance).exists()
     });
     let mut errors = 0u64;
     if flood {
-        wait_for("running", Duration::from_secs(20), || {
+        pair_tests::wait_for("running", Duration::from_secs(20), || {
             status(instance)["state"] == "running"
         });
         let mut conn = BufReader::new(UnixStream::connect(socket(instance)).unwrap());
@@ -453,14 +434,14 @@ fn another_user_cannot_reach_the_control_plane() {
     let cfg = xy_scenario(&instance, true, "100ms", "");
     let run = cfg.with_file_name("uid-run");
     let child = daemon_in(Some(&xdg), &cfg, &instance, &run, &["--wait"]);
-    wait_for("the socket", Duration::from_secs(20), || {
-        socket_in(Some(&xdg), &instance).exists()
+    pair_tests::wait_for("the socket", Duration::from_secs(20), || {
+        pair_tests::socket_in(Some(&xdg), &instance).exists()
     });
     let dir_mode = std::fs::metadata(xdg.join("robotctl"))
         .unwrap()
         .permissions()
         .mode();
-    let sock_mode = std::fs::metadata(socket_in(Some(&xdg), &instance))
+    let sock_mode = std::fs::metadata(pair_tests::socket_in(Some(&xdg), &instance))
         .unwrap()
         .permissions()
         .mode();
@@ -483,7 +464,7 @@ fn another_user_cannot_reach_the_control_plane() {
     );
     // The owner still gets in.
     let x = Some(xdg.as_path());
-    wait_for("the loop", Duration::from_secs(20), || {
+    pair_tests::wait_for("the loop", Duration::from_secs(20), || {
         ctl_in(x, &instance, &["status"])["result"]["counters"]["ticks"].as_u64() > Some(0)
     });
     assert_eq!(

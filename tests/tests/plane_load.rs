@@ -8,7 +8,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The default config (real time, SCHED_FIFO 80 where permitted) in a scratch directory of
 /// the test's own (its table designed there).
@@ -33,22 +33,6 @@ fn daemon(cfg: &Path, instance: &str) -> pair_tests::Reaped {
             .spawn()
             .unwrap(),
     )
-}
-
-fn socket(instance: &str) -> PathBuf {
-    let dir = match std::env::var_os("XDG_RUNTIME_DIR") {
-        Some(d) if !d.is_empty() => PathBuf::from(d).join("robotctl"),
-        _ => std::env::temp_dir().join(format!("robotctl-{}", nix::unistd::geteuid().as_raw())),
-    };
-    dir.join(format!("{instance}.sock"))
-}
-
-fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// One connection to the daemon.
@@ -166,10 +150,10 @@ fn a_stats_flood_past_the_limits_trips_nothing_and_its_refusals_are_counted() {
         instance: instance.clone(),
         refused: 0,
     };
-    wait_for("the socket", Duration::from_secs(60), || {
+    pair_tests::wait_for("the socket", Duration::from_secs(60), || {
         socket(&instance).exists()
     });
-    wait_for(
+    pair_tests::wait_for(
         "the loop and a stats snapshot",
         Duration::from_secs(30),
         || {
@@ -283,7 +267,7 @@ fn a_stats_flood_past_the_limits_trips_nothing_and_its_refusals_are_counted() {
 
     // A normal `status` answers once the flood's connections are closed; the pair is fine.
     let mut st = serde_json::Value::Null;
-    wait_for(
+    pair_tests::wait_for(
         "the flood's connections to close",
         Duration::from_secs(10),
         || match asker.status() {
@@ -305,7 +289,7 @@ fn a_stats_flood_past_the_limits_trips_nothing_and_its_refusals_are_counted() {
     assert_eq!(one.ok + one.refused, ONE_CONNECTION_LINES as u64);
     let refused = refused + one.refused;
     let daemon_wide = daemon_wide + one.daemon_wide;
-    wait_for(
+    pair_tests::wait_for(
         "the connection to close",
         Duration::from_secs(10),
         || match asker.status() {
@@ -348,7 +332,7 @@ fn a_stats_flood_past_the_limits_trips_nothing_and_its_refusals_are_counted() {
     );
 
     // The motion runs to its end (holding: `--stay`), then `stop`.
-    wait_for("the end of the motion", Duration::from_secs(30), || {
+    pair_tests::wait_for("the end of the motion", Duration::from_secs(30), || {
         asker.status().is_some_and(|s| {
             assert_ne!(s["state"], "tripped", "{s}");
             s["state"] == "holding"
@@ -404,10 +388,10 @@ fn the_plane_and_the_collector_run_below_both_loops() {
         instance: instance.clone(),
         refused: 0,
     };
-    wait_for("the socket", Duration::from_secs(60), || {
+    pair_tests::wait_for("the socket", Duration::from_secs(60), || {
         socket(&instance).exists()
     });
-    wait_for("the loop", Duration::from_secs(30), || {
+    pair_tests::wait_for("the loop", Duration::from_secs(30), || {
         asker
             .status()
             .is_some_and(|s| s["counters"]["ticks"].as_u64() > Some(5))
@@ -460,4 +444,9 @@ fn the_plane_and_the_collector_run_below_both_loops() {
             assert_eq!((t.2, t.3), (0, 0), "{t:?}");
         }
     }
+}
+
+/// The control-plane socket of an instance.
+fn socket(instance: &str) -> PathBuf {
+    pair_tests::socket_in(None, instance)
 }

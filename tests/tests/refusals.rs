@@ -14,15 +14,6 @@ use std::time::{Duration, Instant};
 /// Where iceoryx2 keeps its services and nodes (its built-in default config).
 const ICEORYX2_ROOT: &str = "/tmp/iceoryx2";
 
-/// The control-plane socket of an instance (as `controller::plane::socket_path`).
-fn socket(instance: &str) -> PathBuf {
-    let dir = match std::env::var_os("XDG_RUNTIME_DIR") {
-        Some(d) if !d.is_empty() => PathBuf::from(d).join("robotctl"),
-        _ => std::env::temp_dir().join(format!("robotctl-{}", nix::unistd::geteuid().as_raw())),
-    };
-    dir.join(format!("{instance}.sock"))
-}
-
 /// Every file under `dir` whose name or contents mention `needle`.
 fn files_mentioning(dir: &Path, needle: &str) -> Vec<PathBuf> {
     let mut found = Vec::new();
@@ -57,26 +48,6 @@ fn marking_plant(dir: &Path) -> (PathBuf, PathBuf) {
     .unwrap();
     std::fs::set_permissions(&bin, std::fs::Permissions::from_mode(0o755)).unwrap();
     (bin, mark)
-}
-
-/// Run a command to its end; a hang (far beyond any refusal) kills it and fails the test.
-fn run_to_end(mut cmd: Command, what: &str) -> Output {
-    let mut child = cmd
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
-    let t0 = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if t0.elapsed() > Duration::from_secs(300) {
-            let _ = child.kill();
-            panic!("{what}: still running after 300 s instead of refusing");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
 }
 
 /// `controller launch` (and, with `also_run`, `controller run`) on `config`: each exits
@@ -891,4 +862,14 @@ fn each_bad_control_plane_request_is_refused_and_the_daemon_goes_on() {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// [`pair_tests::run_to_end`] with 300 s: a hang, far beyond any refusal.
+fn run_to_end(cmd: Command, what: &str) -> Output {
+    pair_tests::run_to_end(cmd, what, Duration::from_secs(300))
+}
+
+/// The control-plane socket of an instance.
+fn socket(instance: &str) -> PathBuf {
+    pair_tests::socket_in(None, instance)
 }

@@ -6,7 +6,7 @@
 use pair_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The X-Y tracker (one table for 60, 100 and 200 ms) in a real-time plant started apart from
 /// the controller, displaced from the motion's start (an approach first), with swaps to 60 ms
@@ -78,14 +78,6 @@ fn ctl(instance: &str, args: &[&str]) -> serde_json::Value {
         .unwrap_or(serde_json::Value::Null)
 }
 
-fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
 /// One trace row: (phase, plant time s, sample seq, period s, tick instant, sample stamp).
 type Row = (String, f64, u64, f64, u64, u64);
 
@@ -148,14 +140,14 @@ fn every_fresh_sample_is_stamped_with_the_instant_of_the_tick_that_uses_it() {
             .unwrap(),
     ));
     // Through the approach and the motion's swaps to the hold, then a plant restart.
-    wait_for("the hold after the motion", Duration::from_secs(60), || {
+    pair_tests::wait_for("the hold after the motion", Duration::from_secs(60), || {
         ctl(&instance, &["status"])["result"]["state"] == "holding"
     });
     std::thread::sleep(Duration::from_millis(500));
     drop(p1.0.take().map(|mut p| p.kill().map(|()| p.wait())));
     std::thread::sleep(Duration::from_millis(300));
     let mut p2 = Reaped(Some(plant(&cfg, &instance)));
-    wait_for("the new plant's samples", Duration::from_secs(20), || {
+    pair_tests::wait_for("the new plant's samples", Duration::from_secs(20), || {
         ctl(&instance, &["status"])["result"]["plant_time_s"].as_f64() < Some(0.5)
     });
     // A second of the new plant (the tracker holding the final point from its state).
