@@ -448,31 +448,26 @@ fn check_sized<const NX: usize, const NU: usize>(
     cfg: &PairConfig,
 ) -> Result<CheckReport, LaunchError> {
     plant_sim::process::validate(&cfg.plant).map_err(LaunchError::PlantSetup)?;
+    use crate::tables::TableStatus;
     let table = match &cfg.controller.schedule {
-        ScheduleConfig::Setpoint(_) => None,
+        ScheduleConfig::Setpoint(_) => {
+            prepare_sized::<NX, NU>(cfg, None, false)?;
+            None
+        }
         ScheduleConfig::Table { file, .. } => {
-            Some((file.clone(), crate::tables::inspect(cfg, file)?))
+            let found = match crate::tables::inspect(cfg, file)? {
+                TableStatus::Ready(t) => {
+                    prepare_sized::<NX, NU>(cfg, Some(&t), false)?;
+                    TableCheck::Ready {
+                        periods_ns: t.periods.iter().map(|p| p.period_ns).collect(),
+                    }
+                }
+                TableStatus::WillDesign(why) => TableCheck::WillDesign(why),
+            };
+            Some((file.clone(), found))
         }
     };
-    let status = match &table {
-        None => None,
-        Some((file, crate::tables::TableStatus::Ready(t))) => {
-            prepare_sized::<NX, NU>(cfg, Some(t), false)?;
-            Some((
-                file.clone(),
-                TableCheck::Ready {
-                    periods_ns: t.periods.iter().map(|p| p.period_ns).collect(),
-                },
-            ))
-        }
-        Some((file, crate::tables::TableStatus::WillDesign(why))) => {
-            Some((file.clone(), TableCheck::WillDesign(why.clone())))
-        }
-    };
-    if table.is_none() {
-        prepare_sized::<NX, NU>(cfg, None, false)?;
-    }
-    Ok(CheckReport { table: status })
+    Ok(CheckReport { table })
 }
 
 fn launch_sized<const NX: usize, const NU: usize>(
