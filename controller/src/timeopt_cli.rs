@@ -3,7 +3,10 @@
 //!
 //! - `trajopt --model <preset> --x0 a,b,c,d --xf ... --intervals N [--bounds b1,b2]
 //!   [--vmax v1,v2] [--substeps S] [--periods 70ms,...] [--out FILE] --json`: control
-//!   parameterization; JSON `{"t_final", "u", "terminal_error", "iterations", "seconds", ...}`.
+//!   parameterization by the default strategy ([`design::timeopt::best`]: homotopy in N,
+//!   starts from the bang-bang search's switch structures, the best feasible kept); JSON
+//!   `{"t_final", "u", "terminal_error", "iterations", "seconds", "converged", "starts", ...}`
+//!   (`iterations` and `seconds` of the whole strategy, `starts` its SQP runs).
 //!   With `--periods` the minimum-time solution is re-planned on the common final time
 //!   ([`super::reference`]) and that reference is what `--out` writes (and `"reference"`
 //!   reports).
@@ -21,7 +24,8 @@ use anyhow::Context;
 use clap::Args;
 use design::timeopt::Transfer;
 use design::timeopt::bangbang::{self, BangBangOptions, Pattern};
-use design::timeopt::param::{self, InitialGuess, ParamOptions};
+use design::timeopt::best::{self, BestOptions};
+use design::timeopt::param::ParamOptions;
 use design::timeopt::pmp::{self, PmpOptions};
 use design::timeopt::reference;
 use design::trajectory::{Trajectory, TrajectoryMeta};
@@ -218,7 +222,16 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         "trajopt: {} intervals x {} sub-steps ...",
         opt.intervals, opt.substeps
     ));
-    let sol = param::solve(model, &tr, &opt, &InitialGuess::Default)?;
+    let best = best::solve_best(
+        model,
+        &tr,
+        &BestOptions {
+            param: opt.clone(),
+            ..BestOptions::default()
+        },
+    )?;
+    let starts = best.attempts.len();
+    let sol = best.solution;
     let mut out = json!({
         "t_final": sol.t_final_s,
         "u": rows(&sol.u),
@@ -232,6 +245,7 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         "substeps": opt.substeps,
         "bounds": bounds,
         "max_velocity": sol.max_velocity,
+        "starts": starts,
     });
     let chosen = match &args.periods {
         Some(p) => {

@@ -6,6 +6,9 @@
 //!   `N` equal intervals of `t_f / N`, `min t_f` subject to `x(t_f) = x_f`, the bounds and
 //!   optional joint-velocity bounds; exact gradients by forward sensitivities of the RK4 map
 //!   ([`sens`]); a small SQP ([`sqp`]) with `clarabel` QP subproblems.
+//! - [`best`]: the default strategy of the parameterization (issue 22): homotopy in `N`
+//!   (5 → 10 → 20), starts from the rungs' switch structures refined by the bang-bang search,
+//!   the best feasible run kept; what `trajopt` runs.
 //! - [`bangbang`]: bang-bang search (section V): switching times and `t_f` such that
 //!   `x(t_f) = x_f`, by Levenberg-Marquardt on the exact switch-time sensitivities, and with more
 //!   unknowns than states `min t_f` by the same SQP.
@@ -59,8 +62,8 @@
 //! | A1, 1.5 rad | 1.235 s | 1.22340 s | **satisfied** |
 //! | B0, (0.76, -2 pi), switches 3, 1 | 0.975 s; 0.191, 0.4873, 0.784; 0.4873; satisfies | 0.97681 s; 0.1900, 0.4884, 0.7868; 0.4884 | satisfied (rank 4/5, consistent) |
 //! | B0 with (A6) friction | 0.976 s, fails | 0.97696 s | fails (residual 7e-4, mismatch 0.016 near the third u1 switch); joint 1 reverses at 0.38 and 0.60 s |
-//! | parameterization, 0.975 | 1.095 s | 1.09607 s from the default start (not converged within the iteration cap); 1.08504 s seeded with the bang-bang control (21 iterations) | |
-//! | parameterization, 1.5 | 1.225 s | 1.22436 s (default start) | |
+//! | parameterization, 0.975 | 1.095 s | 1.08504 s by the default strategy ([`best`], converged, 0.22 s); the plain default start of [`param::solve`] ends at 1.08898 s (not converged, 2028 iterations, 3.7 s) | |
+//! | parameterization, 1.5 | 1.225 s | 1.22436 s (default strategy, 0.40 s) | |
 //!
 //! Where this disagrees with the thesis, the reason: for `p + 1 > n` unknowns the search here
 //! *minimizes* `t_f` over the solutions of `x(t_f) = x_f`; at such a minimum the first-order
@@ -91,6 +94,7 @@
 
 pub mod adaptive;
 pub mod bangbang;
+pub mod best;
 pub mod param;
 pub mod pmp;
 pub mod reference;

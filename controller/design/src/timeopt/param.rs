@@ -313,13 +313,7 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     guess: &InitialGuess<NU>,
 ) -> Result<ParamSolution<NX, NU>, TimeOptError> {
     let start = Instant::now();
-    tr.validate()?;
-    validate(opt, NX)?;
-    if model.impact().is_some() {
-        return Err(TimeOptError::Invalid(
-            "models with impacts are not supported by the sensitivities".into(),
-        ));
-    }
+    check(model, tr, opt)?;
     let n = opt.intervals;
     let (u0, tf0, starts): (Vec<SVector<f64, NU>>, f64, Vec<f64>) = match guess {
         InitialGuess::Default => {
@@ -390,17 +384,8 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
                 Err(e) => return Err(e),
             }
         }
-        let r = match sqp::solve(&mut nlp, &p0, &opt.sqp) {
-            Ok(mut r) => {
-                if r.eval.violation_inf() < 1e-4 {
-                    let (p, e) = sqp::polish_feasibility(&mut nlp, &r.p, &r.eval, 20)?;
-                    r.p = p;
-                    r.eval = e;
-                }
-                r
-            }
-            Err(TimeOptError::Qp(_) | TimeOptError::NotConverged(_)) => continue,
-            Err(e) => return Err(e),
+        let Some(r) = run_sqp(&mut nlp, &p0, &opt.sqp)? else {
+            continue;
         };
         iterations += r.iterations;
         let feasible = r.eval.violation_inf() <= 1e-7;
@@ -441,6 +426,125 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
         })
         .collect();
     finish(model, tr, opt, tf, u, iterations, r.converged, start)
+}
+
+/// One SQP run from `p0`, its end polished to feasibility when it stopped close to it; `None`
+/// when the QP subproblems or the simulation failed (a start that leads nowhere).
+fn run_sqp(
+    nlp: &mut dyn Nlp,
+    p0: &DVector<f64>,
+    opt: &SqpOptions,
+) -> Result<Option<sqp::SqpResult>, TimeOptError> {
+    match sqp::solve(nlp, p0, opt) {
+        Ok(mut r) => {
+            if r.eval.violation_inf() < 1e-4 {
+                let (p, e) = sqp::polish_feasibility(nlp, &r.p, &r.eval, 20)?;
+                r.p = p;
+                r.eval = e;
+            }
+            Ok(Some(r))
+        }
+        Err(TimeOptError::Qp(_) | TimeOptError::NotConverged(_)) => Ok(None),
+        Err(e) => Err(e),
+    }
+}
+
+/// The end of one free-final-time SQP run of [`run_from`].
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Run<const NU: usize> {
+    /// Scaled inputs `u_i / b_i` per interval.
+    pub u_scaled: Vec<SVector<f64, NU>>,
+    pub t_final_s: f64,
+    /// `max(|c_eq|_inf, max c_in)` at the end.
+    pub violation: f64,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+/// The violation a [`Run`] may have to count as feasible (as [`solve`]'s).
+pub(crate) const FEASIBLE: f64 = 1e-7;
+
+/// One SQP run of the free-final-time problem (`opt.fixed_t_final_s` must be `None`) from the
+/// scaled inputs `u_scaled` (one per interval, clamped into `[-1, 1]`) and `tf_start`, with
+/// `t_f` bounded by `tf_bounds`. `None`: the run failed in its QP subproblems.
+pub(crate) fn run_from<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    tr: &Transfer<NX, NU>,
+    opt: &ParamOptions,
+    u_scaled: &[SVector<f64, NU>],
+    tf_start: f64,
+    tf_bounds: (f64, f64),
+) -> Result<Option<Run<NU>>, TimeOptError> {
+    let n = opt.intervals;
+    debug_assert!(opt.fixed_t_final_s.is_none() && u_scaled.len() == n);
+    let mut nlp = ParamNlp {
+        model,
+        tr,
+        opt,
+        tf_bounds,
+    };
+    let mut p0 = DVector::zeros(n * NU + 1);
+    for (k, uk) in u_scaled.iter().enumerate() {
+        for i in 0..NU {
+            p0[k * NU + i] = uk[i].clamp(-1.0, 1.0);
+        }
+    }
+    p0[n * NU] = tf_start;
+    Ok(run_sqp(&mut nlp, &p0, &opt.sqp)?.map(|r| Run {
+        u_scaled: (0..n)
+            .map(|k| SVector::<f64, NU>::from_fn(|i, _| r.p[k * NU + i]))
+            .collect(),
+        t_final_s: r.p[n * NU],
+        violation: r.eval.violation_inf(),
+        iterations: r.iterations,
+        converged: r.converged,
+    }))
+}
+
+/// The solution of a run: the inputs unscaled, clamped into the bounds, and [`finish`]ed.
+pub(crate) fn solution_of<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    tr: &Transfer<NX, NU>,
+    opt: &ParamOptions,
+    run: &Run<NU>,
+    iterations: usize,
+    start: Instant,
+) -> Result<ParamSolution<NX, NU>, TimeOptError> {
+    let u = run
+        .u_scaled
+        .iter()
+        .map(|s| {
+            SVector::<f64, NU>::from_fn(|i, _| {
+                (s[i] * tr.bounds[i]).clamp(-tr.bounds[i], tr.bounds[i])
+            })
+        })
+        .collect();
+    finish(
+        model,
+        tr,
+        opt,
+        run.t_final_s,
+        u,
+        iterations,
+        run.converged,
+        start,
+    )
+}
+
+/// Check a problem's options and transfer as [`solve`] does.
+pub(crate) fn check<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    tr: &Transfer<NX, NU>,
+    opt: &ParamOptions,
+) -> Result<(), TimeOptError> {
+    tr.validate()?;
+    validate(opt, NX)?;
+    if model.impact().is_some() {
+        return Err(TimeOptError::Invalid(
+            "models with impacts are not supported by the sensitivities".into(),
+        ));
+    }
+    Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]

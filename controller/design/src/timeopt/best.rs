@@ -1,0 +1,832 @@
+//! The default strategy of the control parameterization (issue 22, item 1): the best `t_f` of
+//! the piecewise-constant problem whatever the start, from several structured starts, keeping
+//! the best feasible solution.
+//!
+//! 1. **Homotopy in N.** The ladder `N_0 < N_1 < ... < N` with `N_j = ceil(N / 2^(J - j))` and
+//!    `N_0 >= coarsest` (5 → 10 → 20 for `N = 20`): the coarsest problem from the default
+//!    multi-start of [`param::solve`] (cheap: `N_0 m + 1` variables), each finer one seeded by
+//!    the last solution's input resampled onto its grid (overlap averages; with nested grids the
+//!    same control, so the seed is feasible at the coarse `t_f`, which bounds the finer optimum
+//!    from above).
+//! 2. **Switch structures.** Each rung's solution read as a bang-bang structure (initial signs,
+//!    switch counts, switch times from where each input changes sign, partial intervals read as
+//!    the fraction of the interval before the switch); each distinct structure refined by the
+//!    bang-bang search ([`bangbang::solve`] from those switch times), and its control's interval
+//!    averages ([`bangbang::BangBangSolution::mean_input`]) on the `N` grid a start at `N`.
+//! 3. The best feasible of the runs at `N` is the solution; if none is feasible, the plain
+//!    [`param::solve`] from the default guess at `N` (the old behaviour) decides.
+//!
+//! Every run's end is recorded in [`BestSolution::attempts`].
+
+use crate::timeopt::bangbang::{self, BangBangOptions, MAX_SWITCHES, Pattern};
+use crate::timeopt::param::{
+    self, FEASIBLE, InitialGuess, ParamOptions, ParamSolution, Run, run_from, solution_of,
+};
+use crate::timeopt::sqp::SqpOptions;
+use crate::timeopt::{TimeOptError, Transfer};
+use nalgebra::SVector;
+use plant_model::model::Dynamics;
+use std::time::Instant;
+
+/// Options of [`solve_best`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct BestOptions {
+    /// The problem at its final `N` (`fixed_t_final_s` must be `None`).
+    pub param: ParamOptions,
+    /// The fewest intervals of the homotopy's coarsest rung.
+    pub coarsest: usize,
+    /// Start from the switch structures of the rungs, refined by the bang-bang search.
+    pub bang_bang: bool,
+    /// The longest RK4 step of that bang-bang search (s).
+    pub bang_bang_step_s: f64,
+    /// The most switches (all inputs) of a structure worth a bang-bang search.
+    pub max_switches: usize,
+    /// The SQP iteration cap of every run but the last: each start of the coarsest rung's
+    /// multi-start, each finer rung, each start at `N` (the rungs need only show the structure,
+    /// the starts at `N` only which is best); the best run at `N`, if it has not converged, is
+    /// continued with `param.sqp.max_iterations`.
+    pub rung_max_iterations: usize,
+    /// The initial l1 penalty of every SQP run of the strategy (instead of `param.sqp.rho`):
+    /// near the multipliers of the terminal constraints (`d t_f / d x_f`, order 1 for the
+    /// arms), so that the trust region is not held small by the violation a step makes.
+    pub rho: f64,
+}
+
+impl Default for BestOptions {
+    fn default() -> Self {
+        Self {
+            param: ParamOptions::default(),
+            coarsest: 5,
+            bang_bang: true,
+            bang_bang_step_s: 2e-3,
+            max_switches: 8,
+            rung_max_iterations: 60,
+            rho: 1.0,
+        }
+    }
+}
+
+/// Where a run of the strategy started.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Start<const NU: usize> {
+    /// [`param::solve`] from the default guess (its own multi-start).
+    Default,
+    /// The previous rung's solution with this many intervals, resampled.
+    Refined { from_intervals: usize },
+    /// A bang-bang control of this structure and final time, averaged over the intervals.
+    BangBang {
+        pattern: Pattern<NU>,
+        t_final_s: f64,
+    },
+    /// The best of the runs above at `N`, continued with the full iteration cap.
+    Continued,
+}
+
+/// One run of the strategy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Attempt<const NU: usize> {
+    pub start: Start<NU>,
+    pub intervals: usize,
+    /// The final time reached, `None` where the run ended infeasible or failed.
+    pub t_final_s: Option<f64>,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+/// One bang-bang search of the strategy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Search<const NU: usize> {
+    pub pattern: Pattern<NU>,
+    /// Whether the switch times came from a rung (`false`: the search's own multi-start).
+    pub from_rung: bool,
+    /// The bang-bang final time, `None` where the search found no transfer.
+    pub t_final_s: Option<f64>,
+    pub iterations: usize,
+}
+
+/// The strategy's solution and every run it made.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BestSolution<const NX: usize, const NU: usize> {
+    /// The best feasible solution at `N`; its `iterations` and `seconds` cover the whole
+    /// strategy.
+    pub solution: ParamSolution<NX, NU>,
+    pub attempts: Vec<Attempt<NU>>,
+    pub searches: Vec<Search<NU>>,
+}
+
+/// The homotopy's numbers of intervals, increasing, ending at `n`.
+pub fn ladder(n: usize, coarsest: usize) -> Vec<usize> {
+    let mut out = vec![n];
+    let mut m = n;
+    while m.div_ceil(2) >= coarsest.max(1) && m > 1 {
+        m = m.div_ceil(2);
+        out.push(m);
+    }
+    out.reverse();
+    out
+}
+
+/// A piecewise-constant input on `u.len()` equal intervals resampled onto `n` equal intervals of
+/// the same span: each new interval the average over its overlap with the old ones.
+pub fn resample<const NU: usize>(u: &[SVector<f64, NU>], n: usize) -> Vec<SVector<f64, NU>> {
+    let m = u.len();
+    if m == 0 {
+        return vec![SVector::zeros(); n];
+    }
+    (0..n)
+        .map(|j| {
+            // The new interval [j, j + 1) / n in units of the old intervals: [a, b) * m / n.
+            let (a, b) = (
+                j as f64 * m as f64 / n as f64,
+                (j + 1) as f64 * m as f64 / n as f64,
+            );
+            let mut acc = SVector::<f64, NU>::zeros();
+            let first = (a.floor() as usize).min(m - 1);
+            let last = ((b.ceil() as usize).max(first + 1)).min(m);
+            for (k, uk) in u.iter().enumerate().take(last).skip(first) {
+                let w = (b.min((k + 1) as f64) - a.max(k as f64)).max(0.0);
+                acc += uk * w;
+            }
+            acc / (b - a)
+        })
+        .collect()
+}
+
+/// A piecewise-constant input (scaled, in `[-1, 1]`, on `N` intervals of `t_f / N`) read as a
+/// bang-bang structure: the initial sign of each input (its first clearly non-zero interval;
+/// `+` if none), and a switch wherever the sign changes, at the boundary between two saturated
+/// intervals, inside a partial interval where the average puts it, or in the middle of the
+/// intervals near zero between the two signs.
+pub fn structure<const NU: usize>(
+    u_scaled: &[SVector<f64, NU>],
+    t_final_s: f64,
+) -> (Pattern<NU>, Vec<Vec<f64>>) {
+    let n = u_scaled.len();
+    let h = t_final_s / n.max(1) as f64;
+    let mut signs = SVector::<f64, NU>::from_element(1.0);
+    let mut switches = [0usize; NU];
+    let mut times = Vec::with_capacity(NU);
+    for i in 0..NU {
+        let sign = |v: f64| {
+            if v > 1e-3 {
+                1.0
+            } else if v < -1e-3 {
+                -1.0
+            } else {
+                0.0
+            }
+        };
+        let marked: Vec<(usize, f64)> = (0..n)
+            .map(|k| (k, sign(u_scaled[k][i])))
+            .filter(|&(_, s)| s != 0.0)
+            .collect();
+        if let Some(&(_, s0)) = marked.first() {
+            signs[i] = s0;
+        }
+        let mut ti = Vec::new();
+        for w in marked.windows(2) {
+            let ((j, a), (l, b)) = (w[0], w[1]);
+            if a == b {
+                continue;
+            }
+            let partial = |v: f64| v.abs() < 1.0 - 1e-6;
+            let t = if l > j + 1 {
+                0.5 * h * (j + 1 + l) as f64
+            } else if partial(u_scaled[j][i]) {
+                h * (j as f64 + (u_scaled[j][i] - b) / (a - b))
+            } else if partial(u_scaled[l][i]) {
+                h * (l as f64 + (u_scaled[l][i] - b) / (a - b))
+            } else {
+                h * l as f64
+            };
+            ti.push(t);
+        }
+        switches[i] = ti.len();
+        times.push(ti);
+    }
+    (
+        Pattern {
+            initial_signs: signs,
+            switches,
+        },
+        times,
+    )
+}
+
+/// Switch times per input and a final time to start a bang-bang search from.
+type SwitchGuess = (Vec<Vec<f64>>, f64);
+
+/// A rung's end: its number of intervals and its run.
+struct Rung<const NU: usize> {
+    intervals: usize,
+    run: Run<NU>,
+}
+
+fn feasible<const NU: usize>(r: &Run<NU>) -> bool {
+    r.violation <= FEASIBLE
+}
+
+/// Run the strategy of the module text for the problem `opt.param` (with `InitialGuess` left to
+/// the strategy).
+pub fn solve_best<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    tr: &Transfer<NX, NU>,
+    opt: &BestOptions,
+) -> Result<BestSolution<NX, NU>, TimeOptError> {
+    let start = Instant::now();
+    param::check(model, tr, &opt.param)?;
+    if opt.param.fixed_t_final_s.is_some() {
+        return Err(TimeOptError::Invalid(
+            "the strategy minimizes the final time; a fixed final time is param::solve's".into(),
+        ));
+    }
+    if !(opt.bang_bang_step_s.is_finite() && opt.bang_bang_step_s > 0.0) {
+        return Err(TimeOptError::Invalid(format!(
+            "the bang-bang step must be positive, is {}",
+            opt.bang_bang_step_s
+        )));
+    }
+    let n = opt.param.intervals;
+    if !(opt.rho.is_finite() && opt.rho > 0.0) {
+        return Err(TimeOptError::Invalid(format!(
+            "the penalty must be positive, is {}",
+            opt.rho
+        )));
+    }
+    let full = ParamOptions {
+        sqp: SqpOptions {
+            rho: opt.rho,
+            ..opt.param.sqp
+        },
+        ..opt.param.clone()
+    };
+    let capped = |intervals: usize, rho: f64| ParamOptions {
+        intervals,
+        sqp: SqpOptions {
+            max_iterations: opt.rung_max_iterations.min(full.sqp.max_iterations),
+            rho,
+            ..full.sqp
+        },
+        ..full.clone()
+    };
+    let at = |intervals: usize| capped(intervals, opt.rho);
+    let mut searches = Vec::new();
+    let mut attempts = Vec::new();
+    let mut iterations = 0;
+    let mut rungs: Vec<Rung<NU>> = Vec::new();
+    let steps = ladder(n, opt.coarsest);
+    // The coarsest rung from the default multi-start.
+    let o0 = at(steps[0]);
+    match param::solve(model, tr, &o0, &InitialGuess::Default) {
+        Ok(s) => {
+            iterations += s.iterations;
+            attempts.push(Attempt {
+                start: Start::Default,
+                intervals: steps[0],
+                t_final_s: Some(s.t_final_s),
+                iterations: s.iterations,
+                converged: s.converged,
+            });
+            rungs.push(Rung {
+                intervals: steps[0],
+                run: Run {
+                    u_scaled: s.u.iter().map(|u| u.component_div(&tr.bounds)).collect(),
+                    t_final_s: s.t_final_s,
+                    violation: 0.0,
+                    iterations: s.iterations,
+                    converged: s.converged,
+                },
+            });
+        }
+        Err(TimeOptError::NotConverged(_)) => attempts.push(Attempt {
+            start: Start::Default,
+            intervals: steps[0],
+            t_final_s: None,
+            iterations: 0,
+            converged: false,
+        }),
+        Err(e) => return Err(e),
+    }
+    // The finer rungs, each from the last feasible one.
+    for &m in &steps[1..] {
+        let Some(prev) = rungs.last() else { break };
+        let tf = prev.run.t_final_s;
+        let u = resample(&prev.run.u_scaled, m);
+        let from_intervals = prev.intervals;
+        let r = run_from(model, tr, &at(m), &u, tf, (1e-3 * tf, 100.0 * tf))?;
+        record(
+            &mut attempts,
+            &mut iterations,
+            Start::Refined { from_intervals },
+            m,
+            r.as_ref(),
+        );
+        if let Some(r) = r.filter(feasible) {
+            rungs.push(Rung {
+                intervals: m,
+                run: r,
+            });
+        }
+    }
+    let mut best: Option<Run<NU>> = rungs
+        .last()
+        .filter(|r| r.intervals == n)
+        .map(|r| r.run.clone());
+    // Starts from the rungs' switch structures, finest first; where none of their searches
+    // finds a transfer, from their neighbours (one switch more or fewer on one input) by the
+    // search's own multi-start.
+    if opt.bang_bang {
+        let cap = opt.max_switches.min(MAX_SWITCHES);
+        let mut seen: Vec<Pattern<NU>> = Vec::new();
+        let mut base: Vec<Pattern<NU>> = Vec::new();
+        let mut derived: Vec<(Pattern<NU>, Option<SwitchGuess>)> = Vec::new();
+        for rung in rungs.iter().rev() {
+            let (pattern, times) = structure(&rung.run.u_scaled, rung.run.t_final_s);
+            // The structure, and each input's opposite first sign with the same switch times
+            // (another local minimum often has the same switch count, e.g. the returning
+            // joint's - + - against + - +).
+            if !base.contains(&pattern) {
+                base.push(pattern);
+            }
+            let mut variants = vec![pattern];
+            for i in 0..NU {
+                let mut f = pattern;
+                f.initial_signs[i] = -f.initial_signs[i];
+                variants.push(f);
+            }
+            for v in variants {
+                if !seen.contains(&v) && v.total() <= cap && v.total() > 0 {
+                    seen.push(v);
+                    derived.push((v, Some((times.clone(), rung.run.t_final_s))));
+                }
+            }
+        }
+        let mut round = 0;
+        while !derived.is_empty() && round < 2 {
+            round += 1;
+            let mut found = false;
+            for (pattern, guess) in std::mem::take(&mut derived) {
+                let from_rung = guess.is_some();
+                let bo = BangBangOptions {
+                    max_step_s: opt.bang_bang_step_s,
+                    guess,
+                    ..BangBangOptions::default()
+                };
+                let bb = match bangbang::solve(model, tr, &pattern, &bo) {
+                    Ok(b) => b,
+                    Err(TimeOptError::NotConverged(_) | TimeOptError::Qp(_)) => {
+                        searches.push(Search {
+                            pattern,
+                            from_rung,
+                            t_final_s: None,
+                            iterations: 0,
+                        });
+                        continue;
+                    }
+                    Err(e) => return Err(e),
+                };
+                iterations += bb.iterations;
+                let ok = bb.terminal_error_rk4 < 1e-6;
+                searches.push(Search {
+                    pattern,
+                    from_rung,
+                    t_final_s: ok.then_some(bb.t_final_s),
+                    iterations: bb.iterations,
+                });
+                if !ok {
+                    continue;
+                }
+                found = true;
+                let h = bb.t_final_s / n as f64;
+                let u: Vec<SVector<f64, NU>> = (0..n)
+                    .map(|k| {
+                        bb.mean_input(k as f64 * h, (k + 1) as f64 * h)
+                            .component_div(&tr.bounds)
+                    })
+                    .collect();
+                let tf = bb.t_final_s;
+                let mut r = run_from(model, tr, &at(n), &u, tf, (1e-3 * tf, 100.0 * tf))?;
+                if !r.as_ref().is_some_and(feasible) && opt.param.sqp.rho > opt.rho {
+                    // Under Coulomb friction the small penalty can lose feasibility from a
+                    // bang-bang seed; the problem's own (larger) penalty keeps it.
+                    let o = capped(n, opt.param.sqp.rho);
+                    let r2 = run_from(model, tr, &o, &u, tf, (1e-3 * tf, 100.0 * tf))?;
+                    iterations += r.as_ref().map_or(0, |r| r.iterations);
+                    r = r2;
+                }
+                record(
+                    &mut attempts,
+                    &mut iterations,
+                    Start::BangBang {
+                        pattern,
+                        t_final_s: tf,
+                    },
+                    n,
+                    r.as_ref(),
+                );
+                if let Some(r) = r.filter(feasible)
+                    && best.as_ref().is_none_or(|b| r.t_final_s < b.t_final_s)
+                {
+                    best = Some(r);
+                }
+            }
+            if found {
+                break;
+            }
+            for p in &base {
+                for q in neighbours(p) {
+                    if !seen.contains(&q) && q.total() <= cap && q.total() > 0 {
+                        seen.push(q);
+                        derived.push((q, None));
+                    }
+                }
+            }
+        }
+    }
+    // The best run at N continued to convergence.
+    if let Some(b) = best.as_ref().filter(|b| !b.converged) {
+        let tf = b.t_final_s;
+        let r = run_from(model, tr, &full, &b.u_scaled, tf, (1e-3 * tf, 100.0 * tf))?;
+        record(
+            &mut attempts,
+            &mut iterations,
+            Start::Continued,
+            n,
+            r.as_ref(),
+        );
+        if let Some(r) = r.filter(feasible)
+            && r.t_final_s <= tf + 1e-12
+        {
+            best = Some(r);
+        }
+    }
+    match best {
+        Some(b) => {
+            let solution = solution_of(model, tr, &full, &b, iterations, start)?;
+            Ok(BestSolution {
+                solution,
+                attempts,
+                searches,
+            })
+        }
+        None => {
+            let mut solution = param::solve(model, tr, &opt.param, &InitialGuess::Default)?;
+            attempts.push(Attempt {
+                start: Start::Default,
+                intervals: n,
+                t_final_s: Some(solution.t_final_s),
+                iterations: solution.iterations,
+                converged: solution.converged,
+            });
+            solution.iterations += iterations;
+            solution.seconds = start.elapsed().as_secs_f64();
+            Ok(BestSolution {
+                solution,
+                attempts,
+                searches,
+            })
+        }
+    }
+}
+
+/// The structures one switch away from `p`: one input with a switch more or fewer.
+fn neighbours<const NU: usize>(p: &Pattern<NU>) -> Vec<Pattern<NU>> {
+    let mut out = Vec::new();
+    for i in 0..NU {
+        let mut up = *p;
+        up.switches[i] += 1;
+        out.push(up);
+        if p.switches[i] > 0 {
+            let mut down = *p;
+            down.switches[i] -= 1;
+            out.push(down);
+        }
+    }
+    out
+}
+
+fn record<const NU: usize>(
+    attempts: &mut Vec<Attempt<NU>>,
+    iterations: &mut usize,
+    start: Start<NU>,
+    intervals: usize,
+    r: Option<&Run<NU>>,
+) {
+    let it = r.map_or(0, |r| r.iterations);
+    *iterations += it;
+    attempts.push(Attempt {
+        start,
+        intervals,
+        t_final_s: r.filter(|r| feasible(r)).map(|r| r.t_final_s),
+        iterations: it,
+        converged: r.is_some_and(|r| r.converged),
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2;
+
+    #[test]
+    fn the_ladder_halves_down_to_the_coarsest() {
+        assert_eq!(ladder(20, 5), vec![5, 10, 20]);
+        assert_eq!(ladder(40, 5), vec![5, 10, 20, 40]);
+        assert_eq!(ladder(30, 5), vec![8, 15, 30]);
+        assert_eq!(ladder(7, 5), vec![7]);
+        assert_eq!(ladder(1, 5), vec![1]);
+    }
+
+    #[test]
+    fn resampling_keeps_a_nested_control_and_averages_otherwise() {
+        let u: Vec<Vector2<f64>> = vec![Vector2::new(1.0, -1.0), Vector2::new(-1.0, 0.5)];
+        let f = resample(&u, 4);
+        assert_eq!(f[0], u[0]);
+        assert_eq!(f[1], u[0]);
+        assert_eq!(f[2], u[1]);
+        assert_eq!(f[3], u[1]);
+        let g = resample(&u, 3);
+        // The middle third: half of each.
+        assert!((g[1] - Vector2::new(0.0, -0.25)).norm() < 1e-15, "{}", g[1]);
+        assert_eq!(g[0], u[0]);
+    }
+
+    #[test]
+    fn a_structure_is_read_off_saturated_and_partial_intervals() {
+        // u1: + + 0.5 - - : one switch inside interval 2, at 3/4 of it.
+        // u2: - + + + + : one switch at the boundary of intervals 0 and 1.
+        let u: Vec<Vector2<f64>> = [
+            (1.0, -1.0),
+            (1.0, 1.0),
+            (0.5, 1.0),
+            (-1.0, 1.0),
+            (-1.0, 1.0),
+        ]
+        .iter()
+        .map(|&(a, b)| Vector2::new(a, b))
+        .collect();
+        let (p, t) = structure(&u, 1.0);
+        assert_eq!(p.initial_signs, Vector2::new(1.0, -1.0));
+        assert_eq!(p.switches, [1, 1]);
+        assert!((t[0][0] - 0.2 * 2.75).abs() < 1e-12, "{:?}", t);
+        assert!((t[1][0] - 0.2).abs() < 1e-12, "{:?}", t);
+    }
+
+    /// The least `t_f` of the 20-interval, 10-sub-step problem from rest at 0 to rest at
+    /// `(a, b)` with `b = (25, 9)` N m, found by the independent scan of `strategy_table` (see
+    /// there; release, issue 22 groundwork, the best of the scan and of this strategy, which
+    /// agree within 2e-5 relative): `(name, friction, a, b, t_f)`.
+    const STORED_N20: [(&str, bool, f64, f64, f64); 7] = [
+        ("0.975,0", false, 0.975, 0.0, 1.085041),
+        ("1.5,0", false, 1.5, 0.0, 1.224357),
+        ("0.3,0", false, 0.3, 0.0, 0.633270),
+        ("0,1.0", false, 0.0, 1.0, 0.589146),
+        ("0.5,-1.0", false, 0.5, -1.0, 0.554236),
+        ("F 0.975,0", true, 0.975, 0.0, 1.081068),
+        ("F 0.3,0.5", true, 0.3, 0.5, 0.744061),
+    ];
+
+    fn check_stored(name: &str) {
+        use nalgebra::Vector4;
+        use plant_model::arm::{ArmParams, TwoLinkArm};
+        let &(_, friction, a, b, want) = STORED_N20
+            .iter()
+            .find(|c| c.0 == name)
+            .expect("a stored case");
+        let arm = TwoLinkArm::new(if friction {
+            ArmParams::IBM7535_FRICTION
+        } else {
+            ArmParams::IBM7535
+        });
+        let tr = Transfer {
+            x0: Vector4::zeros(),
+            xf: Vector4::new(a, b, 0.0, 0.0),
+            bounds: Vector2::new(25.0, 9.0),
+        };
+        let opt = BestOptions {
+            param: ParamOptions {
+                intervals: 20,
+                substeps: 10,
+                ..ParamOptions::default()
+            },
+            ..BestOptions::default()
+        };
+        let s = solve_best(&arm, &tr, &opt).unwrap().solution;
+        let gap = (s.t_final_s - want) / want;
+        assert!(gap.abs() < 1e-3, "{name}: {} against {want}", s.t_final_s);
+        assert!(
+            s.terminal_error_rk4 < 1e-7,
+            "{name}: {}",
+            s.terminal_error_rk4
+        );
+        for u in &s.u {
+            assert!(u[0].abs() <= 25.0 && u[1].abs() <= 9.0, "{name}: {u}");
+        }
+    }
+
+    /// The issue's case: the default start alone ends at 1.08898 s (not converged); the
+    /// strategy reaches the optimum 1.08504 s. Release about 0.2 s, debug some seconds.
+    #[test]
+    fn the_strategy_reaches_the_optimum_of_the_0975_transfer() {
+        check_stored("0.975,0");
+    }
+
+    /// Every stored case (release about 3 s; in debug a few minutes, hence ignored there:
+    /// `cargo test --release -p design best::tests -- --include-ignored`).
+    #[test]
+    #[cfg_attr(debug_assertions, ignore = "slow in debug; run in release")]
+    fn the_strategy_reaches_the_stored_optima() {
+        for c in STORED_N20 {
+            check_stored(c.0);
+        }
+    }
+
+    #[test]
+    fn the_double_integrator_keeps_its_analytic_minimum_time() {
+        use crate::timeopt::testmodels::DoubleIntegrator;
+        use nalgebra::Vector1;
+        let tr = Transfer {
+            x0: Vector2::zeros(),
+            xf: Vector2::new(1.0, 0.0),
+            bounds: Vector1::new(2.0),
+        };
+        let opt = BestOptions {
+            param: ParamOptions {
+                intervals: 10,
+                substeps: 4,
+                ..ParamOptions::default()
+            },
+            ..BestOptions::default()
+        };
+        let b = solve_best(&DoubleIntegrator, &tr, &opt).unwrap();
+        let want = 2.0 * 0.5f64.sqrt();
+        assert!(
+            (b.solution.t_final_s - want).abs() < 1e-6,
+            "{} vs {want}: {:?}",
+            b.solution.t_final_s,
+            b.attempts
+        );
+        assert!(b.solution.converged, "{:?}", b.attempts);
+    }
+
+    #[test]
+    fn a_fixed_final_time_is_refused() {
+        use crate::timeopt::testmodels::DoubleIntegrator;
+        use nalgebra::Vector1;
+        let tr = Transfer {
+            x0: Vector2::zeros(),
+            xf: Vector2::new(1.0, 0.0),
+            bounds: Vector1::new(2.0),
+        };
+        let opt = BestOptions {
+            param: ParamOptions {
+                fixed_t_final_s: Some(2.0),
+                ..ParamOptions::default()
+            },
+            ..BestOptions::default()
+        };
+        let e = solve_best(&DoubleIntegrator, &tr, &opt).unwrap_err();
+        assert!(e.to_string().contains("fixed final time"), "{e}");
+    }
+
+    /// The measurement of issue 22 (item 1): each target by the old default start, by this
+    /// strategy, and (with `SCAN=1`) by the independent scan: every structure of 1 to 3
+    /// switches of u1 and 0 to 3 of u2, both initial signs each, from the bang-bang search's
+    /// own multi-start (RK4 steps of at most 2 ms), each seeded into `param::solve` through
+    /// `InitialGuess::Controls` (the interval averages), the least `t_f` kept. Release:
+    /// `SCAN=1 cargo test --release -p design best::tests::strategy_table -- --ignored
+    /// --nocapture`; `N=40` for 40 intervals, `ONLY=<name>` for one target, `NOOLD=1` to skip
+    /// the old default start, `RHO`, `CAP` for the strategy's penalty and iteration cap.
+    #[test]
+    #[ignore = "a measurement, about a minute in release"]
+    fn strategy_table() {
+        use crate::timeopt::bangbang::BangBangOptions;
+        use nalgebra::Vector4;
+        use plant_model::arm::{ArmParams, TwoLinkArm};
+        let arm = TwoLinkArm::new(ArmParams::IBM7535);
+        let fric = TwoLinkArm::new(ArmParams::IBM7535_FRICTION);
+        let n: usize = std::env::var("N")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(20);
+        let scan = std::env::var("SCAN").is_ok();
+        let targets: [(&str, &TwoLinkArm, f64, f64); 7] = [
+            ("0.975,0", &arm, 0.975, 0.0),
+            ("1.5,0", &arm, 1.5, 0.0),
+            ("0.3,0", &arm, 0.3, 0.0),
+            ("0,1.0", &arm, 0.0, 1.0),
+            ("0.5,-1.0", &arm, 0.5, -1.0),
+            ("F 0.975,0", &fric, 0.975, 0.0),
+            ("F 0.3,0.5", &fric, 0.3, 0.5),
+        ];
+        let only = std::env::var("ONLY").ok();
+        for (name, model, a, b) in targets {
+            if only.as_ref().is_some_and(|o| !name.contains(o.as_str())) {
+                continue;
+            }
+            let tr = Transfer {
+                x0: Vector4::zeros(),
+                xf: Vector4::new(a, b, 0.0, 0.0),
+                bounds: Vector2::new(25.0, 9.0),
+            };
+            let mut popt = ParamOptions {
+                intervals: n,
+                substeps: 10,
+                ..ParamOptions::default()
+            };
+            if let Some(r) = std::env::var("RHO").ok().and_then(|v| v.parse().ok()) {
+                popt.sqp.rho = r;
+            }
+            let cap: usize = std::env::var("CAP")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(60);
+            let t0 = Instant::now();
+            let old = if std::env::var_os("NOOLD").is_some() {
+                Err(TimeOptError::NotConverged("not run (NOOLD)".into()))
+            } else {
+                param::solve(model, &tr, &popt, &InitialGuess::Default)
+            };
+            let old_s = t0.elapsed().as_secs_f64();
+            let t0 = Instant::now();
+            let new = solve_best(
+                model,
+                &tr,
+                &BestOptions {
+                    param: popt.clone(),
+                    rung_max_iterations: cap,
+                    ..BestOptions::default()
+                },
+            );
+            let new_s = t0.elapsed().as_secs_f64();
+            let mut indep = f64::INFINITY;
+            let mut indep_pat = String::new();
+            if scan {
+                for s1 in [1.0, -1.0] {
+                    for s2 in [1.0, -1.0] {
+                        for k1 in 1..=3 {
+                            for k2 in 0..=3 {
+                                let pattern = Pattern {
+                                    initial_signs: Vector2::new(s1, s2),
+                                    switches: [k1, k2],
+                                };
+                                let bo = BangBangOptions {
+                                    max_step_s: 2e-3,
+                                    ..BangBangOptions::default()
+                                };
+                                let Ok(bb) = bangbang::solve(model, &tr, &pattern, &bo) else {
+                                    continue;
+                                };
+                                if bb.terminal_error_rk4 > 1e-6 {
+                                    continue;
+                                }
+                                let h = bb.t_final_s / n as f64;
+                                let guess = InitialGuess::Controls {
+                                    u: (0..n)
+                                        .map(|k| bb.mean_input(k as f64 * h, (k + 1) as f64 * h))
+                                        .collect(),
+                                    t_final_s: bb.t_final_s,
+                                };
+                                if let Ok(p) = param::solve(model, &tr, &popt, &guess)
+                                    && p.t_final_s < indep
+                                {
+                                    indep = p.t_final_s;
+                                    indep_pat =
+                                        format!("{s1:+},{s2:+} {k1},{k2} bb {:.5}", bb.t_final_s);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            let old_tf = old.as_ref().map_or(f64::NAN, |s| s.t_final_s);
+            let old_c = old.as_ref().is_ok_and(|s| s.converged);
+            match new {
+                Ok(b) => {
+                    let s = &b.solution;
+                    println!(
+                        "{name:<10} N={n} old {old_tf:.6} conv {old_c} {old_s:.2}s | best \
+                         {:.6} conv {} it {} {new_s:.3}s | indep {indep:.6} ({indep_pat}) \
+                         gap {:+.4}%",
+                        s.t_final_s,
+                        s.converged,
+                        s.iterations,
+                        100.0 * (s.t_final_s - indep) / indep
+                    );
+                    let sc: Vec<_> = s.u.iter().map(|u| u.component_div(&tr.bounds)).collect();
+                    println!("    structure {:?}", structure(&sc, s.t_final_s));
+                    for u in &sc {
+                        println!("      {:.4} {:.4}", u[0], u[1]);
+                    }
+                    for a in &b.attempts {
+                        println!("    {a:?}");
+                    }
+                    for a in &b.searches {
+                        println!("    {a:?}");
+                    }
+                }
+                Err(e) => println!("{name}: strategy failed: {e}"),
+            }
+        }
+    }
+}
