@@ -1,10 +1,12 @@
 //! Time-optimal control of the IBM 7535 from rest at 0 to rest at [0.975, 0, 0, 0] (thesis
-//! (29)): control parameterization with 20 intervals (section VI) and the 3-switch bang-bang
-//! search (section V.III).
+//! (29)): control parameterization with 20 intervals (section VI) from the plain default start,
+//! the default strategy (`best`) with 20 and 40 intervals, and the 3-switch bang-bang search
+//! (section V.III).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use design::timeopt::Transfer;
 use design::timeopt::bangbang::{self, BangBangOptions, Pattern};
+use design::timeopt::best::{self, BestOptions};
 use design::timeopt::param::{self, InitialGuess, ParamOptions};
 use nalgebra::{Vector2, Vector4};
 use plant_model::arm::{ArmParams, TwoLinkArm};
@@ -34,6 +36,22 @@ fn bench(c: &mut Criterion) {
                 .expect("the 20-interval problem solves")
         })
     });
+    for n in [20, 40] {
+        let best = BestOptions {
+            param: ParamOptions {
+                intervals: n,
+                substeps: 10,
+                ..ParamOptions::default()
+            },
+            ..BestOptions::default()
+        };
+        g.bench_function(format!("trajopt_default_strategy_{n}_intervals"), |b| {
+            b.iter(|| {
+                best::solve_best(&arm, black_box(&tr), &best)
+                    .expect("the strategy solves the problem")
+            })
+        });
+    }
     let pattern = Pattern {
         initial_signs: Vector2::new(1.0, -1.0),
         switches: [1, 2],
