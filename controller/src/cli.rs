@@ -468,14 +468,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Trajopt(args) => {
-            let v = crate::timeopt_cli::run_trajopt(&args).context("trajopt failed")?;
-            print_value(&v, args.json)?;
-            Ok(ExitCode::SUCCESS)
+            let o = crate::timeopt_cli::run_trajopt(&args).context("trajopt failed")?;
+            search_outcome(o, args.json)
         }
         Command::Bangbang(args) => {
-            let v = crate::timeopt_cli::run_bangbang(&args).context("bangbang failed")?;
-            print_value(&v, args.json)?;
-            Ok(ExitCode::SUCCESS)
+            let o = crate::timeopt_cli::run_bangbang(&args).context("bangbang failed")?;
+            search_outcome(o, args.json)
         }
         Command::Place { problem, json } => {
             let p: crate::place_problem::PlaceProblem = read_problem(&problem, "place")?;
@@ -740,6 +738,21 @@ fn read_problem<T: serde::de::DeserializeOwned>(
 }
 
 /// One JSON line (`--json`), or pretty-printed.
+/// A search's result on stdout; not converged: its sentence on stderr and exit 3.
+fn search_outcome(o: crate::timeopt_cli::Outcome, json: bool) -> anyhow::Result<ExitCode> {
+    print_value(&o.value, json)?;
+    match o.not_converged {
+        None => Ok(ExitCode::SUCCESS),
+        Some(why) => {
+            eprintln!("{why}");
+            Ok(ExitCode::from(NOT_CONVERGED))
+        }
+    }
+}
+
+/// The exit status of a search (`trajopt`, `bangbang`) that did not converge.
+pub const NOT_CONVERGED: u8 = 3;
+
 fn print_value(v: &serde_json::Value, json: bool) -> anyhow::Result<()> {
     if json {
         bus::outln!("{v}");

@@ -20,21 +20,24 @@
 //! Supported presets: the arms (`ibm7535`, `ibm7535-friction`, `arm-vertical`) and `xy-table`
 //! (the linear motor's barrier impact is outside what the sensitivities handle).
 
+mod init;
+mod progress;
+
 use anyhow::Context;
 use clap::Args;
-use design::timeopt::Transfer;
 use design::timeopt::bangbang::{self, BangBangOptions, Pattern};
 use design::timeopt::best::{self, BestOptions};
 use design::timeopt::param::ParamOptions;
 use design::timeopt::pmp::{self, PmpOptions};
 use design::timeopt::reference;
+use design::timeopt::{TimeOptError, Transfer};
 use design::trajectory::{Trajectory, TrajectoryMeta};
 use nalgebra::SVector;
 use plant_model::config::{PlantConfig, Preset};
 use plant_model::model::Dynamics;
 use plant_model::presets::AnyModel;
 use serde_json::{Value, json};
-use std::io::{IsTerminal, Write as _};
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -77,6 +80,29 @@ pub struct TrajoptArgs {
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Start from this input sequence instead of the default strategy (one run): a trajectory
+    /// file (`--out` of trajopt or bangbang) or an earlier `trajopt --json` result.
+    #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+    pub init: Option<PathBuf>,
+    /// The most bang-bang structured starts at the final number of intervals.
+    #[arg(long, value_name = "N", default_value_t = best::DEFAULT_STARTS)]
+    pub starts: usize,
+    /// The SQP iteration cap of the final run (the homotopy's rungs and the starts stop at
+    /// 60, or at this cap if lower).
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_ITER)]
+    pub max_iter: usize,
+}
+
+/// The default of `trajopt --max-iter` and `bangbang --max-iter`.
+pub const DEFAULT_MAX_ITER: usize = 300;
+
+/// A search's JSON result and, when it is not the converged optimum asked for, why: a
+/// sentence for stderr, and the command exits 3 (the best feasible point is still the result,
+/// and still written to `--out`).
+#[derive(Debug)]
+pub struct Outcome {
+    pub value: Value,
+    pub not_converged: Option<String>,
 }
 
 /// `bangbang`: bang-bang search and the Pontryagin test.
@@ -117,6 +143,16 @@ pub struct BangbangArgs {
     pub switching_out: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
+    /// Start from the switch times and final time of an earlier `bangbang --json` result
+    /// (instead of --guess and --t-guess, or the multi-start).
+    #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+    pub init: Option<PathBuf>,
+    /// The most starts of the multi-start (default: all 12).
+    #[arg(long, value_name = "N")]
+    pub starts: Option<usize>,
+    /// The iteration cap of each Levenberg-Marquardt and SQP phase (default: 200 and 300).
+    #[arg(long, value_name = "N")]
+    pub max_iter: Option<usize>,
 }
 
 fn parse_list(what: &str, s: &str) -> anyhow::Result<Vec<f64>> {
@@ -164,13 +200,6 @@ fn vector<const N: usize>(what: &str, v: &[f64]) -> anyhow::Result<SVector<f64, 
     Ok(SVector::from_column_slice(v))
 }
 
-/// A progress note on stderr, only when it is a terminal.
-fn note(msg: &str) {
-    if std::io::stderr().is_terminal() {
-        eprintln!("{msg}");
-    }
-}
-
 fn preset_and_meta(name: &str) -> anyhow::Result<(Preset, TrajectoryMeta)> {
     let preset: Preset = name.parse().map_err(|e: String| anyhow::anyhow!(e))?;
     let hash = plant_model::presets::dynamics_hash(&PlantConfig::preset_defaults(
@@ -199,15 +228,23 @@ fn rows<const N: usize>(v: &[SVector<f64, N>]) -> Vec<Vec<f64>> {
 fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
     model: &D,
     args: &TrajoptArgs,
+    preset: Preset,
     bounds: &[f64],
     meta: TrajectoryMeta,
-) -> anyhow::Result<Value> {
+) -> anyhow::Result<Outcome> {
     let tr = Transfer {
         x0: vector::<NX>("x0", &parse_list("x0", &args.x0)?)?,
         xf: vector::<NX>("xf", &parse_list("xf", &args.xf)?)?,
         bounds: vector::<NU>("bounds", bounds)?,
     };
-    let opt = ParamOptions {
+    anyhow::ensure!(args.max_iter >= 1, "max-iter must be at least 1");
+    anyhow::ensure!(args.starts >= 1, "starts must be at least 1");
+    let init = args
+        .init
+        .as_deref()
+        .map(|p| init::input_sequence::<NU>(p, preset, args.intervals))
+        .transpose()?;
+    let mut opt = ParamOptions {
         intervals: args.intervals,
         substeps: args.substeps,
         vmax: args
@@ -218,18 +255,50 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         vmax_every_substep: args.vmax_every_substep,
         ..ParamOptions::default()
     };
-    note(&format!(
-        "trajopt: {} intervals x {} sub-steps ...",
-        opt.intervals, opt.substeps
-    ));
-    let best = best::solve_best(
-        model,
-        &tr,
-        &BestOptions {
-            param: opt.clone(),
+    opt.sqp.max_iterations = args.max_iter;
+    let what = format!("trajopt ({} intervals)", opt.intervals);
+    let result = progress::with_progress(&what, |meter| {
+        let bo = BestOptions {
+            param: ParamOptions {
+                sqp: design::timeopt::sqp::SqpOptions { meter, ..opt.sqp },
+                ..opt.clone()
+            },
+            max_starts: args.starts,
             ..BestOptions::default()
-        },
-    )?;
+        };
+        match &init {
+            Some((u, tf)) => best::solve_from(model, &tr, &bo, u, *tf),
+            None => best::solve_best(model, &tr, &bo),
+        }
+    });
+    let best = match result {
+        Ok(b) => b,
+        Err(TimeOptError::NotConverged(why)) => {
+            let value = json!({
+                "converged": false,
+                "stop": "infeasible",
+                "error": why,
+                "intervals": opt.intervals,
+                "substeps": opt.substeps,
+                "bounds": bounds,
+            });
+            return Ok(Outcome {
+                value,
+                not_converged: Some(format!(
+                    "trajopt: no feasible point: {why}; x_f may be out of reach within the \
+                     bounds{} on {} intervals (try more --intervals, or --init from a \
+                     feasible control); nothing written",
+                    if opt.vmax.is_some() {
+                        " and velocity limits"
+                    } else {
+                        ""
+                    },
+                    opt.intervals
+                )),
+            });
+        }
+        Err(e) => return Err(e.into()),
+    };
     let starts = best.attempts.len();
     let sol = best.solution;
     let mut out = json!({
@@ -241,22 +310,36 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         "iterations": sol.iterations,
         "seconds": sol.seconds,
         "converged": sol.converged,
+        "stop": sol.stop.name(),
         "intervals": opt.intervals,
         "substeps": opt.substeps,
         "bounds": bounds,
         "max_velocity": sol.max_velocity,
         "starts": starts,
     });
+    let mut not_converged = (!sol.converged).then(|| {
+        format!(
+            "trajopt: not converged: {} ({} SQP iterations in all, --max-iter {}); the best \
+             feasible point, t_f {:.6} s with terminal error {:.1e}, is the result",
+            sol.stop, sol.iterations, args.max_iter, sol.t_final_s, sol.terminal_error
+        )
+    });
     let chosen = match &args.periods {
         Some(p) => {
             let periods = parse_periods(p)?;
-            note("trajopt: re-planning on the common final time ...");
-            let re = reference::replan_for_periods(model, &tr, &sol, &opt, &periods)?;
+            let re = progress::with_progress("trajopt (re-planning)", |meter| {
+                let o = ParamOptions {
+                    sqp: design::timeopt::sqp::SqpOptions { meter, ..opt.sqp },
+                    ..opt.clone()
+                };
+                reference::replan_for_periods(model, &tr, &sol, &o, &periods)
+            })?;
             out["reference"] = json!({
                 "t_final": re.t_final_s,
                 "u": rows(&re.u),
                 "terminal_error": re.terminal_error,
                 "converged": re.converged,
+                "stop": re.stop.name(),
                 "periods_ns": periods,
             });
             re
@@ -267,8 +350,14 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         let t = reference::param_trajectory(&chosen, meta)?;
         write_trajectory(path, &t)?;
         out["out"] = json!(path.display().to_string());
+        if let Some(n) = not_converged.as_mut() {
+            n.push_str(&format!(", written to {}", path.display()));
+        }
     }
-    Ok(out)
+    Ok(Outcome {
+        value: out,
+        not_converged,
+    })
 }
 
 fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
@@ -276,7 +365,7 @@ fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
     args: &BangbangArgs,
     bounds: &[f64],
     meta: TrajectoryMeta,
-) -> anyhow::Result<Value> {
+) -> anyhow::Result<Outcome> {
     let tr = Transfer {
         x0: vector::<NX>("x0", &parse_list("x0", &args.x0)?)?,
         xf: vector::<NX>("xf", &parse_list("xf", &args.xf)?)?,
@@ -304,6 +393,22 @@ fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         switches,
     };
     let guess = match (&args.guess, args.t_guess) {
+        _ if args.init.is_some() => {
+            anyhow::ensure!(
+                args.guess.is_none() && args.t_guess.is_none(),
+                "--init and --guess/--t-guess are two ways to give the start: use one"
+            );
+            let path = args.init.as_deref().unwrap_or(Path::new(""));
+            let (times, tf) = init::switch_times(path)?;
+            anyhow::ensure!(
+                times.len() == NU && times.iter().zip(switches).all(|(t, k)| t.len() == k),
+                "{}: its switch times ({:?}) do not match --switches {}",
+                path.display(),
+                times.iter().map(Vec::len).collect::<Vec<_>>(),
+                args.switches
+            );
+            Some((times, tf))
+        }
         (Some(g), Some(tf)) => Some((
             g.split(';')
                 .map(|s| {
@@ -319,13 +424,47 @@ fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         (None, None) => None,
         _ => anyhow::bail!("--guess and --t-guess go together"),
     };
-    let opt = BangBangOptions {
+    let mut opt = BangBangOptions {
         max_step_s: args.max_step,
         guess,
+        max_starts: args.starts.unwrap_or(usize::MAX),
         ..BangBangOptions::default()
     };
-    note("bangbang: searching ...");
-    let sol = bangbang::solve(model, &tr, &pattern, &opt)?;
+    anyhow::ensure!(opt.max_starts >= 1, "starts must be at least 1");
+    if let Some(m) = args.max_iter {
+        anyhow::ensure!(m >= 1, "max-iter must be at least 1");
+        opt.max_iterations = m;
+        opt.sqp.max_iterations = m;
+    }
+    let result = progress::with_progress("bangbang", |meter| {
+        bangbang::solve(
+            model,
+            &tr,
+            &pattern,
+            &BangBangOptions {
+                meter,
+                ..opt.clone()
+            },
+        )
+    });
+    let sol = match result {
+        Ok(s) => s,
+        Err(TimeOptError::NotConverged(why)) => {
+            return Ok(Outcome {
+                value: json!({
+                    "converged": false,
+                    "stop": "infeasible",
+                    "error": why,
+                    "bounds": bounds,
+                }),
+                not_converged: Some(format!(
+                    "bangbang: no transfer of this structure: {why}; try another --switches or \
+                     --initial-signs, or a --guess; nothing written"
+                )),
+            });
+        }
+        Err(e) => return Err(e.into()),
+    };
     let r = pmp::test(model, &tr, &sol, &PmpOptions::default())?;
     let mut out = json!({
         "t_final": sol.t_final_s,
@@ -336,6 +475,7 @@ fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         "iterations": sol.iterations,
         "seconds": sol.seconds,
         "converged": sol.converged,
+        "stop": sol.stop.name(),
         "bounds": bounds,
         "pmp": {
             "costate0": r.costate0,
@@ -391,22 +531,36 @@ fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         write_trajectory(path, &t)?;
         out["out"] = json!(path.display().to_string());
     }
-    Ok(out)
+    let not_converged = (!sol.converged).then(|| {
+        let mut m = format!(
+            "bangbang: not converged: {} ({} iterations in all); the closest transfer of this \
+             structure, t_f {:.6} s with terminal error {:.1e}, is the result",
+            sol.stop, sol.iterations, sol.t_final_s, sol.terminal_error
+        );
+        if let Some(path) = &args.out {
+            m.push_str(&format!(", written to {}", path.display()));
+        }
+        m
+    });
+    Ok(Outcome {
+        value: out,
+        not_converged,
+    })
 }
 
 /// Run `trajopt` and return its JSON result (module text).
-pub fn run_trajopt(args: &TrajoptArgs) -> anyhow::Result<Value> {
+pub fn run_trajopt(args: &TrajoptArgs) -> anyhow::Result<Outcome> {
     let (preset, meta) = preset_and_meta(&args.model)?;
     let bounds = bounds_for(preset, args.bounds.as_deref(), args.bound_scale)?;
     match preset.model() {
-        AnyModel::Arm(m) => trajopt_generic(&m, args, &bounds, meta),
-        AnyModel::XyTable(m) => trajopt_generic(&m, args, &bounds, meta),
+        AnyModel::Arm(m) => trajopt_generic(&m, args, preset, &bounds, meta),
+        AnyModel::XyTable(m) => trajopt_generic(&m, args, preset, &bounds, meta),
         _ => anyhow::bail!("trajopt: preset {} is not supported", preset.name()),
     }
 }
 
 /// Run `bangbang` (with the Pontryagin test) and return its JSON result (module text).
-pub fn run_bangbang(args: &BangbangArgs) -> anyhow::Result<Value> {
+pub fn run_bangbang(args: &BangbangArgs) -> anyhow::Result<Outcome> {
     let (preset, meta) = preset_and_meta(&args.model)?;
     let bounds = bounds_for(preset, args.bounds.as_deref(), 1.0)?;
     match preset.model() {
@@ -591,7 +745,7 @@ mod tests {
         ])
         .unwrap()
         .a;
-        let v = run_trajopt(&t).unwrap();
+        let v = run_trajopt(&t).unwrap().value;
         for key in ["t_final", "u", "terminal_error", "iterations", "seconds"] {
             assert!(v.get(key).is_some(), "missing {key}: {v}");
         }
@@ -656,7 +810,7 @@ mod tests {
     #[ignore = "writes configs/trajectories/ibm7535-2.5rad-conservative.csv"]
     fn write_conservative_reference() {
         let path = committed_reference();
-        let v = run_trajopt(&conservative_args(&path)).unwrap();
+        let v = run_trajopt(&conservative_args(&path)).unwrap().value;
         bus::outln!("{v}");
     }
 

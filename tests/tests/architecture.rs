@@ -98,6 +98,8 @@ const RULES: &[(&str, &[&str])] = &[
             "clap",
             "plotters",
             "tracing",
+            // Progress is drawn by the CLI from the design's meters.
+            "indicatif",
         ],
     ),
     (
@@ -112,6 +114,7 @@ const RULES: &[(&str, &[&str])] = &[
             "clap",
             "plotters",
             "clarabel",
+            "indicatif",
         ],
     ),
     ("report", &["plant-sim", "controller", "tokio", "clap"]),

@@ -26,6 +26,7 @@
 
 use crate::timeopt::adaptive::resimulate_adaptive;
 use crate::timeopt::param::default_guess;
+use crate::timeopt::progress::{Meter, Stop};
 use crate::timeopt::segments::{Record, SegSim, Segment, simulate_segments};
 use crate::timeopt::sqp::{self, Nlp, NlpEval, SqpOptions};
 use crate::timeopt::{TimeOptError, Transfer, terminal_error};
@@ -59,6 +60,11 @@ pub struct BangBangOptions {
     /// Switching times per input and `t_f` to start from (instead of the multi-start).
     pub guess: Option<(Vec<Vec<f64>>, f64)>,
     pub sqp: SqpOptions,
+    /// Where each iteration's final time and residual go (a progress display); the SQP phase
+    /// reports there too.
+    pub meter: Option<&'static Meter>,
+    /// The most starts of the multi-start (all of them by default).
+    pub max_starts: usize,
 }
 
 impl Default for BangBangOptions {
@@ -68,6 +74,8 @@ impl Default for BangBangOptions {
             max_iterations: 200,
             guess: None,
             sqp: SqpOptions::default(),
+            meter: None,
+            max_starts: usize::MAX,
         }
     }
 }
@@ -89,6 +97,8 @@ pub struct BangBangSolution<const NU: usize> {
     pub seconds: f64,
     /// Whether the search met its test (residual below 1e-9, and for `p + 1 > n` the SQP's).
     pub converged: bool,
+    /// Why the search's last phase ended (`converged` exactly when [`Stop::converged`]).
+    pub stop: Stop,
 }
 
 impl<const NU: usize> BangBangSolution<NU> {
@@ -240,7 +250,8 @@ fn project<const NU: usize>(pattern: &Pattern<NU>, p: &mut DVector<f64>) {
     }
 }
 
-/// Levenberg-Marquardt on the terminal residual; returns `(p, |r|, iterations)`.
+/// Levenberg-Marquardt on the terminal residual; returns `(p, |r|, iterations, why it
+/// ended)` (`Converged`: the residual below 1e-12).
 fn levenberg_marquardt<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     model: &D,
     tr: &Transfer<NX, NU>,
@@ -248,7 +259,8 @@ fn levenberg_marquardt<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?
     p0: &DVector<f64>,
     max_step_s: f64,
     max_iterations: usize,
-) -> (DVector<f64>, f64, usize) {
+    meter: Option<&Meter>,
+) -> (DVector<f64>, f64, usize, Stop) {
     let mut p = p0.clone();
     project(pattern, &mut p);
     let (mut r, mut j) = residual(model, tr, pattern, &p, max_step_s);
@@ -256,8 +268,12 @@ fn levenberg_marquardt<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?
     let mut mu = 1e-3;
     let np = p.len();
     let mut it = 0;
+    let mut stop = Stop::IterationCap;
     while it < max_iterations && r.norm() > 1e-12 && cost.is_finite() {
         it += 1;
+        if let Some(m) = meter {
+            m.iteration(p[np - 1], r.norm());
+        }
         let jtj = j.transpose() * &j;
         let g = j.transpose() * &r;
         let mut accepted = false;
@@ -286,10 +302,16 @@ fn levenberg_marquardt<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?
             mu *= 4.0;
         }
         if !accepted {
+            stop = Stop::StepTooSmall;
             break;
         }
     }
-    (p, r.norm(), it)
+    if r.norm() <= 1e-12 {
+        stop = Stop::Converged;
+    } else if !cost.is_finite() {
+        stop = Stop::StepTooSmall;
+    }
+    (p, r.norm(), it, stop)
 }
 
 struct BangBangNlp<'a, const NX: usize, const NU: usize, D: ?Sized> {
@@ -313,6 +335,10 @@ impl<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized> Nlp
         let mut hi = DVector::from_element(np, self.tf_max);
         hi[np - 1] = self.tf_max;
         (lo, hi)
+    }
+
+    fn t_final_s(&self, p: &DVector<f64>) -> f64 {
+        p[p.len() - 1]
     }
 
     fn eval(&mut self, p: &DVector<f64>) -> Result<NlpEval, TimeOptError> {
@@ -360,7 +386,7 @@ fn to_solution<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     p: &DVector<f64>,
     max_step_s: f64,
     iterations: usize,
-    converged: bool,
+    stop: Stop,
     start: Instant,
 ) -> Result<BangBangSolution<NU>, TimeOptError> {
     let np = p.len();
@@ -384,7 +410,8 @@ fn to_solution<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
         terminal_error: f64::NAN,
         iterations,
         seconds: 0.0,
-        converged,
+        converged: stop.converged(),
+        stop,
     };
     let x_ad = resimulate_adaptive(model, &tr.x0, &sol.pieces())?;
     sol.terminal_error_adaptive = terminal_error(&x_ad, &tr.xf);
@@ -484,9 +511,19 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
             // Coarse multi-start.
             let coarse = 4.0 * opt.max_step_s;
             let mut best: Option<(DVector<f64>, f64)> = None;
-            for p0 in starts(model, tr, pattern) {
-                let (p, err, it) =
-                    levenberg_marquardt(model, tr, pattern, &p0, coarse, opt.max_iterations);
+            for p0 in starts(model, tr, pattern)
+                .into_iter()
+                .take(opt.max_starts.max(1))
+            {
+                let (p, err, it, _) = levenberg_marquardt(
+                    model,
+                    tr,
+                    pattern,
+                    &p0,
+                    coarse,
+                    opt.max_iterations,
+                    opt.meter,
+                );
                 iterations += it;
                 let ok = err < 1e-7;
                 let better = match &best {
@@ -513,16 +550,19 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
             }
         }
     };
-    let (mut p, err, it) = levenberg_marquardt(
+    let (mut p, err, it, lm_stop) = levenberg_marquardt(
         model,
         tr,
         pattern,
         &p_start,
         opt.max_step_s,
         opt.max_iterations,
+        opt.meter,
     );
     iterations += it;
     let mut converged = err < tol;
+    // The residual's own test is looser than the iteration's (1e-9 against 1e-12).
+    let mut stop = if converged { Stop::Converged } else { lm_stop };
     if np > NX && err < 1e-6 {
         let mut nlp = BangBangNlp {
             model,
@@ -531,9 +571,17 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
             max_step_s: opt.max_step_s,
             tf_max: 10.0 * p[np - 1],
         };
-        let r = sqp::solve(&mut nlp, &p, &opt.sqp)?;
+        let sqp_opt = SqpOptions {
+            meter: opt.meter.or(opt.sqp.meter),
+            ..opt.sqp
+        };
+        let r = sqp::solve(&mut nlp, &p, &sqp_opt)?;
         iterations += r.iterations;
         converged = r.converged && r.eval.violation_inf() < 1e-8;
+        stop = match r.stop {
+            s if s.converged() && !converged => Stop::StepTooSmall,
+            s => s,
+        };
         p = r.p;
         project(pattern, &mut p);
     }
@@ -544,7 +592,7 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
         &p,
         opt.max_step_s,
         iterations,
-        converged,
+        stop,
         start,
     )?;
     if sol.terminal_error_rk4 > 1e-6 {

@@ -28,6 +28,20 @@ use nalgebra::SVector;
 use plant_model::model::Dynamics;
 use std::time::Instant;
 
+/// The most rounds of bang-bang searches: the rungs' structures, then twice the structures
+/// next to the best one found (while that improves).
+const ROUNDS: usize = 3;
+
+/// The multi-start starts of a bang-bang search of a structure next to the best.
+const NEIGHBOUR_STARTS: usize = 6;
+
+/// The Levenberg-Marquardt iteration cap of each start of such a search.
+const NEIGHBOUR_ITERATIONS: usize = 50;
+
+/// The default of [`BestOptions::max_starts`]: more than the distinct structures of the
+/// rungs of the stored cases give (at most 9 of them were run).
+pub const DEFAULT_STARTS: usize = 16;
+
 /// Options of [`solve_best`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct BestOptions {
@@ -50,6 +64,8 @@ pub struct BestOptions {
     /// near the multipliers of the terminal constraints (`d t_f / d x_f`, order 1 for the
     /// arms), so that the trust region is not held small by the violation a step makes.
     pub rho: f64,
+    /// The most bang-bang structured starts at `N` (`trajopt --starts`).
+    pub max_starts: usize,
 }
 
 impl Default for BestOptions {
@@ -62,6 +78,7 @@ impl Default for BestOptions {
             max_switches: 8,
             rung_max_iterations: 60,
             rho: 1.0,
+            max_starts: DEFAULT_STARTS,
         }
     }
 }
@@ -80,6 +97,8 @@ pub enum Start<const NU: usize> {
     },
     /// The best of the runs above at `N`, continued with the full iteration cap.
     Continued,
+    /// A caller's input sequence ([`solve_from`]).
+    Given,
 }
 
 /// One run of the strategy.
@@ -295,6 +314,7 @@ pub fn solve_best<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized
                     violation: 0.0,
                     iterations: s.iterations,
                     converged: s.converged,
+                    stop: s.stop,
                 },
             });
         }
@@ -362,19 +382,38 @@ pub fn solve_best<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized
             }
         }
         let mut round = 0;
-        while !derived.is_empty() && round < 2 {
+        let mut started = 0;
+        // The least bang-bang final time so far and its structure.
+        let mut best_bb: Option<(f64, Pattern<NU>)> = None;
+        while !derived.is_empty() && round < ROUNDS && started < opt.max_starts {
             round += 1;
-            let mut found = false;
+            let before = best_bb.map(|b| b.0);
             for (pattern, guess) in std::mem::take(&mut derived) {
+                if started >= opt.max_starts {
+                    break;
+                }
                 let from_rung = guess.is_some();
                 let bo = BangBangOptions {
                     max_step_s: opt.bang_bang_step_s,
                     guess,
+                    meter: opt.param.sqp.meter,
+                    // A structure without switch times from a rung: the first starts of the
+                    // search's multi-start (its final-time estimate, three switch layouts).
+                    max_starts: if from_rung {
+                        usize::MAX
+                    } else {
+                        NEIGHBOUR_STARTS
+                    },
+                    // A start that converges does so in a few tens of iterations.
+                    max_iterations: if from_rung { 200 } else { NEIGHBOUR_ITERATIONS },
                     ..BangBangOptions::default()
                 };
                 let bb = match bangbang::solve(model, tr, &pattern, &bo) {
                     Ok(b) => b,
-                    Err(TimeOptError::NotConverged(_) | TimeOptError::Qp(_)) => {
+                    Err(e @ TimeOptError::Invalid(_)) => return Err(e),
+                    // No transfer of this structure, or one the adaptive re-simulation cannot
+                    // follow (a switch on a stiff stretch): not a start.
+                    Err(_) => {
                         searches.push(Search {
                             pattern,
                             from_rung,
@@ -383,7 +422,6 @@ pub fn solve_best<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized
                         });
                         continue;
                     }
-                    Err(e) => return Err(e),
                 };
                 iterations += bb.iterations;
                 let ok = bb.terminal_error_rk4 < 1e-6;
@@ -396,7 +434,15 @@ pub fn solve_best<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized
                 if !ok {
                     continue;
                 }
-                found = true;
+                if best_bb.is_none_or(|b| bb.t_final_s < b.0) {
+                    best_bb = Some((bb.t_final_s, pattern));
+                }
+                // The bang-bang final time is (near) a lower bound of the piecewise-constant
+                // solutions next to it: a structure whose bound is already beaten is no start.
+                if best.as_ref().is_some_and(|b| bb.t_final_s >= b.t_final_s) {
+                    continue;
+                }
+                started += 1;
                 let h = bb.t_final_s / n as f64;
                 let u: Vec<SVector<f64, NU>> = (0..n)
                     .map(|k| {
@@ -414,6 +460,27 @@ pub fn solve_best<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized
                     iterations += r.as_ref().map_or(0, |r| r.iterations);
                     r = r2;
                 }
+                if !r.as_ref().is_some_and(feasible) {
+                    // Still infeasible: the seed's own multi-start over its final time
+                    // (`param::solve` from the controls, at the problem's penalty).
+                    iterations += r.as_ref().map_or(0, |r| r.iterations);
+                    let controls = InitialGuess::Controls {
+                        u: u.iter().map(|v| v.component_mul(&tr.bounds)).collect(),
+                        t_final_s: tf,
+                    };
+                    r = match param::solve(model, tr, &capped(n, opt.param.sqp.rho), &controls) {
+                        Ok(s) => Some(Run {
+                            u_scaled: s.u.iter().map(|v| v.component_div(&tr.bounds)).collect(),
+                            t_final_s: s.t_final_s,
+                            violation: 0.0,
+                            iterations: s.iterations,
+                            converged: s.converged,
+                            stop: s.stop,
+                        }),
+                        Err(e @ TimeOptError::Invalid(_)) => return Err(e),
+                        Err(_) => None,
+                    };
+                }
                 record(
                     &mut attempts,
                     &mut iterations,
@@ -430,10 +497,15 @@ pub fn solve_best<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized
                     best = Some(r);
                 }
             }
-            if found {
-                break;
-            }
-            for p in &base {
+            // The next round searches around the best structure if this round improved on
+            // it, around the rungs' structures if the first round found nothing; otherwise
+            // the search is done.
+            let centres = match (best_bb, before) {
+                (Some((t, p)), b) if b.is_none_or(|b| t < b) => vec![p],
+                (None, _) if round == 1 => base.clone(),
+                _ => break,
+            };
+            for p in &centres {
                 for q in neighbours(p) {
                     if !seen.contains(&q) && q.total() <= cap && q.total() > 0 {
                         seen.push(q);
@@ -489,17 +561,86 @@ pub fn solve_best<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized
     }
 }
 
-/// The structures one switch away from `p`: one input with a switch more or fewer.
+/// One run of the problem `opt.param` from the caller's input sequence `u` (N m, one per
+/// interval, clamped into the bounds) and final time `t_final_s`, with the full iteration cap
+/// (`trajopt --init`): no homotopy, no other start. Infeasible at its end:
+/// [`TimeOptError::NotConverged`] with the closest approach.
+pub fn solve_from<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    tr: &Transfer<NX, NU>,
+    opt: &BestOptions,
+    u: &[SVector<f64, NU>],
+    t_final_s: f64,
+) -> Result<BestSolution<NX, NU>, TimeOptError> {
+    let start = Instant::now();
+    param::check(model, tr, &opt.param)?;
+    let n = opt.param.intervals;
+    if u.len() != n {
+        return Err(TimeOptError::Invalid(format!(
+            "the initial input sequence has {} intervals, the problem {n}",
+            u.len()
+        )));
+    }
+    if !(t_final_s.is_finite() && t_final_s > 0.0) {
+        return Err(TimeOptError::Invalid(format!(
+            "the initial final time must be positive, is {t_final_s}"
+        )));
+    }
+    let full = ParamOptions {
+        sqp: SqpOptions {
+            rho: opt.rho,
+            ..opt.param.sqp
+        },
+        ..opt.param.clone()
+    };
+    let scaled: Vec<SVector<f64, NU>> = u.iter().map(|v| v.component_div(&tr.bounds)).collect();
+    let tf = t_final_s;
+    let bounds = (1e-3 * tf, 100.0 * tf);
+    let mut r = run_from(model, tr, &full, &scaled, tf, bounds)?;
+    let mut iterations = 0;
+    if !r.as_ref().is_some_and(feasible) && opt.param.sqp.rho > opt.rho {
+        // As for the bang-bang starts: the problem's own (larger) penalty keeps feasibility.
+        iterations += r.as_ref().map_or(0, |r| r.iterations);
+        r = run_from(model, tr, &opt.param, &scaled, tf, bounds)?;
+    }
+    let mut attempts = Vec::new();
+    record(&mut attempts, &mut iterations, Start::Given, n, r.as_ref());
+    match r {
+        Some(r) if feasible(&r) => Ok(BestSolution {
+            solution: solution_of(model, tr, &full, &r, iterations, start)?,
+            attempts,
+            searches: Vec::new(),
+        }),
+        Some(r) => Err(TimeOptError::NotConverged(format!(
+            "closest approach to x_f: {:e} after {iterations} iterations",
+            r.violation
+        ))),
+        None => Err(TimeOptError::NotConverged(
+            "the SQP failed in its QP subproblems from the given start".into(),
+        )),
+    }
+}
+
+/// The structures next to `p`: one input's first sign flipped, or one input with a switch
+/// more or fewer (with either first sign of that input).
 fn neighbours<const NU: usize>(p: &Pattern<NU>) -> Vec<Pattern<NU>> {
     let mut out = Vec::new();
     for i in 0..NU {
-        let mut up = *p;
-        up.switches[i] += 1;
-        out.push(up);
-        if p.switches[i] > 0 {
-            let mut down = *p;
-            down.switches[i] -= 1;
-            out.push(down);
+        let mut flip = *p;
+        flip.initial_signs[i] = -flip.initial_signs[i];
+        out.push(flip);
+    }
+    for i in 0..NU {
+        for delta in [1isize, -1] {
+            let Some(k) = p.switches[i].checked_add_signed(delta) else {
+                continue;
+            };
+            for sign in [1.0, -1.0] {
+                let mut q = *p;
+                q.switches[i] = k;
+                q.initial_signs[i] *= sign;
+                out.push(q);
+            }
         }
     }
     out
@@ -572,37 +713,122 @@ mod tests {
         assert!((t[1][0] - 0.2).abs() < 1e-12, "{:?}", t);
     }
 
-    /// The least `t_f` of the 20-interval, 10-sub-step problem from rest at 0 to rest at
-    /// `(a, b)` with `b = (25, 9)` N m, found by the independent scan of `strategy_table` (see
-    /// there; release, issue 22 groundwork, the best of the scan and of this strategy, which
-    /// agree within 2e-5 relative): `(name, friction, a, b, t_f)`.
-    const STORED_N20: [(&str, bool, f64, f64, f64); 7] = [
-        ("0.975,0", false, 0.975, 0.0, 1.085041),
-        ("1.5,0", false, 1.5, 0.0, 1.224357),
-        ("0.3,0", false, 0.3, 0.0, 0.633270),
-        ("0,1.0", false, 0.0, 1.0, 0.589146),
-        ("0.5,-1.0", false, 0.5, -1.0, 0.554236),
-        ("F 0.975,0", true, 0.975, 0.0, 1.081068),
-        ("F 0.3,0.5", true, 0.3, 0.5, 0.744061),
+    /// A target of the stored cases: `(name, model, x0, xf, bounds)`; models `ibm` (IBM 7535),
+    /// `ibmF` (with its Coulomb friction), `xy` (the X-Y table, bounds in A).
+    type Case = (&'static str, &'static str, [f64; 4], [f64; 4], [f64; 2]);
+
+    const REST: [f64; 4] = [0.0; 4];
+    const IBM_B: [f64; 2] = [25.0, 9.0];
+
+    /// The targets of issue 22 (item 1): the IBM 7535 with and without friction, small and
+    /// large motions of both joints, one from a moving start; the X-Y table at the tracker
+    /// chapter's 5 A and 8 A and the full 10 A.
+    const CASES: [Case; 20] = [
+        ("0.975,0", "ibm", REST, [0.975, 0.0, 0.0, 0.0], IBM_B),
+        ("1.5,0", "ibm", REST, [1.5, 0.0, 0.0, 0.0], IBM_B),
+        ("2.5,0", "ibm", REST, [2.5, 0.0, 0.0, 0.0], IBM_B),
+        ("0.3,0", "ibm", REST, [0.3, 0.0, 0.0, 0.0], IBM_B),
+        ("0,1.0", "ibm", REST, [0.0, 1.0, 0.0, 0.0], IBM_B),
+        ("0,-0.3", "ibm", REST, [0.0, -0.3, 0.0, 0.0], IBM_B),
+        ("0.5,-1.0", "ibm", REST, [0.5, -1.0, 0.0, 0.0], IBM_B),
+        ("0.1,0.1", "ibm", REST, [0.1, 0.1, 0.0, 0.0], IBM_B),
+        ("-0.8,0.6", "ibm", REST, [-0.8, 0.6, 0.0, 0.0], IBM_B),
+        ("1,1", "ibm", REST, [1.0, 1.0, 0.0, 0.0], IBM_B),
+        (
+            "moving",
+            "ibm",
+            [0.2, -0.3, 0.5, 0.0],
+            [1.0, 0.2, 0.0, 0.0],
+            IBM_B,
+        ),
+        ("F 0.975,0", "ibmF", REST, [0.975, 0.0, 0.0, 0.0], IBM_B),
+        ("F 0.3,0.5", "ibmF", REST, [0.3, 0.5, 0.0, 0.0], IBM_B),
+        ("F 1.5,0", "ibmF", REST, [1.5, 0.0, 0.0, 0.0], IBM_B),
+        ("F 0,1.0", "ibmF", REST, [0.0, 1.0, 0.0, 0.0], IBM_B),
+        ("F 0.5,-1.0", "ibmF", REST, [0.5, -1.0, 0.0, 0.0], IBM_B),
+        (
+            "XY 0.6,0.4 5A",
+            "xy",
+            REST,
+            [0.6, 0.4, 0.0, 0.0],
+            [5.0, 5.0],
+        ),
+        (
+            "XY 0.6,0.4 8A",
+            "xy",
+            REST,
+            [0.6, 0.4, 0.0, 0.0],
+            [8.0, 8.0],
+        ),
+        (
+            "XY 0.3,-0.2",
+            "xy",
+            REST,
+            [0.3, -0.2, 0.0, 0.0],
+            [10.0, 10.0],
+        ),
+        (
+            "XY -0.05,0.5",
+            "xy",
+            REST,
+            [-0.05, 0.5, 0.0, 0.0],
+            [10.0, 10.0],
+        ),
     ];
 
-    fn check_stored(name: &str) {
+    /// The least `t_f` of each case's 20-interval, 10-sub-step problem found by the
+    /// independent scan of `strategy_table` (every structure of 1 to 3 switches of u1 and 0 to
+    /// 3 of u2, both initial signs, refined by the bang-bang search's own multi-start and put
+    /// into `param::solve`; see there; release, issue 22, 2026-12-17): `(name, t_f)`, with the
+    /// structure and bang-bang `t_f` (a lower bound) the scan's best came from.
+    const STORED_N20: [(&str, f64); 20] = [
+        ("0.975,0", 1.085041),       // +1,+1 2,2 bb 1.08411
+        ("1.5,0", 1.224357),         // -1,+1 2,2 bb 1.22340
+        ("2.5,0", 1.403959),         // +1,-1 2,2 bb 1.40261
+        ("0.3,0", 0.633270),         // +1,+1 1,3 bb 0.63310
+        ("0,1.0", 0.589146),         // +1,+1 3,3 bb 0.58896
+        ("0,-0.3", 0.329867),        // +1,+1 3,2 bb 0.32985
+        ("0.5,-1.0", 0.554236),      // +1,-1 1,2 bb 0.55401
+        ("0.1,0.1", 0.411986),       // +1,+1 2,3 bb 0.41219
+        ("-0.8,0.6", 0.875903),      // -1,+1 1,2 bb 0.87567
+        ("1,1", 1.130240),           // -1,+1 2,2 bb 1.12889
+        ("moving", 0.937221),        // +1,+1 1,3 bb 0.93588
+        ("F 0.975,0", 1.081074),     // +1,-1 1,2 bb 1.08045
+        ("F 0.3,0.5", 0.744072),     // +1,+1 1,2 bb 0.74375
+        ("F 1.5,0", 1.221614),       // +1,-1 2,2 bb 1.22052
+        ("F 0,1.0", 0.590372),       // -1,+1 2,1 bb 0.58971
+        ("F 0.5,-1.0", 0.554181),    // +1,-1 1,2 bb 0.55389
+        ("XY 0.6,0.4 5A", 0.742729), // +1,-1 1,2 bb 0.74184
+        ("XY 0.6,0.4 8A", 0.569830), // +1,-1 1,3 bb 0.56918
+        ("XY 0.3,-0.2", 0.352693),   // +1,+1 1,3 bb 0.35239
+        ("XY -0.05,0.5", 0.378576),  // -1,+1 2,1 bb 0.37831
+    ];
+
+    /// Run `f` with the case's model and transfer.
+    fn with_case<R>(c: &Case, f: impl FnOnce(&dyn Dynamics<4, 2>, &Transfer<4, 2>) -> R) -> R {
         use nalgebra::Vector4;
         use plant_model::arm::{ArmParams, TwoLinkArm};
-        let &(_, friction, a, b, want) = STORED_N20
-            .iter()
-            .find(|c| c.0 == name)
-            .expect("a stored case");
-        let arm = TwoLinkArm::new(if friction {
-            ArmParams::IBM7535_FRICTION
-        } else {
-            ArmParams::IBM7535
-        });
+        use plant_model::xy_table::{XyParams, XyTable};
         let tr = Transfer {
-            x0: Vector4::zeros(),
-            xf: Vector4::new(a, b, 0.0, 0.0),
-            bounds: Vector2::new(25.0, 9.0),
+            x0: Vector4::from(c.2),
+            xf: Vector4::from(c.3),
+            bounds: Vector2::from(c.4),
         };
+        match c.1 {
+            "ibm" => f(&TwoLinkArm::new(ArmParams::IBM7535), &tr),
+            "ibmF" => f(&TwoLinkArm::new(ArmParams::IBM7535_FRICTION), &tr),
+            "xy" => f(&XyTable::new(XyParams::TABLE), &tr),
+            m => panic!("no model {m}"),
+        }
+    }
+
+    fn check_stored(name: &str) {
+        let c = CASES.iter().find(|c| c.0 == name).expect("a case");
+        let want = STORED_N20
+            .iter()
+            .find(|s| s.0 == name)
+            .expect("a stored answer")
+            .1;
         let opt = BestOptions {
             param: ParamOptions {
                 intervals: 20,
@@ -611,16 +837,23 @@ mod tests {
             },
             ..BestOptions::default()
         };
-        let s = solve_best(&arm, &tr, &opt).unwrap().solution;
+        let s = with_case(c, |m, tr| solve_best(m, tr, &opt))
+            .unwrap()
+            .solution;
         let gap = (s.t_final_s - want) / want;
         assert!(gap.abs() < 1e-3, "{name}: {} against {want}", s.t_final_s);
+        // With Coulomb friction the map is not smooth at the stick-slip band: the trust region
+        // may collapse there before the test is met (reported, `trajopt` exits 3).
+        assert!(s.converged || c.1 == "ibmF", "{name}: {:?}", s.stop);
         assert!(
             s.terminal_error_rk4 < 1e-7,
             "{name}: {}",
             s.terminal_error_rk4
         );
         for u in &s.u {
-            assert!(u[0].abs() <= 25.0 && u[1].abs() <= 9.0, "{name}: {u}");
+            for i in 0..2 {
+                assert!(u[i].abs() <= c.4[i], "{name}: {u}");
+            }
         }
     }
 
@@ -631,10 +864,8 @@ mod tests {
         check_stored("0.975,0");
     }
 
-    /// Every stored case (release about 3 s; in debug a few minutes, hence ignored there:
-    /// `cargo test --release -p design best::tests -- --include-ignored`).
+    /// Every stored case (about 25 s; the workspace builds this crate optimized in tests too).
     #[test]
-    #[cfg_attr(debug_assertions, ignore = "slow in debug; run in release")]
     fn the_strategy_reaches_the_stored_optima() {
         for c in STORED_N20 {
             check_stored(c.0);
@@ -689,130 +920,120 @@ mod tests {
         assert!(e.to_string().contains("fixed final time"), "{e}");
     }
 
-    /// The measurement of issue 22 (item 1): each target by the old default start, by this
+    /// The measurement of issue 22 (item 1): each case by the old default start, by this
     /// strategy, and (with `SCAN=1`) by the independent scan: every structure of 1 to 3
     /// switches of u1 and 0 to 3 of u2, both initial signs each, from the bang-bang search's
     /// own multi-start (RK4 steps of at most 2 ms), each seeded into `param::solve` through
     /// `InitialGuess::Controls` (the interval averages), the least `t_f` kept. Release:
     /// `SCAN=1 cargo test --release -p design best::tests::strategy_table -- --ignored
-    /// --nocapture`; `N=40` for 40 intervals, `ONLY=<name>` for one target, `NOOLD=1` to skip
-    /// the old default start, `RHO`, `CAP` for the strategy's penalty and iteration cap.
+    /// --nocapture`; `N=40` for 40 intervals, `ONLY=<name>` for the cases whose name has it,
+    /// `NOOLD=1` to skip the old default start, `RHO`, `CAP` for the strategy's penalty and
+    /// iteration cap, `VERBOSE=1` for the inputs and every run.
     #[test]
-    #[ignore = "a measurement, about a minute in release"]
+    #[ignore = "a measurement, minutes in release"]
     fn strategy_table() {
-        use crate::timeopt::bangbang::BangBangOptions;
-        use nalgebra::Vector4;
-        use plant_model::arm::{ArmParams, TwoLinkArm};
-        let arm = TwoLinkArm::new(ArmParams::IBM7535);
-        let fric = TwoLinkArm::new(ArmParams::IBM7535_FRICTION);
         let n: usize = std::env::var("N")
             .ok()
             .and_then(|v| v.parse().ok())
             .unwrap_or(20);
-        let scan = std::env::var("SCAN").is_ok();
-        let targets: [(&str, &TwoLinkArm, f64, f64); 7] = [
-            ("0.975,0", &arm, 0.975, 0.0),
-            ("1.5,0", &arm, 1.5, 0.0),
-            ("0.3,0", &arm, 0.3, 0.0),
-            ("0,1.0", &arm, 0.0, 1.0),
-            ("0.5,-1.0", &arm, 0.5, -1.0),
-            ("F 0.975,0", &fric, 0.975, 0.0),
-            ("F 0.3,0.5", &fric, 0.3, 0.5),
-        ];
         let only = std::env::var("ONLY").ok();
-        for (name, model, a, b) in targets {
-            if only.as_ref().is_some_and(|o| !name.contains(o.as_str())) {
+        for c in &CASES {
+            if only.as_ref().is_some_and(|o| !c.0.contains(o.as_str())) {
                 continue;
             }
-            let tr = Transfer {
-                x0: Vector4::zeros(),
-                xf: Vector4::new(a, b, 0.0, 0.0),
-                bounds: Vector2::new(25.0, 9.0),
-            };
-            let mut popt = ParamOptions {
-                intervals: n,
-                substeps: 10,
-                ..ParamOptions::default()
-            };
-            if let Some(r) = std::env::var("RHO").ok().and_then(|v| v.parse().ok()) {
-                popt.sqp.rho = r;
-            }
-            let cap: usize = std::env::var("CAP")
-                .ok()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(60);
-            let t0 = Instant::now();
-            let old = if std::env::var_os("NOOLD").is_some() {
-                Err(TimeOptError::NotConverged("not run (NOOLD)".into()))
-            } else {
-                param::solve(model, &tr, &popt, &InitialGuess::Default)
-            };
-            let old_s = t0.elapsed().as_secs_f64();
-            let t0 = Instant::now();
-            let new = solve_best(
-                model,
-                &tr,
-                &BestOptions {
-                    param: popt.clone(),
-                    rung_max_iterations: cap,
-                    ..BestOptions::default()
-                },
-            );
-            let new_s = t0.elapsed().as_secs_f64();
-            let mut indep = f64::INFINITY;
-            let mut indep_pat = String::new();
-            if scan {
-                for s1 in [1.0, -1.0] {
-                    for s2 in [1.0, -1.0] {
-                        for k1 in 1..=3 {
-                            for k2 in 0..=3 {
-                                let pattern = Pattern {
-                                    initial_signs: Vector2::new(s1, s2),
-                                    switches: [k1, k2],
-                                };
-                                let bo = BangBangOptions {
-                                    max_step_s: 2e-3,
-                                    ..BangBangOptions::default()
-                                };
-                                let Ok(bb) = bangbang::solve(model, &tr, &pattern, &bo) else {
-                                    continue;
-                                };
-                                if bb.terminal_error_rk4 > 1e-6 {
-                                    continue;
-                                }
-                                let h = bb.t_final_s / n as f64;
-                                let guess = InitialGuess::Controls {
-                                    u: (0..n)
-                                        .map(|k| bb.mean_input(k as f64 * h, (k + 1) as f64 * h))
-                                        .collect(),
-                                    t_final_s: bb.t_final_s,
-                                };
-                                if let Ok(p) = param::solve(model, &tr, &popt, &guess)
-                                    && p.t_final_s < indep
-                                {
-                                    indep = p.t_final_s;
-                                    indep_pat =
-                                        format!("{s1:+},{s2:+} {k1},{k2} bb {:.5}", bb.t_final_s);
-                                }
+            with_case(c, |m, tr| measure(c.0, m, tr, n));
+        }
+    }
+
+    fn measure(name: &str, model: &dyn Dynamics<4, 2>, tr: &Transfer<4, 2>, n: usize) {
+        use crate::timeopt::bangbang::BangBangOptions;
+        let scan = std::env::var("SCAN").is_ok();
+        let verbose = std::env::var("VERBOSE").is_ok();
+        let mut popt = ParamOptions {
+            intervals: n,
+            substeps: 10,
+            ..ParamOptions::default()
+        };
+        if let Some(r) = std::env::var("RHO").ok().and_then(|v| v.parse().ok()) {
+            popt.sqp.rho = r;
+        }
+        let cap: usize = std::env::var("CAP")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(60);
+        let t0 = Instant::now();
+        let old = if std::env::var_os("NOOLD").is_some() {
+            Err(TimeOptError::NotConverged("not run (NOOLD)".into()))
+        } else {
+            param::solve(model, tr, &popt, &InitialGuess::Default)
+        };
+        let old_s = t0.elapsed().as_secs_f64();
+        let t0 = Instant::now();
+        let new = solve_best(
+            model,
+            tr,
+            &BestOptions {
+                param: popt.clone(),
+                rung_max_iterations: cap,
+                ..BestOptions::default()
+            },
+        );
+        let new_s = t0.elapsed().as_secs_f64();
+        let mut indep = f64::INFINITY;
+        let mut indep_pat = String::new();
+        if scan {
+            for s1 in [1.0, -1.0] {
+                for s2 in [1.0, -1.0] {
+                    for k1 in 1..=3 {
+                        for k2 in 0..=3 {
+                            let pattern = Pattern {
+                                initial_signs: Vector2::new(s1, s2),
+                                switches: [k1, k2],
+                            };
+                            let bo = BangBangOptions {
+                                max_step_s: 2e-3,
+                                ..BangBangOptions::default()
+                            };
+                            let Ok(bb) = bangbang::solve(model, tr, &pattern, &bo) else {
+                                continue;
+                            };
+                            if bb.terminal_error_rk4 > 1e-6 {
+                                continue;
+                            }
+                            let h = bb.t_final_s / n as f64;
+                            let guess = InitialGuess::Controls {
+                                u: (0..n)
+                                    .map(|k| bb.mean_input(k as f64 * h, (k + 1) as f64 * h))
+                                    .collect(),
+                                t_final_s: bb.t_final_s,
+                            };
+                            if let Ok(p) = param::solve(model, tr, &popt, &guess)
+                                && p.t_final_s < indep
+                            {
+                                indep = p.t_final_s;
+                                indep_pat =
+                                    format!("{s1:+},{s2:+} {k1},{k2} bb {:.5}", bb.t_final_s);
                             }
                         }
                     }
                 }
             }
-            let old_tf = old.as_ref().map_or(f64::NAN, |s| s.t_final_s);
-            let old_c = old.as_ref().is_ok_and(|s| s.converged);
-            match new {
-                Ok(b) => {
-                    let s = &b.solution;
-                    println!(
-                        "{name:<10} N={n} old {old_tf:.6} conv {old_c} {old_s:.2}s | best \
-                         {:.6} conv {} it {} {new_s:.3}s | indep {indep:.6} ({indep_pat}) \
-                         gap {:+.4}%",
-                        s.t_final_s,
-                        s.converged,
-                        s.iterations,
-                        100.0 * (s.t_final_s - indep) / indep
-                    );
+        }
+        let old_tf = old.as_ref().map_or(f64::NAN, |s| s.t_final_s);
+        let old_c = old.as_ref().is_ok_and(|s| s.converged);
+        match new {
+            Ok(b) => {
+                let s = &b.solution;
+                println!(
+                    "{name:<14} N={n} old {old_tf:.6} conv {old_c} {old_s:.2}s | best {:.6} {} \
+                     it {} starts {} {new_s:.3}s | indep {indep:.6} ({indep_pat}) gap {:+.4}%",
+                    s.t_final_s,
+                    s.stop.name(),
+                    s.iterations,
+                    b.attempts.len(),
+                    100.0 * (s.t_final_s - indep) / indep
+                );
+                if verbose {
                     let sc: Vec<_> = s.u.iter().map(|u| u.component_div(&tr.bounds)).collect();
                     println!("    structure {:?}", structure(&sc, s.t_final_s));
                     for u in &sc {
@@ -825,8 +1046,8 @@ mod tests {
                         println!("    {a:?}");
                     }
                 }
-                Err(e) => println!("{name}: strategy failed: {e}"),
             }
+            Err(e) => println!("{name}: strategy failed: {e}"),
         }
     }
 }

@@ -97,6 +97,7 @@ pub mod bangbang;
 pub mod best;
 pub mod param;
 pub mod pmp;
+pub mod progress;
 pub mod reference;
 pub mod segments;
 pub mod sens;

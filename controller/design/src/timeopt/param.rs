@@ -20,6 +20,7 @@
 //! [`super::reference`]).
 
 use crate::timeopt::adaptive::resimulate_adaptive;
+use crate::timeopt::progress::Stop;
 use crate::timeopt::segments::{Record, Segment, simulate_segments};
 use crate::timeopt::sens::jacobians_guarded;
 use crate::timeopt::sqp::{self, Nlp, NlpEval, SqpOptions};
@@ -87,6 +88,9 @@ pub struct ParamSolution<const NX: usize, const NU: usize> {
     pub seconds: f64,
     /// Whether the SQP met its convergence test (feasible and stationary).
     pub converged: bool,
+    /// Why the SQP run that gave this solution ended (`converged` exactly when it counts as
+    /// converged: [`Stop::converged`]).
+    pub stop: Stop,
     /// The sub-step grid (from 0 to `t_f`) and the states there.
     pub t_grid_s: Vec<f64>,
     pub x_grid: Vec<SVector<f64, NX>>,
@@ -140,6 +144,10 @@ impl<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized> Nlp
         lo[np - 1] = self.tf_bounds.0;
         hi[np - 1] = self.tf_bounds.1;
         (lo, hi)
+    }
+
+    fn t_final_s(&self, p: &DVector<f64>) -> f64 {
+        p[self.n_params() - 1]
     }
 
     fn eval(&mut self, p: &DVector<f64>) -> Result<NlpEval, TimeOptError> {
@@ -425,7 +433,7 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
             })
         })
         .collect();
-    finish(model, tr, opt, tf, u, iterations, r.converged, start)
+    finish(model, tr, opt, tf, u, iterations, r.stop, start)
 }
 
 /// One SQP run from `p0`, its end polished to feasibility when it stopped close to it; `None`
@@ -459,6 +467,7 @@ pub(crate) struct Run<const NU: usize> {
     pub violation: f64,
     pub iterations: usize,
     pub converged: bool,
+    pub stop: Stop,
 }
 
 /// The violation a [`Run`] may have to count as feasible (as [`solve`]'s).
@@ -498,6 +507,7 @@ pub(crate) fn run_from<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?
         violation: r.eval.violation_inf(),
         iterations: r.iterations,
         converged: r.converged,
+        stop: r.stop,
     }))
 }
 
@@ -526,7 +536,7 @@ pub(crate) fn solution_of<const NX: usize, const NU: usize, D: Dynamics<NX, NU> 
         run.t_final_s,
         u,
         iterations,
-        run.converged,
+        run.stop,
         start,
     )
 }
@@ -555,7 +565,7 @@ fn finish<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     tf: f64,
     u: Vec<SVector<f64, NU>>,
     iterations: usize,
-    converged: bool,
+    stop: Stop,
     start: Instant,
 ) -> Result<ParamSolution<NX, NU>, TimeOptError> {
     let n = opt.intervals;
@@ -590,7 +600,8 @@ fn finish<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
         terminal_error: e_rk4.max(e_ad),
         iterations,
         seconds: start.elapsed().as_secs_f64(),
-        converged,
+        converged: stop.converged(),
+        stop,
         t_grid_s: sim.t_s,
         x_grid: sim.x,
         max_velocity,

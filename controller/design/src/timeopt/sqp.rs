@@ -15,6 +15,7 @@
 //!   `rho` raised tenfold while the QP leaves slack that a larger penalty removes.
 
 use crate::timeopt::TimeOptError;
+use crate::timeopt::progress::{Meter, Stop};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
@@ -57,6 +58,11 @@ pub trait Nlp {
     fn bounds(&self) -> (DVector<f64>, DVector<f64>);
     /// Values and derivatives at `p` (within the bounds).
     fn eval(&mut self, p: &DVector<f64>) -> Result<NlpEval, TimeOptError>;
+    /// The final time (s) at `p`, for a progress [`Meter`] (`NaN` if the problem has none).
+    fn t_final_s(&self, p: &DVector<f64>) -> f64 {
+        let _ = p;
+        f64::NAN
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,6 +76,12 @@ pub struct SqpOptions {
     pub trust_radius: f64,
     /// Initial l1 penalty.
     pub rho: f64,
+    /// Where each iteration's final time and violation go (a progress display).
+    pub meter: Option<&'static Meter>,
+    /// The settled test: feasible at each of this many iterations in a row, over which the
+    /// objective fell by at most `settle_rel (1 + |f|)` (0: no such test).
+    pub settle_iterations: usize,
+    pub settle_rel: f64,
 }
 
 impl Default for SqpOptions {
@@ -80,6 +92,9 @@ impl Default for SqpOptions {
             step_tol: 1e-8,
             trust_radius: 0.5,
             rho: 100.0,
+            meter: None,
+            settle_iterations: 30,
+            settle_rel: 1e-7,
         }
     }
 }
@@ -90,6 +105,8 @@ pub struct SqpResult {
     pub eval: NlpEval,
     pub iterations: usize,
     pub converged: bool,
+    /// Why the run ended.
+    pub stop: Stop,
     /// Multipliers of the equality constraints at the last QP.
     pub lambda_eq: DVector<f64>,
 }
@@ -251,6 +268,10 @@ fn clip(p: &DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>) -> DVector<f64> 
     )
 }
 
+/// The feasible iterations in a row before a collapse of the trust region that make it a
+/// settled end (with the objective fallen by at most `settle_rel` over them).
+const SETTLE_AT_COLLAPSE: usize = 10;
+
 /// Run the SQP from `p0` (clipped into the bounds).
 pub fn solve(
     nlp: &mut dyn Nlp,
@@ -266,9 +287,36 @@ pub fn solve(
     let mut delta = opt.trust_radius;
     let mut lambda = DVector::zeros(e.ceq.len());
     let mut converged = false;
+    let mut stop = Stop::IterationCap;
+    // The objective at the feasible iterations in a row up to this one (the settled test).
+    let mut run_of_feasible: Vec<f64> = Vec::new();
+    // The feasible iterate of least objective: the result of a run that ends elsewhere
+    // without converging (an l1-merit step may leave the feasible set it started in).
+    let mut best_feasible: Option<(DVector<f64>, NlpEval)> = None;
     let mut it = 0;
     while it < opt.max_iterations {
         it += 1;
+        if let Some(m) = opt.meter {
+            m.iteration(nlp.t_final_s(&p), e.violation_inf());
+        }
+        if e.violation_inf() <= opt.feas_tol {
+            if best_feasible.as_ref().is_none_or(|(_, b)| e.f < b.f) {
+                best_feasible = Some((p.clone(), e.clone()));
+            }
+            run_of_feasible.push(e.f);
+            let k = opt.settle_iterations;
+            if k > 0
+                && run_of_feasible.len() > k
+                && run_of_feasible[run_of_feasible.len() - 1 - k] - e.f
+                    <= opt.settle_rel * (1.0 + e.f.abs())
+            {
+                converged = true;
+                stop = Stop::Settled;
+                break;
+            }
+        } else {
+            run_of_feasible.clear();
+        }
         let lb = DVector::from_iterator(n, (0..n).map(|i| (lo[i] - p[i]).max(-delta)));
         let ub = DVector::from_iterator(n, (0..n).map(|i| (hi[i] - p[i]).min(delta)));
         let mut qp = match solve_qp(&h, &e, &lb, &ub, rho) {
@@ -303,6 +351,7 @@ pub fn solve(
         if viol <= opt.feas_tol && dnorm <= opt.step_tol && dnorm < 0.5 * delta {
             lambda = qp.lambda_eq;
             converged = true;
+            stop = Stop::Converged;
             break;
         }
         if pred <= 0.0 {
@@ -310,6 +359,7 @@ pub fn solve(
             h = DMatrix::identity(n, n);
             delta *= 0.5;
             if delta < 1e-12 {
+                stop = Stop::StepTooSmall;
                 break;
             }
             continue;
@@ -365,20 +415,37 @@ pub fn solve(
             None => {
                 delta = 0.25 * dnorm.min(delta);
                 if delta < 1e-12 {
+                    stop = Stop::StepTooSmall;
                     break;
                 }
             }
         }
     }
-    if !converged && e.violation_inf() <= opt.feas_tol {
-        // Feasible but the step did not shrink below the tolerance within the iterations.
-        converged = false;
+    if stop == Stop::StepTooSmall
+        && opt.settle_iterations > 0
+        && e.violation_inf() <= opt.feas_tol
+        && run_of_feasible.len() > SETTLE_AT_COLLAPSE
+        && run_of_feasible[run_of_feasible.len() - 1 - SETTLE_AT_COLLAPSE] - e.f
+            <= opt.settle_rel * (1.0 + e.f.abs())
+    {
+        // The trust region collapsed at a feasible point where the objective had stopped
+        // falling: the settled end, reached before its full run of iterations.
+        converged = true;
+        stop = Stop::Settled;
+    }
+    if !converged
+        && let Some((bp, be)) = best_feasible
+        && (e.violation_inf() > opt.feas_tol || be.f < e.f)
+    {
+        p = bp;
+        e = be;
     }
     Ok(SqpResult {
         p,
         eval: e,
         iterations: it,
         converged,
+        stop,
         lambda_eq: lambda,
     })
 }
