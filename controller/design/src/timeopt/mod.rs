@@ -14,6 +14,8 @@
 //!   unknowns than states `min t_f` by the same SQP.
 //! - [`pmp`]: the numerical Pontryagin test (section IV, [19]-[25]): is there an initial costate
 //!   that regenerates the bang-bang control through the switching functions?
+//! - [`grid`]: a reference planned on the sampling grid itself (each interval one period, the
+//!   smallest number of periods that reaches the target), what a single-period table needs.
 //! - [`reference`]: solutions as [`crate::trajectory::Trajectory`] references on a common
 //!   sampling grid (fixed-final-time re-solve), and the X-Y robot's time-optimal motions with
 //!   the conservative bounds of the tracker chapter (42), (44).
@@ -95,6 +97,7 @@
 pub mod adaptive;
 pub mod bangbang;
 pub mod best;
+pub mod grid;
 pub mod param;
 pub mod pmp;
 pub mod reference;
