@@ -2,14 +2,22 @@
 //! `controller` binary to wire in.
 //!
 //! - `trajopt --model <preset> --x0 a,b,c,d --xf ... --intervals N [--bounds b1,b2]
-//!   [--vmax v1,v2] [--substeps S] [--periods 70ms,...] [--out FILE] --json`: control
-//!   parameterization by the default strategy ([`design::timeopt::best`]: homotopy in N,
-//!   starts from the bang-bang search's switch structures, the best feasible kept); JSON
+//!   [--vmax v1,v2] [--substeps S] [--periods 70ms,... | --period 70ms] [--out FILE] --json`:
+//!   control parameterization by the default strategy ([`design::timeopt::best`]: homotopy in
+//!   N, starts from the bang-bang search's switch structures, the best feasible kept); JSON
 //!   `{"t_final", "u", "terminal_error", "iterations", "seconds", "converged", "starts", ...}`
 //!   (`iterations` and `seconds` of the whole strategy, `starts` its SQP runs).
 //!   With `--periods` the minimum-time solution is re-planned on the common final time
 //!   ([`super::reference`]) and that reference is what `--out` writes (and `"reference"`
 //!   reports).
+//!   With `--period T` (one period; not with `--periods`) the reference is planned on the grid
+//!   of `T` itself ([`design::timeopt::grid`]): every interval one period, the fewest periods
+//!   that reach the target, searched from the minimum-time solution (`--intervals`, then
+//!   optional, its intervals, default 20); `--out` writes that plan and `"grid"` reports it
+//!   (`{"period_s", "period_ns", "intervals", "t_final", "u", "terminal_error", ...,
+//!   "minimum_time", "first_candidate", "attempts"}`). For a table of one period this is the
+//!   realizable reference: its per-period input is the plan's own, where a `--periods`
+//!   re-plan's intervals are not periods and a table holds their resampled mean.
 //! - `bangbang --model <preset> --x0 ... --xf ... --initial-signs +,- --switches 1,2
 //!   [--bounds ...] [--out FILE] --json`: bang-bang search and the Pontryagin test; JSON
 //!   `{"t_final", "switch_times", "terminal_error", "pmp": {"costate0", "rank", "satisfied",
@@ -25,7 +33,8 @@ use clap::Args;
 use design::timeopt::Transfer;
 use design::timeopt::bangbang::{self, BangBangOptions, Pattern};
 use design::timeopt::best::{self, BestOptions};
-use design::timeopt::param::ParamOptions;
+use design::timeopt::grid::{self, GridOptions, GridStart};
+use design::timeopt::param::{ParamOptions, ParamSolution};
 use design::timeopt::pmp::{self, PmpOptions};
 use design::timeopt::reference;
 use design::trajectory::{Trajectory, TrajectoryMeta};
@@ -50,9 +59,10 @@ pub struct TrajoptArgs {
     /// Final state, comma-separated.
     #[arg(long, value_name = "X", allow_hyphen_values = true)]
     pub xf: String,
-    /// Number of equal intervals N.
-    #[arg(long, value_name = "N")]
-    pub intervals: usize,
+    /// Number of equal intervals N (with --period: of the minimum-time solve the search on the
+    /// grid starts from, default 20).
+    #[arg(long, value_name = "N", required_unless_present = "period_ns")]
+    pub intervals: Option<usize>,
     /// Input bounds b_i (default: the preset's).
     #[arg(long, value_name = "B", allow_hyphen_values = true)]
     pub bounds: Option<String>,
@@ -77,6 +87,12 @@ pub struct TrajoptArgs {
     /// Print one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Plan on the grid of this sampling period (e.g. 70ms): every interval one period, the
+    /// fewest periods that reach the target (design::timeopt::grid). What `--out` writes for a
+    /// table of this one period: its per-period input is then the plan's own (`--periods`
+    /// re-plans the minimum-time intervals on a common final time, which are not periods).
+    #[arg(long = "period", value_name = "T", conflicts_with = "periods", value_parser = parse_period)]
+    pub period_ns: Option<u64>,
 }
 
 /// `bangbang`: bang-bang search and the Pontryagin test.
@@ -155,6 +171,15 @@ fn parse_periods(s: &str) -> anyhow::Result<Vec<u64>> {
         .collect()
 }
 
+/// `--period`: one positive duration, in ns.
+fn parse_period(s: &str) -> Result<u64, String> {
+    match parse_periods(s).map_err(|e| format!("{e:#}"))?[..] {
+        [p] if p > 0 => Ok(p),
+        [_] => Err("the period must be positive".into()),
+        _ => Err("give one duration (several: --periods)".into()),
+    }
+}
+
 fn vector<const N: usize>(what: &str, v: &[f64]) -> anyhow::Result<SVector<f64, N>> {
     anyhow::ensure!(
         v.len() == N,
@@ -208,7 +233,7 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         bounds: vector::<NU>("bounds", bounds)?,
     };
     let opt = ParamOptions {
-        intervals: args.intervals,
+        intervals: args.intervals.unwrap_or(GRID_START_INTERVALS),
         substeps: args.substeps,
         vmax: args
             .vmax
@@ -247,6 +272,10 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         "max_velocity": sol.max_velocity,
         "starts": starts,
     });
+    let sol = match args.period_ns {
+        Some(p) => grid_reference(model, &tr, &opt, sol, p, &mut out)?,
+        None => sol,
+    };
     let chosen = match &args.periods {
         Some(p) => {
             let periods = parse_periods(p)?;
@@ -269,6 +298,73 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
         out["out"] = json!(path.display().to_string());
     }
     Ok(out)
+}
+
+/// The minimum-time solve's intervals of `trajopt --period` without `--intervals`.
+const GRID_START_INTERVALS: usize = 20;
+
+/// `trajopt --period`: the plan on the grid of the period from the minimum-time solution `sol`
+/// ([`grid::plan_on_grid_from`]), reported as `"grid"`; it is what `--out` writes.
+fn grid_reference<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
+    model: &D,
+    tr: &Transfer<NX, NU>,
+    opt: &ParamOptions,
+    sol: ParamSolution<NX, NU>,
+    period_ns: u64,
+    out: &mut Value,
+) -> anyhow::Result<ParamSolution<NX, NU>> {
+    // As the designs compute a period: the interval boundaries k T agree to the bit.
+    let period_s = period_ns as f64 * 1e-9;
+    note(&format!(
+        "trajopt: planning on the grid of {} ms ...",
+        period_s * 1e3
+    ));
+    let g = grid::plan_on_grid_from(
+        model,
+        tr,
+        &sol,
+        &GridOptions::new(
+            period_s,
+            BestOptions {
+                param: opt.clone(),
+                ..BestOptions::default()
+            },
+        ),
+    )?;
+    let attempts: Vec<Value> = g
+        .attempts
+        .iter()
+        .map(|a| {
+            json!({
+                "intervals": a.intervals,
+                "start": match a.start {
+                    GridStart::Stretched => "stretched",
+                    GridStart::Default => "default",
+                },
+                "terminal_error_rk4": a.terminal_error_rk4,
+                "iterations": a.iterations,
+            })
+        })
+        .collect();
+    let s = &g.solution;
+    out["grid"] = json!({
+        "period_s": g.period_s,
+        "period_ns": period_ns,
+        "intervals": g.intervals,
+        "t_final": s.t_final_s,
+        "u": rows(&s.u),
+        "terminal_error": s.terminal_error,
+        "terminal_error_rk4": s.terminal_error_rk4,
+        "terminal_error_adaptive": s.terminal_error_adaptive,
+        "converged": s.converged,
+        "iterations": s.iterations,
+        "seconds": s.seconds,
+        "max_velocity": s.max_velocity,
+        "minimum_time": g.minimum_time_s,
+        "first_candidate": g.first_candidate,
+        "attempts": attempts,
+    });
+    Ok(g.solution)
 }
 
 fn bangbang_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
@@ -506,7 +602,7 @@ mod tests {
             "--json",
         ])
         .unwrap();
-        assert_eq!(t.a.intervals, 8);
+        assert_eq!(t.a.intervals, Some(8));
         assert_eq!(
             parse_list("x0", &t.a.x0).unwrap(),
             vec![-0.1, 0.0, 0.0, 0.0]
@@ -619,9 +715,9 @@ mod tests {
     }
 
     /// The arguments of the committed conservative reference (LQG chapter [38]-[39] with bounds
-    /// of 0.8 of the actuators'), equivalent to `controller trajopt --model ibm7535 --x0 0,0,0,0
-    /// --xf 2.5,0,0,0 --intervals 25 --substeps 10 --bound-scale 0.8 --periods 70ms --out FILE
-    /// --json`.
+    /// of 0.8 of the actuators'), planned on the 70 ms grid of its tables, equivalent to
+    /// `controller trajopt --model ibm7535 --x0 0,0,0,0 --xf 2.5,0,0,0 --intervals 25
+    /// --substeps 10 --bound-scale 0.8 --period 70ms --out FILE --json`.
     fn conservative_args(out: &std::path::Path) -> TrajoptArgs {
         T::try_parse_from([
             "t",
@@ -637,7 +733,7 @@ mod tests {
             "10",
             "--bound-scale",
             "0.8",
-            "--periods",
+            "--period",
             "70ms",
             "--out",
             out.to_str().unwrap_or_default(),
@@ -647,60 +743,213 @@ mod tests {
         .a
     }
 
-    fn committed_reference() -> std::path::PathBuf {
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../configs/trajectories/ibm7535-2.5rad-conservative.csv")
+    /// The arguments of the committed X-Y reference (tracker chapter (42): 5 A on both axes),
+    /// planned on the 100 ms grid of its table with the plant's 200 RK4 steps per period,
+    /// equivalent to `controller trajopt --model xy-table --x0 0,0,0,0 --xf 0.6,0.4,0,0
+    /// --intervals 20 --bounds 5,5 --substeps 200 --period 100ms --out FILE --json`.
+    fn xy_args(out: &std::path::Path) -> TrajoptArgs {
+        T::try_parse_from([
+            "t",
+            "--model",
+            "xy-table",
+            "--x0",
+            "0,0,0,0",
+            "--xf",
+            "0.6,0.4,0,0",
+            "--intervals",
+            "20",
+            "--bounds",
+            "5,5",
+            "--substeps",
+            "200",
+            "--period",
+            "100ms",
+            "--out",
+            out.to_str().unwrap_or_default(),
+            "--json",
+        ])
+        .unwrap()
+        .a
     }
+
+    fn committed(name: &str) -> std::path::PathBuf {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs/trajectories")
+            .join(name)
+    }
+
+    const IBM_REFERENCE: &str = "ibm7535-2.5rad-conservative.csv";
+    const XY_REFERENCE: &str = "xy-0.6-0.4m-5A.csv";
 
     #[test]
     #[ignore = "writes configs/trajectories/ibm7535-2.5rad-conservative.csv"]
     fn write_conservative_reference() {
-        let path = committed_reference();
-        let v = run_trajopt(&conservative_args(&path)).unwrap();
+        let v = run_trajopt(&conservative_args(&committed(IBM_REFERENCE))).unwrap();
         bus::outln!("{v}");
     }
 
     #[test]
-    fn the_committed_conservative_reference_reads_and_reaches_its_target() {
+    #[ignore = "writes configs/trajectories/xy-0.6-0.4m-5A.csv"]
+    fn write_xy_reference() {
+        let v = run_trajopt(&xy_args(&committed(XY_REFERENCE))).unwrap();
+        bus::outln!("{v}");
+    }
+
+    /// A committed reference read back: on the grid of `period_s` (`intervals` periods, each
+    /// `substeps` rows from exactly `k T`, one input per period), within `bounds`, and its
+    /// input driving the model to `xf` (adaptive re-simulation) within `tol`.
+    fn check_committed<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
+        model: &D,
+        preset: Preset,
+        name: &str,
+        (period_s, intervals, substeps): (f64, usize, usize),
+        bounds: [f64; NU],
+        xf: SVector<f64, NX>,
+        tol: f64,
+    ) {
+        let expect = design::trajectory::Expect::for_preset(
+            preset,
+            Some(plant_model::presets::dynamics_hash(
+                &PlantConfig::preset_defaults(preset, vec![0.0; NX]),
+            )),
+        );
+        let tr = design::trajectory::Trajectory::read_file(&committed(name), &expect).unwrap();
+        assert_eq!(tr.t_s.len(), intervals * substeps + 1, "{name}");
+        assert_eq!(
+            *tr.t_s.last().unwrap(),
+            intervals as f64 * period_s,
+            "{name}"
+        );
+        for k in 0..intervals {
+            assert_eq!(
+                tr.t_s[k * substeps],
+                k as f64 * period_s,
+                "{name}: period {k}"
+            );
+            for j in 1..substeps {
+                assert_eq!(
+                    tr.u[k * substeps + j],
+                    tr.u[k * substeps],
+                    "{name}: {k}, {j}"
+                );
+            }
+        }
+        for u in &tr.u {
+            for (v, b) in u.iter().zip(bounds) {
+                assert!(v.abs() <= b + 1e-12, "{name}: {u:?}");
+            }
+        }
+        let last = SVector::<f64, NX>::from_column_slice(tr.x.last().unwrap());
+        assert!((last - xf).norm() < 1e-7, "{name}: final state {last}");
+        let pieces: Vec<(SVector<f64, NU>, f64)> = (0..intervals)
+            .map(|k| (SVector::from_column_slice(&tr.u[k * substeps]), period_s))
+            .collect();
+        let x = reference::resimulate_adaptive(model, &SVector::zeros(), &pieces).unwrap();
+        assert!((x - xf).norm() < tol, "{name}: {x}");
+    }
+
+    /// 23 periods of 70 ms: the fewest that reach (2.5, 0) rad with (20, 7.2) N m
+    /// (`design::timeopt::grid`); exact to 5e-7 (RK4 with 7 ms steps against the adaptive
+    /// integrator).
+    #[test]
+    fn the_committed_conservative_reference_is_on_the_70_ms_grid_and_reaches_its_target() {
+        check_committed(
+            &TwoLinkArm::new(ArmParams::IBM7535),
+            Preset::Ibm7535,
+            IBM_REFERENCE,
+            (0.07, 23, 10),
+            [0.8 * 25.0, 0.8 * 9.0],
+            nalgebra::Vector4::new(2.5, 0.0, 0.0, 0.0),
+            1e-6,
+        );
+    }
+
+    /// 8 periods of 100 ms; the adaptive integrator differs from the plan's RK4 by 1e-4 m (the
+    /// table's Coulomb friction as the axes come to rest).
+    #[test]
+    fn the_committed_xy_reference_is_on_the_100_ms_grid_and_reaches_its_target() {
+        check_committed(
+            &plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE),
+            Preset::XyTable,
+            XY_REFERENCE,
+            (0.1, 8, 200),
+            [5.0, 5.0],
+            nalgebra::Vector4::new(0.6, 0.4, 0.0, 0.0),
+            2e-4,
+        );
+    }
+
+    #[test]
+    fn trajopt_period_plans_on_the_grid_and_reports_it() {
+        let dir = temp_dir("grid");
+        let file = dir.join("arm.csv");
+        let args = |extra: &[&str]| {
+            let mut a = vec![
+                "t",
+                "--model",
+                "ibm7535",
+                "--x0",
+                "0,0,0,0",
+                "--xf",
+                "0.3,-0.2,0,0",
+                "--substeps",
+                "4",
+                "--bound-scale",
+                "0.5",
+                "--out",
+                file.to_str().unwrap(),
+                "--json",
+            ];
+            a.extend_from_slice(extra);
+            T::try_parse_from(a)
+        };
+        // --intervals is required without --period, optional with it; --period and --periods
+        // do not go together.
+        assert!(args(&[]).is_err());
+        assert!(args(&["--intervals", "6", "--period", "70ms", "--periods", "70ms"]).is_err());
+        let two = args(&["--period", "70ms,100ms"]).err().unwrap().to_string();
+        assert!(two.contains("give one duration"), "{two}");
+        let zero = args(&["--period", "0s"]).err().unwrap().to_string();
+        assert!(zero.contains("must be positive"), "{zero}");
+        let a = args(&["--intervals", "6", "--period", "100ms"]).unwrap().a;
+        let v = run_trajopt(&a).unwrap();
+        let g = &v["grid"];
+        let n = g["intervals"].as_u64().unwrap() as usize;
+        let tf_min = v["t_final"].as_f64().unwrap();
+        assert_eq!(v["intervals"], 6, "the minimum-time solve's: {v}");
+        assert_eq!(g["period_s"], 0.1);
+        assert_eq!(g["period_ns"], 100_000_000);
+        assert_eq!(g["minimum_time"].as_f64().unwrap(), tf_min);
+        assert_eq!(
+            g["first_candidate"].as_u64().unwrap() as usize,
+            design::timeopt::grid::first_candidate(tf_min, 0.1)
+        );
+        assert!(n >= g["first_candidate"].as_u64().unwrap() as usize, "{g}");
+        assert_eq!(g["t_final"].as_f64().unwrap(), n as f64 * 0.1);
+        assert_eq!(g["u"].as_array().unwrap().len(), n);
+        assert!(g["terminal_error_rk4"].as_f64().unwrap() <= 1e-8, "{g}");
+        let last = g["attempts"].as_array().unwrap().last().unwrap().clone();
+        assert_eq!(last["intervals"].as_u64().unwrap() as usize, n, "{g}");
+        // The file is the grid plan: each period's rows carry the plan's input of that period.
         let expect = design::trajectory::Expect::for_preset(
             Preset::Ibm7535,
             Some(plant_model::presets::dynamics_hash(
                 &PlantConfig::preset_defaults(Preset::Ibm7535, vec![0.0; 4]),
             )),
         );
-        let tr =
-            design::trajectory::Trajectory::read_file(&committed_reference(), &expect).unwrap();
-        let tf = *tr.t_s.last().unwrap();
-        let periods = (tf / 0.07).round();
-        assert!(
-            (periods * 0.07 - tf).abs() < 1e-9,
-            "t_f {tf} is not a multiple of 70 ms"
-        );
-        for u in &tr.u {
-            assert!(u[0].abs() <= 0.8 * 25.0 + 1e-12 && u[1].abs() <= 0.8 * 9.0 + 1e-12);
+        let tr = Trajectory::read_file(&file, &expect).unwrap();
+        assert_eq!(tr.t_s.len(), 4 * n + 1);
+        for k in 0..n {
+            assert_eq!(tr.t_s[4 * k], k as f64 * 0.1);
+            let u: Vec<f64> = g["u"][k]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            assert_eq!(tr.u[4 * k], u, "period {k}");
         }
-        let last = tr.x.last().unwrap();
-        let err: f64 = last
-            .iter()
-            .zip([2.5, 0.0, 0.0, 0.0])
-            .map(|(a, b)| (a - b) * (a - b))
-            .sum::<f64>()
-            .sqrt();
-        assert!(err < 1e-7, "final state {last:?}");
-        // The file's inputs drive the plant there: re-simulate adaptively.
-        let arm = TwoLinkArm::new(ArmParams::IBM7535);
-        let mut pieces: Vec<(nalgebra::Vector2<f64>, f64)> = Vec::new();
-        for k in 0..tr.t_s.len() - 1 {
-            pieces.push((
-                nalgebra::Vector2::new(tr.u[k][0], tr.u[k][1]),
-                tr.t_s[k + 1] - tr.t_s[k],
-            ));
-        }
-        let x = reference::resimulate_adaptive(&arm, &nalgebra::Vector4::zeros(), &pieces).unwrap();
-        assert!(
-            (x - nalgebra::Vector4::new(2.5, 0.0, 0.0, 0.0)).norm() < 1e-6,
-            "{x}"
-        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     fn xy_meta() -> TrajectoryMeta {

@@ -138,13 +138,19 @@ pub fn first_candidate(minimum_time_s: f64, period_s: f64) -> usize {
     ((minimum_time_s / period_s - 1e-9).ceil()).max(1.0) as usize
 }
 
-/// Plan `tr` on the grid of `opt.period_s` (module text).
+/// Plan `tr` on the grid of `opt.period_s` (module text): the minimum time by
+/// [`best::solve_best`] with `opt.best`, then [`plan_on_grid_from`] it.
 pub fn plan_on_grid<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
     model: &D,
     tr: &Transfer<NX, NU>,
     opt: &GridOptions,
 ) -> Result<GridSolution<NX, NU>, GridError> {
-    let start = Instant::now();
+    check_options(opt)?;
+    let fastest = best::solve_best(model, tr, &opt.best)?.solution;
+    plan_on_grid_from(model, tr, &fastest, opt)
+}
+
+fn check_options(opt: &GridOptions) -> Result<(), GridError> {
     let t = opt.period_s;
     if !(t.is_finite() && t > 0.0) {
         return Err(GridError::Period(t));
@@ -156,7 +162,22 @@ pub fn plan_on_grid<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Siz
         ))
         .into());
     }
-    let fastest = best::solve_best(model, tr, &opt.best)?.solution;
+    Ok(())
+}
+
+/// Steps 2 and 3 of the search (module text) from a minimum-time solution `fastest` of `tr`
+/// (free final time, e.g. `trajopt`'s): every grid problem with the sub-steps, velocity bounds
+/// and SQP options of `opt.best.param`. The solution's `iterations` count the search's and
+/// `fastest`'s; its `seconds` the search's.
+pub fn plan_on_grid_from<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    tr: &Transfer<NX, NU>,
+    fastest: &ParamSolution<NX, NU>,
+    opt: &GridOptions,
+) -> Result<GridSolution<NX, NU>, GridError> {
+    let start = Instant::now();
+    check_options(opt)?;
+    let t = opt.period_s;
     let n0 = first_candidate(fastest.t_final_s, t);
     let last = n0.saturating_add(opt.max_extra_intervals);
     let mut attempts = Vec::new();
