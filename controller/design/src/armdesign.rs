@@ -470,8 +470,8 @@ impl Nominal {
 
     /// The piecewise-constant nominal input over the window `[a, b]` (an interval `[k T,
     /// (k+1) T]`, or one shifted by an input delay): the mean of `tau*` over it (Simpson's rule
-    /// on the quintic's inverse dynamics; exact for the piecewise-constant input of a file;
-    /// after the end, the hold input).
+    /// on the quintic's inverse dynamics; exact for the piecewise-constant input of a file, and
+    /// that input itself where one input covers the window; after the end, the hold input).
     pub fn window_input(&self, a: f64, b: f64) -> Vector2<f64> {
         match &self.source {
             Source::Quintic { .. } => {
@@ -489,19 +489,36 @@ impl Nominal {
             }
             Source::File { traj, end_s } => {
                 let mut sum = Vector2::zeros();
+                // The one input of every piece in the window, if there is one: a file planned
+                // on the grid (`trajopt --period`) has one per period, and the mean is then that
+                // input exactly, not up to the rounding of the pieces' lengths.
+                let mut uniform: Option<Option<Vector2<f64>>> = None;
+                let mut seen = |u: Vector2<f64>| {
+                    uniform = match uniform {
+                        None => Some(Some(u)),
+                        Some(Some(v)) if v == u => Some(Some(v)),
+                        _ => Some(None),
+                    }
+                };
                 let t = &traj.t_s;
                 let mut i = t.partition_point(|&s| s <= a).max(1) - 1;
                 while i + 1 < t.len() && t[i] < b {
                     let (lo, hi) = (t[i].max(a), t[i + 1].min(b));
                     if hi > lo {
-                        sum += Vector2::new(traj.u[i][0], traj.u[i][1]) * (hi - lo);
+                        let u = Vector2::new(traj.u[i][0], traj.u[i][1]);
+                        sum += u * (hi - lo);
+                        seen(u);
                     }
                     i += 1;
                 }
                 if b > *end_s {
                     sum += self.hold_u * (b - end_s.max(a));
+                    seen(self.hold_u);
                 }
-                sum / (b - a)
+                match uniform {
+                    Some(Some(u)) => u,
+                    _ => sum / (b - a),
+                }
             }
         }
     }

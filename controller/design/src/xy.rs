@@ -3,7 +3,8 @@
 //! all sharing the time origin and the final time (thesis tracker chapter, section 3.3).
 //!
 //! Pipeline: the reference `x_r(t)` (a minimum-jerk point-to-point motion or a trajectory file)
-//! is time-scaled once so its final time is a multiple of every period; per period the
+//! is time-scaled once so its final time is a multiple of every period (a reference whose final
+//! time is one already, to the nanosecond, is used as it is); per period the
 //! interval integrals (25), (28) are computed with RK4 sub-steps (the thesis uses 10) and the
 //! backward recursions give the gains. In the gain table each interval holds
 //! `K[k]`, `u_ff[k]`, `x_ref[k]` of the law `u_k = u_ff[k] - K[k] (x_k - x_ref[k])`:
@@ -26,7 +27,7 @@ use crate::assemble::assemble_table;
 use crate::dlq::{self, Discretized, TrackerIntegrals};
 use crate::error::DesignError;
 use crate::spec::{DesignKind, DesignSpec, reference};
-use crate::trajectory::common_final_time_ns;
+use crate::trajectory::{Trajectory, common_final_time_ns};
 use gain_table::{GainTable, PeriodTable};
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 use plant_model::config::PlantConfig;
@@ -279,6 +280,18 @@ fn diag2(v: &[f64]) -> Matrix2<f64> {
     Matrix2::from_diagonal(&Vector2::new(v[0], v[1]))
 }
 
+/// The reference on the common final time `t_final_ns`: time-scaled to it, or as it is where
+/// its duration is that time to the nanosecond already (a time-optimal plan on the period's grid,
+/// `trajopt --period`: scaled by 1 up to rounding it would be the same motion with its sample
+/// times and velocities rounded).
+pub(crate) fn on_final_time(reference: Trajectory, t_final_ns: u64) -> Trajectory {
+    if (reference.duration_s() * 1e9).round() == t_final_ns as f64 {
+        reference
+    } else {
+        reference.time_scaled(t_final_ns as f64 * 1e-9)
+    }
+}
+
 /// The table of a validated `kind = "tracker"` or `"perturbation"` spec on the X-Y table.
 pub fn design_xy(
     plant: &PlantConfig,
@@ -295,8 +308,7 @@ pub fn design_xy(
     };
     let reference0 = reference(plant, spec)?;
     let t_final_ns = common_final_time_ns(reference0.duration_s(), &spec.periods_ns)?;
-    let t_final_s = t_final_ns as f64 * 1e-9;
-    let reference = reference0.time_scaled(t_final_s);
+    let reference = on_final_time(reference0, t_final_ns);
     let xr_at = |t: f64| {
         let mut v = [0.0; 4];
         reference.state_at_into(t, &mut v);
@@ -402,6 +414,43 @@ mod tests {
             .fold(0.0, f64::max)
     }
 
+    /// Issue 22, item 4, at design level for the X-Y time-optimal scenario: its reference is
+    /// planned on the 100 ms grid (`trajopt --period 100ms`, 8 periods), so the design no
+    /// longer time-scales it (0.7427 s to 0.8 s before): the table's final time is the plan's,
+    /// its `x_ref[k]` the plan's state at `k T` exactly, and the plan's input of each period
+    /// applied open loop to the nominal table (no backlash, no noise) with the plant's RK4
+    /// (200 steps per period) ends at (0.6, 0.4) m at rest within 1e-3 m and 1e-3 m/s (to
+    /// 1e-8: the plan's own RK4 map). The tracker does not apply that input (its law is
+    /// `-F_k x + g_k` about the reference), so this is the check of the reference itself.
+    #[test]
+    fn the_time_optimal_reference_is_used_on_its_grid_and_its_input_ends_at_the_target() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs/xy-tracker-timeopt-100ms.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let cfg = crate::testing::parse_pair(&path, &text).unwrap();
+        let spec = cfg.design.clone().unwrap();
+        let t = design(&cfg.plant, &spec, |_, _| {}).unwrap();
+        assert_eq!(t.header.t_final_ns, 800_000_000);
+        let p = t.period(100_000_000).unwrap();
+        assert_eq!(p.horizon, 8);
+        let plan = reference(&cfg.plant, &spec).unwrap();
+        assert_eq!(plan.t_s.len(), 8 * 200 + 1);
+        for k in 0..=8 {
+            assert_eq!(plan.t_s[200 * k], k as f64 * 0.1);
+            assert_eq!(p.x_ref_at(k, 4), &plan.x[200 * k][..], "x_ref[{k}]");
+        }
+        let xy = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
+        let mut x = Vector4::zeros();
+        for k in 0..8 {
+            let u = Vector2::from_column_slice(&plan.u[200 * k]);
+            assert!(u.iter().all(|v| v.abs() <= 5.0), "{u}");
+            x = plant_model::integrate::rk4_substeps(&xy, k as f64 * 0.1, &x, &u, 0.1, 200);
+        }
+        let e = x - Vector4::new(0.6, 0.4, 0.0, 0.0);
+        assert!(e.iter().all(|v| v.abs() < 1e-3), "ends at {x}");
+        assert!(e.norm() < 1e-8, "{e}");
+    }
+
     #[test]
     fn feedback_decreases_as_the_sampling_time_increases() {
         // The thesis (section 3.3, Figs. 3.3c,d-3.5c,d): larger sampling times, smaller gains.
@@ -504,7 +553,7 @@ mod tests {
     ) -> impl Fn(f64) -> Vector4<f64> + use<> {
         let r0 = reference(plant, spec).unwrap();
         let tf = common_final_time_ns(r0.duration_s(), &spec.periods_ns).unwrap();
-        let r = r0.time_scaled(tf as f64 * 1e-9);
+        let r = on_final_time(r0, tf);
         move |t: f64| {
             let mut v = [0.0; 4];
             r.state_at_into(t, &mut v);

@@ -901,3 +901,56 @@ fn the_arm_regulators_for_an_input_delay_beat_the_undelayed_ones_on_the_delayed_
         );
     }
 }
+
+/// Issue 22, item 4, at design level: the LQG scenarios' reference is planned on their 70 ms
+/// grid (`trajopt --period 70ms`), so the table is not time-scaled or resampled: its horizon is
+/// the plan's 23 periods, each `u0_k` is the plan's input of period `k` exactly, and `u0_k`
+/// applied open loop to the noise-free arm with the plant's RK4 (10 steps per period) ends at
+/// the target (2.5, 0, 0, 0) within 1e-3 rad and 1e-3 rad/s (to 1e-8: the plant's RK4 is the
+/// plan's). The resampled plan of before (25 intervals of 64.4 ms averaged onto 23 periods)
+/// ended at (2.4841, -0.0351) rad, (-0.028, 0.109) rad/s.
+#[test]
+fn the_lqg_tables_ideal_input_applied_open_loop_ends_at_the_target() {
+    for name in [
+        "ibm7535-lqg-70ms.toml",
+        "ibm7535-lqg-70ms-full.toml",
+        "ibm7535-lqg-70ms-open-loop.toml",
+    ] {
+        let (path, text) = shipped(name);
+        let cfg = crate::testing::parse_pair(&path, &text).unwrap();
+        let spec = cfg.design.clone().unwrap();
+        let t = design(&cfg.plant, &spec).unwrap();
+        assert_eq!(t.header.t_final_ns, 1_610_000_000, "{name}");
+        let p = t.period(70_000_000).unwrap();
+        assert_eq!(p.horizon, 23, "{name}");
+        let TrajectorySpec::File(file) = &spec.trajectory else {
+            panic!("{name}: {:?}", spec.trajectory)
+        };
+        let plan = Trajectory::read_file(
+            file,
+            &crate::trajectory::Expect::for_preset(
+                Preset::Ibm7535,
+                Some(dynamics_hash(&cfg.plant)),
+            ),
+        )
+        .unwrap();
+        assert_eq!(plan.t_s.len(), 23 * 10 + 1, "{name}: 10 rows a period");
+        let arm = nominal_arm(&cfg.plant).unwrap();
+        let mut x = Vector4::zeros();
+        for k in 0..23 {
+            let u0 = p.u_ff_at(k, 2);
+            assert_eq!(u0, &plan.u[10 * k][..], "{name}: u0_{k} is the plan's");
+            x = rk4_substeps(&arm, k as f64 * 0.07, &x, &Vector2::new(u0[0], u0[1]), 0.07, 10);
+        }
+        let target = Vector4::new(2.5, 0.0, 0.0, 0.0);
+        let e = x - target;
+        assert!(
+            e.iter().all(|v| v.abs() < 1e-3),
+            "{name}: ends at {x} (error {e})"
+        );
+        assert!(e.norm() < 1e-8, "{name}: {e}");
+        // The table's final reference (the design's finer re-simulation) is there too.
+        let x_end = Vector4::from_column_slice(p.x_ref_at(23, 4));
+        assert!((x_end - target).norm() < 1e-6, "{name}: x0(t_f) {x_end}");
+    }
+}
