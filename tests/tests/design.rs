@@ -186,8 +186,9 @@ fn the_lqg_scenarios_design_their_compensator_and_run_on_the_measured_angles() {
         assert_eq!(info["periods"][0]["has_estimator"], true);
         assert_eq!(
             info["periods"][0]["horizon"], 23,
-            "the time-optimal plan re-planned at 1.61 s = 23 x 70 ms"
+            "the time-optimal plan on the 70 ms grid: 23 periods = 1.61 s"
         );
+        assert_eq!(info["t_final_s"], 1.61, "{info}");
     }
 }
 
@@ -380,7 +381,7 @@ fn every_shipped_config_passes_check() {
 #[test]
 fn the_x_y_tracker_follows_the_time_optimal_reference_planned_with_the_conservative_bound() {
     let instance = unique_instance("xy-timeopt");
-    let (cfg, _) = scenario("xy-tracker-timeopt-100ms.toml", &instance);
+    let (cfg, table) = scenario("xy-tracker-timeopt-100ms.toml", &instance);
     let out = launch_with(
         &cfg,
         &instance,
@@ -400,4 +401,13 @@ fn the_x_y_tracker_follows_the_time_optimal_reference_planned_with_the_conservat
         s["saturated_ticks"], 0,
         "the conservative plan leaves room: {s}"
     );
+    // Planned on the 100 ms grid: 8 periods, not time-scaled.
+    let info = json_stdout(&controller(&[
+        "table",
+        "info",
+        table.to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(info["t_final_s"], 0.8, "{info}");
+    assert_eq!(info["periods"][0]["horizon"], 8, "{info}");
 }
