@@ -30,7 +30,8 @@
 //! - a trajectory file with inputs (`kind = "file"`, read with the preset's `Expect`): its
 //!   states are the nominal state, its input (piecewise constant from each row on, as
 //!   `plant-sim simulate` writes it) the nominal torque, and `u_ff[k]` its exact mean over the
-//!   interval. A file is *not* time-scaled: a time-scaled input is not consistent with the
+//!   interval (the file's own input of the interval where one covers it: a plan on the
+//!   period's grid, `trajopt --period`). A file is *not* time-scaled: a time-scaled input is not consistent with the
 //!   dynamics (and a time-optimal input stretched is not time-optimal). If its duration is
 //!   already on the grid of the periods it is used as it is; if not and it ends at rest, the
 //!   nominal holds the final state after the file's end with the input that holds it there,

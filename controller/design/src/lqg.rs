@@ -6,7 +6,8 @@
 //!    mean inverse-dynamics torque over each interval (Simpson's rule) is `u0_k`; or a
 //!    trajectory file with its input (`[design.trajectory] kind = "file"`, e.g. a time-optimal
 //!    solution), whose piecewise-constant input averaged exactly over each interval is `u0_k`
-//!    (not time-scaled: a file whose duration is off the grid of the periods is held at its
+//!    (for a plan on the period's grid, `trajopt --period`, its input of each period itself;
+//!    not time-scaled: a file whose duration is off the grid of the periods is held at its
 //!    final rest state with the holding input up to the common final time, or refused if it
 //!    does not end at rest, see [`crate::armdesign`]). `u0_k` must stay within the
 //!    conservative plan bounds. `x0(t)` is the nominal model's response to that

@@ -940,7 +940,14 @@ fn the_lqg_tables_ideal_input_applied_open_loop_ends_at_the_target() {
         for k in 0..23 {
             let u0 = p.u_ff_at(k, 2);
             assert_eq!(u0, &plan.u[10 * k][..], "{name}: u0_{k} is the plan's");
-            x = rk4_substeps(&arm, k as f64 * 0.07, &x, &Vector2::new(u0[0], u0[1]), 0.07, 10);
+            x = rk4_substeps(
+                &arm,
+                k as f64 * 0.07,
+                &x,
+                &Vector2::new(u0[0], u0[1]),
+                0.07,
+                10,
+            );
         }
         let target = Vector4::new(2.5, 0.0, 0.0, 0.0);
         let e = x - target;

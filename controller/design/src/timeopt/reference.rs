@@ -13,6 +13,9 @@
 //! sub-steps) is solved with the final time fixed at the sampled value
 //! ([`super::param::ParamOptions::fixed_t_final_s`]), starting from the minimum-time control;
 //! its input and states are consistent with the model and within the bounds by construction.
+//! Its `N` intervals are of `t_f / N`, not periods: a table of one period holds the re-plan's
+//! mean over each period, a resampled plan that drives the model elsewhere. For one period,
+//! [`super::grid`] plans on the period's grid itself (`trajopt --period`).
 //!
 //! # X-Y robot
 //!
