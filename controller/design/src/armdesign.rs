@@ -30,7 +30,8 @@
 //! - a trajectory file with inputs (`kind = "file"`, read with the preset's `Expect`): its
 //!   states are the nominal state, its input (piecewise constant from each row on, as
 //!   `plant-sim simulate` writes it) the nominal torque, and `u_ff[k]` its exact mean over the
-//!   interval. A file is *not* time-scaled: a time-scaled input is not consistent with the
+//!   interval (the file's own input of the interval where one covers it: a plan on the
+//!   period's grid, `trajopt --period`). A file is *not* time-scaled: a time-scaled input is not consistent with the
 //!   dynamics (and a time-optimal input stretched is not time-optimal). If its duration is
 //!   already on the grid of the periods it is used as it is; if not and it ends at rest, the
 //!   nominal holds the final state after the file's end with the input that holds it there,
@@ -470,8 +471,8 @@ impl Nominal {
 
     /// The piecewise-constant nominal input over the window `[a, b]` (an interval `[k T,
     /// (k+1) T]`, or one shifted by an input delay): the mean of `tau*` over it (Simpson's rule
-    /// on the quintic's inverse dynamics; exact for the piecewise-constant input of a file;
-    /// after the end, the hold input).
+    /// on the quintic's inverse dynamics; exact for the piecewise-constant input of a file, and
+    /// that input itself where one input covers the window; after the end, the hold input).
     pub fn window_input(&self, a: f64, b: f64) -> Vector2<f64> {
         match &self.source {
             Source::Quintic { .. } => {
@@ -489,19 +490,36 @@ impl Nominal {
             }
             Source::File { traj, end_s } => {
                 let mut sum = Vector2::zeros();
+                // The one input of every piece in the window, if there is one: a file planned
+                // on the grid (`trajopt --period`) has one per period, and the mean is then that
+                // input exactly, not up to the rounding of the pieces' lengths.
+                let mut uniform: Option<Option<Vector2<f64>>> = None;
+                let mut seen = |u: Vector2<f64>| {
+                    uniform = match uniform {
+                        None => Some(Some(u)),
+                        Some(Some(v)) if v == u => Some(Some(v)),
+                        _ => Some(None),
+                    }
+                };
                 let t = &traj.t_s;
                 let mut i = t.partition_point(|&s| s <= a).max(1) - 1;
                 while i + 1 < t.len() && t[i] < b {
                     let (lo, hi) = (t[i].max(a), t[i + 1].min(b));
                     if hi > lo {
-                        sum += Vector2::new(traj.u[i][0], traj.u[i][1]) * (hi - lo);
+                        let u = Vector2::new(traj.u[i][0], traj.u[i][1]);
+                        sum += u * (hi - lo);
+                        seen(u);
                     }
                     i += 1;
                 }
                 if b > *end_s {
                     sum += self.hold_u * (b - end_s.max(a));
+                    seen(self.hold_u);
                 }
-                sum / (b - a)
+                match uniform {
+                    Some(Some(u)) => u,
+                    _ => sum / (b - a),
+                }
             }
         }
     }
