@@ -81,8 +81,9 @@ fn a_search_stopped_by_its_iteration_cap_exits_3_and_still_writes_its_best_feasi
     assert_eq!(s["converged"], false, "{s}");
     assert_eq!(s["stop"], "iteration_cap", "{s}");
     assert_eq!(s["starts"], 1, "{s}");
+    // The best feasible iterate of the two: no later than the start's 1 s.
     let t_f = f64_at(&s, "t_final");
-    assert!(t_f < 1.0 && t_f > 0.6, "{s}");
+    assert!(t_f <= 1.0 + 1e-12 && t_f > 0.6, "{s}");
     assert!(f64_at(&s, "terminal_error_rk4") < 1e-6, "{s}");
     let e = stderr(&o);
     assert!(
@@ -100,8 +101,7 @@ fn an_unreachable_target_exits_3_with_the_closest_approach_and_writes_nothing() 
     let instance = unique_instance("timeopt-far");
     let dir = scratch_dir(&instance);
     let out = dir.join("never.csv");
-    // Two intervals cannot bring both joints to rest at a 2-joint target (4 conditions, 5
-    // variables, but the second joint's bound is far too small a share of the coupling).
+    // One interval: three unknowns (two inputs and t_f) for four terminal conditions.
     let o = trajopt("3,-2,0,0", "1", &["--out", path(&out)]);
     assert_eq!(o.status.code(), Some(3), "stderr: {}", stderr(&o));
     let s = json_stdout(&o);

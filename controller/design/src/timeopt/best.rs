@@ -10,11 +10,28 @@
 //!    from above).
 //! 2. **Switch structures.** Each rung's solution read as a bang-bang structure (initial signs,
 //!    switch counts, switch times from where each input changes sign, partial intervals read as
-//!    the fraction of the interval before the switch); each distinct structure refined by the
-//!    bang-bang search ([`bangbang::solve`] from those switch times), and its control's interval
-//!    averages ([`bangbang::BangBangSolution::mean_input`]) on the `N` grid a start at `N`.
-//! 3. The best feasible of the runs at `N` is the solution; if none is feasible, the plain
-//!    [`param::solve`] from the default guess at `N` (the old behaviour) decides.
+//!    the fraction of the interval before the switch), with each input's first sign flipped as
+//!    variants; each refined by the bang-bang search ([`bangbang::solve`] from those switch
+//!    times). Then up to two more rounds around the structure of least bang-bang `t_f` (or
+//!    around the rungs' structures when the first round found no transfer): its neighbours, one
+//!    input's first sign flipped or one switch more or fewer, searched from the first six starts
+//!    of the search's own multi-start; a round runs only while the previous one improved the
+//!    least bang-bang `t_f`.
+//! 3. **Starts at `N`.** Each structure found whose bang-bang `t_f` (near a lower bound of the
+//!    piecewise-constant `t_f` next to it) is below the best run so far: its control's interval
+//!    averages ([`bangbang::BangBangSolution::mean_input`]) on the `N` grid, one SQP run capped
+//!    at [`BestOptions::rung_max_iterations`]; ended infeasible, again at the problem's own
+//!    penalty, then by [`param::solve`]'s multi-start over `t_f` from the same controls. At
+//!    most [`BestOptions::max_starts`] of them (`trajopt --starts`).
+//! 4. The best feasible of the runs at `N`, continued with the full iteration cap, is the
+//!    solution; if none is feasible, the plain [`param::solve`] from the default guess at `N`
+//!    (the old behaviour) decides. [`solve_from`] is one run from a caller's input instead
+//!    (`trajopt --init`).
+//!
+//! Measured (issue 22, release, `strategy_table`): on the 20 cases of the tests (15 IBM 7535
+//! with and without friction, small and large, both joints, one from a moving start; 4 X-Y),
+//! at 20 intervals, every `t_f` within 0.01 % of (and for the friction cases up to 0.0075 %
+//! below) the best of an independent scan over 48 structures.
 //!
 //! Every run's end is recorded in [`BestSolution::attempts`].
 

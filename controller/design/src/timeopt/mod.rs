@@ -64,8 +64,19 @@
 //! | A1, 1.5 rad | 1.235 s | 1.22340 s | **satisfied** |
 //! | B0, (0.76, -2 pi), switches 3, 1 | 0.975 s; 0.191, 0.4873, 0.784; 0.4873; satisfies | 0.97681 s; 0.1900, 0.4884, 0.7868; 0.4884 | satisfied (rank 4/5, consistent) |
 //! | B0 with (A6) friction | 0.976 s, fails | 0.97696 s | fails (residual 7e-4, mismatch 0.016 near the third u1 switch); joint 1 reverses at 0.38 and 0.60 s |
-//! | parameterization, 0.975 | 1.095 s | 1.08504 s by the default strategy ([`best`], converged, 0.22 s); the plain default start of [`param::solve`] ends at 1.08898 s (not converged, 2028 iterations, 3.7 s) | |
-//! | parameterization, 1.5 | 1.225 s | 1.22436 s (default strategy, 0.40 s) | |
+//! | parameterization, 0.975 | 1.095 s | 1.08504 s by the default strategy ([`best`], converged, 1.3 s on an idle machine); the plain default start of [`param::solve`] ends at 1.08898 s (not converged, 2028 iterations, 3.7 s) | |
+//! | parameterization, 1.5 | 1.225 s | 1.22436 s (default strategy, settled, 1.0 s) | |
+//!
+//! The default strategy on the 20 cases of `best`'s tests (issue 22; release, idle machine,
+//! 2026-12-17): every `t_f` within 0.01 % of an independent scan over 48 structures at
+//! `N = 20` (the friction cases up to 0.0075 % below it); 0.38-2.6 s per case, median 0.73 s
+//! at `N = 20` and 1.6 s at `N = 40` (the issue's goals: 0.5 s and 2 s). scipy's SLSQP with
+//! exact gradients from the plain default guess (`scripts/timeopt-scipy.sh`) reaches the same
+//! `t_f` within 0.1 % faster on the smooth cases: 0.27 s for 0.975 rad at `N = 20` against the
+//! strategy's 1.2 s (ratio scipy/Rust 0.23), 0.82 s at `N = 40` against 1.44 s (0.57); the
+//! issue asks for 30. With friction it stalls 0.7 % above the strategy's `t_f`. Runs end `converged`, `settled`
+//! (feasible, the objective no longer falling: the trust region held by a kink of the Coulomb
+//! band) or, for the friction case 0.975 rad, `step_too_small` (`trajopt` exits 3).
 //!
 //! Where this disagrees with the thesis, the reason: for `p + 1 > n` unknowns the search here
 //! *minimizes* `t_f` over the solutions of `x(t_f) = x_f`; at such a minimum the first-order
