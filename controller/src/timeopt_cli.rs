@@ -345,8 +345,9 @@ fn trajopt_generic<const NX: usize, const NU: usize, D: Dynamics<NX, NU>>(
     });
     let mut not_converged = (!sol.converged).then(|| {
         format!(
-            "trajopt: not converged: {} ({} SQP iterations in all, --max-iter {}); the best \
-             feasible point, t_f {:.6} s with terminal error {:.1e}, is the result",
+            "trajopt: not converged: {} ({} iterations in all, SQP and bang-bang searches; \
+             --max-iter {}); the best feasible point, t_f {:.6} s with terminal error {:.1e}, \
+             is the result",
             sol.stop, sol.iterations, args.max_iter, sol.t_final_s, sol.terminal_error
         )
     });
