@@ -27,9 +27,12 @@ whose update per step is one (4 x 4) @ (4 x P) product and two column additions.
 
 Timing: scipy.optimize.minimize(method='SLSQP') from the default guess of param::default_guess,
 with exact gradients of the objective and of the terminal equality constraints; a callback records
-when an iterate first is feasible (|x(t_f) - x_f| <= 1e-6) with t_f within 0.1 % of Rust's (or
-below it). The Rust side runs the whole default strategy (best.rs) R times; its median `seconds`
-is compared.
+when an iterate first is feasible (|x(t_f) - x_f| <= 1e-6) with t_f within 0.1 % of Rust's best
+(or below it). The Rust side runs R times each (median of its `seconds`):
+- from the same start: `trajopt --init` with that guess (one SQP run, best.rs `solve_from`), the
+  ratio "same start" (SLSQP's time to 0.1 % over Rust's time, where Rust's run also ends within
+  0.1 % of the best);
+- the whole default strategy (best.rs `solve_best`, every start included): the ratio "strategy".
 """
 
 import argparse
@@ -448,10 +451,11 @@ FEASIBLE = 1e-6   # |x(t_f) - x_f| of an iterate that counts as feasible
 WITHIN = 1e-3     # ... and t_f within 0.1 % of Rust's
 
 
-def solve_slsqp(prob, u0, tf0, tf_rust, maxiter, ftol, max_seconds):
+def solve_slsqp(prob, u0, tf0, tf_rust, maxiter, ftol, max_seconds, tf_same=None):
     """SLSQP from (u0, tf0); returns a dict with the time at which an iterate first was feasible
-    and within 0.1 % of tf_rust, the end, and the counts. The run is stopped after max_seconds
-    (SLSQP has no time limit: the callback raises StopIteration)."""
+    and within 0.1 % of tf_rust (and of tf_same, Rust's t_f from the same start, if given), the
+    end, and the counts. The run is stopped after max_seconds (SLSQP has no time limit: the
+    callback raises StopIteration)."""
     cache = {}
     counts = {"sens": 0}
 
@@ -466,7 +470,7 @@ def solve_slsqp(prob, u0, tf0, tf_rust, maxiter, ftol, max_seconds):
     grad_tf = np.zeros(prob.np)
     grad_tf[-1] = 1.0
     rec = {"reached_s": None, "reached_tf": None, "nit": 0, "overhead_s": 0.0, "capped": False,
-           "best_feasible_tf": None}
+           "best_feasible_tf": None, "reached_same_s": None, "reached_same_tf": None}
 
     t0 = time.perf_counter()
 
@@ -485,6 +489,10 @@ def solve_slsqp(prob, u0, tf0, tf_rust, maxiter, ftol, max_seconds):
                 and p[-1] <= tf_rust * (1.0 + WITHIN)):
             rec["reached_s"] = c0 - t0 - rec["overhead_s"]
             rec["reached_tf"] = float(p[-1])
+        if (tf_same is not None and rec["reached_same_s"] is None and err <= FEASIBLE
+                and p[-1] <= tf_same * (1.0 + WITHIN)):
+            rec["reached_same_s"] = c0 - t0 - rec["overhead_s"]
+            rec["reached_same_tf"] = float(p[-1])
         if c0 - t0 - rec["overhead_s"] > max_seconds:
             rec["capped"] = True
             raise StopIteration
@@ -505,6 +513,8 @@ def solve_slsqp(prob, u0, tf0, tf_rust, maxiter, ftol, max_seconds):
     return {
         "reached_s": rec["reached_s"],
         "reached_tf": rec["reached_tf"],
+        "reached_same_start_s": rec["reached_same_s"],
+        "reached_same_start_tf": rec["reached_same_tf"],
         "total_s": total,
         "tf_end": float(res.x[-1]),
         "terminal_error_end": err,
@@ -521,18 +531,21 @@ def solve_slsqp(prob, u0, tf0, tf_rust, maxiter, ftol, max_seconds):
 # ---------------------------------------------------------------------------------------------
 # Rust
 
-def run_rust(binary, model, xf, n, substeps, runs):
-    """`controller trajopt ... --json` `runs` times: the last JSON, the medians of its `seconds`
-    (the whole default strategy) and of the process wall time."""
+def run_rust(binary, model, xf, n, substeps, runs, init=None):
+    """`controller trajopt ... --json` `runs` times (with `--init FILE` if given): the last JSON,
+    the medians of its `seconds` and of the process wall time. Exit 3 (not converged, the best
+    feasible point written) is a result too."""
     cmd = [binary, "trajopt", "--model", model, "--x0", "0,0,0,0",
            "--xf", ",".join(repr(float(v)) for v in xf), "--intervals", str(n),
            "--substeps", str(substeps), "--json"]
+    if init is not None:
+        cmd += ["--init", init]
     secs, walls, out = [], [], None
     for _ in range(runs):
         t0 = time.perf_counter()
         r = subprocess.run(cmd, capture_output=True, text=True)
         walls.append(time.perf_counter() - t0)
-        if r.returncode != 0:
+        if r.returncode not in (0, 3):
             sys.exit(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr}")
         out = json.loads(r.stdout)
         secs.append(out["seconds"])
@@ -611,17 +624,38 @@ def main():
               f"{u0[-1].tolist()}")
         print(f"sensitivities vs central differences: max rel. difference {fd0:.1e} at the "
               f"start, {fdg:.1e} at a nearby interior point")
-        sp = solve_slsqp(prob, u0, tf0, tf_rust, args.maxiter, args.ftol, args.max_seconds)
+        # Rust from the same start: the guess as a trajopt --init file (one SQP run).
+        guess_path = os.path.join(os.path.dirname(os.path.abspath(args.out)),
+                                  f"timeopt-scipy-guess-{idx}.json")
+        os.makedirs(os.path.dirname(guess_path), exist_ok=True)
+        with open(guess_path, "w") as fh:
+            json.dump({"u": (u0 * BOUNDS).tolist(), "t_final": tf0}, fh)
+        same, same_s, same_wall, same_cmd = run_rust(args.bin, model, xf, n, args.substeps,
+                                                     args.runs, init=guess_path)
+        print(f"rust from the same start (--init, one SQP run): t_f {same['t_final']:.6f} s "
+              f"({100 * (same['t_final'] / tf_rust - 1):+.4f} % vs the strategy), stop "
+              f"{same.get('stop')}, {same['iterations']} iterations, median {same_s:.4f} s")
+        sp = solve_slsqp(prob, u0, tf0, tf_rust, args.maxiter, args.ftol, args.max_seconds,
+                         tf_same=same["t_final"])
         reached = sp["reached_s"] is not None
         ratio = sp["reached_s"] / rust_s if reached else None
+        # Same start: SLSQP timed to within 0.1 % of the t_f Rust's run from it reaches.
+        reached_same = sp["reached_same_start_s"]
+        ratio_same = reached_same / same_s if reached_same is not None else None
         print(f"scipy SLSQP: {sp['iterations']} iterations, {sp['sensitivity_evaluations']} "
               f"simulations with sensitivities, {sp['total_s']:.3f} s, ends at t_f "
               f"{sp['tf_end']:.6f} s ({100 * (sp['tf_end'] / tf_rust - 1):+.3f} % vs Rust), "
               f"|x(t_f) - x_f| {sp['terminal_error_end']:.1e}, success {sp['success']} "
               f"({sp['message']})")
+        if reached_same is not None:
+            print(f"  within 0.1 % of the t_f of Rust's run from the same start and feasible "
+                  f"after {reached_same:.3f} s (t_f {sp['reached_same_start_tf']:.6f}): ratio "
+                  f"scipy/Rust, same start {ratio_same:.1f}")
+        else:
+            print("  never within 0.1 % of the t_f of Rust's run from the same start")
         if reached:
-            print(f"  within 0.1 % of Rust's t_f and feasible after {sp['reached_s']:.3f} s "
-                  f"(t_f {sp['reached_tf']:.6f}): ratio scipy/Rust {ratio:.1f}")
+            print(f"  within 0.1 % of Rust's best t_f and feasible after {sp['reached_s']:.3f} s "
+                  f"(t_f {sp['reached_tf']:.6f}): ratio scipy/Rust, strategy {ratio:.1f}")
         else:
             why = (f"stopped at the {args.max_seconds:g} s cap" if sp["stopped_at_time_cap"]
                    else "converged" if sp["success"] else "stopped: " + sp["message"])
@@ -638,28 +672,41 @@ def main():
             "rust_median_wall_s": rust_wall, "rust_runs": args.runs,
             "consistency_numpy_terminal_error": err_py, "consistency_rust_terminal_error_rk4": err_rs,
             "fd_check_start": fd0, "fd_check_interior": fdg, "start_t_final": tf0,
-            "scipy": sp, "ratio": ratio,
+            "rust_same_start_cmd": same_cmd, "rust_same_start_t_final": same["t_final"],
+            "rust_same_start_stop": same.get("stop"),
+            "rust_same_start_iterations": same["iterations"],
+            "rust_same_start_median_s": same_s, "rust_same_start_median_wall_s": same_wall,
+            "scipy": sp, "ratio": ratio, "ratio_same_start": ratio_same,
             "ratio_wall": sp["reached_s"] / rust_wall if reached else None,
         })
-    print("\n  N  target         model             Rust t_f  Rust s (wall)      SLSQP t_f  "
-          "to 0.1 % s  total s   ratio")
+    print("\n  N  target         model             Rust t_f  strategy s  same start: t_f  "
+          "s        SLSQP t_f  to 0.1 % s (same start)  ratio: same start  strategy")
     for r in rows:
         sp = r["scipy"]
         tgt = "[" + ",".join(f"{v:g}" for v in r["xf"]) + "]"
-        reach = f"{sp['reached_s']:10.3f}" if r["ratio"] is not None else "   not rch"
-        rat = f"{r['ratio']:7.2f}" if r["ratio"] is not None else "    n/a"
+        reach = f"{sp['reached_s']:10.3f}" if sp["reached_s"] is not None else "   not rch"
+        reach_same = (f"{sp['reached_same_start_s']:7.3f}"
+                      if sp["reached_same_start_s"] is not None else "not rch")
+        rat = f"{r['ratio']:8.1f}" if r["ratio"] is not None else "     n/a"
+        rs = (f"{r['ratio_same_start']:17.1f}" if r["ratio_same_start"] is not None
+              else "              n/a")
         print(f"{r['intervals']:3d}  {tgt:14s} {r['model']:16s} {r['rust_t_final']:9.6f} "
-              f"{r['rust_median_s']:7.3f} ({r['rust_median_wall_s']:6.3f}) {sp['tf_end']:10.6f} "
-              f"{reach} {sp['total_s']:8.3f} {rat}")
+              f"{r['rust_median_s']:10.3f}  {r['rust_same_start_t_final']:15.6f} "
+              f"{r['rust_same_start_median_s']:7.4f} {sp['tf_end']:10.6f} {reach} ({reach_same})"
+              f" {rs}  {rat}")
     ratios = [r["ratio"] for r in rows if r["ratio"] is not None]
+    same = [r["ratio_same_start"] for r in rows if r["ratio_same_start"] is not None]
     missing = len(rows) - len(ratios)
-    print(("least ratio scipy/Rust: " + (f"{min(ratios):.1f}" if ratios else "none"))
+    print(("least ratio scipy/Rust, same start: " + (f"{min(same):.1f}" if same else "none")
+           + f" ({len(same)} of {len(rows)} problems)")
+          + "; strategy: " + (f"{min(ratios):.1f}" if ratios else "none")
           + (f" ({missing} of {len(rows)} problems not reached by SLSQP)" if missing else ""))
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as fh:
         json.dump({"python": sys.version.split()[0], "numpy": np.__version__,
                    "scipy": scipy.__version__, "rows": rows,
-                   "least_ratio": min(ratios) if ratios else None}, fh, indent=1)
+                   "least_ratio": min(ratios) if ratios else None,
+                   "least_ratio_same_start": min(same) if same else None}, fh, indent=1)
     print(f"rows written to {args.out}")
 
 

@@ -109,8 +109,12 @@ impl TwoLinkArm {
 
     /// Inertia matrix `M(theta2)`, [32a]-[32d] with the corrected `M12`.
     pub fn inertia(&self, theta2: f64) -> Matrix2<f64> {
+        self.inertia_of_cos(theta2.cos())
+    }
+
+    /// [`Self::inertia`] from `cos theta2`.
+    fn inertia_of_cos(&self, c2: f64) -> Matrix2<f64> {
         let p = &self.params;
-        let c2 = theta2.cos();
         let m22 = p.m2_kg * p.lc2_m * p.lc2_m + p.i2_kgm2;
         let m12 = p.m2_kg * (p.lc2_m * p.lc2_m + p.l1_m * p.lc2_m * c2) + p.i2_kgm2;
         let m11 = p.xi1_kgm2
@@ -131,10 +135,20 @@ impl TwoLinkArm {
     /// `T(x)` of (29b)/[33] without the Coulomb part: centrifugal, Coriolis, gravity and viscous
     /// torques, with the corrected sign of the centrifugal term on joint 2.
     pub fn bias_torques(&self, x: &Vector4<f64>) -> Vector2<f64> {
+        self.bias_torques_of_sin(x, x[1].sin())
+    }
+
+    /// [`Self::bias_torques`] from `sin theta2`; gravity only where it acts (`g_mps2 != 0`:
+    /// the horizontal presets skip its trigonometry, a third of a step's cost).
+    fn bias_torques_of_sin(&self, x: &Vector4<f64>, s2: f64) -> Vector2<f64> {
         let p = &self.params;
-        let h = p.m2_kg * p.l1_m * p.lc2_m * x[1].sin();
+        let h = p.m2_kg * p.l1_m * p.lc2_m * s2;
         let (w1, w2) = (x[2], x[3]);
-        let g = self.gravity(x[0], x[1]);
+        let g = if p.g_mps2 == 0.0 {
+            Vector2::zeros()
+        } else {
+            self.gravity(x[0], x[1])
+        };
         Vector2::new(
             -h * w2 * w2 - 2.0 * h * w1 * w2 + g[0] + p.viscous_nms[0] * w1,
             h * w1 * w1 + g[1] + p.viscous_nms[1] * w2,
@@ -154,8 +168,43 @@ impl TwoLinkArm {
 
 impl Dynamics<4, 2> for TwoLinkArm {
     fn derivative(&self, _t_s: f64, x: &Vector4<f64>, u: &Vector2<f64>) -> Vector4<f64> {
-        let m = self.inertia(x[1]);
-        let rhs = u - self.bias_torques(x);
+        let (s2, c2) = x[1].sin_cos();
+        self.derivative_of(x, u, s2, c2)
+    }
+
+    /// Analytic Jacobians of (29): with `w = u - T(x)`, `d(M^-1 w) = -M^-1 dM M^-1 w + M^-1 dw`.
+    /// Coulomb friction is constant away from zero velocity, so the formula holds there; inside
+    /// a joint's stick band (where friction is not differentiable) there is none.
+    fn jacobians(
+        &self,
+        _t_s: f64,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+    ) -> Option<(Matrix4<f64>, SMatrix<f64, 4, 2>)> {
+        let (s2, c2) = x[1].sin_cos();
+        self.jacobians_of(x, u, s2, c2)
+    }
+
+    /// Both from one `sin_cos` of `theta2` (what the RK4 sensitivities call at every stage).
+    fn derivative_and_jacobians(
+        &self,
+        _t_s: f64,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+    ) -> (Vector4<f64>, Option<(Matrix4<f64>, SMatrix<f64, 4, 2>)>) {
+        let (s2, c2) = x[1].sin_cos();
+        (
+            self.derivative_of(x, u, s2, c2),
+            self.jacobians_of(x, u, s2, c2),
+        )
+    }
+}
+
+impl TwoLinkArm {
+    /// `f(x, u)` with `(sin, cos) theta2` given.
+    fn derivative_of(&self, x: &Vector4<f64>, u: &Vector2<f64>, s2: f64, c2: f64) -> Vector4<f64> {
+        let m = self.inertia_of_cos(c2);
+        let rhs = u - self.bias_torques_of_sin(x, s2);
         let c = Vector2::from(self.params.coulomb_nm);
         let acc = if c == Vector2::zeros() {
             // M is symmetric positive definite for every theta2 (tested below): det > 0.
@@ -170,36 +219,40 @@ impl Dynamics<4, 2> for TwoLinkArm {
         Vector4::new(x[2], x[3], acc[0], acc[1])
     }
 
-    /// Analytic Jacobians of (29): with `w = u - T(x)`, `d(M^-1 w) = -M^-1 dM M^-1 w + M^-1 dw`.
-    /// Coulomb friction is constant away from zero velocity, so the formula holds there; inside
-    /// a joint's stick band (where friction is not differentiable) there is none.
-    fn jacobians(
+    /// The Jacobians of [`Dynamics::jacobians`] with `(sin, cos) theta2` given.
+    fn jacobians_of(
         &self,
-        _t_s: f64,
         x: &Vector4<f64>,
         u: &Vector2<f64>,
+        s2: f64,
+        c2: f64,
     ) -> Option<(Matrix4<f64>, SMatrix<f64, 4, 2>)> {
         let p = &self.params;
         if (0..2).any(|i| p.coulomb_nm[i] > 0.0 && x[2 + i].abs() < crate::friction::DV) {
             return None;
         }
         let (q1, q2, w1, w2) = (x[0], x[1], x[2], x[3]);
-        let m = self.inertia(q2);
+        let m = self.inertia_of_cos(c2);
         let m_inv = m.try_inverse()?;
         // Coulomb torques away from the band: constant c sign(w).
         let coulomb = Vector2::new(
             p.coulomb_nm[0] * w1.signum() * f64::from(u8::from(p.coulomb_nm[0] > 0.0)),
             p.coulomb_nm[1] * w2.signum() * f64::from(u8::from(p.coulomb_nm[1] > 0.0)),
         );
-        let w = u - self.bias_torques(x) - coulomb;
+        let w = u - self.bias_torques_of_sin(x, s2) - coulomb;
         let a = m_inv * w;
-        let h = p.m2_kg * p.l1_m * p.lc2_m * q2.sin();
-        let dh = p.m2_kg * p.l1_m * p.lc2_m * q2.cos();
+        let h = p.m2_kg * p.l1_m * p.lc2_m * s2;
+        let dh = p.m2_kg * p.l1_m * p.lc2_m * c2;
         let g = p.g_mps2;
-        let s12 = (q1 + q2).sin();
-        let dg1_dq1 =
-            -(p.m1_lc1_kgm + p.m2_kg * p.l1_m) * g * q1.sin() - p.m2_kg * p.lc2_m * g * s12;
-        let dg_dq_cross = -p.m2_kg * p.lc2_m * g * s12;
+        let (dg1_dq1, dg_dq_cross) = if g == 0.0 {
+            (0.0, 0.0)
+        } else {
+            let s12 = (q1 + q2).sin();
+            (
+                -(p.m1_lc1_kgm + p.m2_kg * p.l1_m) * g * q1.sin() - p.m2_kg * p.lc2_m * g * s12,
+                -p.m2_kg * p.lc2_m * g * s12,
+            )
+        };
         // dT/dx (2 x 4): columns q1, q2, w1, w2.
         let dt = SMatrix::<f64, 2, 4>::new(
             dg1_dq1,
@@ -212,7 +265,6 @@ impl Dynamics<4, 2> for TwoLinkArm {
             p.viscous_nms[1],
         );
         // dM/dq2 (M depends on q2 only).
-        let s2 = q2.sin();
         let dm = Matrix2::new(
             -2.0 * p.m2_kg * p.l1_m * p.lc2_m * s2,
             -p.m2_kg * p.l1_m * p.lc2_m * s2,
@@ -309,6 +361,15 @@ impl Dynamics<4, 2> for ArmAngles {
         u: &Vector2<f64>,
     ) -> Option<(Matrix4<f64>, SMatrix<f64, 4, 2>)> {
         self.0.jacobians(t_s, x, u)
+    }
+
+    fn derivative_and_jacobians(
+        &self,
+        t_s: f64,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+    ) -> (Vector4<f64>, Option<(Matrix4<f64>, SMatrix<f64, 4, 2>)>) {
+        self.0.derivative_and_jacobians(t_s, x, u)
     }
 }
 

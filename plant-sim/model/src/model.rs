@@ -26,6 +26,21 @@ pub trait Dynamics<const NX: usize, const NU: usize> {
     ) -> Option<(SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>)> {
         None
     }
+
+    /// [`Self::derivative`] and [`Self::jacobians`] at one point, for a model that can share
+    /// their work (the same values as the two calls).
+    #[allow(clippy::type_complexity)]
+    fn derivative_and_jacobians(
+        &self,
+        t_s: f64,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+    ) -> (
+        SVector<f64, NX>,
+        Option<(SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>)>,
+    ) {
+        (self.derivative(t_s, x, u), self.jacobians(t_s, x, u))
+    }
 }
 
 /// A unilateral impact: free while `gap(x) < 0`; when the gap reaches 0 the state jumps.

@@ -13,8 +13,9 @@
 //!    the fraction of the interval before the switch), with each input's first sign flipped as
 //!    variants; each refined by the bang-bang search ([`bangbang::solve`] from those switch
 //!    times). Then up to two more rounds around the structure of least bang-bang `t_f` (or
-//!    around the rungs' structures when the first round found no transfer): its neighbours, one
-//!    input's first sign flipped or one switch more or fewer, searched from the first six starts
+//!    around the rungs' structures when the first round found no transfer): its neighbours, the
+//!    first signs of any set of inputs flipped or one switch more or fewer, searched from the
+//!    first six starts
 //!    of the search's own multi-start; a round runs only while the previous one improved the
 //!    least bang-bang `t_f`.
 //! 3. **Starts at `N`.** Each structure found whose bang-bang `t_f` (near a lower bound of the
@@ -30,7 +31,7 @@
 //!
 //! Measured (issue 22, release, `strategy_table`): on the 20 cases of the tests (15 IBM 7535
 //! with and without friction, small and large, both joints, one from a moving start; 4 X-Y),
-//! at 20 intervals, every `t_f` within 0.01 % of (and for the friction cases up to 0.0075 %
+//! at 20 intervals, every `t_f` within 0.01 % of (and for the friction cases up to 0.008 %
 //! below) the best of an independent scan over 48 structures.
 //!
 //! Every run's end is recorded in [`BestSolution::attempts`].
@@ -638,14 +639,29 @@ pub fn solve_from<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized
     }
 }
 
-/// The structures next to `p`: one input's first sign flipped, or one input with a switch
-/// more or fewer (with either first sign of that input).
+/// The structures next to `p`: the first signs of any set of inputs flipped (every sign
+/// pattern of the same switch counts: a move that accelerates one joint the other way first
+/// often decelerates the other the other way too), or one input with a switch more or fewer
+/// (with either first sign of that input).
 fn neighbours<const NU: usize>(p: &Pattern<NU>) -> Vec<Pattern<NU>> {
     let mut out = Vec::new();
-    for i in 0..NU {
-        let mut flip = *p;
-        flip.initial_signs[i] = -flip.initial_signs[i];
-        out.push(flip);
+    // Sign sets of up to four inputs (15 patterns); beyond, one input at a time.
+    if NU <= 4 {
+        for mask in 1usize..(1 << NU) {
+            let mut flip = *p;
+            for i in 0..NU {
+                if mask & (1 << i) != 0 {
+                    flip.initial_signs[i] = -flip.initial_signs[i];
+                }
+            }
+            out.push(flip);
+        }
+    } else {
+        for i in 0..NU {
+            let mut flip = *p;
+            flip.initial_signs[i] = -flip.initial_signs[i];
+            out.push(flip);
+        }
     }
     for i in 0..NU {
         for delta in [1isize, -1] {

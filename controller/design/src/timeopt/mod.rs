@@ -43,9 +43,10 @@
 //!   half and the opposite for the second (0 for a joint that does not move), `t_f` from the
 //!   double-integrator estimate `2 sqrt(|dq_i| / (|B_ii(x0)| b_i))` (`B` at the inputs pushed
 //!   the way each joint must go), then a deterministic multi-start over `t_f` = 1.5, 2.2, 1 and 3
-//!   times that estimate, each in two phases: a fixed-final-time solve (reach `x_f` at that
-//!   `t_f`, the thesis's way in), then the free final time from there; the first start whose
-//!   SQP converges is taken, else the best feasible one.
+//!   times that estimate, each one free-final-time SQP run (the line search of [`sqp`] copes
+//!   with the inconsistent linearizations of such a start by SLSQP's relaxation; the thesis's
+//!   way in, a fixed-final-time solve first, is no longer needed); the first start whose SQP
+//!   converges is taken, else the best feasible one.
 //! - Bang-bang: the switches of each input evenly spaced in `(0, t_f)`, over a deterministic set
 //!   of final-time guesses and pattern shifts ([`bangbang::solve`]); or caller-given switch
 //!   times.
@@ -64,19 +65,24 @@
 //! | A1, 1.5 rad | 1.235 s | 1.22340 s | **satisfied** |
 //! | B0, (0.76, -2 pi), switches 3, 1 | 0.975 s; 0.191, 0.4873, 0.784; 0.4873; satisfies | 0.97681 s; 0.1900, 0.4884, 0.7868; 0.4884 | satisfied (rank 4/5, consistent) |
 //! | B0 with (A6) friction | 0.976 s, fails | 0.97696 s | fails (residual 7e-4, mismatch 0.016 near the third u1 switch); joint 1 reverses at 0.38 and 0.60 s |
-//! | parameterization, 0.975 | 1.095 s | 1.08504 s by the default strategy ([`best`], converged, 1.3 s on an idle machine); the plain default start of [`param::solve`] ends at 1.08898 s (not converged, 2028 iterations, 3.7 s) | |
-//! | parameterization, 1.5 | 1.225 s | 1.22436 s (default strategy, settled, 1.0 s) | |
+//! | parameterization, 0.975 | 1.095 s | 1.08504 s by the default strategy ([`best`], converged, 0.32 s) and by the plain default start of [`param::solve`] (9 ms); before the line-search SQP that start ended at 1.08898 s (not converged, 2028 iterations, 3.7 s) | |
+//! | parameterization, 1.5 | 1.225 s | 1.22436 s (default strategy, 0.2 s; the plain default start too) | |
 //!
-//! The default strategy on the 20 cases of `best`'s tests (issue 22; release, idle machine,
-//! 2026-12-17): every `t_f` within 0.01 % of an independent scan over 48 structures at
-//! `N = 20` (the friction cases up to 0.0075 % below it); 0.38-2.6 s per case, median 0.73 s
-//! at `N = 20` and 1.6 s at `N = 40` (the issue's goals: 0.5 s and 2 s). scipy's SLSQP with
-//! exact gradients from the plain default guess (`scripts/timeopt-scipy.sh`) reaches the same
-//! `t_f` within 0.1 % faster on the smooth cases: 0.27 s for 0.975 rad at `N = 20` against the
-//! strategy's 1.2 s (ratio scipy/Rust 0.23), 0.82 s at `N = 40` against 1.44 s (0.57); the
-//! issue asks for 30. With friction it stalls 0.7 % above the strategy's `t_f`. Runs end `converged`, `settled`
-//! (feasible, the objective no longer falling: the trust region held by a kink of the Coulomb
-//! band) or, for the friction case 0.975 rad, `step_too_small` (`trajopt` exits 3).
+//! The default strategy on the 20 cases of `best`'s tests (issue 22; release, 2026-12-17, a
+//! shared machine whose speed varies by up to 2x): every `t_f` within 0.01 % of an independent
+//! scan over 48 structures at `N = 20` (the friction cases up to 0.008 % below it); 0.10-1.9 s
+//! per case, median 0.36 s at `N = 20` (0.29-0.41 s over three runs) and 0.40 s at `N = 40`
+//! (0.11-3.8 s; the slowest, friction 1.5 rad, ends at its iteration cap) (the issue's goals:
+//! 0.5 s and 2 s). `cargo bench -p design --bench timeopt`: the strategy
+//! for 0.975 rad 318 ms at `N = 20`, 717 ms at `N = 40`; one SQP run from the plain default
+//! start 8.7 ms (3.8 s before the line search). Against scipy's SLSQP with exact gradients
+//! (`scripts/timeopt-scipy.sh`, both in the same run): from the same start (SLSQP's default
+//! guess, given to `trajopt --init`), 31-100 times faster to the same `t_f` within 0.1 % over
+//! seven problems (least 31: 0 to 1 rad on joint 2); the whole strategy, every start included,
+//! against that one SLSQP run 0.9-9.6 times. SLSQP from that start stalls at a local minimum 0.13 %
+//! above the strategy at `N = 40` and 0.7 % above it with friction. Runs end `converged`,
+//! `settled` (feasible, the objective no longer falling: the trust region held by a kink of
+//! the Coulomb band) or `step_too_small` (`trajopt` exits 3).
 //!
 //! Where this disagrees with the thesis, the reason: for `p + 1 > n` unknowns the search here
 //! *minimizes* `t_f` over the solutions of `x(t_f) = x_f`; at such a minimum the first-order
@@ -108,6 +114,7 @@
 pub mod adaptive;
 pub mod bangbang;
 pub mod best;
+pub(crate) mod dense_qp;
 pub mod grid;
 pub mod param;
 pub mod pmp;

@@ -367,31 +367,6 @@ pub fn solve<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
             }
         }
         p0[n * NU] = tf_start;
-        if matches!(guess, InitialGuess::Default) && opt.fixed_t_final_s.is_none() {
-            // Phase 1 (the thesis's way in): a control that reaches x_f at the guessed final
-            // time, then (phase 2) the free final time from there.
-            let fixed_opt = ParamOptions {
-                fixed_t_final_s: Some(tf_start),
-                ..opt.clone()
-            };
-            let mut nlp1 = ParamNlp {
-                model,
-                tr,
-                opt: &fixed_opt,
-                tf_bounds: (tf_start, tf_start),
-            };
-            match sqp::solve(&mut nlp1, &p0, &opt.sqp) {
-                Ok(r1) => {
-                    iterations += r1.iterations;
-                    if r1.eval.violation_inf() <= 1e-8 {
-                        p0 = r1.p;
-                    }
-                }
-                // Phase 2 starts from the guess itself.
-                Err(TimeOptError::Qp(_) | TimeOptError::NotConverged(_)) => {}
-                Err(e) => return Err(e),
-            }
-        }
         let Some(r) = run_sqp(&mut nlp, &p0, &opt.sqp)? else {
             continue;
         };

@@ -57,8 +57,40 @@ pub fn jacobians_guarded<const NX: usize, const NU: usize, D: Dynamics<NX, NU> +
     if let Some(j) = model.jacobians(t_s, x, u) {
         return j;
     }
+    guard(model, t_s, x, u, &model.derivative(t_s, x, u))
+}
+
+/// `f` and `(df/dx, df/du)` at one point, with the guard of [`jacobians_guarded`] (one model
+/// call where the model shares their work).
+#[allow(clippy::type_complexity)]
+pub fn derivative_and_jacobians_guarded<
+    const NX: usize,
+    const NU: usize,
+    D: Dynamics<NX, NU> + ?Sized,
+>(
+    model: &D,
+    t_s: f64,
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+) -> (SVector<f64, NX>, SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
+    match model.derivative_and_jacobians(t_s, x, u) {
+        (f, Some((a, b))) => (f, a, b),
+        (f, None) => {
+            let (a, b) = guard(model, t_s, x, u, &f);
+            (f, a, b)
+        }
+    }
+}
+
+/// Numerical Jacobians with one-sided columns where the central ones straddle a jump.
+fn guard<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Sized>(
+    model: &D,
+    t_s: f64,
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    f0: &SVector<f64, NX>,
+) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
     let (mut a, b) = crate::linearize::numerical_jacobians(model, t_s, x, u);
-    let f0 = model.derivative(t_s, x, u);
     for j in 0..NX {
         let dir = if f0[j] >= 0.0 { 1.0 } else { -1.0 };
         let h = f64::EPSILON.sqrt() * x[j].abs().max(1.0) * dir;
@@ -83,17 +115,13 @@ pub fn rk4_step_sens<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Si
 ) -> StepSens<NX, NU> {
     let id = SMatrix::<f64, NX, NX>::identity();
     let half = 0.5 * h_s;
-    let k1 = model.derivative(t_s, x, u);
-    let (a1, b1) = jacobians_guarded(model, t_s, x, u);
+    let (k1, a1, b1) = derivative_and_jacobians_guarded(model, t_s, x, u);
     let x2 = x + k1 * half;
-    let k2 = model.derivative(t_s + half, &x2, u);
-    let (a2, b2) = jacobians_guarded(model, t_s + half, &x2, u);
+    let (k2, a2, b2) = derivative_and_jacobians_guarded(model, t_s + half, &x2, u);
     let x3 = x + k2 * half;
-    let k3 = model.derivative(t_s + half, &x3, u);
-    let (a3, b3) = jacobians_guarded(model, t_s + half, &x3, u);
+    let (k3, a3, b3) = derivative_and_jacobians_guarded(model, t_s + half, &x3, u);
     let x4 = x + k3 * h_s;
-    let k4 = model.derivative(t_s + h_s, &x4, u);
-    let (a4, b4) = jacobians_guarded(model, t_s + h_s, &x4, u);
+    let (k4, a4, b4) = derivative_and_jacobians_guarded(model, t_s + h_s, &x4, u);
 
     let k1x = a1;
     let k1u = b1;

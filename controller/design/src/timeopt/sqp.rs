@@ -1,20 +1,35 @@
 //! A small dense SQP for the parameter optimizations of this module: minimize `f(p)` subject to
-//! `c_eq(p) = 0`, `c_in(p) <= 0` and `lo <= p <= hi`.
+//! `c_eq(p) = 0`, `c_in(p) <= 0` and `lo <= p <= hi`. Two methods, the second continuing where
+//! the first ends without converging ([`solve`]):
 //!
-//! - Subproblems: the l1-elastic QP of Fletcher's Sl1QP,
-//!   `min 1/2 d^T H d + g^T d + rho (sum s+ + sum s- + sum t)` subject to
-//!   `c_eq + J_eq d = s+ - s-`, `c_in + J_in d <= t`, `s+, s-, t >= 0`, the variable bounds and an
-//!   l-infinity trust region `|d_i| <= Delta` — always feasible, so a far-from-feasible iterate
-//!   still gets a step. Solved by the interior-point solver `clarabel` (zero and non-negative
-//!   cones).
-//! - `H`: BFGS approximation of the Hessian of the Lagrangian with Powell's damping
-//!   (`s^T y >= 0.2 s^T H s`), `y` from the QP's multipliers.
-//! - Globalization: the l1 merit `phi = f + rho (|c_eq|_1 + |max(c_in, 0)|_1)` with a trust-region
-//!   ratio test on the QP model's predicted reduction, a second-order correction (a least-norm
-//!   Newton correction of the equality constraints) against the Maratos effect, and the penalty
-//!   `rho` raised tenfold while the QP leaves slack that a larger penalty removes.
+//! 1. [`line_search`], after Kraft's SLSQP (1988): the QP of the quadratic model with the
+//!    linearized constraints within the variable bounds, by the dense dual active-set solver of
+//!    [`super::dense_qp`], warm-started from the bounds the last QP held (fixing them leaves a
+//!    QP of a few variables where a bang-bang solution holds most inputs at a bound; its KKT
+//!    conditions are checked in the full QP); where the linearized constraints are inconsistent
+//!    within the bounds, SLSQP's relaxation by one more variable; the l1 merit with a weight
+//!    per constraint and a backtracking Armijo search; BFGS with Powell's damping. Its steps
+//!    are those of SLSQP, so from a given start it takes about as many iterations (51 from the
+//!    default start of the 0.975 rad transfer at N = 20, as scipy's SLSQP).
+//! 2. [`trust_region`], where the line search crawls (steps cut to a tenth of the QP step again
+//!    and again: derivatives of a non-smooth map, as Coulomb friction's stick-slip band makes
+//!    them, mislead its model) or its QPs fail:
+//!    - subproblems: the l1-elastic QP of Fletcher's Sl1QP,
+//!      `min 1/2 d^T H d + g^T d + rho (sum s+ + sum s- + sum t)` subject to
+//!      `c_eq + J_eq d = s+ - s-`, `c_in + J_in d <= t`, `s+, s-, t >= 0`, the variable bounds
+//!      and an l-infinity trust region `|d_i| <= Delta` — always feasible, so a far-from-feasible
+//!      iterate still gets a step. Solved by the interior-point solver `clarabel` (zero and
+//!      non-negative cones).
+//!    - `H`: BFGS approximation of the Hessian of the Lagrangian with Powell's damping
+//!      (`s^T y >= 0.2 s^T H s`), `y` from the QP's multipliers.
+//!    - globalization: the l1 merit `phi = f + rho (|c_eq|_1 + |max(c_in, 0)|_1)` with a
+//!      trust-region ratio test on the QP model's predicted reduction, a second-order correction
+//!      (a least-norm Newton correction of the equality constraints) against the Maratos
+//!      effect, and the penalty `rho` raised tenfold while the QP leaves slack that a larger
+//!      penalty removes.
 
 use crate::timeopt::TimeOptError;
+use crate::timeopt::dense_qp::{QpError, QpProblem, QpWorkspace};
 use crate::timeopt::progress::{Meter, Stop};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -272,8 +287,562 @@ fn clip(p: &DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>) -> DVector<f64> 
 /// settled end (with the objective fallen by at most `settle_rel` over them).
 const SETTLE_AT_COLLAPSE: usize = 10;
 
-/// Run the SQP from `p0` (clipped into the bounds).
+/// Run the SQP from `p0` (clipped into the bounds): the line-search method of [`line_search`];
+/// where it ends without converging (its QPs failing, its line search stalling or its
+/// iteration cap), the trust-region method of [`trust_region`] goes on from its best point with
+/// the iterations left.
 pub fn solve(
+    nlp: &mut dyn Nlp,
+    p0: &DVector<f64>,
+    opt: &SqpOptions,
+) -> Result<SqpResult, TimeOptError> {
+    let first = match line_search(nlp, p0, opt) {
+        Ok(r) => r,
+        Err(TimeOptError::Qp(_) | TimeOptError::NotConverged(_)) => {
+            return trust_region(nlp, p0, opt);
+        }
+        Err(err) => return Err(err),
+    };
+    if first.converged || first.iterations >= opt.max_iterations {
+        return Ok(first);
+    }
+    let rest = SqpOptions {
+        max_iterations: opt.max_iterations - first.iterations,
+        ..*opt
+    };
+    match trust_region(nlp, &first.p, &rest) {
+        Ok(mut second) => {
+            let first_better = !second.converged
+                && first.eval.violation_inf() <= opt.feas_tol
+                && (second.eval.violation_inf() > opt.feas_tol || first.eval.f < second.eval.f);
+            second.iterations += first.iterations;
+            if first_better {
+                return Ok(SqpResult {
+                    iterations: second.iterations,
+                    stop: second.stop,
+                    ..first
+                });
+            }
+            Ok(second)
+        }
+        Err(_) if first.eval.violation_inf() <= opt.feas_tol => Ok(first),
+        Err(e) => Err(e),
+    }
+}
+
+/// The l1 merit with a weight per constraint (and `fw` on the objective).
+fn merit_weighted(e: &NlpEval, fw: f64, w_eq: &DVector<f64>, w_in: &DVector<f64>) -> f64 {
+    fw * e.f
+        + e.ceq
+            .iter()
+            .zip(w_eq.iter())
+            .map(|(c, w)| w * c.abs())
+            .sum::<f64>()
+        + e.cin
+            .iter()
+            .zip(w_in.iter())
+            .map(|(c, w)| w * c.max(0.0))
+            .sum::<f64>()
+}
+
+/// The QP step of [`line_search`]: warm-started from the last one's bounds ([`solve_warm`]),
+/// else the dense dual active-set solver on the whole QP. Where the linearized constraints
+/// cannot all hold within the bounds (from a start with every input at a bound, typically),
+/// SLSQP's relaxation (Kraft 1988): one more variable `delta` in `[0, 1]` scales the violated
+/// constraints' values, `c + J d - delta c = 0` (the equalities and the violated
+/// inequalities), with `RELAX_WEIGHT / 2 delta^2` added to the objective — always feasible
+/// (`d = 0, delta = 1`), `delta = 0` wherever the constraints can hold; its `delta` is the
+/// step's slack.
+fn line_search_qp(
+    ws: &mut QpWorkspace,
+    h: &mut DMatrix<f64>,
+    e: &NlpEval,
+    lb: &DVector<f64>,
+    ub: &DVector<f64>,
+    sides: &mut [i8],
+) -> Result<QpStep, TimeOptError> {
+    let n = h.nrows();
+    let b_eq = -&e.ceq;
+    let b_in = -&e.cin;
+    if let Some(step) = solve_warm(ws, h, e, &b_eq, &b_in, lb, ub, sides) {
+        return Ok(step);
+    }
+    let mut reset = false;
+    loop {
+        let qp = QpProblem {
+            h,
+            g: &e.grad,
+            a_eq: &e.jeq,
+            b_eq: &b_eq,
+            a_in: &e.jin,
+            b_in: &b_in,
+            lo: lb,
+            hi: ub,
+        };
+        match ws.solve(&qp) {
+            Ok(sol) => {
+                for (i, side) in sides.iter_mut().enumerate() {
+                    *side = side_of(sol.mu_lo[i], sol.mu_hi[i]);
+                }
+                return Ok(QpStep {
+                    d: sol.d,
+                    lambda_eq: sol.lambda_eq,
+                    mu_in: sol.mu_in,
+                    slack: 0.0,
+                });
+            }
+            Err(QpError::NotPositiveDefinite) if !reset => {
+                *h = DMatrix::identity(n, n);
+                reset = true;
+            }
+            Err(QpError::Infeasible { .. }) => break,
+            Err(err) => return Err(TimeOptError::Qp(err.to_string())),
+        }
+    }
+    // Inconsistent: the relaxed QP in (d, delta).
+    let me = e.ceq.len();
+    let mi = e.cin.len();
+    let mut ha = DMatrix::<f64>::zeros(n + 1, n + 1);
+    ha.view_mut((0, 0), (n, n)).copy_from(h);
+    ha[(n, n)] = RELAX_WEIGHT;
+    let mut ga = DVector::<f64>::zeros(n + 1);
+    ga.rows_mut(0, n).copy_from(&e.grad);
+    let mut a_eq = DMatrix::<f64>::zeros(me, n + 1);
+    a_eq.view_mut((0, 0), (me, n)).copy_from(&e.jeq);
+    for r in 0..me {
+        a_eq[(r, n)] = -e.ceq[r];
+    }
+    let mut a_in = DMatrix::<f64>::zeros(mi, n + 1);
+    a_in.view_mut((0, 0), (mi, n)).copy_from(&e.jin);
+    for r in 0..mi {
+        if e.cin[r] > 0.0 {
+            a_in[(r, n)] = -e.cin[r];
+        }
+    }
+    let mut lo = DVector::<f64>::zeros(n + 1);
+    lo.rows_mut(0, n).copy_from(lb);
+    let mut hi = DVector::<f64>::from_element(n + 1, 1.0);
+    hi.rows_mut(0, n).copy_from(ub);
+    let sol = ws
+        .solve(&QpProblem {
+            h: &ha,
+            g: &ga,
+            a_eq: &a_eq,
+            b_eq: &b_eq,
+            a_in: &a_in,
+            b_in: &b_in,
+            lo: &lo,
+            hi: &hi,
+        })
+        .map_err(|err| TimeOptError::Qp(format!("the relaxed QP: {err}")))?;
+    Ok(QpStep {
+        d: sol.d.rows(0, n).into_owned(),
+        lambda_eq: sol.lambda_eq,
+        mu_in: sol.mu_in,
+        slack: sol.d[n].max(0.0),
+    })
+}
+
+/// The weight `rho` of the relaxation variable in `rho / 2 delta^2` (SLSQP's 100, whatever the
+/// penalty of the problem's merit: a weight of 1 gives up on the constraints at once).
+const RELAX_WEIGHT: f64 = 100.0;
+
+/// The bound a QP solution holds a variable at: -1 the lower, +1 the upper, 0 neither.
+fn side_of(mu_lo: f64, mu_hi: f64) -> i8 {
+    if mu_lo > 0.0 {
+        -1
+    } else if mu_hi > 0.0 {
+        1
+    } else {
+        0
+    }
+}
+
+/// Rounds of [`solve_warm`] that release bounds before it gives up.
+const WARM_ROUNDS: usize = 3;
+
+/// The QP warm-started from the bounds active at the last one (`sides`): those variables are
+/// fixed at their bounds and the QP of the others solved (a few variables against the
+/// constraints, where a bang-bang solution holds most inputs at a bound); the fixed bounds'
+/// multipliers follow from stationarity in their rows, and where all have the right sign the
+/// reduced solution satisfies the full QP's KKT conditions — its unique minimum, H being
+/// positive definite. Bounds with the wrong sign are released and the reduced QP solved again;
+/// `None` (the full QP decides) when that does not settle in [`WARM_ROUNDS`] or a reduced QP
+/// fails.
+#[allow(clippy::too_many_arguments)]
+fn solve_warm(
+    ws: &mut QpWorkspace,
+    h: &DMatrix<f64>,
+    e: &NlpEval,
+    b_eq: &DVector<f64>,
+    b_in: &DVector<f64>,
+    lb: &DVector<f64>,
+    ub: &DVector<f64>,
+    sides: &mut [i8],
+) -> Option<QpStep> {
+    let n = h.nrows();
+    let me = b_eq.len();
+    let mi = b_in.len();
+    let mut fixed_side: Vec<i8> = (0..n)
+        .map(|i| match sides[i] {
+            -1 if lb[i].is_finite() => -1,
+            1 if ub[i].is_finite() => 1,
+            _ => 0,
+        })
+        .collect();
+    for _ in 0..WARM_ROUNDS {
+        let free: Vec<usize> = (0..n).filter(|&i| fixed_side[i] == 0).collect();
+        let fixed: Vec<usize> = (0..n).filter(|&i| fixed_side[i] != 0).collect();
+        if fixed.is_empty() || free.is_empty() {
+            return None;
+        }
+        let dx = DVector::from_iterator(
+            fixed.len(),
+            fixed
+                .iter()
+                .map(|&i| if fixed_side[i] < 0 { lb[i] } else { ub[i] }),
+        );
+        let nf = free.len();
+        let hff = DMatrix::from_fn(nf, nf, |r, c| h[(free[r], free[c])]);
+        let gf = DVector::from_fn(nf, |r, _| {
+            e.grad[free[r]]
+                + fixed
+                    .iter()
+                    .zip(dx.iter())
+                    .map(|(&j, v)| h[(free[r], j)] * v)
+                    .sum::<f64>()
+        });
+        let aeq = DMatrix::from_fn(me, nf, |r, c| e.jeq[(r, free[c])]);
+        let beq = DVector::from_fn(me, |r, _| {
+            b_eq[r]
+                - fixed
+                    .iter()
+                    .zip(dx.iter())
+                    .map(|(&j, v)| e.jeq[(r, j)] * v)
+                    .sum::<f64>()
+        });
+        let ain = DMatrix::from_fn(mi, nf, |r, c| e.jin[(r, free[c])]);
+        let bin = DVector::from_fn(mi, |r, _| {
+            b_in[r]
+                - fixed
+                    .iter()
+                    .zip(dx.iter())
+                    .map(|(&j, v)| e.jin[(r, j)] * v)
+                    .sum::<f64>()
+        });
+        let lof = DVector::from_fn(nf, |r, _| lb[free[r]]);
+        let hif = DVector::from_fn(nf, |r, _| ub[free[r]]);
+        let sol = ws
+            .solve(&QpProblem {
+                h: &hff,
+                g: &gf,
+                a_eq: &aeq,
+                b_eq: &beq,
+                a_in: &ain,
+                b_in: &bin,
+                lo: &lof,
+                hi: &hif,
+            })
+            .ok()?;
+        let mut d = DVector::zeros(n);
+        for (r, &i) in free.iter().enumerate() {
+            d[i] = sol.d[r];
+        }
+        for (r, &i) in fixed.iter().enumerate() {
+            d[i] = dx[r];
+        }
+        // The fixed rows' residual of stationarity: their bound's multiplier.
+        let mut resid = h * &d + &e.grad;
+        if me > 0 {
+            resid += e.jeq.transpose() * &sol.lambda_eq;
+        }
+        if mi > 0 {
+            resid += e.jin.transpose() * &sol.mu_in;
+        }
+        let scale = 1.0 + resid.amax();
+        let mut wrong = false;
+        for &i in &fixed {
+            // Upper: mu_hi = -resid >= 0; lower: mu_lo = resid >= 0.
+            let mu = if fixed_side[i] > 0 {
+                -resid[i]
+            } else {
+                resid[i]
+            };
+            if mu < -1e-9 * scale {
+                fixed_side[i] = 0;
+                wrong = true;
+            }
+        }
+        if wrong {
+            continue;
+        }
+        for (r, &i) in free.iter().enumerate() {
+            sides[i] = side_of(sol.mu_lo[r], sol.mu_hi[r]);
+        }
+        for &i in &fixed {
+            sides[i] = fixed_side[i];
+        }
+        return Some(QpStep {
+            d,
+            lambda_eq: sol.lambda_eq,
+            mu_in: sol.mu_in,
+            slack: 0.0,
+        });
+    }
+    None
+}
+
+/// Accepted steps in a row of at most a tenth of the QP step that end [`line_search`].
+const CRAWL_STEPS: usize = 5;
+
+/// Armijo's constant of the line search and its smallest step.
+const ARMIJO: f64 = 0.1;
+const MIN_ALPHA: f64 = 1e-4;
+
+/// The SQP with a line search, after Kraft's SLSQP (1988) and Powell (1978): the QP of the
+/// quadratic model with the linearized constraints within the variable bounds (no trust region),
+/// solved by the dense dual active-set method of [`super::dense_qp`] (the l1-elastic QP where
+/// those constraints are inconsistent); the l1 merit with a weight per constraint,
+/// `w_i = max(|lambda_i|, (w_i + |lambda_i|) / 2)`; a backtracking Armijo search along the step
+/// (quadratic interpolation, safeguarded to `[0.1, 0.5]` of the last step), with the
+/// second-order correction of the equality constraints tried at the full step; BFGS with
+/// Powell's damping, reset to the identity when a search fails.
+pub(crate) fn line_search(
+    nlp: &mut dyn Nlp,
+    p0: &DVector<f64>,
+    opt: &SqpOptions,
+) -> Result<SqpResult, TimeOptError> {
+    let n = nlp.dim();
+    let (lo, hi) = nlp.bounds();
+    let mut p = clip(p0, &lo, &hi);
+    let mut e = nlp.eval(&p)?;
+    let me = e.ceq.len();
+    let mi = e.cin.len();
+    let mut h = DMatrix::<f64>::identity(n, n);
+    let mut h_fresh = true;
+    let mut w_eq = DVector::<f64>::zeros(me);
+    let mut w_in = DVector::<f64>::zeros(mi);
+    let mut ws = QpWorkspace::new();
+    let mut sides = vec![0i8; n];
+    let mut short_steps = 0;
+    let mut lambda = DVector::zeros(me);
+    let mut converged = false;
+    let mut stop = Stop::IterationCap;
+    let mut run_of_feasible: Vec<f64> = Vec::new();
+    let mut best_feasible: Option<(DVector<f64>, NlpEval)> = None;
+    let mut it = 0;
+    while it < opt.max_iterations {
+        it += 1;
+        if let Some(m) = opt.meter {
+            m.iteration(nlp.t_final_s(&p), e.violation_inf());
+        }
+        let viol = e.violation_inf();
+        if viol <= opt.feas_tol {
+            if best_feasible.as_ref().is_none_or(|(_, b)| e.f < b.f) {
+                best_feasible = Some((p.clone(), e.clone()));
+            }
+            run_of_feasible.push(e.f);
+            let k = opt.settle_iterations;
+            if k > 0
+                && run_of_feasible.len() > k
+                && run_of_feasible[run_of_feasible.len() - 1 - k] - e.f
+                    <= opt.settle_rel * (1.0 + e.f.abs())
+            {
+                converged = true;
+                stop = Stop::Settled;
+                break;
+            }
+        } else {
+            run_of_feasible.clear();
+        }
+        let lb = &lo - &p;
+        let ub = &hi - &p;
+        let qp = match line_search_qp(&mut ws, &mut h, &e, &lb, &ub, &mut sides) {
+            Ok(q) => q,
+            Err(err) => {
+                if h_fresh {
+                    return Err(err);
+                }
+                h = DMatrix::identity(n, n);
+                h_fresh = true;
+                continue;
+            }
+        };
+        let d = &qp.d;
+        let dnorm = d.amax();
+        if viol <= opt.feas_tol && dnorm <= opt.step_tol {
+            lambda = qp.lambda_eq;
+            converged = true;
+            stop = Stop::Converged;
+            break;
+        }
+        for i in 0..me {
+            let l = qp.lambda_eq[i].abs();
+            w_eq[i] = l.max(0.5 * (w_eq[i] + l));
+        }
+        for i in 0..mi {
+            let l = qp.mu_in[i].abs();
+            w_in[i] = l.max(0.5 * (w_in[i] + l));
+        }
+        let (fw, we, wi) = (1.0, &w_eq, &w_in);
+        let merit_of = |e: &NlpEval| merit_weighted(e, fw, we, wi);
+        let phi0 = merit_of(&e);
+        // The merit's directional derivative along d, with the linearized violation at d.
+        let lin_eq = &e.ceq + &e.jeq * d;
+        let lin_in = &e.cin + &e.jin * d;
+        let viol_now: f64 = e
+            .ceq
+            .iter()
+            .zip(we.iter())
+            .map(|(c, w)| w * c.abs())
+            .sum::<f64>()
+            + e.cin
+                .iter()
+                .zip(wi.iter())
+                .map(|(c, w)| w * c.max(0.0))
+                .sum::<f64>();
+        let viol_lin: f64 = lin_eq
+            .iter()
+            .zip(we.iter())
+            .map(|(c, w)| w * c.abs())
+            .sum::<f64>()
+            + lin_in
+                .iter()
+                .zip(wi.iter())
+                .map(|(c, w)| w * c.max(0.0))
+                .sum::<f64>();
+        let slope = fw * e.grad.dot(d) - (viol_now - viol_lin);
+        if slope >= 0.0 || !slope.is_finite() {
+            // No descent: the model is poor; restart it, or stop where it already was fresh.
+            if h_fresh {
+                stop = Stop::StepTooSmall;
+                break;
+            }
+            h = DMatrix::identity(n, n);
+            h_fresh = true;
+            continue;
+        }
+        let mut alpha = 1.0;
+        let mut accepted: Option<(DVector<f64>, NlpEval)> = None;
+        while alpha >= MIN_ALPHA {
+            let trial = clip(&(&p + d * alpha), &lo, &hi);
+            let et = match nlp.eval(&trial) {
+                Ok(et) => Some(et),
+                Err(TimeOptError::NotConverged(_)) => None,
+                Err(err) => return Err(err),
+            };
+            let phit = et.as_ref().map_or(f64::INFINITY, merit_of);
+            if phit <= phi0 + ARMIJO * alpha * slope {
+                accepted = et.map(|et| (trial, et));
+                break;
+            }
+            if alpha == 1.0
+                && me > 0
+                && let Some(et) = &et
+            {
+                // Second-order correction: d_soc = -J^+ c_eq(p + d) (least norm).
+                let jj = &e.jeq * e.jeq.transpose();
+                if let Some(inv) = (jj + DMatrix::identity(me, me) * 1e-14).try_inverse() {
+                    let corr = -(e.jeq.transpose() * (inv * &et.ceq));
+                    let p2 = clip(&(&trial + corr), &lo, &hi);
+                    if let Ok(e2) = nlp.eval(&p2)
+                        && merit_of(&e2) <= phi0 + ARMIJO * slope
+                    {
+                        accepted = Some((p2, e2));
+                        break;
+                    }
+                }
+            }
+            // Quadratic interpolation of the merit along d, safeguarded.
+            let next = if phit.is_finite() {
+                let denom = 2.0 * (phit - phi0 - alpha * slope);
+                if denom > 0.0 {
+                    -slope * alpha * alpha / denom
+                } else {
+                    0.5 * alpha
+                }
+            } else {
+                0.1 * alpha
+            };
+            alpha = next.clamp(0.1 * alpha, 0.5 * alpha);
+        }
+        // A crawl: steps cut to the interpolation's floor again and again, as where the
+        // derivatives of a non-smooth map (Coulomb friction's stick-slip band) mislead the
+        // model; the trust region of [`solve`] goes on from here.
+        if accepted.is_some() && alpha <= 0.1 + 1e-12 {
+            short_steps += 1;
+            if short_steps >= CRAWL_STEPS {
+                if let Some((pn, en)) = accepted {
+                    p = pn;
+                    e = en;
+                }
+                stop = Stop::StepTooSmall;
+                break;
+            }
+        } else {
+            short_steps = 0;
+        }
+        let Some((pn, en)) = accepted else {
+            if h_fresh {
+                stop = Stop::StepTooSmall;
+                break;
+            }
+            h = DMatrix::identity(n, n);
+            h_fresh = true;
+            continue;
+        };
+        let s_step = &pn - &p;
+        let y = lagrangian_grad(&en, &qp.lambda_eq, &qp.mu_in)
+            - lagrangian_grad(&e, &qp.lambda_eq, &qp.mu_in);
+        let hs = &h * &s_step;
+        let shs = s_step.dot(&hs);
+        let sy = s_step.dot(&y);
+        if shs > 1e-300 {
+            let theta = if sy >= 0.2 * shs {
+                1.0
+            } else {
+                0.8 * shs / (shs - sy)
+            };
+            let r = &y * theta + &hs * (1.0 - theta);
+            let sr = s_step.dot(&r);
+            if sr > 1e-300 {
+                h += &r * r.transpose() / sr - &hs * hs.transpose() / shs;
+                h_fresh = false;
+            }
+        }
+        p = pn;
+        e = en;
+        lambda = qp.lambda_eq;
+    }
+    if stop == Stop::StepTooSmall
+        && opt.settle_iterations > 0
+        && e.violation_inf() <= opt.feas_tol
+        && run_of_feasible.len() > SETTLE_AT_COLLAPSE
+        && run_of_feasible[run_of_feasible.len() - 1 - SETTLE_AT_COLLAPSE] - e.f
+            <= opt.settle_rel * (1.0 + e.f.abs())
+    {
+        converged = true;
+        stop = Stop::Settled;
+    }
+    if !converged
+        && let Some((bp, be)) = best_feasible
+        && (e.violation_inf() > opt.feas_tol || be.f < e.f)
+    {
+        p = bp;
+        e = be;
+    }
+    Ok(SqpResult {
+        p,
+        eval: e,
+        iterations: it,
+        converged,
+        stop,
+        lambda_eq: lambda,
+    })
+}
+
+/// The trust-region SQP of the module text from `p0` (clipped into the bounds).
+pub(crate) fn trust_region(
     nlp: &mut dyn Nlp,
     p0: &DVector<f64>,
     opt: &SqpOptions,
@@ -537,5 +1106,96 @@ mod tests {
         );
         // The multiplier of the circle: grad f + lambda grad c = 0 -> lambda = 1/2.
         assert!((r.lambda_eq[0] - 0.5).abs() < 1e-5, "{}", r.lambda_eq);
+    }
+
+    #[test]
+    fn each_method_alone_reaches_the_circle_optimum() {
+        let p0 = DVector::from_vec(vec![2.0, 0.5]);
+        for (name, r) in [
+            (
+                "line search",
+                line_search(&mut Circle, &p0, &SqpOptions::default()),
+            ),
+            (
+                "trust region",
+                trust_region(&mut Circle, &p0, &SqpOptions::default()),
+            ),
+        ] {
+            let r = r.unwrap();
+            assert!(r.converged, "{name}: {r:?}");
+            assert!(
+                (r.p[0] + 1.0).abs() < 1e-7 && (r.p[1] + 1.0).abs() < 1e-7,
+                "{name}: {}",
+                r.p
+            );
+        }
+    }
+
+    /// The warm-started QP (bounds of the last solution fixed, KKT checked in the full QP)
+    /// against the full dual active-set solve, on a bang-bang-like QP: most variables pushed
+    /// to a bound by a strong gradient, four equality rows, the gradient then perturbed so that
+    /// some bounds must be released.
+    #[test]
+    fn the_warm_started_qp_is_the_full_qp() {
+        let n = 21;
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let m = DMatrix::from_fn(n, n, |_, _| rnd());
+        let h = &m * m.transpose() * 0.05 + DMatrix::identity(n, n);
+        let jeq = DMatrix::from_fn(4, n, |_, _| rnd());
+        let ceq = DVector::from_fn(4, |_, _| 0.1 * rnd());
+        let lb = DVector::from_element(n, -1.0);
+        let ub = DVector::from_element(n, 1.0);
+        let mut e = NlpEval {
+            f: 0.0,
+            grad: DVector::from_fn(n, |_, _| 5.0 * rnd()),
+            ceq,
+            jeq,
+            cin: DVector::zeros(0),
+            jin: DMatrix::zeros(0, n),
+        };
+        let mut ws = QpWorkspace::new();
+        let mut sides = vec![0i8; n];
+        let mut hh = h.clone();
+        let first = line_search_qp(&mut ws, &mut hh, &e, &lb, &ub, &mut sides).unwrap();
+        let held = sides.iter().filter(|s| **s != 0).count();
+        assert!(held >= 10, "a bang-bang-like QP: {held} bounds held");
+        let mut released = 0;
+        for k in 0..20 {
+            for i in 0..n {
+                e.grad[i] += 2.0 * rnd();
+            }
+            let before = sides.clone();
+            let warm = solve_warm(&mut ws, &h, &e, &-&e.ceq, &-&e.cin, &lb, &ub, &mut sides);
+            let mut cold_sides = vec![0i8; n];
+            let mut hc = h.clone();
+            let cold = line_search_qp(&mut ws, &mut hc, &e, &lb, &ub, &mut cold_sides).unwrap();
+            if let Some(w) = warm {
+                assert!(
+                    (&w.d - &cold.d).amax() < 1e-9,
+                    "case {k}: {} vs {}",
+                    w.d,
+                    cold.d
+                );
+                assert!(
+                    (&w.lambda_eq - &cold.lambda_eq).amax() < 1e-7 * (1.0 + cold.lambda_eq.amax()),
+                    "case {k}"
+                );
+                released += before
+                    .iter()
+                    .zip(&sides)
+                    .filter(|(b, s)| **b != 0 && **s != **b)
+                    .count();
+            } else {
+                sides = cold_sides;
+            }
+        }
+        assert!(released > 0, "the perturbations released no bound");
+        let _ = first;
     }
 }
