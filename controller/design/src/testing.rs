@@ -77,3 +77,32 @@ pub fn xy_spec(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec
     };
     (plant, spec)
 }
+
+/// A small deterministic generator for the sampled tests (a 64-bit LCG, Knuth's MMIX constants).
+pub(crate) struct Lcg(pub u64);
+
+impl Lcg {
+    /// Uniform in `[0, 1)`.
+    pub fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in `[a, b)`.
+    pub fn uniform(&mut self, a: f64, b: f64) -> f64 {
+        a + (b - a) * self.next()
+    }
+
+    /// Uniform in `lo..=hi`.
+    pub fn int(&mut self, lo: usize, hi: usize) -> usize {
+        lo + ((self.next() * (hi - lo + 1) as f64) as usize).min(hi - lo)
+    }
+
+    /// A matrix of entries uniform in `[-1, 1)`.
+    pub fn matrix(&mut self, r: usize, c: usize) -> nalgebra::DMatrix<f64> {
+        nalgebra::DMatrix::from_fn(r, c, |_, _| self.uniform(-1.0, 1.0))
+    }
+}

@@ -586,18 +586,7 @@ fn refusals_name_the_condition() {
     ));
 }
 
-/// A small deterministic generator for the sampled tests.
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use crate::testing::Lcg;
 
 /// For two states one 2x2 step covers every weight, so the method is complete there: the
 /// closed-loop poles of any LQ design with `Q >= 0` must be accepted, and placed back.

@@ -682,6 +682,7 @@ fn rotate_columns(m: &mut [f64], n: usize, k: usize, c: f64, s: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::Lcg;
     use clarabel::algebra::CscMatrix;
     use clarabel::solver::{
         DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
@@ -733,30 +734,6 @@ mod tests {
 
         fn objective(&self, d: &DVector<f64>) -> f64 {
             0.5 * d.dot(&(&self.h * d)) + self.g.dot(d)
-        }
-    }
-
-    /// A small deterministic generator (Knuth's MMIX LCG, the high bits).
-    struct Lcg(u64);
-
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-        /// Uniform in `[a, b)`.
-        fn uniform(&mut self, a: f64, b: f64) -> f64 {
-            a + (b - a) * self.next()
-        }
-        /// Uniform in `lo..=hi`.
-        fn int(&mut self, lo: usize, hi: usize) -> usize {
-            lo + ((self.next() * (hi - lo + 1) as f64) as usize).min(hi - lo)
-        }
-        fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
-            DMatrix::from_fn(r, c, |_, _| self.uniform(-1.0, 1.0))
         }
     }
 

@@ -330,19 +330,124 @@ pub fn solve(
     }
 }
 
-/// The l1 merit with a weight per constraint (and `fw` on the objective).
-fn merit_weighted(e: &NlpEval, fw: f64, w_eq: &DVector<f64>, w_in: &DVector<f64>) -> f64 {
-    fw * e.f
-        + e.ceq
-            .iter()
-            .zip(w_eq.iter())
-            .map(|(c, w)| w * c.abs())
-            .sum::<f64>()
-        + e.cin
+/// `sum w_eq |c_eq| + sum w_in max(c_in, 0)`.
+fn violation_weighted(
+    ceq: &DVector<f64>,
+    cin: &DVector<f64>,
+    w_eq: &DVector<f64>,
+    w_in: &DVector<f64>,
+) -> f64 {
+    ceq.iter()
+        .zip(w_eq.iter())
+        .map(|(c, w)| w * c.abs())
+        .sum::<f64>()
+        + cin
             .iter()
             .zip(w_in.iter())
             .map(|(c, w)| w * c.max(0.0))
             .sum::<f64>()
+}
+
+/// The l1 merit with a weight per constraint.
+fn merit_weighted(e: &NlpEval, w_eq: &DVector<f64>, w_in: &DVector<f64>) -> f64 {
+    e.f + violation_weighted(&e.ceq, &e.cin, w_eq, w_in)
+}
+
+/// The feasible iterates of a run, for its settled test and its result when it ends elsewhere
+/// without converging (an l1-merit step may leave the feasible set it started in).
+#[derive(Default)]
+struct FeasibleRun {
+    /// The objective at the feasible iterations in a row up to the last one.
+    objectives: Vec<f64>,
+    /// The feasible iterate of least objective.
+    best: Option<(DVector<f64>, NlpEval)>,
+}
+
+impl FeasibleRun {
+    /// Record the iterate `(p, e)`; `true` when the run has settled: feasible at each of
+    /// `opt.settle_iterations` iterations in a row with the objective fallen by at most
+    /// `settle_rel (1 + |f|)` over them.
+    fn record(&mut self, p: &DVector<f64>, e: &NlpEval, opt: &SqpOptions) -> bool {
+        if e.violation_inf() > opt.feas_tol {
+            self.objectives.clear();
+            return false;
+        }
+        if self.best.as_ref().is_none_or(|(_, b)| e.f < b.f) {
+            self.best = Some((p.clone(), e.clone()));
+        }
+        self.objectives.push(e.f);
+        opt.settle_iterations > 0 && self.flat_over(opt.settle_iterations, e.f, opt)
+    }
+
+    /// Whether the last `k` feasible iterations lowered the objective to `f` by at most
+    /// `settle_rel (1 + |f|)`.
+    fn flat_over(&self, k: usize, f: f64, opt: &SqpOptions) -> bool {
+        let n = self.objectives.len();
+        n > k && self.objectives[n - 1 - k] - f <= opt.settle_rel * (1.0 + f.abs())
+    }
+
+    /// The end of a run at `(p, e)`: a step-too-small end at a feasible point where the
+    /// objective had stopped falling over [`SETTLE_AT_COLLAPSE`] iterations counts as settled
+    /// (reached before its full run of iterations); a run that did not converge returns its
+    /// best feasible iterate where that is better than its end.
+    fn finish(
+        self,
+        p: DVector<f64>,
+        e: NlpEval,
+        converged: bool,
+        stop: Stop,
+        opt: &SqpOptions,
+    ) -> (DVector<f64>, NlpEval, bool, Stop) {
+        if stop == Stop::StepTooSmall
+            && opt.settle_iterations > 0
+            && e.violation_inf() <= opt.feas_tol
+            && self.flat_over(SETTLE_AT_COLLAPSE, e.f, opt)
+        {
+            return (p, e, true, Stop::Settled);
+        }
+        match self.best {
+            Some((bp, be)) if !converged && (e.violation_inf() > opt.feas_tol || be.f < e.f) => {
+                (bp, be, converged, stop)
+            }
+            _ => (p, e, converged, stop),
+        }
+    }
+}
+
+/// The BFGS update of `h` with Powell's damping (`s^T y >= 0.2 s^T H s`: `y` replaced by
+/// `theta y + (1 - theta) H s`); `false` where the step gives no update.
+fn damped_bfgs(h: &mut DMatrix<f64>, s: &DVector<f64>, y: &DVector<f64>) -> bool {
+    let hs = &*h * s;
+    let shs = s.dot(&hs);
+    if shs <= 1e-300 {
+        return false;
+    }
+    let sy = s.dot(y);
+    let theta = if sy >= 0.2 * shs {
+        1.0
+    } else {
+        0.8 * shs / (shs - sy)
+    };
+    let r = y * theta + &hs * (1.0 - theta);
+    let sr = s.dot(&r);
+    if sr <= 1e-300 {
+        return false;
+    }
+    *h += &r * r.transpose() / sr - &hs * hs.transpose() / shs;
+    true
+}
+
+/// The second-order correction after a step to a point whose equality constraints are
+/// `ceq_trial`: the least-norm `d_soc = -J^+ c_eq(p + d)` with the Jacobian at `e` (against the
+/// Maratos effect); `None` without equality constraints or where `J J^T` is singular.
+fn second_order_correction(e: &NlpEval, ceq_trial: &DVector<f64>) -> Option<DVector<f64>> {
+    let me = e.ceq.len();
+    if me == 0 {
+        return None;
+    }
+    let jj = &e.jeq * e.jeq.transpose() + DMatrix::identity(me, me) * 1e-14;
+    let inv = jj.try_inverse()?;
+    Some(-(e.jeq.transpose() * (inv * ceq_trial)))
 }
 
 /// The QP step of [`line_search`]: warm-started from the last one's bounds ([`solve_warm`]),
@@ -628,8 +733,7 @@ pub(crate) fn line_search(
     let mut lambda = DVector::zeros(me);
     let mut converged = false;
     let mut stop = Stop::IterationCap;
-    let mut run_of_feasible: Vec<f64> = Vec::new();
-    let mut best_feasible: Option<(DVector<f64>, NlpEval)> = None;
+    let mut run = FeasibleRun::default();
     let mut it = 0;
     while it < opt.max_iterations {
         it += 1;
@@ -637,23 +741,10 @@ pub(crate) fn line_search(
             m.iteration(nlp.t_final_s(&p), e.violation_inf());
         }
         let viol = e.violation_inf();
-        if viol <= opt.feas_tol {
-            if best_feasible.as_ref().is_none_or(|(_, b)| e.f < b.f) {
-                best_feasible = Some((p.clone(), e.clone()));
-            }
-            run_of_feasible.push(e.f);
-            let k = opt.settle_iterations;
-            if k > 0
-                && run_of_feasible.len() > k
-                && run_of_feasible[run_of_feasible.len() - 1 - k] - e.f
-                    <= opt.settle_rel * (1.0 + e.f.abs())
-            {
-                converged = true;
-                stop = Stop::Settled;
-                break;
-            }
-        } else {
-            run_of_feasible.clear();
+        if run.record(&p, &e, opt) {
+            converged = true;
+            stop = Stop::Settled;
+            break;
         }
         let lb = &lo - &p;
         let ub = &hi - &p;
@@ -684,34 +775,14 @@ pub(crate) fn line_search(
             let l = qp.mu_in[i].abs();
             w_in[i] = l.max(0.5 * (w_in[i] + l));
         }
-        let (fw, we, wi) = (1.0, &w_eq, &w_in);
-        let merit_of = |e: &NlpEval| merit_weighted(e, fw, we, wi);
+        let merit_of = |e: &NlpEval| merit_weighted(e, &w_eq, &w_in);
         let phi0 = merit_of(&e);
         // The merit's directional derivative along d, with the linearized violation at d.
         let lin_eq = &e.ceq + &e.jeq * d;
         let lin_in = &e.cin + &e.jin * d;
-        let viol_now: f64 = e
-            .ceq
-            .iter()
-            .zip(we.iter())
-            .map(|(c, w)| w * c.abs())
-            .sum::<f64>()
-            + e.cin
-                .iter()
-                .zip(wi.iter())
-                .map(|(c, w)| w * c.max(0.0))
-                .sum::<f64>();
-        let viol_lin: f64 = lin_eq
-            .iter()
-            .zip(we.iter())
-            .map(|(c, w)| w * c.abs())
-            .sum::<f64>()
-            + lin_in
-                .iter()
-                .zip(wi.iter())
-                .map(|(c, w)| w * c.max(0.0))
-                .sum::<f64>();
-        let slope = fw * e.grad.dot(d) - (viol_now - viol_lin);
+        let slope = e.grad.dot(d)
+            - (violation_weighted(&e.ceq, &e.cin, &w_eq, &w_in)
+                - violation_weighted(&lin_eq, &lin_in, &w_eq, &w_in));
         if slope >= 0.0 || !slope.is_finite() {
             // No descent: the model is poor; restart it, or stop where it already was fresh.
             if h_fresh {
@@ -737,20 +808,15 @@ pub(crate) fn line_search(
                 break;
             }
             if alpha == 1.0
-                && me > 0
                 && let Some(et) = &et
+                && let Some(corr) = second_order_correction(&e, &et.ceq)
             {
-                // Second-order correction: d_soc = -J^+ c_eq(p + d) (least norm).
-                let jj = &e.jeq * e.jeq.transpose();
-                if let Some(inv) = (jj + DMatrix::identity(me, me) * 1e-14).try_inverse() {
-                    let corr = -(e.jeq.transpose() * (inv * &et.ceq));
-                    let p2 = clip(&(&trial + corr), &lo, &hi);
-                    if let Ok(e2) = nlp.eval(&p2)
-                        && merit_of(&e2) <= phi0 + ARMIJO * slope
-                    {
-                        accepted = Some((p2, e2));
-                        break;
-                    }
+                let p2 = clip(&(&trial + corr), &lo, &hi);
+                if let Ok(e2) = nlp.eval(&p2)
+                    && merit_of(&e2) <= phi0 + ARMIJO * slope
+                {
+                    accepted = Some((p2, e2));
+                    break;
                 }
             }
             // Quadratic interpolation of the merit along d, safeguarded.
@@ -791,46 +857,16 @@ pub(crate) fn line_search(
             h_fresh = true;
             continue;
         };
-        let s_step = &pn - &p;
         let y = lagrangian_grad(&en, &qp.lambda_eq, &qp.mu_in)
             - lagrangian_grad(&e, &qp.lambda_eq, &qp.mu_in);
-        let hs = &h * &s_step;
-        let shs = s_step.dot(&hs);
-        let sy = s_step.dot(&y);
-        if shs > 1e-300 {
-            let theta = if sy >= 0.2 * shs {
-                1.0
-            } else {
-                0.8 * shs / (shs - sy)
-            };
-            let r = &y * theta + &hs * (1.0 - theta);
-            let sr = s_step.dot(&r);
-            if sr > 1e-300 {
-                h += &r * r.transpose() / sr - &hs * hs.transpose() / shs;
-                h_fresh = false;
-            }
+        if damped_bfgs(&mut h, &(&pn - &p), &y) {
+            h_fresh = false;
         }
         p = pn;
         e = en;
         lambda = qp.lambda_eq;
     }
-    if stop == Stop::StepTooSmall
-        && opt.settle_iterations > 0
-        && e.violation_inf() <= opt.feas_tol
-        && run_of_feasible.len() > SETTLE_AT_COLLAPSE
-        && run_of_feasible[run_of_feasible.len() - 1 - SETTLE_AT_COLLAPSE] - e.f
-            <= opt.settle_rel * (1.0 + e.f.abs())
-    {
-        converged = true;
-        stop = Stop::Settled;
-    }
-    if !converged
-        && let Some((bp, be)) = best_feasible
-        && (e.violation_inf() > opt.feas_tol || be.f < e.f)
-    {
-        p = bp;
-        e = be;
-    }
+    let (p, e, converged, stop) = run.finish(p, e, converged, stop, opt);
     Ok(SqpResult {
         p,
         eval: e,
@@ -857,34 +893,17 @@ pub(crate) fn trust_region(
     let mut lambda = DVector::zeros(e.ceq.len());
     let mut converged = false;
     let mut stop = Stop::IterationCap;
-    // The objective at the feasible iterations in a row up to this one (the settled test).
-    let mut run_of_feasible: Vec<f64> = Vec::new();
-    // The feasible iterate of least objective: the result of a run that ends elsewhere
-    // without converging (an l1-merit step may leave the feasible set it started in).
-    let mut best_feasible: Option<(DVector<f64>, NlpEval)> = None;
+    let mut run = FeasibleRun::default();
     let mut it = 0;
     while it < opt.max_iterations {
         it += 1;
         if let Some(m) = opt.meter {
             m.iteration(nlp.t_final_s(&p), e.violation_inf());
         }
-        if e.violation_inf() <= opt.feas_tol {
-            if best_feasible.as_ref().is_none_or(|(_, b)| e.f < b.f) {
-                best_feasible = Some((p.clone(), e.clone()));
-            }
-            run_of_feasible.push(e.f);
-            let k = opt.settle_iterations;
-            if k > 0
-                && run_of_feasible.len() > k
-                && run_of_feasible[run_of_feasible.len() - 1 - k] - e.f
-                    <= opt.settle_rel * (1.0 + e.f.abs())
-            {
-                converged = true;
-                stop = Stop::Settled;
-                break;
-            }
-        } else {
-            run_of_feasible.clear();
+        if run.record(&p, &e, opt) {
+            converged = true;
+            stop = Stop::Settled;
+            break;
         }
         let lb = DVector::from_iterator(n, (0..n).map(|i| (lo[i] - p[i]).max(-delta)));
         let ub = DVector::from_iterator(n, (0..n).map(|i| (hi[i] - p[i]).min(delta)));
@@ -938,42 +957,22 @@ pub(crate) fn trust_region(
         let et = nlp.eval(&trial)?;
         let mut ratio = (phi0 - merit(&et, rho)) / pred;
         let mut accepted = (ratio >= 0.1).then(|| (trial.clone(), et.clone()));
-        if accepted.is_none() && !e.ceq.is_empty() {
-            // Second-order correction: d_soc = -J^+ c_eq(p + d) (least norm).
-            let jj = &e.jeq * e.jeq.transpose();
-            if let Some(inv) =
-                (jj + DMatrix::identity(e.ceq.len(), e.ceq.len()) * 1e-14).try_inverse()
-            {
-                let corr = -(e.jeq.transpose() * (inv * &et.ceq));
-                let p2 = clip(&(&trial + corr), &lo, &hi);
-                let e2 = nlp.eval(&p2)?;
-                let r2 = (phi0 - merit(&e2, rho)) / pred;
-                if r2 >= 0.1 {
-                    ratio = r2;
-                    accepted = Some((p2, e2));
-                }
+        if accepted.is_none()
+            && let Some(corr) = second_order_correction(&e, &et.ceq)
+        {
+            let p2 = clip(&(&trial + corr), &lo, &hi);
+            let e2 = nlp.eval(&p2)?;
+            let r2 = (phi0 - merit(&e2, rho)) / pred;
+            if r2 >= 0.1 {
+                ratio = r2;
+                accepted = Some((p2, e2));
             }
         }
         match accepted {
             Some((pn, en)) => {
-                let s = &pn - &p;
                 let y = lagrangian_grad(&en, &qp.lambda_eq, &qp.mu_in)
                     - lagrangian_grad(&e, &qp.lambda_eq, &qp.mu_in);
-                let hs = &h * &s;
-                let shs = s.dot(&hs);
-                let sy = s.dot(&y);
-                if shs > 1e-300 {
-                    let theta = if sy >= 0.2 * shs {
-                        1.0
-                    } else {
-                        0.8 * shs / (shs - sy)
-                    };
-                    let r = &y * theta + &hs * (1.0 - theta);
-                    let sr = s.dot(&r);
-                    if sr > 1e-300 {
-                        h += &r * r.transpose() / sr - &hs * hs.transpose() / shs;
-                    }
-                }
+                damped_bfgs(&mut h, &(&pn - &p), &y);
                 p = pn;
                 e = en;
                 lambda = qp.lambda_eq;
@@ -990,25 +989,7 @@ pub(crate) fn trust_region(
             }
         }
     }
-    if stop == Stop::StepTooSmall
-        && opt.settle_iterations > 0
-        && e.violation_inf() <= opt.feas_tol
-        && run_of_feasible.len() > SETTLE_AT_COLLAPSE
-        && run_of_feasible[run_of_feasible.len() - 1 - SETTLE_AT_COLLAPSE] - e.f
-            <= opt.settle_rel * (1.0 + e.f.abs())
-    {
-        // The trust region collapsed at a feasible point where the objective had stopped
-        // falling: the settled end, reached before its full run of iterations.
-        converged = true;
-        stop = Stop::Settled;
-    }
-    if !converged
-        && let Some((bp, be)) = best_feasible
-        && (e.violation_inf() > opt.feas_tol || be.f < e.f)
-    {
-        p = bp;
-        e = be;
-    }
+    let (p, e, converged, stop) = run.finish(p, e, converged, stop, opt);
     Ok(SqpResult {
         p,
         eval: e,
@@ -1138,13 +1119,8 @@ mod tests {
     #[test]
     fn the_warm_started_qp_is_the_full_qp() {
         let n = 21;
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut rnd = move || {
-            state = state
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        };
+        let mut rng = crate::testing::Lcg(0x2545_f491_4f6c_dd1d);
+        let mut rnd = move || rng.uniform(-1.0, 1.0);
         let m = DMatrix::from_fn(n, n, |_, _| rnd());
         let h = &m * m.transpose() * 0.05 + DMatrix::identity(n, n);
         let jeq = DMatrix::from_fn(4, n, |_, _| rnd());
