@@ -71,7 +71,7 @@
 //! The default strategy on the 20 cases of `best`'s tests (issue 22; release, 2026-12-17, a
 //! shared machine whose speed varies by up to 2x): every `t_f` within 0.01 % of an independent
 //! scan over 48 structures at `N = 20` (the friction cases up to 0.008 % below it); 0.10-1.9 s
-//! per case, median 0.36 s at `N = 20` (0.29-0.41 s over three runs) and 0.40 s at `N = 40`
+//! per case, median 0.36 s at `N = 20` and 0.40 s at `N = 40`
 //! (0.11-3.8 s; the slowest, friction 1.5 rad, ends at its iteration cap) (the issue's goals:
 //! 0.5 s and 2 s). `cargo bench -p design --bench timeopt`: the strategy
 //! for 0.975 rad 318 ms at `N = 20`, 717 ms at `N = 40`; one SQP run from the plain default
