@@ -66,6 +66,12 @@ pub mod sample_flags {
     /// measurement instead, stamped when it was taken. The controller takes it at once, as a
     /// late sample.
     pub const SUBSTITUTE: u32 = 1 << 9;
+    /// Real time: the plant had no controller's grid when it published this sample (its own
+    /// `step` grid: no `SYNC` or command with a sampling instant read yet; a restarted plant
+    /// until the controller's next command). Such a sample says nothing of whether the plant
+    /// samples on the grid: a `SYNC` sent but not yet read by the plant is not a plant that
+    /// cannot sample at the instants.
+    pub const FREE_RUNNING: u32 = 1 << 10;
 }
 
 /// Named bits of [`ActuatorCommand::flags`].

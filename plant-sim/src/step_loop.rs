@@ -285,11 +285,9 @@ pub(crate) fn realtime<S: Source>(
     let step_ns = u64::try_from(step.as_nanos()).unwrap_or(u64::MAX).max(1);
     let origin = monotonic_ns();
     // Sample 0 at plant time 0: the bus is up when the controller sees it.
-    bus::publish(
-        &publisher,
-        source.first_sample(origin),
-        Port::SamplePublisher,
-    )?;
+    let mut first = source.first_sample(origin);
+    first.flags |= msgs::sample_flags::FREE_RUNNING;
+    bus::publish(&publisher, first, Port::SamplePublisher)?;
     let mut next_step: u64 = 1;
     let mut grid: Option<SampleGrid> = None;
     let mut missed_samples: u64 = 0;
@@ -399,7 +397,11 @@ pub(crate) fn realtime<S: Source>(
                     plant_ns: due * step_ns,
                     mono_ns: origin + due * step_ns,
                 };
-                if let Some(s) = source.step(at, grid.is_none())? {
+                let free_running = grid.is_none();
+                if let Some(mut s) = source.step(at, free_running)? {
+                    if free_running {
+                        s.flags |= msgs::sample_flags::FREE_RUNNING;
+                    }
                     bus::publish(&publisher, s, Port::SamplePublisher)?;
                 }
             }

@@ -97,6 +97,7 @@ fn run(name: &str, inject: &str) -> Run {
     loop {
         if let Some(s) = subscriber.receive().unwrap() {
             assert_eq!(s.flags & sample_flags::ON_GRID, 0);
+            assert_ne!(s.flags & sample_flags::FREE_RUNNING, 0);
             break;
         }
         assert!(
@@ -150,6 +151,7 @@ fn run(name: &str, inject: &str) -> Run {
                     off_grid_after += u64::from(s.stamp_mono_ns >= first_ns);
                     continue;
                 }
+                assert_eq!(s.flags & sample_flags::FREE_RUNNING, 0, "{s:?}");
                 assert!(
                     (s.stamp_mono_ns - first_ns).is_multiple_of(PERIOD_NS),
                     "an on-grid sample off the grid: {}",

@@ -238,7 +238,7 @@ impl Exchange for Deadlines {
         let tick_ns = self.deadline;
         let give_up = tick_ns + sample_wait_ns(period, self.sample_wait_ns);
         let spin_until = tick_ns + SAMPLE_SPIN_NS;
-        let mut substitute = false;
+        let (mut substitute, mut without_grid) = (false, false);
         loop {
             while let Some(s) = self
                 .subscriber
@@ -246,19 +246,25 @@ impl Exchange for Deadlines {
                 .map_err(bus::receive_failed(Port::SampleSubscriber))?
             {
                 let from = Some(s.header().publisher_id());
-                ticker.observe_from(&s, from != self.source);
+                let restarted = from != self.source;
+                ticker.observe_from(&s, restarted);
                 self.source = from;
                 if s.stamp_mono_ns >= self.sync_ns {
                     if s.flags & msgs::sample_flags::SUBSTITUTE != 0 {
                         // The plant lost an instant's sample and stands in for it: take it.
                         substitute = true;
+                    } else if s.flags & msgs::sample_flags::FREE_RUNNING != 0 {
+                        // A plant without the grid: the one the SYNC went to has not read it
+                        // yet (its instant's sample is still to come: wait on), a restarted
+                        // one has none before this tick's command (take its newest).
+                        without_grid |= restarted;
                     } else {
                         self.on_grid = s.flags & msgs::sample_flags::ON_GRID != 0;
                     }
                 }
                 *sample = *s;
             }
-            if !self.on_grid || sample.stamp_mono_ns >= tick_ns {
+            if !self.on_grid || without_grid || sample.stamp_mono_ns >= tick_ns {
                 break;
             }
             let now = monotonic_ns();
