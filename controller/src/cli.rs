@@ -96,6 +96,31 @@ enum Command {
         #[command(subcommand)]
         command: TableCommand,
     },
+    /// N lock-step realizations of a noisy scenario in parallel (the plant's noise and initial
+    /// state drawn per realization), and the statistics of the tracking error (and of an LQG
+    /// compensator's estimation error beside its predictor's covariance).
+    Montecarlo {
+        /// Pair config (TOML) with a `[plant.noise]` section.
+        #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
+        config: PathBuf,
+        /// Number of realizations (at least 2).
+        #[arg(long, value_name = "N")]
+        runs: usize,
+        /// Realizations run at once (default: the machine's available parallelism). The
+        /// results do not depend on it.
+        #[arg(long, value_name = "J")]
+        jobs: Option<usize>,
+        /// Seed S: realization i uses stream i of it (default: the config's
+        /// `[plant.noise] seed`, whose realization 0 is the config's own run).
+        #[arg(long, value_name = "S")]
+        seed: Option<u64>,
+        /// Write montecarlo.json (the statistics) and envelope.png there.
+        #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
+        out: Option<PathBuf>,
+        /// Print the report as one JSON object on stdout instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Time-optimal control by control parameterization (piecewise-constant input on N equal
     /// intervals, minimum final time, exact gradients, SQP).
     Trajopt(crate::timeopt_cli::TrajoptArgs),
@@ -464,6 +489,31 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     report.skipped_ticks,
                     out.join("report.json").display()
                 );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Montecarlo {
+            config,
+            runs,
+            jobs,
+            seed,
+            out,
+            json,
+        } => {
+            let cfg = crate::config::load_pair(&config)?;
+            let opts = crate::montecarlo::MonteCarloOptions {
+                runs,
+                jobs,
+                seed,
+                out,
+                progress: montecarlo_progress(runs),
+            };
+            let report = crate::montecarlo::run(&cfg, &opts)
+                .with_context(|| format!("{}: montecarlo failed", config.display()))?;
+            if json {
+                bus::outln!("{}", serde_json::to_string(&report)?);
+            } else {
+                bus::out!("{}", report.to_text());
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -888,6 +938,32 @@ fn run_pair(
         tracing::error!("{e}");
     }
     Ok(ExitCode::from(result.exit_code()))
+}
+
+/// On a terminal, a progress bar of the realizations on stderr (nothing otherwise).
+fn montecarlo_progress(runs: usize) -> Option<std::sync::Arc<dyn Fn(usize) + Send + Sync>> {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(runs as u64),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} realizations, {elapsed} (eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_prefix("montecarlo");
+    Some(std::sync::Arc::new(move |n| {
+        bar.set_position(n as u64);
+        if n >= runs {
+            bar.finish_and_clear();
+        }
+    }))
 }
 
 #[cfg(test)]

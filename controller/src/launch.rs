@@ -470,6 +470,19 @@ fn check_sized<const NX: usize, const NU: usize>(
     Ok(CheckReport { table })
 }
 
+/// The ticker of a batch of in-process runs (`controller montecarlo`): the table loaded (or
+/// designed, as `launch` would) once, and everything built from it, as `launch` builds it.
+pub(crate) fn batch_ticker<const NX: usize, const NU: usize>(
+    cfg: &PairConfig,
+) -> Result<(Ticker<NX, NU>, Option<gain_table::GainTable>), LaunchError> {
+    let table = match &cfg.controller.schedule {
+        ScheduleConfig::Setpoint(_) => None,
+        ScheduleConfig::Table { file, .. } => Some(crate::tables::load_or_design(cfg, file)?),
+    };
+    let Prepared { ticker, .. } = prepare_sized::<NX, NU>(cfg, table.as_ref(), false)?;
+    Ok((ticker, table))
+}
+
 fn launch_sized<const NX: usize, const NU: usize>(
     cfg: &PairConfig,
     opts: &LaunchOptions,
@@ -630,7 +643,7 @@ fn run_sized<const NX: usize, const NU: usize>(
 
 /// What the contact figures need (computed by the collector, row by row): the preload of a
 /// soft-contact design, `x2'` as the contacting body's velocity on the linear motor.
-fn contact_spec(cfg: &PairConfig) -> report::summary::ContactSpec {
+pub(crate) fn contact_spec(cfg: &PairConfig) -> report::summary::ContactSpec {
     let preload = cfg
         .design
         .as_ref()
@@ -958,7 +971,7 @@ async fn stop_child(child: &mut tokio::process::Child) {
 }
 
 /// The plant process's stepper as the runtime's in-process plant.
-struct InProcess<'a>(&'a mut dyn plant_sim::process::Stepper);
+pub(crate) struct InProcess<'a>(pub(crate) &'a mut dyn plant_sim::process::Stepper);
 
 impl runtime::rt::InProcessPlant for InProcess<'_> {
     fn step(&mut self, req: &msgs::StepRequest) -> msgs::PlantSample {

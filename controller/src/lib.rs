@@ -6,6 +6,8 @@
 //! - [`launch`]: starts the plant, runs the loop, stops both, writes the run directory.
 //! - [`plane`]: the control plane (a Unix socket, JSON lines) on tokio.
 //! - [`fidelity`]: a real-time run against its lock-step twin.
+//! - [`montecarlo`]: N lock-step realizations of a noisy scenario in parallel, and their
+//!   statistics.
 //! - [`flood`]: a control-plane flood (a test tool: `controller plane-flood`).
 //! - [`soak`], [`jitter`], [`rawlat`]: the long run, the latency and jitter test, the raw bus
 //!   latency.
@@ -20,6 +22,7 @@ pub mod flood;
 pub mod forceloop;
 pub mod jitter;
 pub mod launch;
+pub mod montecarlo;
 pub mod place_problem;
 pub mod plane;
 pub mod rawlat;

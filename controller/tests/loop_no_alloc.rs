@@ -146,6 +146,8 @@ fn plant_config() -> PlantConfig {
         },
         noise: Some(NoiseConfig {
             seed: 7,
+            stream: 0,
+            x0_covariance: None,
             system_intensity: Some(vec![
                 vec![0.0; 4],
                 vec![0.0; 4],

@@ -71,6 +71,8 @@ pub(crate) struct NoiseState<const NX: usize, const NY: usize> {
     rng: ChaCha8Rng,
     system: Option<Gaussian<NX>>,
     measurement: Option<Gaussian<NY>>,
+    /// `Sigma0`'s rows until the initial state is drawn (at the plant's set-up).
+    x0_covariance: Option<Vec<Vec<f64>>>,
 }
 
 impl<const NX: usize, const NY: usize> NoiseState<NX, NY> {
@@ -81,10 +83,11 @@ impl<const NX: usize, const NY: usize> NoiseState<NX, NY> {
                 rng: noise::rng(0),
                 system: None,
                 measurement: None,
+                x0_covariance: None,
             });
         };
         Ok(Self {
-            rng: noise::rng(n.seed),
+            rng: noise::rng_stream(n.seed, n.stream),
             system: n
                 .system_intensity
                 .as_ref()
@@ -97,7 +100,21 @@ impl<const NX: usize, const NY: usize> NoiseState<NX, NY> {
                 .map(|r| Gaussian::from_rows(r, NY))
                 .transpose()
                 .map_err(bad)?,
+            x0_covariance: n.x0_covariance.clone(),
         })
+    }
+
+    /// The initial state, in the model's nominal states: `x0`, or with an initial covariance
+    /// `Sigma0` the draw `x0 + L e` (the generator's first draw of the run).
+    fn initial_state(&mut self, x0: &[f64]) -> Result<Vec<f64>, PlantError> {
+        let mut x = x0.to_vec();
+        if let Some(rows) = self.x0_covariance.take() {
+            let g = Gaussian::<NX>::from_rows(&rows, x.len())
+                .map_err(|e| PlantError::Noise(e.to_string()))?;
+            let d = g.draw(&mut self.rng, 1.0);
+            x.iter_mut().enumerate().for_each(|(i, v)| *v += d[i]);
+        }
+        Ok(x)
     }
 
     /// The system noise's increment over a step of `h_s`: covariance `Xi h`.
@@ -156,6 +173,8 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
         model: &M,
         cfg: &PlantConfig,
     ) -> Result<Self, PlantError> {
+        let mut noise = NoiseState::new(cfg.noise.as_ref(), cfg.preset.n_states())?;
+        let x0 = noise.initial_state(&cfg.x0)?;
         Ok(Self {
             fault: None,
             watchdog_periods: cfg.watchdog_periods,
@@ -165,14 +184,14 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
             last_period_ns: 0,
             last_seen: None,
             t_ns: 0,
-            x: model.state_from_nominal(&cfg.x0),
+            x: model.state_from_nominal(&x0),
             u: SVector::zeros(),
             saturated: false,
             last_cmd: None,
             brake: true,
             seq: 0,
             stats: PlantStats::default(),
-            noise: NoiseState::new(cfg.noise.as_ref(), cfg.preset.n_states())?,
+            noise,
             sensors: cfg.sensors,
         })
     }
@@ -703,8 +722,10 @@ mod tests {
         let xi = vec![vec![0.4, 0.1], vec![0.1, 0.2]];
         let cfg = NoiseConfig {
             seed: 3,
+            stream: 0,
             system_intensity: Some(xi),
             measurement_covariance: None,
+            x0_covariance: None,
         };
         let t = 0.5;
         for substeps in [2u32, 20, 200] {
@@ -731,5 +752,40 @@ mod tests {
                 "{substeps} steps: {cov} vs {want}"
             );
         }
+    }
+
+    #[test]
+    fn the_initial_state_is_drawn_from_n_x0_sigma0_one_draw_per_stream() {
+        let sigma0 = Matrix2::new(0.01, 0.004, 0.004, 0.09);
+        let cfg = |stream| NoiseConfig {
+            seed: 11,
+            stream,
+            system_intensity: None,
+            measurement_covariance: None,
+            x0_covariance: Some(vec![vec![0.01, 0.004], vec![0.004, 0.09]]),
+        };
+        let x0 = [0.5, -1.0];
+        let draw = |stream| {
+            let mut n = NoiseState::<2, 2>::new(Some(&cfg(stream)), 2).unwrap();
+            let x = n.initial_state(&x0).unwrap();
+            Vector2::new(x[0], x[1])
+        };
+        assert_eq!(draw(5), draw(5), "a stream repeats");
+        let runs = 20_000u64;
+        let draws: Vec<_> = (0..runs).map(draw).collect();
+        let mean = draws.iter().fold(Vector2::zeros(), |a, d| a + d) / runs as f64;
+        let cov = draws.iter().fold(Matrix2::zeros(), |a, d| {
+            a + (d - mean) * (d - mean).transpose()
+        }) / (runs - 1) as f64;
+        // Sampling errors over 20 000 draws: the mean's about sigma/141, a variance's about
+        // 1 % of it; bounds at four of those.
+        assert!(
+            (mean - Vector2::new(0.5, -1.0)).amax() < 4.0 * 0.3 / 141.0,
+            "{mean}"
+        );
+        assert!((cov - sigma0).amax() < 0.04 * 0.09, "{cov} vs {sigma0}");
+        // Without Sigma0 the plant starts at x0 exactly.
+        let mut plain = NoiseState::<2, 2>::new(None, 2).unwrap();
+        assert_eq!(plain.initial_state(&x0).unwrap(), x0.to_vec());
     }
 }

@@ -115,6 +115,8 @@ const RULES: &[(&str, &[&str])] = &[
             "plotters",
             "clarabel",
             "indicatif",
+            // The loop's threads are its own: no pool under it.
+            "rayon",
         ],
     ),
     ("report", &["plant-sim", "controller", "tokio", "clap"]),

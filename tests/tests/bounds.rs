@@ -311,10 +311,10 @@ fn a_big_x0_array_is_refused_at_once() {
     );
 }
 
-/// The header of a gain-table file: magic, version 2, the stated payload length, a checksum.
+/// The header of a gain-table file: magic, version 3, the stated payload length, a checksum.
 fn table_header(stated: u64) -> Vec<u8> {
     let mut h = b"RCTLGAIN".to_vec();
-    h.extend_from_slice(&2u32.to_le_bytes());
+    h.extend_from_slice(&3u32.to_le_bytes());
     h.extend_from_slice(&stated.to_le_bytes());
     h.extend_from_slice(&0u32.to_le_bytes());
     h

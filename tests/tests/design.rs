@@ -1,5 +1,5 @@
-//! The design tools through the controller binary: `dlq`, `design`, `table info`, and `launch`
-//! designing and caching a scenario's gain table.
+//! The design tools through the controller binary: `dlq`, `design`, `table info`, `launch`
+//! designing and caching a scenario's gain table, and `montecarlo` over the LQG scenario.
 
 use pair_tests::*;
 use std::process::Command;
@@ -410,4 +410,127 @@ fn the_x_y_tracker_follows_the_time_optimal_reference_planned_with_the_conservat
     ]));
     assert_eq!(info["t_final_s"], 0.8, "{info}");
     assert_eq!(info["periods"][0]["horizon"], 8, "{info}");
+}
+
+/// `controller montecarlo` over the LQG scenario (angles measured, the initial state drawn from
+/// N(x0, Sigma0)): the files, the statistics' known answers at the start (the estimate is x0 for
+/// every realization, so its error's sample covariance is Sigma0 = P_0), the predictor's
+/// covariance beside the sample one along the motion, and its refusals.
+#[test]
+fn montecarlo_of_the_lqg_scenario_sets_the_sample_covariance_beside_the_predictor_s() {
+    let instance = unique_instance("montecarlo-lqg");
+    let (cfg, _) = scenario("ibm7535-lqg-70ms.toml", &instance);
+    let out_dir = cfg.with_file_name("mc");
+    let runs = 160usize;
+    let out = controller(&[
+        "montecarlo",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--runs",
+        &runs.to_string(),
+        "--jobs",
+        "2",
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_ok(&out, "montecarlo");
+    let report = json_stdout(&out);
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("montecarlo.json")).unwrap())
+            .unwrap();
+    assert_eq!(file, report, "montecarlo.json is what --json printed");
+    let png = std::fs::read(out_dir.join("envelope.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    assert_eq!(report["runs"], runs);
+    assert_eq!(report["seed"], 1, "the config's seed");
+    let s = &report["statistics"];
+    let est = &s["estimation"];
+    let sigma0 = [0.01, 0.01, 0.09, 0.09];
+    let t_s = s["t_s"].as_array().unwrap();
+    assert_eq!(t_s.len(), 43, "ticks 0..=42 of the 3 s run at 70 ms");
+    assert!((s["t_final_s"].as_f64().unwrap() - 1.61).abs() < 1e-9);
+    // At t = 0: the sample covariance of x^ - x = x0_bar - x0 is Sigma0, which is P_0.
+    // Sampling error of a variance over 160 draws: sqrt(2/159) = 11 % of it; bounds at 4 of
+    // those (the bound on an off-diagonal entry: 4 sqrt(s_ii s_jj / 159)).
+    let p0 = est["predictor_covariance"][0].as_array().unwrap();
+    let c0 = est["sample_covariance"][0].as_array().unwrap();
+    for i in 0..4 {
+        for j in 0..4 {
+            let (p, c) = (
+                p0[4 * i + j].as_f64().unwrap(),
+                c0[4 * i + j].as_f64().unwrap(),
+            );
+            if i == j {
+                assert!((p - sigma0[i]).abs() < 1e-15, "P_0[{i}][{i}] = {p}");
+                assert!(
+                    (c / p - 1.0).abs() < 0.45,
+                    "sample variance {i}: {c} vs {p}"
+                );
+            } else {
+                assert_eq!(p, 0.0);
+                let bound = 4.0 * (sigma0[i] * sigma0[j] / 159.0).sqrt();
+                assert!(c.abs() < bound, "sample covariance [{i}][{j}] = {c}");
+            }
+        }
+    }
+    // Along the motion the predictor's variances, made on the linearized model, are the sample
+    // ones within what the linearization leaves (about 1.1-1.3 measured at 200 runs: the
+    // deviations of 0.1 rad are not small for the arm's nonlinearity).
+    for (i, r) in est["median_variance_ratio"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        let r = r.as_f64().unwrap();
+        assert!((0.7..1.8).contains(&r), "state {i}: variance ratio {r}");
+    }
+    // The tracking error's spread at the start is Sigma0's, and percentiles are ordered.
+    for (i, e) in s["tracking_error"].as_array().unwrap().iter().enumerate() {
+        let sd0 = e["sd"][0].as_f64().unwrap();
+        assert!(
+            (sd0 / sigma0[i].sqrt() - 1.0).abs() < 0.25,
+            "state {i}: {sd0}"
+        );
+        let end = &e["at_end"];
+        assert!(
+            end["p5"].as_f64() <= end["p50"].as_f64() && end["p50"].as_f64() <= end["p95"].as_f64()
+        );
+    }
+
+    // Refusals: one realization; a plant without noise.
+    let one = controller(&[
+        "montecarlo",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--runs",
+        "1",
+    ]);
+    assert!(!one.status.success());
+    assert!(String::from_utf8_lossy(&one.stderr).contains("--runs 1"));
+    let quiet = std::fs::read_to_string(&cfg).unwrap();
+    let quiet: String = quiet
+        .lines()
+        .scan(false, |in_noise, l| {
+            if l.starts_with('[') {
+                *in_noise = l.trim() == "[plant.noise]";
+            }
+            Some((!*in_noise).then(|| format!("{l}\n")).unwrap_or_default())
+        })
+        .collect();
+    let quiet_cfg = write(&scratch_dir(&instance), "quiet.toml", &quiet);
+    let none = controller(&[
+        "montecarlo",
+        "--config",
+        quiet_cfg.to_str().unwrap(),
+        "--runs",
+        "4",
+    ]);
+    assert!(!none.status.success());
+    let err = String::from_utf8_lossy(&none.stderr);
+    assert!(
+        err.contains("quiet.toml") && err.contains("[plant.noise]"),
+        "{err}"
+    );
 }

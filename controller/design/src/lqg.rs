@@ -23,7 +23,10 @@
 //! 3. The noise integral `Xi_k` of the intensity `Xi` and the Kalman one-step predictor
 //!    [25]-[27] from `Sigma0`, with `C` the full state (36) or the joint angles (37).
 //! 4. The table holds per interval `G_k`, `u0_k`, `x0(t_k)` and the compensator's
-//!    `Phi_k - H_k C_k`, `H_k`, `Gamma_k`, `C_k` [28]: the tick is a few small products.
+//!    `Phi_k - H_k C_k`, `H_k`, `Gamma_k`, `C_k` [28]: the tick is a few small products; and the
+//!    predictor's covariance `P_k` [26], the one the linearized model gives the estimate each
+//!    tick uses (`controller montecarlo` sets the sample covariance of the estimation error
+//!    beside it).
 
 use crate::armdesign::{Nominal, nominal_arm, planned_inputs};
 use crate::assemble::assemble_table;
@@ -303,7 +306,7 @@ fn estimator_table<const P: usize>(
         .zip(xis)
         .map(|(d, x)| (d.0, c, *x))
         .collect();
-    let (h, _) = kalman::predictor(&rows, &theta, sigma0)?;
+    let (h, covs) = kalman::predictor(&rows, &theta, sigma0)?;
     let n = intervals.len();
     let mut t = EstimatorTable {
         phi_minus_hc: Vec::with_capacity(n * 16),
@@ -311,6 +314,11 @@ fn estimator_table<const P: usize>(
         gamma: Vec::with_capacity(n * 8),
         gamma1: Vec::with_capacity(n * 8),
         c: Vec::with_capacity(n * P * 4),
+        // P_0 .. P_(N-1): the covariance of the estimate each tick uses.
+        covariance: covs[..n]
+            .iter()
+            .flat_map(|p| (0..4).flat_map(move |i| (0..4).map(move |j| p[(i, j)])))
+            .collect(),
     };
     let block = |m: &SMatrix<f64, 4, 2>| {
         (0..4)

@@ -514,6 +514,9 @@ pub fn design_soft_contact(
                 gamma: (0..n).flat_map(|_| est_g.iter().copied()).collect(),
                 gamma1: vec![0.0; n * 4],
                 c: (0..n).flat_map(|_| est_c.iter().copied()).collect(),
+                // Its `Xi` is a design intensity standing for unmodelled forces too, not the
+                // plant's: no covariance is claimed for the estimate.
+                covariance: Vec::new(),
             }),
         });
         progress(done + 1, spec.periods_ns.len());

@@ -5,6 +5,7 @@
 //!   [`trajplot`]: `controller plot-trajectory`.
 //! - [`figures`]: the figures of recorded runs, as the thesis draws them; [`html`]: the pages.
 //! - [`fidelity`]: a real-time trace against its lock-step twin's, sample by sample.
+//! - [`montecarlo`]: the statistics and the envelope figure of `controller montecarlo`.
 //! - [`run`]: a run directory, read (the summary through its type, the trace, the copies).
 //! - [`summary`]: the run summary (`summary.json`), written and read back through one type.
 //! - [`plot`]: the figures' drawing (plotters).
@@ -14,6 +15,7 @@
 pub mod fidelity;
 pub mod figures;
 pub mod html;
+pub mod montecarlo;
 pub mod pages;
 pub mod plot;
 pub mod run;

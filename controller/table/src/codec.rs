@@ -4,8 +4,9 @@
 //!
 //! Versions: 2 (written) adds to each period the input delay and the `K_u` blocks
 //! (`input_delay_ns`, `gain_u`, `hold_gain_u`) and to the estimator the previous input's
-//! `gamma1`; a version 1 file is still read, migrated to a
-//! table designed for no input delay (`input_delay_ns = 0`, the `K_u` blocks zero).
+//! `gamma1`; 3 (written) adds the estimator's predictor covariances `covariance`. Older files
+//! are still read: version 1 migrated to a table designed for no input delay
+//! (`input_delay_ns = 0`, the `K_u` blocks zero), versions 1 and 2 without covariances (empty).
 
 use crate::show::show_magic;
 use crate::types::{EstimatorTable, GainTable, PeriodTable, TableHeader};
@@ -17,7 +18,7 @@ pub const MAGIC: [u8; 8] = *b"RCTLGAIN";
 
 /// The format version this build writes (it reads this one and every older one it migrates:
 /// [`OLDEST_READ_VERSION`]..=`FORMAT_VERSION`).
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 
 /// The oldest format version this build still reads (migrated on decode).
 pub const OLDEST_READ_VERSION: u32 = 1;
@@ -75,6 +76,71 @@ impl GainTableV1 {
                         h: e.h,
                         gamma: e.gamma,
                         c: e.c,
+                        covariance: Vec::new(),
+                    }),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The estimator of a version 2 table: no covariances.
+#[derive(Deserialize)]
+struct EstimatorTableV2 {
+    phi_minus_hc: Vec<f64>,
+    h: Vec<f64>,
+    gamma: Vec<f64>,
+    gamma1: Vec<f64>,
+    c: Vec<f64>,
+}
+
+/// A period of a version 2 table.
+#[derive(Deserialize)]
+struct PeriodTableV2 {
+    period_ns: u64,
+    horizon: u32,
+    gain: Vec<f64>,
+    u_ff: Vec<f64>,
+    x_ref: Vec<f64>,
+    hold_gain: Vec<f64>,
+    input_delay_ns: u64,
+    gain_u: Vec<f64>,
+    hold_gain_u: Vec<f64>,
+    estimator: Option<EstimatorTableV2>,
+}
+
+/// A version 2 table.
+#[derive(Deserialize)]
+struct GainTableV2 {
+    header: TableHeader,
+    periods: Vec<PeriodTableV2>,
+}
+
+impl GainTableV2 {
+    /// The same table in today's types: its estimators without covariances.
+    fn migrate(self) -> GainTable {
+        GainTable {
+            header: self.header,
+            periods: self
+                .periods
+                .into_iter()
+                .map(|p| PeriodTable {
+                    period_ns: p.period_ns,
+                    horizon: p.horizon,
+                    gain: p.gain,
+                    u_ff: p.u_ff,
+                    x_ref: p.x_ref,
+                    hold_gain: p.hold_gain,
+                    input_delay_ns: p.input_delay_ns,
+                    gain_u: p.gain_u,
+                    hold_gain_u: p.hold_gain_u,
+                    estimator: p.estimator.map(|e| EstimatorTable {
+                        phi_minus_hc: e.phi_minus_hc,
+                        h: e.h,
+                        gamma: e.gamma,
+                        gamma1: e.gamma1,
+                        c: e.c,
+                        covariance: Vec::new(),
                     }),
                 })
                 .collect(),
@@ -241,12 +307,18 @@ pub(crate) fn decode_payload(
     }
     // Same wire format as `standard()`; the limit only bounds what a length prefix may claim.
     let config = bincode::config::standard().with_limit::<MAX_PAYLOAD_LEN>();
-    let (table, used): (GainTable, usize) = if header.version == 1 {
-        let (old, used): (GainTableV1, usize) =
-            bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?;
-        (old.migrate(), used)
-    } else {
-        bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?
+    let (table, used): (GainTable, usize) = match header.version {
+        1 => {
+            let (old, used): (GainTableV1, usize) =
+                bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?;
+            (old.migrate(), used)
+        }
+        2 => {
+            let (old, used): (GainTableV2, usize) =
+                bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?;
+            (old.migrate(), used)
+        }
+        _ => bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?,
     };
     if used != payload.len() {
         return Err(DecodeError::UnreadPayload {
@@ -275,7 +347,7 @@ mod tests {
         let table = sample();
         let bytes = encode(&table).unwrap();
         assert_eq!(bytes[0..8], MAGIC);
-        assert_eq!(bytes[8..12], 2u32.to_le_bytes());
+        assert_eq!(bytes[8..12], 3u32.to_le_bytes());
         let payload = &bytes[HEADER_BYTES..];
         assert_eq!(bytes[12..20], (payload.len() as u64).to_le_bytes());
         assert_eq!(bytes[20..24], crc32fast::hash(payload).to_le_bytes());
@@ -315,7 +387,7 @@ mod tests {
         let message = err.to_string();
         assert!(message.contains("version 7"), "{message}");
         assert!(
-            message.contains("version 1 (migrated) to version 2"),
+            message.contains("version 1 (migrated) to version 3"),
             "{message}"
         );
     }
@@ -353,6 +425,7 @@ mod tests {
             p.hold_gain_u.iter_mut().for_each(|v| *v = 0.0);
             if let Some(e) = p.estimator.as_mut() {
                 e.gamma1.iter_mut().for_each(|v| *v = 0.0);
+                e.covariance.clear();
             }
         }
         let old = T {
@@ -391,6 +464,85 @@ mod tests {
         ));
     }
 
+    /// A version 2 file (the payload of the old types, without the covariances) decodes to the
+    /// same table with none.
+    #[test]
+    fn a_version_2_table_is_read_without_covariances() {
+        #[derive(serde::Serialize)]
+        struct E<'a> {
+            phi_minus_hc: &'a [f64],
+            h: &'a [f64],
+            gamma: &'a [f64],
+            gamma1: &'a [f64],
+            c: &'a [f64],
+        }
+        #[derive(serde::Serialize)]
+        struct P<'a> {
+            period_ns: u64,
+            horizon: u32,
+            gain: &'a [f64],
+            u_ff: &'a [f64],
+            x_ref: &'a [f64],
+            hold_gain: &'a [f64],
+            input_delay_ns: u64,
+            gain_u: &'a [f64],
+            hold_gain_u: &'a [f64],
+            estimator: Option<E<'a>>,
+        }
+        #[derive(serde::Serialize)]
+        struct T<'a> {
+            header: &'a TableHeader,
+            periods: Vec<P<'a>>,
+        }
+        let mut table = sample();
+        for p in &mut table.periods {
+            if let Some(e) = p.estimator.as_mut() {
+                e.covariance.clear();
+            }
+        }
+        let old = T {
+            header: &table.header,
+            periods: table
+                .periods
+                .iter()
+                .map(|p| P {
+                    period_ns: p.period_ns,
+                    horizon: p.horizon,
+                    gain: &p.gain,
+                    u_ff: &p.u_ff,
+                    x_ref: &p.x_ref,
+                    hold_gain: &p.hold_gain,
+                    input_delay_ns: p.input_delay_ns,
+                    gain_u: &p.gain_u,
+                    hold_gain_u: &p.hold_gain_u,
+                    estimator: p.estimator.as_ref().map(|e| E {
+                        phi_minus_hc: &e.phi_minus_hc,
+                        h: &e.h,
+                        gamma: &e.gamma,
+                        gamma1: &e.gamma1,
+                        c: &e.c,
+                    }),
+                })
+                .collect(),
+        };
+        let payload = bincode::serde::encode_to_vec(&old, bincode::config::standard()).unwrap();
+        let mut bytes = wrap(&payload);
+        bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
+        let read = decode(&bytes).unwrap();
+        assert_eq!(read, table);
+        assert_eq!(
+            read.periods[0]
+                .estimator
+                .as_ref()
+                .unwrap()
+                .covariance_at(0, 4),
+            None
+        );
+        // The same payload labelled version 3 is not a version 3 table.
+        bytes[8..12].copy_from_slice(&3u32.to_le_bytes());
+        assert!(decode(&bytes).is_err());
+    }
+
     #[test]
     fn every_truncation_refused() {
         let bytes = encode(&sample()).unwrap();
@@ -424,7 +576,14 @@ mod tests {
                 let err = decode(&flipped).unwrap_err();
                 let expected = match i {
                     0..8 => matches!(err, DecodeError::BadMagic { .. }),
-                    8..12 => matches!(err, DecodeError::UnsupportedVersion { .. }),
+                    // A flip to an older version this build reads (3 to 2 or 1): the payload
+                    // is not that version's.
+                    8..12 => matches!(
+                        err,
+                        DecodeError::UnsupportedVersion { .. }
+                            | DecodeError::Payload(_)
+                            | DecodeError::UnreadPayload { .. }
+                    ),
                     12..20 => matches!(
                         err,
                         DecodeError::Truncated { .. } | DecodeError::Trailing { .. }

@@ -117,7 +117,7 @@ mod tests {
             .chain(&table.periods[0].hold_gain_u)
             .fold(0.0_f64, |a, v| a.max(v.abs()));
         let info = info(&table);
-        assert_eq!(info.format_version, 2);
+        assert_eq!(info.format_version, 3);
         assert_eq!(info.model, "xy-table");
         assert_eq!(info.design_hash, table.header.design_hash);
         assert_eq!((info.n_states, info.n_inputs, info.n_outputs), (4, 2, 2));
@@ -158,7 +158,7 @@ mod tests {
         let json = serde_json::to_value(&info).unwrap();
         assert_eq!(json["periods"][1]["horizon"], 10);
         assert_eq!(json["t_final_s"], 1.0);
-        assert_eq!(json["format_version"], 2);
+        assert_eq!(json["format_version"], 3);
         assert_eq!(json["periods"][0]["input_delay_s"], 0.005);
     }
 }

@@ -41,6 +41,7 @@ pub(crate) fn period(period_ns: u64, with_estimator: bool, seed: u64) -> PeriodT
             gamma: values(big_n * n * m, seed + 6),
             gamma1: values(big_n * n * m, seed + 10),
             c: values(big_n * p * n, seed + 7),
+            covariance: values(big_n * n * n, seed + 11),
         }),
     }
 }

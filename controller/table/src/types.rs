@@ -54,6 +54,11 @@ pub struct EstimatorTable {
     pub gamma1: Vec<f64>,
     /// Output matrices `C_k`, N × p × n.
     pub c: Vec<f64>,
+    /// The predictor's covariances `P_k` of `x_k - x^_k` (the estimate the tick at `t_k` uses,
+    /// predicted before `y_k`; `P_0 = Sigma_0`), N × n × n, of the linearized model the design
+    /// assumed; empty where the design has none (a table of format version 2 or older, an
+    /// observer designed without a noise model) (format version 3).
+    pub covariance: Vec<f64>,
 }
 
 /// The schedule of one sampling period.
@@ -136,6 +141,14 @@ impl PeriodTable {
 }
 
 impl EstimatorTable {
+    /// `P_k`, n×n row-major, where the table has the covariances. Panics if `k` is out of
+    /// range of a table that has them.
+    #[inline]
+    pub fn covariance_at(&self, k: usize, n: usize) -> Option<&[f64]> {
+        let block = n * n;
+        (!self.covariance.is_empty()).then(|| &self.covariance[k * block..(k + 1) * block])
+    }
+
     /// `Phi_k - H_k C_k`, n×n row-major. Panics if `k` is out of range.
     #[inline]
     pub fn phi_minus_hc_at(&self, k: usize, n: usize) -> &[f64] {

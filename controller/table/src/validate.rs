@@ -242,6 +242,15 @@ impl GainTable {
                     big_n * n * m,
                 )?;
                 check_array(period_ns, "estimator.c", "N × p × n", &est.c, big_n * p * n)?;
+                if !est.covariance.is_empty() {
+                    check_array(
+                        period_ns,
+                        "estimator.covariance",
+                        "N × n × n (or empty)",
+                        &est.covariance,
+                        big_n * n * n,
+                    )?;
+                }
             }
         }
         Ok(())
@@ -263,7 +272,7 @@ mod tests {
     #[test]
     fn validate_refuses_wrong_array_lengths() {
         type Pick = fn(&mut PeriodTable) -> &mut Vec<f64>;
-        let cases: [(&str, Pick, u64); 11] = [
+        let cases: [(&str, Pick, u64); 12] = [
             (
                 "estimator.gamma1",
                 |p| &mut p.estimator.as_mut().unwrap().gamma1,
@@ -294,6 +303,11 @@ mod tests {
                 "estimator.c",
                 |p| &mut p.estimator.as_mut().unwrap().c,
                 20 * 2 * 4,
+            ),
+            (
+                "estimator.covariance",
+                |p| &mut p.estimator.as_mut().unwrap().covariance,
+                20 * 4 * 4,
             ),
         ];
         for (name, pick, expected_len) in cases {
@@ -327,6 +341,15 @@ mod tests {
                 ));
             }
         }
+        // An estimator without covariances (an older table's) is valid.
+        let mut table = sample();
+        table.periods[0]
+            .estimator
+            .as_mut()
+            .unwrap()
+            .covariance
+            .clear();
+        table.validate().unwrap();
         // The last entry of x_ref (the final reference) is required.
         let mut table = sample();
         table.periods[1].x_ref.truncate(10 * 4);

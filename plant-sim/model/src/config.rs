@@ -152,6 +152,11 @@ pub struct RawNoise {
     /// Covariance `Theta` of the measurement noise, one row per output.
     #[serde(default)]
     pub measurement_covariance: Option<Vec<Vec<f64>>>,
+    /// Covariance `Sigma0` of the initial state (LQG chapter (40)-(42)), one row per state of
+    /// the model: the plant starts at `x0 + L e` (`L L^T = Sigma0`, `e ~ N(0, I)`, the run's
+    /// first draw) instead of at `x0`.
+    #[serde(default)]
+    pub x0_covariance: Option<Vec<Vec<f64>>>,
 }
 
 /// `[plant.sensors]`.
@@ -173,8 +178,14 @@ pub struct RawSensors {
 #[derive(Debug, Clone, PartialEq)]
 pub struct NoiseConfig {
     pub seed: u64,
+    /// The generator's stream for this seed (0 from a config: one run; `controller montecarlo`
+    /// gives realization `i` the stream `i`, so that realizations are independent and each one
+    /// is the same whatever the number of parallel jobs).
+    pub stream: u64,
     pub system_intensity: Option<Vec<Vec<f64>>>,
     pub measurement_covariance: Option<Vec<Vec<f64>>>,
+    /// `Sigma0`, the initial state's covariance (rows of the model's nominal states).
+    pub x0_covariance: Option<Vec<Vec<f64>>>,
 }
 
 /// The plant's mode with its parameters.
@@ -419,10 +430,13 @@ impl RawPlantConfig {
                     &n.measurement_covariance,
                     n_outputs,
                 )?;
+                check("x0_covariance", &n.x0_covariance, nx)?;
                 Some(NoiseConfig {
                     seed: n.seed,
+                    stream: 0,
                     system_intensity: n.system_intensity.clone(),
                     measurement_covariance: n.measurement_covariance.clone(),
+                    x0_covariance: n.x0_covariance.clone(),
                 })
             }
         };
@@ -757,6 +771,10 @@ x0 = [0.0, 0.0, 0.0, 0.0]
                     "{MOTOR}[plant.noise]\nseed = 1\nsystem_intensity = [[1,0.5,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n"
                 ),
                 "not symmetric",
+            ),
+            (
+                format!("{MOTOR}[plant.noise]\nseed = 1\nx0_covariance = [[0.01,0],[0,0.01]]\n"),
+                "plant.noise.x0_covariance",
             ),
             (
                 format!("{MOTOR}[plant.sensors]\nencoder_counts_per_rev = 4096\n"),

@@ -112,6 +112,14 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
 }
 
+/// The generator of realization `stream` of `seed`: ChaCha8's independent stream `stream` of the
+/// key [`rng`] makes from `seed` (stream 0 is [`rng`]'s own sequence).
+pub fn rng_stream(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(stream);
+    r
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -164,5 +172,22 @@ mod tests {
         };
         assert_eq!(run(7), run(7));
         assert_ne!(run(7), run(8));
+    }
+
+    #[test]
+    fn stream_zero_is_the_seed_s_own_sequence_and_other_streams_are_uncorrelated() {
+        let g = Gaussian::<1>::from_rows(&[vec![1.0]], 1).unwrap();
+        let draws = |mut r: ChaCha8Rng| {
+            (0..20_000)
+                .map(|_| g.draw(&mut r, 1.0)[0])
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(draws(rng_stream(7, 0)), draws(rng(7)));
+        let (a, b) = (draws(rng_stream(7, 1)), draws(rng_stream(7, 2)));
+        assert_ne!(a, b);
+        // The correlation of independent streams: about N(0, 1/n), |r| < 0.03 at 4 sigma.
+        let n = a.len() as f64;
+        let corr = a.iter().zip(&b).map(|(x, y)| x * y).sum::<f64>() / n;
+        assert!(corr.abs() < 0.03, "streams 1 and 2 correlate: {corr}");
     }
 }

@@ -37,6 +37,9 @@ pub struct TickStats {
     pub last_plant_time_ns: u64,
 }
 
+/// `Clone` for batches of runs from one set-up (`controller montecarlo`): a copy is made
+/// before its first tick, never in a loop.
+#[derive(Clone)]
 pub struct Ticker<const NX: usize, const NU: usize> {
     /// One schedule per period the table has (the same time origin and final time); `current`
     /// is the one applied.
