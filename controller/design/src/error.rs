@@ -2,6 +2,7 @@
 //! in [`SoftContactError`].
 
 use crate::dlq::DlqError;
+use crate::gramian::GramianError;
 use crate::kalman::KalmanError;
 use crate::place::{PlaceError, Poles};
 use crate::trajectory::{ReadError, TimeGridError};
@@ -24,6 +25,10 @@ pub enum DesignError {
     Table(#[from] InvalidTable),
     #[error(transparent)]
     Kalman(#[from] KalmanError),
+    /// The linearized system is not first-order controllable or reconstructible on a window
+    /// (LQG chapter, section 4; [`crate::gramian`]).
+    #[error(transparent)]
+    Gramian(#[from] GramianError),
     #[error(transparent)]
     SoftContact(Box<SoftContactError>),
     #[error("{0}")]

@@ -27,6 +27,7 @@ pub mod armdesign;
 pub mod assemble;
 pub mod dlq;
 pub mod error;
+pub mod gramian;
 pub mod hash;
 pub mod kalman;
 pub mod linearize;
