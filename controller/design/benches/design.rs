@@ -19,6 +19,7 @@ fn spec() -> (PlantConfig, DesignSpec) {
         substeps: 10,
         coulomb_feedforward: true,
         input_delay_ns: 0,
+        gramian_window: 4,
         tracker: Weights {
             q: vec![1e4, 1e4, 0.0, 0.0],
             r: vec![0.0, 0.0],

@@ -121,6 +121,7 @@ use crate::assemble::assemble_table;
 use crate::dlq::delay::{self, DelayedDiscretized, DelayedGain};
 use crate::dlq::{self, TrackerIntegrals};
 use crate::error::DesignError;
+use crate::gramian::{self, GramianReport, Horizon, Scales, Step};
 use crate::linearize::jacobians;
 use crate::spec::{
     DesignKind, DesignSpec, RegionGains, RegionSpec, Regions, TrajectorySpec, reference,
@@ -603,12 +604,15 @@ fn flat(m: &Gain) -> impl Iterator<Item = f64> + '_ {
 }
 
 /// The table of an arm design: `kind = "gravity_regions"` (a) or `"perturbation"` (b) on an
-/// arm preset (validated spec).
+/// arm preset (validated spec), and for (b) the checks of first-order controllability per
+/// period ([`crate::gramian`]: the states scaled by the weights `q`, `h` (Bryson), the inputs by
+/// the actuator bounds, windows of `[design] gramian_window` intervals), refused where a window
+/// is numerically singular. (a) has none: its regions are constant models.
 pub fn design_arm(
     plant: &PlantConfig,
     spec: &DesignSpec,
     mut progress: impl FnMut(usize, usize),
-) -> Result<GainTable, DesignError> {
+) -> Result<(GainTable, Vec<GramianReport>), DesignError> {
     let arm = nominal_arm(plant)?;
     let smooth_arm = smooth(&arm);
     let (nominal, t_final_ns) = Nominal::new(&arm, plant, spec)?;
@@ -619,6 +623,7 @@ pub fn design_arm(
     );
     let bounds = plant.preset.input_bounds();
     let mut periods = Vec::with_capacity(spec.periods_ns.len());
+    let mut checks = Vec::new();
     let tau_s = spec.input_delay_ns as f64 * 1e-9;
     for (done, &period_ns) in spec.periods_ns.iter().enumerate() {
         let t_s = period_ns as f64 * 1e-9;
@@ -638,16 +643,27 @@ pub fn design_arm(
                 &r,
                 &h,
             )?,
-            DesignKind::Perturbation => perturbation_gains(
-                &smooth_arm,
-                &nominal,
-                n_int,
-                spec.substeps,
-                (t_s, tau_s),
-                &q,
-                &r,
-                &h,
-            )?,
+            DesignKind::Perturbation => {
+                let (gains, steps) = perturbation_gains(
+                    &smooth_arm,
+                    &nominal,
+                    n_int,
+                    spec.substeps,
+                    (t_s, tau_s),
+                    &q,
+                    &r,
+                    &h,
+                )?;
+                let horizon = Horizon {
+                    period_ns,
+                    window: spec.gramian_window,
+                };
+                let weights = gramian::bryson_scale(&spec.tracker.q, &spec.tracker.h);
+                checks.push(
+                    horizon.controllability(&steps, &Scales::new(&weights, &bounds, &[1.0]))?,
+                );
+                gains
+            }
             DesignKind::Tracker | DesignKind::Lqg | DesignKind::SoftContact => {
                 return Err(DesignError::Unsupported(
                     "design_arm designs kind = \"gravity_regions\" or \"perturbation\"".into(),
@@ -672,7 +688,8 @@ pub fn design_arm(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)
+    let table = assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)?;
+    Ok((table, checks))
 }
 
 fn flat_u(m: &Matrix2<f64>) -> impl Iterator<Item = f64> + '_ {
@@ -738,7 +755,7 @@ fn perturbation_gains(
     q: &Matrix4<f64>,
     r: &Matrix2<f64>,
     h: &Matrix4<f64>,
-) -> Result<DelayedGains, DesignError> {
+) -> Result<(DelayedGains, Vec<Step<4, 2>>), DesignError> {
     let zero_ti = TrackerIntegrals {
         l: Vector4::zeros(),
         t: Vector2::zeros(),
@@ -763,8 +780,11 @@ fn perturbation_gains(
     let hold_d = delay::discretize_lti_delayed(&a_end, &b_end, q, r, t_s, tau_s)?;
     let (hold, _) = delay::regulator_delayed_steady::<4, 2, 6>(&hold_d)?;
     Ok((
-        gains.iter().map(delay::split_gain::<4, 2, 6>).collect(),
-        delay::split_gain::<4, 2, 6>(&hold),
+        (
+            gains.iter().map(delay::split_gain::<4, 2, 6>).collect(),
+            delay::split_gain::<4, 2, 6>(&hold),
+        ),
+        intervals.iter().map(Step::from).collect(),
     ))
 }
 

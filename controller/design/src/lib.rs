@@ -13,6 +13,9 @@
 //! - [`dlq`]: the digital LQ regulator and tracker with the inter-sample behaviour of a
 //!   zero-order-hold input (thesis eqs. (24)-(28)), and the discretizations it rests on.
 //! - [`kalman`]: the one-step Kalman predictor ([22]-[28]).
+//! - [`gramian`]: the checks of the LQG chapter's section 4 before a design: first-order
+//!   controllability and reconstructibility of the linearized, discretized system over windows
+//!   of intervals (the report per period, [`design_checked`], and the refusal).
 //! - [`linearize`]: analytic and numerical Jacobians.
 //! - [`place`]: discrete LQ regulators with prescribed eigenvalues (optimal pole placement).
 //! - [`trajectory`]: reference trajectories (type, interpolation, CSV text, quintic motions, the
@@ -53,20 +56,88 @@ use spec::{DesignKind, DesignSpec};
 /// weights, and there is no `[design.perturbation]`). All three read
 /// `[design.trajectory] kind = "file"` with the file's input as the nominal input. The linear
 /// motor has `kind = "soft_contact"` ([`softcontact`]).
+///
+/// The table of [`design_checked`] (the same checks and refusals), without the report.
 pub fn design(
     plant: &PlantConfig,
     spec: &DesignSpec,
     progress: impl FnMut(usize, usize),
 ) -> Result<GainTable, DesignError> {
-    match spec.kind {
-        DesignKind::Lqg => lqg::design_lqg(plant, spec, progress),
-        DesignKind::SoftContact => softcontact::design_soft_contact(plant, spec, progress),
-        DesignKind::GravityRegions(_) => armdesign::design_arm(plant, spec, progress),
+    design_checked(plant, spec, progress).map(|d| d.table)
+}
+
+/// A design's table and its first-order checks per period ([`gramian`]).
+#[derive(Debug, Clone)]
+pub struct Designed {
+    pub table: GainTable,
+    /// One per period where the kind is checked, in the table's order: the LQG design
+    /// (controllability and reconstructibility), the arm's perturbation design and the X-Y
+    /// table's tracker and perturbation controller (controllability); empty for
+    /// `"gravity_regions"` and `"soft_contact"`.
+    pub gramians: Vec<gramian::GramianReport>,
+}
+
+/// Design the table of `spec` (see [`design()`]) with the checks of the LQG chapter's section 4
+/// on the linearized, discretized intervals of each period ([`gramian`]): refused
+/// ([`gramian::GramianError`] in [`DesignError::Gramian`]) where a window is not first-order
+/// controllable or reconstructible, reported per window otherwise.
+pub fn design_checked(
+    plant: &PlantConfig,
+    spec: &DesignSpec,
+    progress: impl FnMut(usize, usize),
+) -> Result<Designed, DesignError> {
+    let (table, gramians) = match spec.kind {
+        DesignKind::Lqg => lqg::design_lqg(plant, spec, progress)?,
+        DesignKind::SoftContact => (
+            softcontact::design_soft_contact(plant, spec, progress)?,
+            Vec::new(),
+        ),
+        DesignKind::GravityRegions(_) => armdesign::design_arm(plant, spec, progress)?,
         DesignKind::Perturbation if plant.preset.is_arm() => {
-            armdesign::design_arm(plant, spec, progress)
+            armdesign::design_arm(plant, spec, progress)?
         }
-        DesignKind::Tracker | DesignKind::Perturbation => xy::design_xy(plant, spec, progress),
-    }
+        DesignKind::Tracker | DesignKind::Perturbation => {
+            let table = xy::design_xy(plant, spec, progress)?;
+            let gramians = xy_checks(plant, spec, &table)?;
+            (table, gramians)
+        }
+    };
+    Ok(Designed { table, gramians })
+}
+
+/// The X-Y table's checks: its linear part is constant, so every interval of a period is the
+/// zero-order-hold discretization of `(A, B)` (with the input delay's split), checked over the
+/// table's horizon with the states scaled by the regulator's weights (the tracker's, or the
+/// perturbation controller's; Bryson's rule) and the inputs by the actuator bounds.
+fn xy_checks(
+    plant: &PlantConfig,
+    spec: &DesignSpec,
+    table: &GainTable,
+) -> Result<Vec<gramian::GramianReport>, DesignError> {
+    let xy = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
+    let (a, b) = xy.linear_part();
+    let w = spec.perturbation.as_ref().unwrap_or(&spec.tracker);
+    let scales = gramian::Scales::new(
+        &gramian::bryson_scale(&w.q, &w.h),
+        &plant.preset.input_bounds(),
+        &[1.0],
+    );
+    let zero = (nalgebra::Matrix4::zeros(), nalgebra::Matrix2::zeros());
+    table
+        .periods
+        .iter()
+        .map(|p| {
+            let t_s = p.period_ns as f64 * 1e-9;
+            let tau_s = spec.input_delay_ns as f64 * 1e-9;
+            let d = dlq::delay::discretize_lti_delayed(&a, &b, &zero.0, &zero.1, t_s, tau_s)?;
+            let steps = vec![gramian::Step::from(&d); p.horizon as usize];
+            let h = gramian::Horizon {
+                period_ns: p.period_ns,
+                window: spec.gramian_window,
+            };
+            Ok(h.controllability(&steps, &scales)?)
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -24,11 +24,21 @@
 //!    [25]-[27] from `Sigma0`, with `C` the full state (36) or the joint angles (37).
 //! 4. The table holds per interval `G_k`, `u0_k`, `x0(t_k)` and the compensator's
 //!    `Phi_k - H_k C_k`, `H_k`, `Gamma_k`, `C_k` [28]: the tick is a few small products.
+//!
+//! Before the regulator and the predictor, the checks of section 4 ([`crate::gramian`]) on the
+//! discretized intervals: first-order controllability (the states scaled by the weights `q`, `h`
+//! (Bryson), the inputs by the actuator bounds) and reconstructibility (the states by
+//! `sqrt(Sigma0)`, the outputs by `sqrt(Theta)`) over windows of `[design] gramian_window`
+//! intervals; a numerically singular window refuses the design
+//! ([`crate::gramian::GramianError`]). Measured on the shipped configs (T = 70 ms, 23
+//! intervals, window 4): see the numbers in `README.md`, "First-order controllability and
+//! reconstructibility".
 
 use crate::armdesign::{Nominal, nominal_arm, planned_inputs};
 use crate::assemble::assemble_table;
 use crate::dlq::{self, Discretized};
 use crate::error::DesignError;
+use crate::gramian::{self, GramianReport, Horizon, Scales, Step};
 use crate::kalman;
 use crate::linearize::jacobians;
 use crate::spec::DesignSpec;
@@ -41,12 +51,13 @@ fn diag4(v: &[f64]) -> Matrix4<f64> {
     Matrix4::from_diagonal(&Vector4::new(v[0], v[1], v[2], v[3]))
 }
 
-/// The LQG table of `spec` (validated: kind lqg, an arm, an `LqgSpec`).
+/// The LQG table of `spec` (validated: kind lqg, an arm, an `LqgSpec`) and its checks per
+/// period (refused where they fail).
 pub fn design_lqg(
     plant: &PlantConfig,
     spec: &DesignSpec,
     mut progress: impl FnMut(usize, usize),
-) -> Result<GainTable, DesignError> {
+) -> Result<(GainTable, Vec<GramianReport>), DesignError> {
     let lqg = spec
         .lqg
         .as_ref()
@@ -65,6 +76,7 @@ pub fn design_lqg(
     let substeps = spec.substeps;
 
     let mut periods = Vec::with_capacity(spec.periods_ns.len());
+    let mut checks = Vec::with_capacity(spec.periods_ns.len());
     for (done, &period_ns) in spec.periods_ns.iter().enumerate() {
         let t_s = period_ns as f64 * 1e-9;
         let n_int = (t_final_ns / period_ns) as usize;
@@ -76,9 +88,10 @@ pub fn design_lqg(
                 xi: &xi,
                 sigma0: &sigma0,
             };
-            periods.push(delayed_period(
-                &arm, &nominal, spec, lqg, &w, period_ns, n_int,
-            )?);
+            let (period, check) =
+                delayed_period(&arm, &nominal, (plant, spec), lqg, &w, period_ns, n_int)?;
+            periods.push(period);
+            checks.push(check);
             progress(done + 1, spec.periods_ns.len());
             continue;
         }
@@ -114,6 +127,8 @@ pub fn design_lqg(
                 substeps,
             ));
         }
+        let steps: Vec<Step<4, 2>> = intervals.iter().map(Step::from).collect();
+        checks.push(check_intervals(plant, spec, lqg, period_ns, &steps)?);
         let (gains, _) = dlq::regulator(&intervals, &f0)?;
         let x_end = x0_grid[x0_grid.len() - 1];
         let (a_end, b_end) = jacobians(&arm, t_f, &x_end, &nominal.hold_input());
@@ -149,7 +164,44 @@ pub fn design_lqg(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    assemble_table(plant, spec, (4, 2, p as u32), t_final_ns, periods)
+    let table = assemble_table(plant, spec, (4, 2, p as u32), t_final_ns, periods)?;
+    Ok((table, checks))
+}
+
+/// The checks of section 4 on one period's discretized intervals `steps` ([`crate::gramian`]):
+/// controllability with the states scaled by the weights (Bryson's rule on `q`, `h`) and the
+/// inputs by the actuator bounds; reconstructibility from the compensator's outputs (the
+/// angles, or the full state) with the states scaled by `sqrt(Sigma0)` and the outputs by
+/// `sqrt(Theta)`. Refused at the first numerically singular window.
+pub fn check_intervals(
+    plant: &PlantConfig,
+    spec: &DesignSpec,
+    lqg: &crate::spec::LqgSpec,
+    period_ns: u64,
+    steps: &[Step<4, 2>],
+) -> Result<GramianReport, DesignError> {
+    let h = Horizon {
+        period_ns,
+        window: spec.gramian_window,
+    };
+    let bounds = plant.preset.input_bounds();
+    let weights = gramian::bryson_scale(&spec.tracker.q, &spec.tracker.h);
+    let mut report = h.controllability(steps, &Scales::new(&weights, &bounds, &[1.0]))?;
+    let sd = |v: &[f64]| v.iter().map(|v| v.sqrt()).collect::<Vec<_>>();
+    let (sx, sy) = (sd(&lqg.sigma0), sd(&lqg.theta));
+    if lqg.angles_only {
+        let c = vec![measured::<2>(); steps.len()];
+        h.reconstructibility(&mut report, steps, &c, &Scales::new(&sx, &bounds, &sy))?;
+    } else {
+        let c = vec![measured::<4>(); steps.len()];
+        h.reconstructibility(&mut report, steps, &c, &Scales::new(&sx, &bounds, &sy))?;
+    }
+    Ok(report)
+}
+
+/// `C` of the first `P` states measured ((36), (37)).
+fn measured<const P: usize>() -> SMatrix<f64, P, 4> {
+    SMatrix::<f64, P, 4>::from_fn(|i, j| if i == j { 1.0 } else { 0.0 })
 }
 
 /// One piece of an interval: its start, half sub-step, input and the states `x0` on its half
@@ -176,12 +228,12 @@ struct Weights<'a> {
 fn delayed_period(
     arm: &plant_model::arm::TwoLinkArm,
     nominal: &Nominal,
-    spec: &DesignSpec,
+    (plant, spec): (&PlantConfig, &DesignSpec),
     lqg: &crate::spec::LqgSpec,
     w: &Weights<'_>,
     period_ns: u64,
     n_int: usize,
-) -> Result<PeriodTable, DesignError> {
+) -> Result<(PeriodTable, GramianReport), DesignError> {
     use crate::dlq::TrackerIntegrals;
     use crate::dlq::delay;
     let t_s = period_ns as f64 * 1e-9;
@@ -245,6 +297,8 @@ fn delayed_period(
         predictor.push((d.phi, d.gamma0, d.gamma1));
         delayed.push(d);
     }
+    let steps: Vec<Step<4, 2>> = delayed.iter().map(Step::from).collect();
+    let check = check_intervals(plant, spec, lqg, period_ns, &steps)?;
     let (gains, _) = delay::regulator_delayed::<4, 2, 6>(&delayed, w.f0)?;
     let gains: Vec<_> = gains.iter().map(delay::split_gain::<4, 2, 6>).collect();
     let (a_end, b_end) = jacobians(arm, nominal.t_final_s(), &x_end, &nominal.hold_input());
@@ -266,7 +320,7 @@ fn delayed_period(
         .flat_map(|k| pieces[2 * k].3[0].iter().copied().collect::<Vec<_>>())
         .chain(x_end.iter().copied())
         .collect();
-    Ok(PeriodTable {
+    let table = PeriodTable {
         period_ns,
         horizon: n_int as u32,
         gain: gains
@@ -283,7 +337,8 @@ fn delayed_period(
             .collect(),
         hold_gain_u: rows(&|i, j| hold.ku[(i, j)], 2, 2),
         estimator: Some(estimator),
-    })
+    };
+    Ok((table, check))
 }
 
 /// Per interval `Phi_k`, `Gamma_k` (or `Gamma0_k`) and `Gamma1_k` (zero without input delay).
@@ -296,7 +351,7 @@ fn estimator_table<const P: usize>(
     theta: &[f64],
     sigma0: &Matrix4<f64>,
 ) -> Result<EstimatorTable, DesignError> {
-    let c = SMatrix::<f64, P, 4>::from_fn(|i, j| if i == j { 1.0 } else { 0.0 });
+    let c = measured::<P>();
     let theta = SMatrix::<f64, P, P>::from_fn(|i, j| if i == j { theta[i] } else { 0.0 });
     let rows: Vec<_> = intervals
         .iter()
@@ -336,4 +391,101 @@ fn estimator_table<const P: usize>(
         );
     }
     Ok(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gramian::{GramianError, Property, SINGULAR_RATIO};
+    use std::path::Path;
+
+    fn shipped(name: &str) -> crate::testing::Sections {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs")
+            .join(name);
+        let text = std::fs::read_to_string(&path).unwrap();
+        crate::testing::parse_pair(&path, &text).unwrap()
+    }
+
+    #[test]
+    fn the_shipped_lqg_designs_pass_their_checks_with_room() {
+        for (name, p) in [
+            ("ibm7535-lqg-70ms.toml", 2),
+            ("ibm7535-lqg-70ms-full.toml", 4),
+        ] {
+            let cfg = shipped(name);
+            let spec = cfg.design.as_ref().unwrap();
+            assert_eq!(spec.gramian_window, 4, "the default: the number of states");
+            let d = crate::design_checked(&cfg.plant, spec, |_, _| {}).unwrap();
+            assert_eq!(d.gramians.len(), 1);
+            let g = &d.gramians[0];
+            // 23 intervals of 70 ms, windows of 4: k = 0..=19.
+            assert_eq!(d.table.periods[0].horizon, 23, "{name}");
+            assert_eq!(g.k, (0..=19).collect::<Vec<_>>(), "{name}");
+            assert!((g.t_end_s[19] - 1.61).abs() < 1e-12);
+            let r = g.reconstructibility.as_ref().unwrap();
+            assert_eq!(r.signal_scale.len(), p, "{name}");
+            for c in [&g.controllability, r] {
+                assert_eq!(c.sigma_min.len(), 20);
+                // Far from numerically singular.
+                let worst = c.sigma_ratio.iter().copied().fold(f64::INFINITY, f64::min);
+                assert!(
+                    worst > 1e4 * SINGULAR_RATIO,
+                    "{name} {}: {worst}",
+                    c.property
+                );
+                let k = c.smallest_k.unwrap();
+                assert_eq!(c.smallest_sigma_min, Some(c.sigma_min[k]));
+                assert!(c.sigma_min.iter().all(|s| *s >= c.sigma_min[k]));
+            }
+            // The table is the one design() makes.
+            let t = crate::design(&cfg.plant, spec, |_, _| {}).unwrap();
+            assert_eq!(t, d.table);
+        }
+    }
+
+    #[test]
+    fn an_arm_whose_inputs_have_no_effect_over_a_stretch_is_refused_naming_the_interval() {
+        let cfg = shipped("ibm7535-lqg-70ms.toml");
+        let spec = cfg.design.as_ref().unwrap();
+        let lqg = spec.lqg.as_ref().unwrap();
+        let arm = nominal_arm(&cfg.plant).unwrap();
+        // The arm linearized at rest at (1, 0.5) rad holding no torque, at T = 70 ms.
+        let x = Vector4::new(1.0, 0.5, 0.0, 0.0);
+        let (a, b) = jacobians(&arm, 0.0, &x, &Vector2::zeros());
+        let d = dlq::discretize_lti(&a, &b, &Matrix4::zeros(), &Matrix2::zeros(), 0.07).unwrap();
+        let mut steps = vec![Step::from(&d); 23];
+        let ok = check_intervals(&cfg.plant, spec, lqg, 70_000_000, &steps).unwrap();
+        assert!(ok.controllability.drops_k.is_empty());
+        // The drives give no torque over intervals 8..14: the window from k = 7 holds one
+        // interval where the two inputs act on the four states, the first singular one.
+        for s in &mut steps[8..14] {
+            s.gamma = SMatrix::zeros();
+        }
+        let e = check_intervals(&cfg.plant, spec, lqg, 70_000_000, &steps).unwrap_err();
+        let DesignError::Gramian(GramianError::NotFirstOrder {
+            property,
+            k,
+            last,
+            t_k_s,
+            ..
+        }) = &e
+        else {
+            panic!("{e}")
+        };
+        assert_eq!((*property, *k, *last), (Property::Controllability, 7, 10));
+        assert!((t_k_s - 0.49).abs() < 1e-12);
+        let text = e.to_string();
+        assert!(
+            text.contains("period 70 ms, intervals 7 to 10 (t_k = 0.490 s to 0.770 s)")
+                && text.contains("not first-order controllable"),
+            "{text}"
+        );
+        // A longer window reaches past the stretch: designed, the stretch the drop.
+        let mut long = spec.clone();
+        long.gramian_window = 8;
+        let r = check_intervals(&cfg.plant, &long, lqg, 70_000_000, &steps).unwrap();
+        let c = &r.controllability;
+        assert!((1..=13).contains(&c.smallest_k.unwrap()), "{c:?}");
+    }
 }

@@ -45,6 +45,13 @@ pub struct RawDesign {
     /// is then for an input that changes at `t_k + tau` ([`crate::dlq::delay`]).
     #[serde(default)]
     pub input_delay: Option<String>,
+    /// The window of the first-order controllability and reconstructibility checks
+    /// ([`crate::gramian`]), in intervals (default: the number of states; 1 to
+    /// [`MAX_WINDOW`](crate::gramian::MAX_WINDOW)). Kinds `"lqg"`, `"perturbation"` and
+    /// `"tracker"` only; it changes no table (the design hash leaves it out), only what the
+    /// checks report and refuse.
+    #[serde(default)]
+    pub gramian_window: Option<u32>,
     /// Tracker weights, diagonals, SI units: Q (per state), R (per input), H (per state).
     /// `kind = "soft_contact"` takes `r` only (the control weight of the pole placement).
     #[serde(default)]
@@ -238,6 +245,9 @@ pub struct DesignSpec {
     pub coulomb_feedforward: bool,
     /// The input delay `tau` designed for, in nanoseconds (`[design] input_delay`; 0 without).
     pub input_delay_ns: u64,
+    /// The window of the Gramian checks in intervals (`[design] gramian_window`, default the
+    /// number of states; [`crate::gramian`]).
+    pub gramian_window: usize,
     pub tracker: Weights,
     pub perturbation: Option<Weights>,
     pub lqg: Option<LqgSpec>,
@@ -533,6 +543,25 @@ impl RawDesign {
                 return Err(FieldError::new("design.input_delay", why));
             }
         }
+        let gramian_window = match (self.kind, self.gramian_window) {
+            (_, None) => n,
+            (RawDesignKind::GravityRegions | RawDesignKind::SoftContact, Some(_)) => {
+                return Err(FieldError::new(
+                    "design.gramian_window",
+                    "applies to kind = \"lqg\", \"perturbation\" and \"tracker\" only (the designs whose checks it sets)",
+                ));
+            }
+            (_, Some(w)) if w == 0 || w > crate::gramian::MAX_WINDOW => {
+                return Err(FieldError::new(
+                    "design.gramian_window",
+                    format!(
+                        "must be 1 to {} intervals, got {w}",
+                        crate::gramian::MAX_WINDOW
+                    ),
+                ));
+            }
+            (_, Some(w)) => w as usize,
+        };
         let soft_contact = match (self.kind, &self.soft_contact) {
             (RawDesignKind::SoftContact, None) => {
                 return Err(FieldError::new(
@@ -682,6 +711,7 @@ impl RawDesign {
             substeps,
             coulomb_feedforward: self.coulomb_feedforward.unwrap_or(true),
             input_delay_ns,
+            gramian_window,
             tracker: Weights {
                 q: self.q.clone(),
                 r: self.r.clone(),

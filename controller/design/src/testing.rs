@@ -57,6 +57,7 @@ pub fn xy_spec(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec
         substeps: 10,
         coulomb_feedforward: true,
         input_delay_ns: 0,
+        gramian_window: 4,
         tracker: Weights {
             q: vec![1e4, 1e4, 0.0, 0.0],
             r: vec![0.0, 0.0],

@@ -158,6 +158,7 @@ fn vertical(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec) {
         substeps: 10,
         coulomb_feedforward: true,
         input_delay_ns: 0,
+        gramian_window: 4,
         tracker: Weights {
             q: vec![1e4, 1e4, 10.0, 10.0],
             r: vec![1.0, 1.0],
@@ -390,6 +391,7 @@ fn ibm_lqg() -> (PlantConfig, DesignSpec) {
         substeps: 10,
         coulomb_feedforward: true,
         input_delay_ns: 0,
+        gramian_window: 4,
         tracker: Weights {
             q: vec![10.0, 1.0, 0.1, 0.1],
             r: vec![0.1, 0.1],
