@@ -81,7 +81,8 @@ enum Command {
         /// Where to write the table (default: the `[design]` table path).
         #[arg(long, value_name = "TABLE", allow_hyphen_values = true)]
         out: Option<PathBuf>,
-        /// Print the table's header as one JSON object on stdout.
+        /// Print the table's header as one JSON object on stdout, with the first-order checks
+        /// per period and window under "gramian".
         #[arg(long)]
         json: bool,
     },
@@ -520,13 +521,17 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("{}: has no [design] section", config.display()))?;
             let path = out.unwrap_or_else(|| spec.table.clone());
             let started = std::time::Instant::now();
-            let table = design::design(&cfg.plant, spec, |done, total| {
+            let designed = design::design_checked(&cfg.plant, spec, |done, total| {
                 eprintln!(
                     "designed {done}/{total} periods ({:.1} s)",
                     started.elapsed().as_secs_f64()
                 );
             })
             .context("design failed")?;
+            for g in &designed.gramians {
+                eprintln!("{}", gramian_summary(g));
+            }
+            let table = designed.table;
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir)
                     .with_context(|| format!("cannot create {}", dir.display()))?;
@@ -534,7 +539,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             gain_table::write_file(&path, &table)?;
             let info = gain_table::info(&table);
             if json {
-                bus::outln!("{}", serde_json::to_string(&info)?);
+                // The table's header as `table info --json` prints it, and the checks.
+                let mut v = serde_json::to_value(&info)?;
+                if let serde_json::Value::Object(m) = &mut v {
+                    m.insert("gramian".into(), serde_json::to_value(&designed.gramians)?);
+                }
+                bus::outln!("{}", serde_json::to_string(&v)?);
             } else {
                 bus::outln!("wrote {}\n{info}", path.display());
             }
@@ -719,6 +729,68 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 /// A JSON problem file of `dlq` or `place` (`kind`): at most
 /// [`MAX_PROBLEM_BYTES`](crate::dlq_problem::MAX_PROBLEM_BYTES), checked before it is read;
 /// a parse error quotes at most `settings::MAX_QUOTE_CHARS` characters of the file.
+/// One line of a period's first-order checks (`design`'s stderr): per property the range of
+/// `sigma_min` of the scaled Gramian over the windows, the window where it is smallest, and
+/// the windows where it drops below a tenth of the median.
+fn gramian_summary(g: &design::gramian::GramianReport) -> String {
+    let t_s = g.period_s;
+    let mut line = format!(
+        "first-order checks, period {:.0} ms, windows of {} intervals ({:.3} s):",
+        t_s * 1e3,
+        g.window_intervals,
+        g.window_intervals as f64 * t_s
+    );
+    for (i, p) in std::iter::once(&g.controllability)
+        .chain(&g.reconstructibility)
+        .enumerate()
+    {
+        let sep = if i == 0 { "" } else { ";" };
+        let (Some(k), Some(min)) = (p.smallest_k, p.smallest_sigma_min) else {
+            line.push_str(&format!("{sep} {} not checked (no interval)", p.property));
+            continue;
+        };
+        let max = p
+            .sigma_min
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        line.push_str(&format!(
+            "{sep} {} sigma_min {min:.3e} to {max:.3e} (median {:.3e}), smallest at k = {k} (t {:.3} s), ",
+            p.property,
+            p.median_sigma_min.unwrap_or(f64::NAN),
+            k as f64 * t_s
+        ));
+        if p.drops_k.is_empty() {
+            line.push_str("no drop below 1/10 of the median");
+        } else {
+            line.push_str(&format!(
+                "below 1/10 of the median at k = {}",
+                ranges(&p.drops_k)
+            ));
+        }
+    }
+    line
+}
+
+/// `[1, 2, 3, 7]` as `1-3, 7`.
+fn ranges(ks: &[usize]) -> String {
+    let mut out: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < ks.len() {
+        let mut j = i;
+        while j + 1 < ks.len() && ks[j + 1] == ks[j] + 1 {
+            j += 1;
+        }
+        out.push(if i == j {
+            ks[i].to_string()
+        } else {
+            format!("{}-{}", ks[i], ks[j])
+        });
+        i = j + 1;
+    }
+    out.join(", ")
+}
+
 fn read_problem<T: serde::de::DeserializeOwned>(
     path: &std::path::Path,
     kind: &str,
@@ -893,6 +965,38 @@ fn run_pair(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_gramian_summary_names_the_smallest_window_and_the_drops() {
+        assert_eq!(ranges(&[1, 2, 3, 7, 9, 10]), "1-3, 7, 9-10");
+        assert_eq!(ranges(&[]), "");
+        let p = design::gramian::PropertyReport {
+            property: design::gramian::Property::Controllability,
+            state_scale: vec![1.0; 2],
+            signal_scale: vec![1.0],
+            sigma_min: vec![1.0, 0.05, 0.04, 1.2],
+            sigma_max: vec![2.0; 4],
+            sigma_ratio: vec![0.5, 0.025, 0.02, 0.6],
+            smallest_k: Some(2),
+            smallest_sigma_min: Some(0.04),
+            median_sigma_min: Some(0.525),
+            drops_k: vec![1, 2],
+        };
+        let g = design::gramian::GramianReport {
+            period_s: 0.07,
+            window_intervals: 4,
+            k: vec![0, 1, 2, 3],
+            t_k_s: vec![0.0, 0.07, 0.14, 0.21],
+            t_end_s: vec![0.28, 0.35, 0.42, 0.49],
+            controllability: p,
+            reconstructibility: None,
+        };
+        let line = gramian_summary(&g);
+        assert_eq!(
+            line,
+            "first-order checks, period 70 ms, windows of 4 intervals (0.280 s): controllability sigma_min 4.000e-2 to 1.200e0 (median 5.250e-1), smallest at k = 2 (t 0.140 s), below 1/10 of the median at k = 1-2"
+        );
+    }
 
     #[test]
     fn values_beginning_with_a_dash_are_values() {

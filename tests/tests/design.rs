@@ -78,7 +78,23 @@ fn design_writes_a_table_that_table_info_reads_and_a_corrupted_one_is_refused() 
         "--json",
     ]);
     assert_ok(&out, "");
-    let designed = json_stdout(&out);
+    let mut designed = json_stdout(&out);
+    // The first-order checks of each period (the X-Y table: constant, every window alike).
+    let gramian = designed
+        .as_object_mut()
+        .unwrap()
+        .remove("gramian")
+        .expect("design --json has the checks");
+    let checks = gramian.as_array().unwrap();
+    assert_eq!(checks.len(), 3);
+    for c in checks {
+        let n = c["k"].as_array().unwrap().len();
+        assert_eq!(c["window_intervals"], 4);
+        let s = c["controllability"]["sigma_min"].as_array().unwrap();
+        assert_eq!((s.len(), c["t_k_s"].as_array().unwrap().len()), (n, n));
+        assert!(s.iter().all(|v| v.as_f64().unwrap() > 0.0), "{c}");
+        assert!(c["reconstructibility"].is_null());
+    }
     let out = controller(&["table", "info", table.to_str().unwrap(), "--json"]);
     assert_ok(&out, "");
     let info = json_stdout(&out);

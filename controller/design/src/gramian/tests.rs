@@ -213,11 +213,9 @@ fn random_steps(rng: &mut Lcg, n: usize, t: f64, delayed: bool) -> Vec<Step<4, 2
 
 /// `Phi(to, from)` by explicit products, for `to >= from`.
 fn phi_brute(steps: &[Step<4, 2>], to: usize, from: usize) -> Matrix4<f64> {
-    let mut p = Matrix4::identity();
-    for j in from..to {
-        p = steps[j].phi * p;
-    }
-    p
+    steps[from..to]
+        .iter()
+        .fold(Matrix4::identity(), |p, s| s.phi * p)
 }
 
 fn dmat<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> DMatrix<f64> {
@@ -267,8 +265,8 @@ fn time_varying_gramians_match_the_stacked_matrices() {
         assert!((dmat(&ctrl) - &want).abs().max() <= 1e-12 * want.abs().max());
         // The observability matrix [C_k; C_{k+1} Phi_k; ...] and its referral to the end.
         let mut omat = DMatrix::<f64>::zeros(2 * (end - k), 4);
-        for j in k..end {
-            let row = c[j] * phi_brute(&steps, j, k);
+        for (j, cj) in c.iter().enumerate().take(end).skip(k) {
+            let row = cj * phi_brute(&steps, j, k);
             omat.view_mut((2 * (j - k), 0), (2, 4))
                 .copy_from(&dmat(&row));
         }
@@ -295,11 +293,11 @@ fn the_minimum_energy_control_brings_a_deviation_to_zero_at_the_cost_the_gramian
     let mut x = x0;
     let mut energy = 0.0;
     let inv = |to: usize| phi_brute(&steps, to, k).try_inverse().unwrap();
-    for j in k..end {
-        let kj = inv(j + 1) * steps[j].gamma;
+    for (j, s) in steps.iter().enumerate().take(end).skip(k) {
+        let kj = inv(j + 1) * s.gamma;
         let u: Vector2<f64> = -(kj.transpose() * wci * x0);
         energy += u.norm_squared();
-        x = steps[j].phi * x + steps[j].gamma * u;
+        x = s.phi * x + s.gamma * u;
     }
     assert!(x.norm() <= 1e-10 * x0.norm(), "{x}");
     assert!(close(energy, x0.dot(&(wci * x0)), 1e-9));
