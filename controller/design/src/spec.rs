@@ -808,6 +808,31 @@ mod tests {
     }
 
     #[test]
+    fn gramian_window_defaults_to_the_states_and_is_refused_out_of_range_naming_the_field() {
+        let window = |name: &str, line: &str| {
+            let (path, text) = shipped(name);
+            let text = text.replacen("[design]\n", &format!("[design]\n{line}\n"), 1);
+            parse_pair(&path, &text)
+                .map(|s| s.design.unwrap().gramian_window)
+                .map_err(|e| e.to_string())
+        };
+        assert_eq!(window("ibm7535-lqg-70ms.toml", ""), Ok(4));
+        assert_eq!(window("ibm7535-lqg-70ms.toml", "gramian_window = 8"), Ok(8));
+        assert_eq!(window("xy-tracker-60ms.toml", "gramian_window = 2"), Ok(2));
+        for bad in ["gramian_window = 0", "gramian_window = 10001"] {
+            let e = window("ibm7535-lqg-70ms.toml", bad).unwrap_err();
+            assert!(
+                e.contains("field `design.gramian_window`: must be 1 to 10000"),
+                "{e}"
+            );
+        }
+        let e = window("linear-motor-soft-position.toml", "gramian_window = 4").unwrap_err();
+        assert!(e.contains("design.gramian_window"), "{e}");
+        let e = window("ibm7535-lqg-70ms.toml", "gramian_windows = 4").unwrap_err();
+        assert!(e.contains("gramian_windows"), "{e}");
+    }
+
+    #[test]
     fn kinds_without_a_delayed_design_refuse_a_positive_input_delay() {
         // Soft contact is a pole placement: designed for an input at the sampling instant.
         let name = "linear-motor-soft-position.toml";
