@@ -45,6 +45,13 @@ pub struct RawDesign {
     /// is then for an input that changes at `t_k + tau` ([`crate::dlq::delay`]).
     #[serde(default)]
     pub input_delay: Option<String>,
+    /// The window of the first-order controllability and reconstructibility checks
+    /// ([`crate::gramian`]), in intervals (default: the number of states; 1 to
+    /// [`MAX_WINDOW`](crate::gramian::MAX_WINDOW)). Kinds `"lqg"`, `"perturbation"` and
+    /// `"tracker"` only; it changes no table (the design hash leaves it out), only what the
+    /// checks report and refuse.
+    #[serde(default)]
+    pub gramian_window: Option<u32>,
     /// Tracker weights, diagonals, SI units: Q (per state), R (per input), H (per state).
     /// `kind = "soft_contact"` takes `r` only (the control weight of the pole placement).
     #[serde(default)]
@@ -238,6 +245,9 @@ pub struct DesignSpec {
     pub coulomb_feedforward: bool,
     /// The input delay `tau` designed for, in nanoseconds (`[design] input_delay`; 0 without).
     pub input_delay_ns: u64,
+    /// The window of the Gramian checks in intervals (`[design] gramian_window`, default the
+    /// number of states; [`crate::gramian`]).
+    pub gramian_window: usize,
     pub tracker: Weights,
     pub perturbation: Option<Weights>,
     pub lqg: Option<LqgSpec>,
@@ -533,6 +543,25 @@ impl RawDesign {
                 return Err(FieldError::new("design.input_delay", why));
             }
         }
+        let gramian_window = match (self.kind, self.gramian_window) {
+            (_, None) => n,
+            (RawDesignKind::GravityRegions | RawDesignKind::SoftContact, Some(_)) => {
+                return Err(FieldError::new(
+                    "design.gramian_window",
+                    "applies to kind = \"lqg\", \"perturbation\" and \"tracker\" only (the designs whose checks it sets)",
+                ));
+            }
+            (_, Some(w)) if w == 0 || w > crate::gramian::MAX_WINDOW => {
+                return Err(FieldError::new(
+                    "design.gramian_window",
+                    format!(
+                        "must be 1 to {} intervals, got {w}",
+                        crate::gramian::MAX_WINDOW
+                    ),
+                ));
+            }
+            (_, Some(w)) => w as usize,
+        };
         let soft_contact = match (self.kind, &self.soft_contact) {
             (RawDesignKind::SoftContact, None) => {
                 return Err(FieldError::new(
@@ -682,6 +711,7 @@ impl RawDesign {
             substeps,
             coulomb_feedforward: self.coulomb_feedforward.unwrap_or(true),
             input_delay_ns,
+            gramian_window,
             tracker: Weights {
                 q: self.q.clone(),
                 r: self.r.clone(),
@@ -775,6 +805,31 @@ mod tests {
             assert!(e.contains("design.input_delay"), "{bad}: {e}");
         }
         assert!(with_delay("xy-tracker-60ms.toml", "59ms").is_ok());
+    }
+
+    #[test]
+    fn gramian_window_defaults_to_the_states_and_is_refused_out_of_range_naming_the_field() {
+        let window = |name: &str, line: &str| {
+            let (path, text) = shipped(name);
+            let text = text.replacen("[design]\n", &format!("[design]\n{line}\n"), 1);
+            parse_pair(&path, &text)
+                .map(|s| s.design.unwrap().gramian_window)
+                .map_err(|e| e.to_string())
+        };
+        assert_eq!(window("ibm7535-lqg-70ms.toml", ""), Ok(4));
+        assert_eq!(window("ibm7535-lqg-70ms.toml", "gramian_window = 8"), Ok(8));
+        assert_eq!(window("xy-tracker-60ms.toml", "gramian_window = 2"), Ok(2));
+        for bad in ["gramian_window = 0", "gramian_window = 10001"] {
+            let e = window("ibm7535-lqg-70ms.toml", bad).unwrap_err();
+            assert!(
+                e.contains("field `design.gramian_window`: must be 1 to 10000"),
+                "{e}"
+            );
+        }
+        let e = window("linear-motor-soft-position.toml", "gramian_window = 4").unwrap_err();
+        assert!(e.contains("design.gramian_window"), "{e}");
+        let e = window("ibm7535-lqg-70ms.toml", "gramian_windows = 4").unwrap_err();
+        assert!(e.contains("gramian_windows"), "{e}");
     }
 
     #[test]
