@@ -1042,6 +1042,23 @@ mod tests {
         );
     }
 
+    /// The reference of the thesis' Figs. 3.6 and 3.10 (the less conservative bound (44), 8 A),
+    /// `controller trajopt --model xy-table --x0 0,0,0,0 --xf 0.6,0.4,0,0 --intervals 20
+    /// --bounds 8,8 --substeps 200 --period 100ms`: 6 periods of 100 ms; the adaptive
+    /// integrator differs from the plan's RK4 by 1.2e-4 m.
+    #[test]
+    fn the_committed_8_a_xy_reference_is_on_the_100_ms_grid_and_reaches_its_target() {
+        check_committed(
+            &plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE),
+            Preset::XyTable,
+            "xy-0.6-0.4m-8A.csv",
+            (0.1, 6, 200),
+            [8.0, 8.0],
+            nalgebra::Vector4::new(0.6, 0.4, 0.0, 0.0),
+            2e-4,
+        );
+    }
+
     #[test]
     fn trajopt_period_plans_on_the_grid_and_reports_it() {
         let dir = temp_dir("grid");

@@ -185,6 +185,33 @@ fn perturbation_controller_keeps_the_x_y_robot_within_1_cm_at_100_ms() {
     );
 }
 
+/// The thesis' claim for the time-optimal references (tracker chapter, section 3.4, Figs.
+/// 3.7-3.10, the 8 A one of Figs. 3.6 and 3.10): "using sampling times up to 100mS results in
+/// tracking errors smaller than 1 cm", here of the load's true position against `x_r(t)` every
+/// 10 ms, between the samples as well as at them.
+#[test]
+fn tracker_keeps_the_x_y_robot_within_1_cm_of_the_time_optimal_motions_at_100_ms() {
+    for config in [
+        "xy-tracker-timeopt-100ms.toml",
+        "xy-tracker-timeopt-8A-100ms.toml",
+    ] {
+        let d = run(config);
+        eprintln!(
+            "{config}: max deviation X {:.2} mm, Y {:.2} mm every 10 ms; at the samples X {:.2} mm, Y {:.2} mm",
+            d.inter_sample_m[0] * 1e3,
+            d.inter_sample_m[1] * 1e3,
+            d.at_samples_m[0] * 1e3,
+            d.at_samples_m[1] * 1e3
+        );
+        assert!(
+            d.inter_sample_m.iter().all(|e| *e < 0.01),
+            "{config}: {:?} m",
+            d.inter_sample_m
+        );
+        assert!(d.inter_sample_m[0] >= d.at_samples_m[0]);
+    }
+}
+
 /// The LQG chapter's example (Figs. 5-9): the compensator keeps the arm near its ideal
 /// response where the ideal input applied open loop drifts away under the system noise, for
 /// both output cases.

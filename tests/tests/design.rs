@@ -378,36 +378,71 @@ fn every_shipped_config_passes_check() {
     assert!(checked >= 16, "only {checked} configs");
 }
 
-#[test]
-fn the_x_y_tracker_follows_the_time_optimal_reference_planned_with_the_conservative_bound() {
-    let instance = unique_instance("xy-timeopt");
-    let (cfg, table) = scenario("xy-tracker-timeopt-100ms.toml", &instance);
+/// One X-Y time-optimal tracker scenario, lock-step in process: its summary and its table's
+/// `table info`.
+fn timeopt_run(shipped: &str, tag: &str) -> (serde_json::Value, serde_json::Value) {
+    let instance = unique_instance(tag);
+    let (cfg, table) = scenario(shipped, &instance);
     let out = launch_with(
         &cfg,
         &instance,
         &cfg.with_file_name("run"),
         &["--in-process"],
     );
-    assert_ok(&out, "");
+    assert_ok(&out, shipped);
     let s = json_stdout(&out);
-    assert_eq!(s["outcome"], "completed");
-    let max = s["tracking_error_max"].as_array().unwrap();
-    // At the samples, as the thesis' 100 ms tracker figures (a few cm at most).
-    assert!(
-        max[0].as_f64().unwrap() < 0.03 && max[1].as_f64().unwrap() < 0.03,
-        "{s}"
-    );
-    assert_eq!(
-        s["saturated_ticks"], 0,
-        "the conservative plan leaves room: {s}"
-    );
-    // Planned on the 100 ms grid: 8 periods, not time-scaled.
+    assert_eq!(s["outcome"], "completed", "{shipped}: {s}");
     let info = json_stdout(&controller(&[
         "table",
         "info",
         table.to_str().unwrap(),
         "--json",
     ]));
+    (s, info)
+}
+
+/// The thesis' claim (tracker chapter, section 3.4, Figs. 3.7-3.10): "using sampling times up
+/// to 100mS results in tracking errors smaller than 1 cm". The run's error at the samples
+/// (the measured state, X on the motor-side encoder, against the reference), both axes.
+fn assert_within_1_cm(shipped: &str, s: &serde_json::Value) {
+    let max = s["tracking_error_max"].as_array().unwrap();
+    let (x, y) = (max[0].as_f64().unwrap(), max[1].as_f64().unwrap());
+    eprintln!(
+        "{shipped}: max |x - x_ref| at the samples X {:.3} cm, Y {:.3} cm",
+        x * 100.0,
+        y * 100.0
+    );
+    assert!(x < 0.01 && y < 0.01, "{shipped}: {s}");
+}
+
+#[test]
+fn the_x_y_tracker_follows_the_time_optimal_reference_planned_with_the_conservative_bound() {
+    let shipped = "xy-tracker-timeopt-100ms.toml";
+    let (s, info) = timeopt_run(shipped, "xy-timeopt");
+    assert_within_1_cm(shipped, &s);
+    assert_eq!(
+        s["saturated_ticks"], 0,
+        "the conservative plan leaves room: {s}"
+    );
+    // Planned on the 100 ms grid: 8 periods, not time-scaled.
     assert_eq!(info["t_final_s"], 0.8, "{info}");
     assert_eq!(info["periods"][0]["horizon"], 8, "{info}");
+}
+
+/// The thesis' Figs. 3.6 and 3.10: the time-optimal reference of the less conservative bound
+/// (44), 8 A, tracked directly by the digital optimal tracker at 100 ms.
+#[test]
+fn the_x_y_tracker_follows_the_time_optimal_reference_planned_with_the_8_a_bound() {
+    let shipped = "xy-tracker-timeopt-8A-100ms.toml";
+    let (s, info) = timeopt_run(shipped, "xy-timeopt-8a");
+    assert_within_1_cm(shipped, &s);
+    // 8 A planned on the preset's model leaves 2 A for the feedback and the heavier X axis of
+    // the plant (its motor side): the tick at t = 0.1 s asks for more than 10 A on X.
+    assert!(s["saturated_ticks"].as_u64().unwrap() <= 1, "{s}");
+    // Planned on the 100 ms grid: 6 periods, not time-scaled.
+    assert!(
+        (info["t_final_s"].as_f64().unwrap() - 0.6).abs() < 1e-12,
+        "{info}"
+    );
+    assert_eq!(info["periods"][0]["horizon"], 6, "{info}");
 }

@@ -18,6 +18,7 @@ fn spec() -> (PlantConfig, DesignSpec) {
         periods_ns: vec![10_000_000],
         substeps: 10,
         coulomb_feedforward: true,
+        backlash_inertia: false,
         input_delay_ns: 0,
         tracker: Weights {
             q: vec![1e4, 1e4, 0.0, 0.0],

@@ -47,6 +47,10 @@ pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, Rea
     };
     h.update(&gain_table::FORMAT_VERSION.to_le_bytes());
     h.update(format!("input_delay_ns={}", spec.input_delay_ns).as_bytes());
+    if spec.backlash_inertia {
+        // (Appended only when set: the hashes of the tables without it are unchanged.)
+        h.update(b"backlash_inertia");
+    }
     Ok(h.finalize().to_hex().to_string())
 }
 

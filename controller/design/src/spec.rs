@@ -40,6 +40,11 @@ pub struct RawDesign {
     /// Coulomb friction feed-forward (29b)-(32) (default true where the model has friction).
     #[serde(default)]
     pub coulomb_feedforward: Option<bool>,
+    /// The X-Y design's model carries the motor-side inertia of `[plant.backlash]` on its
+    /// axis (default false): the rigid-body model of that axis in contact, mass
+    /// `1 + motor_inertia` per unit of load mass, what an identification of the table measures.
+    #[serde(default)]
+    pub backlash_inertia: Option<bool>,
     /// The input delay `tau` from the sampling instant to the input's application (a
     /// humantime duration such as `"80us"`, default 0, `0 <= tau <` every period): the design
     /// is then for an input that changes at `t_k + tau` ([`crate::dlq::delay`]).
@@ -236,6 +241,9 @@ pub struct DesignSpec {
     pub periods_ns: Vec<u64>,
     pub substeps: u32,
     pub coulomb_feedforward: bool,
+    /// The X-Y design's model includes the backlash axis's motor-side inertia
+    /// (`[design] backlash_inertia`, [`crate::xy`]).
+    pub backlash_inertia: bool,
     /// The input delay `tau` designed for, in nanoseconds (`[design] input_delay`; 0 without).
     pub input_delay_ns: u64,
     pub tracker: Weights,
@@ -501,6 +509,26 @@ impl RawDesign {
                 format!("{substeps} is more than {MAX_SUBSTEPS} sub-steps an interval"),
             ));
         }
+        let backlash_inertia = self.backlash_inertia.unwrap_or(false);
+        if backlash_inertia {
+            if plant.preset != Preset::XyTable
+                || !matches!(
+                    self.kind,
+                    RawDesignKind::Tracker | RawDesignKind::Perturbation
+                )
+            {
+                return Err(FieldError::new(
+                    "design.backlash_inertia",
+                    "is for the X-Y table's tracker and perturbation designs",
+                ));
+            }
+            if plant.backlash.is_none() {
+                return Err(FieldError::new(
+                    "design.backlash_inertia",
+                    "needs [plant.backlash] (the motor-side inertia it adds to the design's model)",
+                ));
+            }
+        }
         let input_delay_ns = match &self.input_delay {
             None => 0,
             Some(text) => humantime::parse_duration(text.trim())
@@ -681,6 +709,7 @@ impl RawDesign {
             periods_ns,
             substeps,
             coulomb_feedforward: self.coulomb_feedforward.unwrap_or(true),
+            backlash_inertia,
             input_delay_ns,
             tracker: Weights {
                 q: self.q.clone(),
@@ -791,6 +820,39 @@ mod tests {
         ] {
             assert_eq!(with_delay(name, "100us"), Ok(100_000), "{name}");
         }
+    }
+
+    #[test]
+    fn backlash_inertia_is_for_the_x_y_designs_with_a_backlash() {
+        let with = |name: &str, drop_backlash: bool| {
+            let (path, text) = shipped(name);
+            let mut text = text.replacen("[design]\n", "[design]\nbacklash_inertia = true\n", 1);
+            if drop_backlash {
+                let start = text.find("[plant.backlash]").unwrap();
+                let end = start + text[start..].find("\n\n").unwrap();
+                text.replace_range(start..end, "");
+            }
+            parse_pair(&path, &text)
+                .map(|s| s.design.unwrap().backlash_inertia)
+                .map_err(|e| e.to_string())
+        };
+        let (path, text) = shipped("xy-tracker-100ms.toml");
+        assert!(
+            !parse_pair(&path, &text)
+                .unwrap()
+                .design
+                .unwrap()
+                .backlash_inertia
+        );
+        assert_eq!(with("xy-tracker-100ms.toml", false), Ok(true));
+        assert_eq!(with("xy-perturbation-100ms.toml", false), Ok(true));
+        let e = with("xy-tracker-100ms.toml", true).unwrap_err();
+        assert!(
+            e.contains("design.backlash_inertia") && e.contains("[plant.backlash]"),
+            "{e}"
+        );
+        let e = with("arm-vertical-perturbation.toml", false).unwrap_err();
+        assert!(e.contains("design.backlash_inertia"), "{e}");
     }
 
     #[test]

@@ -56,6 +56,7 @@ pub fn xy_spec(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec
         periods_ns: periods_ms.iter().map(|p| p * 1_000_000).collect(),
         substeps: 10,
         coulomb_feedforward: true,
+        backlash_inertia: false,
         input_delay_ns: 0,
         tracker: Weights {
             q: vec![1e4, 1e4, 0.0, 0.0],

@@ -31,6 +31,7 @@ use crate::trajectory::{Trajectory, common_final_time_ns};
 use gain_table::{GainTable, PeriodTable};
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 use plant_model::config::PlantConfig;
+use plant_model::xy_table::XyParams;
 
 type Mat = SMatrix<f64, 4, 4>;
 
@@ -292,13 +293,34 @@ pub(crate) fn on_final_time(reference: Trajectory, t_final_ns: u64) -> Trajector
     }
 }
 
+/// The X-Y model the design is for: the preset's table, and with `[design] backlash_inertia`
+/// the rigid-body model of the plant in contact on the backlash axis `j`: the motor side
+/// (`motor_inertia` per unit of load mass) moves with the load, so that axis's mass is
+/// `m = 1 + motor_inertia` and its `v`, `b`, `c` of (29a)-(29b) are divided by `m` (`c / b`,
+/// the Coulomb feed-forward (32), is unchanged). An identification of the real table measures
+/// these, its motor inertia included; without it the design's acceleration per ampere is `m`
+/// times the plant's on that axis.
+pub(crate) fn design_params(plant: &PlantConfig, spec: &DesignSpec) -> XyParams {
+    let mut p = XyParams::TABLE;
+    if spec.backlash_inertia
+        && let Some(bl) = &plant.backlash
+        && bl.joint < 2
+    {
+        let (j, m) = (bl.joint, 1.0 + bl.motor_inertia);
+        p.viscous_per_s[j] /= m;
+        p.gain_mps2_per_a[j] /= m;
+        p.coulomb_mps2[j] /= m;
+    }
+    p
+}
+
 /// The table of a validated `kind = "tracker"` or `"perturbation"` spec on the X-Y table.
 pub fn design_xy(
     plant: &PlantConfig,
     spec: &DesignSpec,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<GainTable, DesignError> {
-    let xy = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
+    let xy = plant_model::xy_table::XyTable::new(design_params(plant, spec));
     let (a, b) = xy.linear_part();
     let bounds = plant.preset.input_bounds();
     let coulomb = if spec.coulomb_feedforward {
@@ -403,6 +425,7 @@ mod tests {
     use crate::trajectory::{Expect, Trajectory};
     use nalgebra::{Matrix2, Matrix4};
     use plant_model::config::Preset;
+    use plant_model::model::Model;
     use std::path::Path;
 
     fn max_position_gain(t: &GainTable, period_ms: u64) -> f64 {
@@ -517,6 +540,57 @@ mod tests {
             (end[0] - 0.6).abs() < 2e-3 && (end[1] - 0.4).abs() < 2e-3,
             "{end:?}"
         );
+    }
+
+    /// `backlash_inertia`: the design's model is the backlash plant's rigid-body motion in
+    /// contact. A constant input from rest on the plant model with its backlash (the X axis's
+    /// motor side 0.2 of the load mass) against the closed form of the design's axis,
+    /// `x'' = -(v/m) x' + (b/m) u - c/m` with `m = 1.2`: `x(t) = (a0/k)(t - (1 - e^(-kt))/k)`,
+    /// `a0 = (b u - c)/m`, `k = v/m`. The preset's own axis (`m = 1`) misses it by centimetres.
+    #[test]
+    fn backlash_inertia_makes_the_design_model_the_plants_motion_in_contact() {
+        use plant_model::backlash::{BacklashParams, EncoderSide};
+        use plant_model::integrate::rk4_substeps;
+        let (mut plant, mut spec) = xy_spec(DesignKind::Tracker, &[100]);
+        plant.backlash = Some(BacklashParams {
+            joint: 0,
+            width: 5e-4,
+            motor_inertia: 0.2,
+            stiffness: 1e4,
+            damping: 20.0,
+            encoder: EncoderSide::Motor,
+        });
+        assert_eq!(design_params(&plant, &spec), XyParams::TABLE);
+        spec.backlash_inertia = true;
+        let p = design_params(&plant, &spec);
+        let t = XyParams::TABLE;
+        assert!((p.gain_mps2_per_a[0] - t.gain_mps2_per_a[0] / 1.2).abs() < 1e-15);
+        assert!((p.viscous_per_s[0] - t.viscous_per_s[0] / 1.2).abs() < 1e-15);
+        assert!((p.coulomb_mps2[0] - t.coulomb_mps2[0] / 1.2).abs() < 1e-15);
+        // c / b, the feed-forward (32), unchanged; the Y axis is the preset's.
+        let cb = |q: &XyParams| q.coulomb_mps2[0] / q.gain_mps2_per_a[0];
+        assert!((cb(&p) - cb(&t)).abs() < 1e-15);
+        assert_eq!(
+            (p.gain_mps2_per_a[1], p.viscous_per_s[1], p.coulomb_mps2[1]),
+            (t.gain_mps2_per_a[1], t.viscous_per_s[1], t.coulomb_mps2[1])
+        );
+        let plant_model::presets::AnyModel::XyTableBacklash(m) =
+            plant_model::presets::build(&plant)
+        else {
+            panic!("the X-Y table with backlash");
+        };
+        let u = nalgebra::Vector2::new(4.0, 0.0);
+        let (t_end, steps) = (0.5, 2000);
+        let x = rk4_substeps(&m, 0.0, &m.state_from_nominal(&[0.0; 4]), &u, t_end, steps);
+        let closed_form = |q: &XyParams| {
+            let a0 = q.gain_mps2_per_a[0] * u[0] - q.coulomb_mps2[0];
+            let k = q.viscous_per_s[0];
+            a0 / k * (t_end - (1.0 - (-k * t_end).exp()) / k)
+        };
+        let (design, preset) = (closed_form(&p), closed_form(&t));
+        // The load lags the motor by the half dead band (0.25 mm) and the shaft's deflection.
+        assert!((x[0] - design).abs() < 1e-3, "{} vs {design}", x[0]);
+        assert!((x[0] - preset).abs() > 2e-2, "{} vs {preset}", x[0]);
     }
 
     #[test]

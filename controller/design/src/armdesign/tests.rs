@@ -157,6 +157,7 @@ fn vertical(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec) {
         periods_ns: periods_ms.iter().map(|p| p * 1_000_000).collect(),
         substeps: 10,
         coulomb_feedforward: true,
+        backlash_inertia: false,
         input_delay_ns: 0,
         tracker: Weights {
             q: vec![1e4, 1e4, 10.0, 10.0],
@@ -389,6 +390,7 @@ fn ibm_lqg() -> (PlantConfig, DesignSpec) {
         periods_ns: vec![70_000_000],
         substeps: 10,
         coulomb_feedforward: true,
+        backlash_inertia: false,
         input_delay_ns: 0,
         tracker: Weights {
             q: vec![10.0, 1.0, 0.1, 0.1],
