@@ -18,6 +18,7 @@ fn spec() -> (PlantConfig, DesignSpec) {
         periods_ns: vec![10_000_000],
         substeps: 10,
         coulomb_feedforward: true,
+        backlash_inertia: false,
         input_delay_ns: 0,
         gramian_window: 4,
         tracker: Weights {

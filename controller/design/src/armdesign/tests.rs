@@ -157,6 +157,7 @@ fn vertical(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec) {
         periods_ns: periods_ms.iter().map(|p| p * 1_000_000).collect(),
         substeps: 10,
         coulomb_feedforward: true,
+        backlash_inertia: false,
         input_delay_ns: 0,
         gramian_window: 4,
         tracker: Weights {
@@ -390,6 +391,7 @@ fn ibm_lqg() -> (PlantConfig, DesignSpec) {
         periods_ns: vec![70_000_000],
         substeps: 10,
         coulomb_feedforward: true,
+        backlash_inertia: false,
         input_delay_ns: 0,
         gramian_window: 4,
         tracker: Weights {
