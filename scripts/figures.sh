@@ -7,8 +7,13 @@
 #   Figs. 2-8);
 # - the LQG compensator at 70 ms, angles measured and full state, and the nominal input open loop
 #   (LQG chapter, Figs. 5-9);
+# - the X-Y tracker on the time-optimal references of the 5 A and 8 A bounds at 100 ms (Figs. 3.6,
+#   3.7-3.10: below 1 cm);
 # - comparisons: tracker 60 vs 200 ms, tracker vs perturbation controller at 100 ms, LQG angles vs
-#   full state, LQG vs open loop.
+#   full state, LQG vs open loop;
+# - Monte Carlo over 1000 realizations of each LQG scenario (the initial state, system and
+#   measurement noise drawn per realization): the envelope of the tracking error and the
+#   estimation error's sample deviation beside the predictor's.
 #
 # Usage: scripts/figures.sh [OUT_DIR]   (default runs/figures; it is emptied first)
 # The gain tables these configs use (tables/*.rctl) are removed first so that they are designed
@@ -23,7 +28,8 @@ bin=./target/release/controller
 export RUST_LOG=${RUST_LOG:-warn}
 
 if [ "${FIGURES_KEEP_TABLES:-0}" != 1 ]; then
-  rm -f tables/xy-tracker.rctl tables/xy-perturbation.rctl \
+  rm -f tables/xy-tracker.rctl tables/xy-perturbation.rctl tables/xy-tracker-timeopt.rctl \
+    tables/xy-tracker-timeopt-8A.rctl \
     tables/ibm7535-lqg-angles.rctl tables/ibm7535-lqg-full.rctl
 fi
 
@@ -48,6 +54,8 @@ run xy-tracker-200ms configs/xy-tracker-200ms.toml
 run xy-perturbation-100ms configs/xy-perturbation-100ms.toml
 compare compare-tracker-60-200ms xy-tracker-60ms xy-tracker-200ms
 compare compare-tracker-perturbation-100ms xy-tracker-100ms xy-perturbation-100ms
+run xy-tracker-timeopt-100ms configs/xy-tracker-timeopt-100ms.toml
+run xy-tracker-timeopt-8A-100ms configs/xy-tracker-timeopt-8A-100ms.toml
 
 echo "== IBM 7535 time-optimal motion 0 -> 0.975 rad (bang-bang, Pontryagin test)"
 mkdir -p "$out/ibm7535-timeopt"
@@ -66,6 +74,14 @@ run ibm7535-lqg-70ms-open-loop configs/ibm7535-lqg-70ms-open-loop.toml
 compare compare-lqg-angles-full ibm7535-lqg-70ms ibm7535-lqg-70ms-full
 compare compare-lqg-open-loop ibm7535-lqg-70ms ibm7535-lqg-70ms-open-loop
 
+# Monte Carlo: 1000 realizations of each LQG scenario (seed 1, every core).
+for name in ibm7535-lqg-70ms ibm7535-lqg-70ms-full; do
+  echo "== montecarlo $name"
+  "$bin" montecarlo --config "configs/$name.toml" --runs 1000 --out "$out/montecarlo-$name" \
+    > "$out/montecarlo-$name.txt"
+  cat "$out/montecarlo-$name.txt"
+done
+
 # The index: a link to every report, with each run's summary text.
 {
   echo '<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>robotctl: the thesis figures</title>'
@@ -73,7 +89,7 @@ compare compare-lqg-open-loop ibm7535-lqg-70ms ibm7535-lqg-70ms-open-loop
   echo '<h1>The thesis figures, reproduced</h1><p>Made by <code>scripts/figures.sh</code>; what they show against the published figures: <code>docs/figures.md</code>.</p>'
   echo '<h2>Runs</h2><ul>'
   for name in xy-tracker-60ms xy-tracker-100ms xy-tracker-200ms xy-perturbation-100ms \
-    ibm7535-lqg-70ms ibm7535-lqg-70ms-full ibm7535-lqg-70ms-open-loop; do
+    xy-tracker-timeopt-100ms xy-tracker-timeopt-8A-100ms ibm7535-lqg-70ms ibm7535-lqg-70ms-full ibm7535-lqg-70ms-open-loop; do
     echo "<li><a href=\"$name/report/report.html\">$name</a><pre>"
     sed -e 's/&/\&amp;/g' -e 's/</\&lt;/g' "$out/$name.txt"
     echo '</pre></li>'
@@ -84,6 +100,13 @@ compare compare-lqg-open-loop ibm7535-lqg-70ms ibm7535-lqg-70ms-open-loop
     echo "<li><a href=\"$name/compare.html\">$name</a></li>"
   done
   echo '</ul><h2>Time-optimal</h2><ul><li><a href="ibm7535-timeopt/index.html">IBM 7535 bang-bang motion and switching functions</a></li></ul>'
+  echo '<h2>Monte Carlo</h2><ul>'
+  for name in ibm7535-lqg-70ms ibm7535-lqg-70ms-full; do
+    echo "<li>$name<br><img src=\"montecarlo-$name/envelope.png\" style=\"max-width:100%\"><pre>"
+    sed -e 's/&/\&amp;/g' -e 's/</\&lt;/g' "$out/montecarlo-$name.txt"
+    echo '</pre></li>'
+  done
+  echo '</ul>'
   echo '</body></html>'
 } > "$out/index.html"
 echo "figures: $out/index.html"

@@ -34,7 +34,7 @@ fn bench(c: &mut Criterion) {
         progress: None,
     };
     let mut g = c.benchmark_group("montecarlo");
-    g.sample_size(10).measurement_time(Duration::from_secs(40));
+    g.sample_size(10).measurement_time(Duration::from_secs(10));
     g.bench_function(
         "1000 realizations of the IBM 7535 LQG scenario, every core",
         |b| b.iter(|| run(black_box(&cfg), &opts(1000, None)).expect("runs")),
@@ -49,5 +49,11 @@ fn bench(c: &mut Criterion) {
     let _ = std::fs::remove_file(&scratch);
 }
 
-criterion_group!(benches, bench);
+// No plots: criterion's plotters backend needs a system font (it panics with `FontUnavailable`
+// on a machine without one); the estimates are in target/criterion and on stdout.
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots();
+    targets = bench
+}
 criterion_main!(benches);

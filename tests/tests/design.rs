@@ -549,7 +549,11 @@ fn montecarlo_of_the_lqg_scenario_sets_the_sample_covariance_beside_the_predicto
             if l.starts_with('[') {
                 *in_noise = l.trim() == "[plant.noise]";
             }
-            Some((!*in_noise).then(|| format!("{l}\n")).unwrap_or_default())
+            Some(if *in_noise {
+                String::new()
+            } else {
+                format!("{l}\n")
+            })
         })
         .collect();
     let quiet_cfg = write(&scratch_dir(&instance), "quiet.toml", &quiet);

@@ -69,5 +69,11 @@ fn bench(c: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, bench);
+// No plots: criterion's plotters backend needs a system font (it panics with `FontUnavailable`
+// on a machine without one); the estimates are in target/criterion and on stdout.
+criterion_group! {
+    name = benches;
+    config = Criterion::default().without_plots();
+    targets = bench
+}
 criterion_main!(benches);
