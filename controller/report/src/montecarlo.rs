@@ -40,7 +40,7 @@ pub struct Sampled {
 }
 
 /// Mean, standard deviation and percentiles of one quantity over the realizations.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Spread {
     pub mean: f64,
     pub sd: f64,
@@ -183,20 +183,8 @@ impl Sampled {
                     p5: Vec::with_capacity(rows),
                     p50: Vec::with_capacity(rows),
                     p95: Vec::with_capacity(rows),
-                    at_end: Spread {
-                        mean: 0.0,
-                        sd: 0.0,
-                        p5: 0.0,
-                        p50: 0.0,
-                        p95: 0.0,
-                    },
-                    max_abs_over_motion: Spread {
-                        mean: 0.0,
-                        sd: 0.0,
-                        p5: 0.0,
-                        p50: 0.0,
-                        p95: 0.0,
-                    },
+                    at_end: Spread::default(),
+                    max_abs_over_motion: Spread::default(),
                 };
                 for i in 0..rows {
                     for (c, r) in column.iter_mut().zip(&self.runs) {
