@@ -9,6 +9,9 @@
 #   (LQG chapter, Figs. 5-9);
 # - the X-Y tracker on the time-optimal references of the 5 A and 8 A bounds at 100 ms (Figs. 3.6,
 #   3.7-3.10: below 1 cm);
+# - the realizable X-Y scenarios at 60, 100 and 200 ms (Figs. 3.3-3.5: the plant is the design's
+#   model), over the bus with the plant process recording the true state every 10 ms between the
+#   samples, and their comparison 60 vs 200 ms;
 # - comparisons: tracker 60 vs 200 ms, tracker vs perturbation controller at 100 ms, LQG angles vs
 #   full state, LQG vs open loop;
 # - Monte Carlo over 1000 realizations of each LQG scenario (the initial state, system and
@@ -29,7 +32,8 @@ export RUST_LOG=${RUST_LOG:-warn}
 
 if [ "${FIGURES_KEEP_TABLES:-0}" != 1 ]; then
   rm -f tables/xy-tracker.rctl tables/xy-perturbation.rctl tables/xy-tracker-timeopt.rctl \
-    tables/xy-tracker-timeopt-8A.rctl \
+    tables/xy-tracker-timeopt-8A.rctl tables/xy-tracker-realizable-60ms.rctl \
+    tables/xy-tracker-realizable-100ms.rctl tables/xy-tracker-realizable-200ms.rctl \
     tables/ibm7535-lqg-angles.rctl tables/ibm7535-lqg-full.rctl
 fi
 
@@ -38,6 +42,16 @@ run() {
   local name=$1 config=$2
   echo "== $name ($config)"
   "$bin" launch --config "$config" --in-process --instance "fig-$name-$$" --out "$out/$name" \
+    > "$out/$name.txt"
+  cat "$out/$name.txt"
+  "$bin" report "$out/$name" > /dev/null
+}
+# One scenario over the bus with its plant process (lock-step): what only the plant publishes,
+# the true state between the samples, reaches the run directory.
+run_pair() {
+  local name=$1 config=$2
+  echo "== $name ($config, with the plant process)"
+  "$bin" launch --config "$config" --instance "fig-$name-$$" --out "$out/$name" \
     > "$out/$name.txt"
   cat "$out/$name.txt"
   "$bin" report "$out/$name" > /dev/null
@@ -56,6 +70,10 @@ compare compare-tracker-60-200ms xy-tracker-60ms xy-tracker-200ms
 compare compare-tracker-perturbation-100ms xy-tracker-100ms xy-perturbation-100ms
 run xy-tracker-timeopt-100ms configs/xy-tracker-timeopt-100ms.toml
 run xy-tracker-timeopt-8A-100ms configs/xy-tracker-timeopt-8A-100ms.toml
+for t in 60 100 200; do
+  run_pair "xy-tracker-realizable-${t}ms" "configs/xy-tracker-realizable-${t}ms.toml"
+done
+compare compare-realizable-60-200ms xy-tracker-realizable-60ms xy-tracker-realizable-200ms
 
 echo "== IBM 7535 time-optimal motion 0 -> 0.975 rad (bang-bang, Pontryagin test)"
 mkdir -p "$out/ibm7535-timeopt"
@@ -89,14 +107,15 @@ done
   echo '<h1>The thesis figures, reproduced</h1><p>Made by <code>scripts/figures.sh</code>; what they show against the published figures: <code>docs/figures.md</code>.</p>'
   echo '<h2>Runs</h2><ul>'
   for name in xy-tracker-60ms xy-tracker-100ms xy-tracker-200ms xy-perturbation-100ms \
-    xy-tracker-timeopt-100ms xy-tracker-timeopt-8A-100ms ibm7535-lqg-70ms ibm7535-lqg-70ms-full ibm7535-lqg-70ms-open-loop; do
+    xy-tracker-timeopt-100ms xy-tracker-timeopt-8A-100ms xy-tracker-realizable-60ms \
+    xy-tracker-realizable-100ms xy-tracker-realizable-200ms ibm7535-lqg-70ms ibm7535-lqg-70ms-full ibm7535-lqg-70ms-open-loop; do
     echo "<li><a href=\"$name/report/report.html\">$name</a><pre>"
     sed -e 's/&/\&amp;/g' -e 's/</\&lt;/g' "$out/$name.txt"
     echo '</pre></li>'
   done
   echo '</ul><h2>Comparisons</h2><ul>'
-  for name in compare-tracker-60-200ms compare-tracker-perturbation-100ms compare-lqg-angles-full \
-    compare-lqg-open-loop; do
+  for name in compare-tracker-60-200ms compare-tracker-perturbation-100ms \
+    compare-realizable-60-200ms compare-lqg-angles-full compare-lqg-open-loop; do
     echo "<li><a href=\"$name/compare.html\">$name</a></li>"
   done
   echo '</ul><h2>Time-optimal</h2><ul><li><a href="ibm7535-timeopt/index.html">IBM 7535 bang-bang motion and switching functions</a></li></ul>'

@@ -11,6 +11,8 @@
 //! | `config.toml` | at the start | a copy of the config the run used |
 //! | `gain_table.rctl` | at the start | a copy of the gain table it ran with (table schedules) |
 //! | `trace.csv`, `trace.bin` | streamed during the run | the trace ([`runtime::trace`]), while recording is on |
+//! | `truth.csv` | streamed during the run | the plant's true state between the samples ([`runtime::truth`]), where `[plant] true_state_every` asks for it |
+//! | `reference.csv` | at the start | with `truth.csv`: the design's continuous reference `x_r(t)` on the table's final time (the trajectory file format), for the deviation over t ([`report::intersample`]) |
 //! | `histograms.json` | at the end | the telemetry histograms ([`runtime::telemetry::HistogramsFile`]) |
 //! | `summary.json` | at the end | [`Summary`], with the table's hashes |
 //!
@@ -57,6 +59,8 @@ pub enum LaunchError {
     ForceLoop(#[from] crate::forceloop::ForceLoopSetupError),
     #[error(transparent)]
     Loop(#[from] LoopError),
+    #[error("the true state between the samples: {0}")]
+    Truth(#[from] runtime::truth::TruthError),
     #[error("in-process plant: {0}")]
     InProcess(plant_sim::process::PlantError),
     /// The plant's model or noise cannot be built from the config (the plant process would
@@ -246,6 +250,11 @@ impl RunDir {
         cfg: &PairConfig,
         table: Option<(&Path, &gain_table::GainTable)>,
     ) -> Result<(Self, Option<GainTableRef>), LaunchError> {
+        // With the true state between the samples: the reference it is held against.
+        let reference = cfg
+            .plant
+            .true_state_every_ns
+            .and_then(|_| continuous_reference(cfg, table.map(|(_, t)| t)));
         let show = path.display();
         let created: Vec<PathBuf> = path
             .ancestors()
@@ -262,6 +271,13 @@ impl RunDir {
                 .map_err(io(format!("cannot read the config {}", cfg.path.display())))?;
             write_atomically(&path.join("config.toml"), &text)
                 .map_err(io(format!("cannot copy the config into {show}")))?;
+            if let Some(r) = &reference {
+                write_atomically(
+                    &path.join(report::intersample::REFERENCE_FILE),
+                    r.to_csv().as_bytes(),
+                )
+                .map_err(io(format!("cannot write the reference into {show}")))?;
+            }
             let Some((file, t)) = table else {
                 return Ok(None);
             };
@@ -300,6 +316,8 @@ impl RunDir {
             GAIN_TABLE_COPY,
             runtime::trace::CSV_FILE,
             runtime::trace::BIN_FILE,
+            runtime::truth::TRUTH_FILE,
+            report::intersample::REFERENCE_FILE,
         ] {
             let _ = std::fs::remove_file(self.path.join(f));
         }
@@ -307,6 +325,32 @@ impl RunDir {
             if std::fs::remove_dir(d).is_err() {
                 break;
             }
+        }
+    }
+}
+
+/// The design's continuous reference `x_r(t)` as the table's intervals saw it: time-scaled to
+/// the table's final time (section 3.3). `None` for a design that makes its own reference or
+/// a run without a table.
+fn continuous_reference(
+    cfg: &PairConfig,
+    table: Option<&gain_table::GainTable>,
+) -> Option<design::trajectory::Trajectory> {
+    let spec = cfg.design.as_ref()?;
+    if matches!(spec.trajectory, design::spec::TrajectorySpec::Designed) {
+        return None;
+    }
+    let t_final_s = table?.header.t_final_ns as f64 * 1e-9;
+    match design::spec::reference(&cfg.plant, spec) {
+        Ok(r) if t_final_s > 0.0 && (r.duration_s() - t_final_s).abs() > 1e-12 => {
+            Some(r.time_scaled(t_final_s))
+        }
+        Ok(r) => Some(r),
+        Err(e) => {
+            tracing::warn!(
+                "no reference.csv: the design's reference cannot be read again ({e}); the true state between the samples is recorded without its deviation"
+            );
+            None
         }
     }
 }
@@ -536,7 +580,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
         swaps: c.swaps.clone(),
         stay: opts.stay,
     };
-    let ran = run_sized(cfg, opts, ticker, settings, mode);
+    let ran = run_sized(cfg, opts, ticker, settings, mode, &out_dir);
     let (mut summary, ending, telemetry) = match ran {
         Ok(r) => r,
         Err(e) => {
@@ -567,6 +611,7 @@ fn run_sized<const NX: usize, const NU: usize>(
     ticker: Ticker<NX, NU>,
     settings: LoopSettings,
     mode: &str,
+    out_dir: &Path,
 ) -> Result<(Summary, Ending, runtime::telemetry::Telemetry), LaunchError> {
     if opts.in_process {
         let mut plant = plant_sim::process::stepper(&cfg.plant).map_err(LaunchError::InProcess)?;
@@ -584,6 +629,11 @@ fn run_sized<const NX: usize, const NU: usize>(
             "lockstep",
         );
         summary.transport = "in-process".to_string();
+        if cfg.plant.true_state_every_ns.is_some() {
+            summary.warnings.push(
+                "[plant] true_state_every: an in-process run records no true state between the samples (truth.csv comes over the bus from the plant process; launch without --in-process)".to_string(),
+            );
+        }
         let ending = match summary.outcome {
             Outcome::ApproachTimedOut => Ending::ApproachTimedOut,
             Outcome::Tripped => Ending::Tripped,
@@ -614,7 +664,7 @@ fn run_sized<const NX: usize, const NU: usize>(
             .join()
             .map_err(|_| LaunchError::SupervisorPanicked)?
     });
-    let (report, ending, plant_exit) = supervised?;
+    let (report, ending, plant_exit, truth) = supervised?;
 
     let mut summary = Summary::new(
         &report,
@@ -623,6 +673,16 @@ fn run_sized<const NX: usize, const NU: usize>(
         cfg.plant.preset.name(),
         mode,
     );
+    if let (Some(every_ns), Some(truth)) = (cfg.plant.true_state_every_ns, truth) {
+        match truth {
+            Ok(stats) => {
+                summary.inter_sample = Some(inter_sample(out_dir, every_ns, stats, &mut summary))
+            }
+            Err(e) => summary
+                .errors
+                .push(format!("the true state between the samples stopped: {e}")),
+        }
+    }
     if let Some(status) = plant_exit {
         summary.errors.push(format!(
             "the plant process exited during the run ({status})"
@@ -639,6 +699,50 @@ fn run_sized<const NX: usize, const NU: usize>(
         (None, _) => Ending::Completed,
     };
     Ok((summary, ending, report.telemetry))
+}
+
+/// The summary of `truth.csv`: what the collector wrote and, with `reference.csv`, the
+/// deviation over t against the samples' (read back from the run directory, after the run).
+fn inter_sample(
+    dir: &Path,
+    every_ns: u64,
+    stats: runtime::truth::TruthStats,
+    summary: &mut Summary,
+) -> report::summary::InterSample {
+    let reference_path = dir.join(report::intersample::REFERENCE_FILE);
+    let deviation = (|| -> Result<_, String> {
+        if !reference_path.exists() {
+            return Ok(None);
+        }
+        let trace = runtime::trace::read_run_trace(dir).map_err(|e| e.to_string())?;
+        let truth = runtime::truth::read_run_truth(dir).map_err(|e| e.to_string())?;
+        let reference = design::trajectory::Trajectory::read_file(
+            &reference_path,
+            &design::trajectory::Expect {
+                model: Some(summary.model.clone()),
+                n_states: trace.nx,
+                n_inputs: trace.nu,
+                ..Default::default()
+            },
+        )
+        .map_err(|e| e.to_string())?;
+        let t0_ns = trace.run_rows().next().map_or(0, |r| r.plant_time_ns);
+        Ok(truth.and_then(|t| report::intersample::deviation(&t, &reference, &trace, t0_ns)))
+    })();
+    let deviation = deviation.unwrap_or_else(|e| {
+        summary
+            .errors
+            .push(format!("no deviation between the samples: {e}"));
+        None
+    });
+    report::summary::InterSample {
+        every_s: every_ns as f64 * 1e-9,
+        file: runtime::truth::TRUTH_FILE.to_string(),
+        points: stats.points,
+        batches_lost: stats.batches_lost,
+        points_dropped: stats.points_dropped,
+        deviation,
+    }
 }
 
 /// What the contact figures need (computed by the collector, row by row): the preload of a
@@ -751,12 +855,21 @@ fn previous_plant_signalled(signal: i32) -> LaunchError {
 /// How long the plant gets to exit after SIGTERM before it is killed.
 const PLANT_STOP_GRACE: Duration = Duration::from_secs(5);
 
+/// What a supervised run gives: the loop's report, the signal that stopped it, the plant's exit
+/// status if it exited during the run, and what the true-state collector wrote.
+type Supervised<const NX: usize, const NU: usize> = (
+    runtime::rt::LoopReport<NX, NU>,
+    Option<i32>,
+    Option<String>,
+    Option<Result<runtime::truth::TruthStats, runtime::truth::TruthError>>,
+);
+
 async fn supervise<const NX: usize, const NU: usize>(
     cfg: &PairConfig,
     opts: &LaunchOptions,
     ticker: Ticker<NX, NU>,
     settings: LoopSettings,
-) -> Result<(runtime::rt::LoopReport<NX, NU>, Option<i32>, Option<String>), LaunchError> {
+) -> Result<Supervised<NX, NU>, LaunchError> {
     use tokio::signal::unix::{SignalKind, signal};
     let mut sigint = signal(SignalKind::interrupt()).map_err(io("cannot watch SIGINT"))?;
     let mut sigterm = signal(SignalKind::terminate()).map_err(io("cannot watch SIGTERM"))?;
@@ -806,6 +919,17 @@ async fn supervise<const NX: usize, const NU: usize>(
             tracing::info!(pid = child.id(), bin = %bin.display(), "plant started");
             Some(child)
         }
+    };
+
+    // The true state between the samples, subscribed before the loop's first tick (the plant
+    // integrates nothing before its first command).
+    let truth = match cfg.plant.true_state_every_ns {
+        Some(_) => Some(runtime::truth::TruthCollector::start(
+            &opts.instance,
+            &out_dir_of(&settings),
+            cfg.plant.n_plant_states(),
+        )?),
+        None => None,
     };
 
     // The rings to the loop (the socket was bound before the plant started).
@@ -895,6 +1019,8 @@ async fn supervise<const NX: usize, const NU: usize>(
     if let Some(c) = child.as_mut() {
         stop_child(c).await;
     }
+    // The plant has stopped: the collector's last drain has all it published.
+    let truth = truth.map(runtime::truth::TruthCollector::finish);
     // The loop's node is gone with its thread; the plant's with its process (`launch`): the
     // guard removes the instance's iceoryx2 domain when this process is the last one out.
     let report = match (joined.map_err(|_| LaunchError::LoopPanicked)?, &ended) {
@@ -916,13 +1042,21 @@ async fn supervise<const NX: usize, const NU: usize>(
     };
     // The run is summarised whatever ended it: a plant that exited is in the summary.
     match ended {
-        Ended::PlantExited(status) => Ok((report, None, Some(status))),
+        Ended::PlantExited(status) => Ok((report, None, Some(status), truth)),
         Ended::Signal(sig) => {
             tracing::info!(signal = sig, "stopped on signal");
-            Ok((report, Some(sig), None))
+            Ok((report, Some(sig), None, truth))
         }
-        Ended::Loop => Ok((report, None, None)),
+        Ended::Loop => Ok((report, None, None, truth)),
     }
+}
+
+/// The run directory the loop's trace goes to (the launch's `--out`).
+fn out_dir_of(settings: &LoopSettings) -> PathBuf {
+    settings
+        .trace_out
+        .as_ref()
+        .map_or_else(|| PathBuf::from("."), |t| t.dir.clone())
 }
 
 /// Log the daemon's state changes that no request caused (arrived at the start, end of the

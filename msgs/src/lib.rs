@@ -36,6 +36,12 @@ pub const TOPIC_STEP: &str = "step";
 pub const TOPIC_STEP_REQUEST_EVENT: &str = "step_request_event";
 /// Topic of the event the plant raises after answering a step request (lock-step mode).
 pub const TOPIC_STEP_RESPONSE_EVENT: &str = "step_response_event";
+/// Topic of [`TrueStateBatch`] publish-subscribe: the plant's true state between the samples
+/// (both modes, where `[plant] true_state_every` asks for it).
+pub const TOPIC_TRUTH: &str = "truth";
+
+/// Points of the true state one [`TrueStateBatch`] carries.
+pub const TRUTH_POINTS: usize = 32;
 
 /// Named bits of [`PlantSample::flags`].
 pub mod sample_flags {
@@ -131,6 +137,30 @@ pub struct PlantSample {
     pub flags: u32,
 }
 
+/// The plant's true state at instants between the samples (every `[plant] true_state_every` of
+/// plant time, at the end of the first integration step that reaches each multiple), published by
+/// the plant after the step or sample that completed them, for logging only: the controller's
+/// collector writes them into the run directory, the loop never reads them.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("robotctl.msgs.TrueStateBatch.v1")]
+pub struct TrueStateBatch {
+    /// Sequence number, incremented by one for every published batch, from 0 (a gap is a
+    /// batch the subscriber's buffer lost).
+    pub seq: u64,
+    /// Plant time of each point in ns (the first `n_points`).
+    pub plant_time_ns: [u64; TRUTH_POINTS],
+    /// The true state of each point (the first `n_states` entries of the first `n_points`).
+    pub true_state: [[f64; MAX_STATES]; TRUTH_POINTS],
+    /// Points the plant could not record since the previous batch because this one was full
+    /// (an integration interval longer than `TRUTH_POINTS` resolutions).
+    pub dropped_points: u64,
+    /// Live number of points.
+    pub n_points: u32,
+    /// Live number of states per point.
+    pub n_states: u32,
+}
+
 /// One actuator command, published by the controller.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -208,6 +238,17 @@ const _: () = assert!(size_of::<ActuatorCommand>() == 96);
 const _: () = assert!(align_of::<ActuatorCommand>() == align_of::<u64>());
 const _: () =
     assert!(core::mem::offset_of!(ActuatorCommand, n_inputs) == 7 * U64 + MAX_INPUTS * F64);
+
+const _: () = assert!(
+    size_of::<TrueStateBatch>()
+        == U64 // seq
+            + TRUTH_POINTS * U64 // plant_time_ns
+            + TRUTH_POINTS * MAX_STATES * F64 // true_state
+            + U64 // dropped_points
+            + 2 * U32 // n_points, n_states
+);
+const _: () = assert!(size_of::<TrueStateBatch>() == 2328);
+const _: () = assert!(align_of::<TrueStateBatch>() == align_of::<u64>());
 
 const _: () = assert!(
     size_of::<StepRequest>() == size_of::<ActuatorCommand>() + 2 * U64 // command, interval_ns, input_delay_ns

@@ -9,11 +9,12 @@ use crate::error::PlantError;
 use crate::hw::HwStats;
 use bus::clock::monotonic_ns;
 use msgs::{
-    ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, StepRequest, sample_flags,
+    ActuatorCommand, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PlantSample, StepRequest, TRUTH_POINTS,
+    TrueStateBatch, sample_flags,
 };
 use nalgebra::SVector;
 use plant_model::config::{NoiseConfig, PlantConfig, SensorConfig};
-use plant_model::integrate::{rk4_max_step, rk4_substeps_with};
+use plant_model::integrate::{max_step_count, rk4_substeps_with};
 use plant_model::model::Model;
 use plant_model::noise::{self, CovarianceError, Gaussian};
 use rand_chacha::ChaCha8Rng;
@@ -125,6 +126,95 @@ impl<const NX: usize, const NY: usize> NoiseState<NX, NY> {
     }
 }
 
+/// The true state between the samples (`[plant] true_state_every`): a point at the end of the
+/// first integration step that reaches each multiple of the resolution, gathered into the
+/// batch the step loop publishes ([`PlantState::take_truth`]). Fixed-size: a full batch counts
+/// the points it had no room for.
+pub(crate) struct TruthRecorder {
+    every_ns: u64,
+    /// The next multiple of `every_ns` to record, plant time ns.
+    next_ns: u64,
+    batch: TrueStateBatch,
+}
+
+impl TruthRecorder {
+    pub(crate) fn new(every_ns: u64) -> Self {
+        // The state at plant time 0 is the initial one (the first sample's): the first point
+        // is a resolution later.
+        let every_ns = every_ns.max(1);
+        Self {
+            every_ns,
+            next_ns: every_ns,
+            batch: TrueStateBatch::default(),
+        }
+    }
+
+    /// The state `x` at plant time `t_ns`, the end of an integration step.
+    fn offer<const NX: usize>(&mut self, t_ns: u64, x: &SVector<f64, NX>) {
+        if t_ns < self.next_ns {
+            return;
+        }
+        let b = &mut self.batch;
+        let i = b.n_points as usize;
+        if i < TRUTH_POINTS {
+            b.plant_time_ns[i] = t_ns;
+            b.true_state[i][..NX].copy_from_slice(x.as_slice());
+            b.n_points += 1;
+            b.n_states = NX as u32;
+        } else {
+            b.dropped_points += 1;
+        }
+        // The next multiple strictly after `t_ns` (a step longer than the resolution records
+        // once).
+        self.next_ns = (t_ns / self.every_ns + 1) * self.every_ns;
+    }
+
+    /// The time stands still (the brakes hold): nothing is integrated, the next point is the
+    /// first multiple after the standstill.
+    fn skip_to(&mut self, t_ns: u64) {
+        if t_ns >= self.next_ns {
+            self.next_ns = (t_ns / self.every_ns + 1) * self.every_ns;
+        }
+    }
+
+    /// The batch gathered since the last one, if it has a point or a dropped one; the next
+    /// batch starts empty with the next sequence number.
+    fn take(&mut self) -> Option<TrueStateBatch> {
+        let b = &mut self.batch;
+        if b.n_points == 0 && b.dropped_points == 0 {
+            return None;
+        }
+        let out = *b;
+        let seq = b.seq + 1;
+        *b = TrueStateBatch {
+            seq,
+            ..TrueStateBatch::default()
+        };
+        Some(out)
+    }
+}
+
+/// The RK4 sub-step callback of an interval from `t0_ns` in steps of `h_s`: the system noise's
+/// increment, then the point the recorder wants at the step's end.
+fn after_substep<'a, const NX: usize, const NY: usize>(
+    noise: &'a mut NoiseState<NX, NY>,
+    truth: &'a mut Option<TruthRecorder>,
+    t0_ns: u64,
+    interval_ns: u64,
+    substeps: u32,
+) -> impl FnMut(f64, &mut SVector<f64, NX>) + 'a {
+    let mut i: u64 = 0;
+    move |h, x| {
+        noise.add_system(h, x);
+        i += 1;
+        if let Some(rec) = truth.as_mut() {
+            // The step's end on the integer grid of the interval (no rounding drift).
+            let t_ns = t0_ns + interval_ns * i / u64::from(substeps.max(1));
+            rec.offer(t_ns, x);
+        }
+    }
+}
+
 /// A latched drive fault: cleared only by a command flagged `RESET`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum Fault<const NU: usize> {
@@ -166,6 +256,8 @@ pub(crate) struct PlantState<const NX: usize, const NU: usize, const NY: usize> 
     pub(crate) sensors: SensorConfig,
     /// Test fault injection: the plant time of the sample to carry a NaN output (once).
     pub(crate) inject_nan_at_ns: Option<u64>,
+    /// The true state between the samples, where the config asks for it.
+    pub(crate) truth: Option<TruthRecorder>,
 }
 
 impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
@@ -193,6 +285,7 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
             stats: PlantStats::default(),
             noise,
             sensors: cfg.sensors,
+            truth: cfg.true_state_every_ns.map(TruthRecorder::new),
         })
     }
 
@@ -226,7 +319,6 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
     fn integrate<M: Model<NX, NU, NY>>(&mut self, model: &M, interval_ns: u64, substeps: u32) {
         if !self.brake && interval_ns > 0 {
             let t0_s = self.t_ns as f64 * 1e-9;
-            let noise = &mut self.noise;
             self.x = rk4_substeps_with(
                 model,
                 t0_s,
@@ -234,10 +326,23 @@ impl<const NX: usize, const NU: usize, const NY: usize> PlantState<NX, NU, NY> {
                 &self.u,
                 interval_ns as f64 * 1e-9,
                 substeps,
-                |h, x| noise.add_system(h, x),
+                after_substep(
+                    &mut self.noise,
+                    &mut self.truth,
+                    self.t_ns,
+                    interval_ns,
+                    substeps,
+                ),
             );
+        } else if let Some(rec) = self.truth.as_mut() {
+            rec.skip_to(self.t_ns + interval_ns);
         }
         self.t_ns += interval_ns;
+    }
+
+    /// The true-state points gathered since the last call, for the step loop to publish.
+    pub(crate) fn take_truth(&mut self) -> Option<TrueStateBatch> {
+        self.truth.as_mut().and_then(TruthRecorder::take)
     }
 
     /// What the sensors give: the outputs with measurement noise, quantized as configured.
@@ -459,27 +564,35 @@ pub(crate) fn advance<const NX: usize, const NU: usize, const NY: usize, M: Mode
     if t_ns <= st.t_ns {
         return;
     }
-    if st.brake {
+    let braked = |st: &mut PlantState<NX, NU, NY>| {
+        if let Some(rec) = st.truth.as_mut() {
+            rec.skip_to(t_ns);
+        }
         st.t_ns = t_ns;
+    };
+    if st.brake {
+        braked(st);
         return;
     }
     st.stop_input(model);
     if st.brake {
         // The controlled stop has just ended: the brakes hold the state it reached (not one
         // more step integrated with the brakes on).
-        st.t_ns = t_ns;
+        braked(st);
         return;
     }
-    let dt_s = (t_ns - st.t_ns) as f64 * 1e-9;
-    let noise = &mut st.noise;
-    st.x = rk4_max_step(
+    let interval_ns = t_ns - st.t_ns;
+    let dt_s = interval_ns as f64 * 1e-9;
+    // `rk4_max_step`'s steps, counted here for the step ends' plant times.
+    let n = max_step_count(dt_s, max_step_s);
+    st.x = rk4_substeps_with(
         model,
         st.t_ns as f64 * 1e-9,
         &st.x,
         &st.u,
         dt_s,
-        max_step_s,
-        |h, x| noise.add_system(h, x),
+        n,
+        after_substep(&mut st.noise, &mut st.truth, st.t_ns, interval_ns, n),
     );
     st.t_ns = t_ns;
 }
@@ -787,5 +900,129 @@ mod tests {
         // Without Sigma0 the plant starts at x0 exactly.
         let mut plain = NoiseState::<2, 2>::new(None, 2).unwrap();
         assert_eq!(plain.initial_state(&x0).unwrap(), x0.to_vec());
+    }
+
+    /// The state of `DoubleIntegrator` from `x0` under `u` after `t` (exact: RK4 integrates the
+    /// quadratic without error).
+    fn parabola(x0: &[f64], u: [f64; 2], t: f64) -> [f64; 4] {
+        [
+            x0[0] + x0[2] * t + 0.5 * u[0] * t * t,
+            x0[1] + x0[3] * t + 0.5 * u[1] * t * t,
+            x0[2] + u[0] * t,
+            x0[3] + u[1] * t,
+        ]
+    }
+
+    fn recording(every_ns: u64) -> (PlantConfig, PlantState<4, 2, 4>) {
+        let mut cfg = PlantConfig::preset_defaults(Preset::XyTable, vec![0.1, -0.2, 0.3, 0.4]);
+        cfg.true_state_every_ns = Some(every_ns);
+        let st = PlantState::<4, 2, 4>::new(&DoubleIntegrator, &cfg).unwrap();
+        (cfg, st)
+    }
+
+    #[test]
+    fn a_lock_step_interval_records_the_true_state_at_each_multiple_of_the_resolution() {
+        let m = DoubleIntegrator;
+        let (cfg, mut st) = recording(10_000_000);
+        let u = [2.0, -1.0];
+        // The enabling request (interval 0) records nothing: the drive stood still.
+        st.step(
+            &m,
+            &StepRequest {
+                command: cmd(0, 10, u, command_flags::RESET),
+                interval_ns: 0,
+                input_delay_ns: 0,
+            },
+            200,
+        );
+        assert_eq!(st.take_truth(), None);
+        let s = st.step(
+            &m,
+            &StepRequest {
+                command: cmd(1, 20, u, 0),
+                interval_ns: 100_000_000,
+                input_delay_ns: 0,
+            },
+            200,
+        );
+        let b = st.take_truth().expect("a batch");
+        assert_eq!(
+            (b.seq, b.n_points, b.n_states, b.dropped_points),
+            (0, 10, 4, 0)
+        );
+        for p in 0..10 {
+            let t_ns = (p as u64 + 1) * 10_000_000;
+            assert_eq!(b.plant_time_ns[p], t_ns);
+            let want = parabola(&cfg.x0, u, t_ns as f64 * 1e-9);
+            for (i, w) in want.iter().enumerate() {
+                let got = b.true_state[p][i];
+                assert!((got - w).abs() < 1e-12, "point {p} state {i}: {got} vs {w}");
+            }
+        }
+        // The point at the interval's end is the sample's own state, to the bit.
+        assert_eq!(b.true_state[9][..4], s.true_state[..4]);
+        // Taken: the next batch starts empty, with the next sequence number.
+        assert_eq!(st.take_truth(), None);
+        st.step(
+            &m,
+            &StepRequest {
+                command: cmd(2, 30, u, 0),
+                interval_ns: 10_000_000,
+                input_delay_ns: 0,
+            },
+            20,
+        );
+        let b = st.take_truth().unwrap();
+        assert_eq!((b.seq, b.n_points, b.plant_time_ns[0]), (1, 1, 110_000_000));
+    }
+
+    #[test]
+    fn an_interval_longer_than_a_batch_counts_the_points_it_has_no_room_for() {
+        let m = DoubleIntegrator;
+        let (_, mut st) = recording(10_000_000);
+        st.step(
+            &m,
+            &StepRequest {
+                command: cmd(0, 10, [1.0, 1.0], command_flags::RESET),
+                interval_ns: 1_000_000_000,
+                input_delay_ns: 0,
+            },
+            1000,
+        );
+        let b = st.take_truth().unwrap();
+        assert_eq!(b.n_points as usize, TRUTH_POINTS);
+        assert_eq!(b.dropped_points, 100 - TRUTH_POINTS as u64);
+        assert_eq!(
+            b.plant_time_ns[TRUTH_POINTS - 1],
+            TRUTH_POINTS as u64 * 10_000_000
+        );
+    }
+
+    #[test]
+    fn a_real_time_plant_records_at_the_first_step_end_past_each_multiple_and_not_while_braked() {
+        let m = DoubleIntegrator;
+        let (cfg, mut st) = recording(10_000_000);
+        // Braked (no command yet): time passes, nothing is integrated or recorded.
+        advance(&m, &mut st, 25_000_000, 1e-3);
+        assert_eq!(st.take_truth(), None);
+        let u = [0.5, 0.25];
+        st.apply(&m, &cmd(0, 10, u, command_flags::RESET), 10);
+        // From 25 ms to 61.5 ms in steps of at most 1 ms: 37 equal steps of 0.986 ms; the
+        // multiples 30, 40, 50 and 60 ms are each recorded at the first step end past them.
+        advance(&m, &mut st, 61_500_000, 1e-3);
+        let b = st.take_truth().unwrap();
+        assert_eq!(b.n_points, 4);
+        let h_ns = 36_500_000.0 / 37.0;
+        for (p, multiple) in [30e6, 40e6, 50e6, 60e6].iter().enumerate() {
+            let t = b.plant_time_ns[p] as f64;
+            assert!(
+                t >= *multiple && t < multiple + h_ns + 1.0,
+                "point {p} at {t} ns for the multiple {multiple}"
+            );
+            let want = parabola(&cfg.x0, u, (t - 25e6) * 1e-9);
+            for (i, w) in want.iter().enumerate() {
+                assert!((b.true_state[p][i] - w).abs() < 1e-9, "{p} {i}");
+            }
+        }
     }
 }

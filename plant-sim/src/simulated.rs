@@ -6,7 +6,7 @@
 use crate::drive::{PlantState, PlantStats, advance};
 use crate::error::PlantError;
 use crate::step_loop::{Arrival, GridStep, SampleAt, Source, Stepper};
-use msgs::{ActuatorCommand, PlantSample, StepRequest};
+use msgs::{ActuatorCommand, PlantSample, StepRequest, TrueStateBatch};
 use plant_model::config::PlantConfig;
 use plant_model::model::Model;
 
@@ -106,6 +106,14 @@ impl<M: Model<NX, NU, NY>, const NX: usize, const NU: usize, const NY: usize> So
     fn missed_samples(&mut self, n: u64) {
         self.st.stats.missed_samples = n;
     }
+
+    fn records_truth(&self) -> bool {
+        self.st.truth.is_some()
+    }
+
+    fn truth(&mut self) -> Option<TrueStateBatch> {
+        self.st.take_truth()
+    }
 }
 
 impl<M: Model<NX, NU, NY> + Send, const NX: usize, const NU: usize, const NY: usize> Stepper
@@ -113,6 +121,14 @@ impl<M: Model<NX, NU, NY> + Send, const NX: usize, const NU: usize, const NY: us
 {
     fn step(&mut self, req: &StepRequest) -> PlantSample {
         self.st.step(&self.model, req, self.substeps)
+    }
+
+    fn records_truth(&self) -> bool {
+        self.st.truth.is_some()
+    }
+
+    fn truth(&mut self) -> Option<TrueStateBatch> {
+        self.st.take_truth()
     }
 
     fn stats(&self) -> PlantStats {

@@ -35,7 +35,7 @@ use bus::Port;
 use bus::clock::{monotonic_ns, ns_to_timespec};
 use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::service::port_factory::server::ServerCreateError;
-use msgs::{ActuatorCommand, PlantSample, StepRequest};
+use msgs::{ActuatorCommand, PlantSample, StepRequest, TrueStateBatch};
 use nix::errno::Errno;
 use nix::sys::epoll::{Epoll, EpollCreateFlags, EpollEvent, EpollFlags};
 use nix::sys::timerfd::{ClockId, Expiration, TimerFd, TimerFlags, TimerSetTimeFlags};
@@ -123,6 +123,16 @@ pub(crate) trait Source {
     fn readable(&mut self) -> Result<Option<PlantSample>, PlantError> {
         Ok(None)
     }
+    /// The source records its true state between the samples (`[plant] true_state_every`):
+    /// the loop makes the true-state publisher. Asked once, before the first step.
+    fn records_truth(&self) -> bool {
+        false
+    }
+    /// The true-state points recorded since the last call, published by the loop after each
+    /// pass (no allocation: a fixed-size batch).
+    fn truth(&mut self) -> Option<TrueStateBatch> {
+        None
+    }
 }
 
 /// The controller's sampling grid, as its commands give it.
@@ -175,6 +185,43 @@ impl SampleGrid {
 pub trait Stepper: Send {
     fn step(&mut self, req: &StepRequest) -> PlantSample;
     fn stats(&self) -> PlantStats;
+    /// As [`Source::records_truth`].
+    fn records_truth(&self) -> bool {
+        false
+    }
+    /// As [`Source::truth`]: published by the lock-step loop before each step's answer.
+    fn truth(&mut self) -> Option<TrueStateBatch> {
+        None
+    }
+}
+
+/// The true-state publisher of a source that records it (the service made only then).
+fn truth_publisher(
+    node: &bus::BusNode,
+    instance: &str,
+    records: bool,
+) -> Result<Option<bus::TruthPublisher>, PlantError> {
+    if !records {
+        return Ok(None);
+    }
+    let service = bus::truth_service(node, instance)?;
+    Ok(Some(
+        service
+            .publisher_builder()
+            .create()
+            .map_err(bus::create_failed(Port::TruthPublisher))?,
+    ))
+}
+
+/// Publish what the source recorded of its true state since the last pass.
+fn publish_truth(
+    publisher: &Option<bus::TruthPublisher>,
+    batch: Option<TrueStateBatch>,
+) -> Result<(), PlantError> {
+    if let (Some(p), Some(b)) = (publisher, batch) {
+        bus::publish(p, b, Port::TruthPublisher)?;
+    }
+    Ok(())
 }
 
 const TOKEN_TIMER: u64 = 0;
@@ -259,6 +306,7 @@ pub(crate) fn realtime<S: Source>(
         .listener_builder()
         .create()
         .map_err(bus::create_failed(Port::CommandListener))?;
+    let truth = truth_publisher(&node, instance, source.records_truth())?;
 
     let epoll = Epoll::new(EpollCreateFlags::EPOLL_CLOEXEC).map_err(os("epoll_create"))?;
     let timer = TimerFd::new(
@@ -432,6 +480,8 @@ pub(crate) fn realtime<S: Source>(
         // The watchdog looks after the commands waiting have been taken: a plant that was
         // itself held up (SIGSTOP, a stall) finds the controller's newest command fresh.
         source.watchdog(monotonic_ns());
+        // What the pass integrated of the true state, after its samples went out.
+        publish_truth(&truth, source.truth())?;
     }
     bus::probe::last();
     source.missed_samples(missed_samples);
@@ -464,6 +514,7 @@ pub(crate) fn lockstep<S: Stepper>(
         .notifier_builder()
         .create()
         .map_err(bus::create_failed(Port::StepResponseNotifier))?;
+    let truth = truth_publisher(&node, instance, stepper.records_truth())?;
     tracing::info!(instance, substeps, "lock-step plant ready");
 
     bus::probe::first();
@@ -475,6 +526,9 @@ pub(crate) fn lockstep<S: Stepper>(
             .map_err(bus::receive_failed(Port::StepServer))?
         {
             let sample = stepper.step(active.payload());
+            // The interval's true state before its answer: the controller's collector has it
+            // by the time the run's last answer arrives.
+            publish_truth(&truth, stepper.truth())?;
             bus::respond(&active, sample, Port::StepServer)?;
             answered = true;
         }

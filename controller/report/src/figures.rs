@@ -7,9 +7,14 @@
 //!
 //! - `tracking_x<i>.png`: prescribed (`x_ref`) against actual, per state, the measured (or
 //!   estimated) state the law used and, where the plant reported it, the true state; the
-//!   maximum deviation over the motion in the title (tracker chapter Figs. 3.1a-3.10);
-//! - `error.png`: the tracking error `x - x_ref` per state;
-//! - `input.png`: each input with its bounds `±u_max` (from the config copy);
+//!   maximum deviation over the motion in the title (tracker chapter Figs. 3.1a-3.10); where the
+//!   run recorded the true state between the samples (`truth.csv`), the continuous reference
+//!   `x_r(t)` (`reference.csv`) instead of its samples, the true state every resolution drawn
+//!   over the sampled lines, and the maximum over t beside the one at the samples;
+//! - `error.png`: the tracking error `x - x_ref` per state (and `true - x_r(t)` between the
+//!   samples);
+//! - `input.png`: each input with its bounds `±u_max` (from the config copy), and beside it the
+//!   ideal input, the table's `u_ff` at each tick's period and `k` (LQG chapter, Fig. 5b);
 //! - `gains.png`: the feedback gains `K_k` over time, from the gain table copy (Figs. 3.1c,
 //!   3.5c-d), on the periods the run applied;
 //! - `contact_force.png`: the contact force, where the samples carried one (the linear motor);
@@ -106,15 +111,27 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
                             .zip(&t.rows)
                             .any(|(p, q)| (p.x_ref[i] - q.x_ref[i]).abs() > 1e-12)
                 };
+                // With the true state between the samples: the continuous reference (Figs.
+                // 3.1a-3.5a draw x_r(t), not its samples joined by lines).
+                let continuous = r.truth.as_ref().zip(r.reference.as_ref());
                 if draw_ref {
                     let (style, colour) = series(*ri, n, 0);
-                    lines.push(Line {
-                        label: name(r, "prescribed x_ref"),
-                        points: pts(&|row| Some(row.x_ref[i])),
-                        style,
-                        colour,
+                    lines.push(match continuous {
+                        Some((_, reference)) if i < reference.n_states() => Line {
+                            label: name(r, "prescribed x_r(t)"),
+                            points: reference_points(r, t, reference, i),
+                            style,
+                            colour,
+                        },
+                        _ => Line {
+                            label: name(r, "prescribed x_ref"),
+                            points: pts(&|row| Some(row.x_ref[i])),
+                            style,
+                            colour,
+                        },
                     });
                 }
+
                 let (style, colour) = series(*ri, n, 1);
                 lines.push(Line {
                     label: name(
@@ -138,10 +155,33 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
                         colour,
                     });
                 }
+                // Over the sampled lines, which join the samples straight.
+                if let Some((truth, _)) = continuous
+                    && i < truth.n_states
+                {
+                    lines.push(Line {
+                        label: name(r, "true state between the samples"),
+                        points: truth_points(r, t, truth, i),
+                        style: LineStyle::Thin,
+                        colour: if n == 1 { 4 } else { [4, 6, 7, 3][*ri % 4] },
+                    });
+                }
                 let max = r.summary.tracking_error_max.get(i).copied();
                 let mut d = format!("max |dev| {}", fmt_e(max));
                 if let Some(e) = true_error_max(t, i) {
-                    let _ = write!(d, " (true {e:.3e})");
+                    let _ = write!(d, " (true {e:.3e}");
+                    match r
+                        .summary
+                        .inter_sample
+                        .as_ref()
+                        .and_then(|b| b.deviation.as_ref())
+                        .and_then(|dev| dev.true_error_max.get(i))
+                    {
+                        Some(over_t) => {
+                            let _ = write!(d, ", over t {over_t:.3e})");
+                        }
+                        None => d.push(')'),
+                    }
                 }
                 if n > 1 {
                     d = format!("{} {d}", r.tag);
@@ -203,6 +243,16 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
                             colour,
                         });
                     }
+                    if let (Some(truth), Some(reference)) = (&r.truth, &r.reference)
+                        && i < truth.n_states.min(reference.n_states())
+                    {
+                        lines.push(Line {
+                            label: name(r, "true - x_r(t) between the samples"),
+                            points: truth_error_points(r, t, truth, reference, i),
+                            style: LineStyle::Thin,
+                            colour: if n == 1 { 4 } else { [4, 6, 7, 3][*ri % 4] },
+                        });
+                    }
                     rms.push(fmt_e(r.summary.tracking_error_rms.get(i).copied()));
                 }
                 LinePanel {
@@ -243,6 +293,21 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
                         },
                         colour,
                     });
+                    // The ideal input beside the applied one (the LQG chapter's Fig. 5b): the
+                    // table's u_ff of each tick's period and k, over the motion.
+                    if let Some(ideal) = r
+                        .table
+                        .as_ref()
+                        .and_then(|table| ideal_input(table, r.t0_ns, t, j))
+                    {
+                        let (_, colour) = series(*ri, n, 0);
+                        lines.push(Line {
+                            label: name(r, "ideal u_ff (the table's)"),
+                            points: ideal,
+                            style: LineStyle::Dashed,
+                            colour,
+                        });
+                    }
                     peaks.push(fmt_e(r.summary.input_abs_max.get(j).copied()));
                 }
                 let bound = r0.u_max.get(j).copied();
@@ -433,6 +498,122 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
 
 /// `K_k[i][j]`: the gain from state `j` to input `i` of interval `k` (the table's blocks are
 /// m×n row-major).
+/// The run's window of motion time: its first tick to its last (the approach included).
+fn run_window(r: &RunData, t: &TraceData) -> (f64, f64) {
+    let first = t
+        .rows
+        .first()
+        .map_or(0.0, |row| motion_time(r, row.plant_time_ns));
+    let last = t
+        .rows
+        .last()
+        .map_or(0.0, |row| motion_time(r, row.plant_time_ns));
+    (first, last)
+}
+
+/// State `i` of the true state between the samples over the run's window, from the trace's
+/// first sample on (the recorder's first point is a resolution after it).
+fn truth_points(
+    r: &RunData,
+    t: &TraceData,
+    truth: &runtime::truth::TruthData,
+    i: usize,
+) -> Vec<(f64, f64)> {
+    let (from, to) = run_window(r, t);
+    let first = t.rows.first().and_then(|row| {
+        row.true_x
+            .map(|x| (motion_time(r, row.plant_time_ns), x[i]))
+    });
+    first
+        .into_iter()
+        .chain(
+            truth
+                .t_s
+                .iter()
+                .zip(&truth.x)
+                .map(|(ts, x)| (ts - r.t0_ns as f64 * 1e-9, x[i]))
+                .filter(|(tm, _)| *tm > from + 1e-9 && *tm <= to + 1e-9),
+        )
+        .collect()
+}
+
+/// `true - x_r(t)` of state `i` at the points between the samples.
+fn truth_error_points(
+    r: &RunData,
+    t: &TraceData,
+    truth: &runtime::truth::TruthData,
+    reference: &design::trajectory::Trajectory,
+    i: usize,
+) -> Vec<(f64, f64)> {
+    let mut x = vec![0.0; reference.n_states()];
+    truth_points(r, t, truth, i)
+        .into_iter()
+        .map(|(tm, v)| {
+            reference.state_at_into(tm, &mut x);
+            (tm, v - x[i])
+        })
+        .collect()
+}
+
+/// State `i` of the continuous reference over the run's window, on a 1 ms grid.
+fn reference_points(
+    r: &RunData,
+    t: &TraceData,
+    reference: &design::trajectory::Trajectory,
+    i: usize,
+) -> Vec<(f64, f64)> {
+    let (from, to) = run_window(r, t);
+    let n = ((to - from) / 1e-3).ceil().max(1.0) as usize;
+    let mut x = vec![0.0; reference.n_states()];
+    (0..=n)
+        .map(|j| {
+            let tm = from + (to - from) * j as f64 / n as f64;
+            reference.state_at_into(tm, &mut x);
+            (tm, x[i])
+        })
+        .collect()
+}
+
+/// Input `j`'s ideal value of each of the run's ticks, held over its period: the table's
+/// `u_ff_k` (the design's ideal input: the LQG's ideal response, the tracker's optimal open-loop
+/// control) at the tick's period and `k`, from the motion's first tick to the first tick after
+/// it (`k >= N`: the hold), where its last value's hold ends. `None` where it is zero throughout
+/// (a regulator).
+fn ideal_input(
+    table: &gain_table::GainTable,
+    t0_ns: u64,
+    t: &TraceData,
+    j: usize,
+) -> Option<Vec<(f64, f64)>> {
+    let nu = table.header.n_inputs as usize;
+    if j >= nu {
+        return None;
+    }
+    let ideal = |row: &runtime::types::TraceRow| match table.period(row.period_ns) {
+        Some(pt) if row.phase == runtime::types::Phase::Run && row.k < u64::from(pt.horizon) => {
+            Some(pt.u_ff_at(row.k as usize, nu)[j])
+        }
+        _ => None,
+    };
+    // The motion's ticks, and the first tick after them, where the last one's hold ends.
+    let first = t.rows.iter().position(|row| ideal(row).is_some())?;
+    let mut pts = Vec::new();
+    for row in &t.rows[first..] {
+        let tm = (row.plant_time_ns as f64 - t0_ns as f64) * 1e-9;
+        match ideal(row) {
+            Some(v) => pts.push((tm, v)),
+            None => {
+                pts.push((tm, f64::NAN));
+                break;
+            }
+        }
+    }
+    if pts.iter().all(|(_, v)| *v == 0.0 || v.is_nan()) {
+        return None;
+    }
+    Some(staircase(pts.into_iter()))
+}
+
 fn gain_entry(
     pt: &gain_table::PeriodTable,
     k: usize,
@@ -501,5 +682,80 @@ mod tests {
     fn staircase_holds_each_value_until_the_next_point() {
         let s = staircase([(0.0, 1.0), (1.0, 2.0), (2.0, f64::NAN)].into_iter());
         assert_eq!(s, vec![(0.0, 1.0), (1.0, 1.0), (1.0, 2.0), (2.0, 2.0)]);
+    }
+
+    /// The ideal input is the table's u_ff at each tick's k, held to the next tick, from the
+    /// motion's first tick to the first tick after it (not before, not after).
+    #[test]
+    fn the_ideal_input_is_the_table_s_u_ff_held_over_the_motion() {
+        use runtime::types::{Phase, TraceRow};
+        let ms = 1_000_000u64;
+        let pt = gain_table::PeriodTable {
+            period_ns: 100 * ms,
+            horizon: 3,
+            gain: vec![0.0; 3 * 2],
+            u_ff: vec![1.0, 10.0, 2.0, 20.0, 3.0, 30.0],
+            x_ref: vec![0.0; 4],
+            hold_gain: vec![0.0; 2],
+            input_delay_ns: 0,
+            gain_u: Vec::new(),
+            hold_gain_u: Vec::new(),
+            estimator: None,
+        };
+        let table = gain_table::GainTable {
+            header: gain_table::TableHeader {
+                n_states: 1,
+                n_inputs: 2,
+                n_outputs: 1,
+                model: "test".into(),
+                design_hash: String::new(),
+                t_final_ns: 300 * ms,
+                created_by: String::new(),
+            },
+            periods: vec![pt],
+        };
+        let row = |phase, k, t_ms: u64| TraceRow {
+            phase,
+            k,
+            period_ns: 100 * ms,
+            table_id: 0,
+            plant_time_ns: t_ms * ms,
+            sample_seq: 0,
+            x: [0.0; msgs::MAX_STATES],
+            x_ref: [0.0; msgs::MAX_STATES],
+            u: [0.0; msgs::MAX_INPUTS],
+            cmd_flags: 0,
+            true_x: None,
+            contact_force_n: None,
+            tick_mono_ns: 0,
+            sample_stamp_mono_ns: 0,
+        };
+        let trace = TraceData {
+            nx: 1,
+            nu: 2,
+            rows: vec![
+                row(Phase::Approach, 0, 900),
+                row(Phase::Run, 0, 1000),
+                row(Phase::Run, 1, 1100),
+                row(Phase::Run, 2, 1200),
+                row(Phase::Run, 3, 1300),
+                row(Phase::Run, 4, 1400),
+            ],
+            trailing_bytes: 0,
+        };
+        let pts = ideal_input(&table, 1000 * ms, &trace, 1).unwrap();
+        let want = [
+            (0.0, 10.0),
+            (0.1, 10.0),
+            (0.1, 20.0),
+            (0.2, 20.0),
+            (0.2, 30.0),
+            (0.3, 30.0),
+        ];
+        assert_eq!(pts.len(), want.len(), "{pts:?}");
+        for ((t, v), (wt, wv)) in pts.iter().zip(want) {
+            assert!((t - wt).abs() < 1e-12 && *v == wv, "{pts:?}");
+        }
+        assert_eq!(ideal_input(&table, 0, &trace, 2), None, "no third input");
     }
 }

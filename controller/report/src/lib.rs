@@ -4,6 +4,7 @@
 //! - [`pages`]: `controller report RUN_DIR` and `controller compare RUN_A RUN_B`;
 //!   [`trajplot`]: `controller plot-trajectory`.
 //! - [`figures`]: the figures of recorded runs, as the thesis draws them; [`html`]: the pages.
+//! - [`intersample`]: the true state between the samples against the continuous reference.
 //! - [`fidelity`]: a real-time trace against its lock-step twin's, sample by sample.
 //! - [`montecarlo`]: the statistics and the envelope figure of `controller montecarlo`.
 //! - [`run`]: a run directory, read (the summary through its type, the trace, the copies).
@@ -15,6 +16,7 @@
 pub mod fidelity;
 pub mod figures;
 pub mod html;
+pub mod intersample;
 pub mod montecarlo;
 pub mod pages;
 pub mod plot;

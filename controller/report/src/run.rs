@@ -1,5 +1,6 @@
 //! A run directory, read: `summary.json` through its type ([`crate::summary::Summary`]), the
-//! trace, the config copy, the gain table copy and `histograms.json`; and the types every report
+//! trace, the config copy, the gain table copy, `histograms.json`, and where the run recorded
+//! the true state between the samples `truth.csv` and `reference.csv`; and the types every report
 //! page shares (its errors, the figures it wrote).
 
 use crate::plot::PlotError;
@@ -22,6 +23,10 @@ pub enum ReportError {
     Invalid { path: PathBuf, what: String },
     #[error(transparent)]
     Trace(#[from] TraceReadError),
+    #[error(transparent)]
+    Truth(#[from] runtime::truth::TruthReadError),
+    #[error(transparent)]
+    Reference(#[from] design::trajectory::ReadError),
     #[error(transparent)]
     Table(#[from] gain_table::ReadError),
     #[error(transparent)]
@@ -59,6 +64,10 @@ pub struct RunData {
     pub model: String,
     /// Plant time of the motion's first tick, ns (the origin of the time axes).
     pub t0_ns: u64,
+    /// The plant's true state between the samples (`truth.csv`), where the run recorded it.
+    pub truth: Option<runtime::truth::TruthData>,
+    /// The design's continuous reference (`reference.csv`), written beside `truth.csv`.
+    pub reference: Option<design::trajectory::Trajectory>,
 }
 
 /// The largest JSON or TOML file of a run directory read (`summary.json`, `histograms.json`,
@@ -171,6 +180,20 @@ pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
         && table
             .as_ref()
             .is_some_and(|t| t.periods.iter().any(|p| p.estimator.is_some()));
+    let truth = runtime::truth::read_run_truth(dir)?;
+    let reference_path = dir.join(crate::intersample::REFERENCE_FILE);
+    let reference = match &trace {
+        Some(t) if reference_path.exists() => Some(design::trajectory::Trajectory::read_file(
+            &reference_path,
+            &design::trajectory::Expect {
+                model: Some(model.clone()),
+                n_states: t.nx,
+                n_inputs: t.nu,
+                ..Default::default()
+            },
+        )?),
+        _ => None,
+    };
     let label = dir
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -187,6 +210,8 @@ pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
         u_max,
         model,
         t0_ns,
+        truth,
+        reference,
     })
 }
 

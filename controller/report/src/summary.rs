@@ -195,6 +195,27 @@ pub struct Summary {
     /// Where the plant reports a contact force (the linear motor's barrier): the contact figures
     /// of the trace ([`ContactFigures`]); `null` otherwise.
     pub contact: Option<ContactFigures>,
+    /// Where the plant published its true state between the samples (`[plant]
+    /// true_state_every`): what was recorded and the deviation over t; absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inter_sample: Option<InterSample>,
+}
+
+/// The true state between the samples: `truth.csv` and what it shows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InterSample {
+    /// The resolution asked for (`[plant] true_state_every`), s.
+    pub every_s: f64,
+    /// The file in the run directory.
+    pub file: String,
+    /// Points written.
+    pub points: u64,
+    /// Batches the collector's buffer lost, and points the plant had no room for: missing
+    /// from the file, never filled in.
+    pub batches_lost: u64,
+    pub points_dropped: u64,
+    /// Against the design's continuous reference (`reference.csv`), where the design has one.
+    pub deviation: Option<crate::intersample::InterSampleError>,
 }
 
 impl Summary {
@@ -286,6 +307,7 @@ impl Summary {
             trace_error: tm.trace_error.clone(),
             records_lost: tm.records_lost,
             contact: ts.contact.figures(),
+            inter_sample: None,
         }
     }
 
@@ -335,6 +357,27 @@ impl Summary {
             "                    rms   (per state {:?})",
             Rounded(&self.tracking_error_rms)
         );
+        if let Some(b) = &self.inter_sample {
+            let lost = match (b.batches_lost, b.points_dropped) {
+                (0, 0) => String::new(),
+                (l, d) => format!(", {l} batches lost, {d} points dropped"),
+            };
+            let _ = writeln!(
+                s,
+                "  between samples   true state every {:.1} ms, {} points in {}{lost}",
+                b.every_s * 1e3,
+                b.points,
+                b.file
+            );
+            if let Some(d) = &b.deviation {
+                let _ = writeln!(
+                    s,
+                    "                    max |true - x_r(t)| over t {:?}, at the samples {:?}",
+                    Rounded(&d.true_error_max),
+                    Rounded(&d.true_error_max_at_samples)
+                );
+            }
+        }
         let _ = writeln!(
             s,
             "  input |u| max     {:?}, saturated {:.3} s",
@@ -541,6 +584,7 @@ mod tests {
             trace_error: None,
             records_lost: 0,
             contact: None,
+            inter_sample: None,
         }
     }
 

@@ -10,6 +10,8 @@
 //! - [`telemetry`]: tick records out of the loop (SPSC ring), histograms, live counters.
 //! - [`trace`]: the trace on disk (`trace.csv`, `trace.bin`), streamed by the collector;
 //!   [`figures`]: what the collector computes from the rows as they stream past.
+//! - [`truth`]: the plant's true state between the samples (`truth.csv`), its collector thread
+//!   (off the loop) and reader.
 //! - [`types`]: what several of them share (phases, daemon states, requests and refusals, trip
 //!   reasons, the trace row and the tick record).
 //!
@@ -23,6 +25,7 @@ pub mod swap;
 pub mod telemetry;
 pub mod tick;
 pub mod trace;
+pub mod truth;
 pub mod types;
 
 // A table the runtime loads fits the bus.

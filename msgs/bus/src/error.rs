@@ -54,6 +54,10 @@ pub enum Port {
     StepResponseNotifier,
     /// The controller's listener of the step-response event (lock-step).
     StepResponseListener,
+    /// The plant's publisher of [`msgs::TrueStateBatch`]es (both modes).
+    TruthPublisher,
+    /// The controller's subscriber of the true state between the samples (its collector).
+    TruthSubscriber,
 }
 
 impl Port {
@@ -72,6 +76,8 @@ impl Port {
             Port::StepRequestListener => "step-request listener",
             Port::StepResponseNotifier => "step-response notifier",
             Port::StepResponseListener => "step-response listener",
+            Port::TruthPublisher => "true-state publisher",
+            Port::TruthSubscriber => "true-state subscriber",
         }
     }
 
@@ -86,6 +92,7 @@ impl Port {
             Port::StepResponseNotifier | Port::StepResponseListener => {
                 msgs::TOPIC_STEP_RESPONSE_EVENT
             }
+            Port::TruthPublisher | Port::TruthSubscriber => msgs::TOPIC_TRUTH,
         }
     }
 }

@@ -8,6 +8,8 @@
 //! - `robotctl/I/command_event`: event raised after each command (wakes the plant);
 //! - `robotctl/I/step`: [`StepRequest`] -> [`PlantSample`] request-response (lock-step mode);
 //! - `robotctl/I/step_request_event`, `robotctl/I/step_response_event`: wake-ups of both sides.
+//! - `robotctl/I/truth`: [`TrueStateBatch`] publish-subscribe, the true state between the samples
+//!   (both modes, where the plant config asks for it; read by the controller's collector).
 
 use crate::domain::{check_instance, config};
 use crate::error::{BusError, NodeError, Port, ServiceError, WaitError};
@@ -16,7 +18,7 @@ use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
 use iceoryx2::service::builder::request_response::RequestResponseOpenOrCreateError;
 use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
-use msgs::{ActuatorCommand, PlantSample, StepRequest};
+use msgs::{ActuatorCommand, PlantSample, StepRequest, TrueStateBatch};
 
 /// The iceoryx2 service flavour of the bus: inter-process, shared memory; `ipc::Service` with
 /// pooled shared states, so that a send allocates nothing ([`crate::svc`]).
@@ -24,6 +26,9 @@ pub type Svc = crate::svc::PairService;
 pub type BusNode = Node<Svc>;
 pub type SampleService = publish_subscribe::PortFactory<Svc, PlantSample, ()>;
 pub type CommandService = publish_subscribe::PortFactory<Svc, ActuatorCommand, ()>;
+pub type TruthService = publish_subscribe::PortFactory<Svc, TrueStateBatch, ()>;
+pub type TruthPublisher = iceoryx2::port::publisher::Publisher<Svc, TrueStateBatch, ()>;
+pub type TruthSubscriber = iceoryx2::port::subscriber::Subscriber<Svc, TrueStateBatch, ()>;
 pub type EventService = event::PortFactory<Svc>;
 pub type StepService = request_response::PortFactory<Svc, StepRequest, (), PlantSample, ()>;
 
@@ -31,6 +36,11 @@ pub type StepService = request_response::PortFactory<Svc, StepRequest, (), Plant
 pub const SAMPLE_BUFFER: usize = 4;
 /// Commands a subscriber buffers; the newest overwrites the oldest (safe overflow).
 pub const COMMAND_BUFFER: usize = 4;
+/// True-state batches a subscriber buffers (safe overflow: the newest overwrites the oldest, and
+/// the collector counts the gap in `seq`). A lock-step plant runs flat out: 256 batches of
+/// [`msgs::TRUTH_POINTS`] are 8192 points, 82 s of motion at a 10 ms resolution, between two
+/// drains of the collector.
+pub const TRUTH_BUFFER: usize = 256;
 
 /// `robotctl/<instance>/<topic>`.
 pub fn service_name_string(instance: &str, topic: &str) -> String {
@@ -179,6 +189,28 @@ pub fn command_service(node: &BusNode, instance: &str) -> Result<CommandService,
             .history_size(0)
             .max_publishers(1)
             .max_subscribers(8)
+            .open_or_create()
+    })
+    .map_err(|error| {
+        ServiceError::PublishSubscribe {
+            service: name.to_string(),
+            hint: crate::domain::hint(&error, instance),
+            error,
+        }
+        .into()
+    })
+}
+
+pub fn truth_service(node: &BusNode, instance: &str) -> Result<TruthService, BusError> {
+    let name = service_name(instance, msgs::TOPIC_TRUTH)?;
+    settled(pubsub_transient, || {
+        node.service_builder(&name)
+            .publish_subscribe::<TrueStateBatch>()
+            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(TRUTH_BUFFER)
+            .history_size(0)
+            .max_publishers(1)
+            .max_subscribers(2)
             .open_or_create()
     })
     .map_err(|error| {

@@ -68,6 +68,10 @@ pub struct RawPlantConfig {
     /// Fault injection for tests (`[plant.inject]`).
     #[serde(default)]
     pub inject: Option<RawInject>,
+    /// Publish the true state between the samples every this much plant time (e.g. "10ms"),
+    /// for the run directory's `truth.csv`; absent: not published. Simulated plants only.
+    #[serde(default, deserialize_with = "de_opt_duration")]
+    pub true_state_every: Option<Duration>,
 }
 
 /// `[plant.inject]`: faults a test puts into the plant's samples.
@@ -219,6 +223,11 @@ impl std::fmt::Display for PlantMode {
     }
 }
 
+/// The finest `[plant] true_state_every`: 100 us, finer than any plant step in use (a real-time
+/// plant's is at least its `MIN_REALTIME_STEP`; a lock-step plant records at the end of the
+/// first sub-step that reaches each multiple).
+pub const MIN_TRUE_STATE_EVERY: Duration = Duration::from_micros(100);
+
 /// A validated `[plant]` section.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantConfig {
@@ -241,6 +250,9 @@ pub struct PlantConfig {
     /// Test fault injection: the first sample at or after this plant time (ns) carries NaN as
     /// its first output.
     pub inject_nan_output_at_ns: Option<u64>,
+    /// The resolution of the true state published between the samples (`[plant]
+    /// true_state_every`), ns; `None`: not published.
+    pub true_state_every_ns: Option<u64>,
 }
 
 impl PlantConfig {
@@ -261,6 +273,7 @@ impl PlantConfig {
             watchdog_periods: DEFAULT_WATCHDOG_PERIODS,
             hardware: None,
             inject_nan_output_at_ns: None,
+            true_state_every_ns: None,
         }
     }
 
@@ -469,6 +482,7 @@ impl RawPlantConfig {
                 .inject
                 .as_ref()
                 .map(|i| i.nan_output_at.as_nanos() as u64),
+            true_state_every_ns: self.validate_true_state_every()?,
         };
         cfg.hardware = match &self.hardware {
             None => None,
@@ -482,6 +496,34 @@ impl RawPlantConfig {
             cfg.check_step(step.as_secs_f64(), "plant.step")?;
         }
         Ok(cfg)
+    }
+
+    fn validate_true_state_every(&self) -> Result<Option<u64>, FieldError> {
+        let Some(every) = self.true_state_every else {
+            return Ok(None);
+        };
+        const FIELD: &str = "plant.true_state_every";
+        if self.hardware.is_some() {
+            return Err(FieldError::new(
+                FIELD,
+                "applies to the simulated plant only: a hardware backend has no true state to publish (remove it or [plant.hardware])",
+            ));
+        }
+        if every < MIN_TRUE_STATE_EVERY {
+            return Err(FieldError::new(
+                FIELD,
+                format!(
+                    "{every:?} is finer than {MIN_TRUE_STATE_EVERY:?}: the plant's integration step is the finest the true state has (e.g. \"10ms\", the thesis's resolution between the samples)"
+                ),
+            ));
+        }
+        if every > Duration::from_secs(1) {
+            return Err(FieldError::new(
+                FIELD,
+                format!("{every:?} is longer than 1 s; it is a resolution between the samples"),
+            ));
+        }
+        Ok(Some(every.as_nanos() as u64))
     }
 
     fn validate_contact(&self) -> Result<Option<Contact>, FieldError> {
@@ -889,5 +931,38 @@ x0 = [0.0, 0.0, 0.0, 0.0]
             "test.toml: field `plant.substeps`: 4000000000 is more than 100000 sub-steps an interval"
         );
         assert!(parse(&GOOD.replace("substeps = 10", "substeps = 100000")).is_ok());
+    }
+
+    #[test]
+    fn true_state_every_is_a_duration_the_simulated_plant_takes() {
+        let with = |v: &str| parse(&GOOD.replace("x0 =", &format!("true_state_every = {v}\nx0 =")));
+        assert_eq!(
+            with("\"10ms\"").unwrap().true_state_every_ns,
+            Some(10_000_000)
+        );
+        assert_eq!(parse(GOOD).unwrap().true_state_every_ns, None);
+        let err = with("\"10us\"").unwrap_err();
+        assert!(
+            err.contains("field `plant.true_state_every`") && err.contains("finer than"),
+            "{err}"
+        );
+        let err = with("\"2s\"").unwrap_err();
+        assert!(
+            err.contains("plant.true_state_every") && err.contains("1 s"),
+            "{err}"
+        );
+        // A hardware plant has no true state.
+        let hil = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/xy-hil-loopback.toml"),
+        )
+        .unwrap()
+        .replacen("[plant]\n", "[plant]\ntrue_state_every = \"10ms\"\n", 1);
+        let err = parse_plant(Path::new("hil.toml"), &hil)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("plant.true_state_every") && err.contains("hardware"),
+            "{err}"
+        );
     }
 }

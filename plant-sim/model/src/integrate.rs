@@ -114,14 +114,20 @@ pub fn rk4_max_step<const NX: usize, const NU: usize, D: Dynamics<NX, NU> + ?Siz
     if interval_s <= 0.0 {
         return *x;
     }
+    let n = max_step_count(interval_s, max_step_s);
+    rk4_substeps_with(model, t0_s, x, u, interval_s, n, after_step)
+}
+
+/// The number of equal steps [`rk4_max_step`] takes over `interval_s`: as few as keep each at
+/// most `max_step_s`, at least one.
+pub fn max_step_count(interval_s: f64, max_step_s: f64) -> u32 {
     let n = (interval_s / max_step_s).ceil().max(1.0);
     // `n` is at least 1 and bounded by interval/step, far below u32::MAX for sane inputs.
-    let n = if n > f64::from(u32::MAX) {
+    if n > f64::from(u32::MAX) {
         u32::MAX
     } else {
         n as u32
-    };
-    rk4_substeps_with(model, t0_s, x, u, interval_s, n, after_step)
+    }
 }
 
 /// Tolerances of the adaptive integrator: a step is accepted when every component's error
