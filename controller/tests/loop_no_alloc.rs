@@ -4,9 +4,10 @@
 //! every 0.5 ms, with noise), each on its own thread of this process, and the real control plane
 //! (`controller::plane::serve` on its Unix socket) sending requests into the loop while it runs
 //! (`status`, `stats`, `record`, `arm`, `start`, `hold`, `set-period`, `stop`), besides a
-//! scripted period swap. Each loop thread reads its own allocation count at its loop's first
-//! and last iteration (`bus::probe`), over at least 10 000 controller ticks and 10 000 plant
-//! steps. Between the two marks there is no allocation at all: none of the loops' own and none
+//! scripted period swap, and the plant publishing its true state between the samples to the
+//! daemon's collector (`runtime::truth`). Each loop thread reads its own allocation count at
+//! its loop's first and last iteration (`bus::probe`), over at least 10 000 controller ticks
+//! and 10 000 plant steps. Between the two marks there is no allocation at all: none of the loops' own and none
 //! of iceoryx2's (its sends, on the bus's service flavour `bus::svc::PairService`, take a loan's
 //! shared state from the thread's pool). Timing is not asserted: the fault limits are tolerant,
 //! the test is about allocation.
@@ -163,6 +164,9 @@ fn plant_config() -> PlantConfig {
         }),
         // No controlled stop while the controller's thread is being joined.
         watchdog_periods: 100_000,
+        // The true state between the samples every 1 ms: a point every second step, a batch
+        // published on most passes of the loop.
+        true_state_every_ns: Some(1_000_000),
         ..PlantConfig::preset_defaults(Preset::XyTable, vec![0.0; 4])
     }
 }
@@ -356,6 +360,9 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
     // its own (a port that is up first connects to a later peer at its next send or receive,
     // inside its loop; the controller connects to the plant's before its first tick).
     wait_for_controller_ports(&instance);
+    // The daemon's true-state collector, subscribed before the plant makes its publisher.
+    let truth_dir = pair_tests::scratch_dir(&instance);
+    let truth = runtime::truth::TruthCollector::start(&instance, &truth_dir, 4).unwrap();
     let plant = {
         let (instance, stop) = (instance.clone(), plant_stop.clone());
         std::thread::Builder::new()
@@ -418,6 +425,8 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
     let report = controller.join().unwrap().unwrap();
     plant_stop.store(true, Ordering::Relaxed);
     let plant_stats = plant.join().unwrap().unwrap();
+    let truth = truth.finish().unwrap();
+    let _ = std::fs::remove_dir_all(&truth_dir);
     let _ = plane_quit.send(());
     plane.join().unwrap();
     let _ = std::fs::remove_file(&socket);
@@ -445,6 +454,11 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
         "{swaps} swaps, {plane_swaps} by the plane"
     );
     assert_eq!(report.telemetry.records, ticked);
+    // The plant published its true state all along (after the first command), and the
+    // collector had every batch.
+    eprintln!("true state between the samples: {truth:?}");
+    assert!(truth.points >= MIN_TICKS, "{truth:?}");
+    assert_eq!((truth.batches_lost, truth.points_dropped), (0, 0), "{truth:?}");
 
     // Nothing, on either loop thread, from its first tick (step) to its last: no tick, step,
     // swap, request or reply allocates, and no send either (the bus's service flavour takes a
