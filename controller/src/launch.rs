@@ -711,7 +711,11 @@ fn inter_sample(
 ) -> report::summary::InterSample {
     let reference_path = dir.join(report::intersample::REFERENCE_FILE);
     let deviation = (|| -> Result<_, String> {
-        if !reference_path.exists() {
+        // Without a reference (a design that makes its own) or a trace (`--no-record`) there
+        // is nothing to hold the points against: the file alone.
+        let traced = dir.join(runtime::trace::BIN_FILE).exists()
+            || dir.join(runtime::trace::CSV_FILE).exists();
+        if !reference_path.exists() || !traced {
             return Ok(None);
         }
         let trace = runtime::trace::read_run_trace(dir).map_err(|e| e.to_string())?;
