@@ -203,7 +203,33 @@ impl Dynamics<4, 2> for TwoLinkArm {
 impl TwoLinkArm {
     /// `f(x, u)` with `(sin, cos) theta2` given.
     fn derivative_of(&self, x: &Vector4<f64>, u: &Vector2<f64>, s2: f64, c2: f64) -> Vector4<f64> {
-        let m = self.inertia_of_cos(c2);
+        self.derivative_with_inertia_of(x, u, s2, c2, &Vector2::zeros())
+    }
+
+    /// `f(x, u)` with the joint inertias `extra` (kg m^2) added to the diagonal of `M`: the
+    /// reflected rotor inertias `n^2 J_a` of geared motors, (5b) of Shieh & McInnis
+    /// ([`crate::dcmotor`]).
+    pub fn derivative_with_rotor(
+        &self,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+        extra: &Vector2<f64>,
+    ) -> Vector4<f64> {
+        let (s2, c2) = x[1].sin_cos();
+        self.derivative_with_inertia_of(x, u, s2, c2, extra)
+    }
+
+    fn derivative_with_inertia_of(
+        &self,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+        s2: f64,
+        c2: f64,
+        extra: &Vector2<f64>,
+    ) -> Vector4<f64> {
+        let mut m = self.inertia_of_cos(c2);
+        m[(0, 0)] += extra[0];
+        m[(1, 1)] += extra[1];
         let rhs = u - self.bias_torques_of_sin(x, s2);
         let c = Vector2::from(self.params.coulomb_nm);
         let acc = if c == Vector2::zeros() {

@@ -12,6 +12,7 @@ pub use settings::{ConfigError, FieldError, de_duration, de_opt_duration, parse_
 
 use crate::backlash::{BacklashParams, EncoderSide};
 pub use crate::catalog::{OutputsName, Preset};
+use crate::dcmotor::{JointMotor, RK4_REAL_AXIS_LIMIT};
 use crate::hardware::{HardwareConfig, RawHardware};
 use crate::linear_motor::{Contact, MotorParams};
 use crate::model::OutputKind;
@@ -50,6 +51,9 @@ pub struct RawPlantConfig {
     /// Backlash on one joint or axis.
     #[serde(default)]
     pub backlash: Option<RawBacklash>,
+    /// The actuators between the input and the joints (`[plant.actuator]`).
+    #[serde(default)]
+    pub actuator: Option<RawActuator>,
     /// System and measurement noise.
     #[serde(default)]
     pub noise: Option<RawNoise>,
@@ -138,6 +142,48 @@ pub struct RawBacklash {
     pub damping: Option<f64>,
     /// Where the joint's encoder (and tacho) sits: `"motor"` or `"load"`.
     pub encoder: EncoderSideName,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActuatorKindName {
+    /// The model's own inputs: joint torques (arms), motor currents (X-Y table).
+    Direct,
+    /// Armature-controlled DC motors through gears, the armature voltages as inputs.
+    DcMotor,
+}
+
+/// `[plant.actuator]`: every list has one entry per input; a missing list takes the preset's
+/// illustrative motors ([`JointMotor::ARM_JOINT1`], [`JointMotor::ARM_JOINT2`],
+/// [`JointMotor::XY_AXIS`]).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawActuator {
+    pub kind: ActuatorKindName,
+    /// Armature resistance (ohm).
+    #[serde(default)]
+    pub resistance_ohm: Option<Vec<f64>>,
+    /// Armature inductance (H): all zero (the reduced model) or all positive.
+    #[serde(default)]
+    pub inductance_h: Option<Vec<f64>>,
+    /// Torque constant (N m/A).
+    #[serde(default)]
+    pub torque_constant_nm_per_a: Option<Vec<f64>>,
+    /// Back-EMF constant (V s/rad).
+    #[serde(default)]
+    pub back_emf_v_s_per_rad: Option<Vec<f64>>,
+    /// Gear ratio, motor angle over joint angle (rad/rad) or over axis travel (rad/m).
+    #[serde(default)]
+    pub gear_ratio: Option<Vec<f64>>,
+    /// Rotor inertia on the motor side (kg m^2).
+    #[serde(default)]
+    pub rotor_inertia_kgm2: Option<Vec<f64>>,
+    /// Rotor viscous friction on the motor side (N m s/rad).
+    #[serde(default)]
+    pub rotor_viscous_nms: Option<Vec<f64>>,
+    /// The drive's voltage bound (V).
+    #[serde(default)]
+    pub voltage_max_v: Option<Vec<f64>>,
 }
 
 /// `[plant.noise]`.
@@ -230,6 +276,9 @@ pub struct PlantConfig {
     /// The linear motor's barrier contact (its default when not configured).
     pub contact: Option<Contact>,
     pub backlash: Option<BacklashParams>,
+    /// DC motors driving the actuated joints (`[plant.actuator] kind = "dc-motor"`), one per
+    /// input; `None`: the model's own inputs.
+    pub motors: Option<Vec<JointMotor>>,
     pub noise: Option<NoiseConfig>,
     pub sensors: SensorConfig,
     pub rt: settings::RtRequest,
@@ -255,6 +304,7 @@ impl PlantConfig {
             outputs: OutputsName::Sensors,
             contact: None,
             backlash: None,
+            motors: None,
             noise: None,
             sensors: SensorConfig::default(),
             rt: settings::RtRequest::default(),
@@ -269,9 +319,32 @@ impl PlantConfig {
         self.preset.n_outputs(self.outputs)
     }
 
-    /// Number of states the plant integrates (the model's, plus two with backlash).
+    /// Number of states the plant integrates (the model's, plus two with backlash, plus one
+    /// armature current per input with DC motors that have inductance).
     pub fn n_plant_states(&self) -> usize {
-        self.preset.n_states() + if self.backlash.is_some() { 2 } else { 0 }
+        self.preset.n_states()
+            + if self.backlash.is_some() { 2 } else { 0 }
+            + if self.has_current_states() {
+                self.preset.n_inputs()
+            } else {
+                0
+            }
+    }
+
+    /// Whether the plant carries the armature currents as states (DC motors with `L > 0`).
+    pub fn has_current_states(&self) -> bool {
+        self.motors
+            .as_ref()
+            .is_some_and(|m| m.iter().any(|j| j.inductance_h > 0.0))
+    }
+
+    /// The plant's actuator bounds `|u_i| <= b_i`: the drives' voltages with DC motors, else
+    /// the preset's (torques, currents, the linear motor's voltage).
+    pub fn input_bounds(&self) -> Vec<f64> {
+        match &self.motors {
+            Some(m) => m.iter().map(|j| j.voltage_max_v).collect(),
+            None => self.preset.input_bounds(),
+        }
     }
 
     /// The fastest natural frequency the options add (rad/s): the backlash shaft
@@ -294,8 +367,26 @@ impl PlantConfig {
         shaft.into_iter().chain(contact).reduce(f64::max)
     }
 
-    /// Check an RK4 step `h_s` against the stiffest option: `omega h <= 1`.
+    /// Check an RK4 step `h_s` against the stiffest option: `omega h <= 1`; and against the
+    /// DC motors' electrical poles `-R/L`: RK4 is unstable for `h R/L > 2.785`
+    /// ([`RK4_REAL_AXIS_LIMIT`]). `field` is the config field that gives the step.
     pub fn check_step(&self, h_s: f64, field: &str) -> Result<(), FieldError> {
+        for (j, m) in self.motors.iter().flatten().enumerate() {
+            if m.inductance_h > 0.0 && h_s * m.electrical_rate_per_s() > RK4_REAL_AXIS_LIMIT {
+                let tau_ms = 1e3 / m.electrical_rate_per_s();
+                return Err(FieldError::new(
+                    format!("plant.actuator.inductance_h[{j}]"),
+                    format!(
+                        "{} H with {} ohm is an electrical time constant L/R of {tau_ms:.3} ms, and the RK4 step of {:.3} ms that `{field}` gives is {:.2} of it: RK4 is unstable beyond {RK4_REAL_AXIS_LIMIT:.3} (h R/L). Shorten the step below {:.3} ms (below L/R for accuracy), or set inductance_h = 0 for the reduced model without current states",
+                        m.inductance_h,
+                        m.resistance_ohm,
+                        h_s * 1e3,
+                        h_s * m.electrical_rate_per_s(),
+                        tau_ms * RK4_REAL_AXIS_LIMIT
+                    ),
+                ));
+            }
+        }
         match self.stiffest_rad_per_s() {
             Some(w) if w * h_s > 1.0 => Err(FieldError::new(
                 field,
@@ -411,6 +502,7 @@ impl RawPlantConfig {
         }
         let contact = self.validate_contact()?;
         let backlash = self.validate_backlash()?;
+        let motors = self.validate_actuator()?;
         let n_outputs = self.model.n_outputs(outputs);
         let noise = match &self.noise {
             None => None,
@@ -460,6 +552,7 @@ impl RawPlantConfig {
             outputs,
             contact,
             backlash,
+            motors,
             noise,
             sensors,
             rt,
@@ -596,6 +689,121 @@ impl RawPlantConfig {
                 EncoderSideName::Load => EncoderSide::Load,
             },
         }))
+    }
+
+    fn validate_actuator(&self) -> Result<Option<Vec<JointMotor>>, FieldError> {
+        let Some(a) = &self.actuator else {
+            return Ok(None);
+        };
+        if a.kind == ActuatorKindName::Direct {
+            let given = [
+                ("resistance_ohm", a.resistance_ohm.is_some()),
+                ("inductance_h", a.inductance_h.is_some()),
+                (
+                    "torque_constant_nm_per_a",
+                    a.torque_constant_nm_per_a.is_some(),
+                ),
+                ("back_emf_v_s_per_rad", a.back_emf_v_s_per_rad.is_some()),
+                ("gear_ratio", a.gear_ratio.is_some()),
+                ("rotor_inertia_kgm2", a.rotor_inertia_kgm2.is_some()),
+                ("rotor_viscous_nms", a.rotor_viscous_nms.is_some()),
+                ("voltage_max_v", a.voltage_max_v.is_some()),
+            ];
+            if let Some((f, _)) = given.iter().find(|(_, g)| *g) {
+                return Err(FieldError::new(
+                    format!("plant.actuator.{f}"),
+                    "applies to kind = \"dc-motor\" only",
+                ));
+            }
+            return Ok(None);
+        }
+        let defaults: Vec<JointMotor> = match self.model {
+            Preset::Ibm7535 | Preset::Ibm7535Friction | Preset::ArmVertical => {
+                vec![JointMotor::ARM_JOINT1, JointMotor::ARM_JOINT2]
+            }
+            Preset::XyTable => vec![JointMotor::XY_AXIS; 2],
+            Preset::LinearMotor => {
+                return Err(FieldError::new(
+                    "plant.actuator.kind",
+                    "\"dc-motor\" is for the arms and the X-Y table: the linear motor's voltage input has its own motor model (52)-(53)",
+                ));
+            }
+        };
+        if self.backlash.is_some() {
+            return Err(FieldError::new(
+                "plant.actuator.kind",
+                "\"dc-motor\" with [plant.backlash] is not modelled (the motor would drive the backlash's motor side): use one or the other",
+            ));
+        }
+        let n = defaults.len();
+        let mut motors = defaults;
+        // (field, value, zero allowed, setter)
+        type Set = fn(&mut JointMotor, f64);
+        let lists: [(&str, &Option<Vec<f64>>, bool, Set); 8] = [
+            ("resistance_ohm", &a.resistance_ohm, false, |m, v| {
+                m.resistance_ohm = v
+            }),
+            ("inductance_h", &a.inductance_h, true, |m, v| {
+                m.inductance_h = v
+            }),
+            (
+                "torque_constant_nm_per_a",
+                &a.torque_constant_nm_per_a,
+                false,
+                |m, v| m.torque_constant_nm_per_a = v,
+            ),
+            (
+                "back_emf_v_s_per_rad",
+                &a.back_emf_v_s_per_rad,
+                false,
+                |m, v| m.back_emf_v_s_per_rad = v,
+            ),
+            ("gear_ratio", &a.gear_ratio, false, |m, v| m.gear_ratio = v),
+            ("rotor_inertia_kgm2", &a.rotor_inertia_kgm2, true, |m, v| {
+                m.rotor_inertia_kgm2 = v
+            }),
+            ("rotor_viscous_nms", &a.rotor_viscous_nms, true, |m, v| {
+                m.rotor_viscous_nms = v
+            }),
+            ("voltage_max_v", &a.voltage_max_v, false, |m, v| {
+                m.voltage_max_v = v
+            }),
+        ];
+        for (field, list, zero_ok, set) in lists {
+            let Some(list) = list else { continue };
+            if list.len() != n {
+                return Err(FieldError::new(
+                    format!("plant.actuator.{field}"),
+                    format!(
+                        "has {} entries, model {} has {n} inputs",
+                        list.len(),
+                        self.model.name()
+                    ),
+                ));
+            }
+            for (j, &v) in list.iter().enumerate() {
+                if !(v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0))) {
+                    let what = if zero_ok {
+                        "zero or positive"
+                    } else {
+                        "positive"
+                    };
+                    return Err(FieldError::new(
+                        format!("plant.actuator.{field}[{j}]"),
+                        format!("must be {what} and finite, got {v}"),
+                    ));
+                }
+                set(&mut motors[j], v);
+            }
+        }
+        let with_l = motors.iter().filter(|m| m.inductance_h > 0.0).count();
+        if with_l != 0 && with_l != n {
+            return Err(FieldError::new(
+                "plant.actuator.inductance_h",
+                "must be zero on every joint (the reduced model, no current states) or positive on every joint (the currents as states), not mixed",
+            ));
+        }
+        Ok(Some(motors))
     }
 
     fn validate_sensors(&self, outputs: OutputsName) -> Result<SensorConfig, FieldError> {
@@ -879,6 +1087,141 @@ x0 = [0.0, 0.0, 0.0, 0.0]
         );
         assert!(parse(&GOOD.replace("[0.5, -0.3, 0.0, 0.0]", "[0.5, -1000.0, 0.0, 0.0]")).is_ok());
         assert!(parse(&GOOD.replace("[0.5, -0.3, 0.0, 0.0]", "[0.5, -1000.5, 0.0, 0.0]")).is_err());
+    }
+
+    const DC: &str = "[plant.actuator]\nkind = \"dc-motor\"\n";
+
+    #[test]
+    fn the_dc_motor_option_takes_the_presets_motors_and_each_field() {
+        let c = parse(&format!("{GOOD}{DC}")).unwrap();
+        let m = c.motors.as_ref().unwrap();
+        assert_eq!(
+            m.as_slice(),
+            &[JointMotor::ARM_JOINT1, JointMotor::ARM_JOINT2]
+        );
+        assert_eq!(c.n_plant_states(), 6);
+        assert_eq!(c.input_bounds(), vec![48.0, 48.0]);
+        assert_eq!(c.n_outputs(), 4);
+        let c = parse(&format!(
+            "{GOOD}{DC}inductance_h = [0.0, 0.0]\ngear_ratio = [100, 40]\nvoltage_max_v = [24, 12]\n"
+        ))
+        .unwrap();
+        assert!(!c.has_current_states());
+        assert_eq!(c.n_plant_states(), 4);
+        assert_eq!(c.input_bounds(), vec![24.0, 12.0]);
+        assert_eq!(c.motors.as_ref().unwrap()[1].gear_ratio, 40.0);
+        let xy = GOOD.replace("\"ibm7535\"", "\"xy-table\"");
+        let c = parse(&format!("{xy}{DC}")).unwrap();
+        assert_eq!(c.motors.unwrap(), vec![JointMotor::XY_AXIS; 2]);
+        // The model's own inputs.
+        assert_eq!(
+            parse(&format!("{GOOD}[plant.actuator]\nkind = \"direct\"\n"))
+                .unwrap()
+                .motors,
+            None
+        );
+    }
+
+    /// (e) Every defect of `[plant.actuator]` is refused naming its field.
+    #[test]
+    fn dc_motor_errors_name_the_field() {
+        let motor = MOTOR.replace("outputs = \"full-state\"\n", "");
+        let backlash = "[plant.backlash]\njoint = 0\nwidth = 0.001\nmotor_inertia = 0.2\nstiffness = 1e4\nencoder = \"load\"\n";
+        let cases: &[(String, &str)] = &[
+            (
+                format!("{GOOD}{DC}resistance_ohm = [1.0]\n"),
+                "plant.actuator.resistance_ohm",
+            ),
+            (
+                format!("{GOOD}{DC}resistance_ohm = [1.0, 0.0]\n"),
+                "plant.actuator.resistance_ohm[1]",
+            ),
+            (
+                format!("{GOOD}{DC}inductance_h = [-1e-3, 1e-3]\n"),
+                "plant.actuator.inductance_h[0]",
+            ),
+            (
+                format!("{GOOD}{DC}inductance_h = [0.0, 1e-3]\n"),
+                "plant.actuator.inductance_h",
+            ),
+            (
+                format!("{GOOD}{DC}torque_constant_nm_per_a = [0.1, nan]\n"),
+                "plant.actuator.torque_constant_nm_per_a[1]",
+            ),
+            (
+                format!("{GOOD}{DC}back_emf_v_s_per_rad = [0.0, 0.1]\n"),
+                "plant.actuator.back_emf_v_s_per_rad[0]",
+            ),
+            (
+                format!("{GOOD}{DC}gear_ratio = [-50, 30]\n"),
+                "plant.actuator.gear_ratio[0]",
+            ),
+            (
+                format!("{GOOD}{DC}rotor_inertia_kgm2 = [-1, 0]\n"),
+                "plant.actuator.rotor_inertia_kgm2[0]",
+            ),
+            (
+                format!("{GOOD}{DC}rotor_viscous_nms = [0, -1]\n"),
+                "plant.actuator.rotor_viscous_nms[1]",
+            ),
+            (
+                format!("{GOOD}{DC}voltage_max_v = [48, 0]\n"),
+                "plant.actuator.voltage_max_v[1]",
+            ),
+            (format!("{GOOD}{DC}resistance = [1, 1]\n"), "resistance"),
+            (
+                format!("{GOOD}[plant.actuator]\nkind = \"stepper\"\n"),
+                "stepper",
+            ),
+            (
+                format!("{GOOD}[plant.actuator]\nkind = \"direct\"\ngear_ratio = [1, 1]\n"),
+                "plant.actuator.gear_ratio",
+            ),
+            (format!("{motor}{DC}"), "plant.actuator.kind"),
+            (format!("{GOOD}{backlash}{DC}"), "plant.actuator.kind"),
+        ];
+        for (text, needle) in cases {
+            let err = parse(text).expect_err(text);
+            assert!(
+                err.contains(needle),
+                "error {err:?} does not name {needle:?}"
+            );
+        }
+    }
+
+    /// (d) A plant step that makes RK4 unstable on the electrical pole `-R/L` is refused,
+    /// naming the inductance, the step's field and the numbers; the limit itself passes.
+    #[test]
+    fn a_step_unstable_on_the_electrical_pole_is_refused() {
+        let rt = |step: &str, l: &str| {
+            format!(
+                "[plant]\nmodel = \"ibm7535\"\nmode = \"realtime\"\nstep = \"{step}\"\nx0 = [0,0,0,0]\n{DC}inductance_h = [{l}, {l}]\n"
+            )
+        };
+        // L/R = 2 ms: the limit is 5.571 ms.
+        assert!(parse(&rt("5ms", "2e-3")).is_ok());
+        let err = parse(&rt("6ms", "2e-3")).unwrap_err();
+        assert!(
+            err.contains("plant.actuator.inductance_h[0]")
+                && err.contains("plant.step")
+                && err.contains("2.000 ms")
+                && err.contains("6.000 ms")
+                && err.contains("2.785")
+                && err.contains("5.571 ms")
+                && err.contains("inductance_h = 0"),
+            "{err}"
+        );
+        // The reduced model has no electrical pole: any step.
+        assert!(parse(&rt("100ms", "0")).is_ok());
+        // The lock-step step (period / substeps) is the controller's check, same function.
+        let c = parse(&format!("{GOOD}{DC}inductance_h = [1e-4, 1e-4]\n")).unwrap();
+        assert!(c.check_step(2.7e-4, "plant.substeps").is_ok());
+        let err = c.check_step(2.9e-4, "plant.substeps").unwrap_err();
+        let err = format!("{}: {}", err.field, err.reason);
+        assert!(
+            err.contains("plant.actuator.inductance_h[0]") && err.contains("plant.substeps"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -5,7 +5,8 @@
 //! - [`xy_table`]: the X-Y cartesian robot of the tracker chapter.
 //! - [`linear_motor`]: the two-mass/spring linear motor with a force sensor (Shieh & McInnis).
 //! - [`friction`]: Coulomb friction with a stick-slip treatment; [`backlash`]: a dead zone
-//!   between motor and load.
+//!   between motor and load; [`dcmotor`]: armature-controlled DC motors driving the joints
+//!   (Shieh & McInnis (3)-(5)), the armature voltages as inputs.
 //! - [`noise`], [`sensors`]: process and measurement noise, sensor quantization (and its
 //!   validated settings).
 //! - [`catalog`]: the presets by name, with their sizes and bounds, and the choice of outputs;
@@ -23,6 +24,7 @@ pub mod backlash;
 pub mod calibration;
 pub mod catalog;
 pub mod config;
+pub mod dcmotor;
 pub mod friction;
 pub mod hardware;
 pub mod integrate;

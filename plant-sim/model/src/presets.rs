@@ -7,11 +7,13 @@ use crate::backlash::Backlash;
 use crate::catalog::OutputsName;
 pub use crate::catalog::Preset;
 use crate::config::PlantConfig;
+use crate::dcmotor::{DcMotor, DcMotorReduced, JointMotor};
 use crate::linear_motor::{LinearMotor, LinearMotorFullState, MotorParams};
 use crate::sensors::SensorConfig;
 use crate::xy_table::{XyParams, XyTable};
 
-/// A plant's model as a value of its concrete type. Backlash adds two states (4 + 2 = 6).
+/// A plant's model as a value of its concrete type. Backlash adds two states (4 + 2 = 6); DC
+/// motors with inductance one current per input (4 + 2 = 6), without it none.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum AnyModel {
     Arm(TwoLinkArm),
@@ -24,6 +26,12 @@ pub enum AnyModel {
     XyTableBacklash(Backlash<XyTable, 4, 2, 6>),
     LinearMotorBacklash(Backlash<LinearMotor, 4, 1, 6>),
     LinearMotorFullStateBacklash(Backlash<LinearMotorFullState, 4, 1, 6>),
+    ArmDcMotor(DcMotor<TwoLinkArm, 4, 2, 6>),
+    ArmAnglesDcMotor(DcMotor<ArmAngles, 4, 2, 6>),
+    XyTableDcMotor(DcMotor<XyTable, 4, 2, 6>),
+    ArmDcMotorReduced(DcMotorReduced<TwoLinkArm, 4, 2>),
+    ArmAnglesDcMotorReduced(DcMotorReduced<ArmAngles, 4, 2>),
+    XyTableDcMotorReduced(DcMotorReduced<XyTable, 4, 2>),
 }
 
 impl Preset {
@@ -64,6 +72,11 @@ pub fn build(cfg: &PlantConfig) -> AnyModel {
             AnyModel::LinearMotorFullState(LinearMotorFullState(motor))
         }
     };
+    if let Some(motors) = &cfg.motors {
+        // Validated: one motor per input, the arms and the X-Y table only, no backlash.
+        let m = [motors[0], motors[1]];
+        return with_motors(plain, m, cfg.has_current_states());
+    }
     let Some(b) = cfg.backlash else { return plain };
     match plain {
         AnyModel::Arm(m) => AnyModel::ArmBacklash(Backlash::new(m, b)),
@@ -74,6 +87,22 @@ pub fn build(cfg: &PlantConfig) -> AnyModel {
             AnyModel::LinearMotorFullStateBacklash(Backlash::new(m, b))
         }
         other => other,
+    }
+}
+
+/// The model `plain` (an arm or the X-Y table) driven by DC motors `m`, with the currents as
+/// states (`full`) or algebraic.
+fn with_motors(plain: AnyModel, m: [JointMotor; 2], full: bool) -> AnyModel {
+    match (plain, full) {
+        (AnyModel::Arm(a), true) => AnyModel::ArmDcMotor(DcMotor::new(a, m)),
+        (AnyModel::ArmAngles(a), true) => AnyModel::ArmAnglesDcMotor(DcMotor::new(a, m)),
+        (AnyModel::XyTable(a), true) => AnyModel::XyTableDcMotor(DcMotor::new(a, m)),
+        (AnyModel::Arm(a), false) => AnyModel::ArmDcMotorReduced(DcMotorReduced::new(a, m)),
+        (AnyModel::ArmAngles(a), false) => {
+            AnyModel::ArmAnglesDcMotorReduced(DcMotorReduced::new(a, m))
+        }
+        (AnyModel::XyTable(a), false) => AnyModel::XyTableDcMotorReduced(DcMotorReduced::new(a, m)),
+        (other, _) => other,
     }
 }
 
@@ -115,6 +144,12 @@ macro_rules! with_model {
             $crate::presets::AnyModel::XyTableBacklash($m) => $body,
             $crate::presets::AnyModel::LinearMotorBacklash($m) => $body,
             $crate::presets::AnyModel::LinearMotorFullStateBacklash($m) => $body,
+            $crate::presets::AnyModel::ArmDcMotor($m) => $body,
+            $crate::presets::AnyModel::ArmAnglesDcMotor($m) => $body,
+            $crate::presets::AnyModel::XyTableDcMotor($m) => $body,
+            $crate::presets::AnyModel::ArmDcMotorReduced($m) => $body,
+            $crate::presets::AnyModel::ArmAnglesDcMotorReduced($m) => $body,
+            $crate::presets::AnyModel::XyTableDcMotorReduced($m) => $body,
         }
     };
 }

@@ -62,17 +62,37 @@ impl XyTable {
     }
 }
 
-impl Dynamics<4, 2> for XyTable {
-    fn derivative(&self, _t_s: f64, x: &Vector4<f64>, u: &Vector2<f64>) -> Vector4<f64> {
+impl XyTable {
+    /// (29a) with the motor-side inertia of each axis moving with its load: `extra_a` (A per
+    /// m/s^2) is the current that the rotor's inertia takes per unit of the axis' acceleration,
+    /// so `(1 + b extra_a) x'' = b u - v x' - c sign(x')` (mass `1 + b extra_a` per unit of load
+    /// mass, [`crate::dcmotor`]). `extra_a = 0` is [`Dynamics::derivative`].
+    pub fn derivative_with_rotor(
+        &self,
+        x: &Vector4<f64>,
+        u: &Vector2<f64>,
+        extra_a: &Vector2<f64>,
+    ) -> Vector4<f64> {
         let p = &self.params;
         let v = Vector2::new(x[2], x[3]);
         let f = Vector2::new(
             p.gain_mps2_per_a[0] * u[0] - p.viscous_per_s[0] * v[0],
             p.gain_mps2_per_a[1] * u[1] - p.viscous_per_s[1] * v[1],
         );
-        let (acc, _) =
-            coulomb_accelerations(&Matrix2::identity(), &f, &v, &Vector2::from(p.coulomb_mps2));
+        let m = Matrix2::new(
+            1.0 + p.gain_mps2_per_a[0] * extra_a[0],
+            0.0,
+            0.0,
+            1.0 + p.gain_mps2_per_a[1] * extra_a[1],
+        );
+        let (acc, _) = coulomb_accelerations(&m, &f, &v, &Vector2::from(p.coulomb_mps2));
         Vector4::new(x[2], x[3], acc[0], acc[1])
+    }
+}
+
+impl Dynamics<4, 2> for XyTable {
+    fn derivative(&self, _t_s: f64, x: &Vector4<f64>, u: &Vector2<f64>) -> Vector4<f64> {
+        self.derivative_with_rotor(x, u, &Vector2::zeros())
     }
 
     /// (29a) is linear away from the stick band: the Jacobians are its `(A, B)`.
