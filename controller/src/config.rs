@@ -329,7 +329,7 @@ fn check_vector(field: &str, v: &[f64], len: usize, what: &str) -> Result<(), Fi
 
 impl RawControllerConfig {
     pub fn validate(&self, plant: &PlantConfig) -> Result<ControllerConfig, FieldError> {
-        let nx = plant.preset.n_states();
+        let nx = plant.n_law_states();
         let nu = plant.preset.n_inputs();
         let model = plant.preset.name();
         if self.period.is_zero() {
@@ -538,7 +538,7 @@ impl RawControllerConfig {
                 "must be positive",
             ));
         }
-        let n = plant.preset.n_states();
+        let n = plant.n_law_states();
         if let Some(fe) = &f.following_error {
             if fe.len() != n {
                 return Err(FieldError::new(
@@ -629,7 +629,7 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
         .in_file(path));
     }
     // The law reads the full state unless a table's estimator reads the outputs.
-    let nx = plant.preset.n_states();
+    let nx = plant.n_law_states();
     let estimator = matches!(
         &design,
         Some(d) if matches!(

@@ -338,7 +338,7 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
         None
     };
     let p = cfg.plant.preset;
-    let (states, _) = report::run::axis_names(p.name(), p.n_states(), p.n_inputs());
+    let (states, _) = report::run::axis_names(p.name(), cfg.plant.n_law_states(), p.n_inputs());
     let report = FidelityReport {
         schema: "robotctl.fidelity.v1",
         config: opts.config.display().to_string(),

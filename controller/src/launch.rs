@@ -314,8 +314,9 @@ impl RunDir {
 /// Run a pair (or the controller alone) on a validated config.
 pub fn launch(cfg: &PairConfig, opts: &LaunchOptions) -> Result<LaunchResult, LaunchError> {
     let p = cfg.plant.preset;
-    match (p.n_states(), p.n_inputs()) {
+    match (cfg.plant.n_law_states(), p.n_inputs()) {
         (4, 2) => launch_sized::<4, 2>(cfg, opts),
+        (6, 2) => launch_sized::<6, 2>(cfg, opts),
         (4, 1) => launch_sized::<4, 1>(cfg, opts),
         (nx, nu) => Err(LaunchError::UnsupportedSizes {
             model: p.name(),
@@ -433,8 +434,9 @@ pub enum TableCheck {
 /// table (read and matched, never designed or written) and everything built from it.
 pub fn check(cfg: &PairConfig) -> Result<CheckReport, LaunchError> {
     let p = cfg.plant.preset;
-    match (p.n_states(), p.n_inputs()) {
+    match (cfg.plant.n_law_states(), p.n_inputs()) {
         (4, 2) => check_sized::<4, 2>(cfg),
+        (6, 2) => check_sized::<6, 2>(cfg),
         (4, 1) => check_sized::<4, 1>(cfg),
         (nx, nu) => Err(LaunchError::UnsupportedSizes {
             model: p.name(),

@@ -156,8 +156,9 @@ pub fn run(
         })?;
     let seed = opts.seed.unwrap_or(noise.seed);
     let p = cfg.plant.preset;
-    let sampled = match (p.n_states(), p.n_inputs()) {
+    let sampled = match (cfg.plant.n_law_states(), p.n_inputs()) {
         (4, 2) => realizations::<4, 2>(&cfg, opts.runs, jobs, seed, opts)?,
+        (6, 2) => realizations::<6, 2>(&cfg, opts.runs, jobs, seed, opts)?,
         (4, 1) => realizations::<4, 1>(&cfg, opts.runs, jobs, seed, opts)?,
         (nx, nu) => {
             return Err(LaunchError::UnsupportedSizes {

@@ -61,7 +61,7 @@ pub fn inspect(cfg: &crate::config::PairConfig, file: &Path) -> Result<TableStat
                 .map(|(i, s)| (format!("controller.swap[{i}].period"), s.period_ns)),
         );
         t.expect_runnable(
-            cfg.plant.preset.n_states(),
+            cfg.plant.n_law_states(),
             cfg.plant.preset.n_inputs(),
             cfg.plant.preset.name(),
             &periods,
@@ -73,7 +73,7 @@ pub fn inspect(cfg: &crate::config::PairConfig, file: &Path) -> Result<TableStat
         return Ok(TableStatus::Ready(t));
     };
     let hash = design_hash(&cfg.plant, spec)?;
-    let (n, m) = (cfg.plant.preset.n_states(), cfg.plant.preset.n_inputs());
+    let (n, m) = (cfg.plant.n_law_states(), cfg.plant.preset.n_inputs());
     if std::fs::symlink_metadata(file).is_err_and(|e| e.kind() == std::io::ErrorKind::NotFound) {
         return Ok(TableStatus::WillDesign("there is no table file yet".into()));
     }

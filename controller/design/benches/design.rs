@@ -19,6 +19,7 @@ fn spec() -> (PlantConfig, DesignSpec) {
         substeps: 10,
         coulomb_feedforward: true,
         backlash_inertia: false,
+        actuator_model: design::spec::ActuatorModel::Reduced,
         input_delay_ns: 0,
         gramian_window: 4,
         tracker: Weights {

@@ -51,6 +51,10 @@ pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, Rea
         // (Appended only when set: the hashes of the tables without it are unchanged.)
         h.update(b"backlash_inertia");
     }
+    if spec.actuator_model == crate::spec::ActuatorModel::Full {
+        // (Appended only when set, as above.)
+        h.update(b"actuator_model=full");
+    }
     Ok(h.finalize().to_hex().to_string())
 }
 

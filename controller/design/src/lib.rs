@@ -114,22 +114,41 @@ fn xy_checks(
     spec: &DesignSpec,
     table: &GainTable,
 ) -> Result<Vec<gramian::GramianReport>, DesignError> {
-    let xy = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
+    // The design's own model (the backlash axis's inertia, the DC motors' reduced form). A
+    // design on the full DC-motor model (`actuator_model = "full"`) is checked on its reduced
+    // model too: the electrical poles (`e^(-T R/L)` per interval, 0.7 % at 10 ms and 2 ms)
+    // make the transition over a window nearly singular, and the Gramian to zero
+    // `Phi^-1 R Phi^-T` then numerically singular (the currents' directions grow as
+    // `e^(2 W T R/L)` against the mechanical ones) although they are the easiest to bring to
+    // zero: they decay by themselves. The mechanical part is what the check is for.
+    let xy = plant_model::xy_table::XyTable::new(xy::design_params(plant, spec));
     let (a, b) = xy.linear_part();
+    xy_checks_n::<4>(plant, spec, table, (&a, &b))
+}
+
+fn xy_checks_n<const N: usize>(
+    plant: &PlantConfig,
+    spec: &DesignSpec,
+    table: &GainTable,
+    (a, b): (&nalgebra::SMatrix<f64, N, N>, &nalgebra::SMatrix<f64, N, 2>),
+) -> Result<Vec<gramian::GramianReport>, DesignError> {
     let w = spec.perturbation.as_ref().unwrap_or(&spec.tracker);
     let scales = gramian::Scales::new(
         &gramian::bryson_scale(&w.q, &w.h),
-        &plant.preset.input_bounds(),
+        &plant.input_bounds(),
         &[1.0],
     );
-    let zero = (nalgebra::Matrix4::zeros(), nalgebra::Matrix2::zeros());
+    let zero = (
+        nalgebra::SMatrix::<f64, N, N>::zeros(),
+        nalgebra::Matrix2::zeros(),
+    );
     table
         .periods
         .iter()
         .map(|p| {
             let t_s = p.period_ns as f64 * 1e-9;
             let tau_s = spec.input_delay_ns as f64 * 1e-9;
-            let d = dlq::delay::discretize_lti_delayed(&a, &b, &zero.0, &zero.1, t_s, tau_s)?;
+            let d = dlq::delay::discretize_lti_delayed(a, b, &zero.0, &zero.1, t_s, tau_s)?;
             let steps = vec![gramian::Step::from(&d); p.horizon as usize];
             let h = gramian::Horizon {
                 period_ns: p.period_ns,

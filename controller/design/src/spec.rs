@@ -45,6 +45,12 @@ pub struct RawDesign {
     /// `1 + motor_inertia` per unit of load mass, what an identification of the table measures.
     #[serde(default)]
     pub backlash_inertia: Option<bool>,
+    /// With `[plant.actuator] kind = "dc-motor"`: the motor model the X-Y design is made on,
+    /// `"reduced"` (default: `L = 0`, the report's form (5), the mechanical states with the
+    /// voltages as inputs) or `"full"` (the armature currents as states too; the plant must
+    /// publish them, `outputs = "full-state"`).
+    #[serde(default)]
+    pub actuator_model: Option<ActuatorModel>,
     /// The input delay `tau` from the sampling instant to the input's application (a
     /// humantime duration such as `"80us"`, default 0, `0 <= tau <` every period): the design
     /// is then for an input that changes at `t_k + tau` ([`crate::dlq::delay`]).
@@ -251,6 +257,9 @@ pub struct DesignSpec {
     /// The X-Y design's model includes the backlash axis's motor-side inertia
     /// (`[design] backlash_inertia`, [`crate::xy`]).
     pub backlash_inertia: bool,
+    /// The DC-motor model the design is made on (`[design] actuator_model`; `Reduced` without
+    /// DC motors, where it changes nothing).
+    pub actuator_model: ActuatorModel,
     /// The input delay `tau` designed for, in nanoseconds (`[design] input_delay`; 0 without).
     pub input_delay_ns: u64,
     /// The window of the Gramian checks in intervals (`[design] gramian_window`, default the
@@ -362,9 +371,94 @@ fn validate_regions(r: &RawRegions) -> Result<RegionSpec, FieldError> {
 }
 
 impl RawDesign {
+    /// `[design] actuator_model` against the plant: only with DC motors; `"full"` for the X-Y
+    /// table's tracker and perturbation designs on a plant with inductance that publishes its
+    /// currents, without an input delay, with design sub-steps RK4 keeps stable on `-R/L`;
+    /// `"reduced"` on a plant that publishes the mechanical states (the table's).
+    fn validate_actuator_model(&self, plant: &PlantConfig) -> Result<ActuatorModel, FieldError> {
+        const F: &str = "design.actuator_model";
+        let model = self.actuator_model.unwrap_or_default();
+        if self.actuator_model.is_some() && plant.motors.is_none() {
+            return Err(FieldError::new(
+                F,
+                "applies to a plant with [plant.actuator] kind = \"dc-motor\"",
+            ));
+        }
+        let publishes_currents = plant.n_law_states() > plant.preset.n_states();
+        match model {
+            ActuatorModel::Reduced if publishes_currents => Err(FieldError::new(
+                F,
+                "\"reduced\" designs on the mechanical states, but the plant publishes its armature currents too (outputs = \"full-state\"): set actuator_model = \"full\", or plant.outputs = \"sensors\"",
+            )),
+            ActuatorModel::Reduced => Ok(model),
+            ActuatorModel::Full => {
+                if plant.preset != Preset::XyTable
+                    || !matches!(
+                        self.kind,
+                        RawDesignKind::Tracker | RawDesignKind::Perturbation
+                    )
+                {
+                    return Err(FieldError::new(
+                        F,
+                        "\"full\" is for the X-Y table's tracker and perturbation designs",
+                    ));
+                }
+                if !plant.has_current_states() {
+                    return Err(FieldError::new(
+                        F,
+                        "\"full\" needs armature inductance (plant.actuator.inductance_h > 0): with L = 0 the full model is the reduced one",
+                    ));
+                }
+                if !publishes_currents {
+                    return Err(FieldError::new(
+                        F,
+                        "\"full\" feeds back the armature currents: set plant.outputs = \"full-state\" (the drives' current sensors)",
+                    ));
+                }
+                if self.input_delay.is_some() {
+                    return Err(FieldError::new(
+                        "design.input_delay",
+                        "is not designed on the full DC-motor model (actuator_model = \"full\"); use \"reduced\"",
+                    ));
+                }
+                let substeps = self.substeps.unwrap_or(DEFAULT_SUBSTEPS);
+                for text in &self.periods {
+                    if let Ok(p) = humantime::parse_duration(text.trim()) {
+                        plant
+                            .check_step(p.as_secs_f64() / f64::from(substeps), "design.substeps")?;
+                    }
+                }
+                Ok(model)
+            }
+        }
+    }
+}
+
+/// `[design] actuator_model`: which DC-motor model a design is made on
+/// ([`plant_model::dcmotor`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActuatorModel {
+    /// `L = 0`: the currents algebraic, the design's states the mechanical ones (4).
+    #[default]
+    Reduced,
+    /// The armature currents as states: the design's states `[x, y, x', y', i_x, i_y]`.
+    Full,
+}
+
+impl RawDesign {
     /// Validate against the plant; `base` is the config file's directory.
     pub fn validate(&self, plant: &PlantConfig, base: &Path) -> Result<DesignSpec, FieldError> {
         let (n, m) = (plant.preset.n_states(), plant.preset.n_inputs());
+        if plant.motors.is_some() && plant.preset.is_arm() {
+            return Err(FieldError::new(
+                "design.kind",
+                format!(
+                    "the arm designs are on the torque-driven arm (2); model {} with [plant.actuator] kind = \"dc-motor\" takes voltages: run it with a set-point law, or design the X-Y table's tracker on its reduced motor model",
+                    plant.preset.name()
+                ),
+            ));
+        }
         let lqg = match (self.kind, &self.lqg) {
             (RawDesignKind::Lqg, None) => {
                 return Err(FieldError::new(
@@ -539,6 +633,7 @@ impl RawDesign {
                 ));
             }
         }
+        let actuator_model = self.validate_actuator_model(plant)?;
         let input_delay_ns = match &self.input_delay {
             None => 0,
             Some(text) => humantime::parse_duration(text.trim())
@@ -623,9 +718,15 @@ impl RawDesign {
                 ));
             }
         } else {
-            check_diag("design.q", &self.q, n)?;
+            // The full motor model's weights cover the armature currents too.
+            let nw = n + if actuator_model == ActuatorModel::Full {
+                m
+            } else {
+                0
+            };
+            check_diag("design.q", &self.q, nw)?;
             check_diag("design.r", &self.r, m)?;
-            check_diag("design.h", &self.h, n)?;
+            check_diag("design.h", &self.h, nw)?;
         }
         let perturbation = match (self.kind, &self.perturbation) {
             (RawDesignKind::Perturbation, Some(_)) if arm => {
@@ -650,9 +751,14 @@ impl RawDesign {
                 ));
             }
             (_, Some(w)) => {
-                check_diag("design.perturbation.q", &w.q, n)?;
+                let nw = n + if actuator_model == ActuatorModel::Full {
+                    m
+                } else {
+                    0
+                };
+                check_diag("design.perturbation.q", &w.q, nw)?;
                 check_diag("design.perturbation.r", &w.r, m)?;
-                check_diag("design.perturbation.h", &w.h, n)?;
+                check_diag("design.perturbation.h", &w.h, nw)?;
                 Some(Weights {
                     q: w.q.clone(),
                     r: w.r.clone(),
@@ -739,6 +845,7 @@ impl RawDesign {
             substeps,
             coulomb_feedforward: self.coulomb_feedforward.unwrap_or(true),
             backlash_inertia,
+            actuator_model,
             input_delay_ns,
             gramian_window,
             tracker: Weights {
@@ -908,6 +1015,103 @@ mod tests {
         );
         let e = with("arm-vertical-perturbation.toml", false).unwrap_err();
         assert!(e.contains("design.backlash_inertia"), "{e}");
+    }
+
+    /// `[design] actuator_model`: the reduced model by default, the full one where the plant
+    /// publishes its currents; each mismatch refused naming the field.
+    #[test]
+    fn actuator_model_follows_what_the_plant_publishes() {
+        use super::ActuatorModel;
+        let parse = |name: &str, edit: &dyn Fn(String) -> String| {
+            let (path, text) = shipped(name);
+            parse_pair(&path, &edit(text))
+                .map(|s| s.design.unwrap().actuator_model)
+                .map_err(|e| e.to_string())
+        };
+        let same = |t: String| t;
+        assert_eq!(parse("xy-dc-motor.toml", &same), Ok(ActuatorModel::Reduced));
+        assert_eq!(
+            parse("xy-dc-motor-reduced.toml", &same),
+            Ok(ActuatorModel::Reduced)
+        );
+        assert_eq!(
+            parse("xy-dc-motor-full.toml", &same),
+            Ok(ActuatorModel::Full)
+        );
+        type Edit<'a> = &'a dyn Fn(String) -> String;
+        let cases: &[(&str, Edit, &str)] = &[
+            // The plant publishes 6 states; a reduced design has 4.
+            (
+                "xy-dc-motor-full.toml",
+                &|t| t.replace("actuator_model = \"full\"", "actuator_model = \"reduced\""),
+                "design.actuator_model",
+            ),
+            // The full design feeds back the currents: the plant must publish them.
+            (
+                "xy-dc-motor-full.toml",
+                &|t| t.replace("outputs = \"full-state\"", "outputs = \"sensors\""),
+                "plant.outputs = \"full-state\"",
+            ),
+            // Without inductance the full model is the reduced one.
+            (
+                "xy-dc-motor-full.toml",
+                &|t| {
+                    t.replace(
+                        "kind = \"dc-motor\"",
+                        "kind = \"dc-motor\"\ninductance_h = [0, 0]",
+                    )
+                },
+                "inductance_h > 0",
+            ),
+            // Weights of 6 states.
+            (
+                "xy-dc-motor-full.toml",
+                &|t| {
+                    t.replace(
+                        "q = [1e4, 1e4, 0.0, 0.0, 0.0, 0.0]",
+                        "q = [1e4, 1e4, 0.0, 0.0]",
+                    )
+                },
+                "design.q",
+            ),
+            // Design sub-steps RK4 cannot integrate on -R/L: 10 ms / 2 = 5 ms, h R/L = 2.5 passes;
+            // 10 ms / 1 fails.
+            (
+                "xy-dc-motor-full.toml",
+                &|t| t.replace("substeps = 20\nq", "substeps = 1\nq"),
+                "design.substeps",
+            ),
+            (
+                "xy-dc-motor-full.toml",
+                &|t| t.replacen("[design]\n", "[design]\ninput_delay = \"100us\"\n", 1),
+                "design.input_delay",
+            ),
+            // Not without DC motors.
+            (
+                "xy-tracker-100ms.toml",
+                &|t| t.replacen("[design]\n", "[design]\nactuator_model = \"reduced\"\n", 1),
+                "design.actuator_model",
+            ),
+        ];
+        for (name, edit, needle) in cases {
+            let e = parse(name, *edit).expect_err(needle);
+            assert!(e.contains(needle), "{name}: {e:?} does not name {needle:?}");
+        }
+        assert_eq!(
+            parse("xy-dc-motor-full.toml", &|t| t
+                .replace("substeps = 20\nq", "substeps = 2\nq")),
+            Ok(ActuatorModel::Full)
+        );
+        // The arm designs are on the torque-driven arm.
+        let e = parse("arm-vertical-perturbation.toml", &|t| {
+            t.replacen(
+                "[controller]",
+                "[plant.actuator]\nkind = \"dc-motor\"\n\n[controller]",
+                1,
+            )
+        })
+        .unwrap_err();
+        assert!(e.contains("design.kind") && e.contains("dc-motor"), "{e}");
     }
 
     #[test]

@@ -57,6 +57,7 @@ pub fn xy_spec(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec
         substeps: 10,
         coulomb_feedforward: true,
         backlash_inertia: false,
+        actuator_model: crate::spec::ActuatorModel::Reduced,
         input_delay_ns: 0,
         gramian_window: 4,
         tracker: Weights {

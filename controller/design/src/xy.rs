@@ -26,7 +26,7 @@
 use crate::assemble::assemble_table;
 use crate::dlq::{self, Discretized, TrackerIntegrals};
 use crate::error::DesignError;
-use crate::spec::{DesignKind, DesignSpec, reference};
+use crate::spec::{ActuatorModel, DesignKind, DesignSpec, reference};
 use crate::trajectory::{Trajectory, common_final_time_ns};
 use gain_table::{GainTable, PeriodTable};
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
@@ -38,17 +38,17 @@ type Mat = SMatrix<f64, 4, 4>;
 /// One period's law before the Coulomb feed-forward:
 /// `u_k = u_ff_k - K_k (x_k - x_ref_k) - K_u_k (u_{k-1} - u_ff_{k-1})` (`u_ff_{-1} = 0`), and
 /// the hold gain's blocks.
-pub(crate) struct PeriodLaw {
-    pub gains: Vec<SMatrix<f64, 2, 4>>,
+pub(crate) struct PeriodLaw<const N: usize = 4> {
+    pub gains: Vec<SMatrix<f64, 2, N>>,
     pub gains_u: Vec<Matrix2<f64>>,
-    pub x_ref: Vec<Vector4<f64>>,
+    pub x_ref: Vec<SVector<f64, N>>,
     pub u_ff: Vec<Vector2<f64>>,
-    pub hold: SMatrix<f64, 2, 4>,
+    pub hold: SMatrix<f64, 2, N>,
     pub hold_u: Matrix2<f64>,
 }
 
-/// The X-Y table's linear part `(A, B)`.
-type Linear<'a> = (&'a Matrix4<f64>, &'a SMatrix<f64, 4, 2>);
+/// The X-Y table's linear part `(A, B)` (`N = 6`: with the DC motors' currents).
+type Linear<'a, const N: usize = 4> = (&'a SMatrix<f64, N, N>, &'a SMatrix<f64, N, 2>);
 
 /// The optimal cost-to-go of a tracker from `z_0`: `z_0' S_0 z_0 - 2 v_0' z_0 + c_0`.
 #[cfg(test)]
@@ -78,21 +78,21 @@ fn perturbation_weights(spec: &DesignSpec) -> Result<&crate::spec::Weights, Desi
 }
 
 /// The law of one period without input delay (thesis (27), (45)-(48)).
-fn undelayed_law(
+fn undelayed_law<const N: usize>(
     spec: &DesignSpec,
-    (a, b): Linear<'_>,
-    xr_at: &dyn Fn(f64) -> Vector4<f64>,
+    (a, b): Linear<'_, N>,
+    xr_at: &dyn Fn(f64) -> SVector<f64, N>,
     t_s: f64,
     n_int: usize,
-) -> Result<PeriodLaw, DesignError> {
+) -> Result<PeriodLaw<N>, DesignError> {
     let (q, r, h) = (
-        diag4(&spec.tracker.q),
+        diag_n::<N>(&spec.tracker.q),
         diag2(&spec.tracker.r),
-        diag4(&spec.tracker.h),
+        diag_n::<N>(&spec.tracker.h),
     );
-    let mut intervals: Vec<(Discretized<4, 2>, TrackerIntegrals<4, 2>)> = Vec::with_capacity(n_int);
+    let mut intervals: Vec<(Discretized<N, 2>, TrackerIntegrals<N, 2>)> = Vec::with_capacity(n_int);
     for k in 0..n_int {
-        let mut xr = |t: f64, out: &mut SVector<f64, 4>| *out = xr_at(t);
+        let mut xr = |t: f64, out: &mut SVector<f64, N>| *out = xr_at(t);
         intervals.push(dlq::discretize_tv(
             |_| (*a, *b),
             &q,
@@ -125,8 +125,8 @@ fn undelayed_law(
                 x_d.push(x);
             }
             let w = perturbation_weights(spec)?;
-            let dp = dlq::discretize_lti(a, b, &diag4(&w.q), &diag2(&w.r), t_s)?;
-            let (f, _) = dlq::regulator(&vec![dp; n_int], &diag4(&w.h))?;
+            let dp = dlq::discretize_lti(a, b, &diag_n::<N>(&w.q), &diag2(&w.r), t_s)?;
+            let (f, _) = dlq::regulator(&vec![dp; n_int], &diag_n::<N>(&w.h))?;
             let (hold, _) = dlq::regulator_steady(&dp)?;
             PeriodLaw {
                 gains: f,
@@ -277,6 +277,10 @@ fn diag4(v: &[f64]) -> Mat {
     Matrix4::from_diagonal(&Vector4::new(v[0], v[1], v[2], v[3]))
 }
 
+fn diag_n<const N: usize>(v: &[f64]) -> SMatrix<f64, N, N> {
+    SMatrix::from_diagonal(&SVector::from_fn(|i, _| v[i]))
+}
+
 fn diag2(v: &[f64]) -> Matrix2<f64> {
     Matrix2::from_diagonal(&Vector2::new(v[0], v[1]))
 }
@@ -300,8 +304,29 @@ pub(crate) fn on_final_time(reference: Trajectory, t_final_ns: u64) -> Trajector
 /// the Coulomb feed-forward (32), is unchanged). An identification of the real table measures
 /// these, its motor inertia included; without it the design's acceleration per ampere is `m`
 /// times the plant's on that axis.
+///
+/// With DC motors (`[plant.actuator] kind = "dc-motor"`) the design's model is the reduced form
+/// (5) of Shieh & McInnis ([`plant_model::dcmotor`], `L = 0`): the current algebraic,
+/// `i = (v - K_b n x') / R`, the rotor moving with the load (mass `m = 1 + b n J_a / K_t` per
+/// unit of load mass), so each axis is again (29a) with the voltage as its input:
+/// `v' = (v + b (n K_b / R + n B_a / K_t)) / m`, `b' = b / (R m)` ((m/s^2)/V), `c' = c / m`.
+/// The plant it runs on keeps its inductance, or not (`inductance_h = 0`: the design's model
+/// is then the plant's).
 pub(crate) fn design_params(plant: &PlantConfig, spec: &DesignSpec) -> XyParams {
     let mut p = XyParams::TABLE;
+    if let Some(motors) = &plant.motors {
+        for (j, mo) in motors.iter().enumerate().take(2) {
+            let b = p.gain_mps2_per_a[j];
+            let per_kt = mo.gear_ratio / mo.torque_constant_nm_per_a;
+            let m = 1.0 + b * mo.rotor_inertia_kgm2 * per_kt;
+            let emf = mo.gear_ratio * mo.back_emf_v_s_per_rad / mo.resistance_ohm;
+            p.viscous_per_s[j] =
+                (p.viscous_per_s[j] + b * (emf + mo.rotor_viscous_nms * per_kt)) / m;
+            p.gain_mps2_per_a[j] = b / (mo.resistance_ohm * m);
+            p.coulomb_mps2[j] /= m;
+            p.i_max_a[j] = mo.voltage_max_v;
+        }
+    }
     if spec.backlash_inertia
         && let Some(bl) = &plant.backlash
         && bl.joint < 2
@@ -314,15 +339,15 @@ pub(crate) fn design_params(plant: &PlantConfig, spec: &DesignSpec) -> XyParams 
     p
 }
 
-/// The table of a validated `kind = "tracker"` or `"perturbation"` spec on the X-Y table.
+/// The table of a validated `kind = "tracker"` or `"perturbation"` spec on the X-Y table: on
+/// its 4 states, or with `[design] actuator_model = "full"` on the 6 of the table with its DC
+/// motors' currents ([`full_motor_model`]).
 pub fn design_xy(
     plant: &PlantConfig,
     spec: &DesignSpec,
-    mut progress: impl FnMut(usize, usize),
+    progress: impl FnMut(usize, usize),
 ) -> Result<GainTable, DesignError> {
     let xy = plant_model::xy_table::XyTable::new(design_params(plant, spec));
-    let (a, b) = xy.linear_part();
-    let bounds = plant.preset.input_bounds();
     let coulomb = if spec.coulomb_feedforward {
         [0, 1].map(|j| xy.params.coulomb_mps2[j] / xy.params.gain_mps2_per_a[j])
     } else {
@@ -331,12 +356,102 @@ pub fn design_xy(
     let reference0 = reference(plant, spec)?;
     let t_final_ns = common_final_time_ns(reference0.duration_s(), &spec.periods_ns)?;
     let reference = on_final_time(reference0, t_final_ns);
-    let xr_at = |t: f64| {
+    let xr4 = |t: f64| {
         let mut v = [0.0; 4];
         reference.state_at_into(t, &mut v);
         Vector4::from(v)
     };
+    match (spec.actuator_model, &plant.motors) {
+        (ActuatorModel::Full, Some(motors)) => {
+            let (a, b) = full_motor_model(motors);
+            // The reference has no currents (zero): a weight on a current then penalizes the
+            // current itself (the copper losses `R i^2`), not a deviation from a planned one;
+            // unweighted (the shipped config), the law `u = -F x + g` does not depend on them,
+            // and at rest, where the approach brings the plant, they are zero.
+            let xr = |t: f64| {
+                let x = xr4(t);
+                SVector::<f64, 6>::from_fn(|i, _| if i < 4 { x[i] } else { 0.0 })
+            };
+            design_xy_n::<6>(plant, spec, (&a, &b), coulomb, &xr, t_final_ns, progress)
+        }
+        _ => {
+            let (a, b) = xy.linear_part();
+            design_xy_n::<4>(plant, spec, (&a, &b), coulomb, &xr4, t_final_ns, progress)
+        }
+    }
+}
 
+/// The design's model with the DC motors' currents as states (`actuator_model = "full"`),
+/// state `[x, y, x', y', i_x, i_y]`, input the armature voltages: per axis, with the rotor
+/// moving with the load (mass `m = 1 + b n J_a / K_t` per unit of load mass),
+/// `x'' = (-(v + b n B_a / K_t) x' + b i) / m` and `L i' = u - R i - K_b n x'`
+/// ([`plant_model::dcmotor`]; Coulomb friction by feed-forward, as the reduced design).
+pub(crate) fn full_motor_model(
+    motors: &[plant_model::dcmotor::JointMotor],
+) -> (SMatrix<f64, 6, 6>, SMatrix<f64, 6, 2>) {
+    let t = XyParams::TABLE;
+    let mut a = SMatrix::<f64, 6, 6>::zeros();
+    let mut b = SMatrix::<f64, 6, 2>::zeros();
+    for (j, mo) in motors.iter().enumerate().take(2) {
+        let g = t.gain_mps2_per_a[j];
+        let per_kt = mo.gear_ratio / mo.torque_constant_nm_per_a;
+        let m = 1.0 + g * mo.rotor_inertia_kgm2 * per_kt;
+        a[(j, 2 + j)] = 1.0;
+        a[(2 + j, 2 + j)] = -(t.viscous_per_s[j] + g * mo.rotor_viscous_nms * per_kt) / m;
+        a[(2 + j, 4 + j)] = g / m;
+        a[(4 + j, 2 + j)] = -mo.back_emf_v_s_per_rad * mo.gear_ratio / mo.inductance_h;
+        a[(4 + j, 4 + j)] = -mo.resistance_ohm / mo.inductance_h;
+        b[(4 + j, j)] = 1.0 / mo.inductance_h;
+    }
+    (a, b)
+}
+
+/// [`delayed_law`] for an `N`-state model: the input delay is designed on the 4 states only
+/// (the spec refuses it with `actuator_model = "full"`).
+fn delayed_law_n<const N: usize>(
+    spec: &DesignSpec,
+    (a, b): Linear<'_, N>,
+    xr_at: &dyn Fn(f64) -> SVector<f64, N>,
+    t_s: f64,
+    tau_s: f64,
+    n_int: usize,
+) -> Result<PeriodLaw<N>, DesignError> {
+    if N != 4 {
+        return Err(DesignError::Unsupported(
+            "the input delay is designed on the reduced motor model only".into(),
+        ));
+    }
+    let a4 = Matrix4::from_fn(|i, j| a[(i, j)]);
+    let b4 = SMatrix::<f64, 4, 2>::from_fn(|i, j| b[(i, j)]);
+    let xr4 = |t: f64| Vector4::from_fn(|i, _| xr_at(t)[i]);
+    let law = delayed_law(spec, (&a4, &b4), &xr4, t_s, tau_s, n_int)?.0;
+    let gain = |g: &SMatrix<f64, 2, 4>| SMatrix::<f64, 2, N>::from_fn(|i, j| g[(i, j)]);
+    Ok(PeriodLaw {
+        gains: law.gains.iter().map(gain).collect(),
+        gains_u: law.gains_u,
+        x_ref: law
+            .x_ref
+            .iter()
+            .map(|x| SVector::<f64, N>::from_fn(|i, _| x[i]))
+            .collect(),
+        u_ff: law.u_ff,
+        hold: gain(&law.hold),
+        hold_u: law.hold_u,
+    })
+}
+
+/// [`design_xy`] on an `N`-state model `(A, B)` with the reference `xr_at` and the Coulomb
+/// feed-forward levels `coulomb` (input units).
+fn design_xy_n<const N: usize>(
+    plant: &PlantConfig,
+    spec: &DesignSpec,
+    (a, b): Linear<'_, N>,
+    coulomb: [f64; 2],
+    xr_at: &dyn Fn(f64) -> SVector<f64, N>,
+    t_final_ns: u64,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<GainTable, DesignError> {
+    let bounds = plant.input_bounds();
     let mut periods = Vec::with_capacity(spec.periods_ns.len());
     let tau_s = spec.input_delay_ns as f64 * 1e-9;
     for (done, &period_ns) in spec.periods_ns.iter().enumerate() {
@@ -344,9 +459,9 @@ pub fn design_xy(
         let n_int = (t_final_ns / period_ns) as usize;
         let times: Vec<f64> = (0..=n_int).map(|k| k as f64 * t_s).collect();
         let law = if spec.input_delay_ns == 0 {
-            undelayed_law(spec, (&a, &b), &xr_at, t_s, n_int)?
+            undelayed_law::<N>(spec, (a, b), xr_at, t_s, n_int)?
         } else {
-            delayed_law(spec, (&a, &b), &xr_at, t_s, tau_s, n_int)?.0
+            delayed_law_n::<N>(spec, (a, b), xr_at, t_s, tau_s, n_int)?
         };
         let PeriodLaw {
             gains,
@@ -357,12 +472,12 @@ pub fn design_xy(
             hold_u,
         } = law;
 
-        let mut gain_flat = Vec::with_capacity(n_int * 8);
+        let mut gain_flat = Vec::with_capacity(n_int * 2 * N);
         let mut u_flat = Vec::with_capacity(n_int * 2);
         for k in 0..n_int {
             gain_flat.extend(
                 (0..2)
-                    .flat_map(|i| (0..4).map(move |j| (i, j)))
+                    .flat_map(|i| (0..N).map(move |j| (i, j)))
                     .map(|(i, j)| gains[k][(i, j)]),
             );
             let mut u = u_ff[k];
@@ -394,7 +509,7 @@ pub fn design_xy(
                 .flat_map(|x| x.iter().copied().collect::<Vec<_>>())
                 .collect(),
             hold_gain: (0..2)
-                .flat_map(|i| (0..4).map(move |j| (i, j)))
+                .flat_map(|i| (0..N).map(move |j| (i, j)))
                 .map(|(i, j)| hold[(i, j)])
                 .collect(),
             input_delay_ns: spec.input_delay_ns,
@@ -412,7 +527,7 @@ pub fn design_xy(
         });
         progress(done + 1, spec.periods_ns.len());
     }
-    assemble_table(plant, spec, (4, 2, 0), t_final_ns, periods)
+    assemble_table(plant, spec, (N as u32, 2, 0), t_final_ns, periods)
 }
 
 #[cfg(test)]
@@ -591,6 +706,56 @@ mod tests {
         // The load lags the motor by the half dead band (0.25 mm) and the shaft's deflection.
         assert!((x[0] - design).abs() < 1e-3, "{} vs {design}", x[0]);
         assert!((x[0] - preset).abs() > 2e-2, "{} vs {preset}", x[0]);
+    }
+
+    /// With DC motors the design's model is the plant's reduced form (5): the X-Y table of
+    /// [`design_params`] has the derivative of the reduced DC-motor plant (`L = 0`) for any
+    /// state and voltages (slipping or stuck), its inputs in volts with the drives' bounds.
+    #[test]
+    fn the_dc_motor_design_model_is_the_plants_reduced_form() {
+        use plant_model::dcmotor::JointMotor;
+        use plant_model::model::Dynamics;
+        let (mut plant, spec) = xy_spec(DesignKind::Tracker, &[10]);
+        plant.motors = Some(vec![
+            JointMotor {
+                inductance_h: 0.0,
+                rotor_viscous_nms: 3e-5,
+                ..JointMotor::XY_AXIS
+            },
+            JointMotor {
+                inductance_h: 0.0,
+                gear_ratio: 400.0,
+                ..JointMotor::XY_AXIS
+            },
+        ]);
+        let p = design_params(&plant, &spec);
+        assert_eq!(p.i_max_a, [48.0, 48.0]);
+        let design = plant_model::xy_table::XyTable::new(p);
+        let plant_model::presets::AnyModel::XyTableDcMotorReduced(m) =
+            plant_model::presets::build(&plant)
+        else {
+            panic!("the X-Y table with reduced DC motors");
+        };
+        let points = [
+            ([0.1, -0.2, 0.4, -0.3], [20.0, -5.0]),
+            ([0.0, 0.0, 0.0, 0.0], [0.3, -0.2]),
+            ([0.0, 0.0, 0.004, -0.002], [30.0, 1.0]),
+        ];
+        for (x, v) in points {
+            let (x, v) = (Vector4::from(x), Vector2::from(v));
+            let (a, b) = (design.derivative(0.0, &x, &v), m.derivative(0.0, &x, &v));
+            assert!(
+                (a - b).norm() < 1e-12 * (1.0 + b.norm()),
+                "{a} vs {b} at {x}, {v}"
+            );
+        }
+        // Per axis: b' = b / (R m), v' = (v + b (n K_b / R + n B / K_t)) / m.
+        let mo = JointMotor::XY_AXIS;
+        let mass = 1.0 + mo.gear_ratio * mo.rotor_inertia_kgm2 / mo.torque_constant_nm_per_a;
+        let emf = mo.gear_ratio * mo.back_emf_v_s_per_rad / mo.resistance_ohm;
+        let visc = mo.gear_ratio * 3e-5 / mo.torque_constant_nm_per_a;
+        assert!((p.gain_mps2_per_a[0] - 1.0 / mass).abs() < 1e-15);
+        assert!((p.viscous_per_s[0] - (2.0 + emf + visc) / mass).abs() < 1e-12);
     }
 
     #[test]

@@ -314,9 +314,27 @@ impl PlantConfig {
         }
     }
 
-    /// Number of outputs the plant publishes.
+    /// Number of outputs the plant publishes (with DC motors that have inductance,
+    /// `outputs = "full-state"` adds the armature currents).
     pub fn n_outputs(&self) -> usize {
-        self.preset.n_outputs(self.outputs)
+        self.preset.n_outputs(self.outputs) + self.n_published_currents()
+    }
+
+    /// The armature currents among the outputs: one per input with DC motors that have
+    /// inductance and `outputs = "full-state"`, else none.
+    fn n_published_currents(&self) -> usize {
+        if self.has_current_states() && self.outputs == OutputsName::FullState {
+            self.preset.n_inputs()
+        } else {
+            0
+        }
+    }
+
+    /// The states a full-state law acts on: the preset's (positions and velocities), and the
+    /// armature currents where the plant publishes them (DC motors with inductance,
+    /// `outputs = "full-state"`). Backlash states are the plant's own, never the law's.
+    pub fn n_law_states(&self) -> usize {
+        self.preset.n_states() + self.n_published_currents()
     }
 
     /// Number of states the plant integrates (the model's, plus two with backlash, plus one
@@ -1120,6 +1138,40 @@ x0 = [0.0, 0.0, 0.0, 0.0]
                 .motors,
             None
         );
+    }
+
+    /// `outputs = "full-state"` adds the armature currents where the plant has them (`L > 0`):
+    /// the law's state is then 6; the sensors (and the reduced model) publish 4.
+    #[test]
+    fn full_state_outputs_publish_the_currents_where_there_are_some() {
+        use crate::model::Model;
+        use crate::presets::{AnyModel, build};
+        let xy = GOOD.replace("\"ibm7535\"", "\"xy-table\"");
+        let full = parse(&format!(
+            "{}{DC}",
+            xy.replace("x0 =", "outputs = \"full-state\"\nx0 =")
+        ))
+        .unwrap();
+        assert_eq!((full.n_outputs(), full.n_law_states()), (6, 6));
+        let AnyModel::XyTableDcMotorFullState(m) = build(&full) else {
+            panic!("the X-Y table with its currents published");
+        };
+        assert_eq!(m.output_kinds()[4..], [OutputKind::Current; 2]);
+        let xd = nalgebra::SVector::<f64, 6>::from_column_slice(&[0.1, 0.2, 0.3, 0.4, 1.5, -2.5]);
+        assert_eq!(m.output(&xd), xd);
+        let sensors = parse(&format!("{xy}{DC}")).unwrap();
+        assert_eq!((sensors.n_outputs(), sensors.n_law_states()), (4, 4));
+        assert!(matches!(build(&sensors), AnyModel::XyTableDcMotor(_)));
+        let reduced = parse(&format!(
+            "{}{DC}inductance_h = [0, 0]\n",
+            xy.replace("x0 =", "outputs = \"full-state\"\nx0 =")
+        ))
+        .unwrap();
+        assert_eq!((reduced.n_outputs(), reduced.n_law_states()), (4, 4));
+        assert!(matches!(
+            build(&reduced),
+            AnyModel::XyTableDcMotorReduced(_)
+        ));
     }
 
     /// (e) Every defect of `[plant.actuator]` is refused naming its field.

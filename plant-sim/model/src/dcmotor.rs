@@ -298,6 +298,65 @@ where
     }
 }
 
+/// [`DcMotor`] publishing its whole state (`outputs = "full-state"`): the base's positions and
+/// velocities and the armature currents, as a drive's current sensors measure them (what a law
+/// designed on the full motor model needs, `[design] actuator_model = "full"`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DcMotorFullState<M, const NX: usize, const NU: usize, const NXD: usize>(
+    pub DcMotor<M, NX, NU, NXD>,
+);
+
+impl<M, const NX: usize, const NU: usize, const NXD: usize> Dynamics<NXD, NU>
+    for DcMotorFullState<M, NX, NU, NXD>
+where
+    M: MotorDriven<NX, NU>,
+{
+    fn derivative(
+        &self,
+        t_s: f64,
+        xd: &SVector<f64, NXD>,
+        v: &SVector<f64, NU>,
+    ) -> SVector<f64, NXD> {
+        self.0.derivative(t_s, xd, v)
+    }
+}
+
+impl<M, const NX: usize, const NU: usize, const NXD: usize> Model<NXD, NU, NXD>
+    for DcMotorFullState<M, NX, NU, NXD>
+where
+    M: MotorDriven<NX, NU> + Model<NX, NU, NX>,
+{
+    /// The whole state: the base's full state (its outputs) and the currents.
+    fn output(&self, xd: &SVector<f64, NXD>) -> SVector<f64, NXD> {
+        *xd
+    }
+
+    fn output_kinds(&self) -> [OutputKind; NXD] {
+        let base = self.0.base.output_kinds();
+        std::array::from_fn(|r| if r < NX { base[r] } else { OutputKind::Current })
+    }
+
+    fn state_from_nominal(&self, x0: &[f64]) -> SVector<f64, NXD> {
+        self.0.state_from_nominal(x0)
+    }
+
+    fn contact_force_n(&self, xd: &SVector<f64, NXD>) -> Option<f64> {
+        self.0.contact_force_n(xd)
+    }
+
+    fn input_bounds(&self) -> SVector<f64, NU> {
+        self.0.input_bounds()
+    }
+
+    fn actuator_velocity(&self, xd: &SVector<f64, NXD>, i: usize) -> f64 {
+        self.0.actuator_velocity(xd, i)
+    }
+
+    fn braked(&self, xd: &SVector<f64, NXD>) -> SVector<f64, NXD> {
+        Model::<NXD, NU, NX>::braked(&self.0, xd)
+    }
+}
+
 /// `M` driven by DC motors without inductance, the reduced form (5) of the report: the base's
 /// states, the current algebraic `i = (v - K_b n q') / R`, the armature voltages as inputs.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -64,6 +64,8 @@ pub enum OutputKind {
     Speed,
     /// A force (N), from a force sensor.
     Force,
+    /// An armature current (A), from a drive's current sensor.
+    Current,
 }
 
 /// A plant model: dynamics, outputs, and the actuator limits of the physical device.

@@ -7,7 +7,7 @@ use crate::backlash::Backlash;
 use crate::catalog::OutputsName;
 pub use crate::catalog::Preset;
 use crate::config::PlantConfig;
-use crate::dcmotor::{DcMotor, DcMotorReduced, JointMotor};
+use crate::dcmotor::{DcMotor, DcMotorFullState, DcMotorReduced, JointMotor};
 use crate::linear_motor::{LinearMotor, LinearMotorFullState, MotorParams};
 use crate::sensors::SensorConfig;
 use crate::xy_table::{XyParams, XyTable};
@@ -32,6 +32,8 @@ pub enum AnyModel {
     ArmDcMotorReduced(DcMotorReduced<TwoLinkArm, 4, 2>),
     ArmAnglesDcMotorReduced(DcMotorReduced<ArmAngles, 4, 2>),
     XyTableDcMotorReduced(DcMotorReduced<XyTable, 4, 2>),
+    ArmDcMotorFullState(DcMotorFullState<TwoLinkArm, 4, 2, 6>),
+    XyTableDcMotorFullState(DcMotorFullState<XyTable, 4, 2, 6>),
 }
 
 impl Preset {
@@ -75,7 +77,16 @@ pub fn build(cfg: &PlantConfig) -> AnyModel {
     if let Some(motors) = &cfg.motors {
         // Validated: one motor per input, the arms and the X-Y table only, no backlash.
         let m = [motors[0], motors[1]];
-        return with_motors(plain, m, cfg.has_current_states());
+        let model = with_motors(plain, m, cfg.has_current_states());
+        return match (model, cfg.outputs) {
+            (AnyModel::ArmDcMotor(d), OutputsName::FullState) => {
+                AnyModel::ArmDcMotorFullState(DcMotorFullState(d))
+            }
+            (AnyModel::XyTableDcMotor(d), OutputsName::FullState) => {
+                AnyModel::XyTableDcMotorFullState(DcMotorFullState(d))
+            }
+            (other, _) => other,
+        };
     }
     let Some(b) = cfg.backlash else { return plain };
     match plain {
@@ -150,6 +161,8 @@ macro_rules! with_model {
             $crate::presets::AnyModel::ArmDcMotorReduced($m) => $body,
             $crate::presets::AnyModel::ArmAnglesDcMotorReduced($m) => $body,
             $crate::presets::AnyModel::XyTableDcMotorReduced($m) => $body,
+            $crate::presets::AnyModel::ArmDcMotorFullState($m) => $body,
+            $crate::presets::AnyModel::XyTableDcMotorFullState($m) => $body,
         }
     };
 }

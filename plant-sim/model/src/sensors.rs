@@ -31,7 +31,7 @@ impl SensorConfig {
             OutputKind::Angle => self.angle_quantum,
             OutputKind::Length => self.length_quantum,
             OutputKind::Force => self.force_quantum,
-            OutputKind::AngularRate | OutputKind::Speed => 0.0,
+            OutputKind::AngularRate | OutputKind::Speed | OutputKind::Current => 0.0,
         }
     }
 }
