@@ -589,3 +589,61 @@ fn the_x_y_tracker_follows_the_time_optimal_reference_planned_with_the_8_a_bound
     );
     assert_eq!(info["periods"][0]["horizon"], 6, "{info}");
 }
+
+/// DC-motor actuators (Shieh & McInnis (3)-(5)) end to end, lock-step in process, the X-Y
+/// tracker on the 0.3 m / 0.2 m quintic with the armature voltages as inputs: designed on the
+/// reduced motor model (5) against the plant with its inductance (L/R = 2 ms) and without it,
+/// and designed on the full model with the currents fed back (a 6-state table). Each completes
+/// without saturating, within 2.5 mm at the samples; the reduced design's error on the plant
+/// with inductance is that on the plant without it to a few per cent (L/R is a fifth of the
+/// 10 ms period). The arm's set-point law on voltages brings the IBM 7535 to the origin.
+#[test]
+fn dc_motor_designs_on_the_full_and_the_reduced_model_run_closed_loop_in_lock_step() {
+    let mut position_error = Vec::new();
+    for (shipped, n_states) in [
+        ("xy-dc-motor.toml", 4),
+        ("xy-dc-motor-reduced.toml", 4),
+        ("xy-dc-motor-full.toml", 6),
+    ] {
+        let (s, info) = timeopt_run(shipped, "dc-motor");
+        assert_eq!(info["n_states"], n_states, "{shipped}: {info}");
+        assert_eq!(s["saturated_ticks"], 0, "{shipped}: {s}");
+        let max = s["tracking_error_max"].as_array().unwrap();
+        assert_eq!(max.len(), n_states, "{shipped}: {s}");
+        let (x, y) = (max[0].as_f64().unwrap(), max[1].as_f64().unwrap());
+        eprintln!(
+            "{shipped}: max |x - x_ref| at the samples X {:.3} mm, Y {:.3} mm; peak |u| {} V",
+            x * 1e3,
+            y * 1e3,
+            s["input_abs_max"]
+        );
+        assert!(x < 2.5e-3 && y < 2.5e-3, "{shipped}: {s}");
+        assert!(
+            s["input_abs_max"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|u| u.as_f64().unwrap() < 48.0),
+            "{shipped}: {s}"
+        );
+        position_error.push(x);
+    }
+    let ratio = position_error[0] / position_error[1];
+    assert!(
+        (0.95..1.05).contains(&ratio),
+        "reduced design, plant with L over plant without: {ratio}"
+    );
+
+    let instance = unique_instance("dc-motor-arm");
+    let dir = scratch_dir(&instance);
+    let cfg = workspace_root().join("configs/ibm7535-dc-motor.toml");
+    let out = launch_with(&cfg, &instance, &dir.join("run"), &["--in-process"]);
+    assert_ok(&out, "ibm7535-dc-motor.toml");
+    let s = json_stdout(&out);
+    assert_eq!(s["outcome"], "completed", "{s}");
+    let last = s["tracking_error_final"].as_array().unwrap();
+    assert!(
+        last.iter().all(|e| e.as_f64().unwrap().abs() < 1e-3),
+        "the arm at the origin within 1 mrad: {s}"
+    );
+}
