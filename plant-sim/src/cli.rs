@@ -287,13 +287,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(x0) = x0 {
                 cfg.x0 = x0;
             }
-            let preset = cfg.preset;
             let text = settings::read_text_bounded(
                 &input,
                 "an input file",
                 crate::simulate::MAX_INPUT_BYTES,
             )?;
-            let pieces = crate::simulate::parse_input_csv(&input, &text, &preset.input_bounds())?;
+            let pieces = crate::simulate::parse_input_csv(&input, &text, &cfg.input_bounds())?;
             let tol = Tolerances { rtol, atol };
             let r = crate::simulate::simulate(&cfg, &pieces, t_final, tol, out.is_some())
                 .with_context(|| match &config {

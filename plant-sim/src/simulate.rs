@@ -265,11 +265,7 @@ pub fn trajectory_csv(
 ) -> String {
     let preset = cfg.preset;
     let mut s = String::new();
-    let bounds: Vec<String> = preset
-        .input_bounds()
-        .iter()
-        .map(|b| b.to_string())
-        .collect();
+    let bounds: Vec<String> = cfg.input_bounds().iter().map(|b| b.to_string()).collect();
     let _ = writeln!(s, "# robotctl trajectory v1");
     let _ = writeln!(s, "# model = {}", preset.name());
     let _ = writeln!(
@@ -422,6 +418,32 @@ mod tests {
                 "solved {p:?} vs published {published:?}"
             );
         }
+    }
+
+    #[test]
+    fn dc_motor_axes_reach_their_analytic_terminal_velocity_in_volts() {
+        // The X-Y table through the preset's DC motors (L = 2 mH, integrated adaptively: the
+        // electrical pole is no limit here), constant voltages: at the terminal speed the
+        // current holds friction, b i = v x' + c, and the voltage is R i + K_b n x', so
+        // x' = (u - R c / b) / (K_b n + R v / b): X (10 - 0.5) / (31.416 + 2),
+        // Y (20 - 0.5) / (31.416 + 2).
+        let mut cfg = defaults(Preset::XyTable, &[0.0; 4]);
+        let motor = plant_model::dcmotor::JointMotor::XY_AXIS;
+        cfg.motors = Some(vec![motor; 2]);
+        let pieces = [InputPiece {
+            t_s: 0.0,
+            u: vec![10.0, 20.0],
+        }];
+        let r = simulate(&cfg, &pieces, 2.0, Tolerances::default(), true).unwrap();
+        let kbn = motor.back_emf_v_s_per_rad * motor.gear_ratio;
+        let expect = [(10.0 - 0.5) / (kbn + 2.0), (20.0 - 0.5) / (kbn + 2.0)];
+        for (j, e) in expect.iter().enumerate() {
+            let got = r.x_final[2 + j];
+            assert!((got - e).abs() < 1e-6, "axis {j}: {got} vs {e}");
+        }
+        // The trajectory file carries the drives' voltage bounds.
+        let csv = trajectory_csv(&cfg, &pieces, &r.trajectory);
+        assert!(csv.contains("# bounds = 48,48"), "{csv:.300}");
     }
 
     #[test]

@@ -877,14 +877,19 @@ pub fn reference(plant: &PlantConfig, spec: &DesignSpec) -> Result<Trajectory, D
                 plant.preset,
                 plant_model::presets::dynamics_hash(plant),
             );
+            // The plant's bounds: with DC motors the drives' voltages.
+            t.meta.bounds = plant.input_bounds();
             t
         }
         TrajectorySpec::File(path) => Trajectory::read_file(
             path,
-            &Expect::for_preset(
-                plant.preset,
-                Some(plant_model::presets::dynamics_hash(plant)),
-            ),
+            &Expect {
+                bounds: Some(plant.input_bounds()),
+                ..Expect::for_preset(
+                    plant.preset,
+                    Some(plant_model::presets::dynamics_hash(plant)),
+                )
+            },
         )?,
         TrajectorySpec::Designed => {
             return Err(DesignError::Unsupported(
