@@ -678,7 +678,13 @@ fn run_sized<const NX: usize, const NU: usize>(
     if let (Some(every_ns), Some(truth)) = (cfg.plant.true_state_every_ns, truth) {
         match truth {
             Ok(stats) => {
-                summary.inter_sample = Some(inter_sample(out_dir, every_ns, stats, &mut summary))
+                summary.inter_sample = Some(inter_sample(
+                    out_dir,
+                    cfg.plant.preset,
+                    every_ns,
+                    stats,
+                    &mut summary,
+                ))
             }
             Err(e) => summary
                 .errors
@@ -707,6 +713,7 @@ fn run_sized<const NX: usize, const NU: usize>(
 /// deviation over t against the samples' (read back from the run directory, after the run).
 fn inter_sample(
     dir: &Path,
+    preset: plant_model::config::Preset,
     every_ns: u64,
     stats: runtime::truth::TruthStats,
     summary: &mut Summary,
@@ -724,11 +731,11 @@ fn inter_sample(
         let truth = runtime::truth::read_run_truth(dir).map_err(|e| e.to_string())?;
         let reference = design::trajectory::Trajectory::read_file(
             &reference_path,
+            // The trajectory's own states and inputs: the preset's (without the states
+            // options such as backlash or a full DC-motor design add).
             &design::trajectory::Expect {
-                model: Some(summary.model.clone()),
-                n_states: trace.nx,
-                n_inputs: trace.nu,
-                ..Default::default()
+                bounds: None,
+                ..design::trajectory::Expect::for_preset(preset, None)
             },
         )
         .map_err(|e| e.to_string())?;

@@ -458,7 +458,11 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
     // collector had every batch.
     eprintln!("true state between the samples: {truth:?}");
     assert!(truth.points >= MIN_TICKS, "{truth:?}");
-    assert_eq!((truth.batches_lost, truth.points_dropped), (0, 0), "{truth:?}");
+    assert_eq!(
+        (truth.batches_lost, truth.points_dropped),
+        (0, 0),
+        "{truth:?}"
+    );
 
     // Nothing, on either loop thread, from its first tick (step) to its last: no tick, step,
     // swap, request or reply allocates, and no send either (the bus's service flavour takes a

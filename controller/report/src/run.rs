@@ -182,16 +182,21 @@ pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
             .is_some_and(|t| t.periods.iter().any(|p| p.estimator.is_some()));
     let truth = runtime::truth::read_run_truth(dir)?;
     let reference_path = dir.join(crate::intersample::REFERENCE_FILE);
-    let reference = match &trace {
-        Some(t) if reference_path.exists() => Some(design::trajectory::Trajectory::read_file(
-            &reference_path,
-            &design::trajectory::Expect {
-                model: Some(model.clone()),
-                n_states: t.nx,
-                n_inputs: t.nu,
-                ..Default::default()
-            },
-        )?),
+    // The trajectory's own states and inputs: its model preset's.
+    let preset = plant_model::config::Preset::ALL
+        .iter()
+        .find(|p| p.name() == model)
+        .copied();
+    let reference = match preset {
+        Some(p) if trace.is_some() && reference_path.exists() => {
+            Some(design::trajectory::Trajectory::read_file(
+                &reference_path,
+                &design::trajectory::Expect {
+                    bounds: None,
+                    ..design::trajectory::Expect::for_preset(p, None)
+                },
+            )?)
+        }
         _ => None,
     };
     let label = dir
