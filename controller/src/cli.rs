@@ -24,7 +24,8 @@ struct Common {
     /// Pair config (TOML).
     #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
     config: PathBuf,
-    /// Instance name: services are `robotctl/<instance>/...` (default: pair-<pid>).
+    /// Instance name: services are `robotctl/<instance>/...` (default: `launch` pair-<pid>,
+    /// `run` "default", the instance `plant-sim run` takes without one).
     #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
     instance: Option<String>,
     /// Run directory for summary.json, the trace, the histograms and the copies of the config
@@ -957,6 +958,9 @@ fn ctl(
     })
 }
 
+/// The instance `controller run` and `plant-sim run` share when neither is given one.
+pub const DEFAULT_RUN_INSTANCE: &str = "default";
+
 fn run_pair(
     common: Common,
     plant_bin: Option<PathBuf>,
@@ -969,9 +973,15 @@ fn run_pair(
     rt.mlockall |= common.mlockall;
     rt.validate("--rt-priority")
         .map_err(|e| anyhow::anyhow!("{}: {}", e.field, e.reason))?;
-    let instance = common
-        .instance
-        .unwrap_or_else(|| format!("pair-{}", std::process::id()));
+    // `run` meets a plant started by hand: `plant-sim run`'s default instance. `launch`
+    // starts its own plant on an instance of its own.
+    let instance = common.instance.unwrap_or_else(|| {
+        if plant_bin.is_none() && !in_process {
+            DEFAULT_RUN_INSTANCE.to_string()
+        } else {
+            format!("pair-{}", std::process::id())
+        }
+    });
     bus::check_instance(&instance)?;
     if in_process && (common.wait || common.stay) {
         anyhow::bail!("--wait and --stay need the control plane, which an in-process run has not");

@@ -377,3 +377,46 @@ fn the_jitter_test_writes_its_report() {
         "{counted} compute times for {ticks} ticks"
     );
 }
+
+/// `plant-sim run` and `controller run` started by hand without `--instance` meet on the one
+/// default instance (`default`); their logs into a pipe carry no terminal colours.
+#[test]
+fn a_pair_started_by_hand_without_an_instance_meets_on_the_default_one() {
+    let dir = scratch_dir(&unique_instance("default-instance"));
+    let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "1s", ""));
+    let b = binaries();
+    // Dropped last: the default instance's files go with the test, also when it fails.
+    let _domain = bus::DomainGuard::new("default").unwrap();
+    let plant = Command::new(&b.plant_sim)
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .env("RUST_LOG", "info")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let plant = Reaped::new(plant);
+    let out = Command::new(&b.controller)
+        .args(["run", "--json", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    assert_ok(&out, "controller run without --instance");
+    let s = json_stdout(&out);
+    assert_eq!(s["instance"], "default", "{s}");
+    assert_eq!(s["outcome"], "completed", "{s}");
+    let pid = nix::unistd::Pid::from_raw(plant.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).unwrap();
+    let plant_out = plant.take().wait_with_output().unwrap();
+    for (who, err) in [("controller", &out.stderr), ("plant", &plant_out.stderr)] {
+        let err = String::from_utf8_lossy(err);
+        assert!(!err.is_empty(), "{who} logged nothing at RUST_LOG=info");
+        assert!(
+            !err.contains('\u{1b}'),
+            "{who}'s log into a pipe has ANSI escapes: {err:?}"
+        );
+    }
+}
