@@ -592,6 +592,7 @@ fn launch_sized<const NX: usize, const NU: usize>(
     };
     summary.gain_table = gain_table;
     summary.open_loop = open_loop;
+    summary.run_dir = Some(out_dir.display().to_string());
     if let Some(e) = &summary.trace_error {
         summary
             .errors

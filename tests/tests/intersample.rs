@@ -170,6 +170,7 @@ fn the_realizable_scenarios_record_the_deviation_between_the_samples() {
         let out = dir.join("run");
         let summary = launch_ok(&config, &instance, &out, &[], &instance);
         assert_eq!(summary["outcome"], "completed", "{t}: {summary}");
+        assert_eq!(summary["run_dir"], out.display().to_string(), "{t}");
         let c = check_run(&out, &summary, 0.01, t);
         eprintln!(
             "{t}: max |true - x_r(t)| over t X {:.2} mm, Y {:.2} mm; at the samples X {:.2} mm, Y {:.2} mm",

@@ -199,6 +199,9 @@ pub struct Summary {
     /// true_state_every`): what was recorded and the deviation over t; absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inter_sample: Option<InterSample>,
+    /// The run directory the summary belongs to (as given or made by the launch).
+    #[serde(default)]
+    pub run_dir: Option<String>,
 }
 
 /// The true state between the samples: `truth.csv` and what it shows.
@@ -308,6 +311,7 @@ impl Summary {
             records_lost: tm.records_lost,
             contact: ts.contact.figures(),
             inter_sample: None,
+            run_dir: None,
         }
     }
 
@@ -585,6 +589,7 @@ mod tests {
             records_lost: 0,
             contact: None,
             inter_sample: None,
+            run_dir: None,
         }
     }
 
