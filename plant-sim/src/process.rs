@@ -55,11 +55,7 @@ fn run_model<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU,
     stop: &AtomicBool,
 ) -> Result<PlantStats, PlantError> {
     let plant = Simulated::<M, NX, NU, NY>::new(model, cfg)?;
-    for item in bus::rtsetup::apply(&cfg.rt) {
-        if item.requested {
-            tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "plant real-time set-up");
-        }
-    }
+    bus::rtsetup::log(&bus::rtsetup::apply(&cfg.rt), "the plant");
     match cfg.mode {
         PlantMode::Realtime { step } => {
             let mut plant = plant.realtime(step);

@@ -33,6 +33,27 @@ fn item(what: &str, requested: bool, result: Result<String, String>) -> RtItem {
     }
 }
 
+/// Log what `apply` did for `whose` (the loop, the plant): each requested step applied at INFO,
+/// each one refused at WARN with why (the run goes on without it: its summary's `rt_setup` says
+/// so too).
+pub fn log(items: &[RtItem], whose: &str) {
+    for i in items.iter().filter(|i| i.requested) {
+        if i.applied {
+            tracing::info!(
+                "{whose}'s real-time set-up: {} applied ({})",
+                i.what,
+                i.detail
+            );
+        } else {
+            tracing::warn!(
+                "{whose}'s real-time set-up: {} refused ({}); it runs without it",
+                i.what,
+                i.detail
+            );
+        }
+    }
+}
+
 /// Apply `req` to the calling thread (mlockall to the whole process).
 pub fn apply(req: &RtRequest) -> Vec<RtItem> {
     let mut out = Vec::with_capacity(3);

@@ -158,11 +158,7 @@ pub fn run<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, N
     let PlantMode::Realtime { step } = cfg.mode else {
         return Err(HwError::NotRealtime.into());
     };
-    for item in bus::rtsetup::apply(&cfg.rt) {
-        if item.requested {
-            tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "plant real-time set-up");
-        }
-    }
+    bus::rtsetup::log(&bus::rtsetup::apply(&cfg.rt), "the plant");
     let st = PlantState::<NX, NU, NY>::new(model, cfg)?;
     let (mut backend, mut device, name): (Box<dyn HardwareBackend>, Option<DeviceChild>, _) =
         match &hw.backend {

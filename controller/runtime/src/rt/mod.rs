@@ -100,9 +100,7 @@ pub fn run_loop<const NX: usize, const NU: usize>(
     on_ready: impl FnOnce(),
 ) -> Result<LoopReport<NX, NU>, LoopError> {
     let rt_setup = bus::rtsetup::apply(&settings.rt);
-    for item in rt_setup.iter().filter(|i| i.requested) {
-        tracing::info!(what = %item.what, applied = item.applied, detail = %item.detail, "loop real-time set-up");
-    }
+    bus::rtsetup::log(&rt_setup, "the loop");
     let control = Control::new(Swapper::new(settings.swaps.clone()), link, settings.stay);
     let (instance, timeout, spin, sample_wait) = (
         settings.instance.as_str(),
