@@ -647,3 +647,27 @@ fn dc_motor_designs_on_the_full_and_the_reduced_model_run_closed_loop_in_lock_st
         "the arm at the origin within 1 mrad: {s}"
     );
 }
+
+/// The IBM 7535 on DC motors (plant with L/R = 2 ms, the currents states) under the report's
+/// perturbation controller designed on the reduced motor model (5) (4 states, the voltages as
+/// inputs), lock-step in process at 10 ms: it completes without saturating, within 0.5 mrad of
+/// the nominal at the samples on both joints (measured 0.17 and 0.05 mrad), at most 10 V
+/// (6.0 and 2.8 V).
+#[test]
+fn the_arm_perturbation_design_on_the_reduced_motor_model_tracks_in_lock_step() {
+    let shipped = "ibm7535-dc-motor-perturbation.toml";
+    let (s, info) = timeopt_run(shipped, "dc-motor-arm-pert");
+    assert_eq!(info["n_states"], 4, "{info}");
+    assert_eq!(s["saturated_ticks"], 0, "{s}");
+    let max = s["tracking_error_max"].as_array().unwrap();
+    let (e1, e2) = (max[0].as_f64().unwrap(), max[1].as_f64().unwrap());
+    let u = s["input_abs_max"].as_array().unwrap();
+    eprintln!(
+        "{shipped}: max |q - q_ref| at the samples {:.3} mrad, {:.3} mrad; peak |v| {} V",
+        e1 * 1e3,
+        e2 * 1e3,
+        s["input_abs_max"]
+    );
+    assert!(e1 < 5e-4 && e2 < 5e-4, "{s}");
+    assert!(u.iter().all(|v| v.as_f64().unwrap() < 10.0), "{s}");
+}

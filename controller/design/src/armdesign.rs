@@ -112,6 +112,22 @@
 //! (after the final time) is the steady-state regulator of the linearization at the final rest
 //! state.
 //!
+//! # DC motors (`[plant.actuator] kind = "dc-motor"`, the reduced form (5))
+//!
+//! On a DC-motor plant both designs are made on the arm with the reduced motors, the report's
+//! (5): `D'(q) q'' + V' q' + h' + g' = v` ([`ArmDrive`]; `[design] actuator_model =
+//! "reduced"`, the default, the only model for the arms: the 4 mechanical states, the
+//! armature voltages as inputs, the currents algebraic, also on a plant with inductance, where
+//! the currents settle with `L/R` well below the period). The nominal input is the voltage of
+//! the inverse dynamics through (5), `v* = S (tau* + n^2 J_a q*'' + n^2 B_a q*') + n K_b q*'`
+//! (`S = R K_t^-1 n^-1`); (b) linearizes [`DcMotorReduced`] of the smooth arm along it (its
+//! numerical Jacobians, [`crate::linearize`]: tested against (5) linearized with `D'`, `V'`);
+//! (a) freezes `D'`, `V' + E'` (`E' = S E`) per region, `B = [0; D'^-1]`, the input
+//! `u = v - g'(q)` (section 3.1: "applicable even if the dynamic equation of the overall system
+//! including the actuator is used"). The bounds are the drives' voltages. Not on the full
+//! model (the currents as states) and not `kind = "lqg"` (its noise model is in torques):
+//! both refused naming the field ([`crate::spec`]).
+//!
 //! After the final time the schedule holds `x_ref[N]` with the hold gain and *no*
 //! feed-forward (the table format carries none for the hold): on the vertical arm gravity then
 //! pulls the arm off by `K_hold^-1 g(q_f)` (0.03-0.04 rad with the shipped weights), so the
@@ -131,6 +147,8 @@ use gain_table::{GainTable, PeriodTable};
 use nalgebra::{Matrix2, Matrix4, SMatrix, Vector2, Vector4};
 use plant_model::arm::{ArmParams, TwoLinkArm};
 use plant_model::config::PlantConfig;
+use plant_model::dcmotor::{DcMotorReduced, JointMotor};
+use plant_model::model::Dynamics;
 use plant_model::presets::AnyModel;
 
 /// A gain `K` (2 inputs x 4 states).
@@ -141,11 +159,13 @@ pub type InputMatrix = SMatrix<f64, 4, 2>;
 /// Final velocities below this (rad/s) count as at rest for holding a trajectory file's end.
 pub const AT_REST_RADPS: f64 = 1e-4;
 
-/// The nominal arm of a plant config: its preset's parameters (no backlash, no noise).
+/// The nominal arm of a plant config: its preset's parameters (no backlash, no noise, and
+/// without its DC motors: [`ArmDrive::of`] says how they drive it).
 pub fn nominal_arm(plant: &PlantConfig) -> Result<TwoLinkArm, DesignError> {
     let nominal = PlantConfig {
         backlash: None,
         noise: None,
+        motors: None,
         ..plant.clone()
     };
     match plant_model::presets::build(&nominal) {
@@ -154,6 +174,108 @@ pub fn nominal_arm(plant: &PlantConfig) -> Result<TwoLinkArm, DesignError> {
             "the arm designs are for the arms, not {}",
             plant.preset.name()
         ))),
+    }
+}
+
+/// What an arm design's input is: the joint torques of (2), or with `[plant.actuator] kind =
+/// "dc-motor"` the armature voltages of the reduced form (5) (`[design] actuator_model =
+/// "reduced"`, the currents algebraic, `L = 0`). Per joint, with `S = R K_t^-1 n^-1`
+/// (V per N m), (5b)-(5e): `D' = S (D + n^2 J_a)`, `V' = S (V + n^2 B_a) + n K_b`,
+/// `h' = S h`, `g' = S g`; the voltage that gives `q''` at `(q, q')` is
+/// `v = S (tau + n^2 J_a q'' + n^2 B_a q') + n K_b q'` with `tau` the arm's inverse dynamics
+/// (9), and the joint torque of a voltage `tau = S^-1 (v - n K_b q') - n^2 (J_a q'' + B_a q')`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmDrive {
+    motors: Option<[JointMotor; 2]>,
+}
+
+impl ArmDrive {
+    /// The torque-driven arm (2).
+    pub const TORQUE: ArmDrive = ArmDrive { motors: None };
+
+    /// The plant's drive: its DC motors' reduced form (5), or the torques.
+    pub fn of(plant: &PlantConfig) -> ArmDrive {
+        ArmDrive {
+            motors: plant
+                .motors
+                .as_ref()
+                .and_then(|m| <[JointMotor; 2]>::try_from(m.as_slice()).ok()),
+        }
+    }
+
+    /// The motors, if the inputs are voltages.
+    pub fn motors(&self) -> Option<&[JointMotor; 2]> {
+        self.motors.as_ref()
+    }
+
+    /// `S = R K_t^-1 n^-1` (V per N m of joint torque; the identity for the torques).
+    pub fn volts_per_nm(&self) -> Matrix2<f64> {
+        match &self.motors {
+            None => Matrix2::identity(),
+            Some(m) => Matrix2::from_diagonal(&Vector2::from_fn(|j, _| {
+                m[j].resistance_ohm / (m[j].torque_constant_nm_per_a * m[j].gear_ratio)
+            })),
+        }
+    }
+
+    /// `D'(q2)` (5b) (`D` for the torques).
+    pub fn inertia(&self, arm: &TwoLinkArm, q2: f64) -> Matrix2<f64> {
+        match &self.motors {
+            None => arm.inertia(q2),
+            Some(m) => {
+                let rotor = Matrix2::from_diagonal(&Vector2::from_fn(|j, _| {
+                    m[j].gear_ratio.powi(2) * m[j].rotor_inertia_kgm2
+                }));
+                self.volts_per_nm() * (arm.inertia(q2) + rotor)
+            }
+        }
+    }
+
+    /// `V'` (5c) (`V` for the torques).
+    pub fn viscous(&self, arm: &TwoLinkArm) -> Matrix2<f64> {
+        match &self.motors {
+            None => viscous(arm),
+            Some(m) => {
+                let rotor = Matrix2::from_diagonal(&Vector2::from_fn(|j, _| {
+                    m[j].gear_ratio.powi(2) * m[j].rotor_viscous_nms
+                }));
+                let emf = Matrix2::from_diagonal(&Vector2::from_fn(|j, _| {
+                    m[j].gear_ratio * m[j].back_emf_v_s_per_rad
+                }));
+                self.volts_per_nm() * (viscous(arm) + rotor) + emf
+            }
+        }
+    }
+
+    /// The input that gives the joints the torque `tau` of the arm (2) at velocity `q'` and
+    /// acceleration `q''`: `tau` itself, or the voltage of (5).
+    pub fn input_of_torque(
+        &self,
+        tau: &Vector2<f64>,
+        dq: &Vector2<f64>,
+        ddq: &Vector2<f64>,
+    ) -> Vector2<f64> {
+        match &self.motors {
+            None => *tau,
+            Some(m) => {
+                let s = self.volts_per_nm();
+                Vector2::from_fn(|j, _| {
+                    let n = m[j].gear_ratio;
+                    s[(j, j)]
+                        * (tau[j]
+                            + n * n
+                                * (m[j].rotor_inertia_kgm2 * ddq[j]
+                                    + m[j].rotor_viscous_nms * dq[j]))
+                        + n * m[j].back_emf_v_s_per_rad * dq[j]
+                })
+            }
+        }
+    }
+
+    /// The design model with this drive: the arm with the reduced motors (5), or `None` for the
+    /// torque-driven arm itself.
+    pub fn reduced_model(&self, arm: &TwoLinkArm) -> Option<DcMotorReduced<TwoLinkArm, 4, 2>> {
+        self.motors.map(|m| DcMotorReduced::new(*arm, m))
     }
 }
 
@@ -210,13 +332,27 @@ pub fn gravity_cancelled_model(
     q: &Vector2<f64>,
     dq: &Vector2<f64>,
 ) -> Result<(Matrix4<f64>, InputMatrix), DesignError> {
-    let d_inv = inertia_inverse(arm, q[1])?;
-    let lower = -d_inv * (viscous(arm) + coriolis_matrix(arm, q, dq));
+    gravity_cancelled_model_driven(arm, &ArmDrive::TORQUE, q, dq)
+}
+
+/// (8) of the arm with its drive: for the DC motors' reduced form (5) (section 3.1: "the
+/// method is applicable even if the dynamic equation of the overall system including the
+/// actuator is used"), `A = [[0, I], [0, -D'^-1 (V' + E')]]`, `B = [0; D'^-1]` with
+/// `E' = S E`, for the input `u = v - g'(q)`.
+pub fn gravity_cancelled_model_driven(
+    arm: &TwoLinkArm,
+    drive: &ArmDrive,
+    q: &Vector2<f64>,
+    dq: &Vector2<f64>,
+) -> Result<(Matrix4<f64>, InputMatrix), DesignError> {
+    let d_inv = inertia_inverse(&drive.inertia(arm, q[1]), q[1])?;
+    let e = drive.volts_per_nm() * coriolis_matrix(arm, q, dq);
+    let lower = -d_inv * (drive.viscous(arm) + e);
     Ok(assemble(&Matrix2::zeros(), &lower, &d_inv))
 }
 
-fn inertia_inverse(arm: &TwoLinkArm, q2: f64) -> Result<Matrix2<f64>, DesignError> {
-    arm.inertia(q2).try_inverse().ok_or_else(|| {
+fn inertia_inverse(d: &Matrix2<f64>, q2: f64) -> Result<Matrix2<f64>, DesignError> {
+    d.try_inverse().ok_or_else(|| {
         DesignError::Unsupported(format!("the inertia matrix is singular at q2 = {q2} rad"))
     })
 }
@@ -273,7 +409,7 @@ pub fn perturbation_model(
     );
     let p_bar = viscous(arm) + e_hat;
     let q_bar = a_hat + c_hat + f_hat;
-    let d_inv = inertia_inverse(arm, q[1])?;
+    let d_inv = inertia_inverse(&arm.inertia(q[1]), q[1])?;
     Ok(assemble(&(-d_inv * q_bar), &(-d_inv * p_bar), &d_inv))
 }
 
@@ -326,6 +462,8 @@ enum Source {
 /// interval, on `[0, t_f]` with `t_f` the common final time of the periods (module text).
 pub struct Nominal {
     arm: TwoLinkArm,
+    /// The input's kind: torques, or with DC motors the voltages of (5).
+    drive: ArmDrive,
     coulomb: bool,
     source: Source,
     t_final_s: f64,
@@ -340,6 +478,14 @@ impl Nominal {
         spec: &DesignSpec,
     ) -> Result<(Self, u64), DesignError> {
         let coulomb = spec.coulomb_feedforward;
+        let drive = ArmDrive::of(plant);
+        let at_rest = |q: &Vector2<f64>| {
+            drive.input_of_torque(
+                &arm.gravity(q[0], q[1]),
+                &Vector2::zeros(),
+                &Vector2::zeros(),
+            )
+        };
         match &spec.trajectory {
             TrajectorySpec::Quintic {
                 start,
@@ -351,13 +497,14 @@ impl Nominal {
                 Ok((
                     Self {
                         arm: *arm,
+                        drive,
                         coulomb,
                         source: Source::Quintic {
                             q0: Vector2::new(start[0], start[1]),
                             q1,
                         },
                         t_final_s: t_final_ns as f64 * 1e-9,
-                        hold_u: arm.gravity(q1[0], q1[1]),
+                        hold_u: at_rest(&q1),
                     },
                     t_final_ns,
                 ))
@@ -389,10 +536,11 @@ impl Nominal {
                 Ok((
                     Self {
                         arm: *arm,
+                        drive,
                         coulomb,
                         source: Source::File { traj, end_s },
                         t_final_s: t_final_ns as f64 * 1e-9,
-                        hold_u: arm.gravity(qf[0], qf[1]),
+                        hold_u: at_rest(&qf),
                     },
                     t_final_ns,
                 ))
@@ -405,7 +553,8 @@ impl Nominal {
         self.t_final_s
     }
 
-    /// The input that holds the final state at rest, `g(q_f)` (N m).
+    /// The input that holds the final state at rest, `g(q_f)` (N m; with DC motors `g'(q_f)`,
+    /// V).
     pub fn hold_input(&self) -> Vector2<f64> {
         self.hold_u
     }
@@ -433,12 +582,14 @@ impl Nominal {
         }
     }
 
-    /// The nominal torque `tau*(t)` of (9) (N m), Coulomb compensation included if asked for.
+    /// The nominal torque `tau*(t)` of (9) (N m), Coulomb compensation included if asked for;
+    /// with DC motors the nominal voltage `v*(t)` of (5) (V) that gives it.
     pub fn input(&self, t: f64) -> Vector2<f64> {
         match &self.source {
             Source::Quintic { q0, q1 } => {
                 let (q, dq, ddq) = quintic(q0, q1, self.t_final_s, t);
-                inverse_dynamics(&self.arm, &q, &dq, &ddq, self.coulomb)
+                let tau = inverse_dynamics(&self.arm, &q, &dq, &ddq, self.coulomb);
+                self.drive.input_of_torque(&tau, &dq, &ddq)
             }
             Source::File { traj, end_s } => {
                 if t >= *end_s {
@@ -452,19 +603,23 @@ impl Nominal {
     }
 
     /// The torque of the arm without Coulomb friction along the nominal (what the smooth
-    /// model (2) needs to follow it): `tau*` less its Coulomb part.
+    /// model (2) needs to follow it): `tau*` less its Coulomb part (with DC motors the
+    /// voltage, less `S c sign(q')`).
     pub fn smooth_input(&self, t: f64) -> Vector2<f64> {
         match &self.source {
             Source::Quintic { q0, q1 } => {
                 let (q, dq, ddq) = quintic(q0, q1, self.t_final_s, t);
-                inverse_dynamics(&self.arm, &q, &dq, &ddq, false)
+                let tau = inverse_dynamics(&self.arm, &q, &dq, &ddq, false);
+                self.drive.input_of_torque(&tau, &dq, &ddq)
             }
             Source::File { end_s, .. } => {
                 if t >= *end_s {
                     self.hold_u
                 } else {
                     let x = self.state(t);
-                    self.input(t) - coulomb_torques(&self.arm, &Vector2::new(x[2], x[3]))
+                    self.input(t)
+                        - self.drive.volts_per_nm()
+                            * coulomb_torques(&self.arm, &Vector2::new(x[2], x[3]))
                 }
             }
         }
@@ -615,13 +770,15 @@ pub fn design_arm(
 ) -> Result<(GainTable, Vec<GramianReport>), DesignError> {
     let arm = nominal_arm(plant)?;
     let smooth_arm = smooth(&arm);
+    let drive = ArmDrive::of(plant);
     let (nominal, t_final_ns) = Nominal::new(&arm, plant, spec)?;
     let (q, r, h) = (
         diag4(&spec.tracker.q),
         diag2(&spec.tracker.r),
         diag4(&spec.tracker.h),
     );
-    let bounds = plant.preset.input_bounds();
+    // The torques' bounds, or with DC motors the drives' voltages.
+    let bounds = plant.input_bounds();
     let mut periods = Vec::with_capacity(spec.periods_ns.len());
     let mut checks = Vec::new();
     let tau_s = spec.input_delay_ns as f64 * 1e-9;
@@ -634,7 +791,7 @@ pub fn design_arm(
         // tau = 0 (`K_u` zero, `K_x` today's).
         let gains = match spec.kind {
             DesignKind::GravityRegions(regions) => gravity_region_gains(
-                &smooth_arm,
+                (&smooth_arm, &drive),
                 &nominal,
                 &regions,
                 &x_ref,
@@ -644,16 +801,22 @@ pub fn design_arm(
                 &h,
             )?,
             DesignKind::Perturbation => {
-                let (gains, steps) = perturbation_gains(
-                    &smooth_arm,
-                    &nominal,
-                    n_int,
-                    spec.substeps,
-                    (t_s, tau_s),
-                    &q,
-                    &r,
-                    &h,
-                )?;
+                let w = (&q, &r, &h);
+                let (gains, steps) = match drive.reduced_model(&smooth_arm) {
+                    // The arm with the reduced motors (5), the voltages as inputs: its
+                    // numerical Jacobians (`linearize`).
+                    Some(model) => {
+                        perturbation_gains(&model, &nominal, n_int, spec.substeps, (t_s, tau_s), w)?
+                    }
+                    None => perturbation_gains(
+                        &smooth_arm,
+                        &nominal,
+                        n_int,
+                        spec.substeps,
+                        (t_s, tau_s),
+                        w,
+                    )?,
+                };
                 let horizon = Horizon {
                     period_ns,
                     window: spec.gramian_window,
@@ -745,16 +908,13 @@ fn unzip_delayed((gains, hold): DelayedGains) -> GainBlocks {
 /// the previous interval's deviation acts: each interval discretized in its two pieces and
 /// joined ([`delay::from_pieces`]), the regulator on `[dx_k; du_(k-1)]`; at `tau = 0` the
 /// undelayed design (`K_u = 0`).
-#[allow(clippy::too_many_arguments)]
-fn perturbation_gains(
-    arm: &TwoLinkArm,
+fn perturbation_gains<M: Dynamics<4, 2>>(
+    arm: &M,
     nominal: &Nominal,
     n_int: usize,
     substeps: u32,
     (t_s, tau_s): (f64, f64),
-    q: &Matrix4<f64>,
-    r: &Matrix2<f64>,
-    h: &Matrix4<f64>,
+    (q, r, h): (&Matrix4<f64>, &Matrix2<f64>, &Matrix4<f64>),
 ) -> Result<(DelayedGains, Vec<Step<4, 2>>), DesignError> {
     let zero_ti = TrackerIntegrals {
         l: Vector4::zeros(),
@@ -794,7 +954,7 @@ fn perturbation_gains(
 /// `tau = 0` the undelayed design (`K_u = 0`).
 #[allow(clippy::too_many_arguments)]
 fn gravity_region_gains(
-    arm: &TwoLinkArm,
+    (arm, drive): (&TwoLinkArm, &ArmDrive),
     nominal: &Nominal,
     regions: &RegionSpec,
     x_ref: &[Vector4<f64>],
@@ -817,7 +977,7 @@ fn gravity_region_gains(
         )?;
         if let std::collections::btree_map::Entry::Vacant(e) = models.entry(id) {
             let (qc, dqc) = region_point(&regions.regions, nominal, id);
-            let (a, b) = gravity_cancelled_model(arm, &qc, &dqc)?;
+            let (a, b) = gravity_cancelled_model_driven(arm, drive, &qc, &dqc)?;
             let d = delay::discretize_lti_delayed(&a, &b, q, r, t_s, tau_s)?;
             let (f, _) = delay::regulator_delayed_steady::<4, 2, 6>(&d)?;
             e.insert((d, delay::split_gain::<4, 2, 6>(&f)));
@@ -848,3 +1008,6 @@ fn gravity_region_gains(
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod dc_tests;

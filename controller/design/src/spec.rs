@@ -373,8 +373,9 @@ fn validate_regions(r: &RawRegions) -> Result<RegionSpec, FieldError> {
 impl RawDesign {
     /// `[design] actuator_model` against the plant: only with DC motors; `"full"` for the X-Y
     /// table's tracker and perturbation designs on a plant with inductance that publishes its
-    /// currents, without an input delay, with design sub-steps RK4 keeps stable on `-R/L`;
-    /// `"reduced"` on a plant that publishes the mechanical states (the table's).
+    /// currents, without an input delay, with design sub-steps RK4 keeps stable on `-R/L`
+    /// (the arm designs are on the reduced model only); `"reduced"` on a plant that publishes
+    /// the mechanical states (the table's, the arm's).
     fn validate_actuator_model(&self, plant: &PlantConfig) -> Result<ActuatorModel, FieldError> {
         const F: &str = "design.actuator_model";
         let model = self.actuator_model.unwrap_or_default();
@@ -392,6 +393,12 @@ impl RawDesign {
             )),
             ActuatorModel::Reduced => Ok(model),
             ActuatorModel::Full => {
+                if plant.preset.is_arm() {
+                    return Err(FieldError::new(
+                        F,
+                        "the arm designs are made on the reduced motor model (5) (the 4 mechanical states, the voltages as inputs, L = 0): \"full\" (the armature currents as states) is for the X-Y table's tracker and perturbation designs; use \"reduced\"",
+                    ));
+                }
                 if plant.preset != Preset::XyTable
                     || !matches!(
                         self.kind,
@@ -450,11 +457,11 @@ impl RawDesign {
     /// Validate against the plant; `base` is the config file's directory.
     pub fn validate(&self, plant: &PlantConfig, base: &Path) -> Result<DesignSpec, FieldError> {
         let (n, m) = (plant.preset.n_states(), plant.preset.n_inputs());
-        if plant.motors.is_some() && plant.preset.is_arm() {
+        if plant.motors.is_some() && plant.preset.is_arm() && self.kind == RawDesignKind::Lqg {
             return Err(FieldError::new(
                 "design.kind",
                 format!(
-                    "the arm designs are on the torque-driven arm (2); model {} with [plant.actuator] kind = \"dc-motor\" takes voltages: run it with a set-point law, or design the X-Y table's tracker on its reduced motor model",
+                    "\"lqg\" is designed on the torque-driven arm (2) with its friction and its noise intensities in torque; model {} with [plant.actuator] kind = \"dc-motor\" takes voltages: design \"perturbation\" or \"gravity_regions\" (on the reduced motor model (5)), or leave out [plant.actuator]",
                     plant.preset.name()
                 ),
             ));
@@ -1107,12 +1114,36 @@ mod tests {
                 .replace("substeps = 20\nq", "substeps = 2\nq")),
             Ok(ActuatorModel::Full)
         );
-        // The arm designs are on the torque-driven arm.
-        let e = parse("arm-vertical-perturbation.toml", &|t| {
+        // The arm designs on a DC-motor plant: the reduced model (5) by default; "full" and
+        // "lqg" refused naming the field.
+        let with_motors = |t: String| {
             t.replacen(
                 "[controller]",
                 "[plant.actuator]\nkind = \"dc-motor\"\n\n[controller]",
                 1,
+            )
+        };
+        assert_eq!(
+            parse("arm-vertical-perturbation.toml", &with_motors),
+            Ok(ActuatorModel::Reduced)
+        );
+        let e = parse("arm-vertical-perturbation.toml", &|t| {
+            with_motors(t)
+                .replace(
+                    "[plant.actuator]\n",
+                    "[plant.actuator]\ninductance_h = [2e-3, 2e-3]\n",
+                )
+                .replacen("[design]\n", "[design]\nactuator_model = \"full\"\n", 1)
+        })
+        .unwrap_err();
+        assert!(
+            e.contains("design.actuator_model") && e.contains("reduced motor model (5)"),
+            "{e}"
+        );
+        let e = parse("ibm7535-lqg-70ms.toml", &|t| {
+            with_motors(t).replace(
+                "[plant.actuator]\n",
+                "[plant.actuator]\ninductance_h = [0.0, 0.0]\n",
             )
         })
         .unwrap_err();
