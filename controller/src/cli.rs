@@ -321,6 +321,19 @@ enum TableCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Export every period's K_k, u_ff, x_ref (and the estimator's arrays) with the model's
+    /// names and units, for Python or MATLAB (schema in `controller::export`).
+    Export {
+        /// The table file.
+        #[arg(value_name = "FILE", allow_hyphen_values = true)]
+        file: PathBuf,
+        /// `json` (one object, nested arrays) or `csv` (one row per period and k).
+        #[arg(long, value_enum)]
+        format: crate::export::Format,
+        /// Write here (atomically) instead of stdout.
+        #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
+        out: Option<PathBuf>,
+    },
 }
 
 /// Run one command; its exit code.
@@ -611,6 +624,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 e => anyhow::Error::new(e).context(format!("{}: no solution", problem.display())),
             })?;
             bus::outln!("{}", serde_json::to_string(&s)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Table {
+            command: TableCommand::Export { file, format, out },
+        } => {
+            crate::export::export(&file, format, out.as_deref())?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Table {

@@ -17,6 +17,7 @@
 pub mod cli;
 pub mod config;
 pub mod dlq_problem;
+pub mod export;
 pub mod fidelity;
 pub mod flood;
 pub mod forceloop;
