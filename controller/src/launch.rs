@@ -661,7 +661,7 @@ fn run_sized<const NX: usize, const NU: usize>(
                     })
                     .build()
                     .map_err(io("cannot start the supervision runtime"))?;
-                runtime.block_on(supervise(cfg, opts, ticker, settings))
+                runtime.block_on(supervise(cfg, opts, ticker, settings, out_dir))
             })
             .map_err(io("cannot spawn the supervision thread"))?
             .join()
@@ -883,6 +883,7 @@ async fn supervise<const NX: usize, const NU: usize>(
     opts: &LaunchOptions,
     ticker: Ticker<NX, NU>,
     settings: LoopSettings,
+    out_dir: &Path,
 ) -> Result<Supervised<NX, NU>, LaunchError> {
     use tokio::signal::unix::{SignalKind, signal};
     let mut sigint = signal(SignalKind::interrupt()).map_err(io("cannot watch SIGINT"))?;
@@ -940,7 +941,7 @@ async fn supervise<const NX: usize, const NU: usize>(
     let truth = match cfg.plant.true_state_every_ns {
         Some(_) => Some(runtime::truth::TruthCollector::start(
             &opts.instance,
-            &out_dir_of(&settings),
+            out_dir,
             cfg.plant.n_plant_states(),
         )?),
         None => None,
@@ -1063,14 +1064,6 @@ async fn supervise<const NX: usize, const NU: usize>(
         }
         Ended::Loop => Ok((report, None, None, truth)),
     }
-}
-
-/// The run directory the loop's trace goes to (the launch's `--out`).
-fn out_dir_of(settings: &LoopSettings) -> PathBuf {
-    settings
-        .trace_out
-        .as_ref()
-        .map_or_else(|| PathBuf::from("."), |t| t.dir.clone())
 }
 
 /// Log the daemon's state changes that no request caused (arrived at the start, end of the

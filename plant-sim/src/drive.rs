@@ -164,16 +164,20 @@ impl TruthRecorder {
         } else {
             b.dropped_points += 1;
         }
-        // The next multiple strictly after `t_ns` (a step longer than the resolution records
-        // once).
-        self.next_ns = (t_ns / self.every_ns + 1) * self.every_ns;
+        // A step longer than the resolution records once.
+        self.next_ns = self.multiple_after(t_ns);
+    }
+
+    /// The first multiple of the resolution strictly after `t_ns`.
+    fn multiple_after(&self, t_ns: u64) -> u64 {
+        (t_ns / self.every_ns + 1) * self.every_ns
     }
 
     /// The time stands still (the brakes hold): nothing is integrated, the next point is the
     /// first multiple after the standstill.
     fn skip_to(&mut self, t_ns: u64) {
         if t_ns >= self.next_ns {
-            self.next_ns = (t_ns / self.every_ns + 1) * self.every_ns;
+            self.next_ns = self.multiple_after(t_ns);
         }
     }
 

@@ -39,9 +39,13 @@ fn motion_time(run: &RunData, plant_time_ns: u64) -> f64 {
     (plant_time_ns as f64 - run.t0_ns as f64) * 1e-9
 }
 
-/// The style and colour of series `which` (reference, measured, true) of run `r` of a figure.
+/// The style and colour of series `which` (reference, measured, true at the samples, true
+/// between the samples) of run `r` of a figure.
 fn series(r: usize, runs: usize, which: usize) -> (LineStyle, usize) {
     match (runs, which) {
+        // The true state between the samples: thin, orange for one run.
+        (1, 3) => (LineStyle::Thin, 4),
+        (_, 3) => (LineStyle::Thin, [4, 6, 7, 3][r % 4]),
         // One run: reference black dashed, measured blue, true green thin.
         (1, 0) => (LineStyle::Dashed, 5),
         (1, 1) => (LineStyle::Solid, 0),
@@ -55,13 +59,6 @@ fn series(r: usize, runs: usize, which: usize) -> (LineStyle, usize) {
 
 fn fmt_e(v: Option<f64>) -> String {
     v.map_or_else(|| "n/a".to_string(), |v| format!("{v:.3e}"))
-}
-
-/// Max |true - x_ref| of state `i` over the motion.
-fn true_error_max(t: &TraceData, i: usize) -> Option<f64> {
-    t.run_rows()
-        .filter_map(|r| r.true_x.map(|x| (x[i] - r.x_ref[i]).abs()))
-        .reduce(f64::max)
 }
 
 /// The figures of `runs` (one for a report, two for a comparison), written into `out`.
@@ -159,16 +156,17 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
                 if let Some((truth, _)) = continuous
                     && i < truth.n_states
                 {
+                    let (style, colour) = series(*ri, n, 3);
                     lines.push(Line {
                         label: name(r, "true state between the samples"),
                         points: truth_points(r, t, truth, i),
-                        style: LineStyle::Thin,
-                        colour: if n == 1 { 4 } else { [4, 6, 7, 3][*ri % 4] },
+                        style,
+                        colour,
                     });
                 }
                 let max = r.summary.tracking_error_max.get(i).copied();
                 let mut d = format!("max |dev| {}", fmt_e(max));
-                if let Some(e) = true_error_max(t, i) {
+                if let Some(e) = crate::intersample::true_error_max_at_samples(t, i) {
                     let _ = write!(d, " (true {e:.3e}");
                     match r
                         .summary
@@ -246,11 +244,12 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
                     if let (Some(truth), Some(reference)) = (&r.truth, &r.reference)
                         && i < truth.n_states.min(reference.n_states())
                     {
+                        let (style, colour) = series(*ri, n, 3);
                         lines.push(Line {
                             label: name(r, "true - x_r(t) between the samples"),
                             points: truth_error_points(r, t, truth, reference, i),
-                            style: LineStyle::Thin,
-                            colour: if n == 1 { 4 } else { [4, 6, 7, 3][*ri % 4] },
+                            style,
+                            colour,
                         });
                     }
                     rms.push(fmt_e(r.summary.tracking_error_rms.get(i).copied()));

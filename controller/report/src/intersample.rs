@@ -70,20 +70,23 @@ pub fn deviation(
     if compared == 0 {
         return None;
     }
-    let mut at_samples = vec![0.0f64; n];
-    for r in trace.run_rows() {
-        if let Some(x) = r.true_x {
-            for i in 0..n {
-                at_samples[i] = at_samples[i].max((x[i] - r.x_ref[i]).abs());
-            }
-        }
-    }
+    let at_samples = (0..n)
+        .map(|i| true_error_max_at_samples(trace, i).unwrap_or(0.0))
+        .collect();
     Some(InterSampleError {
         true_error_max: max,
         true_error_max_at_samples: at_samples,
         true_error_max_at_s: at,
         points_compared: compared,
     })
+}
+
+/// Max |x_true(t_k) - x_ref_k| of state `i` over the run's ticks that carry the true state.
+pub fn true_error_max_at_samples(trace: &TraceData, i: usize) -> Option<f64> {
+    trace
+        .run_rows()
+        .filter_map(|r| r.true_x.map(|x| (x[i] - r.x_ref[i]).abs()))
+        .reduce(f64::max)
 }
 
 #[cfg(test)]

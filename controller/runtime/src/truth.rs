@@ -109,7 +109,6 @@ impl Sequence {
 pub struct TruthCollector {
     stop: Arc<AtomicBool>,
     thread: std::thread::JoinHandle<Result<TruthStats, TruthError>>,
-    path: PathBuf,
 }
 
 impl TruthCollector {
@@ -157,18 +156,13 @@ impl TruthCollector {
                 error,
             })?;
         match ready_rx.recv() {
-            Ok(Ok(())) => Ok(Self { stop, thread, path }),
+            Ok(Ok(())) => Ok(Self { stop, thread }),
             Ok(Err(e)) => {
                 let _ = thread.join();
                 Err(e)
             }
             Err(_) => Err(TruthError::Panicked),
         }
-    }
-
-    /// The file being written.
-    pub fn path(&self) -> &Path {
-        &self.path
     }
 
     /// Drain what is left (call after the plant has stopped) and close the file.

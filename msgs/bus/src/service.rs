@@ -157,16 +157,32 @@ fn request_response_transient(e: &RequestResponseOpenOrCreateError) -> bool {
     )
 }
 
-pub fn sample_service(node: &BusNode, instance: &str) -> Result<SampleService, BusError> {
-    let name = service_name(instance, msgs::TOPIC_SAMPLE)?;
+/// The settings of a publish-subscribe service of the bus, identical on both sides.
+struct PubSub {
+    topic: &'static str,
+    buffer: usize,
+    history: usize,
+    subscribers: usize,
+}
+
+/// Open or create a publish-subscribe service of `T` (one publisher, safe overflow).
+fn pubsub<T>(
+    node: &BusNode,
+    instance: &str,
+    c: PubSub,
+) -> Result<publish_subscribe::PortFactory<Svc, T, ()>, BusError>
+where
+    T: std::fmt::Debug + ZeroCopySend + 'static,
+{
+    let name = service_name(instance, c.topic)?;
     settled(pubsub_transient, || {
         node.service_builder(&name)
-            .publish_subscribe::<PlantSample>()
+            .publish_subscribe::<T>()
             .enable_safe_overflow(true)
-            .subscriber_max_buffer_size(SAMPLE_BUFFER)
-            .history_size(1)
+            .subscriber_max_buffer_size(c.buffer)
+            .history_size(c.history)
             .max_publishers(1)
-            .max_subscribers(8)
+            .max_subscribers(c.subscribers)
             .open_or_create()
     })
     .map_err(|error| {
@@ -177,50 +193,45 @@ pub fn sample_service(node: &BusNode, instance: &str) -> Result<SampleService, B
         }
         .into()
     })
+}
+
+pub fn sample_service(node: &BusNode, instance: &str) -> Result<SampleService, BusError> {
+    pubsub::<PlantSample>(
+        node,
+        instance,
+        PubSub {
+            topic: msgs::TOPIC_SAMPLE,
+            buffer: SAMPLE_BUFFER,
+            history: 1,
+            subscribers: 8,
+        },
+    )
 }
 
 pub fn command_service(node: &BusNode, instance: &str) -> Result<CommandService, BusError> {
-    let name = service_name(instance, msgs::TOPIC_COMMAND)?;
-    settled(pubsub_transient, || {
-        node.service_builder(&name)
-            .publish_subscribe::<ActuatorCommand>()
-            .enable_safe_overflow(true)
-            .subscriber_max_buffer_size(COMMAND_BUFFER)
-            .history_size(0)
-            .max_publishers(1)
-            .max_subscribers(8)
-            .open_or_create()
-    })
-    .map_err(|error| {
-        ServiceError::PublishSubscribe {
-            service: name.to_string(),
-            hint: crate::domain::hint(&error, instance),
-            error,
-        }
-        .into()
-    })
+    pubsub::<ActuatorCommand>(
+        node,
+        instance,
+        PubSub {
+            topic: msgs::TOPIC_COMMAND,
+            buffer: COMMAND_BUFFER,
+            history: 0,
+            subscribers: 8,
+        },
+    )
 }
 
 pub fn truth_service(node: &BusNode, instance: &str) -> Result<TruthService, BusError> {
-    let name = service_name(instance, msgs::TOPIC_TRUTH)?;
-    settled(pubsub_transient, || {
-        node.service_builder(&name)
-            .publish_subscribe::<TrueStateBatch>()
-            .enable_safe_overflow(true)
-            .subscriber_max_buffer_size(TRUTH_BUFFER)
-            .history_size(0)
-            .max_publishers(1)
-            .max_subscribers(2)
-            .open_or_create()
-    })
-    .map_err(|error| {
-        ServiceError::PublishSubscribe {
-            service: name.to_string(),
-            hint: crate::domain::hint(&error, instance),
-            error,
-        }
-        .into()
-    })
+    pubsub::<TrueStateBatch>(
+        node,
+        instance,
+        PubSub {
+            topic: msgs::TOPIC_TRUTH,
+            buffer: TRUTH_BUFFER,
+            history: 0,
+            subscribers: 2,
+        },
+    )
 }
 
 pub fn event_service(

@@ -4,12 +4,10 @@
 
 use super::*;
 use crate::linearize::jacobians;
-use crate::spec::Weights;
 use nalgebra::SVector;
 use plant_model::config::Preset;
 use plant_model::dcmotor::DcMotor;
 use plant_model::integrate::rk4_substeps;
-use std::path::PathBuf;
 
 /// The preset's illustrative motors with inductance `l_h` (README, "DC-motor actuators").
 fn motors(l_h: f64) -> [JointMotor; 2] {
@@ -126,34 +124,11 @@ fn the_nominal_voltage_drives_the_reduced_model_along_the_quintic() {
     assert!((hold[0] - 0.2 * g[0]).abs() < 1e-12 && (hold[1] - g[1] / 3.0).abs() < 1e-12);
 }
 
-/// The vertical arm's shipped motion on the DC-motor plant, the weights per volt.
+/// The vertical arm's shipped motion (`tests::vertical` at 10 ms) on the DC-motor plant, the
+/// weights per volt.
 fn vertical_dc(kind: DesignKind) -> (PlantConfig, DesignSpec) {
-    let plant = plant(Preset::ArmVertical, [0.5, 0.3, 0.0, 0.0], 2e-3);
-    let spec = DesignSpec {
-        kind,
-        table: PathBuf::from("unused.rctl"),
-        periods_ns: vec![10_000_000],
-        substeps: 10,
-        coulomb_feedforward: true,
-        backlash_inertia: false,
-        actuator_model: crate::spec::ActuatorModel::Reduced,
-        input_delay_ns: 0,
-        gramian_window: 4,
-        tracker: Weights {
-            q: vec![1e4, 1e4, 10.0, 10.0],
-            r: vec![1.0, 1.0],
-            h: vec![1e4, 1e4, 10.0, 10.0],
-        },
-        perturbation: None,
-        lqg: None,
-        trajectory: TrajectorySpec::Quintic {
-            start: vec![0.5, 0.3, 0.0, 0.0],
-            end: vec![1.4, -0.6, 0.0, 0.0],
-            duration_s: 2.0,
-        },
-        soft_contact: None,
-    };
-    (plant, spec)
+    let (_, spec) = super::tests::vertical(kind, &[10]);
+    (plant(Preset::ArmVertical, [0.5, 0.3, 0.0, 0.0], 2e-3), spec)
 }
 
 /// Both designs on the reduced model (5), in closed loop on the arm (Coulomb friction) with

@@ -149,7 +149,7 @@ fn regions_are_looked_up_by_cell_and_by_time_segment() {
 }
 
 /// The vertical arm from (0.5, 0.3) to (1.4, -0.6) rad in 2 s, as the shipped configs.
-fn vertical(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec) {
+pub(super) fn vertical(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec) {
     let plant = PlantConfig::preset_defaults(Preset::ArmVertical, vec![0.5, 0.3, 0.0, 0.0]);
     let spec = DesignSpec {
         kind,
