@@ -11,7 +11,8 @@
 #   3.7-3.10: below 1 cm);
 # - the realizable X-Y scenarios at 60, 100 and 200 ms (Figs. 3.3-3.5: the plant is the design's
 #   model), over the bus with the plant process recording the true state every 10 ms between the
-#   samples, and their comparison 60 vs 200 ms;
+#   samples, and their comparison 60 vs 200 ms; the same scenario sampled unequally (50 ms over
+#   the first and last 0.2 s, 100 ms between: thesis (19c)) against the uniform 100 ms;
 # - comparisons: tracker 60 vs 200 ms, tracker vs perturbation controller at 100 ms, LQG angles vs
 #   full state, LQG vs open loop;
 # - Monte Carlo over 1000 realizations of each LQG scenario (the initial state, system and
@@ -34,7 +35,7 @@ if [ "${FIGURES_KEEP_TABLES:-0}" != 1 ]; then
   rm -f tables/xy-tracker.rctl tables/xy-perturbation.rctl tables/xy-tracker-timeopt.rctl \
     tables/xy-tracker-timeopt-8A.rctl tables/xy-tracker-realizable-60ms.rctl \
     tables/xy-tracker-realizable-100ms.rctl tables/xy-tracker-realizable-200ms.rctl \
-    tables/ibm7535-lqg-angles.rctl tables/ibm7535-lqg-full.rctl
+    tables/xy-tracker-realizable-unequal.rctl tables/ibm7535-lqg-angles.rctl tables/ibm7535-lqg-full.rctl
 fi
 
 # One scenario: lock-step in process (deterministic), its summary as text, its report.
@@ -74,6 +75,8 @@ for t in 60 100 200; do
   run_pair "xy-tracker-realizable-${t}ms" "configs/xy-tracker-realizable-${t}ms.toml"
 done
 compare compare-realizable-60-200ms xy-tracker-realizable-60ms xy-tracker-realizable-200ms
+run_pair xy-tracker-realizable-unequal configs/xy-tracker-realizable-unequal.toml
+compare compare-realizable-unequal-100ms xy-tracker-realizable-unequal xy-tracker-realizable-100ms
 
 echo "== IBM 7535 time-optimal motion 0 -> 0.975 rad (bang-bang, Pontryagin test)"
 mkdir -p "$out/ibm7535-timeopt"
@@ -108,14 +111,14 @@ done
   echo '<h2>Runs</h2><ul>'
   for name in xy-tracker-60ms xy-tracker-100ms xy-tracker-200ms xy-perturbation-100ms \
     xy-tracker-timeopt-100ms xy-tracker-timeopt-8A-100ms xy-tracker-realizable-60ms \
-    xy-tracker-realizable-100ms xy-tracker-realizable-200ms ibm7535-lqg-70ms ibm7535-lqg-70ms-full ibm7535-lqg-70ms-open-loop; do
+    xy-tracker-realizable-100ms xy-tracker-realizable-200ms xy-tracker-realizable-unequal ibm7535-lqg-70ms ibm7535-lqg-70ms-full ibm7535-lqg-70ms-open-loop; do
     echo "<li><a href=\"$name/report/report.html\">$name</a><pre>"
     sed -e 's/&/\&amp;/g' -e 's/</\&lt;/g' "$out/$name.txt"
     echo '</pre></li>'
   done
   echo '</ul><h2>Comparisons</h2><ul>'
   for name in compare-tracker-60-200ms compare-tracker-perturbation-100ms \
-    compare-realizable-60-200ms compare-lqg-angles-full compare-lqg-open-loop; do
+    compare-realizable-60-200ms compare-realizable-unequal-100ms compare-lqg-angles-full compare-lqg-open-loop; do
     echo "<li><a href=\"$name/compare.html\">$name</a></li>"
   done
   echo '</ul><h2>Time-optimal</h2><ul><li><a href="ibm7535-timeopt/index.html">IBM 7535 bang-bang motion and switching functions</a></li></ul>'

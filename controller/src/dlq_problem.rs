@@ -3,9 +3,11 @@
 //!
 //! Input: `{"A": [[..]], "B": [[..]], "Q": [[..]], "R": [[..]], "T": seconds}`, optionally
 //! `"N"` (a horizon in intervals) with `"S_N"` (the terminal weight, zero when absent).
-//! Output: `{"Phi", "Gamma", "Qk", "Mk", "Rk", "F", "S"}` with `F` the steady-state gain
-//! (`u_k = -F x_k`) and `S` its Riccati solution, and `"gains"` (`F_0..F_{N-1}`) when `N` is
-//! given. Matrices are arrays of rows.
+//! Output: `{"Phi", "Gamma", "Qk", "Mk", "Rk", "F", "S", "eigenvalues"}` with `F` the
+//! steady-state gain (`u_k = -F x_k`), `S` its Riccati solution and `eigenvalues` the closed
+//! loop's (`[re, im]` each, by decreasing modulus, as `dlqr`'s `E`), and `"gains"`
+//! (`F_0..F_{N-1}`) when `N` is given. Matrices are arrays of rows. `"T"` (and
+//! `"input_delay_s"`) take a number of seconds or a duration string such as `"100ms"`.
 //!
 //! With `"input_delay_s"` (`0 <= tau < T`: the input computed from `x_k` acts from
 //! `t_k + tau`, [`design::dlq::delay`]) the design is that of `z_k = [x_k; u_{k-1}]`: `F`
@@ -43,7 +45,8 @@ pub struct Problem {
     pub q: Rows,
     #[serde(rename = "R")]
     pub r: Rows,
-    #[serde(rename = "T")]
+    /// The sampling period: seconds, or a duration such as `"100ms"`.
+    #[serde(rename = "T", deserialize_with = "de_seconds")]
     pub t: f64,
     #[serde(rename = "N", default)]
     pub n: Option<usize>,
@@ -58,9 +61,42 @@ pub struct Problem {
     /// Covariance of each sample's measurement noise (p x p).
     #[serde(rename = "Theta", default)]
     pub theta: Option<Rows>,
-    /// The input delay `tau` in seconds, `0 <= tau < T`.
-    #[serde(default)]
+    /// The input delay `tau` in seconds (or a duration such as `"80us"`), `0 <= tau < T`.
+    #[serde(default, deserialize_with = "de_opt_seconds")]
     pub input_delay_s: Option<f64>,
+}
+
+/// A time as a number of seconds or a duration string.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Seconds {
+    Number(f64),
+    Text(String),
+}
+
+impl Seconds {
+    fn value<E: serde::de::Error>(self) -> Result<f64, E> {
+        match self {
+            Seconds::Number(v) => Ok(v),
+            Seconds::Text(t) => humantime::parse_duration(t.trim())
+                .map(|d| d.as_secs_f64())
+                .map_err(|e| {
+                    E::custom(format!(
+                        "invalid duration {t:?}: {e} (a number of seconds, or e.g. \"100ms\")"
+                    ))
+                }),
+        }
+    }
+}
+
+fn de_seconds<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Seconds::deserialize(d)?.value()
+}
+
+fn de_opt_seconds<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+    Option::<Seconds>::deserialize(d)?
+        .map(Seconds::value)
+        .transpose()
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -79,6 +115,10 @@ pub struct Solution {
     pub f: Rows,
     #[serde(rename = "S")]
     pub s: Rows,
+    /// The closed loop's eigenvalues under the steady-state gain, `[re, im]` by decreasing
+    /// modulus (as `dlqr`'s `E`): of `Phi - Gamma F`, with an input delay of the augmented
+    /// `[[Phi, Gamma1], [0, 0]] - [Gamma0; I] F` (n + m of them).
+    pub eigenvalues: Vec<[f64; 2]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gains: Option<Vec<Rows>>,
     /// The steady-state one-step predictor gain `H` of (26a) (n x p), when `C` is given.
@@ -284,6 +324,7 @@ fn regulator_of<const N: usize, const M: usize>(
         rk: rows(&d.rk),
         f: rows(&f),
         s: rows(&s),
+        eigenvalues: eigenvalues(&(d.phi - d.gamma * f)),
         gains,
         l: None,
         p: None,
@@ -323,12 +364,32 @@ fn regulator_delayed_of<const N: usize, const M: usize, const NZ: usize>(
         rk: rows(&aug.rk),
         f: rows(&f),
         s: rows(&s),
+        eigenvalues: eigenvalues(&(aug.phi - aug.gamma * f)),
         gains,
         l: None,
         p: None,
         gamma0: Some(rows(&d.gamma0)),
         gamma1: Some(rows(&d.gamma1)),
     })
+}
+
+/// The eigenvalues of `a`, `[re, im]` by decreasing modulus (then decreasing real part, then
+/// decreasing imaginary part).
+fn eigenvalues<const K: usize>(a: &SMatrix<f64, K, K>) -> Vec<[f64; 2]> {
+    let d = nalgebra::DMatrix::from_fn(K, K, |i, j| a[(i, j)]);
+    let mut e: Vec<[f64; 2]> = d
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| [z.re, z.im])
+        .collect();
+    let modulus = |z: &[f64; 2]| z[0].hypot(z[1]);
+    e.sort_by(|a, b| {
+        modulus(b)
+            .total_cmp(&modulus(a))
+            .then(b[0].total_cmp(&a[0]))
+            .then(b[1].total_cmp(&a[1]))
+    });
+    e
 }
 
 /// The steady-state predictor gain `L` and its covariance `P`, when `C`, `Xi`, `Theta` are
@@ -396,6 +457,65 @@ mod tests {
         assert!((json["Phi"][0][0].as_f64().unwrap() - (-0.5f64).exp()).abs() < 1e-14);
     }
 
+    /// The closed loop's eigenvalues are those of `Phi - Gamma F`: for a scalar system the one
+    /// number `e^(aT) - Gamma F`, for the double integrator the roots of
+    /// `z^2 - tr z + det` of its 2x2 closed loop; inside the unit circle. A duration string
+    /// for `T` is the same problem.
+    #[test]
+    fn the_closed_loop_eigenvalues_are_returned_as_dlqr_does() {
+        let s = solve(&problem(
+            r#"{"A": [[-1]], "B": [[1]], "Q": [[1]], "R": [[1]], "T": 0.5}"#,
+        ))
+        .unwrap();
+        let expected = s.phi[0][0] - s.gamma[0][0] * s.f[0][0];
+        assert_eq!(s.eigenvalues.len(), 1);
+        assert!((s.eigenvalues[0][0] - expected).abs() < 1e-14 && s.eigenvalues[0][1] == 0.0);
+        let text = r#"{"A": [[0,1],[0,0]], "B": [[0],[1]], "Q": [[1,0],[0,0.1]], "R": [[0.01]], "T": 0.1}"#;
+        let s = solve(&problem(text)).unwrap();
+        let acl = |i: usize, j: usize| s.phi[i][j] - s.gamma[i][0] * s.f[0][j];
+        let (tr, det) = (
+            acl(0, 0) + acl(1, 1),
+            acl(0, 0) * acl(1, 1) - acl(0, 1) * acl(1, 0),
+        );
+        let disc = tr * tr - 4.0 * det;
+        let roots: Vec<[f64; 2]> = if disc >= 0.0 {
+            vec![
+                [(tr + disc.sqrt()) / 2.0, 0.0],
+                [(tr - disc.sqrt()) / 2.0, 0.0],
+            ]
+        } else {
+            vec![
+                [tr / 2.0, (-disc).sqrt() / 2.0],
+                [tr / 2.0, -(-disc).sqrt() / 2.0],
+            ]
+        };
+        for (e, r) in s.eigenvalues.iter().zip(&roots) {
+            assert!(
+                (e[0] - r[0]).abs() < 1e-12 && (e[1] - r[1]).abs() < 1e-12,
+                "{:?} {roots:?}",
+                s.eigenvalues
+            );
+        }
+        assert!(s.eigenvalues.iter().all(|z| z[0].hypot(z[1]) < 1.0));
+        let with_string = solve(&problem(&text.replace("\"T\": 0.1", "\"T\": \"100ms\""))).unwrap();
+        assert_eq!(with_string, s);
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["eigenvalues"].as_array().unwrap().len(), 2);
+        // With an input delay: n + m eigenvalues of the augmented loop, stable too.
+        let delayed = solve(&problem(
+            &text.replace("\"T\": 0.1", "\"T\": 0.1, \"input_delay_s\": \"20ms\""),
+        ))
+        .unwrap();
+        assert_eq!(delayed.eigenvalues.len(), 3);
+        assert!(delayed.eigenvalues.iter().all(|z| z[0].hypot(z[1]) < 1.0));
+        let err = serde_json::from_str::<Problem>(&text.replace("\"T\": 0.1", "\"T\": \"soon\""))
+            .unwrap_err();
+        assert!(
+            err.to_string().contains("invalid duration \"soon\""),
+            "{err}"
+        );
+    }
+
     #[test]
     fn refuses_bad_shapes_naming_the_field() {
         let cases = [
@@ -459,12 +579,23 @@ mod tests {
     const G2: &str = r#"{"Phi":[[1.0,0.1],[0.0,1.0]],"Gamma":[[0.005000000000000001],[0.1]],"Qk":[[0.1,0.005000000000000001],[0.005000000000000001,0.010333333333333337]],"Mk":[[0.0001666666666666667],[0.0005125000000000002]],"Rk":[[0.0010338333333333334]],"F":[[7.665296221129769,4.605026499166554]],"S":[[0.5507630189779167,0.10125328487018392],[0.10125328487018392,0.0553075956740608]],"gains":[[[9.166777323056165,5.065981938866885]],[[5.456221766823461,5.580556541209479]],[[0.46719816737751124,9.13410094494597]]],"L":[[0.7610064196629692],[2.1247879256588664]],"P":[[0.01214974957537513,0.04706352045412467],[0.04706352045412467,0.3081564119752698]]}"#;
 
     /// What `controller dlq` printed for these problems before the input delay existed (the
-    /// no-delay output is a contract: the same fields, the same numbers).
+    /// no-delay output is a contract: the same fields, the same numbers; extended since by
+    /// `eigenvalues` only).
     #[test]
     fn without_input_delay_the_output_is_unchanged() {
         for (json, golden) in [(P1, G1), (P2, G2)] {
-            let out = serde_json::to_string(&solve(&problem(json)).unwrap()).unwrap();
-            assert_eq!(out, golden, "{json}");
+            let out = serde_json::to_value(solve(&problem(json)).unwrap()).unwrap();
+            let golden: serde_json::Value = serde_json::from_str(golden).unwrap();
+            let (out, golden) = (out.as_object().unwrap(), golden.as_object().unwrap());
+            for (key, value) in golden {
+                assert_eq!(
+                    serde_json::to_string(&out[key]).unwrap(),
+                    serde_json::to_string(value).unwrap(),
+                    "{json}: {key}"
+                );
+            }
+            let added: Vec<&String> = out.keys().filter(|k| !golden.contains_key(*k)).collect();
+            assert_eq!(added, ["eigenvalues"], "{json}");
         }
     }
 

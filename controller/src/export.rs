@@ -5,7 +5,8 @@
 //!
 //! `{schema, model, design_hash, created_by, t_final_s, t_final_ns, states: [{name, unit}],
 //! inputs: [{name, unit}], periods: [...]}`; each period `{period_s, period_ns, horizon,
-//! input_delay_s, t_s (N + 1 instants), gain (N matrices m x n, rows by input: K_k, in the
+//! input_delay_s, t_s (N + 1 instants t_k: k T, or an unequally sampled period's), uniform
+//! (false: the intervals t_(k+1) - t_k vary, `[design] intervals`), gain (N matrices m x n, rows by input: K_k, in the
 //! input's unit per the state's), u_ff (N vectors of m), x_ref (N + 1 vectors of n), hold_gain
 //! (m x n), gain_u (N matrices m x m) and hold_gain_u (m x m) where the table has the delay
 //! blocks (`null` otherwise), estimator (`null`, or {phi_minus_hc: N n x n, h: N n x p, gamma:
@@ -86,9 +87,7 @@ pub fn to_json(table: &GainTable) -> Value {
         .periods
         .iter()
         .map(|p| {
-            let t_s: Vec<f64> = (0..=p.horizon as u64)
-                .map(|k| (k * p.period_ns) as f64 * 1e-9)
-                .collect();
+            let t_s: Vec<f64> = p.times_ns().iter().map(|&t| t as f64 * 1e-9).collect();
             let delay = has_delay_blocks(p);
             let estimator = p.estimator.as_ref().map(|e| {
                 json!({
@@ -106,6 +105,7 @@ pub fn to_json(table: &GainTable) -> Value {
                 "horizon": p.horizon,
                 "input_delay_s": p.input_delay_s(),
                 "t_s": t_s,
+                "uniform": p.is_uniform(),
                 "gain": blocks(&p.gain, m, n),
                 "u_ff": vectors(&p.u_ff, m),
                 "x_ref": vectors(&p.x_ref, n),
@@ -151,12 +151,8 @@ pub fn to_csv(table: &GainTable) -> String {
     out.push('\n');
     for p in &table.periods {
         let period_s = p.period_ns as f64 * 1e-9;
-        for k in 0..=p.horizon as usize {
-            let _ = write!(
-                out,
-                "{period_s},{k},{}",
-                (k as u64 * p.period_ns) as f64 * 1e-9
-            );
+        for (k, t_ns) in p.times_ns().into_iter().enumerate() {
+            let _ = write!(out, "{period_s},{k},{}", t_ns as f64 * 1e-9);
             for v in p.x_ref_at(k, n) {
                 let _ = write!(out, ",{v}");
             }

@@ -295,6 +295,7 @@ impl RunDir {
                 design_hash: t.header.design_hash.clone(),
                 file_blake3: blake3::hash(&bytes).to_hex().to_string(),
                 periods_ns: t.periods.iter().map(|p| p.period_ns).collect(),
+                periods_s: t.periods.iter().map(|p| p.period_s()).collect(),
             }))
         })();
         match copied {
@@ -440,7 +441,13 @@ fn prepare_sized<const NX: usize, const NU: usize>(
             ..
         }
     );
-    let k_final = c.motion_ticks;
+    // The motion's last tick: `duration / period`, or an unequally sampled table's last
+    // instant at or before the duration.
+    let k_final = if schedule.is_uniform() {
+        c.motion_ticks
+    } else {
+        schedule.index_at_or_before(u64::try_from(c.duration.as_nanos()).unwrap_or(u64::MAX))
+    };
     let approach = c.approach.map(|a| ApproachTicks {
         tolerance: a.tolerance,
         settle_ticks: a.settle_ticks,

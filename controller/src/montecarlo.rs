@@ -232,8 +232,10 @@ fn realizations<const NX: usize, const NU: usize>(
         .and_then(|t| t.periods.iter().find(|p| p.period_ns == c.period_ns.get()))
         .and_then(|p| p.estimator.as_ref())
         .is_some_and(|e| !e.covariance.is_empty());
-    // Every tick of the motion and the hold after it, with room.
-    let capacity = usize::try_from(c.motion_ticks).unwrap_or(usize::MAX / 2) * 2 + 64;
+    // Every tick of the motion and the hold after it, with room (the ticker's last index: an
+    // unequally sampled table has more ticks than duration / period).
+    let capacity =
+        usize::try_from(ticker.k_final().max(c.motion_ticks)).unwrap_or(usize::MAX / 2) * 2 + 64;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs)
         .thread_name(|i| format!("montecarlo-{i}"))

@@ -967,7 +967,8 @@ pub fn status(ctx: &PlaneContext) -> Value {
         "table_id": format!("{:016x}", s.table_id),
         "k": s.k,
         "trajectory_time_s": if matches!(phase, Phase::Run | Phase::Hold | Phase::Done) {
-            Some(s.k as f64 * s.period_ns as f64 / 1e9)
+            // t_k on the schedule (k T, or an unequally sampled table's instant).
+            Some(s.motion_time_ns as f64 / 1e9)
         } else {
             None
         },

@@ -82,7 +82,8 @@ const END: [f64; 2] = [0.3, 0.2];
 const PERIODS_MS: [u64; 3] = [1, 2, 5];
 
 /// A PD tracker with the model's feed-forward on a period of `period_ms` (`wn` = 10 rad/s,
-/// critically damped): one entry per interval of the motion and the hold entry.
+/// critically damped): one entry per interval of the motion and the hold entry. The 2 ms one is
+/// sampled unequally (thesis (19c)): 1 ms over the first second, then 2 ms.
 fn schedule(period_ms: u64) -> Schedule<4, 2> {
     let wn: f64 = 10.0;
     let gain = Matrix2x4::new(
@@ -96,10 +97,15 @@ fn schedule(period_ms: u64) -> Schedule<4, 2> {
         (2.0 * wn - V[1]) / B[1],
     );
     let tf = MOTION_MS as f64 * 1e-3;
-    let n = MOTION_MS / period_ms;
-    let entries = (0..=n)
-        .map(|k| {
-            let s = (k * period_ms) as f64 * 1e-3 / tf;
+    let times_ms: Vec<u64> = if period_ms == 2 {
+        (0..1000).chain((1000..=MOTION_MS).step_by(2)).collect()
+    } else {
+        (0..=MOTION_MS / period_ms).map(|k| k * period_ms).collect()
+    };
+    let entries = times_ms
+        .iter()
+        .map(|&t_ms| {
+            let s = t_ms as f64 * 1e-3 / tf;
             let p = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
             let dp = 30.0 * s * s * (1.0 - s) * (1.0 - s) / tf;
             let ddp = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (tf * tf);
@@ -112,7 +118,13 @@ fn schedule(period_ms: u64) -> Schedule<4, 2> {
             }
         })
         .collect();
-    Schedule::new(period_ms * 1_000_000, entries, Vector2::zeros()).unwrap()
+    let s = Schedule::new(period_ms * 1_000_000, entries, Vector2::zeros()).unwrap();
+    if period_ms == 2 {
+        s.with_instants(times_ms.iter().map(|t| t * 1_000_000).collect())
+            .unwrap()
+    } else {
+        s
+    }
 }
 
 fn ticker() -> Ticker<4, 2> {

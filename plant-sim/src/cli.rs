@@ -115,7 +115,8 @@ enum Command {
         /// Write the trajectory (`t_s,x1..xn,u1..um`, every accepted step) to this CSV file.
         #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
         out: Option<PathBuf>,
-        /// Print one JSON object `{"t_final", "x_final", "steps", ...}` on stdout.
+        /// Print one JSON object `{"t_final", "t_final_s", "x_final", "steps", ...}` on stdout
+        /// (`t_final` and `t_final_s` are the same seconds).
         #[arg(long)]
         json: bool,
     },

@@ -157,7 +157,9 @@ pub fn parse_input_csv(
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct SimResult {
     pub model: String,
+    /// The final time, s (kept for the scripts that read it; `t_final_s` is its SI twin).
     pub t_final: f64,
+    pub t_final_s: f64,
     pub x_final: Vec<f64>,
     /// Accepted steps.
     pub steps: u64,
@@ -216,6 +218,7 @@ pub fn simulate(
     Ok(SimResult {
         model: preset.name().to_string(),
         t_final,
+        t_final_s: t_final,
         x_final: x,
         steps: stats.accepted,
         rejected_steps: stats.rejected,

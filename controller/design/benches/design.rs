@@ -16,6 +16,7 @@ fn spec() -> (PlantConfig, DesignSpec) {
         kind: DesignKind::Tracker,
         table: "unused.rctl".into(),
         periods_ns: vec![10_000_000],
+        intervals: Vec::new(),
         substeps: 10,
         coulomb_feedforward: true,
         backlash_inertia: false,

@@ -848,6 +848,7 @@ pub fn design_arm(
             gain_u: gains_u.iter().flat_map(flat_u).collect(),
             hold_gain_u: flat_u(&hold_u).collect(),
             estimator: None,
+            intervals_ns: Vec::new(),
         });
         progress(done + 1, spec.periods_ns.len());
     }

@@ -55,6 +55,10 @@ pub fn design_hash(plant: &PlantConfig, spec: &DesignSpec) -> Result<String, Rea
         // (Appended only when set, as above.)
         h.update(b"actuator_model=full");
     }
+    if !spec.intervals.is_empty() {
+        // (Appended only when set, as above.)
+        h.update(format!("intervals={:?}", spec.intervals).as_bytes());
+    }
     Ok(h.finalize().to_hex().to_string())
 }
 

@@ -31,6 +31,7 @@ pub mod assemble;
 pub mod dlq;
 pub mod error;
 pub mod gramian;
+pub mod grid;
 pub mod hash;
 pub mod kalman;
 pub mod linearize;
@@ -146,10 +147,25 @@ fn xy_checks_n<const N: usize>(
         .periods
         .iter()
         .map(|p| {
-            let t_s = p.period_ns as f64 * 1e-9;
             let tau_s = spec.input_delay_ns as f64 * 1e-9;
-            let d = dlq::delay::discretize_lti_delayed(a, b, &zero.0, &zero.1, t_s, tau_s)?;
-            let steps = vec![gramian::Step::from(&d); p.horizon as usize];
+            // Per interval (an unequally sampled period's lengths vary), one discretization
+            // per run of equal lengths.
+            let mut steps = Vec::with_capacity(p.horizon as usize);
+            let mut last: Option<(u64, gramian::Step<N, 2>)> = None;
+            for k in 0..p.horizon as usize {
+                let len_ns = p.interval_ns(k);
+                let step = match last {
+                    Some((l, st)) if l == len_ns => st,
+                    _ => {
+                        let t_s = len_ns as f64 * 1e-9;
+                        let d =
+                            dlq::delay::discretize_lti_delayed(a, b, &zero.0, &zero.1, t_s, tau_s)?;
+                        gramian::Step::from(&d)
+                    }
+                };
+                last = Some((len_ns, step));
+                steps.push(step);
+            }
             let h = gramian::Horizon {
                 period_ns: p.period_ns,
                 window: spec.gramian_window,

@@ -164,6 +164,7 @@ pub fn design_lqg(
             gain_u: vec![0.0; n_int * 4],
             hold_gain_u: vec![0.0; 4],
             estimator: Some(estimator),
+            intervals_ns: Vec::new(),
         });
         progress(done + 1, spec.periods_ns.len());
     }
@@ -340,6 +341,7 @@ fn delayed_period(
             .collect(),
         hold_gain_u: rows(&|i, j| hold.ku[(i, j)], 2, 2),
         estimator: Some(estimator),
+        intervals_ns: Vec::new(),
     };
     Ok((table, check))
 }

@@ -518,6 +518,7 @@ pub fn design_soft_contact(
                 // plant's: no covariance is claimed for the estimate.
                 covariance: Vec::new(),
             }),
+            intervals_ns: Vec::new(),
         });
         progress(done + 1, spec.periods_ns.len());
     }

@@ -34,6 +34,11 @@ pub struct RawDesign {
     pub table: PathBuf,
     /// Every sampling period the scenario may run at.
     pub periods: Vec<String>,
+    /// Unequal sampling intervals (thesis (19c)): segments `{ until = "0.3s", interval =
+    /// "20ms" }` from the motion's start, each sampled at its interval up to its `until`; after
+    /// the last, the one period of `periods` up to the final time and in the hold after it.
+    #[serde(default)]
+    pub intervals: Vec<RawIntervalSegment>,
     /// RK4 sub-steps per interval for the integrals (default 10, as in the thesis).
     #[serde(default)]
     pub substeps: Option<u32>,
@@ -87,6 +92,26 @@ pub struct RawDesign {
     #[serde(default)]
     pub soft_contact: Option<soft_contact::RawSoftContact>,
 }
+
+/// One segment of `[design] intervals`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawIntervalSegment {
+    /// The segment's end, from the motion's start (a duration such as `"0.3s"`).
+    pub until: String,
+    /// Its sampling interval (`"20ms"`): the segment's length is a whole number of them.
+    pub interval: String,
+}
+
+/// A validated segment of `[design] intervals`: sampled every `interval_ns` up to `until_ns`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct IntervalSegment {
+    pub until_ns: u64,
+    pub interval_ns: u64,
+}
+
+/// The kinds and models `[design] intervals` is designed for.
+const INTERVALS_FOR: &str = "kind = \"tracker\" and \"perturbation\" on the X-Y table";
 
 /// `[design.regions]`: where the gravity-cancellation design (NASA report eqs (6)-(8),
 /// Remark 1) freezes `D(q)` and `E(q, q')`.
@@ -252,6 +277,9 @@ pub struct DesignSpec {
     pub kind: DesignKind,
     pub table: PathBuf,
     pub periods_ns: Vec<u64>,
+    /// `[design] intervals`: the one period's schedule sampled unequally (empty: every period
+    /// uniformly). The segments' ends increase; after the last, the period.
+    pub intervals: Vec<IntervalSegment>,
     pub substeps: u32,
     pub coulomb_feedforward: bool,
     /// The X-Y design's model includes the backlash axis's motor-side inertia
@@ -371,6 +399,91 @@ fn validate_regions(r: &RawRegions) -> Result<RegionSpec, FieldError> {
 }
 
 impl RawDesign {
+    /// `[design] intervals`: one period, the X-Y tracker or perturbation design, positive
+    /// intervals, increasing ends, each segment a whole number of its intervals and the last
+    /// end on the period's grid.
+    fn validate_intervals(
+        &self,
+        plant: &PlantConfig,
+        periods_ns: &[u64],
+    ) -> Result<Vec<IntervalSegment>, FieldError> {
+        if self.intervals.is_empty() {
+            return Ok(Vec::new());
+        }
+        if plant.preset != Preset::XyTable
+            || !matches!(
+                self.kind,
+                RawDesignKind::Tracker | RawDesignKind::Perturbation
+            )
+        {
+            return Err(FieldError::new(
+                "design.intervals",
+                format!("unequal sampling intervals are designed for {INTERVALS_FOR} only"),
+            ));
+        }
+        let &[period_ns] = periods_ns else {
+            return Err(FieldError::new(
+                "design.intervals",
+                format!(
+                    "apply to one period, the one design.periods lists (it lists {}): the interval after the last segment",
+                    periods_ns.len()
+                ),
+            ));
+        };
+        let parse = |i: usize, name: &str, text: &str| -> Result<u64, FieldError> {
+            let field = format!("design.intervals[{i}].{name}");
+            let d = humantime::parse_duration(text.trim())
+                .map_err(|e| FieldError::new(&field, format!("invalid duration {text:?}: {e}")))?;
+            if d.is_zero() {
+                return Err(FieldError::new(&field, "must be positive"));
+            }
+            Ok(u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+        };
+        let mut out: Vec<IntervalSegment> = Vec::with_capacity(self.intervals.len());
+        let mut from_ns = 0u64;
+        for (i, seg) in self.intervals.iter().enumerate() {
+            let until_ns = parse(i, "until", &seg.until)?;
+            let interval_ns = parse(i, "interval", &seg.interval)?;
+            if until_ns <= from_ns {
+                return Err(FieldError::new(
+                    format!("design.intervals[{i}].until"),
+                    format!(
+                        "{} s is not after the previous segment's end {} s (the ends increase)",
+                        until_ns as f64 * 1e-9,
+                        from_ns as f64 * 1e-9
+                    ),
+                ));
+            }
+            if !(until_ns - from_ns).is_multiple_of(interval_ns) {
+                return Err(FieldError::new(
+                    format!("design.intervals[{i}].interval"),
+                    format!(
+                        "{} s does not divide the segment from {} s to {} s",
+                        interval_ns as f64 * 1e-9,
+                        from_ns as f64 * 1e-9,
+                        until_ns as f64 * 1e-9
+                    ),
+                ));
+            }
+            out.push(IntervalSegment {
+                until_ns,
+                interval_ns,
+            });
+            from_ns = until_ns;
+        }
+        if !from_ns.is_multiple_of(period_ns) {
+            return Err(FieldError::new(
+                format!("design.intervals[{}].until", out.len() - 1),
+                format!(
+                    "{} s is not on the grid of the period {} s that samples the rest of the motion",
+                    from_ns as f64 * 1e-9,
+                    period_ns as f64 * 1e-9
+                ),
+            ));
+        }
+        Ok(out)
+    }
+
     /// `[design] actuator_model` against the plant: only with DC motors; `"full"` for the X-Y
     /// table's tracker and perturbation designs on a plant with inductance that publishes its
     /// currents, without an input delay, with design sub-steps RK4 keeps stable on `-R/L`
@@ -610,6 +723,7 @@ impl RawDesign {
         if periods_ns.windows(2).any(|w| w[0] == w[1]) {
             return Err(FieldError::new("design.periods", "lists a period twice"));
         }
+        let intervals = self.validate_intervals(plant, &periods_ns)?;
         let substeps = self.substeps.unwrap_or(DEFAULT_SUBSTEPS);
         if substeps == 0 {
             return Err(FieldError::new("design.substeps", "must be at least 1"));
@@ -659,6 +773,19 @@ impl RawDesign {
                 "design.input_delay",
                 format!(
                     "{input_delay_ns} ns is not below the shortest period {shortest} ns (0 <= input delay < every period)"
+                ),
+            ));
+        }
+        if let Some((i, seg)) = intervals
+            .iter()
+            .enumerate()
+            .find(|(_, s)| input_delay_ns >= s.interval_ns)
+        {
+            return Err(FieldError::new(
+                "design.input_delay",
+                format!(
+                    "{input_delay_ns} ns is not below design.intervals[{i}].interval, {} ns (0 <= input delay < every interval)",
+                    seg.interval_ns
                 ),
             ));
         }
@@ -849,6 +976,7 @@ impl RawDesign {
             kind,
             table: resolve(base, &self.table),
             periods_ns,
+            intervals,
             substeps,
             coulomb_feedforward: self.coulomb_feedforward.unwrap_or(true),
             backlash_inertia,
@@ -917,6 +1045,92 @@ mod tests {
             .join(name);
         let text = std::fs::read_to_string(&path).unwrap();
         (path, text)
+    }
+
+    /// `[design] intervals` of the shipped unequally sampled config replaced by `segments`
+    /// (`None`: as shipped), and `extra` lines added to its `[design]`.
+    fn with_intervals(segments: Option<&str>, extra: &str) -> Result<Vec<(u64, u64)>, String> {
+        let (path, text) = shipped("xy-tracker-realizable-unequal.toml");
+        let mut text = text.replacen("[design]\n", &format!("[design]\n{extra}\n"), 1);
+        if let Some(seg) = segments {
+            let i = text.find("intervals = [").unwrap();
+            let j = i + text[i..].find("]\n").unwrap() + 2;
+            text.replace_range(i..j, &format!("intervals = [{seg}]\n"));
+        }
+        parse_pair(&path, &text)
+            .map(|s| {
+                s.design
+                    .unwrap()
+                    .intervals
+                    .iter()
+                    .map(|g| (g.until_ns / 1_000_000, g.interval_ns / 1_000_000))
+                    .collect()
+            })
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn unequal_intervals_are_validated_naming_the_field() {
+        assert_eq!(
+            with_intervals(None, ""),
+            Ok(vec![(200, 50), (600, 100), (800, 50)])
+        );
+        let refused = |seg: &str, extra: &str, needles: &[&str]| {
+            let err = with_intervals(Some(seg), extra).unwrap_err();
+            for n in needles {
+                assert!(err.contains(n), "{seg} / {extra}: {err}");
+            }
+        };
+        refused(
+            r#"{ until = "0.2s", interval = "30ms" }"#,
+            "",
+            &["design.intervals[0].interval", "does not divide"],
+        );
+        refused(
+            r#"{ until = "0.2s", interval = "50ms" }, { until = "0.2s", interval = "20ms" }"#,
+            "",
+            &["design.intervals[1].until", "not after"],
+        );
+        refused(
+            r#"{ until = "0.25s", interval = "50ms" }"#,
+            "",
+            &["design.intervals[0].until", "not on the grid of the period"],
+        );
+        refused(
+            r#"{ until = "0.2s", interval = "0s" }"#,
+            "",
+            &["design.intervals[0].interval", "positive"],
+        );
+        refused(
+            r#"{ until = "soon", interval = "50ms" }"#,
+            "",
+            &["design.intervals[0].until", "invalid duration"],
+        );
+        refused(
+            r#"{ until = "0.2s", interval = "50ms" }"#,
+            "input_delay = \"50ms\"",
+            &["design.input_delay", "design.intervals[0].interval"],
+        );
+        // One period only.
+        let (path, text) = shipped("xy-tracker-realizable-unequal.toml");
+        let two = text.replace("periods = [\"100ms\"]", "periods = [\"100ms\", \"200ms\"]");
+        let err = parse_pair(&path, &two).unwrap_err().to_string();
+        assert!(
+            err.contains("design.intervals") && err.contains("one period"),
+            "{err}"
+        );
+        // The arm and the LQG design are not designed on unequal intervals.
+        let (path, text) = shipped("ibm7535-lqg-70ms.toml");
+        let text = text.replacen(
+            "[design]\n",
+            "[design]\nintervals = [{ until = \"0.14s\", interval = \"35ms\" }]\n",
+            1,
+        );
+        let err = parse_pair(&path, &text).unwrap_err().to_string();
+        assert!(
+            err.contains("design.intervals") && err.contains("X-Y table"),
+            "{err}"
+        );
     }
 
     /// The config with `input_delay = value` added to its `[design]`.

@@ -54,6 +54,7 @@ pub fn xy_spec(kind: DesignKind, periods_ms: &[u64]) -> (PlantConfig, DesignSpec
         kind,
         table: PathBuf::from("unused.rctl"),
         periods_ns: periods_ms.iter().map(|p| p * 1_000_000).collect(),
+        intervals: Vec::new(),
         substeps: 10,
         coulomb_feedforward: true,
         backlash_inertia: false,

@@ -26,6 +26,7 @@
 use crate::assemble::assemble_table;
 use crate::dlq::{self, Discretized, TrackerIntegrals};
 use crate::error::DesignError;
+use crate::grid::SampleGrid;
 use crate::spec::{ActuatorModel, DesignKind, DesignSpec, reference};
 use crate::trajectory::{Trajectory, common_final_time_ns};
 use gain_table::{GainTable, PeriodTable};
@@ -82,14 +83,14 @@ fn undelayed_law<const N: usize>(
     spec: &DesignSpec,
     (a, b): Linear<'_, N>,
     xr_at: &dyn Fn(f64) -> SVector<f64, N>,
-    t_s: f64,
-    n_int: usize,
+    grid: &SampleGrid,
 ) -> Result<PeriodLaw<N>, DesignError> {
     let (q, r, h) = (
         diag_n::<N>(&spec.tracker.q),
         diag2(&spec.tracker.r),
         diag_n::<N>(&spec.tracker.h),
     );
+    let n_int = grid.len();
     let mut intervals: Vec<(Discretized<N, 2>, TrackerIntegrals<N, 2>)> = Vec::with_capacity(n_int);
     for k in 0..n_int {
         let mut xr = |t: f64, out: &mut SVector<f64, N>| *out = xr_at(t);
@@ -97,15 +98,30 @@ fn undelayed_law<const N: usize>(
             |_| (*a, *b),
             &q,
             &r,
-            k as f64 * t_s,
-            t_s,
+            grid.t_s(k),
+            grid.length_s(k),
             spec.substeps,
             Some(&mut xr),
         )?);
     }
-    let t_final_s = n_int as f64 * t_s;
-    let sol = dlq::tracker(&intervals, &h, &xr_at(t_final_s))?;
-    let times: Vec<f64> = (0..=n_int).map(|k| k as f64 * t_s).collect();
+    let sol = dlq::tracker(&intervals, &h, &xr_at(grid.t_final_s()))?;
+    let times = grid.times_s();
+    // The hold after the final time is at the period: the first interval's discretization
+    // where that is the period (a uniform grid), else its own.
+    let hold_d = if grid.length_s(0) == grid.period_s() {
+        intervals[0].0
+    } else {
+        dlq::discretize_tv(
+            |_| (*a, *b),
+            &q,
+            &r,
+            0.0,
+            grid.period_s(),
+            spec.substeps,
+            None,
+        )?
+        .0
+    };
     let zeros_u = vec![Matrix2::zeros(); n_int];
     if let Some(e) = not_for_xy(&spec.kind) {
         return Err(e);
@@ -113,20 +129,27 @@ fn undelayed_law<const N: usize>(
     Ok(match spec.kind {
         DesignKind::Perturbation | DesignKind::Lqg => {
             // u_d, x_d: the tracker's input applied to the nominal model from x_r(0).
-            let d = intervals[0].0;
             let mut x_d = Vec::with_capacity(n_int + 1);
             let mut u_d = Vec::with_capacity(n_int);
             let mut x = xr_at(0.0);
             x_d.push(x);
-            for k in 0..n_int {
+            for (k, (d, _)) in intervals.iter().enumerate() {
                 let u = -sol.gains[k] * x + sol.feedforward[k];
                 x = d.phi * x + d.gamma * u;
                 u_d.push(u);
                 x_d.push(x);
             }
             let w = perturbation_weights(spec)?;
-            let dp = dlq::discretize_lti(a, b, &diag_n::<N>(&w.q), &diag2(&w.r), t_s)?;
-            let (f, _) = dlq::regulator(&vec![dp; n_int], &diag_n::<N>(&w.h))?;
+            let (qp, rp) = (diag_n::<N>(&w.q), diag2(&w.r));
+            let dp = dlq::discretize_lti(a, b, &qp, &rp, grid.period_s())?;
+            let per_interval = per_length(grid, |len_s| {
+                if len_s == grid.period_s() {
+                    Ok(dp)
+                } else {
+                    dlq::discretize_lti(a, b, &qp, &rp, len_s)
+                }
+            })?;
+            let (f, _) = dlq::regulator(&per_interval, &diag_n::<N>(&w.h))?;
             let (hold, _) = dlq::regulator_steady(&dp)?;
             PeriodLaw {
                 gains: f,
@@ -142,7 +165,7 @@ fn undelayed_law<const N: usize>(
             let u_ff = (0..n_int)
                 .map(|k| sol.feedforward[k] - sol.gains[k] * x_ref[k])
                 .collect();
-            let (hold, _) = dlq::regulator_steady(&intervals[0].0)?;
+            let (hold, _) = dlq::regulator_steady(&hold_d)?;
             PeriodLaw {
                 gains: sol.gains.clone(),
                 gains_u: zeros_u,
@@ -166,10 +189,10 @@ pub(crate) fn delayed_law(
     spec: &DesignSpec,
     (a, b): Linear<'_>,
     xr_at: &dyn Fn(f64) -> Vector4<f64>,
-    t_s: f64,
+    grid: &SampleGrid,
     tau_s: f64,
-    n_int: usize,
 ) -> Result<(PeriodLaw, dlq::TrackerSolution<6, 2>), DesignError> {
+    let n_int = grid.len();
     use dlq::delay::{self, DelayedDiscretized};
     if let Some(e) = not_for_xy(&spec.kind) {
         return Err(e);
@@ -182,7 +205,7 @@ pub(crate) fn delayed_law(
     let mut intervals: Vec<(Discretized<6, 2>, TrackerIntegrals<6, 2>)> = Vec::with_capacity(n_int);
     let mut delayed: Vec<DelayedDiscretized<4, 2>> = Vec::with_capacity(n_int);
     for k in 0..n_int {
-        let t0 = k as f64 * t_s;
+        let (t0, t_s) = (grid.t_s(k), grid.length_s(k));
         let piece = |start: f64, len: f64| {
             let mut xr = |t: f64, out: &mut SVector<f64, 4>| *out = xr_at(t);
             dlq::discretize_tv(
@@ -201,15 +224,14 @@ pub(crate) fn delayed_law(
         intervals.push((d.augmented::<6>(), ti.augmented::<6>()));
         delayed.push(d);
     }
-    let t_final_s = n_int as f64 * t_s;
-    let xr_final = xr_at(t_final_s);
+    let xr_final = xr_at(grid.t_final_s());
     let z_final = SVector::<f64, 6>::from_fn(|i, _| if i < 4 { xr_final[i] } else { 0.0 });
     let sol = dlq::tracker(&intervals, &delay::embed_weight::<4, 6>(&h), &z_final)?;
     let split: Vec<_> = sol.gains.iter().map(delay::split_gain::<4, 2, 6>).collect();
-    let times: Vec<f64> = (0..=n_int).map(|k| k as f64 * t_s).collect();
+    let times = grid.times_s();
+    let t_s = grid.period_s();
     let law = match spec.kind {
         DesignKind::Perturbation | DesignKind::Lqg => {
-            let d = delayed[0];
             let mut x_d = Vec::with_capacity(n_int + 1);
             let mut u_d = Vec::with_capacity(n_int);
             let mut x = xr_at(0.0);
@@ -217,14 +239,22 @@ pub(crate) fn delayed_law(
             x_d.push(x);
             for (k, g) in split.iter().enumerate() {
                 let u = -g.kx * x - g.ku * v + sol.feedforward[k];
-                x = d.step(&x, &v, &u);
+                x = delayed[k].step(&x, &v, &u);
                 v = u;
                 u_d.push(u);
                 x_d.push(x);
             }
             let w = perturbation_weights(spec)?;
-            let dp = delay::discretize_lti_delayed(a, b, &diag4(&w.q), &diag2(&w.r), t_s, tau_s)?;
-            let (f, _) = delay::regulator_delayed::<4, 2, 6>(&vec![dp; n_int], &diag4(&w.h))?;
+            let (qp, rp) = (diag4(&w.q), diag2(&w.r));
+            let dp = delay::discretize_lti_delayed(a, b, &qp, &rp, t_s, tau_s)?;
+            let per_interval = per_length(grid, |len_s| {
+                if len_s == t_s {
+                    Ok(dp)
+                } else {
+                    delay::discretize_lti_delayed(a, b, &qp, &rp, len_s, tau_s)
+                }
+            })?;
+            let (f, _) = delay::regulator_delayed::<4, 2, 6>(&per_interval, &diag4(&w.h))?;
             let (hold, _) = delay::regulator_delayed_steady::<4, 2, 6>(&dp)?;
             let hold = delay::split_gain::<4, 2, 6>(&hold);
             let f: Vec<_> = f.iter().map(delay::split_gain::<4, 2, 6>).collect();
@@ -260,6 +290,25 @@ pub(crate) fn delayed_law(
         }
     };
     Ok((law, sol))
+}
+
+/// One discretization per interval of `grid`, made once per run of equal lengths.
+fn per_length<D: Copy>(
+    grid: &SampleGrid,
+    mut make: impl FnMut(f64) -> Result<D, dlq::DlqError>,
+) -> Result<Vec<D>, dlq::DlqError> {
+    let mut out: Vec<D> = Vec::with_capacity(grid.len());
+    let mut last: Option<(f64, D)> = None;
+    for k in 0..grid.len() {
+        let len_s = grid.length_s(k);
+        let d = match last {
+            Some((l, d)) if l == len_s => d,
+            _ => make(len_s)?,
+        };
+        last = Some((len_s, d));
+        out.push(d);
+    }
+    Ok(out)
 }
 
 /// The sign function of (29b)-(32): `sign(0) = 0` (a reference at rest needs no compensation).
@@ -412,9 +461,8 @@ fn delayed_law_n<const N: usize>(
     spec: &DesignSpec,
     (a, b): Linear<'_, N>,
     xr_at: &dyn Fn(f64) -> SVector<f64, N>,
-    t_s: f64,
+    grid: &SampleGrid,
     tau_s: f64,
-    n_int: usize,
 ) -> Result<PeriodLaw<N>, DesignError> {
     if N != 4 {
         return Err(DesignError::Unsupported(
@@ -424,7 +472,7 @@ fn delayed_law_n<const N: usize>(
     let a4 = Matrix4::from_fn(|i, j| a[(i, j)]);
     let b4 = SMatrix::<f64, 4, 2>::from_fn(|i, j| b[(i, j)]);
     let xr4 = |t: f64| Vector4::from_fn(|i, _| xr_at(t)[i]);
-    let law = delayed_law(spec, (&a4, &b4), &xr4, t_s, tau_s, n_int)?.0;
+    let law = delayed_law(spec, (&a4, &b4), &xr4, grid, tau_s)?.0;
     let gain = |g: &SMatrix<f64, 2, 4>| SMatrix::<f64, 2, N>::from_fn(|i, j| g[(i, j)]);
     Ok(PeriodLaw {
         gains: law.gains.iter().map(gain).collect(),
@@ -456,12 +504,14 @@ fn design_xy_n<const N: usize>(
     let tau_s = spec.input_delay_ns as f64 * 1e-9;
     for (done, &period_ns) in spec.periods_ns.iter().enumerate() {
         let t_s = period_ns as f64 * 1e-9;
-        let n_int = (t_final_ns / period_ns) as usize;
-        let times: Vec<f64> = (0..=n_int).map(|k| k as f64 * t_s).collect();
+        // The one period of a spec with `[design] intervals` is sampled unequally.
+        let grid = SampleGrid::segments(&spec.intervals, period_ns, t_final_ns)?;
+        let n_int = grid.len();
+        let times = grid.times_s();
         let law = if spec.input_delay_ns == 0 {
-            undelayed_law::<N>(spec, (a, b), xr_at, t_s, n_int)?
+            undelayed_law::<N>(spec, (a, b), xr_at, &grid)?
         } else {
-            delayed_law_n::<N>(spec, (a, b), xr_at, t_s, tau_s, n_int)?
+            delayed_law_n::<N>(spec, (a, b), xr_at, &grid, tau_s)?
         };
         let PeriodLaw {
             gains,
@@ -524,6 +574,7 @@ fn design_xy_n<const N: usize>(
                 hold_u[(1, 1)],
             ],
             estimator: None,
+            intervals_ns: grid.intervals_ns().to_vec(),
         });
         progress(done + 1, spec.periods_ns.len());
     }
@@ -917,6 +968,63 @@ mod tests {
         }
     }
 
+    /// Unequal sampling intervals (thesis (19c)): a sequence at the period itself is the
+    /// period's table to the bit; 20 ms over the first 0.4 s, then 100 ms, gives 28 intervals
+    /// whose last 8 have the uniform design's gains (the backward recursions from `S_N = H`
+    /// over the same intervals) and, for the undelayed tracker, its feed-forward, while the
+    /// fine part's gains are the short interval's.
+    #[test]
+    fn unequal_intervals_are_designed_per_interval_and_a_uniform_sequence_is_the_period() {
+        use crate::spec::IntervalSegment;
+        const MS: u64 = 1_000_000;
+        let close = |a: &[f64], b: &[f64], what: &str| {
+            let scale = b.iter().fold(1e-300_f64, |m, v| m.max(v.abs()));
+            for (x, y) in a.iter().zip(b) {
+                assert!((x - y).abs() <= 1e-9 * scale, "{what}: {a:?} against {b:?}");
+            }
+        };
+        for kind in [DesignKind::Tracker, DesignKind::Perturbation] {
+            for delay_ns in [0, 8 * MS] {
+                let (plant, mut spec) = xy_spec(kind, &[100]);
+                spec.input_delay_ns = delay_ns;
+                let uniform = design(&plant, &spec, |_, _| {}).unwrap();
+                spec.intervals = vec![IntervalSegment {
+                    until_ns: 400 * MS,
+                    interval_ns: 100 * MS,
+                }];
+                let same = design(&plant, &spec, |_, _| {}).unwrap();
+                assert_eq!(same.periods, uniform.periods, "{kind:?}, tau {delay_ns}");
+                spec.intervals[0].interval_ns = 20 * MS;
+                let fine = design(&plant, &spec, |_, _| {}).unwrap();
+                let (p, u) = (&fine.periods[0], &uniform.periods[0]);
+                assert_eq!((p.period_ns, p.horizon, u.horizon), (100 * MS, 28, 12));
+                assert_eq!(p.intervals_ns[..20], [20 * MS; 20]);
+                assert_eq!(p.intervals_ns[20..], [100 * MS; 8]);
+                assert_eq!(p.time_ns(20), 400 * MS);
+                for j in 0..8 {
+                    let (k, ku) = (20 + j, 4 + j);
+                    close(p.gain_at(k, 4, 2), u.gain_at(ku, 4, 2), "K");
+                    close(p.gain_u_at(k, 2), u.gain_u_at(ku, 2), "K_u");
+                    if kind == DesignKind::Tracker {
+                        close(p.x_ref_at(k, 4), u.x_ref_at(ku, 4), "x_ref");
+                        if delay_ns == 0 {
+                            close(p.u_ff_at(k, 2), u.u_ff_at(ku, 2), "u_ff");
+                        }
+                    }
+                }
+                assert_eq!(p.hold_gain, u.hold_gain);
+                // The fine part's gains are not the 100 ms ones (20 ms intervals need other
+                // gains for the same weights).
+                let (k0, ku0) = (p.gain_at(0, 4, 2), u.gain_at(0, 4, 2));
+                assert!(
+                    (k0[0] - ku0[0]).abs() > 0.1 * ku0[0].abs(),
+                    "{k0:?} {ku0:?}"
+                );
+                assert!(p.gain.iter().chain(&p.u_ff).all(|v| v.is_finite()));
+            }
+        }
+    }
+
     /// The delayed tracker's table, applied by the tick's law to the continuous model with the
     /// delayed zero-order hold, costs what the design predicts (`z_0'S_0 z_0 - 2 v_0'z_0 + c_0`
     /// from `z_0 = [x_r(0); 0]`), and less than today's design on the same delayed plant.
@@ -925,7 +1033,6 @@ mod tests {
         let (plant, mut spec) = xy_spec(DesignKind::Tracker, &[60]);
         spec.coulomb_feedforward = false;
         spec.substeps = 200;
-        let t_s = 0.06;
         let xr_at = reference_of(&plant, &spec);
         let xy = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);
         let (a, b) = xy.linear_part();
@@ -938,7 +1045,8 @@ mod tests {
             let p = table.period(60_000_000).unwrap();
             assert_eq!(p.input_delay_ns, tau_ns);
             assert!(p.gain_u.iter().any(|v| *v != 0.0));
-            let (_, sol) = delayed_law(&spec, (&a, &b), &xr_at, t_s, tau_s, 20).unwrap();
+            let grid = SampleGrid::uniform(60_000_000, 1_200_000_000);
+            let (_, sol) = delayed_law(&spec, (&a, &b), &xr_at, &grid, tau_s).unwrap();
             // From the reference's start, and (a disturbed start) off it with an input before.
             let x0 = xr_at(0.0);
             let z0 = SVector::<f64, 6>::from_fn(|i, _| if i < 4 { x0[i] } else { 0.0 });

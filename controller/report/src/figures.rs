@@ -349,13 +349,21 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
                     let several = periods.len() > 1;
                     for p in periods {
                         let Some(pt) = table.period(p) else { continue };
+                        // At the table's instants t_k (k T, or an unequally sampled one's).
+                        let times = pt.times_ns();
                         let pts: Vec<(f64, f64)> = (0..pt.horizon as usize)
-                            .map(|k| (k as f64 * pt.period_s(), gain_entry(pt, k, nx, nu, j, s_i)))
+                            .map(|k| (times[k] as f64 * 1e-9, gain_entry(pt, k, nx, nu, j, s_i)))
                             .collect();
                         if pts.iter().all(|(_, g)| *g == 0.0) {
                             continue;
                         }
-                        let what = if several {
+                        let what = if !pt.is_uniform() {
+                            format!(
+                                "K, {}-{} ms intervals",
+                                pt.shortest_interval_ns() as f64 * 1e-6,
+                                pt.intervals_ns.iter().max().copied().unwrap_or(p) as f64 * 1e-6
+                            )
+                        } else if several {
                             format!("K, T = {} ms", p as f64 * 1e-6)
                         } else {
                             format!("K, T = {} ms", pt.period_s() * 1e3)
@@ -364,7 +372,7 @@ pub fn figures(runs: &[RunData], out: &Path) -> Result<Vec<Figure>, ReportError>
                         lines.push(Line {
                             label: name(r, &what),
                             points: staircase(pts.into_iter().chain(std::iter::once((
-                                pt.horizon as f64 * pt.period_s(),
+                                times[pt.horizon as usize] as f64 * 1e-9,
                                 f64::NAN,
                             )))),
                             style: if *ri == traced[0].0 {
@@ -672,6 +680,7 @@ mod tests {
             gain_u: vec![0.0; 8],
             hold_gain_u: vec![0.0; 4],
             estimator: None,
+            intervals_ns: Vec::new(),
         };
         assert_eq!(gain_entry(&pt, 1, 4, 2, 1, 3), 113.0);
         assert_eq!(gain_entry(&pt, 0, 4, 2, 0, 2), 2.0);
@@ -700,6 +709,7 @@ mod tests {
             gain_u: Vec::new(),
             hold_gain_u: Vec::new(),
             estimator: None,
+            intervals_ns: Vec::new(),
         };
         let table = gain_table::GainTable {
             header: gain_table::TableHeader {

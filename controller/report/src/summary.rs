@@ -76,6 +76,9 @@ pub struct GainTableRef {
     /// Hex blake3 of the file's bytes (of the copy as of the source at the start of the run).
     pub file_blake3: String,
     pub periods_ns: Vec<u64>,
+    /// The same periods in seconds (absent from summaries written before it).
+    #[serde(default)]
+    pub periods_s: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]

@@ -1,5 +1,7 @@
 //! The schedule a controller applies: per sampling interval `k`, the gain `K[k]`, the
-//! feed-forward `u_ff[k]` and the reference state `x_ref[k]`, on a fixed period.
+//! feed-forward `u_ff[k]` and the reference state `x_ref[k]`, on a fixed period or on the
+//! instants `t_k` of an unequally sampled table (thesis (19c), [`Schedule::time_ns`]; after the
+//! last instant the hold goes on at the period).
 //!
 //! The law is `u_k = u_ff[k] - K[k] (x_k - x_ref[k]) - K_u[k] (u_(k-1) - u_ff_(k-1))`, clamped
 //! to the actuator bounds; `K_u` (zero without input delay) acts on the previous tick's applied
@@ -66,7 +68,11 @@ impl<const NX: usize, const NU: usize> Estimator<NX, NU> {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Schedule<const NX: usize, const NU: usize> {
+    /// The key of the schedule (the table's period), and its interval where `times_ns` has none.
     period_ns: u64,
+    /// The instants `t_0 = 0 .. t_N` of an unequally sampled schedule, ns from the motion's
+    /// start; empty: `t_k = k period_ns`.
+    times_ns: Vec<u64>,
     /// The input delay the schedule was designed for (0: none).
     input_delay_ns: u64,
     table_id: u64,
@@ -91,6 +97,10 @@ pub enum ScheduleError {
     NonFinite { k: usize, what: &'static str },
     #[error("the gain table has no period of {period_ms} ms (it has {have})")]
     NoSuchPeriod { period_ms: f64, have: String },
+    #[error(
+        "unequal instants must start at 0, increase, and be one per entry: {instants} instants for {entries} entries"
+    )]
+    BadInstants { entries: usize, instants: usize },
     #[error("the gain table is for {found} (n = {n}, m = {m}), the controller runs {expected}")]
     TableModel {
         expected: String,
@@ -135,6 +145,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         }
         let table_id = content_id(period_ns, &entries);
         Ok(Self {
+            times_ns: Vec::new(),
             input_delay_ns: 0,
             estimator: None,
             open_loop: false,
@@ -191,6 +202,9 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         });
         let mut s = Self::new(period_ns, entries, SVector::zeros())?;
         s.input_delay_ns = p.input_delay_ns;
+        if !p.is_uniform() {
+            s.times_ns = p.times_ns();
+        }
         if let Some(e) = &p.estimator {
             let np = h.n_outputs as usize;
             let mut est = Vec::with_capacity(n);
@@ -210,7 +224,7 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
                 entries: est,
             });
         }
-        // The table's design hash identifies it (first 64 bits).
+        // The table's design hash identifies it (first 64 bits; it covers the intervals).
         if let Ok(id) = u64::from_str_radix(h.design_hash.get(..16).unwrap_or(""), 16) {
             s.table_id = id;
         }
@@ -234,8 +248,64 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         )
     }
 
+    /// The schedule's period: its key among a table's, and its interval (an unequally sampled
+    /// one's after its last instant: [`Self::interval_ns`]).
     pub fn period_ns(&self) -> u64 {
         self.period_ns
+    }
+
+    /// Every interval is the period.
+    pub fn is_uniform(&self) -> bool {
+        self.times_ns.is_empty()
+    }
+
+    /// `t_k`, ns from the motion's start: `k T`, or the table's instant (past the last, on at
+    /// the period). Saturates at `u64::MAX`. No allocation.
+    pub fn time_ns(&self, k: u64) -> u64 {
+        let Some((&last, _)) = self.times_ns.split_last() else {
+            return k.saturating_mul(self.period_ns);
+        };
+        let n = (self.times_ns.len() - 1) as u64;
+        if k <= n {
+            self.times_ns[k as usize]
+        } else {
+            last.saturating_add((k - n).saturating_mul(self.period_ns))
+        }
+    }
+
+    /// `t_(k+1) - t_k`, ns.
+    pub fn interval_ns(&self, k: u64) -> u64 {
+        if self.is_uniform() {
+            return self.period_ns;
+        }
+        self.time_ns(k.saturating_add(1)) - self.time_ns(k)
+    }
+
+    /// The first index whose instant is at or after `t_ns` (binary search; no allocation).
+    pub fn index_at_or_after(&self, t_ns: u64) -> u64 {
+        let Some(&last) = self.times_ns.last() else {
+            return t_ns.div_ceil(self.period_ns);
+        };
+        let n = (self.times_ns.len() - 1) as u64;
+        if t_ns <= last {
+            self.times_ns.partition_point(|&t| t < t_ns) as u64
+        } else {
+            n + (t_ns - last).div_ceil(self.period_ns)
+        }
+    }
+
+    /// The last index whose instant is at or before `t_ns`.
+    pub fn index_at_or_before(&self, t_ns: u64) -> u64 {
+        let Some(&last) = self.times_ns.last() else {
+            return t_ns / self.period_ns;
+        };
+        let n = (self.times_ns.len() - 1) as u64;
+        if t_ns < last {
+            // times_ns[0] = 0 <= t_ns: at least one instant is at or before it.
+            self.times_ns.partition_point(|&t| t <= t_ns) as u64 - 1
+        } else {
+            n + (t_ns - last) / self.period_ns
+        }
     }
 
     /// The input delay `tau` the schedule was designed for, ns (0: the input acts at the
@@ -262,6 +332,22 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         let last = self.entries.len() - 1;
         let i = usize::try_from(k).map_or(last, |k| k.min(last));
         &self.entries[i]
+    }
+
+    /// The same entries at unequal instants `t_0 = 0 < t_1 < .. < t_N`, ns, one per entry (the
+    /// last is the hold entry's, the motion's end; a table's come with `from_table`).
+    pub fn with_instants(mut self, times_ns: Vec<u64>) -> Result<Self, ScheduleError> {
+        if times_ns.len() != self.entries.len()
+            || times_ns.first() != Some(&0)
+            || times_ns.windows(2).any(|w| w[1] <= w[0])
+        {
+            return Err(ScheduleError::BadInstants {
+                entries: self.entries.len(),
+                instants: times_ns.len(),
+            });
+        }
+        self.times_ns = times_ns;
+        Ok(self)
     }
 
     /// A compensator for the tests (a table's comes with `from_table`).
@@ -452,6 +538,7 @@ mod tests {
             gain_u: vec![0.0; 8],
             hold_gain_u: vec![0.0; 4],
             estimator: None,
+            intervals_ns: Vec::new(),
         };
         let table = |p: &gain_table::PeriodTable| GainTable {
             header: gain_table::TableHeader {
@@ -480,6 +567,95 @@ mod tests {
         assert_eq!(
             s.entry(2).gain_u,
             nalgebra::Matrix2::new(9.0, 8.0, 7.0, 6.0)
+        );
+    }
+
+    /// A table period sampled at 20 ms over the first 0.2 s, then 100 ms up to 1 s.
+    pub(crate) fn unequal_table() -> GainTable {
+        let mut intervals_ns = vec![20_000_000u64; 10];
+        intervals_ns.extend([100_000_000u64; 8]);
+        let n = intervals_ns.len();
+        GainTable {
+            header: gain_table::TableHeader {
+                n_states: 4,
+                n_inputs: 2,
+                n_outputs: 0,
+                model: "xy-table".into(),
+                design_hash: "00".repeat(32),
+                t_final_ns: 1_000_000_000,
+                created_by: "test".into(),
+            },
+            periods: vec![gain_table::PeriodTable {
+                period_ns: 100_000_000,
+                horizon: n as u32,
+                gain: vec![1.0; n * 8],
+                u_ff: vec![0.0; n * 2],
+                x_ref: (0..(n + 1) * 4).map(|i| i as f64).collect(),
+                hold_gain: vec![2.0; 8],
+                input_delay_ns: 0,
+                gain_u: vec![0.0; n * 4],
+                hold_gain_u: vec![0.0; 4],
+                estimator: None,
+                intervals_ns,
+            }],
+        }
+    }
+
+    #[test]
+    fn an_unequally_sampled_table_gives_its_instants_and_the_period_after_them() {
+        const MS: u64 = 1_000_000;
+        let table = unequal_table();
+        table.validate().unwrap();
+        let s = Schedule::<4, 2>::from_table(&table, "xy-table", 100 * MS).unwrap();
+        assert!(!s.is_uniform());
+        assert_eq!(s.len(), 19);
+        let expect = |k: u64| {
+            if k <= 10 {
+                k * 20 * MS
+            } else {
+                200 * MS + (k - 10) * 100 * MS
+            }
+        };
+        for k in 0..25 {
+            assert_eq!(s.time_ns(k), expect(k), "k = {k}");
+            assert_eq!(s.interval_ns(k), expect(k + 1) - expect(k), "k = {k}");
+            assert_eq!(s.index_at_or_after(expect(k)), k);
+            assert_eq!(s.index_at_or_before(expect(k)), k);
+            assert_eq!(s.index_at_or_after(expect(k) + 1), k + 1);
+            assert_eq!(s.index_at_or_before(expect(k + 1) - 1), k);
+        }
+        assert_eq!(s.time_ns(u64::MAX), u64::MAX, "saturates");
+        let entries = vec![*s.entry(0); 3];
+        let plain = || Schedule::<4, 2>::new(100 * MS, entries.clone(), SVector::zeros()).unwrap();
+        for bad in [vec![0, 5], vec![1, 2, 3], vec![0, 2, 2]] {
+            assert!(matches!(
+                plain().with_instants(bad),
+                Err(ScheduleError::BadInstants { .. })
+            ));
+        }
+        assert_eq!(
+            plain().with_instants(vec![0, 5, 9]).unwrap().time_ns(3),
+            9 + 100 * MS
+        );
+        // The same schedule uniform: k T.
+        let mut uniform = table.clone();
+        let p = &mut uniform.periods[0];
+        p.intervals_ns.clear();
+        p.horizon = 10;
+        p.gain.truncate(80);
+        p.u_ff.truncate(20);
+        p.x_ref.truncate(44);
+        p.gain_u.truncate(40);
+        uniform.validate().unwrap();
+        let u = Schedule::<4, 2>::from_table(&uniform, "xy-table", 100 * MS).unwrap();
+        assert!(u.is_uniform());
+        assert_eq!((u.time_ns(7), u.interval_ns(7)), (700 * MS, 100 * MS));
+        assert_eq!(
+            (
+                u.index_at_or_after(650 * MS),
+                u.index_at_or_before(650 * MS)
+            ),
+            (7, 6)
         );
     }
 

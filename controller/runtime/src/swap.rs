@@ -8,12 +8,14 @@
 //!
 //! # The swap
 //! All tables of a scenario share the time origin `t0` (the instant of `k = 0`) and the final
-//! time. A tick at motion time `t = k T` on the old grid that sees a swap to `T'`:
-//! - if `t` is on the new grid (`t mod T' = 0`), this tick already applies the new table, with
-//!   `k' = t / T'`;
+//! time. A tick at motion time `t = t_k` on the old grid (`k T`, or an unequally sampled
+//! table's instant) that sees a swap to the grid `t'_j` (`j T'`):
+//! - if `t` is on the new grid (`t = t'_j` for some `j`), this tick already applies the new
+//!   table, with `k' = j`;
 //! - otherwise this tick applies the old table, and the next tick is the first instant of the
-//!   new grid after it, `t' = (floor(t / T') + 1) T'`, with `k' = t' / T'`: the old tick's input
-//!   is held over `t' - t` (shorter than `T'`, and than `T` or not) instead of `T`. That hold is
+//!   new grid after it, `t'_j > t` (uniform: `t' = (floor(t / T') + 1) T'`), with `k' = j`: the
+//!   old tick's input is held over `t'_j - t` (shorter than its interval) instead of
+//!   `t_(k+1) - t_k`. That hold is
 //!   the cost of the swap: for that one interval the input was computed for a hold of `T`; the
 //!   reference and the feed-forward continue in plant time without a jump.
 //!
@@ -101,6 +103,9 @@ pub struct ScriptedSwap {
 struct Planned {
     index: usize,
     k_new: u64,
+    /// The hold of the last old tick, ns (shorter than its interval).
+    hold_ns: u64,
+    /// `hold_ns` over the old tick's interval.
     fraction: f64,
 }
 
@@ -144,15 +149,13 @@ impl Swapper {
         // Scripted swaps, at a motion time (only while the motion runs).
         if ticker.phase() == Phase::Run
             && let Some(s) = self.script.get(self.next_script)
+            && ticker.motion_time_ns() >= s.at_ns
         {
-            let t_motion = ticker.k() * ticker.schedule().period_ns();
-            if t_motion >= s.at_ns {
-                self.next_script += 1;
-                if let Some(i) = ticker.schedule_index(s.period_ns)
-                    && s.period_ns != ticker.schedule().period_ns()
-                {
-                    pending = Some((i, None));
-                }
+            self.next_script += 1;
+            if let Some(i) = ticker.schedule_index(s.period_ns)
+                && s.period_ns != ticker.schedule().period_ns()
+            {
+                pending = Some((i, None));
             }
         }
         if let Some(link) = link {
@@ -216,37 +219,35 @@ impl Swapper {
         ticker: &mut Ticker<NX, NU>,
         index: usize,
     ) -> Option<u64> {
-        let t_old = ticker.schedule().period_ns();
-        let t_new = ticker.period_of(index);
         if ticker.phase() != Phase::Run {
             ticker.swap(index, ticker.k(), 1.0);
             self.swaps += 1;
             return None;
         }
-        let t_motion = ticker.k() * t_old;
-        if t_motion.is_multiple_of(t_new) {
-            ticker.swap(index, t_motion / t_new, 1.0);
+        let t_motion = ticker.motion_time_ns();
+        let new = ticker.schedule_at(index);
+        let j = new.index_at_or_after(t_motion);
+        let t_first = new.time_ns(j);
+        if t_first == t_motion {
+            ticker.swap(index, j, 1.0);
             self.swaps += 1;
             return Some(t_motion);
         }
-        let j = t_motion / t_new + 1;
-        let t_first = j * t_new;
+        let hold_ns = t_first - t_motion;
         self.planned = Some(Planned {
             index,
             k_new: j,
-            fraction: (t_first - t_motion) as f64 / t_old as f64,
+            hold_ns,
+            fraction: hold_ns as f64 / ticker.next_interval_ns() as f64,
         });
         Some(t_first)
     }
 
-    /// The interval from this tick to the next, ns.
+    /// The interval from this tick to the next, ns: the planned swap's hold, or the schedule's.
     fn interval<const NX: usize, const NU: usize>(&self, ticker: &Ticker<NX, NU>) -> u64 {
         match self.planned {
-            Some(p) => {
-                let t_old = ticker.schedule().period_ns();
-                (p.fraction * t_old as f64).round() as u64
-            }
-            None => ticker.schedule().period_ns(),
+            Some(p) => p.hold_ns,
+            None => ticker.next_interval_ns(),
         }
     }
 }
@@ -339,6 +340,90 @@ mod tests {
         let i = times.iter().position(|&t| t == 720).unwrap();
         assert_eq!((periods[i], times[i + 1], periods[i + 1]), (60, 800, 200));
         assert_eq!(*times.last().unwrap(), 1200);
+    }
+
+    /// The ramp on an unequally sampled grid keyed 100 ms: 20 ms up to 0.2 s, then 100 ms up
+    /// to 1.2 s (N = 20).
+    fn unequal(key_ns: u64) -> Schedule<2, 1> {
+        let mut times: Vec<u64> = (0..=10).map(|k| k * 20_000_000).collect();
+        times.extend((1..=10).map(|k| 200_000_000 + k * 100_000_000));
+        let entries = times
+            .iter()
+            .map(|&t| ScheduleEntry {
+                gain: Matrix1x2::new(7.0, 0.0),
+                gain_u: nalgebra::SMatrix::zeros(),
+                u_ff: Vector1::new(0.0),
+                x_ref: Vector2::new(t as f64 * 1e-9, 1.0),
+            })
+            .collect();
+        Schedule::new(key_ns, entries, Vector1::zeros())
+            .unwrap()
+            .with_instants(times)
+            .unwrap()
+    }
+
+    #[test]
+    fn an_unequally_sampled_schedule_ticks_on_its_instants_and_swaps_like_a_period() {
+        // Alone: every tick at t_k, the interval to the next t_(k+1) - t_k.
+        let mut t = Ticker::new(unequal(100_000_000), Vector1::new(1e9), None, 20);
+        let ticks = run(&mut t, &mut Swapper::new(vec![]), &mut None);
+        let times: Vec<u64> = ticks.iter().map(|t| t.0 / 1_000_000).collect();
+        assert_eq!(
+            &times[..13],
+            &[0, 20, 40, 60, 80, 100, 120, 140, 160, 180, 200, 300, 400]
+        );
+        assert_eq!(*times.last().unwrap(), 1200);
+        assert_eq!(ticks.len(), 21);
+        for (plant_ns, _, _, x_ref) in &ticks {
+            assert!((x_ref - *plant_ns as f64 * 1e-9).abs() < 1e-12);
+        }
+        // Swapped in from 60 ms at 0.3 s (on its grid: at once, k = 11) and out to 60 ms at
+        // 0.5 s (0.5 is not on the 60 ms grid: held to 0.54 s); then from a fine instant.
+        let mut t = Ticker::new(schedule(60), Vector1::new(1e9), None, 20)
+            .with_other_periods(vec![unequal(100_000_000)]);
+        let mut s = Swapper::new(vec![
+            ScriptedSwap {
+                at_ns: 300_000_000,
+                period_ns: 100_000_000,
+            },
+            ScriptedSwap {
+                at_ns: 500_000_000,
+                period_ns: 60_000_000,
+            },
+        ]);
+        let ticks = run(&mut t, &mut s, &mut None);
+        assert_eq!(s.swaps, 2);
+        let on_own_grid = |t: &Ticker<2, 1>, period_ns: u64, k: u64| {
+            t.schedule_at(t.schedule_index(period_ns).unwrap())
+                .time_ns(k)
+        };
+        for (plant_ns, period_ns, k, x_ref) in &ticks {
+            assert_eq!(*plant_ns, on_own_grid(&t, *period_ns, *k), "{ticks:?}");
+            assert!((x_ref - *plant_ns as f64 * 1e-9).abs() < 1e-12);
+        }
+        let seq: Vec<(u64, u64)> = ticks
+            .iter()
+            .map(|t| (t.0 / 1_000_000, t.1 / 1_000_000))
+            .collect();
+        let i = seq.iter().position(|&(t, _)| t == 300).unwrap();
+        assert_eq!(
+            &seq[i..i + 4],
+            &[(300, 100), (400, 100), (500, 100), (540, 60)]
+        );
+        assert_eq!(seq.last(), Some(&(1200, 60)));
+
+        // From 100 ms uniform into the fine part: at 0.1 s (on it, k = 5), then 20 ms ticks.
+        let mut t = Ticker::new(schedule(100), Vector1::new(1e9), None, 12);
+        // (Keyed 50 ms: another key than the uniform 100 ms.)
+        t = t.with_other_periods(vec![unequal(50_000_000)]);
+        let mut s = Swapper::new(vec![ScriptedSwap {
+            at_ns: 100_000_000,
+            period_ns: 50_000_000,
+        }]);
+        let ticks = run(&mut t, &mut s, &mut None);
+        let seq: Vec<(u64, u64)> = ticks.iter().map(|t| (t.0 / 1_000_000, t.2)).collect();
+        assert_eq!(&seq[..4], &[(0, 0), (100, 5), (120, 6), (140, 7)]);
+        assert_eq!(seq.last(), Some(&(1200, 20)));
     }
 
     #[test]

@@ -252,6 +252,13 @@ pub struct TickRecord {
     pub plant_restarts: u64,
     /// [`TripReason::code`] of the latched trip (0: none).
     pub trip_code: u64,
+    /// How long the tick's command holds until the next tick, ns: the schedule's
+    /// `t_(k+1) - t_k` (the period, or an unequally sampled table's interval), or a swap's
+    /// shorter hold (0: not set by a driver; the period then).
+    pub interval_ns: u64,
+    /// The motion time of the tick's `k` on its schedule, `t_k`, ns (`k T`, or an unequally
+    /// sampled table's instant).
+    pub motion_time_ns: u64,
 }
 
 impl TickRecord {
@@ -281,5 +288,7 @@ impl TickRecord {
         round_trip_ns: None,
         plant_restarts: 0,
         trip_code: 0,
+        interval_ns: 0,
+        motion_time_ns: 0,
     };
 }

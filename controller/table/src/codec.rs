@@ -4,9 +4,11 @@
 //!
 //! Versions: 2 (written) adds to each period the input delay and the `K_u` blocks
 //! (`input_delay_ns`, `gain_u`, `hold_gain_u`) and to the estimator the previous input's
-//! `gamma1`; 3 (written) adds the estimator's predictor covariances `covariance`. Older files
-//! are still read: version 1 migrated to a table designed for no input delay
-//! (`input_delay_ns = 0`, the `K_u` blocks zero), versions 1 and 2 without covariances (empty).
+//! `gamma1`; 3 adds the estimator's predictor covariances `covariance`; 4 (written) adds to
+//! each period the sampling intervals of an unequally sampled schedule `intervals_ns`. Older
+//! files are still read: version 1 migrated to a table designed for no input delay
+//! (`input_delay_ns = 0`, the `K_u` blocks zero), versions 1 and 2 without covariances (empty),
+//! versions 1 to 3 uniformly sampled (`intervals_ns` empty).
 
 use crate::show::show_magic;
 use crate::types::{EstimatorTable, GainTable, PeriodTable, TableHeader};
@@ -18,7 +20,7 @@ pub const MAGIC: [u8; 8] = *b"RCTLGAIN";
 
 /// The format version this build writes (it reads this one and every older one it migrates:
 /// [`OLDEST_READ_VERSION`]..=`FORMAT_VERSION`).
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 
 /// The oldest format version this build still reads (migrated on decode).
 pub const OLDEST_READ_VERSION: u32 = 1;
@@ -70,6 +72,7 @@ impl GainTableV1 {
                     u_ff: p.u_ff,
                     x_ref: p.x_ref,
                     hold_gain: p.hold_gain,
+                    intervals_ns: Vec::new(),
                     estimator: p.estimator.map(|e| EstimatorTable {
                         gamma1: vec![0.0; e.gamma.len()],
                         phi_minus_hc: e.phi_minus_hc,
@@ -134,6 +137,7 @@ impl GainTableV2 {
                     input_delay_ns: p.input_delay_ns,
                     gain_u: p.gain_u,
                     hold_gain_u: p.hold_gain_u,
+                    intervals_ns: Vec::new(),
                     estimator: p.estimator.map(|e| EstimatorTable {
                         phi_minus_hc: e.phi_minus_hc,
                         h: e.h,
@@ -142,6 +146,54 @@ impl GainTableV2 {
                         c: e.c,
                         covariance: Vec::new(),
                     }),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// A period of a version 3 table: uniformly sampled.
+#[derive(Deserialize)]
+struct PeriodTableV3 {
+    period_ns: u64,
+    horizon: u32,
+    gain: Vec<f64>,
+    u_ff: Vec<f64>,
+    x_ref: Vec<f64>,
+    hold_gain: Vec<f64>,
+    input_delay_ns: u64,
+    gain_u: Vec<f64>,
+    hold_gain_u: Vec<f64>,
+    estimator: Option<EstimatorTable>,
+}
+
+/// A version 3 table.
+#[derive(Deserialize)]
+struct GainTableV3 {
+    header: TableHeader,
+    periods: Vec<PeriodTableV3>,
+}
+
+impl GainTableV3 {
+    /// The same table in today's types: every period uniformly sampled.
+    fn migrate(self) -> GainTable {
+        GainTable {
+            header: self.header,
+            periods: self
+                .periods
+                .into_iter()
+                .map(|p| PeriodTable {
+                    period_ns: p.period_ns,
+                    horizon: p.horizon,
+                    gain: p.gain,
+                    u_ff: p.u_ff,
+                    x_ref: p.x_ref,
+                    hold_gain: p.hold_gain,
+                    input_delay_ns: p.input_delay_ns,
+                    gain_u: p.gain_u,
+                    hold_gain_u: p.hold_gain_u,
+                    estimator: p.estimator,
+                    intervals_ns: Vec::new(),
                 })
                 .collect(),
         }
@@ -318,6 +370,11 @@ pub(crate) fn decode_payload(
                 bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?;
             (old.migrate(), used)
         }
+        3 => {
+            let (old, used): (GainTableV3, usize) =
+                bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?;
+            (old.migrate(), used)
+        }
         _ => bincode::serde::decode_from_slice(payload, config).map_err(DecodeError::Payload)?,
     };
     if used != payload.len() {
@@ -347,7 +404,7 @@ mod tests {
         let table = sample();
         let bytes = encode(&table).unwrap();
         assert_eq!(bytes[0..8], MAGIC);
-        assert_eq!(bytes[8..12], 3u32.to_le_bytes());
+        assert_eq!(bytes[8..12], 4u32.to_le_bytes());
         let payload = &bytes[HEADER_BYTES..];
         assert_eq!(bytes[12..20], (payload.len() as u64).to_le_bytes());
         assert_eq!(bytes[20..24], crc32fast::hash(payload).to_le_bytes());
@@ -387,7 +444,7 @@ mod tests {
         let message = err.to_string();
         assert!(message.contains("version 7"), "{message}");
         assert!(
-            message.contains("version 1 (migrated) to version 3"),
+            message.contains("version 1 (migrated) to version 4"),
             "{message}"
         );
     }
@@ -541,6 +598,61 @@ mod tests {
         // The same payload labelled version 3 is not a version 3 table.
         bytes[8..12].copy_from_slice(&3u32.to_le_bytes());
         assert!(decode(&bytes).is_err());
+    }
+
+    /// A version 3 file (the payload of the old types, without the intervals) decodes to the
+    /// same table, uniformly sampled; an unequally sampled one round-trips in version 4.
+    #[test]
+    fn a_version_3_table_is_read_as_uniformly_sampled() {
+        #[derive(serde::Serialize)]
+        struct P<'a> {
+            period_ns: u64,
+            horizon: u32,
+            gain: &'a [f64],
+            u_ff: &'a [f64],
+            x_ref: &'a [f64],
+            hold_gain: &'a [f64],
+            input_delay_ns: u64,
+            gain_u: &'a [f64],
+            hold_gain_u: &'a [f64],
+            estimator: &'a Option<EstimatorTable>,
+        }
+        #[derive(serde::Serialize)]
+        struct T<'a> {
+            header: &'a TableHeader,
+            periods: Vec<P<'a>>,
+        }
+        let table = sample();
+        let old = T {
+            header: &table.header,
+            periods: table
+                .periods
+                .iter()
+                .map(|p| P {
+                    period_ns: p.period_ns,
+                    horizon: p.horizon,
+                    gain: &p.gain,
+                    u_ff: &p.u_ff,
+                    x_ref: &p.x_ref,
+                    hold_gain: &p.hold_gain,
+                    input_delay_ns: p.input_delay_ns,
+                    gain_u: &p.gain_u,
+                    hold_gain_u: &p.hold_gain_u,
+                    estimator: &p.estimator,
+                })
+                .collect(),
+        };
+        let payload = bincode::serde::encode_to_vec(&old, bincode::config::standard()).unwrap();
+        let mut bytes = wrap(&payload);
+        bytes[8..12].copy_from_slice(&3u32.to_le_bytes());
+        let read = decode(&bytes).unwrap();
+        assert_eq!(read, table);
+        assert!(read.periods.iter().all(PeriodTable::is_uniform));
+        // The same payload labelled version 4 is not a version 4 table.
+        bytes[8..12].copy_from_slice(&4u32.to_le_bytes());
+        assert!(decode(&bytes).is_err());
+        let uneven = crate::testing::unequally_sampled();
+        assert_eq!(decode(&encode(&uneven).unwrap()).unwrap(), uneven);
     }
 
     #[test]

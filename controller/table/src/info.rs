@@ -19,6 +19,10 @@ pub struct PeriodInfo {
     /// Largest |entry| of the previous input's gains `K_u_k` and of the hold gain's (0 without
     /// input delay).
     pub max_abs_gain_u: f64,
+    /// Every interval is `period_s` (false: sampled unequally, `intervals_ns` in the table).
+    pub uniform: bool,
+    /// The shortest sampling interval, s (`period_s` when uniform).
+    pub shortest_interval_s: f64,
 }
 
 /// What `controller table info FILE` prints (as JSON, or as text through `Display`).
@@ -65,6 +69,8 @@ pub fn info(table: &GainTable) -> TableInfo {
                     .iter()
                     .chain(&p.hold_gain_u)
                     .fold(0.0_f64, |acc, v| acc.max(v.abs())),
+                uniform: p.is_uniform(),
+                shortest_interval_s: p.shortest_interval_ns() as f64 / 1e9,
             })
             .collect(),
         created_by: h.created_by.clone(),
@@ -95,6 +101,14 @@ impl fmt::Display for TableInfo {
                 p.input_delay_s * 1e6,
                 p.max_abs_gain_u
             )?;
+            if !p.uniform {
+                write!(
+                    f,
+                    ", sampled unequally (shortest interval {}, {} after the final time)",
+                    show_period((p.shortest_interval_s * 1e9).round() as u64),
+                    show_period((p.period_s * 1e9).round() as u64)
+                )?;
+            }
         }
         Ok(())
     }
@@ -117,7 +131,7 @@ mod tests {
             .chain(&table.periods[0].hold_gain_u)
             .fold(0.0_f64, |a, v| a.max(v.abs()));
         let info = info(&table);
-        assert_eq!(info.format_version, 3);
+        assert_eq!(info.format_version, 4);
         assert_eq!(info.model, "xy-table");
         assert_eq!(info.design_hash, table.header.design_hash);
         assert_eq!((info.n_states, info.n_inputs, info.n_outputs), (4, 2, 2));
@@ -133,6 +147,8 @@ mod tests {
                     max_abs_gain: 7.5,
                     input_delay_s: 0.005,
                     max_abs_gain_u: u_max_0,
+                    uniform: true,
+                    shortest_interval_s: 0.05,
                 },
                 PeriodInfo {
                     period_s: 0.1,
@@ -141,6 +157,8 @@ mod tests {
                     max_abs_gain: 9.25,
                     input_delay_s: 0.01,
                     max_abs_gain_u: 3.5,
+                    uniform: true,
+                    shortest_interval_s: 0.1,
                 },
             ]
         );
@@ -158,7 +176,21 @@ mod tests {
         let json = serde_json::to_value(&info).unwrap();
         assert_eq!(json["periods"][1]["horizon"], 10);
         assert_eq!(json["t_final_s"], 1.0);
-        assert_eq!(json["format_version"], 3);
+        assert_eq!(json["format_version"], 4);
         assert_eq!(json["periods"][0]["input_delay_s"], 0.005);
+
+        let uneven = super::info(&crate::testing::unequally_sampled());
+        assert_eq!(
+            (uneven.periods[1].uniform, uneven.periods[1].horizon),
+            (false, 18)
+        );
+        assert_eq!(uneven.periods[1].shortest_interval_s, 0.02);
+        let text = uneven.to_string();
+        assert!(
+            text.contains(
+                "sampled unequally (shortest interval 20 ms, 100 ms after the final time)"
+            ),
+            "{text}"
+        );
     }
 }

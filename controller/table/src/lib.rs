@@ -47,6 +47,12 @@
 //! `u_k = u_ff_k - K_k (x_k - x_ref_k) - K_u_k (u_{k-1} - u_ff_{k-1})`. Format version 1 (without
 //! them) is still read, as a table without input delay.
 //!
+//! A period may be sampled unequally (thesis (19c), format version 4): `intervals_ns` then holds
+//! its N intervals `t_(k+1) - t_k` (positive, summing to the final time, each above the input
+//! delay), `N` is their number rather than `t_final / period`, and `period_ns` is the schedule's
+//! key and the interval of the hold after the final time. Empty, every interval is `period_ns`
+//! (every table of versions 1 to 3).
+//!
 //! A decoded table is always [validated](GainTable::validate): after [`decode`] or
 //! [`read_file`] the accessors ([`PeriodTable::gain_at`], ...) index within bounds for the
 //! header's sizes, without allocating, so they can run in the real-time tick.

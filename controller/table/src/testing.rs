@@ -43,7 +43,28 @@ pub(crate) fn period(period_ns: u64, with_estimator: bool, seed: u64) -> PeriodT
             c: values(big_n * p * n, seed + 7),
             covariance: values(big_n * n * n, seed + 11),
         }),
+        intervals_ns: Vec::new(),
     }
+}
+
+/// [`sample`] with its 100 ms period sampled unequally: 20 ms intervals over the first 0.2 s,
+/// then 100 ms (N = 18).
+pub(crate) fn unequally_sampled() -> GainTable {
+    let mut t = sample();
+    let mut intervals = vec![20 * MS; 10];
+    intervals.extend([100 * MS; 8]);
+    let mut p = period(100 * MS, false, 30);
+    let (n, m) = (u64::from(N_STATES), u64::from(N_INPUTS));
+    let big_n = intervals.len() as u64;
+    p.horizon = big_n as u32;
+    p.gain = values(big_n * m * n, 31);
+    p.u_ff = values(big_n * m, 32);
+    p.x_ref = values((big_n + 1) * n, 33);
+    p.gain_u = values(big_n * m * m, 34);
+    p.input_delay_ns = 2 * MS;
+    p.intervals_ns = intervals;
+    t.periods[1] = p;
+    t
 }
 
 /// n = 4, m = 2, p = 2; periods 50 ms (N = 20, with an estimator) and 100 ms (N = 10).

@@ -87,6 +87,11 @@ pub struct PeriodTable {
     pub hold_gain_u: Vec<f64>,
     /// The estimator's arrays, when the design has an estimator in the loop.
     pub estimator: Option<EstimatorTable>,
+    /// The sampling intervals `t_(k+1) - t_k` of an unequally sampled schedule (thesis (19c)),
+    /// N of them, in nanoseconds, summing to the final time; `period_ns` is then the schedule's
+    /// key and the interval of the hold after the final time. Empty: every interval is
+    /// `period_ns` (format version 4; older tables are uniform).
+    pub intervals_ns: Vec<u64>,
 }
 
 /// A whole gain table: the header and one schedule per period, by increasing period.
@@ -137,6 +142,49 @@ impl PeriodTable {
     /// The period in seconds.
     pub fn period_s(&self) -> f64 {
         self.period_ns as f64 / 1e9
+    }
+
+    /// Every interval is `period_ns` (no `intervals_ns`).
+    pub fn is_uniform(&self) -> bool {
+        self.intervals_ns.is_empty()
+    }
+
+    /// `t_k`, the instant of step `k = 0..=N` from the motion's start, ns (past `N`, the hold's
+    /// steps of `period_ns`). O(k) for an unequally sampled schedule: set-up code (the runtime
+    /// keeps the instants, `runtime::schedule`).
+    pub fn time_ns(&self, k: usize) -> u64 {
+        if self.is_uniform() {
+            return (k as u64).saturating_mul(self.period_ns);
+        }
+        let n = self.intervals_ns.len();
+        let head: u64 = self.intervals_ns[..k.min(n)].iter().sum();
+        head.saturating_add((k.saturating_sub(n) as u64).saturating_mul(self.period_ns))
+    }
+
+    /// The instants `t_0..=t_N`, ns.
+    pub fn times_ns(&self) -> Vec<u64> {
+        let mut t = Vec::with_capacity(self.horizon as usize + 1);
+        let mut now = 0u64;
+        t.push(0);
+        for k in 0..self.horizon as usize {
+            now = now.saturating_add(self.interval_ns(k));
+            t.push(now);
+        }
+        t
+    }
+
+    /// `t_(k+1) - t_k`, ns (`period_ns` past the end and for a uniform schedule).
+    pub fn interval_ns(&self, k: usize) -> u64 {
+        self.intervals_ns.get(k).copied().unwrap_or(self.period_ns)
+    }
+
+    /// The shortest interval, ns.
+    pub fn shortest_interval_ns(&self) -> u64 {
+        self.intervals_ns
+            .iter()
+            .copied()
+            .min()
+            .unwrap_or(self.period_ns)
     }
 }
 

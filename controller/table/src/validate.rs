@@ -2,7 +2,7 @@
 //! every array of its exact length and finite ([`GainTable::validate`]).
 
 use crate::show::show_period;
-use crate::types::{GainTable, MAX_HORIZON, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES};
+use crate::types::{GainTable, MAX_HORIZON, MAX_INPUTS, MAX_OUTPUTS, MAX_STATES, PeriodTable};
 
 /// Why a table is inconsistent ([`GainTable::validate`]).
 #[derive(Debug, thiserror::Error)]
@@ -76,6 +76,34 @@ pub enum InvalidTable {
     )]
     InputDelay { period_ns: u64, input_delay_ns: u64 },
     #[error(
+        "invalid table: period {}: interval {index} is 0 ns, every sampling interval must be positive",
+        show_period(*.period_ns)
+    )]
+    ZeroInterval { period_ns: u64, index: usize },
+    #[error(
+        "invalid table: period {}: its {horizon} sampling intervals sum to {}, not the final time {}",
+        show_period(*.period_ns),
+        show_period(*.sum_ns),
+        show_period(*.t_final_ns)
+    )]
+    IntervalsNotFinalTime {
+        period_ns: u64,
+        horizon: usize,
+        sum_ns: u64,
+        t_final_ns: u64,
+    },
+    #[error(
+        "invalid table: period {}: the input delay {} is not below its shortest sampling interval {}",
+        show_period(*.period_ns),
+        show_period(*.input_delay_ns),
+        show_period(*.shortest_ns)
+    )]
+    InputDelayInterval {
+        period_ns: u64,
+        input_delay_ns: u64,
+        shortest_ns: u64,
+    },
+    #[error(
         "invalid table: period {} has an estimator but the header has n_outputs = 0",
         show_period(*.period_ns)
     )]
@@ -123,10 +151,82 @@ fn check_size(what: &'static str, found: u32, min: u32, max: u32) -> Result<(), 
     }
 }
 
+/// A uniformly sampled period: it divides the final time, `horizon = t_final / period`.
+fn check_uniform(period: &PeriodTable, t_final_ns: u64) -> Result<(), InvalidTable> {
+    let period_ns = period.period_ns;
+    if !t_final_ns.is_multiple_of(period_ns) {
+        return Err(InvalidTable::PeriodNotDividing {
+            period_ns,
+            t_final_ns,
+        });
+    }
+    let expected = t_final_ns / period_ns;
+    if expected > u64::from(MAX_HORIZON) {
+        return Err(InvalidTable::HorizonTooLong {
+            period_ns,
+            horizon: expected,
+        });
+    }
+    if u64::from(period.horizon) != expected {
+        return Err(InvalidTable::HorizonMismatch {
+            period_ns,
+            expected,
+            found: period.horizon,
+        });
+    }
+    Ok(())
+}
+
+/// An unequally sampled period: `horizon` positive intervals summing to the final time, the
+/// input delay below the shortest.
+fn check_intervals(period: &PeriodTable, t_final_ns: u64) -> Result<(), InvalidTable> {
+    let period_ns = period.period_ns;
+    let n = period.intervals_ns.len();
+    if n > MAX_HORIZON as usize {
+        return Err(InvalidTable::HorizonTooLong {
+            period_ns,
+            horizon: n as u64,
+        });
+    }
+    if n != period.horizon as usize {
+        return Err(InvalidTable::HorizonMismatch {
+            period_ns,
+            expected: n as u64,
+            found: period.horizon,
+        });
+    }
+    if let Some(index) = period.intervals_ns.iter().position(|&t| t == 0) {
+        return Err(InvalidTable::ZeroInterval { period_ns, index });
+    }
+    let sum_ns = period
+        .intervals_ns
+        .iter()
+        .fold(0u64, |a, &t| a.saturating_add(t));
+    if sum_ns != t_final_ns {
+        return Err(InvalidTable::IntervalsNotFinalTime {
+            period_ns,
+            horizon: n,
+            sum_ns,
+            t_final_ns,
+        });
+    }
+    let shortest_ns = period.shortest_interval_ns();
+    if period.input_delay_ns >= shortest_ns {
+        return Err(InvalidTable::InputDelayInterval {
+            period_ns,
+            input_delay_ns: period.input_delay_ns,
+            shortest_ns,
+        });
+    }
+    Ok(())
+}
+
 impl GainTable {
     /// Checks that the table is consistent: sizes within the bus maxima (1 ≤ n ≤ 8,
     /// 1 ≤ m ≤ 4, p ≤ 8), a positive final time, at least one period, periods positive,
-    /// strictly increasing, each dividing the final time with `horizon = t_final / period`, every
+    /// strictly increasing, each dividing the final time with `horizon = t_final / period` (an
+    /// unequally sampled one: `horizon` positive intervals summing to it, the input delay below
+    /// the shortest), every
     /// array of its exact length (see the module documentation), every number finite, and
     /// p ≥ 1 when a period has an estimator.
     pub fn validate(&self) -> Result<(), InvalidTable> {
@@ -163,25 +263,10 @@ impl GainTable {
                 }
             }
             previous_ns = Some(period_ns);
-            if !h.t_final_ns.is_multiple_of(period_ns) {
-                return Err(InvalidTable::PeriodNotDividing {
-                    period_ns,
-                    t_final_ns: h.t_final_ns,
-                });
-            }
-            let expected = h.t_final_ns / period_ns;
-            if expected > u64::from(MAX_HORIZON) {
-                return Err(InvalidTable::HorizonTooLong {
-                    period_ns,
-                    horizon: expected,
-                });
-            }
-            if u64::from(period.horizon) != expected {
-                return Err(InvalidTable::HorizonMismatch {
-                    period_ns,
-                    expected,
-                    found: period.horizon,
-                });
+            if period.is_uniform() {
+                check_uniform(period, h.t_final_ns)?;
+            } else {
+                check_intervals(period, h.t_final_ns)?;
             }
             // N < 2^32 and n, m, p ≤ 8: no product below overflows a u64.
             let big_n = u64::from(period.horizon);
@@ -267,6 +352,59 @@ mod tests {
     #[test]
     fn sample_is_valid() {
         sample().validate().unwrap();
+    }
+
+    #[test]
+    fn unequal_intervals_must_be_positive_sum_to_the_final_time_and_exceed_the_delay() {
+        let table = crate::testing::unequally_sampled();
+        table.validate().unwrap();
+        let p = &table.periods[1];
+        assert_eq!(
+            (p.time_ns(10), p.time_ns(18), p.time_ns(19)),
+            (200 * MS, T_FINAL_NS, 1_100 * MS)
+        );
+        assert_eq!(p.times_ns()[11], 300 * MS);
+        assert_eq!(
+            (
+                p.interval_ns(9),
+                p.interval_ns(10),
+                p.shortest_interval_ns()
+            ),
+            (20 * MS, 100 * MS, 20 * MS)
+        );
+        let mut t = table.clone();
+        t.periods[1].intervals_ns[3] = 0;
+        t.periods[1].intervals_ns[4] += 20 * MS;
+        let err = t.validate().unwrap_err();
+        assert!(
+            matches!(err, InvalidTable::ZeroInterval { index: 3, .. }),
+            "{err:?}"
+        );
+        let mut t = table.clone();
+        t.periods[1].intervals_ns[0] += 1;
+        let err = t.validate().unwrap_err();
+        assert!(err.to_string().contains("sum to 1000000001 ns"), "{err}");
+        let mut t = table.clone();
+        t.periods[1].input_delay_ns = 20 * MS;
+        let err = t.validate().unwrap_err();
+        assert!(
+            matches!(err, InvalidTable::InputDelayInterval { shortest_ns, .. } if shortest_ns == 20 * MS),
+            "{err:?}"
+        );
+        let mut t = table;
+        t.periods[1].intervals_ns.pop();
+        let err = t.validate().unwrap_err();
+        assert!(
+            matches!(
+                err,
+                InvalidTable::HorizonMismatch {
+                    expected: 17,
+                    found: 18,
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
     }
 
     #[test]

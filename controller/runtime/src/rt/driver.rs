@@ -149,6 +149,8 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
         exchange.set_input_delay(ticker.schedule().input_delay_ns());
         let mut r = *ticker.last_record();
         r.compute_ns = Some((monotonic_ns() - woke_ns).max(1));
+        r.interval_ns = interval;
+        r.motion_time_ns = ticker.schedule().time_ns(r.row.k);
         exchange.complete(&mut r);
         records.push(r);
         if control.finished(&ticker) {

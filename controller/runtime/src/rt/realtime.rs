@@ -40,8 +40,8 @@ const SAMPLE_SPIN_NS: u64 = 200_000;
 const SAMPLE_POLL_NS: u64 = 100_000;
 
 /// How long past its deadline a tick waits for the sample stamped with it: `configured`
-/// (at most half the period: a swap may have shortened it), by default a quarter of the
-/// period (a plant that wakes later than that is late; the tick goes on with the newest
+/// (at most half the interval to the next tick: a swap may have shortened it, an unequally
+/// sampled table's intervals vary), by default a quarter of it (a plant that wakes later than that is late; the tick goes on with the newest
 /// sample, which the freshness checks judge: better a command late by a fraction of the
 /// period, computed from the sample of its instant, than one computed from a period-old one).
 pub(crate) fn sample_wait_ns(period_ns: u64, configured: Option<u64>) -> u64 {
@@ -221,17 +221,27 @@ impl Exchange for Deadlines {
             return Ok(None);
         }
         let now = sleep_spin_until_ns(self.deadline, self.spin_ns);
-        let period = ticker.schedule().period_ns();
         self.wake_latency_ns = (now - self.deadline.min(now)).max(1);
         self.period_error_ns = self
             .last_wake
             .map(|(prev, interval): (u64, u64)| (now - prev).abs_diff(interval).max(1));
+        let mut period = ticker.next_interval_ns();
         if now >= self.deadline + period {
-            let skipped = (now - self.deadline) / period;
-            self.missed += skipped;
+            if ticker.schedule().is_uniform() {
+                let skipped = (now - self.deadline) / period;
+                self.missed += skipped;
+                self.deadline += skipped * period;
+                let _ = ticker.skip(skipped);
+            } else {
+                // Unequal intervals: skip tick by tick, each by its own interval.
+                while now >= self.deadline + period {
+                    self.missed += 1;
+                    self.deadline += period;
+                    let _ = ticker.skip(1);
+                    period = ticker.next_interval_ns();
+                }
+            }
             live.missed_deadlines.store(self.missed, Ordering::Relaxed);
-            self.deadline += skipped * period;
-            let _ = ticker.skip(skipped);
         }
         // The sample of the deadline; older ones were overtaken (each one counted for
         // freshness). An on-grid plant publishes it at the deadline: poll for it.

@@ -92,8 +92,14 @@ impl Default for TraceStats {
 }
 
 impl TraceStats {
-    /// Take one row in.
+    /// Take one row in (a saturated tick counts its period: a trace read back has no
+    /// intervals).
     pub fn add(&mut self, r: &TraceRow) {
+        self.add_held(r, r.period_ns);
+    }
+
+    /// Take one row in whose command held `held_ns` (a saturated tick counts that).
+    pub fn add_held(&mut self, r: &TraceRow, held_ns: u64) {
         if r.phase == Phase::Run {
             self.run_ticks += 1;
             for i in 0..MAX_STATES {
@@ -107,7 +113,7 @@ impl TraceStats {
             }
         }
         if r.cmd_flags & command_flags::SATURATED != 0 {
-            self.saturated_ns += r.period_ns;
+            self.saturated_ns += held_ns;
         }
         if let Some(f) = r.contact_force_n {
             self.contact_force_max_n = Some(self.contact_force_max_n.map_or(f, |m| m.max(f)));
@@ -258,7 +264,12 @@ impl Telemetry {
         rec(&mut self.command_latency_ns, r.command_latency_ns);
         rec(&mut self.round_trip_ns, r.round_trip_ns);
         self.records += 1;
-        self.trace_stats.add(&r.row);
+        let held_ns = if r.interval_ns > 0 {
+            r.interval_ns
+        } else {
+            r.row.period_ns
+        };
+        self.trace_stats.add_held(&r.row, held_ns);
         if keep_row {
             self.record_row(&r.row, trace_capacity);
         } else {

@@ -55,6 +55,9 @@ impl RecordProducer {
         self.live.ticks.fetch_add(1, Ordering::Relaxed);
         self.live.k.store(record.row.k, Ordering::Relaxed);
         self.live
+            .motion_time_ns
+            .store(record.motion_time_ns, Ordering::Relaxed);
+        self.live
             .phase
             .store(u64::from(record.row.phase.code()), Ordering::Relaxed);
         self.live

@@ -206,6 +206,11 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         &self.schedules[self.current]
     }
 
+    /// The schedule `index` (of [`Self::schedule_index`]).
+    pub fn schedule_at(&self, index: usize) -> &Schedule<NX, NU> {
+        &self.schedules[index]
+    }
+
     /// The periods available for a swap, ns.
     pub fn periods_ns(&self) -> impl Iterator<Item = u64> + '_ {
         self.schedules.iter().map(|s| s.period_ns())
@@ -226,6 +231,22 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     /// The schedule index the next tick applies.
     pub fn k(&self) -> u64 {
         self.k
+    }
+
+    /// The interval from the tick about to run to the next, ns: during the motion the
+    /// schedule's `t_(k+1) - t_k`, otherwise (approach, hold, after the motion) its period.
+    pub fn next_interval_ns(&self) -> u64 {
+        let s = self.schedule();
+        if self.phase == Phase::Run {
+            s.interval_ns(self.k)
+        } else {
+            s.period_ns()
+        }
+    }
+
+    /// The motion time of the tick about to run, `t_k`, ns.
+    pub fn motion_time_ns(&self) -> u64 {
+        self.schedule().time_ns(self.k)
     }
 
     /// The last scheduled index of the current period.
@@ -251,9 +272,17 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
         if self.schedules[self.current].estimator().is_some() && fraction < 1.0 {
             self.dx_hat = self.dx_hat_prev + (self.dx_hat - self.dx_hat_prev) * fraction;
         }
+        let both_uniform =
+            self.schedules[self.current].is_uniform() && self.schedules[index].is_uniform();
+        // Every table ends at the same final time: k_final is the last instant of the new grid
+        // at or before the old one's (k_final scales with the period between uniform grids).
+        self.k_final = if both_uniform {
+            self.k_final * old / new
+        } else {
+            let end = self.schedules[self.current].time_ns(self.k_final);
+            self.schedules[index].index_at_or_before(end)
+        };
         self.current = index;
-        // k_final scales with the period: every table ends at the same final time.
-        self.k_final = self.k_final * old / new;
         let last = self.hold_entry.x_ref;
         self.hold_entry = ScheduleEntry {
             x_ref: last,
