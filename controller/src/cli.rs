@@ -5,7 +5,7 @@ use crate::launch::{LaunchOptions, LaunchResult, TableCheck, default_plant_bin, 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use plant_model::config::PlantMode;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -32,6 +32,10 @@ struct Common {
     /// and the gain table (default runs/<instance>-<UTC>).
     #[arg(long, value_name = "PATH", allow_hyphen_values = true)]
     out: Option<PathBuf>,
+    /// Write into --out even when it is a non-empty directory (its files of the same names are
+    /// replaced).
+    #[arg(long)]
+    force: bool,
     /// Print one JSON object (the summary) on stdout instead of text.
     #[arg(long)]
     json: bool,
@@ -119,6 +123,10 @@ enum Command {
         /// Write montecarlo.json (the statistics) and envelope.png there.
         #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
         out: Option<PathBuf>,
+        /// Write into --out even when it is a non-empty directory (its files of the same names
+        /// are replaced).
+        #[arg(long)]
+        force: bool,
         /// Print the report as one JSON object on stdout instead of text.
         #[arg(long)]
         json: bool,
@@ -191,6 +199,10 @@ enum Command {
         /// Output directory (report.json, the run, cyclictest's histograms).
         #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
         out: PathBuf,
+        /// Write into --out even when it is a non-empty directory (its files of the same names
+        /// are replaced).
+        #[arg(long)]
+        force: bool,
         /// SCHED_FIFO priority of the loop, the plant and cyclictest.
         #[arg(long, value_name = "N", default_value_t = 80)]
         rt_priority: u8,
@@ -219,6 +231,10 @@ enum Command {
         /// Output directory (the two runs, fidelity.json, the plot).
         #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
         out: Option<PathBuf>,
+        /// Write into --out even when it is a non-empty directory (its files of the same names
+        /// are replaced).
+        #[arg(long)]
+        force: bool,
         #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
         instance: Option<String>,
         /// The plant-sim binary (default: beside this executable).
@@ -261,6 +277,10 @@ enum Command {
         /// Output directory (soak.json, plant.json, the run directory).
         #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
         out: PathBuf,
+        /// Write into --out even when it is a non-empty directory (its files of the same names
+        /// are replaced).
+        #[arg(long)]
+        force: bool,
         #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
         instance: Option<String>,
         /// The plant-sim binary (default: beside this executable).
@@ -351,6 +371,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Fidelity {
             config,
             out,
+            force,
             instance,
             plant_bin,
             plot,
@@ -358,6 +379,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             period,
             json,
         } => {
+            refuse_non_empty(out.as_deref(), force)?;
             let instance = instance.unwrap_or_else(|| format!("fidelity-{}", std::process::id()));
             bus::check_instance(&instance)?;
             let opts = crate::fidelity::FidelityOptions {
@@ -383,6 +405,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             period,
             duration,
             out,
+            force,
             rt_priority,
             cpu,
             spin,
@@ -390,6 +413,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             plant_bin,
             json,
         } => {
+            refuse_non_empty(Some(&out), force)?;
             let opts = crate::jitter::JitterOptions {
                 config,
                 period: period.into(),
@@ -513,8 +537,10 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             jobs,
             seed,
             out,
+            force,
             json,
         } => {
+            refuse_non_empty(out.as_deref(), force)?;
             let cfg = crate::config::load_pair(&config)?;
             let opts = crate::montecarlo::MonteCarloOptions {
                 runs,
@@ -650,10 +676,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             swap_every,
             poll_every,
             out,
+            force,
             instance,
             plant_bin,
             json,
         } => {
+            refuse_non_empty(Some(&out), force)?;
             let cfg = crate::config::load_pair(&config)?;
             let instance = instance.unwrap_or_else(|| format!("soak-{}", std::process::id()));
             bus::check_instance(&instance)?;
@@ -805,7 +833,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 fn gramian_summary(g: &design::gramian::GramianReport) -> String {
     let t_s = g.period_s;
     let mut line = format!(
-        "first-order checks, period {:.0} ms, windows of {} intervals ({:.3} s):",
+        "first-order checks, period {:.0} ms, windows of {} intervals ({:.3} s at the period):",
         t_s * 1e3,
         g.window_intervals,
         g.window_intervals as f64 * t_s
@@ -828,7 +856,12 @@ fn gramian_summary(g: &design::gramian::GramianReport) -> String {
             "{sep} {} sigma_min {min:.3e} to {max:.3e} (median {:.3e}), smallest at k = {k} (t {:.3} s), ",
             p.property,
             p.median_sigma_min.unwrap_or(f64::NAN),
-            k as f64 * t_s
+            // The window's start t_k (the report's instants: k T, or an unequal table's).
+            g.k.iter()
+                .position(|&start| start == k)
+                .and_then(|i| g.t_k_s.get(i))
+                .copied()
+                .unwrap_or(k as f64 * t_s)
         ));
         if p.drops_k.is_empty() {
             line.push_str("no drop below 1/10 of the median");
@@ -980,11 +1013,29 @@ fn ctl(
 /// The instance `controller run` and `plant-sim run` share when neither is given one.
 pub const DEFAULT_RUN_INSTANCE: &str = "default";
 
+/// `--out DIR` that is a directory with entries, without `--force`: refused, naming it (a
+/// run would replace files of the same names in it and leave the others beside them).
+fn refuse_non_empty(out: Option<&Path>, force: bool) -> anyhow::Result<()> {
+    let Some(dir) = out else { return Ok(()) };
+    if force {
+        return Ok(());
+    }
+    let non_empty = std::fs::read_dir(dir).is_ok_and(|mut entries| entries.next().is_some());
+    if non_empty {
+        anyhow::bail!(
+            "--out {} is a directory that is not empty: choose another, empty it, or pass --force to write into it (files of the same names are replaced, the others stay)",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
 fn run_pair(
     common: Common,
     plant_bin: Option<PathBuf>,
     in_process: bool,
 ) -> anyhow::Result<ExitCode> {
+    refuse_non_empty(common.out.as_deref(), common.force)?;
     let mut cfg = crate::config::load_pair(&common.config)?;
     let rt = &mut cfg.controller.rt;
     rt.priority = common.rt_priority.or(rt.priority);
@@ -1099,7 +1150,7 @@ mod tests {
         let line = gramian_summary(&g);
         assert_eq!(
             line,
-            "first-order checks, period 70 ms, windows of 4 intervals (0.280 s): controllability sigma_min 4.000e-2 to 1.200e0 (median 5.250e-1), smallest at k = 2 (t 0.140 s), below 1/10 of the median at k = 1-2"
+            "first-order checks, period 70 ms, windows of 4 intervals (0.280 s at the period): controllability sigma_min 4.000e-2 to 1.200e0 (median 5.250e-1), smallest at k = 2 (t 0.140 s), below 1/10 of the median at k = 1-2"
         );
     }
 

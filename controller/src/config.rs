@@ -628,6 +628,23 @@ pub fn parse_pair(path: &Path, text: &str) -> Result<PairConfig, ConfigError> {
         )
         .in_file(path));
     }
+    // So is every interval of an unequally sampled period.
+    if let (Some(d), PlantMode::Realtime { step }) = (&design, plant.mode)
+        && let Some((i, seg)) = d
+            .intervals
+            .iter()
+            .enumerate()
+            .find(|(_, s)| !u128::from(s.interval_ns).is_multiple_of(step.as_nanos()))
+    {
+        return Err(FieldError::new(
+            format!("design.intervals[{i}].interval"),
+            format!(
+                "{:?} is not a multiple of the plant's step {step:?} (plant.step): it would sample off the plant's grid",
+                Duration::from_nanos(seg.interval_ns)
+            ),
+        )
+        .in_file(path));
+    }
     // The law reads the full state unless a table's estimator reads the outputs.
     let nx = plant.n_law_states();
     let estimator = matches!(

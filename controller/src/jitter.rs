@@ -525,10 +525,10 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
                 "two threads of the jitter test, raw iceoryx2 services with default settings, {} commands, {} lost{}",
                 r.sent,
                 r.lost,
-                if not.is_empty() {
-                    String::new()
-                } else {
+                if !not.is_empty() {
                     format!("; real-time set-up not applied: {}", not.join("; "))
+                } else {
+                    String::new()
                 }
             );
             (fig, note)

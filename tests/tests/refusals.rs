@@ -873,3 +873,36 @@ fn run_to_end(cmd: Command, what: &str) -> Output {
 fn socket(instance: &str) -> PathBuf {
     pair_tests::socket_in(None, instance)
 }
+
+/// `--out` on a directory that is not empty is refused before anything starts, naming it and
+/// `--force`; with `--force` the run writes into it (its files replaced, the others kept).
+#[test]
+fn a_non_empty_out_directory_is_refused_without_force() {
+    let instance = unique_instance("out-force");
+    let dir = scratch_dir(&instance);
+    let out = dir.join("run");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    // A lock-step set-point scenario (no table to design), in process.
+    let config = workspace_root().join("configs/ibm7535-lockstep.toml");
+    let o = launch_with(&config, &instance, &out, &["--in-process"]);
+    assert!(!o.status.success(), "a non-empty --out ran");
+    let err = String::from_utf8_lossy(&o.stderr);
+    for needle in [out.display().to_string().as_str(), "not empty", "--force"] {
+        assert!(err.contains(needle), "{needle:?} not in {err}");
+    }
+    assert!(!out.join("summary.json").exists(), "nothing written");
+    let summary = launch_ok(
+        &config,
+        &instance,
+        &out,
+        &["--in-process", "--force"],
+        "--force",
+    );
+    assert_eq!(summary["outcome"], "completed", "{summary}");
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -820,6 +820,7 @@ pub fn design_arm(
                 let horizon = Horizon {
                     period_ns,
                     window: spec.gramian_window,
+                    times_s: Vec::new(),
                 };
                 let weights = gramian::bryson_scale(&spec.tracker.q, &spec.tracker.h);
                 checks.push(

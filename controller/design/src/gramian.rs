@@ -461,15 +461,25 @@ fn median(v: &[f64]) -> Option<f64> {
 }
 
 /// What the checks of a period share: its period and the configured window (intervals).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Horizon {
     pub period_ns: u64,
     pub window: usize,
+    /// The instants `t_0..=t_N` of an unequally sampled period, s (empty: `t_k = k T`).
+    pub times_s: Vec<f64>,
 }
 
 impl Horizon {
     fn period_s(&self) -> f64 {
         self.period_ns as f64 * 1e-9
+    }
+
+    /// `t_k`, s.
+    fn t_s(&self, k: usize) -> f64 {
+        self.times_s
+            .get(k)
+            .copied()
+            .unwrap_or(k as f64 * self.period_s())
     }
 
     fn refuse_singular(
@@ -485,14 +495,13 @@ impl Horizon {
             0.0
         };
         if ratio <= SINGULAR_RATIO {
-            let t_s = self.period_s();
             return Err(GramianError::NotFirstOrder {
                 property,
-                period_ms: t_s * 1e3,
+                period_ms: self.period_s() * 1e3,
                 k,
                 last: k + w - 1,
-                t_k_s: k as f64 * t_s,
-                t_end_s: (k + w) as f64 * t_s,
+                t_k_s: self.t_s(k),
+                t_end_s: self.t_s(k + w),
                 ratio,
                 tolerance: SINGULAR_RATIO,
             });
@@ -534,8 +543,8 @@ impl Horizon {
         let report = GramianReport {
             period_s: t_s,
             window_intervals: w,
-            t_k_s: starts.iter().map(|&k| k as f64 * t_s).collect(),
-            t_end_s: starts.iter().map(|&k| (k + w) as f64 * t_s).collect(),
+            t_k_s: starts.iter().map(|&k| self.t_s(k)).collect(),
+            t_end_s: starts.iter().map(|&k| self.t_s(k + w)).collect(),
             controllability: summarize(
                 Property::Controllability,
                 scales.x.as_slice(),

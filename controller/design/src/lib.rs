@@ -169,6 +169,11 @@ fn xy_checks_n<const N: usize>(
             let h = gramian::Horizon {
                 period_ns: p.period_ns,
                 window: spec.gramian_window,
+                times_s: if p.is_uniform() {
+                    Vec::new()
+                } else {
+                    p.times_ns().iter().map(|&t| t as f64 * 1e-9).collect()
+                },
             };
             Ok(h.controllability(&steps, &scales)?)
         })

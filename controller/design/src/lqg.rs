@@ -187,6 +187,7 @@ pub fn check_intervals(
     let h = Horizon {
         period_ns,
         window: spec.gramian_window,
+        times_s: Vec::new(),
     };
     let bounds = plant.preset.input_bounds();
     let weights = gramian::bryson_scale(&spec.tracker.q, &spec.tracker.h);

@@ -454,6 +454,16 @@ impl RawDesign {
                     ),
                 ));
             }
+            if interval_ns > period_ns {
+                return Err(FieldError::new(
+                    format!("design.intervals[{i}].interval"),
+                    format!(
+                        "{} s is longer than the period {} s: the plant's watchdog and the fault limits count in periods (sample finer than the period, not coarser)",
+                        interval_ns as f64 * 1e-9,
+                        period_ns as f64 * 1e-9
+                    ),
+                ));
+            }
             if !(until_ns - from_ns).is_multiple_of(interval_ns) {
                 return Err(FieldError::new(
                     format!("design.intervals[{i}].interval"),
@@ -1095,6 +1105,11 @@ mod tests {
             r#"{ until = "0.25s", interval = "50ms" }"#,
             "",
             &["design.intervals[0].until", "not on the grid of the period"],
+        );
+        refused(
+            r#"{ until = "0.4s", interval = "200ms" }"#,
+            "",
+            &["design.intervals[0].interval", "longer than the period"],
         );
         refused(
             r#"{ until = "0.2s", interval = "0s" }"#,

@@ -122,7 +122,9 @@ pub struct Summary {
     /// Per-input maximum of `|u|` commanded (every tick whose command is not `DISABLED`), in
     /// the model's input units.
     pub input_abs_max: Vec<f64>,
-    /// Time the command was clamped to its bounds: the periods of the saturated ticks, s.
+    /// Time the command was clamped to its bounds, s: the holds of the saturated ticks (each
+    /// tick's interval to the next: the period, an unequally sampled table's interval, or a
+    /// swap's shorter hold).
     pub saturation_time_s: f64,
     /// Largest contact force of the samples that carry one, N (`null` where the plant reports
     /// none).

@@ -278,7 +278,8 @@ impl<const NX: usize, const NU: usize> Schedule<NX, NU> {
         if self.is_uniform() {
             return self.period_ns;
         }
-        self.time_ns(k.saturating_add(1)) - self.time_ns(k)
+        // (At least 1: past u64::MAX ns the instants saturate.)
+        (self.time_ns(k.saturating_add(1)) - self.time_ns(k)).max(1)
     }
 
     /// The first index whose instant is at or after `t_ns` (binary search; no allocation).

@@ -14,8 +14,10 @@
 //!   table, with `k' = j`;
 //! - otherwise this tick applies the old table, and the next tick is the first instant of the
 //!   new grid after it, `t'_j > t` (uniform: `t' = (floor(t / T') + 1) T'`), with `k' = j`: the
-//!   old tick's input is held over `t'_j - t` (shorter than its interval) instead of
-//!   `t_(k+1) - t_k`. That hold is
+//!   old tick's input is held over `t'_j - t` (shorter than the new grid's interval there, and
+//!   than the old one's or not) instead of `t_(k+1) - t_k`. The swap is applied before the
+//!   driver waits for that tick ([`Swapper::apply_planned`]), so a late wake-up skips on the new
+//!   grid. That hold is
 //!   the cost of the swap: for that one interval the input was computed for a hold of `T`; the
 //!   reference and the feed-forward continue in plant time without a jump.
 //!
@@ -141,10 +143,7 @@ impl Swapper {
         ticker: &mut Ticker<NX, NU>,
         link: Option<&mut LoopLink>,
     ) -> u64 {
-        if let Some(p) = self.planned.take() {
-            ticker.swap(p.index, p.k_new, p.fraction);
-            self.swaps += 1;
-        }
+        self.apply_planned(ticker);
         let mut pending: Option<(usize, Option<u64>)> = None;
         // Scripted swaps, at a motion time (only while the motion runs).
         if ticker.phase() == Phase::Run
@@ -199,6 +198,16 @@ impl Swapper {
             self.plan(ticker, index);
         }
         self.interval(ticker)
+    }
+
+    /// Apply the swap planned for the coming tick, if any. The driver calls this before it
+    /// waits for that tick, so that the wait (the real-time skip of a late wake-up, the sample
+    /// wait) already sees the new schedule and its `k`; [`Self::before_tick`] calls it too.
+    pub fn apply_planned<const NX: usize, const NU: usize>(&mut self, ticker: &mut Ticker<NX, NU>) {
+        if let Some(p) = self.planned.take() {
+            ticker.swap(p.index, p.k_new, p.fraction);
+            self.swaps += 1;
+        }
     }
 
     fn accepted<const NX: usize, const NU: usize>(

@@ -38,8 +38,9 @@
 //! [`ROW_CONTACT_FORCE`]: which of the optional values are present), `x1..xn` f64,
 //! `xref1..xrefn` f64, `u1..um` f64, `true1..truen` f64 (0 where absent), `contact_force_n` f64
 //! (0 where absent). Version 2 adds `tick_mono_ns` u64 and `sample_stamp_mono_ns` u64 at the end
-//! (version 1 files read with them 0). A reader finds each column by name through the header, so columns added
-//! by a later version (at the end of a record) do not break it. A record cut short at the end of
+//! (version 1 files read with them 0). A reader finds each column by name through the header, so a
+//! later version that only adds columns (at the end of a record) needs only its version accepted;
+//! this build refuses versions above [`BIN_VERSION`] (with a message naming both). A record cut short at the end of
 //! the file (a run killed while writing) is not a row ([`TraceData::trailing_bytes`]).
 //!
 //! The records are written by hand with `to_le_bytes` (the project keeps bincode behind the
@@ -211,7 +212,8 @@ impl Kind {
     }
 }
 
-/// The columns of version 1 for `nx` states and `nu` inputs, in record order.
+/// The columns of this version ([`BIN_VERSION`]) for `nx` states and `nu` inputs, in record
+/// order.
 fn bin_columns(nx: usize, nu: usize) -> Vec<(String, Kind)> {
     let mut c: Vec<(String, Kind)> = [
         ("k", Kind::U64),
@@ -237,7 +239,7 @@ fn bin_columns(nx: usize, nu: usize) -> Vec<(String, Kind)> {
     c
 }
 
-/// The bytes of one record ([`BIN_VERSION`] 1) of `r`, appended to `out`.
+/// The bytes of one record (of [`BIN_VERSION`]) of `r`, appended to `out`.
 pub fn bin_record(out: &mut Vec<u8>, r: &TraceRow, nx: usize, nu: usize) {
     let flags = if r.true_x.is_some() {
         ROW_TRUE_STATE

@@ -66,7 +66,8 @@ pub struct EstimatorTable {
 pub struct PeriodTable {
     /// The sampling period, in nanoseconds.
     pub period_ns: u64,
-    /// N, the number of intervals: `t_final_ns / period_ns`.
+    /// N, the number of intervals: `t_final_ns / period_ns`, or the number of `intervals_ns`
+    /// of an unequally sampled period.
     pub horizon: u32,
     /// `K_k`, N × m × n, row-major per k.
     pub gain: Vec<f64>,
@@ -157,7 +158,9 @@ impl PeriodTable {
             return (k as u64).saturating_mul(self.period_ns);
         }
         let n = self.intervals_ns.len();
-        let head: u64 = self.intervals_ns[..k.min(n)].iter().sum();
+        let head = self.intervals_ns[..k.min(n)]
+            .iter()
+            .fold(0u64, |a, &t| a.saturating_add(t));
         head.saturating_add((k.saturating_sub(n) as u64).saturating_mul(self.period_ns))
     }
 

@@ -106,6 +106,7 @@ fn an_uncontrollable_pair_has_a_singular_gramian_and_is_refused_at_the_first_win
     let h = Horizon {
         period_ns: 50_000_000,
         window: 4,
+        times_s: Vec::new(),
     };
     let e = h
         .controllability(&steps, &Scales::new(&[1.0, 1.0], &[1.0], &[1.0]))
@@ -147,6 +148,7 @@ fn a_c_that_cannot_see_the_positions_is_refused_and_one_that_sees_the_angles_is_
     let h = Horizon {
         period_ns: 70_000_000,
         window: 4,
+        times_s: Vec::new(),
     };
     let sc = Scales::new(&[0.1, 0.1, 0.3, 0.3], &[25.0, 9.0], &[1e-2, 1e-2]);
     let mut report = h
@@ -346,6 +348,7 @@ fn inputs_without_effect_over_a_stretch_are_refused_naming_the_first_window_they
     let h = Horizon {
         period_ns: 70_000_000,
         window: 4,
+        times_s: Vec::new(),
     };
     let sc = Scales::new(&[1.0; 4], &[1.0; 2], &[1.0]);
     let e = h.controllability(&steps, &sc).unwrap_err();
@@ -396,6 +399,7 @@ fn a_window_longer_than_the_horizon_is_the_horizon() {
     let h = Horizon {
         period_ns: 100_000_000,
         window: 8,
+        times_s: Vec::new(),
     };
     let r = h
         .controllability(&steps, &Scales::new(&[1.0; 4], &[1.0; 2], &[1.0]))

@@ -95,6 +95,11 @@ impl Control {
         interval
     }
 
+    /// Before the wait for a tick: a swap planned for it.
+    fn apply_planned<const NX: usize, const NU: usize>(&mut self, ticker: &mut Ticker<NX, NU>) {
+        self.swapper.apply_planned(ticker);
+    }
+
     /// After a tick: is the run over?
     fn finished<const NX: usize, const NU: usize>(&self, ticker: &Ticker<NX, NU>) -> bool {
         self.swapper.stop_requested || (ticker.is_finished() && !self.stay)
@@ -139,6 +144,9 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
     // A test's marks around the ticks (`bus::probe`; nothing without one).
     bus::probe::first();
     loop {
+        // A swap planned for this tick applies before the wait: its skip and sample wait are the
+        // new schedule's.
+        control.apply_planned(&mut ticker);
         let Some(woke_ns) = exchange.wait(&mut ticker, &mut sample, records.live(), stop)? else {
             interrupted = !ticker.is_finished();
             break;
