@@ -399,6 +399,16 @@ fn validate_regions(r: &RawRegions) -> Result<RegionSpec, FieldError> {
 }
 
 impl RawDesign {
+    /// The X-Y table's tracker or perturbation design (what `backlash_inertia`,
+    /// `actuator_model = "full"` and `intervals` are for).
+    fn is_xy_tracking(&self, plant: &PlantConfig) -> bool {
+        plant.preset == Preset::XyTable
+            && matches!(
+                self.kind,
+                RawDesignKind::Tracker | RawDesignKind::Perturbation
+            )
+    }
+
     /// `[design] intervals`: one period, the X-Y tracker or perturbation design, positive
     /// intervals, increasing ends, each segment a whole number of its intervals and the last
     /// end on the period's grid.
@@ -410,12 +420,7 @@ impl RawDesign {
         if self.intervals.is_empty() {
             return Ok(Vec::new());
         }
-        if plant.preset != Preset::XyTable
-            || !matches!(
-                self.kind,
-                RawDesignKind::Tracker | RawDesignKind::Perturbation
-            )
-        {
+        if !self.is_xy_tracking(plant) {
             return Err(FieldError::new(
                 "design.intervals",
                 format!("unequal sampling intervals are designed for {INTERVALS_FOR} only"),
@@ -522,12 +527,7 @@ impl RawDesign {
                         "the arm designs are made on the reduced motor model (5) (the 4 mechanical states, the voltages as inputs, L = 0): \"full\" (the armature currents as states) is for the X-Y table's tracker and perturbation designs; use \"reduced\"",
                     ));
                 }
-                if plant.preset != Preset::XyTable
-                    || !matches!(
-                        self.kind,
-                        RawDesignKind::Tracker | RawDesignKind::Perturbation
-                    )
-                {
+                if !self.is_xy_tracking(plant) {
                     return Err(FieldError::new(
                         F,
                         "\"full\" is for the X-Y table's tracker and perturbation designs",
@@ -746,12 +746,7 @@ impl RawDesign {
         }
         let backlash_inertia = self.backlash_inertia.unwrap_or(false);
         if backlash_inertia {
-            if plant.preset != Preset::XyTable
-                || !matches!(
-                    self.kind,
-                    RawDesignKind::Tracker | RawDesignKind::Perturbation
-                )
-            {
+            if !self.is_xy_tracking(plant) {
                 return Err(FieldError::new(
                     "design.backlash_inertia",
                     "is for the X-Y table's tracker and perturbation designs",

@@ -541,18 +541,7 @@ mod tests {
             estimator: None,
             intervals_ns: Vec::new(),
         };
-        let table = |p: &gain_table::PeriodTable| GainTable {
-            header: gain_table::TableHeader {
-                n_states: 4,
-                n_inputs: 2,
-                n_outputs: 0,
-                model: "xy-table".into(),
-                design_hash: "00".repeat(32),
-                t_final_ns: 200_000_000,
-                created_by: "test".into(),
-            },
-            periods: vec![p.clone()],
-        };
+        let table = |p: &gain_table::PeriodTable| test_table(200_000_000, p.clone());
         let s = Schedule::<4, 2>::from_table(&table(&p), "xy-table", 100_000_000).unwrap();
         assert_eq!(s.input_delay_ns(), 0);
         assert_eq!(s.entry(0).gain_u, SMatrix::<f64, 2, 2>::zeros());
@@ -571,11 +560,8 @@ mod tests {
         );
     }
 
-    /// A table period sampled at 20 ms over the first 0.2 s, then 100 ms up to 1 s.
-    pub(crate) fn unequal_table() -> GainTable {
-        let mut intervals_ns = vec![20_000_000u64; 10];
-        intervals_ns.extend([100_000_000u64; 8]);
-        let n = intervals_ns.len();
+    /// An xy-table table (n = 4, m = 2) of one period ending at `t_final_ns`.
+    fn test_table(t_final_ns: u64, period: gain_table::PeriodTable) -> GainTable {
         GainTable {
             header: gain_table::TableHeader {
                 n_states: 4,
@@ -583,10 +569,21 @@ mod tests {
                 n_outputs: 0,
                 model: "xy-table".into(),
                 design_hash: "00".repeat(32),
-                t_final_ns: 1_000_000_000,
+                t_final_ns,
                 created_by: "test".into(),
             },
-            periods: vec![gain_table::PeriodTable {
+            periods: vec![period],
+        }
+    }
+
+    /// A table period sampled at 20 ms over the first 0.2 s, then 100 ms up to 1 s.
+    pub(crate) fn unequal_table() -> GainTable {
+        let mut intervals_ns = vec![20_000_000u64; 10];
+        intervals_ns.extend([100_000_000u64; 8]);
+        let n = intervals_ns.len();
+        test_table(
+            1_000_000_000,
+            gain_table::PeriodTable {
                 period_ns: 100_000_000,
                 horizon: n as u32,
                 gain: vec![1.0; n * 8],
@@ -598,8 +595,8 @@ mod tests {
                 hold_gain_u: vec![0.0; 4],
                 estimator: None,
                 intervals_ns,
-            }],
-        }
+            },
+        )
     }
 
     #[test]

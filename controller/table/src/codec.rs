@@ -97,9 +97,9 @@ struct EstimatorTableV2 {
     c: Vec<f64>,
 }
 
-/// A period of a version 2 table.
+/// A period of a version 2 or 3 table (uniformly sampled), with its version's estimator `E`.
 #[derive(Deserialize)]
-struct PeriodTableV2 {
+struct PeriodTableUniform<E> {
     period_ns: u64,
     horizon: u32,
     gain: Vec<f64>,
@@ -109,72 +109,22 @@ struct PeriodTableV2 {
     input_delay_ns: u64,
     gain_u: Vec<f64>,
     hold_gain_u: Vec<f64>,
-    estimator: Option<EstimatorTableV2>,
+    estimator: Option<E>,
 }
 
-/// A version 2 table.
+/// A version 2 (`E = EstimatorTableV2`) or 3 (`E = EstimatorTable`) table.
 #[derive(Deserialize)]
-struct GainTableV2 {
+struct GainTableUniform<E> {
     header: TableHeader,
-    periods: Vec<PeriodTableV2>,
+    periods: Vec<PeriodTableUniform<E>>,
 }
 
-impl GainTableV2 {
-    /// The same table in today's types: its estimators without covariances.
-    fn migrate(self) -> GainTable {
-        GainTable {
-            header: self.header,
-            periods: self
-                .periods
-                .into_iter()
-                .map(|p| PeriodTable {
-                    period_ns: p.period_ns,
-                    horizon: p.horizon,
-                    gain: p.gain,
-                    u_ff: p.u_ff,
-                    x_ref: p.x_ref,
-                    hold_gain: p.hold_gain,
-                    input_delay_ns: p.input_delay_ns,
-                    gain_u: p.gain_u,
-                    hold_gain_u: p.hold_gain_u,
-                    intervals_ns: Vec::new(),
-                    estimator: p.estimator.map(|e| EstimatorTable {
-                        phi_minus_hc: e.phi_minus_hc,
-                        h: e.h,
-                        gamma: e.gamma,
-                        gamma1: e.gamma1,
-                        c: e.c,
-                        covariance: Vec::new(),
-                    }),
-                })
-                .collect(),
-        }
-    }
-}
-
-/// A period of a version 3 table: uniformly sampled.
-#[derive(Deserialize)]
-struct PeriodTableV3 {
-    period_ns: u64,
-    horizon: u32,
-    gain: Vec<f64>,
-    u_ff: Vec<f64>,
-    x_ref: Vec<f64>,
-    hold_gain: Vec<f64>,
-    input_delay_ns: u64,
-    gain_u: Vec<f64>,
-    hold_gain_u: Vec<f64>,
-    estimator: Option<EstimatorTable>,
-}
-
+/// A version 2 table: its estimators without covariances.
+type GainTableV2 = GainTableUniform<EstimatorTableV2>;
 /// A version 3 table.
-#[derive(Deserialize)]
-struct GainTableV3 {
-    header: TableHeader,
-    periods: Vec<PeriodTableV3>,
-}
+type GainTableV3 = GainTableUniform<EstimatorTable>;
 
-impl GainTableV3 {
+impl<E: Into<EstimatorTable>> GainTableUniform<E> {
     /// The same table in today's types: every period uniformly sampled.
     fn migrate(self) -> GainTable {
         GainTable {
@@ -192,10 +142,24 @@ impl GainTableV3 {
                     input_delay_ns: p.input_delay_ns,
                     gain_u: p.gain_u,
                     hold_gain_u: p.hold_gain_u,
-                    estimator: p.estimator,
+                    estimator: p.estimator.map(Into::into),
                     intervals_ns: Vec::new(),
                 })
                 .collect(),
+        }
+    }
+}
+
+impl From<EstimatorTableV2> for EstimatorTable {
+    /// A version 2 estimator: no covariances.
+    fn from(e: EstimatorTableV2) -> Self {
+        EstimatorTable {
+            phi_minus_hc: e.phi_minus_hc,
+            h: e.h,
+            gamma: e.gamma,
+            gamma1: e.gamma1,
+            c: e.c,
+            covariance: Vec::new(),
         }
     }
 }
