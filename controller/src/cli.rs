@@ -58,6 +58,30 @@ struct Common {
     /// the control plane turns it on.
     #[arg(long)]
     no_record: bool,
+    /// Serve a live view of the run to Foxglove (its WebSocket protocol) on ADDR (default
+    /// 127.0.0.1:8765; port 0 picks a free one, `ctl status` shows it): state, reference, input,
+    /// error, latency, the daemon's state and its events.
+    #[arg(
+        long,
+        value_name = "ADDR",
+        num_args = 0..=1,
+        default_missing_value = crate::feed::DEFAULT_FOXGLOVE_ADDR
+    )]
+    foxglove: Option<std::net::SocketAddr>,
+    /// The live view's rate (Foxglove and the control plane's `subscribe`): at most this many
+    /// messages per channel per second (events are never dropped).
+    #[arg(long, value_name = "HZ", default_value_t = crate::feed::DEFAULT_RATE_HZ, value_parser = parse_rate_hz)]
+    live_rate: f64,
+}
+
+/// A positive, finite rate in Hz.
+fn parse_rate_hz(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 1e6 => Ok(v),
+        _ => Err(format!(
+            "{s:?} is not a rate in Hz (a number above 0, at most 1e6)"
+        )),
+    }
 }
 
 #[derive(Subcommand)]
@@ -1056,6 +1080,11 @@ fn run_pair(
     if in_process && (common.wait || common.stay) {
         anyhow::bail!("--wait and --stay need the control plane, which an in-process run has not");
     }
+    if in_process && common.foxglove.is_some() {
+        anyhow::bail!(
+            "--foxglove serves a running pair live, which an in-process run (no supervisor, as fast as it computes) has not: launch without --in-process, or open its trace.mcap in Foxglove afterwards"
+        );
+    }
     let opts = LaunchOptions {
         instance: instance.clone(),
         out: common.out,
@@ -1064,6 +1093,8 @@ fn run_pair(
         start_disarmed: common.wait,
         stay: common.stay,
         record: !common.no_record,
+        foxglove: common.foxglove,
+        live_rate_hz: common.live_rate,
     };
     let result: LaunchResult = match launch(&cfg, &opts) {
         Ok(r) => r,

@@ -482,6 +482,8 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         start_disarmed: false,
         stay: false,
         record: true,
+        foxglove: None,
+        live_rate_hz: crate::feed::DEFAULT_RATE_HZ,
     };
 
     let mut note = String::new();

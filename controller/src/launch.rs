@@ -61,6 +61,8 @@ pub enum LaunchError {
     Loop(#[from] LoopError),
     #[error("the true state between the samples: {0}")]
     Truth(#[from] runtime::truth::TruthError),
+    #[error("the run's feed: {0}")]
+    Feed(#[from] crate::feed::FeedError),
     #[error("in-process plant: {0}")]
     InProcess(plant_sim::process::PlantError),
     /// The plant's model or noise cannot be built from the config (the plant process would
@@ -137,6 +139,11 @@ pub struct LaunchOptions {
     /// Record the trace from the start (`launch` unless `--no-record`); off, rows are recorded
     /// only after `record start` on the control plane (and counted while off).
     pub record: bool,
+    /// Serve the live view to Foxglove on this address (`--foxglove`); not in process.
+    pub foxglove: Option<std::net::SocketAddr>,
+    /// The live view's rate (Foxglove and the plane's `subscribe`), messages per channel per
+    /// second (`--live-rate`).
+    pub live_rate_hz: f64,
 }
 
 impl LaunchOptions {
@@ -150,6 +157,8 @@ impl LaunchOptions {
             start_disarmed: false,
             stay: false,
             record: true,
+            foxglove: None,
+            live_rate_hz: crate::feed::DEFAULT_RATE_HZ,
         }
     }
 }
@@ -571,6 +580,31 @@ fn launch_sized<const NX: usize, const NU: usize>(
     // `--wait`), not the default code of the atomics.
     live.phase
         .store(u64::from(ticker.phase().code()), Ordering::Relaxed);
+    // `trace.mcap` and the live view, fed by the collector.
+    let metadata = [
+        ("instance", opts.instance.clone()),
+        ("config", cfg.path.display().to_string()),
+        ("model", cfg.plant.preset.name().to_string()),
+        ("mode", mode.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let (sink, view) = match crate::feed::feed(
+        &out_dir,
+        cfg.plant.preset.name(),
+        NX,
+        NU,
+        opts.live_rate_hz,
+        live.clone(),
+        metadata,
+    ) {
+        Ok(f) => f,
+        Err(e) => {
+            run_dir.discard();
+            return Err(e.into());
+        }
+    };
     let settings = LoopSettings {
         instance: opts.instance.clone(),
         drive,
@@ -588,8 +622,9 @@ fn launch_sized<const NX: usize, const NU: usize>(
         live,
         swaps: c.swaps.clone(),
         stay: opts.stay,
+        sink: Some(runtime::telemetry::sink_slot(Box::new(sink))),
     };
-    let ran = run_sized(cfg, opts, ticker, settings, mode, &out_dir);
+    let ran = run_sized(cfg, opts, ticker, settings, mode, &out_dir, view);
     let (mut summary, ending, telemetry) = match ran {
         Ok(r) => r,
         Err(e) => {
@@ -600,6 +635,18 @@ fn launch_sized<const NX: usize, const NU: usize>(
     summary.gain_table = gain_table;
     summary.open_loop = open_loop;
     summary.run_dir = Some(out_dir.display().to_string());
+    if let Some(r) = &telemetry.sink_report {
+        if let Some(e) = &r.error {
+            summary
+                .errors
+                .push(format!("{}: {e}", crate::feed::MCAP_FILE));
+        }
+        summary.mcap = Some(report::summary::McapFile {
+            file: crate::feed::MCAP_FILE.to_string(),
+            messages: r.messages,
+            error: r.error.clone(),
+        });
+    }
     if let Some(e) = &summary.trace_error {
         summary
             .errors
@@ -622,6 +669,7 @@ fn run_sized<const NX: usize, const NU: usize>(
     settings: LoopSettings,
     mode: &str,
     out_dir: &Path,
+    view: crate::feed::LiveView,
 ) -> Result<(Summary, Ending, runtime::telemetry::Telemetry), LaunchError> {
     if opts.in_process {
         let mut plant = plant_sim::process::stepper(&cfg.plant).map_err(LaunchError::InProcess)?;
@@ -668,13 +716,13 @@ fn run_sized<const NX: usize, const NU: usize>(
                     })
                     .build()
                     .map_err(io("cannot start the supervision runtime"))?;
-                runtime.block_on(supervise(cfg, opts, ticker, settings, out_dir))
+                runtime.block_on(supervise(cfg, opts, ticker, settings, out_dir, view))
             })
             .map_err(io("cannot spawn the supervision thread"))?
             .join()
             .map_err(|_| LaunchError::SupervisorPanicked)?
     });
-    let (report, ending, plant_exit, truth) = supervised?;
+    let (report, ending, plant_exit, truth, foxglove) = supervised?;
 
     let mut summary = Summary::new(
         &report,
@@ -683,6 +731,7 @@ fn run_sized<const NX: usize, const NU: usize>(
         cfg.plant.preset.name(),
         mode,
     );
+    summary.foxglove = foxglove;
     if let (Some(every_ns), Some(truth)) = (cfg.plant.true_state_every_ns, truth) {
         match truth {
             Ok(stats) => {
@@ -877,12 +926,14 @@ fn previous_plant_signalled(signal: i32) -> LaunchError {
 const PLANT_STOP_GRACE: Duration = Duration::from_secs(5);
 
 /// What a supervised run gives: the loop's report, the signal that stopped it, the plant's exit
-/// status if it exited during the run, and what the true-state collector wrote.
+/// status if it exited during the run, what the true-state collector wrote, and the Foxglove
+/// live view's address.
 type Supervised<const NX: usize, const NU: usize> = (
     runtime::rt::LoopReport<NX, NU>,
     Option<i32>,
     Option<String>,
     Option<Result<runtime::truth::TruthStats, runtime::truth::TruthError>>,
+    Option<String>,
 );
 
 async fn supervise<const NX: usize, const NU: usize>(
@@ -891,6 +942,7 @@ async fn supervise<const NX: usize, const NU: usize>(
     ticker: Ticker<NX, NU>,
     settings: LoopSettings,
     out_dir: &Path,
+    view: crate::feed::LiveView,
 ) -> Result<Supervised<NX, NU>, LaunchError> {
     use tokio::signal::unix::{SignalKind, signal};
     let mut sigint = signal(SignalKind::interrupt()).map_err(io("cannot watch SIGINT"))?;
@@ -961,6 +1013,17 @@ async fn supervise<const NX: usize, const NU: usize>(
         std::sync::atomic::Ordering::Relaxed,
     );
     let (loop_link, plane_link) = runtime::swap::link();
+    // The live view for Foxglove, on this runtime (below both loops once lowered).
+    let foxglove = match opts.foxglove {
+        Some(addr) => {
+            let (server, bound) = view.serve(addr, &opts.instance).await?;
+            tracing::info!(
+                "Foxglove live view at ws://{bound} (in Foxglove: Open connection, Foxglove WebSocket)"
+            );
+            Some((server, format!("ws://{bound}")))
+        }
+        None => None,
+    };
     let stop = Arc::new(AtomicBool::new(false));
     let ctx = Arc::new(crate::plane::PlaneContext {
         stop: stop.clone(),
@@ -976,10 +1039,11 @@ async fn supervise<const NX: usize, const NU: usize>(
         k_final: ticker.k_final(),
         started: std::time::Instant::now(),
         load: Default::default(),
+        view: view.clone(),
+        foxglove: foxglove.as_ref().map(|(_, url)| url.clone()),
     });
     tracing::info!(socket = %socket.display(), "control plane listening");
     let plane = tokio::spawn(crate::plane::serve(listener, ctx, plane_link));
-    let watcher = tokio::spawn(watch_state(settings.live.clone()));
     let janitor = tokio::spawn(janitor(opts.instance.clone()));
 
     if child.is_none() {
@@ -1035,8 +1099,14 @@ async fn supervise<const NX: usize, const NU: usize>(
         .await
         .map_err(|_| LaunchError::LoopPanicked)?;
     plane.abort();
-    watcher.abort();
     janitor.abort();
+    let foxglove = match foxglove {
+        Some((server, url)) => {
+            server.stop().wait().await;
+            Some(url)
+        }
+        None => None,
+    };
     let _ = std::fs::remove_file(&socket);
     if let Some(c) = child.as_mut() {
         stop_child(c).await;
@@ -1064,26 +1134,12 @@ async fn supervise<const NX: usize, const NU: usize>(
     };
     // The run is summarised whatever ended it: a plant that exited is in the summary.
     match ended {
-        Ended::PlantExited(status) => Ok((report, None, Some(status), truth)),
+        Ended::PlantExited(status) => Ok((report, None, Some(status), truth, foxglove)),
         Ended::Signal(sig) => {
             tracing::info!(signal = sig, "stopped on signal");
-            Ok((report, Some(sig), None, truth))
+            Ok((report, Some(sig), None, truth, foxglove))
         }
-        Ended::Loop => Ok((report, None, None, truth)),
-    }
-}
-
-/// Log the daemon's state changes that no request caused (arrived at the start, end of the
-/// motion, trip), outside the tick: the loop only stores its phase.
-async fn watch_state(live: Arc<runtime::telemetry::Live>) {
-    let mut last = u64::MAX;
-    loop {
-        let code = live.phase.load(Ordering::Relaxed);
-        if code != last && live.ticks.load(Ordering::Relaxed) > 0 {
-            tracing::info!(phase = code, "daemon phase changed");
-            last = code;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        Ended::Loop => Ok((report, None, None, truth, foxglove)),
     }
 }
 

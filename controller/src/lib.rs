@@ -18,6 +18,7 @@ pub mod cli;
 pub mod config;
 pub mod dlq_problem;
 pub mod export;
+pub mod feed;
 pub mod fidelity;
 pub mod flood;
 pub mod forceloop;

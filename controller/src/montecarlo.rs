@@ -382,6 +382,7 @@ fn one<const NX: usize, const NU: usize>(
         live: Arc::new(runtime::telemetry::Live::default()),
         swaps: c.swaps.clone(),
         stay: false,
+        sink: None,
     };
     let report = run_in_process(
         ticker.clone(),

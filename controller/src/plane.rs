@@ -10,7 +10,11 @@
 //!   reply (the connection stays open).
 //! - Requests: `status`, `stats` (`{"buckets": true}` adds the raw histogram buckets),
 //!   `set-period {"period": "60ms"}`, `arm`, `disarm`, `start`, `hold`, `stop`,
-//!   `record {"action": "start"|"stop"}`.
+//!   `record {"action": "start"|"stop"}`, and `subscribe {"topics": ["/state", ...]}` (all
+//!   topics without `topics`): the reply names the feed's topics with their JSON Schemas and
+//!   its rate, and then the connection streams the live feed, one line per message (`{"topic",
+//!   "log_time_ns", "data"}`), until the client closes it ([`crate::feed`]). A subscribed
+//!   connection reads no more requests.
 //!
 //! # Limits
 //!
@@ -213,6 +217,10 @@ pub struct PlaneContext {
     pub stop: Arc<std::sync::atomic::AtomicBool>,
     /// The plane's own counters and its daemon-wide rate limit.
     pub load: PlaneLoad,
+    /// The run's live feed (`subscribe`).
+    pub view: crate::feed::LiveView,
+    /// The Foxglove live view's address, `ws://HOST:PORT` (`--foxglove`).
+    pub foxglove: Option<String>,
 }
 
 /// The plane's counters (relaxed atomics: figures, not synchronisation) and the token bucket
@@ -562,6 +570,8 @@ async fn connection(stream: UnixStream, ctx: Arc<PlaneContext>, tx: mpsc::Sender
                 load.requests_refused.fetch_add(1, Ordering::Relaxed);
                 load.requests_refused_daemon.fetch_add(1, Ordering::Relaxed);
                 Reply::Fixed(daemon_rate_reply())
+            } else if let Ok((id, Request::Subscribe { topics })) = parse_request(&buf) {
+                return subscribe(reader, write, &ctx, id, topics).await;
             } else {
                 Reply::Made(handle(&buf, &ctx, &tx).await)
             }
@@ -574,6 +584,78 @@ async fn connection(stream: UnixStream, ctx: Arc<PlaneContext>, tx: mpsc::Sender
             // so a client pipelining past a limit makes the plane write at most RATE_PER_S
             // refusals a second per connection (without it, as many as the thread can).
             tokio::time::sleep(REFUSED_PAUSE).await;
+        }
+    }
+}
+
+/// Stream the live feed on a connection (`subscribe`): the reply with the topics, then one line
+/// per message of the chosen topics until the client closes its end (or the run ends). A
+/// client that falls [`crate::feed::SUBSCRIBE_BACKLOG`] lines behind gets a `/lagged` line
+/// saying how many it missed, and the stream goes on from the newest.
+async fn subscribe(
+    mut reader: BufReader<tokio::net::unix::OwnedReadHalf>,
+    mut write: tokio::net::unix::OwnedWriteHalf,
+    ctx: &PlaneContext,
+    id: Value,
+    topics: Option<Vec<String>>,
+) {
+    use tokio::sync::broadcast::error::RecvError;
+    let mut rx = ctx.view.lines.subscribe();
+    let all: Vec<Value> = match ctx.view.layout.topics_json() {
+        Value::Array(v) => v,
+        _ => Vec::new(),
+    };
+    let chosen: Vec<Value> = all
+        .into_iter()
+        .filter(|t| {
+            topics.as_ref().is_none_or(|want| {
+                want.iter()
+                    .any(|w| t.get("topic").and_then(Value::as_str) == Some(w))
+            })
+        })
+        .collect();
+    // Each line begins `{"topic":"<name>"`: the filter is a prefix test.
+    let prefixes: Option<Vec<String>> = topics.map(|t| {
+        t.iter()
+            .map(|name| format!("{{\"topic\":\"{name}\""))
+            .collect()
+    });
+    tracing::info!(
+        topics = chosen.len(),
+        "control plane: a client subscribed to the live feed"
+    );
+    let reply = ok_reply(
+        &id,
+        json!({ "topics": chosen, "rate_hz": ctx.view.rate_hz }),
+    );
+    if write.write_all(reply.as_bytes()).await.is_err() {
+        return;
+    }
+    let mut scratch = [0u8; 256];
+    loop {
+        tokio::select! {
+            got = rx.recv() => match got {
+                Ok(line) => {
+                    let wanted = prefixes
+                        .as_ref()
+                        .is_none_or(|p| p.iter().any(|p| line.starts_with(p.as_str())));
+                    if wanted && write.write_all(line.as_bytes()).await.is_err() {
+                        return;
+                    }
+                }
+                Err(RecvError::Lagged(missed)) => {
+                    let line = format!("{{\"topic\":\"/lagged\",\"missed\":{missed}}}\n");
+                    if write.write_all(line.as_bytes()).await.is_err() {
+                        return;
+                    }
+                }
+                Err(RecvError::Closed) => return,
+            },
+            // Anything the client sends is ignored; its end closed ends the stream.
+            n = reader.read(&mut scratch) => match n {
+                Ok(0) | Err(_) => return,
+                Ok(_) => {}
+            },
         }
     }
 }
@@ -599,6 +681,10 @@ pub enum Request {
     },
     State(StateRequest),
     Stop,
+    /// `subscribe {"topics": [...]}`: the live feed's topics to stream (`None`: all).
+    Subscribe {
+        topics: Option<Vec<String>>,
+    },
 }
 
 /// Why a request line is refused: the reply's `id` (null when unknown), a stable code and a
@@ -612,7 +698,8 @@ pub struct RequestError {
 }
 
 /// The names of the requests, for messages.
-pub const REQUESTS: &str = "status, stats, set-period, arm, disarm, start, hold, stop, record";
+pub const REQUESTS: &str =
+    "status, stats, set-period, arm, disarm, start, hold, stop, record, subscribe";
 
 /// Parse and check one request line (without or with its newline): size, JSON, the fields
 /// `id`, `req`, `args`, the request's name and its arguments. Pure (no daemon state): the server
@@ -789,6 +876,49 @@ pub fn parse_request(line: &[u8]) -> Result<(Value, Request), RequestError> {
             no_args(req)?;
             Request::Stop
         }
+        "subscribe" => {
+            let a = args.as_object();
+            if let Some(k) = a.and_then(|a| a.keys().find(|k| k.as_str() != "topics")) {
+                return Err(fail(
+                    &id,
+                    "bad_args",
+                    format!(
+                        "subscribe: unknown argument {k:?}; subscribe takes only {{\"topics\": [\"/state\", ...]}}"
+                    ),
+                ));
+            }
+            let known: Vec<&str> = crate::feed::Topic::ALL.iter().map(|t| t.topic()).collect();
+            let topics = match a.and_then(|a| a.get("topics")) {
+                None => None,
+                Some(Value::Array(list)) => {
+                    let mut out = Vec::with_capacity(list.len());
+                    for t in list {
+                        match t.as_str() {
+                            Some(name) if known.contains(&name) => out.push(name.to_string()),
+                            _ => {
+                                return Err(fail(
+                                    &id,
+                                    "bad_args",
+                                    format!(
+                                        "subscribe: {t} is not a topic of the feed; known: {}",
+                                        known.join(", ")
+                                    ),
+                                ));
+                            }
+                        }
+                    }
+                    Some(out)
+                }
+                Some(other) => {
+                    return Err(fail(
+                        &id,
+                        "bad_args",
+                        format!("subscribe: \"topics\" must be a list of topic names, got {other}"),
+                    ));
+                }
+            };
+            Request::Subscribe { topics }
+        }
         other => {
             return Err(fail(
                 &id,
@@ -879,6 +1009,14 @@ pub async fn handle(line: &[u8], ctx: &PlaneContext, tx: &mpsc::Sender<ToLoop>) 
             return ok_reply(&id, json!({ "stopping": true }));
         }
         Request::State(s) => s,
+        // The connection streams it (`connection`); a reply alone would be no subscription.
+        Request::Subscribe { .. } => {
+            return error_reply(
+                &id,
+                "internal",
+                "subscribe is served by its connection, not as one reply",
+            );
+        }
     };
     match ask_loop(tx, LoopRequestKind::State(state_req)).await {
         Ok(a) => {
@@ -985,6 +1123,8 @@ pub fn status(ctx: &PlaneContext) -> Value {
         },
         "telemetry_us": pct,
         "k_final": ctx.k_final,
+        "foxglove": ctx.foxglove,
+        "live_rate_hz": ctx.view.rate_hz,
         "plane": ctx.load.json(),
     })
 }
@@ -1188,6 +1328,8 @@ mod tests {
             started: Instant::now(),
             stop: Arc::default(),
             load: PlaneLoad::default(),
+            view: crate::feed::LiveView::new(crate::feed::Layout::new("xy-table", 4, 2), 50.0),
+            foxglove: None,
         }
     }
 

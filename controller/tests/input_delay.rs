@@ -74,6 +74,7 @@ fn run(design_tau_ns: u64, plant_tau_ns: Option<u64>) -> ([f64; 2], Vec<u64>) {
         live: Default::default(),
         swaps: Vec::new(),
         stay: false,
+        sink: None,
         sample_wait: None,
     };
     let mut plant = Plant {

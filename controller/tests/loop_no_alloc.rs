@@ -5,7 +5,9 @@
 //! (`controller::plane::serve` on its Unix socket) sending requests into the loop while it runs
 //! (`status`, `stats`, `record`, `arm`, `start`, `hold`, `set-period`, `stop`), besides a
 //! scripted period swap, and the plant publishing its true state between the samples to the
-//! daemon's collector (`runtime::truth`). Each loop thread reads its own allocation count at
+//! daemon's collector (`runtime::truth`), and the daemon's feed on the collector's thread
+//! (`controller::feed`: `trace.mcap` written, the live view served to Foxglove's WebSocket and
+//! streamed to a `subscribe` client that reads it all along). Each loop thread reads its own allocation count at
 //! its loop's first and last iteration (`bus::probe`), over at least 10 000 controller ticks
 //! and 10 000 plant steps. Between the two marks there is no allocation at all: none of the loops' own and none
 //! of iceoryx2's (its sends, on the bus's service flavour `bus::svc::PairService`, take a loan's
@@ -293,6 +295,18 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
     let plant_stop = Arc::new(AtomicBool::new(false));
     let live = Arc::new(runtime::telemetry::Live::default());
     let periods_ns: Vec<u64> = PERIODS_MS.iter().map(|p| p * 1_000_000).collect();
+    // The daemon's feed: trace.mcap and the live view (at 200 Hz), fed by the collector.
+    let feed_dir = pair_tests::scratch_dir(&format!("{instance}-feed"));
+    let (feed_sink, view) = controller::feed::feed(
+        &feed_dir,
+        "xy-table",
+        4,
+        2,
+        200.0,
+        live.clone(),
+        Default::default(),
+    )
+    .unwrap();
 
     // The plane (a tokio thread, as the daemon has it), bound before the loop starts.
     let (loop_link, plane_link) = runtime::swap::link();
@@ -316,6 +330,8 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
         started: Instant::now(),
         stop: stop.clone(),
         load: Default::default(),
+        view: view.clone(),
+        foxglove: None,
     });
     let (plane_quit, quit_rx) = tokio::sync::oneshot::channel::<()>();
     let plane = std::thread::Builder::new()
@@ -327,10 +343,16 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
                 .unwrap();
             rt.block_on(async move {
                 let listener = tokio::net::UnixListener::from_std(listener_std).unwrap();
+                // The Foxglove server on the plane's runtime, as the daemon has it.
+                let (server, _) = view
+                    .serve("127.0.0.1:0".parse().unwrap(), "no-alloc")
+                    .await
+                    .unwrap();
                 tokio::select! {
                     () = serve(listener, ctx, plane_link) => {}
                     _ = quit_rx => {}
                 }
+                server.stop().wait().await;
             });
         })
         .unwrap();
@@ -354,6 +376,7 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
             period_ns: 5_000_000,
         }],
         stay: true,
+        sink: Some(runtime::telemetry::sink_slot(Box::new(feed_sink))),
     };
     let controller = {
         let (stop, ready) = (stop.clone(), ready.clone());
@@ -394,6 +417,24 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
+
+    // A client of the live feed all along: it reads every line until the daemon is gone.
+    let subscriber = {
+        let socket = socket.clone();
+        std::thread::spawn(move || {
+            use std::io::{BufRead, Write};
+            let mut s = std::os::unix::net::UnixStream::connect(&socket).unwrap();
+            s.write_all(b"{\"id\":1,\"req\":\"subscribe\"}\n").unwrap();
+            let mut lines = 0u64;
+            for line in std::io::BufReader::new(s).lines() {
+                match line {
+                    Ok(_) => lines += 1,
+                    Err(_) => break,
+                }
+            }
+            lines
+        })
+    };
 
     // The daemon's life: arm, approach, start, swap and hold while moving, done; again until
     // the loop has run its ticks.
@@ -442,6 +483,11 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
     let _ = plane_quit.send(());
     plane.join().unwrap();
     let _ = std::fs::remove_file(&socket);
+    let feed_lines = subscriber.join().unwrap();
+    let mcap_bytes = std::fs::metadata(feed_dir.join(controller::feed::MCAP_FILE))
+        .map(|m| m.len())
+        .unwrap_or(0);
+    let _ = std::fs::remove_dir_all(&feed_dir);
 
     let ticked = live.ticks.load(Ordering::Relaxed);
     let swaps = live.swaps.load(Ordering::Relaxed);
@@ -466,6 +512,15 @@ fn both_real_time_loops_allocate_nothing_from_first_tick_to_last() {
         "{swaps} swaps, {plane_swaps} by the plane"
     );
     assert_eq!(report.telemetry.records, ticked);
+    // The feed ran beside the loop: the MCAP took messages, the subscriber read lines.
+    let sink = report.telemetry.sink_report.clone().unwrap();
+    eprintln!("feed: {sink:?}, trace.mcap {mcap_bytes} bytes, {feed_lines} subscribe lines");
+    assert!(sink.error.is_none(), "{sink:?}");
+    assert!(sink.messages >= MIN_TICKS, "{sink:?}");
+    assert!(
+        mcap_bytes > 0 && feed_lines > 100,
+        "{mcap_bytes} {feed_lines}"
+    );
     // The plant published its true state all along (after the first command), and the
     // collector had every batch.
     eprintln!("true state between the samples: {truth:?}");

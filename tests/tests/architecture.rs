@@ -63,6 +63,7 @@ const RULES: &[(&str, &[&str])] = &[
             "tokio",
             "plotters",
             "clarabel",
+            "foxglove",
         ],
     ),
     (
@@ -100,6 +101,7 @@ const RULES: &[(&str, &[&str])] = &[
             "tracing",
             // Progress is drawn by the CLI from the design's meters.
             "indicatif",
+            "foxglove",
         ],
     ),
     (
@@ -117,9 +119,22 @@ const RULES: &[(&str, &[&str])] = &[
             "indicatif",
             // The loop's threads are its own: no pool under it.
             "rayon",
+            // The live view and trace.mcap are the daemon's sink (`controller::feed`).
+            "foxglove",
+            "mcap",
         ],
     ),
-    ("report", &["plant-sim", "controller", "tokio", "clap"]),
+    (
+        "report",
+        &[
+            "plant-sim",
+            "controller",
+            "tokio",
+            "clap",
+            "foxglove",
+            "mcap",
+        ],
+    ),
     // The daemon and CLI is the top: nothing in the workspace depends on it but the tests.
     ("controller", &[]),
 ];

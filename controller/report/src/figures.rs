@@ -738,6 +738,7 @@ mod tests {
             contact_force_n: None,
             tick_mono_ns: 0,
             sample_stamp_mono_ns: 0,
+            tick: 0,
         };
         let trace = TraceData {
             nx: 1,

@@ -126,6 +126,7 @@ mod tests {
             contact_force_n: None,
             tick_mono_ns: 0,
             sample_stamp_mono_ns: 0,
+            tick: 0,
         };
         r.x_ref[..2].copy_from_slice(&x_ref);
         r.true_x.as_mut().unwrap()[..2].copy_from_slice(&true_x);

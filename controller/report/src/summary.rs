@@ -207,6 +207,24 @@ pub struct Summary {
     /// The run directory the summary belongs to (as given or made by the launch).
     #[serde(default)]
     pub run_dir: Option<String>,
+    /// `trace.mcap` (the feed's recording, written as the run went): its messages and the
+    /// first error writing it; absent where the run writes none (Monte Carlo).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mcap: Option<McapFile>,
+    /// The Foxglove live view's address (`--foxglove`), `ws://HOST:PORT`; absent without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub foxglove: Option<String>,
+}
+
+/// `trace.mcap` in the summary.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct McapFile {
+    /// The file in the run directory.
+    pub file: String,
+    /// Messages written (every channel's, the events included).
+    pub messages: u64,
+    /// The first error writing it, if any.
+    pub error: Option<String>,
 }
 
 /// The true state between the samples: `truth.csv` and what it shows.
@@ -317,6 +335,8 @@ impl Summary {
             contact: ts.contact.figures(),
             inter_sample: None,
             run_dir: None,
+            mcap: None,
+            foxglove: None,
         }
     }
 
@@ -595,6 +615,8 @@ mod tests {
             contact: None,
             inter_sample: None,
             run_dir: None,
+            mcap: None,
+            foxglove: None,
         }
     }
 
@@ -632,6 +654,7 @@ mod tests {
             contact_force_n: Some(f),
             tick_mono_ns: 0,
             sample_stamp_mono_ns: 0,
+            tick: 0,
         }
     }
 

@@ -7,12 +7,13 @@
 //! # `trace.csv`
 //!
 //! One header line, then one line per recorded tick:
-//! `k,phase,plant_time_s,sample_seq,x1..xn,xref1..xrefn,u1..um,cmd_flags,true1..truen,period_s,table_id,contact_force_n,tick_mono_ns,sample_stamp_mono_ns`.
+//! `k,phase,plant_time_s,sample_seq,x1..xn,xref1..xrefn,u1..um,cmd_flags,true1..truen,period_s,table_id,contact_force_n,tick_mono_ns,sample_stamp_mono_ns,tick`.
 //! `x` is the state the law used (measured, or estimated by an LQG compensator); `true` the
 //! plant's true state and `contact_force_n` the sample's contact force, both empty where the
 //! plant has none; `table_id` is 16 hex digits; `tick_mono_ns` the tick's sampling instant
 //! and `sample_stamp_mono_ns` the stamp of the sample it used (real time; both 0 in lock-step)
-//! (integers, CLOCK_MONOTONIC ns). Values are written with Rust's shortest
+//! (integers, CLOCK_MONOTONIC ns); `tick` is the tick's index since the loop's first tick
+//! (monotone: `k` starts again at a period swap and at every `arm`, `tick` never does). Values are written with Rust's shortest
 //! round-trip formatting: parsing them gives the very `f64`s the loop had, and equal runs give
 //! equal files. Readers look columns up by name (columns are only ever added at the end).
 //!
@@ -38,7 +39,8 @@
 //! [`ROW_CONTACT_FORCE`]: which of the optional values are present), `x1..xn` f64,
 //! `xref1..xrefn` f64, `u1..um` f64, `true1..truen` f64 (0 where absent), `contact_force_n` f64
 //! (0 where absent). Version 2 adds `tick_mono_ns` u64 and `sample_stamp_mono_ns` u64 at the end
-//! (version 1 files read with them 0). A reader finds each column by name through the header, so a
+//! (version 1 files read with them 0); version 3 adds `tick` u64 (the monotone tick index; read 0
+//! from older files). A reader finds each column by name through the header, so a
 //! later version that only adds columns (at the end of a record) needs only its version accepted;
 //! this build refuses versions above [`BIN_VERSION`] (with a message naming both). A record cut short at the end of
 //! the file (a run killed while writing) is not a row ([`TraceData::trailing_bytes`]).
@@ -60,7 +62,7 @@ pub const BIN_FILE: &str = "trace.bin";
 /// First bytes of `trace.bin`.
 pub const BIN_MAGIC: [u8; 8] = *b"RCTLTRCE";
 /// Version of the binary layout (module text).
-pub const BIN_VERSION: u32 = 2;
+pub const BIN_VERSION: u32 = 3;
 /// `row_flags` bit: the `true*` columns hold the plant's true state.
 pub const ROW_TRUE_STATE: u32 = 1 << 0;
 /// `row_flags` bit: `contact_force_n` holds the sample's contact force.
@@ -146,7 +148,7 @@ pub fn csv_header(nx: usize, nu: usize) -> String {
     for i in 1..=nx {
         let _ = write!(s, ",true{i}");
     }
-    s.push_str(",period_s,table_id,contact_force_n,tick_mono_ns,sample_stamp_mono_ns\n");
+    s.push_str(",period_s,table_id,contact_force_n,tick_mono_ns,sample_stamp_mono_ns,tick\n");
     s
 }
 
@@ -176,7 +178,11 @@ pub fn csv_row(out: &mut String, r: &TraceRow, nx: usize, nu: usize) {
     if let Some(f) = r.contact_force_n {
         let _ = write!(out, "{f}");
     }
-    let _ = write!(out, ",{},{}", r.tick_mono_ns, r.sample_stamp_mono_ns);
+    let _ = write!(
+        out,
+        ",{},{},{}",
+        r.tick_mono_ns, r.sample_stamp_mono_ns, r.tick
+    );
     out.push('\n');
 }
 
@@ -236,6 +242,7 @@ fn bin_columns(nx: usize, nu: usize) -> Vec<(String, Kind)> {
     c.push(("contact_force_n".into(), Kind::F64));
     c.push(("tick_mono_ns".into(), Kind::U64));
     c.push(("sample_stamp_mono_ns".into(), Kind::U64));
+    c.push(("tick".into(), Kind::U64));
     c
 }
 
@@ -266,7 +273,7 @@ pub fn bin_record(out: &mut Vec<u8>, r: &TraceRow, nx: usize, nu: usize) {
     {
         out.extend_from_slice(&v.to_le_bytes());
     }
-    for v in [r.tick_mono_ns, r.sample_stamp_mono_ns] {
+    for v in [r.tick_mono_ns, r.sample_stamp_mono_ns, r.tick] {
         out.extend_from_slice(&v.to_le_bytes());
     }
 }
@@ -517,6 +524,8 @@ pub fn parse_bin(b: &[u8]) -> Result<TraceData, String> {
     // Version 2's columns (absent from version 1: 0).
     let o_tick = find("tick_mono_ns", Kind::U64).ok();
     let o_stamp = find("sample_stamp_mono_ns", Kind::U64).ok();
+    // Version 3's (absent before: 0).
+    let o_index = find("tick", Kind::U64).ok();
     let body = &b[header_len..];
     let n = body.len() / record_len;
     let mut rows = Vec::with_capacity(n);
@@ -555,6 +564,7 @@ pub fn parse_bin(b: &[u8]) -> Result<TraceData, String> {
             contact_force_n: (row_flags & ROW_CONTACT_FORCE != 0).then_some(f64_at(o_f)),
             tick_mono_ns: o_tick.map_or(0, u64_at),
             sample_stamp_mono_ns: o_stamp.map_or(0, u64_at),
+            tick: o_index.map_or(0, u64_at),
         });
     }
     Ok(TraceData {
@@ -624,6 +634,7 @@ pub fn parse_csv(text: &str) -> Result<TraceData, String> {
     let (c_flags, c_p, c_id) = (need("cmd_flags")?, need("period_s")?, need("table_id")?);
     let c_f = col("contact_force_n");
     let (c_tick, c_stamp) = (col("tick_mono_ns"), col("sample_stamp_mono_ns"));
+    let c_index = col("tick");
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let line_no = i + 2;
@@ -695,6 +706,7 @@ pub fn parse_csv(text: &str) -> Result<TraceData, String> {
             contact_force_n,
             tick_mono_ns: c_tick.map_or(Ok(0), int)?,
             sample_stamp_mono_ns: c_stamp.map_or(Ok(0), int)?,
+            tick: c_index.map_or(Ok(0), int)?,
         });
     }
     Ok(TraceData {
@@ -741,6 +753,7 @@ mod tests {
             contact_force_n: k.is_multiple_of(2).then_some(k as f64 * 0.125),
             tick_mono_ns: 1_000_000_007 + k * 70_000_000,
             sample_stamp_mono_ns: 1_000_000_007 + k * 70_000_000 - k % 2,
+            tick: 2 * k + 1,
         }
     }
 
@@ -766,17 +779,17 @@ mod tests {
         assert_eq!(csv.rows, rows);
         assert_eq!(bin.run_rows().count(), 48);
         // The record length is what the module text says: 5*8 + 3*4 + 8*(3n + m + 1) for
-        // version 1, and two u64 more for version 2.
+        // version 1, two u64 more for version 2, one more for version 3.
         let bytes = std::fs::read(dir.join(BIN_FILE)).unwrap();
         let header = bin_header(4, 2);
-        assert_eq!(bytes.len() - header.len(), 50 * (52 + 8 * 15 + 16));
+        assert_eq!(bytes.len() - header.len(), 50 * (52 + 8 * 15 + 24));
         assert!(bin_has_rows(&dir.join(BIN_FILE)));
         std::fs::write(dir.join("empty.bin"), bin_header(4, 2)).unwrap();
         assert!(!bin_has_rows(&dir.join("empty.bin")));
         assert!(!bin_has_rows(&dir.join("missing.bin")));
         // A record cut short is not a row.
         let cut = parse_bin(&bytes[..bytes.len() - 5]).unwrap();
-        assert_eq!((cut.rows.len(), cut.trailing_bytes), (49, 188 - 5));
+        assert_eq!((cut.rows.len(), cut.trailing_bytes), (49, 196 - 5));
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -787,7 +800,7 @@ mod tests {
             "k,phase,plant_time_s,sample_seq,x1,x2,x3,x4,xref1,xref2,xref3,xref4,u1,u2,cmd_flags,true1"
         ));
         assert!(h.contains(",period_s,table_id,contact_force_n,"));
-        assert!(h.ends_with(",contact_force_n,tick_mono_ns,sample_stamp_mono_ns\n"));
+        assert!(h.ends_with(",contact_force_n,tick_mono_ns,sample_stamp_mono_ns,tick\n"));
         let mut line = String::new();
         csv_row(&mut line, &row(3, false), 4, 2);
         assert_eq!(line.split(',').count(), h.split(',').count());

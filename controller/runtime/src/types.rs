@@ -228,6 +228,10 @@ pub struct TraceRow {
     /// sampling instant, equal to `tick_mono_ns` for a fresh sample); 0 in lock-step (its
     /// stamps are wall-clock instants: a lock-step trace stays the same to the bit).
     pub sample_stamp_mono_ns: u64,
+    /// The tick's index since the loop's first tick, 0, 1, 2, ...: monotone across phases,
+    /// period swaps and restarts of `k` (a deadline skipped in real time is not a tick). Set by
+    /// the loop driver; 0 in a trace written before it existed (`trace.bin` version 2).
+    pub tick: u64,
 }
 
 /// One tick, as the non-real-time side sees it. Every latency is in ns; `None` where the drive
@@ -279,6 +283,7 @@ impl TickRecord {
             contact_force_n: None,
             tick_mono_ns: 0,
             sample_stamp_mono_ns: 0,
+            tick: 0,
         },
         wake_latency_ns: None,
         period_error_ns: None,

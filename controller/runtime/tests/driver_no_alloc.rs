@@ -106,6 +106,7 @@ fn the_driver_allocates_nothing_per_tick() {
             period_ns: 4_000_000,
         }],
         stay: false,
+        sink: None,
     };
     let mut plant = Plant::default();
     let report = run_in_process(ticker, &mut plant, &settings, &AtomicBool::new(false)).unwrap();

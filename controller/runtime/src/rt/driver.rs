@@ -143,6 +143,7 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
     let mut interrupted = false;
     // A test's marks around the ticks (`bus::probe`; nothing without one).
     bus::probe::first();
+    let mut tick: u64 = 0;
     loop {
         // A swap planned for this tick applies before the wait: its skip and sample wait are the
         // new schedule's.
@@ -159,6 +160,8 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
         r.compute_ns = Some((monotonic_ns() - woke_ns).max(1));
         r.interval_ns = interval;
         r.motion_time_ns = ticker.schedule().time_ns(r.row.k);
+        r.row.tick = tick;
+        tick += 1;
         exchange.complete(&mut r);
         records.push(r);
         if control.finished(&ticker) {

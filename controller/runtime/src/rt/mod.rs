@@ -26,8 +26,8 @@ pub use in_process::InProcessPlant;
 use crate::figures::ContactSpec;
 use crate::swap::{LoopLink, ScriptedSwap, Swapper};
 use crate::telemetry::{
-    Collector, FullPolicy, Live, RecordProducer, Telemetry, spawn_collector_with,
-    spawn_streaming_collector_with,
+    Collector, FullPolicy, Live, RecordProducer, SinkSlot, Telemetry, spawn_collector_with,
+    spawn_streaming_collector_with_sink,
 };
 use crate::tick::Ticker;
 use crate::trace::TraceOut;
@@ -71,6 +71,9 @@ pub struct LoopSettings {
     /// After the motion, keep holding its final point until `stop` (a daemon) instead of
     /// ending the run (launch).
     pub stay: bool,
+    /// A consumer of every record and event besides the trace (the daemon's live view and
+    /// `trace.mcap`), taken by the collector when it starts; `None`: none.
+    pub sink: Option<SinkSlot>,
 }
 
 /// What the loop measured, besides the ticker's own counters.
@@ -204,10 +207,18 @@ fn collector_for(
     policy: FullPolicy,
 ) -> Result<(RecordProducer, Collector), SetupError> {
     let live = settings.live.clone();
+    let sink = settings
+        .sink
+        .as_ref()
+        .and_then(|slot| slot.lock().ok().and_then(|mut s| s.take()));
     match settings.trace_out.clone() {
-        Some(out) => spawn_streaming_collector_with(Some(out), settings.contact, policy, live),
+        Some(out) => {
+            spawn_streaming_collector_with_sink(Some(out), settings.contact, policy, live, sink)
+        }
         None => spawn_collector_with(
-            Telemetry::new(settings.trace_capacity).with_contact(settings.contact),
+            Telemetry::new(settings.trace_capacity)
+                .with_contact(settings.contact)
+                .with_sink(sink),
             settings.trace_capacity,
             policy,
             live,

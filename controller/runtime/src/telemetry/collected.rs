@@ -4,6 +4,7 @@
 //! `histograms.json` ([`HistogramsFile`]).
 
 use crate::figures::{ContactSpec, ContactTracker, LatencyUs};
+use crate::telemetry::sink::{EventDetector, RecordSink, SinkReport};
 use crate::trace::{TraceOut, TraceWriteError, TraceWriter};
 use crate::types::{Phase, TickRecord, TraceRow};
 use hdrhistogram::Histogram;
@@ -51,9 +52,14 @@ pub struct Telemetry {
     pub trace_error: Option<String>,
     /// Rows that were to be written but were not, after `trace_error`.
     pub rows_unwritten: u64,
+    /// What the sink did (with [`Self::with_sink`]; filled in when the trace is finished).
+    pub sink_report: Option<SinkReport>,
     /// Where rows are streamed, and the writer once open.
     out: Option<TraceOut>,
     writer: Option<TraceWriter>,
+    /// The daemon's consumer of every record and event, and the events read off the records.
+    sink: Option<Box<dyn RecordSink>>,
+    events: EventDetector,
 }
 
 /// Aggregates of the run the collector keeps over every record it receives (the summary's
@@ -144,6 +150,13 @@ impl Telemetry {
         self
     }
 
+    /// Every record, and the events the records show, handed to `sink` too (on the collector's
+    /// thread; [`crate::telemetry::sink`]).
+    pub fn with_sink(mut self, sink: Option<Box<dyn RecordSink>>) -> Self {
+        self.sink = sink;
+        self
+    }
+
     /// Open the trace files now (so that an error shows before the first tick).
     pub fn open_trace(&mut self) -> Result<(), TraceWriteError> {
         if let (Some(out), None) = (&self.out, &self.writer) {
@@ -152,8 +165,11 @@ impl Telemetry {
         Ok(())
     }
 
-    /// Flush the trace files (at the end of the run).
+    /// Flush the trace files, and finish the sink (at the end of the run).
     pub fn finish_trace(&mut self) {
+        if let Some(mut sink) = self.sink.take() {
+            self.sink_report = Some(sink.finish());
+        }
         if let Some(w) = self.writer.take() {
             match w.finish() {
                 Ok(n) => self.rows_written = n,
@@ -225,8 +241,11 @@ impl Telemetry {
             rows_written: 0,
             trace_error: None,
             rows_unwritten: 0,
+            sink_report: None,
             out: None,
             writer: None,
+            sink: None,
+            events: EventDetector::default(),
         }
     }
 
@@ -274,6 +293,12 @@ impl Telemetry {
             self.record_row(&r.row, trace_capacity);
         } else {
             self.rows_not_recorded += 1;
+        }
+        if let Some(sink) = self.sink.as_mut() {
+            for e in self.events.next(r) {
+                sink.event(&e);
+            }
+            sink.record(r, keep_row);
         }
     }
 }

@@ -21,11 +21,14 @@
 //! - `live`: the [`Live`] counters and their [`LiveSnapshot`];
 //! - `ring`: the ring, the loop's [`RecordProducer`] and the [`Collector`] thread;
 //! - `collected`: what the collector assembles, [`Telemetry`] and [`TraceStats`], and
-//!   `histograms.json` ([`HistogramsFile`]).
+//!   `histograms.json` ([`HistogramsFile`]);
+//! - `sink`: the daemon's [`RecordSink`] the collector hands every record to (the live view,
+//!   `trace.mcap`), and the run's events it reads off the records ([`EventDetector`]).
 
 mod collected;
 mod live;
 mod ring;
+pub mod sink;
 
 pub use collected::{
     FIGURES, HISTOGRAMS_SCHEMA, HistogramsFile, StatsSnapshot, Telemetry, TraceStats, new_histogram,
@@ -33,8 +36,9 @@ pub use collected::{
 pub use live::{Live, LiveSnapshot, SNAPSHOT_INTERVAL};
 pub use ring::{
     Collector, FullPolicy, RING_CAPACITY, RecordProducer, spawn_collector, spawn_collector_with,
-    spawn_streaming_collector, spawn_streaming_collector_with,
+    spawn_streaming_collector, spawn_streaming_collector_with, spawn_streaming_collector_with_sink,
 };
+pub use sink::{EventDetector, EventKind, RecordSink, RunEvent, SinkReport, SinkSlot, sink_slot};
 
 #[cfg(test)]
 mod tests;

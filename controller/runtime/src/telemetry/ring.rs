@@ -6,6 +6,7 @@
 use crate::figures::ContactSpec;
 use crate::telemetry::collected::Telemetry;
 use crate::telemetry::live::{Live, SNAPSHOT_INTERVAL};
+use crate::telemetry::sink::RecordSink;
 use crate::trace::TraceOut;
 use crate::types::TickRecord;
 use std::sync::Arc;
@@ -137,11 +138,23 @@ pub fn spawn_streaming_collector_with(
     policy: FullPolicy,
     live: Arc<Live>,
 ) -> std::io::Result<(RecordProducer, Collector)> {
+    spawn_streaming_collector_with_sink(out, contact, policy, live, None)
+}
+
+/// [`spawn_streaming_collector_with`], every record and event handed to `sink` too.
+pub fn spawn_streaming_collector_with_sink(
+    out: Option<TraceOut>,
+    contact: ContactSpec,
+    policy: FullPolicy,
+    live: Arc<Live>,
+    sink: Option<Box<dyn RecordSink>>,
+) -> std::io::Result<(RecordProducer, Collector)> {
     let mut t = match out {
         Some(out) => Telemetry::streaming(out),
         None => Telemetry::new(0),
     }
-    .with_contact(contact);
+    .with_contact(contact)
+    .with_sink(sink);
     if live.recording.load(Ordering::Relaxed) {
         t.open_trace().map_err(std::io::Error::other)?;
     }

@@ -26,6 +26,7 @@ fn record(k: u64) -> TickRecord {
             contact_force_n: None,
             tick_mono_ns: 0,
             sample_stamp_mono_ns: 0,
+            tick: 0,
         },
         wake_latency_ns: Some(1000 + k),
         period_error_ns: None,

@@ -35,6 +35,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
                 .then_some(s.contact_force_n),
             tick_mono_ns: 0,
             sample_stamp_mono_ns: 0,
+            tick: 0,
         };
     }
 
@@ -64,6 +65,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
             contact_force_n: None,
             tick_mono_ns: 0,
             sample_stamp_mono_ns: 0,
+            tick: 0,
         };
     }
 }
