@@ -301,6 +301,11 @@ enum Command {
         /// Output directory (soak.json, plant.json, the run directory).
         #[arg(long, value_name = "DIR", allow_hyphen_values = true)]
         out: PathBuf,
+        /// Serve the live view to Foxglove and watch it all along (one Foxglove WebSocket
+        /// client on every channel, one `subscribe` client): the load the feed adds
+        /// (`scripts/feed-load.sh`).
+        #[arg(long)]
+        live_view: bool,
         /// Write into --out even when it is a non-empty directory (its files of the same names
         /// are replaced).
         #[arg(long)]
@@ -700,6 +705,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             swap_every,
             poll_every,
             out,
+            live_view,
             force,
             instance,
             plant_bin,
@@ -716,6 +722,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 poll_every: poll_every.into(),
                 out: out.clone(),
                 plant_bin: plant_bin.unwrap_or_else(default_plant_bin),
+                live_view,
             };
             let report = crate::soak::run(&cfg, &opts).context("soak failed")?;
             if json {
@@ -742,6 +749,16 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         w.p99,
                         w.p999,
                         w.max
+                    );
+                }
+                if let Some(v) = &report.live_view {
+                    bus::outln!(
+                        "  live view {}: {} Foxglove messages on {} channels, {} subscribe lines ({} missed)",
+                        v.foxglove_url.as_deref().unwrap_or("(not up)"),
+                        v.foxglove_messages,
+                        v.foxglove_channels,
+                        v.subscribe_lines,
+                        v.subscribe_missed
                     );
                 }
                 for f in &report.failures {

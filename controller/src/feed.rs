@@ -274,7 +274,7 @@ impl Layout {
                 p.add("line", int("0"));
                 p.add(
                     "kind",
-                    text("arm, at_start, start, hold, done, disarm, approach, approach_timed_out, tripped, swap, trip, plant_restart"),
+                    text("arm, at_start, start, hold, done, disarm, approach_timed_out, tripped, swap, trip, plant_restart"),
                 );
                 p.add("tick", int("the tick's index"));
                 p.add("k", int("the schedule index"));

@@ -110,6 +110,8 @@ pub struct FidelityReport {
     pub fidelity: Fidelity,
     /// `DIR/plot/compare.html` with `--plot`.
     pub plot: Option<String>,
+    /// The directory of this report (`--out`, or the one made): `fidelity.json`, both runs.
+    pub run_dir: String,
 }
 
 impl FidelityReport {
@@ -351,6 +353,7 @@ pub fn run(opts: &FidelityOptions) -> Result<FidelityReport, FidelityRunError> {
         lockstep: run_ref(&ls_dir, &ls.summary),
         fidelity,
         plot,
+        run_dir: out.display().to_string(),
     };
     let path = out.join("fidelity.json");
     let json = serde_json::to_string_pretty(&report).map_err(|e| FidelityRunError::Write {

@@ -134,6 +134,8 @@ pub struct SpinRun {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
+    /// The directory of the test (`--out`): `report.json`, the runs, the histograms.
+    pub run_dir: String,
     pub period_s: f64,
     pub duration_s: f64,
     pub priority: u8,
@@ -595,6 +597,7 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         "spin 0: no second run".into()
     };
     let report = Report {
+        run_dir: opts.out.display().to_string(),
         period_s: opts.period.as_secs_f64(),
         duration_s: opts.duration.as_secs_f64(),
         priority: opts.priority,

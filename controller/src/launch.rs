@@ -328,6 +328,7 @@ impl RunDir {
             runtime::trace::BIN_FILE,
             runtime::truth::TRUTH_FILE,
             report::intersample::REFERENCE_FILE,
+            crate::feed::MCAP_FILE,
         ] {
             let _ = std::fs::remove_file(self.path.join(f));
         }

@@ -93,6 +93,8 @@ pub struct MonteCarloReport {
     pub mode: String,
     /// The run directory written (`montecarlo.json`, `envelope.png`).
     pub out: Option<String>,
+    /// The same (the name every `--json` summary gives its directory); `null` without `--out`.
+    pub run_dir: Option<String>,
     pub statistics: Statistics,
 }
 
@@ -182,6 +184,7 @@ pub fn run(
         tripped_runs: tripped,
         mode,
         out: None,
+        run_dir: None,
         statistics,
     };
     if let Some(dir) = &opts.out {
@@ -197,6 +200,7 @@ fn write(dir: &Path, report: &mut MonteCarloReport) -> Result<(), MonteCarloErro
     };
     std::fs::create_dir_all(dir).map_err(|e| err(dir, &e))?;
     report.out = Some(dir.display().to_string());
+    report.run_dir = report.out.clone();
     let png = dir.join("envelope.png");
     report
         .statistics

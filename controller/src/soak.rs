@@ -56,6 +56,26 @@ pub struct SoakOptions {
     pub poll_every: Duration,
     pub out: PathBuf,
     pub plant_bin: PathBuf,
+    /// Serve the live view (Foxglove on a free loopback port) and watch it all along with one
+    /// Foxglove WebSocket client subscribed to every channel and one `subscribe` client of the
+    /// plane (`--live-view`): the load the feed adds, for `scripts/feed-load.sh`.
+    pub live_view: bool,
+}
+
+/// What the live view's two clients received (`soak --live-view`).
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct LiveViewCounts {
+    /// The daemon's Foxglove server, `ws://HOST:PORT`.
+    pub foxglove_url: Option<String>,
+    /// Channels it advertised, and the data messages the client received on them.
+    pub foxglove_channels: u64,
+    pub foxglove_messages: u64,
+    /// Lines the plane's `subscribe` client read, and the messages it was reported to have
+    /// missed (`/lagged`).
+    pub subscribe_lines: u64,
+    pub subscribe_missed: u64,
+    /// Why a client stopped early, if one did.
+    pub errors: Vec<String>,
 }
 
 /// Requests of one kind: sent, answered `ok`, refused (with the refusal codes), failed (no
@@ -101,7 +121,13 @@ pub struct SoakReport {
     pub summary: report::summary::Summary,
     /// The plant's own counters (`plant-sim run --out`), if it wrote them.
     pub plant: Option<Value>,
+    /// The daemon's run directory (`OUT/run`).
     pub out_dir: String,
+    /// The soak's directory (`--out`): `soak.json`, `plant.json`, the run directory.
+    pub run_dir: String,
+    /// `--live-view`: what its clients received.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub live_view: Option<LiveViewCounts>,
 }
 
 const REPLY_TIMEOUT: Duration = Duration::from_secs(5);
@@ -204,6 +230,9 @@ pub fn run(cfg: &PairConfig, opts: &SoakOptions) -> Result<SoakReport, SoakError
             stay: true,
             // Hours at 1 kHz: no trace (the counters, histograms and aggregates are kept).
             record: false,
+            foxglove: opts
+                .live_view
+                .then(|| std::net::SocketAddr::from(([127, 0, 0, 1], 0))),
             ..LaunchOptions::scenario(opts.instance.clone())
         };
         std::thread::Builder::new()
@@ -217,6 +246,9 @@ pub fn run(cfg: &PairConfig, opts: &SoakOptions) -> Result<SoakReport, SoakError
         counters: SoakCounters::default(),
         next_id: 0,
     };
+    let viewers = opts
+        .live_view
+        .then(|| watch_live_view(client.socket.clone()));
     let traffic = drive(&mut client, opts, &daemon);
     // Stop the daemon (whatever happened), then the plant.
     if !daemon.is_finished() {
@@ -224,6 +256,8 @@ pub fn run(cfg: &PairConfig, opts: &SoakOptions) -> Result<SoakReport, SoakError
     }
     let result = daemon.join().map_err(|_| SoakError::Panicked);
     stop_plant(&mut plant);
+    // The daemon is gone: both clients' connections have closed.
+    let live_view = viewers.map(|v| v.join().unwrap_or_default());
     let LaunchResult {
         summary, out_dir, ..
     } = result??;
@@ -286,6 +320,16 @@ pub fn run(cfg: &PairConfig, opts: &SoakOptions) -> Result<SoakReport, SoakError
             "{failed_requests} control-plane request(s) got no reply"
         ));
     }
+    if let Some(v) = &live_view
+        && (v.foxglove_messages == 0 || v.subscribe_lines == 0)
+    {
+        failures.push(format!(
+            "the live view's clients received {} Foxglove messages and {} subscribe lines ({})",
+            v.foxglove_messages,
+            v.subscribe_lines,
+            v.errors.join("; ")
+        ));
+    }
     let report = SoakReport {
         schema: "robotctl.soak.v1",
         instance: opts.instance.clone(),
@@ -298,6 +342,8 @@ pub fn run(cfg: &PairConfig, opts: &SoakOptions) -> Result<SoakReport, SoakError
         summary,
         plant: plant_stats,
         out_dir: out_dir.display().to_string(),
+        run_dir: opts.out.display().to_string(),
+        live_view,
     };
     write_json(&opts.out.join("soak.json"), &report)?;
     Ok(report)
@@ -309,6 +355,119 @@ fn write_json(path: &Path, v: &impl Serialize) -> Result<(), SoakError> {
         error: std::io::Error::other(e),
     })?;
     std::fs::write(path, text + "\n").map_err(io(format!("cannot write {}", path.display())))
+}
+
+/// The live view's two clients, on threads of their own until the daemon closes their
+/// connections: a Foxglove WebSocket client (the SDK's protocol `foxglove.sdk.v1`) subscribed
+/// to every channel it advertises, and a `subscribe` client of the plane.
+fn watch_live_view(socket: PathBuf) -> std::thread::JoinHandle<LiveViewCounts> {
+    std::thread::spawn(move || {
+        let _ = bus::rtsetup::lower_this_thread("live view clients");
+        let mut counts = LiveViewCounts::default();
+        // The daemon's plane, then its Foxglove address.
+        let waited = Instant::now();
+        let url = loop {
+            let line = json!({"id": 1, "req": "status"}).to_string();
+            let url = crate::plane::request(&socket, &line, REPLY_TIMEOUT)
+                .ok()
+                .and_then(|r| serde_json::from_str::<Value>(&r).ok())
+                .and_then(|v| v.pointer("/result/foxglove")?.as_str().map(str::to_string));
+            if let Some(u) = url {
+                break u;
+            }
+            if waited.elapsed() > Duration::from_secs(60) {
+                counts
+                    .errors
+                    .push("the daemon's Foxglove server never came up".into());
+                return counts;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        counts.foxglove_url = Some(url.clone());
+        let sub = std::thread::spawn(move || subscribe_client(&socket));
+        match foxglove_client(&url) {
+            Ok((channels, messages)) => {
+                counts.foxglove_channels = channels;
+                counts.foxglove_messages = messages;
+            }
+            Err(e) => counts.errors.push(format!("Foxglove client: {e}")),
+        }
+        match sub.join() {
+            Ok(Ok((lines, missed))) => {
+                counts.subscribe_lines = lines;
+                counts.subscribe_missed = missed;
+            }
+            Ok(Err(e)) => counts.errors.push(format!("subscribe client: {e}")),
+            Err(_) => counts.errors.push("subscribe client panicked".into()),
+        }
+        counts
+    })
+}
+
+/// Subscribe to every channel the server advertises and count the data messages until the
+/// server closes the connection: (channels, messages).
+fn foxglove_client(url: &str) -> Result<(u64, u64), String> {
+    use tungstenite::client::IntoClientRequest;
+    let mut req = url.into_client_request().map_err(|e| e.to_string())?;
+    req.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        tungstenite::http::HeaderValue::from_static("foxglove.sdk.v1"),
+    );
+    let (mut ws, _) = tungstenite::connect(req).map_err(|e| e.to_string())?;
+    let (mut channels, mut messages) = (0u64, 0u64);
+    loop {
+        match ws.read() {
+            Ok(tungstenite::Message::Text(t)) => {
+                let v: Value = serde_json::from_str(t.as_str()).map_err(|e| e.to_string())?;
+                if v["op"] == "advertise" {
+                    let subs: Vec<Value> = v["channels"]
+                        .as_array()
+                        .into_iter()
+                        .flatten()
+                        .filter_map(|c| c["id"].as_u64())
+                        .map(|id| json!({"id": id, "channelId": id}))
+                        .collect();
+                    channels += subs.len() as u64;
+                    ws.send(tungstenite::Message::text(
+                        json!({"op": "subscribe", "subscriptions": subs}).to_string(),
+                    ))
+                    .map_err(|e| e.to_string())?;
+                }
+            }
+            Ok(tungstenite::Message::Binary(_)) => messages += 1,
+            Ok(tungstenite::Message::Close(_)) => return Ok((channels, messages)),
+            Ok(_) => {}
+            // The daemon stopped its server: the end of the soak.
+            Err(
+                tungstenite::Error::ConnectionClosed
+                | tungstenite::Error::AlreadyClosed
+                | tungstenite::Error::Protocol(_)
+                | tungstenite::Error::Io(_),
+            ) => return Ok((channels, messages)),
+            Err(e) => return Err(e.to_string()),
+        }
+    }
+}
+
+/// Subscribe to the plane's live feed and read it until the daemon closes the connection:
+/// (lines, messages reported missed).
+fn subscribe_client(socket: &Path) -> Result<(u64, u64), String> {
+    use std::io::{BufRead, Write};
+    let mut s = std::os::unix::net::UnixStream::connect(socket).map_err(|e| e.to_string())?;
+    s.write_all(b"{\"id\":1,\"req\":\"subscribe\"}\n")
+        .map_err(|e| e.to_string())?;
+    let (mut lines, mut missed) = (0u64, 0u64);
+    for line in std::io::BufReader::new(s).lines() {
+        let Ok(line) = line else { break };
+        lines += 1;
+        if line.starts_with("{\"topic\":\"/lagged\"") {
+            missed += serde_json::from_str::<Value>(&line)
+                .ok()
+                .and_then(|v| v["missed"].as_u64())
+                .unwrap_or(0);
+        }
+    }
+    Ok((lines, missed))
 }
 
 /// The traffic: until the duration is over or the daemon ends (a trip ends the soak).

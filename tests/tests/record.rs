@@ -79,7 +79,7 @@ impl BinTrace {
         let b = std::fs::read(path).unwrap();
         assert_eq!(&b[..8], b"RCTLTRCE");
         let u32_at = |o: usize| u32::from_le_bytes(b[o..o + 4].try_into().unwrap()) as usize;
-        assert_eq!(u32_at(8), 2, "version");
+        assert_eq!(u32_at(8), 3, "version");
         let (header_len, record_len, nx, nu, ncols) =
             (u32_at(12), u32_at(16), u32_at(20), u32_at(24), u32_at(28));
         let mut columns = Vec::new();

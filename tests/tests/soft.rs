@@ -41,14 +41,14 @@ fn run(shipped: &str, name: &str) -> Figures {
     assert_eq!(s["mode"], "lockstep");
     let c = &s["contact"];
     assert!(c.is_object(), "{shipped}: no contact figures: {s}");
-    // The trace carries the contact force (before the sampling instants' columns).
+    // The trace carries the contact force (before the sampling instants and the tick index).
     let trace = std::fs::read_to_string(cfg.with_file_name("run").join("trace.csv")).unwrap();
     assert!(
         trace
             .lines()
             .next()
             .unwrap()
-            .ends_with(",contact_force_n,tick_mono_ns,sample_stamp_mono_ns")
+            .ends_with(",contact_force_n,tick_mono_ns,sample_stamp_mono_ns,tick")
     );
     Figures {
         peak_n: f64_at(c, "peak_force_n"),

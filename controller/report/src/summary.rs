@@ -718,13 +718,12 @@ mod tests {
         rows.push(r);
         let csv = trace_csv(&rows, 4, 1);
         let lines: Vec<&str> = csv.lines().collect();
-        // The contact force, then the sampling instants (0: not real time).
-        assert!(
-            lines[0]
-                .ends_with(",period_s,table_id,contact_force_n,tick_mono_ns,sample_stamp_mono_ns")
-        );
-        assert!(lines[1].ends_with(",1.25,0,0"), "{}", lines[1]);
-        assert!(lines[2].ends_with(",,0,0"), "{}", lines[2]);
+        // The contact force, then the sampling instants (0: not real time), then the tick index.
+        assert!(lines[0].ends_with(
+            ",period_s,table_id,contact_force_n,tick_mono_ns,sample_stamp_mono_ns,tick"
+        ));
+        assert!(lines[1].ends_with(",1.25,0,0,0"), "{}", lines[1]);
+        assert!(lines[2].ends_with(",,0,0,0"), "{}", lines[2]);
         assert_eq!(lines[0].split(',').count(), lines[1].split(',').count());
     }
 }

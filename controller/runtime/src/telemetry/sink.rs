@@ -70,19 +70,19 @@ pub struct RunEvent {
 }
 
 impl EventKind {
-    /// The event's name: `arm`, `at_start`, `start`, `hold`, `done`, `disarm`, `approach`,
-    /// `approach_timed_out`, `tripped`, `phase` (another phase change), `swap`, `trip`,
+    /// The event's name: `arm` (an approach begins), `at_start`, `start`, `hold`, `done`,
+    /// `disarm`, `approach_timed_out`, `tripped`, `phase` (another phase change), `swap`, `trip`,
     /// `plant_restart`.
     pub fn name(&self) -> &'static str {
         match self {
             EventKind::Phase { from, to } => match (from, to) {
-                (Phase::Disarmed, Phase::Approach) => "arm",
+                // `arm` from any phase begins an approach.
+                (_, Phase::Approach) => "arm",
                 (_, Phase::Armed) => "at_start",
                 (_, Phase::Run) => "start",
                 (_, Phase::Hold) => "hold",
                 (_, Phase::Done) => "done",
                 (_, Phase::Disarmed) => "disarm",
-                (_, Phase::Approach) => "approach",
                 (_, Phase::ApproachTimedOut) => "approach_timed_out",
                 (_, Phase::Tripped) => "tripped",
             },
