@@ -43,8 +43,9 @@ for name, get in [
     ("wake-up max (us)", lambda s: fig(s, "max")),
 ]:
     a, b = get(r["plain"]), get(r["live"])
-    ratio = f"{b / a:8.2f}" if isinstance(a, (int, float)) and a else "       -"
-    print(f"{name:24}{a:>12}{b:>16}{ratio}")
+    ok = isinstance(a, (int, float)) and isinstance(b, (int, float))
+    ratio = f"{b / a:8.2f}" if ok and a else "       -"
+    print(f"{name:24}{str(a):>12}{str(b):>16}{ratio}")
 v = r["live"].get("live_view") or {}
 print(f"live view: {v.get('foxglove_messages')} Foxglove messages on {v.get('foxglove_channels')} channels, "
       f"{v.get('subscribe_lines')} subscribe lines ({v.get('subscribe_missed')} missed)")

@@ -88,6 +88,10 @@ def read_trace_csv(path: str) -> Trace:
                     cols[h].append(cell if h in texts else int(cell) if h in ints else _num(cell))
                 except ValueError:
                     raise FormatError(f"{path}: line {line_no}: {cell!r} in column {h} is not a number") from None
+    n = len(next(iter(cols.values()), []))
+    # Columns of later versions, absent from older files: as the Rust reader reads them.
+    for name in ("tick_mono_ns", "sample_stamp_mono_ns", "tick"):
+        cols.setdefault(name, [0] * n)
     t = Trace(cols)
     t.n_states = sum(1 for h in header if h[:1] == "x" and h[1:].isdigit())
     t.n_inputs = sum(1 for h in header if h[:1] == "u" and h[1:].isdigit())
@@ -110,6 +114,8 @@ def read_trace_bin(path: str) -> Trace:
     version, header_len, record_len, nx, nu, ncols = struct.unpack_from("<6I", b, 8)
     if not 1 <= version <= BIN_VERSION:
         raise FormatError(f"{path}: binary trace version {version}, this reader reads 1 to {BIN_VERSION}")
+    if record_len == 0 or nx > 8 or nu > 4 or header_len > len(b):
+        raise FormatError(f"{path}: inconsistent header: {nx} states, {nu} inputs, records of {record_len} bytes, header of {header_len}")
     at, offset, layout = 32, 0, []
     for _ in range(ncols):
         if at + 2 > len(b):
@@ -117,7 +123,10 @@ def read_trace_bin(path: str) -> Trace:
         code, n = b[at], b[at + 1]
         if code not in _KINDS:
             raise FormatError(f"{path}: unknown column type {code:#04x} at byte {at}")
-        name = b[at + 2 : at + 2 + n].decode("utf-8")
+        try:
+            name = b[at + 2 : at + 2 + n].decode("utf-8")
+        except UnicodeDecodeError:
+            raise FormatError(f"{path}: a column name at byte {at} is not UTF-8") from None
         fmt, size = _KINDS[code]
         layout.append((name, fmt, offset))
         offset += size
@@ -131,6 +140,8 @@ def read_trace_bin(path: str) -> Trace:
         base = r * record_len
         for name, fmt, off in layout:
             cols[name].append(struct.unpack_from(fmt, body, base + off)[0])
+    for name in ("tick_mono_ns", "sample_stamp_mono_ns", "tick"):
+        cols.setdefault(name, [0] * n_rows)  # versions before the column: 0
     flags = cols.get("row_flags", [0] * n_rows)
     for i in range(1, nx + 1):
         c = f"true{i}"
@@ -243,7 +254,7 @@ def _same_rows(a: Trace, b: Trace) -> list:
         return [f"{a.rows} rows against {b.rows}"]
     for name in sorted(set(a) & set(b)):
         for i, (x, y) in enumerate(zip(a[name], b[name])):
-            same = x == y
+            same = x == y or (isinstance(x, float) and isinstance(y, float) and x != x and y != y)
             if isinstance(x, float) and isinstance(y, float) and name.endswith("_s"):
                 same = abs(x - y) <= 1e-9  # both are ns in the binary form
             if not same:
@@ -284,7 +295,11 @@ def main(argv: list) -> int:
     }
     if a.check:
         csv_path, bin_path = (os.path.join(a.run_dir, n) for n in ("trace.csv", "trace.bin"))
-        diffs = _same_rows(read_trace_csv(csv_path), read_trace_bin(bin_path))
+        try:
+            diffs = _same_rows(read_trace_csv(csv_path), read_trace_bin(bin_path))
+        except (OSError, FormatError) as e:
+            print(f"robotctl_read: --check: {e}", file=sys.stderr)
+            return 1
         out["csv_equals_bin"] = not diffs
         if diffs:
             out["differences"] = diffs[:10]

@@ -58,8 +58,8 @@ struct Common {
     /// the control plane turns it on.
     #[arg(long)]
     no_record: bool,
-    /// Serve a live view of the run to Foxglove (its WebSocket protocol) on ADDR (default
-    /// 127.0.0.1:8765; port 0 picks a free one, `ctl status` shows it): state, reference, input,
+    /// Serve a live view of the run to Foxglove (its WebSocket protocol) on ADDR, an IP:PORT
+    /// (default 127.0.0.1:8765; port 0 picks a free one, `ctl status` shows it): state, reference, input,
     /// error, latency, the daemon's state and its events.
     #[arg(
         long,
@@ -69,7 +69,7 @@ struct Common {
     )]
     foxglove: Option<std::net::SocketAddr>,
     /// The live view's rate (Foxglove and the control plane's `subscribe`): at most this many
-    /// messages per channel per second (events are never dropped).
+    /// messages per channel per second (events are not decimated).
     #[arg(long, value_name = "HZ", default_value_t = crate::feed::DEFAULT_RATE_HZ, value_parser = parse_rate_hz)]
     live_rate: f64,
 }

@@ -10,7 +10,8 @@
 //! # Channels
 //!
 //! Every message is JSON (`message_encoding` `json`, schema encoding `jsonschema`), log time =
-//! the sample's plant time in ns. Keys carry their unit: the model's state and input names with
+//! the sample's plant time in ns (shifted after a plant restart, whose time starts at 0 again,
+//! so that it never goes back). Keys carry their unit: the model's state and input names with
 //! `'` spelled `_dot`, then the unit (`X_m`, `X_dot_m_s`, `q1_rad`, `tau1_nm`, `u_X_a`).
 //!
 //! | topic | schema | fields |
@@ -26,14 +27,15 @@
 //!
 //! `trace.mcap` has one message per channel for every row of `trace.csv` (the recorded ticks;
 //! `/true_state` where the row has a true state) and every event. The live view has the same
-//! channels at most `rate_hz` times a second (by the collector's clock), and every event.
+//! channels at most `rate_hz` times a second (by the collector's clock), and every event (not
+//! decimated; a client too slow for the stream can still lose lines).
 //!
 //! # `subscribe`
 //!
 //! The plane's `subscribe` answers `{"topics": [{topic, schema_name, schema}], "rate_hz"}`, then
 //! streams one line per message, `{"topic", "log_time_ns", "data"}` (the channel's JSON), until
 //! the client closes the connection; a client too slow for the feed gets `{"topic": "/lagged",
-//! "missed": n}` and the stream goes on.
+//! "missed": n}` (lines of every topic) and the stream goes on from the newest line.
 
 use runtime::telemetry::{Live, RecordSink, RunEvent, SinkReport};
 use runtime::types::TickRecord;
@@ -49,6 +51,8 @@ pub const MCAP_FILE: &str = "trace.mcap";
 pub const DEFAULT_RATE_HZ: f64 = 50.0;
 /// The Foxglove server's address when `--foxglove` names none (Foxglove's own default).
 pub const DEFAULT_FOXGLOVE_ADDR: &str = "127.0.0.1:8765";
+/// How often the MCAP is flushed, its write errors looked for.
+const MCAP_FLUSH_EVERY: Duration = Duration::from_secs(1);
 /// Lines the `subscribe` stream buffers per client before it reports `/lagged`.
 pub const SUBSCRIBE_BACKLOG: usize = 4096;
 
@@ -195,7 +199,11 @@ impl Layout {
                 } else {
                     format!("{what} {}, {}", f.name, f.unit)
                 };
-                p.add(&f.key, num(&d));
+                // A value that is not finite is written null.
+                p.add(
+                    &f.key,
+                    json!({"type": ["number", "null"], "description": d}),
+                );
             }
         };
         match topic {
@@ -318,6 +326,11 @@ impl Props {
     }
 }
 
+/// Seconds of ns, as trace.csv writes them (`ns as f64 * 1e-9`: the same `f64`).
+fn secs(ns: u64) -> f64 {
+    ns as f64 * 1e-9
+}
+
 /// A value as JSON: shortest round-trip digits, `null` where it is not finite.
 fn num(out: &mut String, v: f64) {
     if v.is_finite() {
@@ -350,7 +363,7 @@ impl Messages {
 
     fn head(out: &mut String, r: &TickRecord) {
         let _ = write!(out, "{{\"tick\":{},\"k\":{},\"t_s\":", r.row.tick, r.row.k);
-        num(out, r.motion_time_ns as f64 / 1e9);
+        num(out, secs(r.motion_time_ns));
     }
 
     fn vector(out: &mut String, fields: &[Field], v: &[f64]) {
@@ -371,7 +384,7 @@ impl Messages {
         let [state, reference, input, error, truth, latency, daemon, _] = &mut self.bufs;
         Self::head(state, r);
         state.push_str(",\"plant_time_s\":");
-        num(state, row.plant_time_ns as f64 / 1e9);
+        num(state, secs(row.plant_time_ns));
         let _ = write!(
             state,
             ",\"phase\":\"{}\"",
@@ -416,7 +429,7 @@ impl Messages {
         } else {
             row.period_ns
         };
-        num(latency, interval as f64 / 1e9);
+        num(latency, secs(interval));
         for (name, v) in runtime::telemetry::FIGURES.iter().zip([
             r.wake_latency_ns,
             r.period_error_ns,
@@ -438,7 +451,7 @@ impl Messages {
             row.phase.state().name(),
             runtime::trace::phase_name(row.phase)
         );
-        num(daemon, row.period_ns as f64 / 1e9);
+        num(daemon, secs(row.period_ns));
         let _ = write!(daemon, ",\"table_id\":\"{:016x}\",\"trip\":", row.table_id);
         match runtime::types::TripReason::from_code(r.trip_code) {
             Some(t) => {
@@ -610,6 +623,14 @@ pub struct FeedSink {
     view_lines: tokio::sync::broadcast::Sender<Arc<str>>,
     every: Duration,
     next_view: Option<Instant>,
+    /// When the MCAP is next flushed (a write error shows there: the SDK's log calls return
+    /// nothing).
+    next_flush: Instant,
+    /// The log time's shift after plant restarts (a restarted plant's time starts at 0 again:
+    /// the log time never goes back), the restarts it is for, and the last log time.
+    offset_ns: u64,
+    restarts: u64,
+    last_log_ns: u64,
     written: u64,
     error: Option<String>,
 }
@@ -666,6 +687,10 @@ pub fn feed(
             view_lines: view.lines.clone(),
             every: Duration::from_secs_f64(1.0 / view.rate_hz),
             next_view: None,
+            next_flush: Instant::now() + MCAP_FLUSH_EVERY,
+            offset_ns: 0,
+            restarts: 0,
+            last_log_ns: 0,
             written: 0,
             error: None,
         },
@@ -674,6 +699,43 @@ pub fn feed(
 }
 
 impl FeedSink {
+    /// The log time of a sample's plant time: shifted after each plant restart (`restarts`, the
+    /// restarts seen so far) so that it never goes back.
+    fn log_time(&mut self, plant_time_ns: u64, restarts: u64, interval_ns: u64) -> u64 {
+        if restarts > self.restarts {
+            self.restarts = restarts;
+            self.offset_ns = self
+                .last_log_ns
+                .saturating_add(interval_ns.max(1))
+                .saturating_sub(plant_time_ns);
+        }
+        let t = plant_time_ns.saturating_add(self.offset_ns);
+        self.last_log_ns = self.last_log_ns.max(t);
+        t
+    }
+
+    /// Flush the MCAP now and then; at its first error, stop writing it (the error is the
+    /// summary's).
+    fn check_mcap(&mut self, now: Instant) {
+        if now < self.next_flush {
+            return;
+        }
+        self.next_flush = now + MCAP_FLUSH_EVERY;
+        let failed = match &self.mcap {
+            Some((_, handle, _)) => handle.flush().err(),
+            None => None,
+        };
+        if let Some(e) = failed {
+            self.error.get_or_insert(format!(
+                "cannot write {}: {e} (the recording stops there)",
+                self.mcap_path.display()
+            ));
+            tracing::error!("cannot write {}: {e}", self.mcap_path.display());
+            // Unregistered from its context: no more messages go to it.
+            self.mcap = None;
+        }
+    }
+
     /// Whether the live view has anyone to feed.
     fn view_wanted(&self) -> bool {
         self.view_lines.receiver_count() > 0 || self.view.has_sinks()
@@ -702,7 +764,8 @@ impl RecordSink for FeedSink {
         }
         let recording = self.live.recording.load(Ordering::Relaxed);
         let has = self.messages.record(r, &self.live, recording);
-        let t = r.row.plant_time_ns;
+        let t = self.log_time(r.row.plant_time_ns, r.plant_restarts, r.interval_ns);
+        self.check_mcap(now);
         if recorded && let Some((ch, _, _)) = &self.mcap {
             for (i, msg) in self.messages.bufs.iter().enumerate() {
                 if has[i] {
@@ -722,7 +785,11 @@ impl RecordSink for FeedSink {
     }
 
     fn event(&mut self, e: &RunEvent) {
-        let t = e.plant_time_ns;
+        let restarts = match e.kind {
+            runtime::telemetry::EventKind::PlantRestart { restarts } => restarts,
+            _ => self.restarts,
+        };
+        let t = self.log_time(e.plant_time_ns, restarts, 0);
         let warn = e.kind.is_warning();
         let kind = e.kind;
         let e = *e;
@@ -829,7 +896,11 @@ mod tests {
         let state: serde_json::Value = serde_json::from_str(&m.bufs[0]).unwrap();
         assert_eq!(state["X_m"], 0.125);
         assert!(state["Y_m"].is_null(), "a NaN is null");
-        assert_eq!(state["t_s"], 0.3);
+        assert_eq!(
+            state["t_s"],
+            300_000_000_f64 * 1e-9,
+            "as trace.csv computes it"
+        );
         let error: serde_json::Value = serde_json::from_str(&m.bufs[3]).unwrap();
         assert_eq!(error["X_m"], -0.375);
         let lat: serde_json::Value = serde_json::from_str(&m.bufs[5]).unwrap();

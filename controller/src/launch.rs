@@ -956,6 +956,18 @@ async fn supervise<const NX: usize, const NU: usize>(
     // The control plane's socket first: a second daemon of the instance, or a socket
     // directory that is not safely ours, is refused before anything runs.
     let (listener, socket) = crate::plane::bind(&opts.instance)?;
+    // The live view for Foxglove, on this runtime (below both loops once lowered): bound
+    // before the plant starts, so a busy port stops nothing but this launch.
+    let foxglove = match opts.foxglove {
+        Some(addr) => {
+            let (server, bound) = view.serve(addr, &opts.instance).await?;
+            tracing::info!(
+                "Foxglove live view at ws://{bound} (in Foxglove: Open connection, Foxglove WebSocket)"
+            );
+            Some((server, format!("ws://{bound}")))
+        }
+        None => None,
+    };
     let mut child = match &opts.plant_bin {
         None => None,
         Some(bin) => {
@@ -1014,17 +1026,6 @@ async fn supervise<const NX: usize, const NU: usize>(
         std::sync::atomic::Ordering::Relaxed,
     );
     let (loop_link, plane_link) = runtime::swap::link();
-    // The live view for Foxglove, on this runtime (below both loops once lowered).
-    let foxglove = match opts.foxglove {
-        Some(addr) => {
-            let (server, bound) = view.serve(addr, &opts.instance).await?;
-            tracing::info!(
-                "Foxglove live view at ws://{bound} (in Foxglove: Open connection, Foxglove WebSocket)"
-            );
-            Some((server, format!("ws://{bound}")))
-        }
-        None => None,
-    };
     let stop = Arc::new(AtomicBool::new(false));
     let ctx = Arc::new(crate::plane::PlaneContext {
         stop: stop.clone(),

@@ -14,7 +14,9 @@
 //!   topics without `topics`): the reply names the feed's topics with their JSON Schemas and
 //!   its rate, and then the connection streams the live feed, one line per message (`{"topic",
 //!   "log_time_ns", "data"}`), until the client closes it ([`crate::feed`]). A subscribed
-//!   connection reads no more requests.
+//!   connection reads no more requests; at most [`MAX_SUBSCRIBERS`] (4) at once
+//!   (`too_many_subscribers`), and one that does not take a line within
+//!   [`SUBSCRIBER_WRITE_TIMEOUT`] (2 s) is closed.
 //!
 //! # Limits
 //!
@@ -73,6 +75,12 @@ pub const DAEMON_RATE_BURST: u64 = 400;
 /// Connections open at once; the next one gets one `too_many_connections` error reply and is
 /// closed at accept.
 pub const MAX_CONNECTIONS: u64 = 16;
+/// Connections streaming the live feed at once (`subscribe`); the next is refused
+/// (`too_many_subscribers`), so that the connections left serve requests such as `stop`.
+pub const MAX_SUBSCRIBERS: u64 = 4;
+/// How long one line of the feed may take to write to a subscriber before it is dropped (a
+/// client that stopped reading).
+pub const SUBSCRIBER_WRITE_TIMEOUT: Duration = Duration::from_secs(2);
 /// How long a request waits for the loop's reply (the loop takes requests at every tick).
 pub const LOOP_REPLY_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -239,6 +247,8 @@ pub struct PlaneLoad {
     pub requests_refused: AtomicU64,
     /// Of those, refused by the daemon-wide limit.
     pub requests_refused_daemon: AtomicU64,
+    /// Connections streaming the live feed now (`subscribe`).
+    pub subscribers: AtomicU64,
     /// The daemon-wide limit.
     pub rate: DaemonRate,
 }
@@ -254,7 +264,9 @@ impl PlaneLoad {
             "requests": c(&self.requests),
             "requests_refused": c(&self.requests_refused),
             "requests_refused_daemon": c(&self.requests_refused_daemon),
+            "subscribers": c(&self.subscribers),
             "limits": {
+                "subscribers": MAX_SUBSCRIBERS,
                 "connections": MAX_CONNECTIONS,
                 "rate_per_s": DAEMON_RATE_PER_S,
                 "rate_burst": DAEMON_RATE_BURST,
@@ -600,6 +612,25 @@ async fn subscribe(
     topics: Option<Vec<String>>,
 ) {
     use tokio::sync::broadcast::error::RecvError;
+    struct Subscribed<'a>(&'a AtomicU64);
+    impl Drop for Subscribed<'_> {
+        fn drop(&mut self) {
+            self.0.fetch_sub(1, Ordering::Relaxed);
+        }
+    }
+    if ctx.load.subscribers.fetch_add(1, Ordering::Relaxed) >= MAX_SUBSCRIBERS {
+        ctx.load.subscribers.fetch_sub(1, Ordering::Relaxed);
+        let line = error_reply(
+            &id,
+            "too_many_subscribers",
+            &format!(
+                "{MAX_SUBSCRIBERS} connections stream the live feed already, the daemon's most: close one, or try again later"
+            ),
+        );
+        let _ = write.write_all(line.as_bytes()).await;
+        return;
+    }
+    let _subscribed = Subscribed(&ctx.load.subscribers);
     let mut rx = ctx.view.lines.subscribe();
     let all: Vec<Value> = match ctx.view.layout.topics_json() {
         Value::Array(v) => v,
@@ -639,13 +670,15 @@ async fn subscribe(
                     let wanted = prefixes
                         .as_ref()
                         .is_none_or(|p| p.iter().any(|p| line.starts_with(p.as_str())));
-                    if wanted && write.write_all(line.as_bytes()).await.is_err() {
+                    if wanted && !write_within(&mut write, line.as_bytes()).await {
                         return;
                     }
                 }
                 Err(RecvError::Lagged(missed)) => {
+                    // On from the newest line, not the oldest still buffered.
+                    rx = rx.resubscribe();
                     let line = format!("{{\"topic\":\"/lagged\",\"missed\":{missed}}}\n");
-                    if write.write_all(line.as_bytes()).await.is_err() {
+                    if !write_within(&mut write, line.as_bytes()).await {
                         return;
                     }
                 }
@@ -658,6 +691,15 @@ async fn subscribe(
             },
         }
     }
+}
+
+/// Write a line to a subscriber within [`SUBSCRIBER_WRITE_TIMEOUT`]: false when it failed or
+/// the client stopped reading (the subscription ends).
+async fn write_within(write: &mut tokio::net::unix::OwnedWriteHalf, line: &[u8]) -> bool {
+    matches!(
+        tokio::time::timeout(SUBSCRIBER_WRITE_TIMEOUT, write.write_all(line)).await,
+        Ok(Ok(()))
+    )
 }
 
 /// How long a connection is not read after a refused request: one interval of its limit.

@@ -159,6 +159,8 @@ fn trace_mcap_holds_every_row_of_trace_csv_channel_by_channel() {
         assert_eq!(st["tick"], i as u64, "the tick index counts every tick");
         assert_eq!(st["k"].as_u64().unwrap().to_string(), row["k"], "row {i}");
         assert_eq!(st["phase"], row["phase"].as_str(), "row {i}");
+        // Seconds as trace.csv computes them (`ns * 1e-9`), to the bit.
+        assert!(same(&row["plant_time_s"], &st["plant_time_s"]), "row {i}");
         let (_, rf) = &topics["/reference"][i];
         let (_, er) = &topics["/error"][i];
         for (j, key) in keys.iter().enumerate() {
@@ -272,7 +274,7 @@ fn a_foxglove_client_and_a_subscriber_receive_a_live_pairs_channels() {
     assert_eq!(topics, ["/state", "/events"]);
     assert_eq!(
         reply["result"]["topics"][0]["schema"]["properties"]["q1_rad"]["type"],
-        "number"
+        serde_json::json!(["number", "null"])
     );
 
     // The Foxglove client: its protocol's handshake, the advertised channels, a subscription

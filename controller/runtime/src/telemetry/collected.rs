@@ -194,32 +194,36 @@ impl Telemetry {
         }
     }
 
-    fn record_row(&mut self, row: &TraceRow, trace_capacity: usize) {
+    /// Keep one row (in memory, or written to the files); whether it was kept.
+    fn record_row(&mut self, row: &TraceRow, trace_capacity: usize) -> bool {
         if self.out.is_none() {
             if self.rows.len() < trace_capacity {
                 self.rows.push(*row);
-            } else {
-                self.rows_beyond_capacity += 1;
+                return true;
             }
-            return;
+            self.rows_beyond_capacity += 1;
+            return false;
         }
         if self.trace_error.is_some() {
             self.rows_unwritten += 1;
-            return;
+            return false;
         }
         if let Err(e) = self.open_trace() {
             self.trace_error = Some(e.to_string());
             self.rows_unwritten += 1;
-            return;
+            return false;
         }
-        if let Some(w) = self.writer.as_mut() {
-            match w.write(row) {
-                Ok(()) => self.rows_written = w.rows(),
-                Err(e) => {
-                    self.trace_error = Some(e.to_string());
-                    self.rows_unwritten += 1;
-                }
+        match self.writer.as_mut().map(|w| (w.write(row), w.rows())) {
+            Some((Ok(()), n)) => {
+                self.rows_written = n;
+                true
             }
+            Some((Err(e), _)) => {
+                self.trace_error = Some(e.to_string());
+                self.rows_unwritten += 1;
+                false
+            }
+            None => false,
         }
     }
 
@@ -289,16 +293,19 @@ impl Telemetry {
             r.row.period_ns
         };
         self.trace_stats.add_held(&r.row, held_ns);
-        if keep_row {
-            self.record_row(&r.row, trace_capacity);
+        let kept = if keep_row {
+            self.record_row(&r.row, trace_capacity)
         } else {
             self.rows_not_recorded += 1;
-        }
+            false
+        };
         if let Some(sink) = self.sink.as_mut() {
             for e in self.events.next(r) {
                 sink.event(&e);
             }
-            sink.record(r, keep_row);
+            // `recorded`: the row is in the trace (not beyond its capacity, not after a write
+            // error), so the sink's recording has exactly the trace's rows.
+            sink.record(r, kept);
         }
     }
 }

@@ -14,7 +14,8 @@ use std::sync::{Arc, Mutex};
 
 /// A consumer of the collector's records and the run's events (module text).
 pub trait RecordSink: Send + std::fmt::Debug {
-    /// One record, in tick order; `recorded`: its row went to the trace (`record` on).
+    /// One record, in tick order; `recorded`: its row is in the trace (recording on, and the
+    /// row kept: not beyond an in-memory trace's capacity, not after a write error).
     fn record(&mut self, r: &TickRecord, recorded: bool);
     /// An event the record stream shows (given before the record it came with).
     fn event(&mut self, e: &RunEvent);
@@ -71,8 +72,7 @@ pub struct RunEvent {
 
 impl EventKind {
     /// The event's name: `arm` (an approach begins), `at_start`, `start`, `hold`, `done`,
-    /// `disarm`, `approach_timed_out`, `tripped`, `phase` (another phase change), `swap`, `trip`,
-    /// `plant_restart`.
+    /// `disarm`, `approach_timed_out`, `tripped`, `swap`, `trip`, `plant_restart`.
     pub fn name(&self) -> &'static str {
         match self {
             EventKind::Phase { from, to } => match (from, to) {
@@ -150,7 +150,8 @@ struct Last {
 
 impl EventDetector {
     /// The events `r` shows against the record before it, in the order swap, restart, trip,
-    /// phase (at most one of each). The first record shows none: it is where the run starts.
+    /// phase (at most one of each). The first record shows only a trip latched at the first
+    /// tick: the rest is where the run starts.
     pub fn next(&mut self, r: &TickRecord) -> impl Iterator<Item = RunEvent> + use<> {
         let now = Last {
             phase: r.row.phase,
@@ -166,6 +167,12 @@ impl EventDetector {
             plant_time_ns: r.row.plant_time_ns,
         };
         let mut out = [None; 4];
+        if self.last.is_none()
+            && now.trip_code != 0
+            && let Some(reason) = TripReason::from_code(now.trip_code)
+        {
+            out[2] = Some(at(EventKind::Trip(reason)));
+        }
         if let Some(last) = self.last {
             if last.table_id != 0
                 && now.table_id != 0
@@ -182,8 +189,12 @@ impl EventDetector {
                     restarts: now.restarts,
                 }));
             }
+            // A new latch: another reason, or the same one entering the tripped phase again
+            // (`disarm` keeps the last reason).
+            let latched = now.trip_code != last.trip_code
+                || (now.phase == Phase::Tripped && last.phase != Phase::Tripped);
             if now.trip_code != 0
-                && now.trip_code != last.trip_code
+                && latched
                 && let Some(reason) = TripReason::from_code(now.trip_code)
             {
                 out[2] = Some(at(EventKind::Trip(reason)));
@@ -252,6 +263,19 @@ mod tests {
         assert_eq!(e.len(), 1);
         assert!(e[0].kind.is_warning());
         assert!(e[0].kind.describe().contains("1 so far"));
+        // A trip latched at the first tick is an event; a re-latch of the same reason after a
+        // disarm (the code stays) is one too.
+        let mut d = EventDetector::default();
+        let stale = TripReason::StaleSamples.code();
+        let first: Vec<_> = d.next(&rec(0, Phase::Tripped, 100, 1, stale)).collect();
+        assert_eq!(first.len(), 1);
+        assert_eq!(first[0].kind.name(), "trip");
+        let _ = d.next(&rec(1, Phase::Disarmed, 100, 1, stale)).count();
+        let again: Vec<&str> = d
+            .next(&rec(2, Phase::Tripped, 100, 1, stale))
+            .map(|e| e.kind.name())
+            .collect();
+        assert_eq!(again, ["trip", "tripped"]);
     }
 
     #[test]
