@@ -226,12 +226,19 @@ fn n(v: &serde_json::Value) -> u64 {
 /// (the test, the plant, the device) is now and then stalled for tens of milliseconds, which
 /// costs instants; a run is clean when the plant had every answer within 8 ms of its instant
 /// (this test waits 10 ms for each) and every substitute was measured within a period of its
-/// instant (asserted: a clean run has no stale substitute).
+/// instant (asserted: a clean run has no stale substitute), and, without injected faults
+/// (`lossless`), the device answered all but three of the instants (a device stalled past its
+/// cycles supersedes the syncs it missed: `sync_answers_missed`, seen on CI under load with
+/// every answer it did give on time).
 fn clean_run(name: &str, inject: &str) -> Run {
+    let lossless = inject.is_empty();
     for attempt in 1..=4 {
         let r = run(&format!("{name}-{attempt}"), inject);
         let hw = &r.plant["hardware"];
-        if n(&hw["sync_answer_latency_max_ns"]) < 8_000_000 && r.stale_substitutes == 0 {
+        if n(&hw["sync_answer_latency_max_ns"]) < 8_000_000
+            && r.stale_substitutes == 0
+            && (!lossless || n(&hw["sync_answers_missed"]) <= 3)
+        {
             return r;
         }
         eprintln!("{name}: attempt {attempt} stalled, run again");
