@@ -383,7 +383,7 @@ fn a_foxglove_client_and_a_subscriber_receive_a_live_pairs_channels() {
         .map(|e| e["kind"].as_str().unwrap())
         .collect();
     assert!(kinds.contains(&"arm"), "{kinds:?}");
-    // Decimated: the state came at most at 100 Hz (plus the slack of the collector's drains).
+    // The live state comes in tick order (its rate is a wall-clock figure: not asserted here).
     let ticks: Vec<u64> = got["/state"]
         .iter()
         .map(|s| s["tick"].as_u64().unwrap())
