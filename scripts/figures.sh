@@ -38,10 +38,24 @@ if [ "${FIGURES_KEEP_TABLES:-0}" != 1 ]; then
     tables/xy-tracker-realizable-unequal.rctl tables/ibm7535-lqg-angles.rctl tables/ibm7535-lqg-full.rctl
 fi
 
+# Progress: each step says its number of the total, the time so far and an estimate of the
+# time left (the mean step so far times the steps left: the Monte Carlo steps are the longest).
+total_steps=22
+step_no=0
+started=$SECONDS
+step() {
+  step_no=$((step_no + 1))
+  local spent=$((SECONDS - started)) left="?"
+  if [ "$step_no" -gt 1 ]; then
+    left="~$((spent * (total_steps - step_no + 1) / (step_no - 1)))s"
+  fi
+  echo "== [$step_no/$total_steps, ${spent}s, $left left] $*"
+}
+
 # One scenario: lock-step in process (deterministic), its summary as text, its report.
 run() {
   local name=$1 config=$2
-  echo "== $name ($config)"
+  step "$name ($config)"
   "$bin" launch --config "$config" --in-process --instance "fig-$name-$$" --out "$out/$name" \
     > "$out/$name.txt"
   cat "$out/$name.txt"
@@ -51,7 +65,7 @@ run() {
 # the true state between the samples, reaches the run directory.
 run_pair() {
   local name=$1 config=$2
-  echo "== $name ($config, with the plant process)"
+  step "$name ($config, with the plant process)"
   "$bin" launch --config "$config" --instance "fig-$name-$$" --out "$out/$name" \
     > "$out/$name.txt"
   cat "$out/$name.txt"
@@ -59,7 +73,7 @@ run_pair() {
 }
 compare() {
   local name=$1 a=$2 b=$3
-  echo "== compare $name: $a vs $b"
+  step "compare $name: $a vs $b"
   "$bin" compare "$out/$a" "$out/$b" --out "$out/$name" > /dev/null
 }
 
@@ -78,7 +92,7 @@ compare compare-realizable-60-200ms xy-tracker-realizable-60ms xy-tracker-realiz
 run_pair xy-tracker-realizable-unequal configs/xy-tracker-realizable-unequal.toml
 compare compare-realizable-unequal-100ms xy-tracker-realizable-unequal xy-tracker-realizable-100ms
 
-echo "== IBM 7535 time-optimal motion 0 -> 0.975 rad (bang-bang, Pontryagin test)"
+step "IBM 7535 time-optimal motion 0 -> 0.975 rad (bang-bang, Pontryagin test)"
 mkdir -p "$out/ibm7535-timeopt"
 "$bin" bangbang --model ibm7535 --x0 0,0,0,0 --xf 0.975,0,0,0 --initial-signs +,- \
   --switches 1,2 --out "$out/ibm7535-timeopt/trajectory.csv" \
@@ -97,7 +111,7 @@ compare compare-lqg-open-loop ibm7535-lqg-70ms ibm7535-lqg-70ms-open-loop
 
 # Monte Carlo: 1000 realizations of each LQG scenario (seed 1, every core).
 for name in ibm7535-lqg-70ms ibm7535-lqg-70ms-full; do
-  echo "== montecarlo $name"
+  step "montecarlo $name"
   "$bin" montecarlo --config "configs/$name.toml" --runs 1000 --out "$out/montecarlo-$name" \
     > "$out/montecarlo-$name.txt"
   cat "$out/montecarlo-$name.txt"
@@ -131,4 +145,7 @@ done
   echo '</ul>'
   echo '</body></html>'
 } > "$out/index.html"
-echo "figures: $out/index.html"
+if [ "$step_no" != "$total_steps" ]; then
+  echo "figures.sh: $step_no steps, not the $total_steps its estimate counts: correct total_steps" >&2
+fi
+echo "figures: $out/index.html ($((SECONDS - started)) s)"

@@ -48,6 +48,11 @@ struct Common {
     /// Lock the controller's memory (mlockall; overrides controller.rt).
     #[arg(long)]
     mlockall: bool,
+    /// Refuse to run when a real-time step asked for (SCHED_FIFO, mlockall, the CPU; the
+    /// loop's and, with `launch`, the plant's) is refused, instead of running without it
+    /// (`[controller.rt] require`, `[plant.rt] require`).
+    #[arg(long)]
+    require_rt: bool,
     /// Start disarmed and wait for `arm` and `start` on the control plane (`controller ctl`).
     #[arg(long)]
     wait: bool,
@@ -175,7 +180,7 @@ enum Command {
         /// The daemon's instance (default: the only one with a socket).
         #[arg(long, value_name = "NAME", allow_hyphen_values = true)]
         instance: Option<String>,
-        /// Print the reply as one JSON line (default: human-readable).
+        /// Print the reply as one JSON line (default: a table for a person, the latencies in µs).
         #[arg(long)]
         json: bool,
         /// status, stats [buckets], set-period PERIOD, arm, disarm, start, hold, stop, record start|stop.
@@ -640,13 +645,21 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .with_context(|| format!("{}: has no [design] section", config.display()))?;
             let path = out.unwrap_or_else(|| spec.table.clone());
             let started = std::time::Instant::now();
+            // A bar on a terminal; a line per period otherwise (a log, CI).
+            let progress =
+                crate::progress::Progress::steps("design", spec.periods_ns.len() as u64, "periods");
             let designed = design::design_checked(&cfg.plant, spec, |done, total| {
-                eprintln!(
-                    "designed {done}/{total} periods ({:.1} s)",
-                    started.elapsed().as_secs_f64()
-                );
+                if progress.is_drawn() {
+                    progress.set(done as u64);
+                } else {
+                    eprintln!(
+                        "designed {done}/{total} periods ({:.1} s)",
+                        started.elapsed().as_secs_f64()
+                    );
+                }
             })
             .context("design failed")?;
+            drop(progress);
             for g in &designed.gramians {
                 eprintln!("{}", gramian_summary(g));
             }
@@ -1036,7 +1049,10 @@ fn ctl(
     if json {
         bus::outln!("{}", v);
     } else if ok {
-        bus::outln!("{}", serde_json::to_string_pretty(&v["result"])?);
+        bus::outln!(
+            "{}",
+            crate::ctl_text::render(request, &v["result"]).trim_end()
+        );
     } else {
         eprintln!(
             "{request} refused ({}): {}",
@@ -1082,6 +1098,7 @@ fn run_pair(
     rt.priority = common.rt_priority.or(rt.priority);
     rt.cpu = common.cpu.or(rt.cpu);
     rt.mlockall |= common.mlockall;
+    rt.require |= common.require_rt;
     rt.validate("--rt-priority")
         .map_err(|e| anyhow::anyhow!("{}: {}", e.field, e.reason))?;
     // `run` meets a plant started by hand: `plant-sim run`'s default instance. `launch`
@@ -1112,6 +1129,7 @@ fn run_pair(
         record: !common.no_record,
         foxglove: common.foxglove,
         live_rate_hz: common.live_rate,
+        require_rt: common.require_rt,
     };
     let result: LaunchResult = match launch(&cfg, &opts) {
         Ok(r) => r,
@@ -1142,28 +1160,11 @@ fn run_pair(
 
 /// On a terminal, a progress bar of the realizations on stderr (nothing otherwise).
 fn montecarlo_progress(runs: usize) -> Option<std::sync::Arc<dyn Fn(usize) + Send + Sync>> {
-    use std::io::IsTerminal;
-    if !std::io::stderr().is_terminal() {
+    let bar = crate::progress::Progress::steps("montecarlo", runs as u64, "realizations");
+    if !bar.is_drawn() {
         return None;
     }
-    let bar = indicatif::ProgressBar::with_draw_target(
-        Some(runs as u64),
-        indicatif::ProgressDrawTarget::stderr(),
-    );
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} realizations, {elapsed} (eta {eta})",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar.set_prefix("montecarlo");
-    Some(std::sync::Arc::new(move |n| {
-        bar.set_position(n as u64);
-        if n >= runs {
-            bar.finish_and_clear();
-        }
-    }))
+    Some(std::sync::Arc::new(move |n| bar.set(n as u64)))
 }
 
 #[cfg(test)]

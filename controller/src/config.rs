@@ -71,6 +71,9 @@ pub struct RawControllerRt {
     /// Pin the loop thread to this CPU.
     #[serde(default)]
     pub cpu: Option<usize>,
+    /// Refuse to run when a step asked for is refused (`--require-rt`).
+    #[serde(default)]
+    pub require: bool,
     /// Real time: sleep (`clock_nanosleep`) to each deadline minus this, then spin on the clock
     /// to the deadline, e.g. `"30us"` (default: no spin, sleep to the deadline).
     #[serde(default, deserialize_with = "de_opt_duration")]
@@ -89,6 +92,7 @@ impl RawControllerRt {
             mlockall: self.mlockall,
             priority: self.priority,
             cpu: self.cpu,
+            require: self.require,
         }
     }
 

@@ -486,19 +486,32 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         record: true,
         foxglove: None,
         live_rate_hz: crate::feed::DEFAULT_RATE_HZ,
+        require_rt: false,
     };
 
+    // On a terminal, the test's progress: each stage is about the duration (cyclictest before
+    // and after where it is installed, the run, the spin run, the raw bus latency).
+    let has_cyclictest = std::env::var_os("PATH")
+        .is_some_and(|paths| std::env::split_paths(&paths).any(|d| d.join("cyclictest").is_file()));
+    let stages = 2 + u32::from(spin_cfg.is_some()) + if has_cyclictest { 2 } else { 0 };
+    let progress = crate::progress::Progress::timed("jitter-test", opts.duration * stages);
     let mut note = String::new();
+    progress.message("cyclictest (the machine's floor)");
     let before = cyclictest(opts, &opts.out.join("cyclictest-before.hist")).unwrap_or_else(|e| {
         note = e;
         None
     });
+    progress.message("the pair's run");
     let (s, motions) = run_loop(&cfg, opts, launch_opts("run"), motion)?;
     let spun = match &spin_cfg {
-        Some(c) => Some(run_loop(c, opts, launch_opts(SPIN_RUN), motion)?),
+        Some(c) => {
+            progress.message("the pair's run with the spin");
+            Some(run_loop(c, opts, launch_opts(SPIN_RUN), motion)?)
+        }
         None => None,
     };
     let after = if before.is_some() {
+        progress.message("cyclictest again");
         cyclictest(opts, &opts.out.join("cyclictest-after.hist")).unwrap_or_else(|e| {
             note = e;
             None
@@ -511,7 +524,9 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
         mlockall: true,
         priority: Some(opts.priority),
         cpu,
+        require: false,
     };
+    progress.message("the raw bus latency");
     let (raw, raw_note) = match crate::rawlat::measure(
         &opts.instance,
         opts.period,

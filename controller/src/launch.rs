@@ -144,6 +144,9 @@ pub struct LaunchOptions {
     /// The live view's rate (Foxglove and the plane's `subscribe`), messages per channel per
     /// second (`--live-rate`).
     pub live_rate_hz: f64,
+    /// Every real-time step asked for must be applied, the loop's and the plant's
+    /// (`--require-rt`: the plant `launch` starts gets it too), or nothing runs.
+    pub require_rt: bool,
 }
 
 impl LaunchOptions {
@@ -159,6 +162,7 @@ impl LaunchOptions {
             record: true,
             foxglove: None,
             live_rate_hz: crate::feed::DEFAULT_RATE_HZ,
+            require_rt: false,
         }
     }
 }
@@ -625,6 +629,21 @@ fn launch_sized<const NX: usize, const NU: usize>(
         stay: opts.stay,
         sink: Some(runtime::telemetry::sink_slot(Box::new(sink))),
     };
+    tracing::debug!(
+        instance = %settings.instance,
+        drive = mode,
+        period_s = c.period_ns.get() as f64 * 1e-9,
+        bus_timeout_s = settings.bus_timeout.as_secs_f64(),
+        spin_s = settings.spin.as_secs_f64(),
+        sample_wait_s = %settings.sample_wait.map_or("a quarter of the period".to_string(), |w| w.as_secs_f64().to_string()),
+        rt_priority = %settings.rt.priority.map_or("none".to_string(), |p| p.to_string()),
+        rt_cpu = %settings.rt.cpu.map_or("any".to_string(), |c| c.to_string()),
+        mlockall = settings.rt.mlockall,
+        swaps = settings.swaps.len(),
+        stay = settings.stay,
+        run_dir = %out_dir.display(),
+        "the loop's settings"
+    );
     let ran = run_sized(cfg, opts, ticker, settings, mode, &out_dir, view);
     let (mut summary, ending, telemetry) = match ran {
         Ok(r) => r,
@@ -985,12 +1004,18 @@ async fn supervise<const NX: usize, const NU: usize>(
             if !bin.exists() {
                 return Err(LaunchError::PlantBinaryMissing(bin.clone()));
             }
-            let child = tokio::process::Command::new(bin)
+            let mut command = tokio::process::Command::new(bin);
+            command
                 .arg("run")
                 .arg("--config")
                 .arg(&cfg.path)
                 .arg("--instance")
-                .arg(&opts.instance)
+                .arg(&opts.instance);
+            if opts.require_rt {
+                command.arg("--require-rt");
+            }
+            tracing::debug!(command = ?command.as_std(), "starting the plant");
+            let child = command
                 // The plant stops when this process dies (PR_SET_PDEATHSIG follows the
                 // spawning thread: this one, which lives as long as the daemon).
                 .arg("--parent-pid")

@@ -446,7 +446,11 @@ pub async fn serve(listener: UnixListener, ctx: Arc<PlaneContext>, link: PlaneLi
             let peer = stream.peer_cred().map(|c| c.uid());
             match peer {
                 Ok(uid) => match check_peer(uid, own_uid) {
-                    Ok(()) => connection(stream, ctx, tx).await,
+                    Ok(()) => {
+                        tracing::debug!(uid, "control plane: connection accepted");
+                        connection(stream, ctx, tx).await;
+                        tracing::debug!(uid, "control plane: connection closed");
+                    }
                     Err(why) => {
                         tracing::warn!(%why, "control plane: connection refused");
                         refuse(stream, &why).await;
@@ -1012,6 +1016,20 @@ fn stats_reply(ctx: &PlaneContext, buckets: bool) -> Value {
 
 /// One request line to its reply line.
 pub async fn handle(line: &[u8], ctx: &PlaneContext, tx: &mpsc::Sender<ToLoop>) -> String {
+    let reply = answer(line, ctx, tx).await;
+    if tracing::enabled!(tracing::Level::DEBUG) {
+        let request = String::from_utf8_lossy(line);
+        tracing::debug!(
+            request = %request.trim_end(),
+            ok = !reply.contains("\"ok\":false"),
+            reply_bytes = reply.len(),
+            "control plane: answered"
+        );
+    }
+    reply
+}
+
+async fn answer(line: &[u8], ctx: &PlaneContext, tx: &mpsc::Sender<ToLoop>) -> String {
     let (id, request) = match parse_request(line) {
         Ok(r) => r,
         Err(e) => return error_reply(&e.id, e.code, &e.message),
@@ -1063,7 +1081,7 @@ pub async fn handle(line: &[u8], ctx: &PlaneContext, tx: &mpsc::Sender<ToLoop>) 
     match ask_loop(tx, LoopRequestKind::State(state_req)).await {
         Ok(a) => {
             tracing::info!(
-                request = ?state_req,
+                request = state_req.name(),
                 state = a.state.name(),
                 "control plane: transition"
             );

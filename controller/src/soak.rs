@@ -499,6 +499,7 @@ fn drive(
     // The recording switch is control-plane traffic too (the daemon started without one).
     client.ask("record", json!({ "action": "stop" }));
     let deadline = Instant::now() + opts.duration;
+    let progress = crate::progress::Progress::timed("soak", opts.duration);
     let mut next_swap = Instant::now() + opts.swap_every;
     let mut polls = 0u64;
     let mut last_phase = String::new();
@@ -512,6 +513,15 @@ fn drive(
         let Some(st) = client.ask("status", Value::Null) else {
             continue;
         };
+        if progress.is_drawn() {
+            let counter = |name: &str| st["counters"][name].as_u64().unwrap_or(0);
+            progress.message(format!(
+                "{} motions, {} deadline misses, {} swaps",
+                client.counters.motions_completed,
+                counter("deadline_misses"),
+                counter("swaps")
+            ));
+        }
         let phase = st
             .get("phase")
             .and_then(Value::as_str)

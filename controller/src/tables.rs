@@ -94,16 +94,30 @@ pub fn load_or_design(
     file: &Path,
 ) -> Result<GainTable, LoadError> {
     let why = match inspect(cfg, file)? {
-        TableStatus::Ready(t) => return Ok(t),
+        TableStatus::Ready(t) => {
+            tracing::debug!(
+                file = %file.display(),
+                periods = t.periods.len(),
+                "the gain table is current for the config: reused"
+            );
+            return Ok(t);
+        }
         TableStatus::WillDesign(why) => why,
     };
     let Some(spec) = &cfg.design else {
         unreachable!("a table is designed only from a [design]")
     };
     tracing::info!(file = %file.display(), reason = %why, "designing the gain table");
+    let progress = crate::progress::Progress::steps(
+        "designing the gain table",
+        spec.periods_ns.len() as u64,
+        "periods",
+    );
     let t = design(&cfg.plant, spec, |done, total| {
-        tracing::info!(done, total, "designed period");
+        progress.set(done as u64);
+        tracing::debug!(done, total, "designed period");
     })?;
+    drop(progress);
     if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|error| LoadError::CreateDir {
             path: dir.to_path_buf(),

@@ -147,8 +147,8 @@ pub struct BangbangArgs {
     /// --t-guess; default: the deterministic multi-start.
     #[arg(long, value_name = "T", allow_hyphen_values = true)]
     pub guess: Option<String>,
-    /// Starting final time (s) for --guess.
-    #[arg(long, value_name = "S")]
+    /// Starting final time for --guess: seconds (`1.2`) or a duration (`1.2s`).
+    #[arg(long, value_name = "T", value_parser = settings::parse_seconds)]
     pub t_guess: Option<f64>,
     /// Write the bang-bang trajectory file (on its RK4 grid) here.
     #[arg(long, value_name = "FILE", allow_hyphen_values = true)]

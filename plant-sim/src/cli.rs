@@ -46,6 +46,10 @@ enum Command {
         /// (`controller launch` passes its pid; a plant started by hand has none).
         #[arg(long, value_name = "PID")]
         parent_pid: Option<u32>,
+        /// Refuse to run when a real-time step of `[plant.rt]` is refused, instead of running
+        /// without it (`[plant.rt] require`).
+        #[arg(long)]
+        require_rt: bool,
     },
     /// The stub device: a drive and its mechanics behind the UDP link of `[plant.hardware]`
     /// (started by the plant when `[plant.hardware.device] spawn = true`, or by hand). Prints
@@ -103,8 +107,8 @@ enum Command {
         /// Piecewise-constant input: header `t_s,u1,..,um`, each row starts a piece at `t_s`.
         #[arg(long, value_name = "FILE", allow_hyphen_values = true)]
         input: PathBuf,
-        /// Final time in seconds.
-        #[arg(long, value_name = "T", allow_hyphen_values = true)]
+        /// Final time: seconds (`1.5`) or a duration (`1.5s`, `250ms`).
+        #[arg(long, value_name = "T", allow_hyphen_values = true, value_parser = settings::parse_seconds)]
         t_final: f64,
         /// Relative tolerance.
         #[arg(long, default_value_t = 1e-9, allow_hyphen_values = true)]
@@ -146,8 +150,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             json,
             out,
             parent_pid,
+            require_rt,
         } => {
-            let cfg = plant_model::config::load_plant(&config)?;
+            let mut cfg = plant_model::config::load_plant(&config)?;
+            cfg.rt.require |= require_rt;
             bus::check_instance(&instance)?;
             // Dropped last, also by a panic: when the plant's node is gone and no other process
             // has one of the instance, its files in /dev/shm and /tmp/iceoryx2 are removed. A
@@ -193,8 +199,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                         .context(format!("plant of instance {instance:?} failed")));
                 }
             };
-            tracing::info!(?stats, "plant stopped");
-            let text = serde_json::to_string(&stats)?;
+            let mut value = serde_json::to_value(&stats)?;
+            add_seconds_twins(&mut value);
+            let text = serde_json::to_string(&value)?;
+            tracing::info!("plant stopped: {}", stats.brief());
+            tracing::debug!(stats = %text, "the plant's counters");
             if let Some(path) = out {
                 std::fs::write(&path, format!("{text}\n"))
                     .with_context(|| format!("cannot write {}", path.display()))?;
@@ -324,6 +333,31 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 /// `--blackout rx|tx|both` (the values of `[plant.hardware.device.inject] blackout`).
+/// Beside every integer field `NAME_ns` of `v` (nested objects too), `NAME_s`, the same time
+/// in seconds (`ns * 1e-9`), where no field of that name is there already: the statistics keep
+/// their exact nanoseconds and give the SI unit too.
+fn add_seconds_twins(v: &mut serde_json::Value) {
+    let serde_json::Value::Object(map) = v else {
+        return;
+    };
+    let twins: Vec<(String, f64)> = map
+        .iter()
+        .filter_map(|(k, x)| {
+            let stem = k.strip_suffix("_ns")?;
+            let twin = format!("{stem}_s");
+            (!map.contains_key(&twin))
+                .then(|| x.as_u64().map(|ns| (twin, ns as f64 * 1e-9)))
+                .flatten()
+        })
+        .collect();
+    for (k, s) in twins {
+        map.insert(k, serde_json::json!(s));
+    }
+    for x in map.values_mut() {
+        add_seconds_twins(x);
+    }
+}
+
 fn parse_blackout(s: &str) -> Result<plant_model::hardware::Blackout, String> {
     use plant_model::hardware::Blackout;
     match s {
@@ -337,6 +371,22 @@ fn parse_blackout(s: &str) -> Result<plant_model::hardware::Blackout, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_nanosecond_field_gets_its_seconds_twin() {
+        let mut v = serde_json::json!({
+            "plant_time_ns": 10_312_260_104u64,
+            "samples": 3,
+            "hardware": {"sync_answer_latency_max_ns": 250_000, "frames": 2},
+            "period_ns": 5, "period_s": 9.0
+        });
+        add_seconds_twins(&mut v);
+        assert_eq!(v["plant_time_s"], 10_312_260_104_f64 * 1e-9);
+        assert_eq!(v["plant_time_ns"], 10_312_260_104u64);
+        assert_eq!(v["hardware"]["sync_answer_latency_max_s"], 250_000.0 * 1e-9);
+        assert_eq!(v["period_s"], 9.0, "a field already there is kept");
+        assert!(v.get("samples_s").is_none());
+    }
 
     #[test]
     fn values_beginning_with_a_dash_are_values() {
@@ -386,5 +436,20 @@ mod tests {
         assert_eq!(x0, Some(vec![-0.5, 0.25, -1e-3, 0.0]));
         assert_eq!(model, Some(Preset::XyTable));
         assert_eq!(t_final, 1.5);
+        let with_unit = Cli::try_parse_from([
+            "plant-sim",
+            "simulate",
+            "--model",
+            "xy-table",
+            "--input",
+            "u.csv",
+            "--t-final",
+            "250ms",
+        ])
+        .unwrap();
+        let Command::Simulate { t_final, .. } = with_unit.command else {
+            panic!("not simulate")
+        };
+        assert_eq!(t_final, 0.25);
     }
 }

@@ -263,7 +263,7 @@ fn device_loop<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, N
     let mut cmd_seq: u64 = 0;
     let mut applied_seq: u64 = 0;
     let mut enabled_at: Option<u64> = None;
-    tracing::info!(listen = %socket.local_addr().map_err(io("local address"))?, peer = ?opts.backend, "stub device ready");
+    tracing::info!(listen = %socket.local_addr().map_err(io("local address"))?, peer = %opts.backend.map_or_else(|| "the first actuator frame's sender".to_string(), |a| a.to_string()), "stub device ready");
     let mut tx = Tx {
         socket,
         peer: opts.backend,

@@ -67,6 +67,39 @@ pub struct PlantStats {
     pub hardware: Option<HwStats>,
 }
 
+impl PlantStats {
+    /// One line for a person: what was served, and each counter of trouble that is not 0, by
+    /// its name (the whole record is `plant-sim run --json`'s, and a DEBUG line).
+    pub fn brief(&self) -> String {
+        let mut s = format!(
+            "{} samples, {} commands applied, plant time {:.3} s",
+            self.samples,
+            self.commands_applied,
+            self.plant_time_ns as f64 * 1e-9
+        );
+        let trouble = [
+            ("missed steps", self.missed_steps),
+            ("missed samples", self.missed_samples),
+            ("commands early", self.commands_early),
+            ("commands rejected", self.commands_rejected),
+            ("commands saturated", self.commands_saturated),
+            ("commands duplicate", self.commands_duplicate),
+            ("commands missing", self.commands_gap),
+            ("controller restarts", self.controller_restarts),
+            (
+                "commands ignored while tripped",
+                self.commands_ignored_tripped,
+            ),
+            ("category 0 stops", self.stops_category0),
+            ("category 1 stops (watchdog)", self.stops_category1),
+        ];
+        for (name, n) in trouble.iter().filter(|(_, n)| *n > 0) {
+            s.push_str(&format!(", {name} {n}"));
+        }
+        s
+    }
+}
+
 /// The plant's noise sources and their generator.
 pub(crate) struct NoiseState<const NX: usize, const NY: usize> {
     rng: ChaCha8Rng,
@@ -625,6 +658,26 @@ mod tests {
 
     use msgs::command_flags;
     use plant_model::config::Preset;
+
+    #[test]
+    fn the_stopped_line_names_only_the_counters_of_trouble_that_happened() {
+        let mut st = PlantStats {
+            samples: 2430,
+            commands_applied: 2402,
+            plant_time_ns: 10_312_260_104,
+            ..PlantStats::default()
+        };
+        assert_eq!(
+            st.brief(),
+            "2430 samples, 2402 commands applied, plant time 10.312 s"
+        );
+        st.commands_gap = 3;
+        st.stops_category1 = 1;
+        assert_eq!(
+            st.brief(),
+            "2430 samples, 2402 commands applied, plant time 10.312 s, commands missing 3, category 1 stops (watchdog) 1"
+        );
+    }
 
     fn xy_moving() -> (plant_model::xy_table::XyTable, PlantState<4, 2, 4>) {
         let m = plant_model::xy_table::XyTable::new(plant_model::xy_table::XyParams::TABLE);

@@ -17,6 +17,11 @@ pub enum PlantError {
     Os { what: &'static str, error: Errno },
     #[error("hardware: {0}")]
     Hardware(HwError),
+    /// `--require-rt` (`[plant.rt] require`) and a real-time step was refused.
+    #[error(
+        "the plant's real-time set-up was refused and --require-rt asks for all of it: {0}; grant it (README: Prerequisites and permissions) or run without --require-rt"
+    )]
+    RtRefused(String),
     #[error(
         "instance {instance:?} is in use by {holders}: the {port} is another plant's still after {waited_s} s (a plant started by hand, or one that does not stop); stop it (`kill <pid>`) or use another --instance"
     )]

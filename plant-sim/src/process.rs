@@ -55,7 +55,9 @@ fn run_model<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU,
     stop: &AtomicBool,
 ) -> Result<PlantStats, PlantError> {
     let plant = Simulated::<M, NX, NU, NY>::new(model, cfg)?;
-    bus::rtsetup::log(&bus::rtsetup::apply(&cfg.rt), "the plant");
+    let rt_setup = bus::rtsetup::apply(&cfg.rt);
+    bus::rtsetup::log(&rt_setup, "the plant", &cfg.rt);
+    bus::rtsetup::required(&rt_setup, &cfg.rt).map_err(PlantError::RtRefused)?;
     match cfg.mode {
         PlantMode::Realtime { step } => {
             let mut plant = plant.realtime(step);

@@ -274,6 +274,55 @@ fn status(instance: &str) -> serde_json::Value {
     r["result"].clone()
 }
 
+/// A lock-step daemon waiting for `arm` advances its plant at the speed of the wall clock (a
+/// tick a period), not as fast as the processes compute: plant time never runs ahead of the
+/// daemon's uptime while disarmed. An upper bound only: a loaded machine makes it slower, never
+/// faster.
+#[test]
+fn a_lock_step_daemon_waits_on_the_wall_clock_while_disarmed() {
+    let instance = unique_instance("ls-wait");
+    let dir = scratch_dir(&instance);
+    let cfg = write(&dir, "pair.toml", &arm_config(LOCKSTEP, "300ms", ""));
+    let child = daemon(&cfg, &instance, &dir.join("run"), &["--wait"]);
+    pair_tests::wait_for("the socket", Duration::from_secs(20), || {
+        socket(&instance).exists()
+    });
+    pair_tests::wait_for("the loop", Duration::from_secs(20), || {
+        ctl(&instance, &["status"])["result"]["counters"]["ticks"].as_u64() > Some(3)
+    });
+    let before = status(&instance);
+    std::thread::sleep(Duration::from_millis(600));
+    let after = status(&instance);
+    assert_eq!(after["state"], "disarmed", "{after}");
+    let f = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap();
+    let plant = f(&after, "plant_time_s") - f(&before, "plant_time_s");
+    let wall = f(&after, "uptime_s") - f(&before, "uptime_s");
+    let ticks = after["counters"]["ticks"].as_u64().unwrap()
+        - before["counters"]["ticks"].as_u64().unwrap();
+    // At most the wall clock's time, give or take the period of a tick in flight at either end.
+    assert!(
+        plant <= wall + 0.02 && ticks as f64 <= wall / 0.01 + 2.0,
+        "plant time {plant} s and {ticks} ticks in {wall} s of wall time"
+    );
+    assert!(ticks > 0, "the loop went on ticking");
+    // The motion itself still runs as fast as it computes, and ends the run.
+    assert_eq!(ctl(&instance, &["arm"])["ok"], true);
+    pair_tests::wait_for("at the start", Duration::from_secs(20), || {
+        status(&instance)["at_start"] == true
+    });
+    assert_eq!(ctl(&instance, &["start"])["ok"], true);
+    let out = child.take().wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(summary["outcome"], "completed", "{summary}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn real_time_swaps_through_the_control_plane() {
     let instance = unique_instance("swap-rt");
@@ -289,6 +338,23 @@ fn real_time_swaps_through_the_control_plane() {
         ctl(&instance, &["status"])["result"]["counters"]["ticks"].as_u64() > Some(5)
     });
     assert_eq!(status(&instance)["state"], "disarmed");
+    // Without --json, a person's form: names, values with units, the latencies as a table.
+    let o = Command::new(&binaries().controller)
+        .args(["ctl", "--instance", &instance, "status"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    let line = |name: &str| {
+        text.lines()
+            .find(|l| l.split("  ").next() == Some(name))
+            .unwrap_or_else(|| panic!("no line {name:?} in {text}"))
+            .to_string()
+    };
+    assert!(o.status.success(), "{text}");
+    assert!(line("period").ends_with(" 100 ms"), "{text}");
+    assert!(line("state").ends_with(" disarmed"), "{text}");
+    assert!(text.contains("telemetry:\n  (µs)"), "{text}");
+    assert!(!text.contains('{') && !text.contains('"'), "{text}");
     // Not armed: start is refused, with the reason.
     let r = ctl(&instance, &["start"]);
     assert_eq!(

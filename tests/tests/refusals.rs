@@ -906,3 +906,68 @@ fn a_non_empty_out_directory_is_refused_without_force() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A real-time step the machine refuses (here a CPU that does not exist): without
+/// `--require-rt` the run goes on and its summary warns, naming the step; with it nothing runs,
+/// for the loop's `[controller.rt]` and for the plant's `[plant.rt]` alike.
+#[test]
+fn a_refused_real_time_step_warns_and_with_require_rt_is_fatal() {
+    let instance = unique_instance("require-rt");
+    let dir = scratch_dir(&instance);
+    let loop_cpu = write(
+        &dir,
+        "loop-cpu.toml",
+        &arm_config(LOCKSTEP, "200ms", "[controller.rt]\ncpu = 100000"),
+    );
+    let summary = launch_ok(&loop_cpu, &instance, &dir.join("warned"), &[], "without");
+    assert_eq!(summary["outcome"], "completed", "{summary}");
+    let cpu = summary["rt_setup"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|i| i["what"] == "cpu_affinity")
+        .unwrap()
+        .clone();
+    assert_eq!(
+        (cpu["requested"].as_bool(), cpu["applied"].as_bool()),
+        (Some(true), Some(false))
+    );
+    let warned = summary["warnings"].as_array().unwrap();
+    assert!(
+        warned.iter().any(|w| {
+            let w = w.as_str().unwrap();
+            w.contains("cpu_affinity (no CPU 100000") && w.contains("--require-rt")
+        }),
+        "{summary}"
+    );
+    let plant_cpu = write(
+        &dir,
+        "plant-cpu.toml",
+        &(arm_config(LOCKSTEP, "200ms", "") + "\n[plant.rt]\ncpu = 100000\n"),
+    );
+    for (what, config, whose) in [
+        (
+            "the loop's",
+            &loop_cpu,
+            "the loop's real-time set-up was refused",
+        ),
+        (
+            "the plant's",
+            &plant_cpu,
+            "the plant's real-time set-up was refused",
+        ),
+    ] {
+        let out = dir.join(format!("required-{}", &whose[4..9]));
+        let o = launch_with(config, &instance, &out, &["--require-rt"]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{what}: ran with --require-rt\n{err}");
+        for needle in [whose, "cpu_affinity (no CPU 100000", "--require-rt"] {
+            assert!(err.contains(needle), "{what}: {needle:?} not in\n{err}");
+        }
+        assert!(
+            o.stdout.is_empty() || what == "the plant's",
+            "{what}: a summary"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

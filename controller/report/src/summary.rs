@@ -119,6 +119,15 @@ pub struct Summary {
     pub tracking_error_max_abs_max: f64,
     /// Per-state RMS of `x - x_ref` over the motion's ticks.
     pub tracking_error_rms: Vec<f64>,
+    /// The same three of the plant's true state, `x_true - x_ref`, over the motion's ticks
+    /// whose sample carried it (a simulator's); `null` where none did (a hardware plant). The
+    /// tracking errors above are of the state the law used: the measured or estimated one.
+    #[serde(default)]
+    pub tracking_error_true_final: Option<Vec<f64>>,
+    #[serde(default)]
+    pub tracking_error_true_max: Option<Vec<f64>>,
+    #[serde(default)]
+    pub tracking_error_true_rms: Option<Vec<f64>>,
     /// Per-input maximum of `|u|` commanded (every tick whose command is not `DISABLED`), in
     /// the model's input units.
     pub input_abs_max: Vec<f64>,
@@ -269,7 +278,7 @@ impl Summary {
         let sample_to_applied = LatencyUs::from_histogram(&tm.round_trip_ns);
         let over_period =
             |f: fn(&LatencyUs) -> f64| sample_to_applied.as_ref().map(|l| f(l) * 1e-6 / period_s);
-        let warnings = match &sample_to_applied {
+        let mut warnings: Vec<String> = match &sample_to_applied {
             // Lock-step applies each command at its sampling instant + tau by construction: the
             // wall-clock figures there are the exchange's, not a delay of the plant's input.
             Some(l) if mode == "realtime" => input_delay_warning(l.p99, input_delay_us, period_s)
@@ -277,6 +286,11 @@ impl Summary {
                 .collect(),
             _ => Vec::new(),
         };
+        if let Some(r) = bus::rtsetup::refused(&report.rt_setup) {
+            warnings.push(format!(
+                "the loop ran without the real-time set-up refused to it: {r} (rt_setup; --require-rt makes this fatal)"
+            ));
+        }
         Self {
             schema: SCHEMA.to_string(),
             instance: instance.to_string(),
@@ -298,6 +312,11 @@ impl Summary {
             tracking_error_final: final_err,
             tracking_error_max: max_err,
             tracking_error_rms: ts.error_rms()[..NX].to_vec(),
+            tracking_error_true_final: (ts.true_run_ticks > 0)
+                .then(|| ts.true_error_final[..NX].to_vec()),
+            tracking_error_true_max: (ts.true_run_ticks > 0)
+                .then(|| ts.true_error_max[..NX].to_vec()),
+            tracking_error_true_rms: ts.true_error_rms().map(|r| r[..NX].to_vec()),
             input_abs_max: ts.input_abs_max[..NU].to_vec(),
             saturation_time_s: ts.saturated_ns as f64 * 1e-9,
             contact_force_max_n: ts.contact_force_max_n,
@@ -369,23 +388,12 @@ impl Summary {
             self.late_samples,
             self.saturated_ticks
         );
-        let _ = writeln!(
-            s,
-            "  tracking error    final {:.3e} (per state {:?})",
-            self.tracking_error_final_abs_max,
-            Rounded(&self.tracking_error_final)
+        let (states, inputs) = crate::run::axis_names(
+            &self.model,
+            self.tracking_error_final.len(),
+            self.input_abs_max.len(),
         );
-        let _ = writeln!(
-            s,
-            "                    max   {:.3e} (per state {:?})",
-            self.tracking_error_max_abs_max,
-            Rounded(&self.tracking_error_max)
-        );
-        let _ = writeln!(
-            s,
-            "                    rms   (per state {:?})",
-            Rounded(&self.tracking_error_rms)
-        );
+        s.push_str(&self.tracking_error_table(&states));
         if let Some(b) = &self.inter_sample {
             let lost = match (b.batches_lost, b.points_dropped) {
                 (0, 0) => String::new(),
@@ -401,16 +409,20 @@ impl Summary {
             if let Some(d) = &b.deviation {
                 let _ = writeln!(
                     s,
-                    "                    max |true - x_r(t)| over t {:?}, at the samples {:?}",
-                    Rounded(&d.true_error_max),
-                    Rounded(&d.true_error_max_at_samples)
+                    "                    max |x_true - x_r(t)| over t: {}",
+                    per_state(&d.true_error_max, &states)
+                );
+                let _ = writeln!(
+                    s,
+                    "                    at the samples:              {}",
+                    per_state(&d.true_error_max_at_samples, &states)
                 );
             }
         }
         let _ = writeln!(
             s,
-            "  input |u| max     {:?}, saturated {:.3} s",
-            Rounded(&self.input_abs_max),
+            "  input |u| max     {}; saturated {:.3} s",
+            per_input(&self.input_abs_max, &inputs),
             self.saturation_time_s
         );
         if let (Some(m), Some(f)) = (self.contact_force_max_n, self.contact_force_final_n) {
@@ -477,19 +489,93 @@ impl Summary {
     }
 }
 
-struct Rounded<'a>(&'a [f64]);
-impl std::fmt::Debug for Rounded<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_list()
-            .entries(self.0.iter().map(|v| Sci(*v)))
-            .finish()
+impl Summary {
+    /// The tracking errors, a row per state with its unit: the law's state's final, max and
+    /// RMS, and the true state's beside them where the plant reported it.
+    fn tracking_error_table(&self, states: &[(String, String)]) -> String {
+        let mut s = String::new();
+        let truth = match (
+            &self.tracking_error_true_final,
+            &self.tracking_error_true_max,
+            &self.tracking_error_true_rms,
+        ) {
+            (Some(f), Some(m), Some(r)) => Some((f, m, r)),
+            _ => None,
+        };
+        let _ = write!(
+            s,
+            "  tracking error    {:<6} {:<6} {:>10} {:>10} {:>10}",
+            "state", "unit", "final", "max", "rms"
+        );
+        if truth.is_some() {
+            let _ = write!(
+                s,
+                "   {:>10} {:>10} {:>10}",
+                "true final", "true max", "true rms"
+            );
+        }
+        s.push('\n');
+        for (i, (name, unit)) in states.iter().enumerate() {
+            let at = |v: &[f64]| v.get(i).copied().unwrap_or(f64::NAN);
+            let _ = write!(
+                s,
+                "                    {name:<6} {unit:<6} {:>10} {:>10} {:>10}",
+                sci(at(&self.tracking_error_final)),
+                sci(at(&self.tracking_error_max)),
+                sci(at(&self.tracking_error_rms)),
+            );
+            if let Some((f, m, r)) = truth {
+                let _ = write!(
+                    s,
+                    "   {:>10} {:>10} {:>10}",
+                    sci(at(f)),
+                    sci(at(m)),
+                    sci(at(r))
+                );
+            }
+            s.push('\n');
+        }
+        let _ = writeln!(
+            s,
+            "                    (x - x_ref of the state the law used{})",
+            if truth.is_some() {
+                "; true: x_true - x_ref of the plant's true state"
+            } else {
+                "; the plant reported no true state"
+            }
+        );
+        s
     }
 }
-struct Sci(f64);
-impl std::fmt::Debug for Sci {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{:.2e}", self.0)
-    }
+
+/// `v` in the summary's scientific form, `-0` as `0`.
+fn sci(v: f64) -> String {
+    let v = if v == 0.0 { 0.0 } else { v };
+    format!("{v:.2e}")
+}
+
+/// `X 1.20e-5 m, Y 3.00e-6 m, ...`: each state's value with its name and unit.
+fn per_state(values: &[f64], states: &[(String, String)]) -> String {
+    values
+        .iter()
+        .zip(states)
+        .map(|(v, (name, unit))| format!("{name} {} {unit}", sci(*v)).trim_end().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// `u_X 3.52 A, u_Y 2.10 A`: each input's value with its unit (the names `axis_names` gives,
+/// `"u_X (A)"`).
+fn per_input(values: &[f64], inputs: &[String]) -> String {
+    values
+        .iter()
+        .zip(inputs)
+        .map(|(v, label)| match label.split_once(" (") {
+            Some((name, unit)) => format!("{name} {v:.3} {}", unit.trim_end_matches(')')),
+            None => format!("{label} {v:.3}"),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The trace as CSV (the layout of [`runtime::trace`]: `k,phase,plant_time_s,sample_seq,x1..xn,
@@ -578,6 +664,9 @@ mod tests {
             tracking_error_final_abs_max: 0.0,
             tracking_error_max_abs_max: 0.0,
             tracking_error_rms: vec![0.0],
+            tracking_error_true_final: None,
+            tracking_error_true_max: None,
+            tracking_error_true_rms: None,
             input_abs_max: vec![0.0],
             saturation_time_s: 0.0,
             contact_force_max_n: None,
@@ -618,6 +707,47 @@ mod tests {
             mcap: None,
             foxglove: None,
         }
+    }
+
+    #[test]
+    fn the_text_gives_each_state_its_unit_and_the_true_error_beside() {
+        let mut s = sample_summary();
+        s.model = "ibm7535".into();
+        s.tracking_error_final = vec![1e-3, -2e-3, 0.0, -0.0];
+        s.tracking_error_max = vec![1e-2, 2e-2, 3e-4, 4e-4];
+        s.tracking_error_rms = vec![5e-3, 6e-3, 7e-5, 8e-5];
+        s.input_abs_max = vec![12.5, 3.25];
+        let text = s.to_text();
+        // No number folds rad and rad/s: each state's row names its unit.
+        assert_eq!(
+            line_of(&text, "q1")[..5],
+            ["q1", "rad", "1.00e-3", "1.00e-2", "5.00e-3"]
+        );
+        assert_eq!(
+            line_of(&text, "q2'")[..5],
+            ["q2'", "rad/s", "0.00e0", "4.00e-4", "8.00e-5"]
+        );
+        assert!(text.contains("the plant reported no true state"), "{text}");
+        assert!(text.contains("tau1 12.500 N m, tau2 3.250 N m"), "{text}");
+        // With the true state: its three columns beside the law's.
+        s.tracking_error_true_final = Some(vec![0.0, 0.0, 1.2, 0.0]);
+        s.tracking_error_true_max = Some(vec![0.0, 0.0, 1.5, 0.0]);
+        s.tracking_error_true_rms = Some(vec![0.0, 0.0, 1.25, 0.0]);
+        let text = s.to_text();
+        assert!(text.contains("true final"), "{text}");
+        assert_eq!(
+            line_of(&text, "q1'")[..8],
+            [
+                "q1'", "rad/s", "0.00e0", "3.00e-4", "7.00e-5", "1.20e0", "1.50e0", "1.25e0"
+            ]
+        );
+    }
+
+    fn line_of<'a>(text: &'a str, name: &str) -> Vec<&'a str> {
+        text.lines()
+            .map(|l| l.split_whitespace().collect::<Vec<_>>())
+            .find(|w| w.first() == Some(&name))
+            .unwrap_or_else(|| panic!("no line of {name} in\n{text}"))
     }
 
     #[test]

@@ -93,6 +93,18 @@ pub enum StateRequest {
     Hold,
 }
 
+impl StateRequest {
+    /// The request's name on the control plane (`arm`, `disarm`, `start`, `hold`).
+    pub fn name(self) -> &'static str {
+        match self {
+            StateRequest::Arm => "arm",
+            StateRequest::Disarm => "disarm",
+            StateRequest::Start => "start",
+            StateRequest::Hold => "hold",
+        }
+    }
+}
+
 /// Why a request is refused (a stable code and a sentence).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Refusal {

@@ -35,8 +35,9 @@ fn item(what: &str, requested: bool, result: Result<String, String>) -> RtItem {
 
 /// Log what `apply` did for `whose` (the loop, the plant): each requested step applied at INFO,
 /// each one refused at WARN with why (the run goes on without it: its summary's `rt_setup` says
-/// so too).
-pub fn log(items: &[RtItem], whose: &str) {
+/// so too), or at ERROR where the request requires every step (`require`: the caller stops,
+/// [`required`]).
+pub fn log(items: &[RtItem], whose: &str, req: &RtRequest) {
     for i in items.iter().filter(|i| i.requested) {
         if i.applied {
             tracing::info!(
@@ -44,13 +45,38 @@ pub fn log(items: &[RtItem], whose: &str) {
                 i.what,
                 i.detail
             );
+        } else if req.require {
+            tracing::error!(
+                "{whose}'s real-time set-up: {} refused ({}); --require-rt: it does not run",
+                i.what,
+                i.detail
+            );
         } else {
             tracing::warn!(
-                "{whose}'s real-time set-up: {} refused ({}); it runs without it",
+                "{whose}'s real-time set-up: {} refused ({}); it runs without it (--require-rt makes this fatal)",
                 i.what,
                 i.detail
             );
         }
+    }
+}
+
+/// The steps asked for and refused, `what (why)` each, joined by `; ` (`None`: every step
+/// asked for was applied).
+pub fn refused(items: &[RtItem]) -> Option<String> {
+    let r: Vec<String> = items
+        .iter()
+        .filter(|i| i.requested && !i.applied)
+        .map(|i| format!("{} ({})", i.what, i.detail))
+        .collect();
+    (!r.is_empty()).then(|| r.join("; "))
+}
+
+/// `Err` with the refused steps where `req` requires every step and one was refused.
+pub fn required(items: &[RtItem], req: &RtRequest) -> Result<(), String> {
+    match refused(items) {
+        Some(r) if req.require => Err(r),
+        _ => Ok(()),
     }
 }
 
@@ -201,6 +227,7 @@ mod tests {
                 mlockall: false,
                 priority: Some(10),
                 cpu: Some(0),
+                require: false,
             })
         })
         .join()
@@ -229,6 +256,18 @@ mod tests {
             "{:?}",
             bad[2]
         );
+        // Refused: named; fatal only where every step is required.
+        let why = refused(&bad).unwrap();
+        assert!(why.starts_with("cpu_affinity (no CPU 100000"), "{why}");
+        let mut req = RtRequest {
+            cpu: Some(100_000),
+            ..Default::default()
+        };
+        assert_eq!(required(&bad, &req), Ok(()));
+        req.require = true;
+        assert_eq!(required(&bad, &req), Err(why));
+        assert_eq!(refused(&apply(&RtRequest::default())), None);
+        assert_eq!(required(&apply(&RtRequest::default()), &req), Ok(()));
         assert!(
             RtRequest {
                 priority: Some(0),

@@ -68,6 +68,30 @@ pub fn de_duration<'de, D: Deserializer<'de>>(d: D) -> Result<Duration, D::Error
     })
 }
 
+/// A time on a command line: a number of seconds (`1.5`) or a duration with its unit
+/// (`"1.5s"`, `"250ms"`), non-negative and finite.
+pub fn parse_seconds(s: &str) -> Result<f64, String> {
+    let t = s.trim();
+    let v = match t.parse::<f64>() {
+        Ok(v) => v,
+        Err(_) => humantime::parse_duration(t)
+            .map(|d| d.as_secs_f64())
+            .map_err(|e| {
+                format!(
+                    "{:?} is not a time: {e} (a number of seconds, or a duration such as \"1.5s\" or \"250ms\")",
+                    clip(s)
+                )
+            })?,
+    };
+    if !v.is_finite() || v < 0.0 {
+        return Err(format!(
+            "{:?} is not a time: it must be a finite number of seconds, 0 or more",
+            clip(s)
+        ));
+    }
+    Ok(v)
+}
+
 /// Optional variant of [`de_duration`].
 pub fn de_opt_duration<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duration>, D::Error> {
     de_duration(d).map(Some)
@@ -285,6 +309,10 @@ pub struct RtRequest {
     /// Pin the loop thread to this CPU.
     #[serde(default)]
     pub cpu: Option<usize>,
+    /// Refuse to run when a step asked for is refused (`--require-rt`); without it the
+    /// process runs on without that step and says so (a WARN, the summary's `rt_setup`).
+    #[serde(default)]
+    pub require: bool,
 }
 
 impl RtRequest {
@@ -305,6 +333,18 @@ impl RtRequest {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_time_is_seconds_or_a_duration_with_its_unit() {
+        assert_eq!(parse_seconds("1.5"), Ok(1.5));
+        assert_eq!(parse_seconds("1.5s"), Ok(1.5));
+        assert_eq!(parse_seconds("250ms"), Ok(0.25));
+        assert_eq!(parse_seconds(" 2 "), Ok(2.0));
+        for bad in ["-1", "NaN", "inf", "1.5 parsecs", ""] {
+            let e = parse_seconds(bad).unwrap_err();
+            assert!(e.contains("is not a time"), "{bad}: {e}");
+        }
+    }
 
     /// A scratch directory of one test, removed at the end.
     struct Scratch(PathBuf);

@@ -158,7 +158,9 @@ pub fn run<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, NU, N
     let PlantMode::Realtime { step } = cfg.mode else {
         return Err(HwError::NotRealtime.into());
     };
-    bus::rtsetup::log(&bus::rtsetup::apply(&cfg.rt), "the plant");
+    let rt_setup = bus::rtsetup::apply(&cfg.rt);
+    bus::rtsetup::log(&rt_setup, "the plant", &cfg.rt);
+    bus::rtsetup::required(&rt_setup, &cfg.rt).map_err(PlantError::RtRefused)?;
     let st = PlantState::<NX, NU, NY>::new(model, cfg)?;
     let (mut backend, mut device, name): (Box<dyn HardwareBackend>, Option<DeviceChild>, _) =
         match &hw.backend {

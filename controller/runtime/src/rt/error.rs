@@ -24,6 +24,11 @@ pub enum SetupError {
     StoppedBeforeStart,
     #[error("cannot start the telemetry collector thread: {0}")]
     Collector(std::io::Error),
+    /// `--require-rt` (`[controller.rt] require`) and a real-time step was refused.
+    #[error(
+        "the loop's real-time set-up was refused and --require-rt asks for all of it: {0}; grant it (README: Prerequisites and permissions) or run without --require-rt"
+    )]
+    RtRefused(String),
 }
 
 /// Why the running loop stopped short.

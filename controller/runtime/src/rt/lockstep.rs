@@ -2,6 +2,12 @@
 //! plant as a step request over the sampling interval, and the plant's answer is the next
 //! tick's sample; the loop waits for it (woken by the plant's response event) as long as the
 //! bus timeout.
+//!
+//! Plant time runs as fast as the two processes compute, except while the loop waits for a
+//! person (disarmed, armed at the start waiting for `start`, holding, tripped, or done and
+//! staying): then each tick waits on the wall clock for its interval from the one before, so a
+//! daemon waiting for `arm` advances its plant at the speed of real time and records a row a
+//! period, not as many as the machine can compute.
 
 use crate::rt::driver::Exchange;
 use crate::rt::error::{RunError, SetupError};
@@ -39,6 +45,23 @@ pub(crate) struct LockStep {
     _node: BusNode,
     instance: String,
     bus_timeout: Duration,
+    /// The last tick's wake-up (CLOCK_MONOTONIC ns): the pacing of the waiting phases counts
+    /// from it.
+    last_wake_ns: u64,
+}
+
+/// Whether a tick in `phase` waits on the wall clock (the loop waits for a person).
+pub(crate) fn paced(phase: crate::types::Phase) -> bool {
+    use crate::types::Phase;
+    match phase {
+        Phase::Disarmed
+        | Phase::Armed
+        | Phase::Hold
+        | Phase::Tripped
+        | Phase::Done
+        | Phase::ApproachTimedOut => true,
+        Phase::Approach | Phase::Run => false,
+    }
 }
 
 impl LockStep {
@@ -73,6 +96,7 @@ impl LockStep {
             _node: node,
             instance: instance.to_string(),
             bus_timeout,
+            last_wake_ns: 0,
         })
     }
 
@@ -156,12 +180,27 @@ impl Exchange for LockStep {
     /// the first sample is its answer).
     fn wait<const NX: usize, const NU: usize>(
         &mut self,
-        _ticker: &mut Ticker<NX, NU>,
+        ticker: &mut Ticker<NX, NU>,
         sample: &mut PlantSample,
         _live: &Live,
         stop: &AtomicBool,
     ) -> Result<Option<u64>, RunError> {
         if let Some(req) = self.next.take() {
+            if paced(ticker.phase()) {
+                // Waiting for a person: the tick's interval on the wall clock, looking at the
+                // stop flag at least every EVENT_WAIT.
+                let due = self.last_wake_ns.saturating_add(req.interval_ns);
+                loop {
+                    let now = monotonic_ns();
+                    if now >= due {
+                        break;
+                    }
+                    if stop.load(Ordering::Relaxed) {
+                        return Ok(None);
+                    }
+                    bus::clock::sleep_until_ns(due.min(now + EVENT_WAIT.as_nanos() as u64));
+                }
+            }
             self.transmit(req)?;
             match self.answer(stop)? {
                 Some(s) => *sample = s,
@@ -171,7 +210,8 @@ impl Exchange for LockStep {
         if stop.load(Ordering::Relaxed) {
             return Ok(None);
         }
-        Ok(Some(monotonic_ns()))
+        self.last_wake_ns = monotonic_ns();
+        Ok(Some(self.last_wake_ns))
     }
 
     /// The command is the next request (sent when the loop waits for the next tick).

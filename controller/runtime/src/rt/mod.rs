@@ -103,7 +103,9 @@ pub fn run_loop<const NX: usize, const NU: usize>(
     on_ready: impl FnOnce(),
 ) -> Result<LoopReport<NX, NU>, LoopError> {
     let rt_setup = bus::rtsetup::apply(&settings.rt);
-    bus::rtsetup::log(&rt_setup, "the loop");
+    bus::rtsetup::log(&rt_setup, "the loop", &settings.rt);
+    bus::rtsetup::required(&rt_setup, &settings.rt)
+        .map_err(|why| LoopError::Setup(SetupError::RtRefused(why)))?;
     let control = Control::new(Swapper::new(settings.swaps.clone()), link, settings.stay);
     let (instance, timeout, spin, sample_wait) = (
         settings.instance.as_str(),

@@ -81,6 +81,15 @@ pub struct TraceStats {
     pub contact_force_final_n: Option<f64>,
     /// The contact figures (impact velocity, settling time), row by row.
     pub contact: ContactTracker,
+    /// Ticks of the motion whose sample carried the plant's true state (simulators).
+    pub true_run_ticks: u64,
+    /// Per state, over those ticks: the sum of `(x_true - x_ref)^2`, the largest
+    /// `|x_true - x_ref|`, and `x_true - x_ref` at the last of them: the error of the plant
+    /// itself, beside the law's (an estimator's state can be right on the reference while the
+    /// plant is not).
+    pub true_error_sq_sum: [f64; MAX_STATES],
+    pub true_error_max: [f64; MAX_STATES],
+    pub true_error_final: [f64; MAX_STATES],
 }
 
 impl Default for TraceStats {
@@ -93,6 +102,10 @@ impl Default for TraceStats {
             contact_force_max_n: None,
             contact_force_final_n: None,
             contact: ContactTracker::default(),
+            true_run_ticks: 0,
+            true_error_sq_sum: [0.0; MAX_STATES],
+            true_error_max: [0.0; MAX_STATES],
+            true_error_final: [0.0; MAX_STATES],
         }
     }
 }
@@ -111,6 +124,15 @@ impl TraceStats {
             for i in 0..MAX_STATES {
                 let e = r.x[i] - r.x_ref[i];
                 self.error_sq_sum[i] += e * e;
+            }
+            if let Some(true_x) = &r.true_x {
+                self.true_run_ticks += 1;
+                for (i, (t, x_ref)) in true_x.iter().zip(&r.x_ref).enumerate() {
+                    let e = t - x_ref;
+                    self.true_error_sq_sum[i] += e * e;
+                    self.true_error_max[i] = self.true_error_max[i].max(e.abs());
+                    self.true_error_final[i] = e;
+                }
             }
         }
         if r.cmd_flags & command_flags::DISABLED == 0 {
@@ -132,6 +154,13 @@ impl TraceStats {
     pub fn error_rms(&self) -> [f64; MAX_STATES] {
         let n = self.run_ticks.max(1) as f64;
         self.error_sq_sum.map(|s| (s / n).sqrt())
+    }
+
+    /// Per state, the RMS of `x_true - x_ref` over the motion's ticks that carried the true
+    /// state; `None` without one (a hardware plant).
+    pub fn true_error_rms(&self) -> Option<[f64; MAX_STATES]> {
+        let n = self.true_run_ticks as f64;
+        (self.true_run_ticks > 0).then(|| self.true_error_sq_sum.map(|s| (s / n).sqrt()))
     }
 }
 

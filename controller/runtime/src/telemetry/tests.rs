@@ -206,3 +206,35 @@ fn a_trace_recorded_from_off_opens_no_file_until_recording_starts() {
     assert_eq!(t.compute_ns.len(), 20);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_true_state_error_is_taken_over_the_motion_rows_that_carry_it() {
+    let mut st = TraceStats::default();
+    let v = |a: f64, d: f64| {
+        let mut v = [0.0; MAX_STATES];
+        (v[0], v[3]) = (a, d);
+        v
+    };
+    let row = |phase, x: f64, true_x: Option<f64>| TraceRow {
+        phase,
+        x: v(x, 0.0),
+        x_ref: v(1.0, 0.0),
+        true_x: true_x.map(|t| v(t, 2.0)),
+        ..record(0).row
+    };
+    assert_eq!(st.true_error_rms(), None);
+    // The approach's true state is not the motion's; a row without it does not count.
+    st.add(&row(Phase::Approach, 1.0, Some(9.0)));
+    st.add(&row(Phase::Run, 1.0, None));
+    st.add(&row(Phase::Run, 1.0, Some(4.0)));
+    st.add(&row(Phase::Run, 1.0, Some(0.0)));
+    assert_eq!(st.run_ticks, 3);
+    assert_eq!(st.true_run_ticks, 2);
+    // The law's state sits on the reference; the plant is 3 then -1 off, and 2 on x4.
+    assert_eq!(st.error_rms()[0], 0.0);
+    assert_eq!(st.true_error_max[..4], [3.0, 0.0, 0.0, 2.0]);
+    assert_eq!(st.true_error_final[..4], [-1.0, 0.0, 0.0, 2.0]);
+    let rms = st.true_error_rms().unwrap();
+    assert_eq!(rms[0], 5.0f64.sqrt());
+    assert_eq!(rms[3], 2.0);
+}

@@ -1,0 +1,271 @@
+//! `controller ctl`'s reply for a person: the plane's JSON result as aligned `name  value unit`
+//! lines, the latency percentiles as a table in µs (`--json` prints the reply itself).
+//!
+//! The rendering is generic over the result, so a field a later request adds shows without a
+//! change here: scalars first (alphabetical, as the reply has them), then the nested objects
+//! as sections. A key's unit suffix becomes the value's unit: `period_s 0.01` reads
+//! `period  10 ms`, `live_rate_hz 50` reads `live rate  50 Hz`; an object of percentile objects
+//! (`telemetry_us`, `stats.percentiles_us`) is one table, a row per figure.
+
+use serde_json::{Map, Value};
+use std::fmt::Write as _;
+
+/// The reply's `result` to `request`, for a person.
+pub fn render(request: &str, result: &Value) -> String {
+    let mut s = String::new();
+    match result {
+        Value::Object(map) if !map.is_empty() => section(&mut s, map, 0),
+        Value::Object(_) | Value::Null => {
+            let _ = writeln!(s, "{request}: done");
+        }
+        other => {
+            let _ = writeln!(s, "{}", scalar("", other));
+        }
+    }
+    s
+}
+
+/// The unit a key's suffix names, and the key without it.
+fn split_unit(key: &str) -> (&str, Unit) {
+    for (suffix, unit) in [
+        ("_s", Unit::Seconds),
+        ("_ns", Unit::Nanoseconds),
+        ("_us", Unit::Micro),
+        ("_hz", Unit::Hertz),
+    ] {
+        if let Some(stem) = key.strip_suffix(suffix)
+            && !stem.is_empty()
+        {
+            return (stem, unit);
+        }
+    }
+    (key, Unit::None)
+}
+
+#[derive(Clone, Copy)]
+enum Unit {
+    None,
+    Seconds,
+    Nanoseconds,
+    Micro,
+    Hertz,
+}
+
+/// A duration in seconds the way a person reads it: `10 ms`, `250 µs`, `1.5 s`.
+pub fn duration_text(seconds: f64) -> String {
+    let a = seconds.abs();
+    let (v, unit) = if a == 0.0 {
+        return "0 s".to_string();
+    } else if a < 1e-6 {
+        (seconds * 1e9, "ns")
+    } else if a < 1e-3 {
+        (seconds * 1e6, "µs")
+    } else if a < 1.0 {
+        (seconds * 1e3, "ms")
+    } else {
+        (seconds, "s")
+    };
+    format!("{} {unit}", trim_number(v))
+}
+
+/// `v` with at most 3 decimals, trailing zeros dropped: `10`, `2.5`, `0.125`, `-0` as `0`.
+fn trim_number(v: f64) -> String {
+    let t = format!("{v:.3}");
+    let t = t.trim_end_matches('0').trim_end_matches('.');
+    if t == "-0" {
+        "0".to_string()
+    } else {
+        t.to_string()
+    }
+}
+
+fn number(v: &Value, unit: Unit) -> String {
+    let Some(x) = v.as_f64() else {
+        return scalar("", v);
+    };
+    match unit {
+        Unit::Seconds => duration_text(x),
+        Unit::Nanoseconds => duration_text(x * 1e-9),
+        Unit::Micro => format!("{} µs", trim_number(x)),
+        Unit::Hertz => format!("{} Hz", trim_number(x)),
+        Unit::None if v.is_u64() || v.is_i64() => v.to_string(),
+        Unit::None => trim_number(x),
+    }
+}
+
+fn scalar(key: &str, v: &Value) -> String {
+    let (_, unit) = split_unit(key);
+    match v {
+        Value::Null => "-".to_string(),
+        Value::Bool(b) => if *b { "yes" } else { "no" }.to_string(),
+        Value::String(s) => s.clone(),
+        Value::Number(_) => number(v, unit),
+        Value::Array(items) => {
+            if items.is_empty() {
+                return "-".to_string();
+            }
+            items
+                .iter()
+                .map(|i| match i {
+                    Value::Number(_) => number(i, unit),
+                    other => scalar("", other),
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
+        Value::Object(_) => v.to_string(),
+    }
+}
+
+/// The label of a key: its unit suffix dropped, `_` as a space.
+fn label(key: &str) -> String {
+    split_unit(key).0.replace('_', " ")
+}
+
+/// Whether every entry of `map` is a percentile object (`p50`, `max`, `count`).
+fn is_percentile_table(map: &Map<String, Value>) -> bool {
+    !map.is_empty()
+        && map.values().all(|v| {
+            v.as_object()
+                .is_some_and(|o| o.contains_key("p50") && o.contains_key("max"))
+        })
+}
+
+const PERCENTILES: [&str; 6] = ["p50", "p90", "p99", "p999", "max", "count"];
+
+fn percentile_table(s: &mut String, map: &Map<String, Value>, indent: usize, unit: &str) {
+    let pad = " ".repeat(indent);
+    let width = map.keys().map(|k| label(k).len()).max().unwrap_or(0).max(6);
+    let _ = write!(s, "{pad}{:<width$}", format!("({unit})"));
+    for p in PERCENTILES {
+        let _ = write!(s, " {p:>9}");
+    }
+    s.push('\n');
+    for (name, row) in map {
+        let _ = write!(s, "{pad}{:<width$}", label(name));
+        for p in PERCENTILES {
+            let cell = match row.get(p) {
+                Some(v) if p == "count" => v.to_string(),
+                Some(v) => v.as_f64().map_or("-".to_string(), |x| format!("{x:.1}")),
+                None => "-".to_string(),
+            };
+            let _ = write!(s, " {cell:>9}");
+        }
+        s.push('\n');
+    }
+}
+
+fn section(s: &mut String, map: &Map<String, Value>, indent: usize) {
+    let pad = " ".repeat(indent);
+    let scalars: Vec<(&String, &Value)> = map
+        .iter()
+        .filter(|(_, v)| !v.is_object() || v.as_object().is_some_and(Map::is_empty))
+        .collect();
+    let width = scalars
+        .iter()
+        .map(|(k, _)| label(k).len())
+        .max()
+        .unwrap_or(0);
+    for (k, v) in &scalars {
+        let _ = writeln!(s, "{pad}{:<width$}  {}", label(k), scalar(k, v));
+    }
+    for (k, v) in map {
+        let Some(inner) = v.as_object().filter(|o| !o.is_empty()) else {
+            continue;
+        };
+        let _ = writeln!(s, "{pad}{}:", label(k));
+        if is_percentile_table(inner) {
+            let unit = match split_unit(k).1 {
+                Unit::Nanoseconds => "ns",
+                _ => "µs",
+            };
+            percentile_table(s, inner, indent + 2, unit);
+        } else {
+            section(s, inner, indent + 2);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn durations_read_in_the_unit_a_person_uses() {
+        assert_eq!(duration_text(0.01), "10 ms");
+        assert_eq!(duration_text(0.001), "1 ms");
+        assert_eq!(duration_text(0.00025), "250 µs");
+        assert_eq!(duration_text(2.980260104), "2.98 s");
+        assert_eq!(duration_text(1.0625), "1.062 s");
+        assert_eq!(duration_text(0.0), "0 s");
+        assert_eq!(duration_text(5e-8), "50 ns");
+        assert_eq!(trim_number(-0.0), "0");
+    }
+
+    #[test]
+    fn a_status_reads_as_names_values_and_units_with_the_latencies_as_one_table() {
+        let status = json!({
+            "counters": {"deadline_misses": 0, "ticks": 297, "wake_latency_max_us": 142.01},
+            "foxglove": null,
+            "k": 0,
+            "live_rate_hz": 50.0,
+            "period_s": 0.01,
+            "periods_s": [0.01, 0.001],
+            "phase": "disarmed",
+            "recording": true,
+            "telemetry_us": {
+                "command_latency": {"count": 279, "max": 131.967, "p50": 83.583, "p90": 96.575, "p99": 111.679, "p999": 131.967},
+                "round_trip": {"count": 279, "max": 266.751, "p50": 169.215, "p90": 193.151, "p99": 248.447, "p999": 266.751}
+            },
+            "trajectory_time_s": null
+        });
+        let text = render("status", &status);
+        let lines: Vec<&str> = text.lines().collect();
+        // Scalars first, aligned, with their units; no JSON punctuation.
+        assert_eq!(lines[0], "foxglove         -");
+        assert_eq!(lines[1], "k                0");
+        assert_eq!(lines[2], "live rate        50 Hz");
+        assert_eq!(lines[3], "period           10 ms");
+        assert_eq!(lines[4], "periods          10 ms, 1 ms");
+        assert_eq!(lines[5], "phase            disarmed");
+        assert_eq!(lines[6], "recording        yes");
+        assert_eq!(lines[7], "trajectory time  -");
+        assert_eq!(lines[8], "counters:");
+        assert_eq!(lines[9], "  deadline misses   0");
+        assert_eq!(lines[10], "  ticks             297");
+        assert_eq!(lines[11], "  wake latency max  142.01 µs");
+        assert_eq!(lines[12], "telemetry:");
+        assert_eq!(
+            lines[13].split_whitespace().collect::<Vec<_>>(),
+            ["(µs)", "p50", "p90", "p99", "p999", "max", "count"]
+        );
+        assert_eq!(
+            lines[14].split_whitespace().collect::<Vec<_>>(),
+            [
+                "command", "latency", "83.6", "96.6", "111.7", "132.0", "132.0", "279"
+            ]
+        );
+        assert_eq!(
+            lines[15].split_whitespace().collect::<Vec<_>>(),
+            [
+                "round", "trip", "169.2", "193.2", "248.4", "266.8", "266.8", "279"
+            ]
+        );
+        assert_eq!(lines.len(), 16);
+        assert!(!text.contains('{') && !text.contains('"'), "{text}");
+    }
+
+    #[test]
+    fn a_reply_without_fields_says_it_was_done() {
+        assert_eq!(render("arm", &json!({})), "arm: done\n");
+        assert_eq!(
+            render("stop", &json!({"stopping": true})),
+            "stopping  yes\n"
+        );
+        assert_eq!(
+            render("record", &json!({"recording": false})),
+            "recording  no\n"
+        );
+    }
+}
