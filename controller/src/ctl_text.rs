@@ -28,6 +28,7 @@ pub fn render(request: &str, result: &Value) -> String {
 /// The unit a key's suffix names, and the key without it.
 fn split_unit(key: &str) -> (&str, Unit) {
     for (suffix, unit) in [
+        ("_per_s", Unit::PerSecond),
         ("_s", Unit::Seconds),
         ("_ns", Unit::Nanoseconds),
         ("_us", Unit::Micro),
@@ -49,6 +50,7 @@ enum Unit {
     Nanoseconds,
     Micro,
     Hertz,
+    PerSecond,
 }
 
 /// A duration in seconds the way a person reads it: `10 ms`, `250 µs`, `1.5 s`.
@@ -88,6 +90,7 @@ fn number(v: &Value, unit: Unit) -> String {
         Unit::Nanoseconds => duration_text(x * 1e-9),
         Unit::Micro => format!("{} µs", trim_number(x)),
         Unit::Hertz => format!("{} Hz", trim_number(x)),
+        Unit::PerSecond => format!("{} /s", trim_number(x)),
         Unit::None if v.is_u64() || v.is_i64() => v.to_string(),
         Unit::None => trim_number(x),
     }
@@ -122,13 +125,14 @@ fn label(key: &str) -> String {
     split_unit(key).0.replace('_', " ")
 }
 
-/// Whether every entry of `map` is a percentile object (`p50`, `max`, `count`).
+/// Whether every entry of `map` is a percentile object (`p50`, `max`, `count`) or `null` (a
+/// figure without samples), and one at least is an object.
 fn is_percentile_table(map: &Map<String, Value>) -> bool {
-    !map.is_empty()
-        && map.values().all(|v| {
-            v.as_object()
-                .is_some_and(|o| o.contains_key("p50") && o.contains_key("max"))
-        })
+    let percentiles = |v: &Value| {
+        v.as_object()
+            .is_some_and(|o| o.contains_key("p50") && o.contains_key("max"))
+    };
+    map.values().any(percentiles) && map.values().all(|v| v.is_null() || percentiles(v))
 }
 
 const PERCENTILES: [&str; 6] = ["p50", "p90", "p99", "p999", "max", "count"];
@@ -157,10 +161,9 @@ fn percentile_table(s: &mut String, map: &Map<String, Value>, indent: usize, uni
 
 fn section(s: &mut String, map: &Map<String, Value>, indent: usize) {
     let pad = " ".repeat(indent);
-    let scalars: Vec<(&String, &Value)> = map
-        .iter()
-        .filter(|(_, v)| !v.is_object() || v.as_object().is_some_and(Map::is_empty))
-        .collect();
+    let is_table = |v: &Value| v.as_object().is_some_and(is_percentile_table);
+    let is_section = |v: &Value| v.as_object().is_some_and(|o| !o.is_empty());
+    let scalars: Vec<(&String, &Value)> = map.iter().filter(|(_, v)| !is_section(v)).collect();
     let width = scalars
         .iter()
         .map(|(k, _)| label(k).len())
@@ -169,8 +172,13 @@ fn section(s: &mut String, map: &Map<String, Value>, indent: usize) {
     for (k, v) in &scalars {
         let _ = writeln!(s, "{pad}{:<width$}  {}", label(k), scalar(k, v));
     }
-    for (k, v) in map {
-        let Some(inner) = v.as_object().filter(|o| !o.is_empty()) else {
+    // Sections after the scalars, the plain ones first, the tables last.
+    let sections = map
+        .iter()
+        .filter(|(_, v)| is_section(v) && !is_table(v))
+        .chain(map.iter().filter(|(_, v)| is_table(v)));
+    for (k, v) in sections {
+        let Some(inner) = v.as_object() else {
             continue;
         };
         let _ = writeln!(s, "{pad}{}:", label(k));
@@ -216,6 +224,7 @@ mod tests {
             "recording": true,
             "telemetry_us": {
                 "command_latency": {"count": 279, "max": 131.967, "p50": 83.583, "p90": 96.575, "p99": 111.679, "p999": 131.967},
+                "period_error": null,
                 "round_trip": {"count": 279, "max": 266.751, "p50": 169.215, "p90": 193.151, "p99": 248.447, "p999": 266.751}
             },
             "trajectory_time_s": null
@@ -246,13 +255,18 @@ mod tests {
                 "command", "latency", "83.6", "96.6", "111.7", "132.0", "132.0", "279"
             ]
         );
+        // A figure without samples (lock-step has no wake-up): its row, empty.
         assert_eq!(
             lines[15].split_whitespace().collect::<Vec<_>>(),
+            ["period", "error", "-", "-", "-", "-", "-", "-"]
+        );
+        assert_eq!(
+            lines[16].split_whitespace().collect::<Vec<_>>(),
             [
                 "round", "trip", "169.2", "193.2", "248.4", "266.8", "266.8", "279"
             ]
         );
-        assert_eq!(lines.len(), 16);
+        assert_eq!(lines.len(), 17);
         assert!(!text.contains('{') && !text.contains('"'), "{text}");
     }
 
@@ -266,6 +280,11 @@ mod tests {
         assert_eq!(
             render("record", &json!({"recording": false})),
             "recording  no\n"
+        );
+        // A rate per second is no duration.
+        assert_eq!(
+            render("status", &json!({"rate_per_s": 2000, "uptime_s": 2.5})),
+            "rate    2000 /s\nuptime  2.5 s\n"
         );
     }
 }

@@ -371,12 +371,12 @@ impl Summary {
         };
         let _ = writeln!(
             s,
-            "run {} ({} {}, period {:.1} ms): {:?}",
+            "run {} ({} {}, period {:.1} ms): {}",
             self.instance,
             self.model,
             self.mode,
             self.period_s * 1e3,
-            self.outcome
+            self.outcome.as_str()
         );
         let _ = writeln!(
             s,

@@ -7,7 +7,10 @@
 //! person (disarmed, armed at the start waiting for `start`, holding, tripped, or done and
 //! staying): then each tick waits on the wall clock for its interval from the one before, so a
 //! daemon waiting for `arm` advances its plant at the speed of real time and records a row a
-//! period, not as many as the machine can compute.
+//! period, not as many as the machine can compute. The exchange that followed such a wait
+//! records no command latency and no round trip (`TickRecord::command_latency_ns`,
+//! `round_trip_ns`): its command waited for the wall clock, not for the bus, and the
+//! histograms are the exchange's.
 
 use crate::rt::driver::Exchange;
 use crate::rt::error::{RunError, SetupError};
@@ -48,6 +51,8 @@ pub(crate) struct LockStep {
     /// The last tick's wake-up (CLOCK_MONOTONIC ns): the pacing of the waiting phases counts
     /// from it.
     last_wake_ns: u64,
+    /// The last wait was paced: the exchange's latencies of its answer are not the bus's.
+    paced_wait: bool,
 }
 
 /// Whether a tick in `phase` waits on the wall clock (the loop waits for a person).
@@ -97,6 +102,7 @@ impl LockStep {
             instance: instance.to_string(),
             bus_timeout,
             last_wake_ns: 0,
+            paced_wait: false,
         })
     }
 
@@ -186,7 +192,8 @@ impl Exchange for LockStep {
         stop: &AtomicBool,
     ) -> Result<Option<u64>, RunError> {
         if let Some(req) = self.next.take() {
-            if paced(ticker.phase()) {
+            self.paced_wait = paced(ticker.phase());
+            if self.paced_wait {
                 // Waiting for a person: the tick's interval on the wall clock, looking at the
                 // stop flag at least every EVENT_WAIT.
                 let due = self.last_wake_ns.saturating_add(req.interval_ns);
@@ -228,6 +235,15 @@ impl Exchange for LockStep {
     fn set_input_delay(&mut self, input_delay_ns: u64) {
         if let Some(req) = self.next.as_mut() {
             req.input_delay_ns = input_delay_ns;
+        }
+    }
+
+    /// After a paced wait, the answer's command latency and round trip include the wall-clock
+    /// wait: not recorded.
+    fn complete(&self, record: &mut crate::types::TickRecord) {
+        if self.paced_wait {
+            record.command_latency_ns = None;
+            record.round_trip_ns = None;
         }
     }
 
