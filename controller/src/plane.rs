@@ -1182,7 +1182,8 @@ pub fn status(ctx: &PlaneContext) -> Value {
             "wake_latency_max_us": s.wake_latency_max_ns as f64 / 1e3,
         },
         "telemetry_us": pct,
-        "k_final": ctx.k_final,
+        // The schedule in force's (a swap changes it); the launch's before the first tick.
+        "k_final": if s.k_final > 0 { s.k_final } else { ctx.k_final },
         "foxglove": ctx.foxglove,
         "live_rate_hz": ctx.view.rate_hz,
         "plane": ctx.load.json(),

@@ -371,9 +371,19 @@ fn real_time_swaps_through_the_control_plane() {
     let r = ctl(&instance, &["start"]);
     assert_eq!(r["result"]["state"], "running", "{r}");
     let t0 = Instant::now();
+    let k_final_100 = status(&instance)["k_final"].as_u64().unwrap();
     std::thread::sleep(Duration::from_millis(350).saturating_sub(t0.elapsed()));
     let r = ctl(&instance, &["set-period", "60ms"]);
     assert_eq!(r["ok"], true, "{r}");
+    // The status's last index follows the swap: the same final time on the 60 ms grid.
+    pair_tests::wait_for("the 60 ms schedule", Duration::from_secs(2), || {
+        status(&instance)["period_s"] == 0.06
+    });
+    assert_eq!(
+        status(&instance)["k_final"].as_u64(),
+        Some(k_final_100 * 100 / 60),
+        "k_final after the swap"
+    );
     std::thread::sleep(Duration::from_millis(750).saturating_sub(t0.elapsed()));
     let r = ctl(&instance, &["set-period", "200ms"]);
     assert_eq!(r["ok"], true, "{r}");

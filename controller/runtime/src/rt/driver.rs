@@ -163,6 +163,10 @@ pub(crate) fn drive<E: Exchange, const NX: usize, const NU: usize>(
         r.row.tick = tick;
         tick += 1;
         exchange.complete(&mut r);
+        records
+            .live()
+            .k_final
+            .store(ticker.k_final(), Ordering::Relaxed);
         records.push(r);
         if control.finished(&ticker) {
             exchange.finish(stop)?;

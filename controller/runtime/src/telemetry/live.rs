@@ -24,6 +24,8 @@ pub struct Live {
     pub records_lost: AtomicU64,
     /// The schedule index of the last tick.
     pub k: AtomicU64,
+    /// The last index of the schedule in force (it changes with a period swap).
+    pub k_final: AtomicU64,
     /// Its motion time `t_k` on its schedule, ns.
     pub motion_time_ns: AtomicU64,
     /// Plant time of the last sample used, ns.
@@ -52,6 +54,7 @@ impl Default for Live {
             missed_deadlines: AtomicU64::new(0),
             records_lost: AtomicU64::new(0),
             k: AtomicU64::new(0),
+            k_final: AtomicU64::new(0),
             motion_time_ns: AtomicU64::new(0),
             plant_time_ns: AtomicU64::new(0),
             wake_latency_max_ns: AtomicU64::new(0),
@@ -75,6 +78,7 @@ impl Live {
             missed_deadlines: self.missed_deadlines.load(Ordering::Relaxed),
             records_lost: self.records_lost.load(Ordering::Relaxed),
             k: self.k.load(Ordering::Relaxed),
+            k_final: self.k_final.load(Ordering::Relaxed),
             motion_time_ns: self.motion_time_ns.load(Ordering::Relaxed),
             plant_time_ns: self.plant_time_ns.load(Ordering::Relaxed),
             wake_latency_max_ns: self.wake_latency_max_ns.load(Ordering::Relaxed),
@@ -95,6 +99,7 @@ pub struct LiveSnapshot {
     pub missed_deadlines: u64,
     pub records_lost: u64,
     pub k: u64,
+    pub k_final: u64,
     pub motion_time_ns: u64,
     pub plant_time_ns: u64,
     pub wake_latency_max_ns: u64,
