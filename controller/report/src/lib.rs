@@ -8,6 +8,7 @@
 //! - [`fidelity`]: a real-time trace against its lock-step twin's, sample by sample.
 //! - [`montecarlo`]: the statistics and the envelope figure of `controller montecarlo`.
 //! - [`run`]: a run directory, read (the summary through its type, the trace, the copies).
+//! - [`names`]: each model's state and input names with their units.
 //! - [`summary`]: the run summary (`summary.json`), written and read back through one type.
 //! - [`plot`]: the figures' drawing (plotters).
 //!
@@ -18,6 +19,7 @@ pub mod figures;
 pub mod html;
 pub mod intersample;
 pub mod montecarlo;
+pub mod names;
 pub mod pages;
 pub mod plot;
 pub mod run;

@@ -388,7 +388,7 @@ impl Summary {
             self.late_samples,
             self.saturated_ticks
         );
-        let (states, inputs) = crate::run::axis_names(
+        let (states, inputs) = crate::names::axis_names(
             &self.model,
             self.tracking_error_final.len(),
             self.input_abs_max.len(),

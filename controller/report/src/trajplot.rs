@@ -81,7 +81,7 @@ pub fn plot_trajectory(
                 y_label: uname.clone(),
                 // A zero-order hold: each sample's input holds until the next sample.
                 lines: vec![Line {
-                    label: "u".into(),
+                    label: uname.clone(),
                     points: tr
                         .t_s
                         .windows(2)
