@@ -221,7 +221,6 @@ pub fn load_run(dir: &Path) -> Result<RunData, ReportError> {
     })
 }
 
-
 /// One figure written: its file name (in the report directory) and its caption.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Figure {
