@@ -1114,6 +1114,11 @@ fn run_pair(
     if in_process && (common.wait || common.stay) {
         anyhow::bail!("--wait and --stay need the control plane, which an in-process run has not");
     }
+    if in_process && cfg.controller.rt.require {
+        anyhow::bail!(
+            "--require-rt (or [controller.rt] require) asks for the loop's real-time set-up, which an in-process run (lock-step, as fast as it computes) does not apply: launch without --in-process, or without --require-rt"
+        );
+    }
     if in_process && common.foxglove.is_some() {
         anyhow::bail!(
             "--foxglove serves a running pair live, which an in-process run (no supervisor, as fast as it computes) has not: launch without --in-process, or open its trace.mcap in Foxglove afterwards"
@@ -1164,7 +1169,13 @@ fn montecarlo_progress(runs: usize) -> Option<std::sync::Arc<dyn Fn(usize) + Sen
     if !bar.is_drawn() {
         return None;
     }
-    Some(std::sync::Arc::new(move |n| bar.set(n as u64)))
+    Some(std::sync::Arc::new(move |n| {
+        bar.set(n as u64);
+        if n >= runs {
+            // Cleared before the report reaches the terminal.
+            bar.finish();
+        }
+    }))
 }
 
 #[cfg(test)]

@@ -81,6 +81,28 @@ fn trim_number(v: f64) -> String {
     }
 }
 
+/// `v` to 4 significant digits, trailing zeros dropped (`0.01692`, `1.019`, `2000`); a ratio
+/// far below 1 keeps its digits instead of reading `0`.
+fn significant(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return trim_number(v);
+    }
+    let magnitude = v.abs().log10().floor() as i32;
+    if !(-6..15).contains(&magnitude) {
+        return format!("{v:.3e}");
+    }
+    let decimals = (3 - magnitude).max(0) as usize;
+    let t = format!("{v:.decimals$}");
+    if t.contains('.') {
+        t.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        t
+    }
+}
+
+/// Arrays longer than this are counted, not listed (`stats buckets`: `ctl --json` has them).
+const MAX_LISTED: usize = 16;
+
 fn number(v: &Value, unit: Unit) -> String {
     let Some(x) = v.as_f64() else {
         return scalar("", v);
@@ -92,7 +114,7 @@ fn number(v: &Value, unit: Unit) -> String {
         Unit::Hertz => format!("{} Hz", trim_number(x)),
         Unit::PerSecond => format!("{} /s", trim_number(x)),
         Unit::None if v.is_u64() || v.is_i64() => v.to_string(),
-        Unit::None => trim_number(x),
+        Unit::None => significant(x),
     }
 }
 
@@ -107,10 +129,14 @@ fn scalar(key: &str, v: &Value) -> String {
             if items.is_empty() {
                 return "-".to_string();
             }
+            if items.len() > MAX_LISTED {
+                return format!("{} entries (ctl --json lists them)", items.len());
+            }
             items
                 .iter()
                 .map(|i| match i {
                     Value::Number(_) => number(i, unit),
+                    Value::Array(_) => format!("[{}]", scalar("", i)),
                     other => scalar("", other),
                 })
                 .collect::<Vec<_>>()
@@ -280,6 +306,21 @@ mod tests {
         assert_eq!(
             render("record", &json!({"recording": false})),
             "recording  no\n"
+        );
+        // Ratios keep their digits; long lists are counted; pairs stay pairs.
+        assert_eq!(significant(0.0169215), "0.01692");
+        assert_eq!(significant(1.0190847), "1.019");
+        assert_eq!(significant(0.0004), "0.0004");
+        assert_eq!(significant(2.5e-9), "2.500e-9");
+        assert_eq!(significant(12345.678), "12346");
+        let buckets: Vec<Value> = (0..100).map(|i| json!([i * 1000, 1])).collect();
+        assert_eq!(
+            render("stats", &json!({ "buckets": buckets })),
+            "buckets  100 entries (ctl --json lists them)\n"
+        );
+        assert_eq!(
+            render("stats", &json!({ "pairs": [[1, 2], [3, 4]] })),
+            "pairs  [1, 2], [3, 4]\n"
         );
         // A rate per second is no duration.
         assert_eq!(

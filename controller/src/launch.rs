@@ -43,6 +43,12 @@ pub enum LaunchError {
     PlantBinaryMissing(PathBuf),
     #[error("cannot start the plant {bin}: {error}")]
     PlantSpawn { bin: PathBuf, error: std::io::Error },
+    /// The plant `launch` started exited before it answered on the bus (its own error is on
+    /// stderr above: a bad `[plant]`, `--require-rt` refused, ...).
+    #[error(
+        "the plant of instance {instance:?} exited ({status}) before it answered on the bus: its error is in the lines above"
+    )]
+    PlantExitedBeforeStart { instance: String, status: String },
     #[error(
         "model {model} has {nx} states and {nu} inputs: the controller is not built for these sizes"
     )]
@@ -1155,6 +1161,15 @@ async fn supervise<const NX: usize, const NU: usize>(
                     "the plant of instance {:?} on the bus (none answered; the wait is up to {bus_timeout:?})",
                     opts.instance
                 ),
+            });
+        }
+        (
+            Err(LoopError::Setup(runtime::rt::SetupError::StoppedBeforeStart)),
+            Ended::PlantExited(status),
+        ) => {
+            return Err(LaunchError::PlantExitedBeforeStart {
+                instance: opts.instance.clone(),
+                status: status.clone(),
             });
         }
         (r, _) => r?,

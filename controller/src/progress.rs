@@ -113,6 +113,13 @@ impl Progress {
         }
     }
 
+    /// Clear the bar now (the work is done; what follows is printed on a clean line).
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+
     /// Whether anything is drawn.
     pub fn is_drawn(&self) -> bool {
         self.bar.is_some()

@@ -114,8 +114,11 @@ pub fn load_or_design(
         "periods",
     );
     let t = design(&cfg.plant, spec, |done, total| {
-        progress.set(done as u64);
-        tracing::debug!(done, total, "designed period");
+        if progress.is_drawn() {
+            progress.set(done as u64);
+        } else {
+            tracing::info!(done, total, "designed period");
+        }
     })?;
     drop(progress);
     if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {

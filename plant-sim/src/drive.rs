@@ -96,6 +96,20 @@ impl PlantStats {
         for (name, n) in trouble.iter().filter(|(_, n)| *n > 0) {
             s.push_str(&format!(", {name} {n}"));
         }
+        if let Some(h) = &self.hardware {
+            let link = [
+                ("link faults", h.link_faults),
+                ("drive faults", h.drive_faults),
+                ("set-points clipped", h.setpoints_clipped),
+                ("samples tripped", h.samples_tripped),
+                ("sync answers missed", h.sync_answers_missed),
+                ("sync substitutes", h.sync_substitutes),
+                ("sync answers off the grid", h.sync_answers_off_grid),
+            ];
+            for (name, n) in link.iter().filter(|(_, n)| *n > 0) {
+                s.push_str(&format!(", {name} {n}"));
+            }
+        }
         s
     }
 }

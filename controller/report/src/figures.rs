@@ -143,7 +143,8 @@ pub(crate) fn shown_from(rows: &[TraceRow]) -> (usize, f64) {
         .iter()
         .position(|r| t_active - r.plant_time_ns as f64 * 1e-9 <= WAIT_SHOWN_S + 1e-9)
         .unwrap_or(active);
-    let cut = (rows[from].plant_time_ns - first.plant_time_ns) as f64 * 1e-9;
+    // In f64: a plant restarted during the wait starts its time again (never an underflow).
+    let cut = (rows[from].plant_time_ns as f64 - first.plant_time_ns as f64).max(0.0) * 1e-9;
     (from, cut)
 }
 

@@ -140,7 +140,9 @@ fn round_ms(t: f64) -> f64 {
 fn schedule_rows(runs: &[RunData]) -> String {
     let mut s = String::new();
     for r in runs {
-        let Some(t) = &r.trace else { continue };
+        let Some(t) = r.trace.as_ref().filter(|t| !t.rows.is_empty()) else {
+            continue;
+        };
         let time = |ns: u64| (ns as f64 - r.t0_ns as f64) * 1e-9;
         let stretches = schedule_stretches(&t.rows);
         let several_tables = stretches

@@ -53,6 +53,9 @@ pub(crate) struct LockStep {
     last_wake_ns: u64,
     /// The last wait was paced: the exchange's latencies of its answer are not the bus's.
     paced_wait: bool,
+    /// The paced tick's instant on the wall clock (CLOCK_MONOTONIC ns): each paced tick's is
+    /// the one before plus its interval, so the exchanges' own time does not add up.
+    paced_due_ns: u64,
 }
 
 /// Whether a tick in `phase` waits on the wall clock (the loop waits for a person).
@@ -103,6 +106,7 @@ impl LockStep {
             bus_timeout,
             last_wake_ns: 0,
             paced_wait: false,
+            paced_due_ns: 0,
         })
     }
 
@@ -192,11 +196,23 @@ impl Exchange for LockStep {
         stop: &AtomicBool,
     ) -> Result<Option<u64>, RunError> {
         if let Some(req) = self.next.take() {
+            let was_paced = self.paced_wait;
             self.paced_wait = paced(ticker.phase());
             if self.paced_wait {
-                // Waiting for a person: the tick's interval on the wall clock, looking at the
-                // stop flag at least every EVENT_WAIT.
-                let due = self.last_wake_ns.saturating_add(req.interval_ns);
+                // Waiting for a person: the tick's interval on the wall clock, from the last
+                // paced instant (from the last wake-up on entering a paced phase, or when an
+                // interval or more behind: no catching up), looking at the stop flag at least
+                // every EVENT_WAIT.
+                let now = monotonic_ns();
+                let mut due = if was_paced {
+                    self.paced_due_ns.saturating_add(req.interval_ns)
+                } else {
+                    self.last_wake_ns.saturating_add(req.interval_ns)
+                };
+                if due.saturating_add(req.interval_ns) < now {
+                    due = now;
+                }
+                self.paced_due_ns = due;
                 loop {
                     let now = monotonic_ns();
                     if now >= due {
