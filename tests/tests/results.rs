@@ -188,7 +188,7 @@ fn a_plant_dying_during_launch_is_in_the_summary_on_stdout_and_in_the_files() {
             assert!(v["ticks"].as_u64().unwrap() >= 10, "{v}");
         }
         if !json {
-            assert!(stdout.contains("PlantExited"), "{stdout}");
+            assert!(stdout.contains("): plant_exited\n"), "{stdout}");
             assert!(
                 stdout.contains("error: the plant process exited during the run"),
                 "{stdout}"
