@@ -349,11 +349,14 @@ fn device_loop<const NX: usize, const NU: usize, const NY: usize, M: Model<NX, N
                 if tx.peer.is_none() {
                     tx.peer = Some(from);
                 }
-                if y.sample_at_mono_ns <= now {
+                // The clock at the frame's reception (`now` is the wake-up's, which a frame
+                // sent after it and drained in this loop would precede).
+                let received = monotonic_ns();
+                if y.sample_at_mono_ns <= received {
                     // Late: latched at its reception.
                     stats.syncs_late += 1;
-                    let reading = latch(model, &mut st, cal, origin, now, max_step_s);
-                    let f = sync_answer(&y, now, k, applied_seq, reading, NY as u8);
+                    let reading = latch(model, &mut st, cal, origin, received, max_step_s);
+                    let f = sync_answer(&y, received, k, applied_seq, reading, NY as u8);
                     stats.sync_answers += 1;
                     tx.send(f, tx_cut, &mut stats);
                     continue;
