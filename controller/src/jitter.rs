@@ -536,19 +536,13 @@ pub fn run(opts: &JitterOptions) -> Result<(Report, Summary), JitterError> {
     ) {
         Ok(r) => {
             let fig = LatencyUs::from_histogram(&r.one_way_ns).map(|l| Figure::from(&l));
-            let failed = r.rt_setup.iter().filter(|i| i.requested && !i.applied);
-            let not: Vec<String> = failed
-                .map(|i| format!("{}: {}", i.what, i.detail))
-                .collect();
             let note = format!(
                 "two threads of the jitter test, raw iceoryx2 services with default settings, {} commands, {} lost{}",
                 r.sent,
                 r.lost,
-                if !not.is_empty() {
-                    format!("; real-time set-up not applied: {}", not.join("; "))
-                } else {
-                    String::new()
-                }
+                bus::rtsetup::refused(&r.rt_setup)
+                    .map(|not| format!("; real-time set-up not applied: {not}"))
+                    .unwrap_or_default()
             );
             (fig, note)
         }

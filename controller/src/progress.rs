@@ -142,7 +142,7 @@ impl Drop for Progress {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use indicatif::{InMemoryTerm, TermLike};
+    use indicatif::InMemoryTerm;
 
     fn term() -> (InMemoryTerm, Option<ProgressDrawTarget>) {
         let t = InMemoryTerm::new(4, 120);
@@ -170,7 +170,6 @@ mod tests {
         }
         drop(p);
         assert_eq!(t.contents().trim(), "", "cleared at the end");
-        let _ = t.width();
     }
 
     #[test]

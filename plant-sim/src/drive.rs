@@ -77,6 +77,8 @@ impl PlantStats {
             self.commands_applied,
             self.plant_time_ns as f64 * 1e-9
         );
+        let h = self.hardware.as_ref();
+        let link = |f: fn(&HwStats) -> u64| h.map_or(0, f);
         let trouble = [
             ("missed steps", self.missed_steps),
             ("missed samples", self.missed_samples),
@@ -92,23 +94,20 @@ impl PlantStats {
             ),
             ("category 0 stops", self.stops_category0),
             ("category 1 stops (watchdog)", self.stops_category1),
+            // A hardware plant's link.
+            ("link faults", link(|h| h.link_faults)),
+            ("drive faults", link(|h| h.drive_faults)),
+            ("set-points clipped", link(|h| h.setpoints_clipped)),
+            ("samples tripped", link(|h| h.samples_tripped)),
+            ("sync answers missed", link(|h| h.sync_answers_missed)),
+            ("sync substitutes", link(|h| h.sync_substitutes)),
+            (
+                "sync answers off the grid",
+                link(|h| h.sync_answers_off_grid),
+            ),
         ];
         for (name, n) in trouble.iter().filter(|(_, n)| *n > 0) {
             s.push_str(&format!(", {name} {n}"));
-        }
-        if let Some(h) = &self.hardware {
-            let link = [
-                ("link faults", h.link_faults),
-                ("drive faults", h.drive_faults),
-                ("set-points clipped", h.setpoints_clipped),
-                ("samples tripped", h.samples_tripped),
-                ("sync answers missed", h.sync_answers_missed),
-                ("sync substitutes", h.sync_substitutes),
-                ("sync answers off the grid", h.sync_answers_off_grid),
-            ];
-            for (name, n) in link.iter().filter(|(_, n)| *n > 0) {
-                s.push_str(&format!(", {name} {n}"));
-            }
         }
         s
     }

@@ -1231,20 +1231,10 @@ mod tests {
     fn row_at(phase: Phase, t_ms: u64, period_ms: u64, table_id: u64) -> TraceRow {
         TraceRow {
             phase,
-            k: 0,
             period_ns: period_ms * 1_000_000,
             table_id,
             plant_time_ns: t_ms * 1_000_000,
-            sample_seq: 0,
-            x: [0.0; msgs::MAX_STATES],
-            x_ref: [0.0; msgs::MAX_STATES],
-            u: [0.0; msgs::MAX_INPUTS],
-            cmd_flags: 0,
-            true_x: None,
-            contact_force_n: None,
-            tick_mono_ns: 0,
-            sample_stamp_mono_ns: 0,
-            tick: 0,
+            ..runtime::types::TickRecord::EMPTY.row
         }
     }
 

@@ -18,14 +18,10 @@ pub(crate) fn esc(s: &str) -> String {
 
 /// The summary's figures of merit as HTML table rows (one column per run).
 fn summary_rows(runs: &[RunData]) -> String {
-    /// Each state's value with its name and unit (`X 9.84e-5 m, X' 5.69e-3 m/s`).
+    /// Each state's value with its name and unit (`X 9.8405e-5 m, X' 5.6915e-3 m/s`).
     fn states(s: &Summary, v: &[f64]) -> String {
         let (names, _) = crate::names::axis_names(&s.model, v.len(), 0);
-        v.iter()
-            .zip(&names)
-            .map(|(f, (name, unit))| format!("{name} {f:.4e} {unit}").trim_end().to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
+        crate::names::labelled_states(v, &names, |f| format!("{f:.4e}"))
     }
     /// The true state's, where the plant reported it.
     fn true_states(s: &Summary, v: &Option<Vec<f64>>) -> String {
@@ -34,17 +30,10 @@ fn summary_rows(runs: &[RunData]) -> String {
             |v| states(s, v),
         )
     }
-    /// Each input's value with its name and unit (`u_X 2.83 A`).
+    /// Each input's value with its name and unit (`u_X 2.8308e0 A`).
     fn inputs(s: &Summary, v: &[f64]) -> String {
         let (_, names) = crate::names::axis_names(&s.model, 0, v.len());
-        v.iter()
-            .zip(&names)
-            .map(|(f, label)| match label.split_once(" (") {
-                Some((name, unit)) => format!("{name} {f:.4e} {}", unit.trim_end_matches(')')),
-                None => format!("{label} {f:.4e}"),
-            })
-            .collect::<Vec<_>>()
-            .join(", ")
+        crate::names::labelled_inputs(v, &names, |f| format!("{f:.4e}"))
     }
     fn opt(v: Option<f64>) -> String {
         v.map_or_else(|| "n/a".to_string(), short)

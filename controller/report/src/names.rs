@@ -42,3 +42,36 @@ pub fn axis_names(model: &str, nx: usize, nu: usize) -> (Vec<(String, String)>, 
         .collect();
     (states, inputs)
 }
+
+/// `X 1.20e-5 m, Y 3.00e-6 m, ...`: each state's value, written by `fmt`, with its name and
+/// unit (`states` as [`axis_names`] gives them).
+pub(crate) fn labelled_states(
+    values: &[f64],
+    states: &[(String, String)],
+    fmt: impl Fn(f64) -> String,
+) -> String {
+    values
+        .iter()
+        .zip(states)
+        .map(|(v, (name, unit))| format!("{name} {} {unit}", fmt(*v)).trim_end().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// `u_X 3.52 A, u_Y 2.10 A`: each input's value, written by `fmt`, with its name and unit
+/// (`inputs` as [`axis_names`] gives them, `"u_X (A)"`).
+pub(crate) fn labelled_inputs(
+    values: &[f64],
+    inputs: &[String],
+    fmt: impl Fn(f64) -> String,
+) -> String {
+    values
+        .iter()
+        .zip(inputs)
+        .map(|(v, label)| match label.split_once(" (") {
+            Some((name, unit)) => format!("{name} {} {}", fmt(*v), unit.trim_end_matches(')')),
+            None => format!("{label} {}", fmt(*v)),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}

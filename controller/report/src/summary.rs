@@ -556,26 +556,12 @@ fn sci(v: f64) -> String {
 
 /// `X 1.20e-5 m, Y 3.00e-6 m, ...`: each state's value with its name and unit.
 fn per_state(values: &[f64], states: &[(String, String)]) -> String {
-    values
-        .iter()
-        .zip(states)
-        .map(|(v, (name, unit))| format!("{name} {} {unit}", sci(*v)).trim_end().to_string())
-        .collect::<Vec<_>>()
-        .join(", ")
+    crate::names::labelled_states(values, states, sci)
 }
 
-/// `u_X 3.52 A, u_Y 2.10 A`: each input's value with its unit (the names `axis_names` gives,
-/// `"u_X (A)"`).
+/// `u_X 3.520 A, u_Y 2.100 A`: each input's value with its unit.
 fn per_input(values: &[f64], inputs: &[String]) -> String {
-    values
-        .iter()
-        .zip(inputs)
-        .map(|(v, label)| match label.split_once(" (") {
-            Some((name, unit)) => format!("{name} {v:.3} {}", unit.trim_end_matches(')')),
-            None => format!("{label} {v:.3}"),
-        })
-        .collect::<Vec<_>>()
-        .join(", ")
+    crate::names::labelled_inputs(values, inputs, |v| format!("{v:.3}"))
 }
 
 /// The trace as CSV (the layout of [`runtime::trace`]: `k,phase,plant_time_s,sample_seq,x1..xn,
