@@ -1001,44 +1001,18 @@ fn ctl(
     let dir = plane::socket_dir();
     let instance = match instance {
         Some(i) => i,
-        None => {
-            let socks: Vec<String> = std::fs::read_dir(&dir)
-                .map(|d| {
-                    d.filter_map(|e| e.ok())
-                        .filter_map(|e| {
-                            e.file_name()
-                                .to_str()
-                                .and_then(|n| n.strip_suffix(".sock"))
-                                .map(str::to_string)
-                        })
-                        .collect()
-                })
-                .unwrap_or_default();
-            match socks.as_slice() {
-                [one] => one.clone(),
-                [] => anyhow::bail!("no daemon has a socket in {}", dir.display()),
-                many => anyhow::bail!(
-                    "several daemons in {}: pass --instance (one of {})",
-                    dir.display(),
-                    many.join(", ")
-                ),
-            }
-        }
+        None => match ::plane::instances_in(&dir).as_slice() {
+            [one] => one.clone(),
+            [] => anyhow::bail!("no daemon has a socket in {}", dir.display()),
+            many => anyhow::bail!(
+                "several daemons in {}: pass --instance (one of {})",
+                dir.display(),
+                many.join(", ")
+            ),
+        },
     };
     bus::check_instance(&instance)?;
-    let args = match (request, arg) {
-        ("set-period", Some(p)) => serde_json::json!({ "period": p }),
-        ("record", Some(a)) => serde_json::json!({ "action": a }),
-        ("stats", Some(a)) if a == "buckets" || a == "--buckets" => {
-            serde_json::json!({ "buckets": true })
-        }
-        ("stats", Some(a)) => {
-            anyhow::bail!("stats takes only `buckets` (the raw histogram buckets too), got {a:?}")
-        }
-        (_, Some(a)) => anyhow::bail!("{request} takes no argument (got {a:?})"),
-        (_, None) => serde_json::json!({}),
-    };
-    let line = serde_json::json!({"id": 1, "req": request, "args": args}).to_string();
+    let line = ::plane::request_line(1, request, arg.as_deref())?;
     let path = plane::socket_path(&instance);
     let reply =
         plane::request_for_person(&instance, &path, &line, std::time::Duration::from_secs(5))
@@ -1051,7 +1025,7 @@ fn ctl(
     } else if ok {
         bus::outln!(
             "{}",
-            crate::ctl_text::render(request, &v["result"]).trim_end()
+            ::plane::text::render(request, &v["result"]).trim_end()
         );
     } else {
         eprintln!(

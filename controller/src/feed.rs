@@ -22,7 +22,7 @@
 //! | `/error` | `robotctl.Error` | `tick`, `k`, `t_s`, `x - x_ref` of the law's state |
 //! | `/true_state` | `robotctl.TrueState` | `tick`, `k`, `t_s`, the plant's true state (only where the plant reports it) |
 //! | `/latency` | `robotctl.Latency` | `tick`, `interval_s`, the six figures in µs (`null` where not measured) |
-//! | `/daemon` | `robotctl.Daemon` | `tick`, `k`, `state`, `phase`, `period_s`, `table_id`, `trip`, `plant_restarts`, `missed_deadlines`, `records_lost`, `recording` |
+//! | `/daemon` | `robotctl.Daemon` | `tick`, `k`, `state`, `phase`, `period_s`, `table_id`, `trip`, `plant_restarts`, `trips`, `missed_deadlines`, `records_lost`, `recording` |
 //! | `/events` | `foxglove.Log` | Foxglove's log message (`timestamp`, `level` 2 info / 3 warning, `message`, `name`, `file`, `line`) and `kind`, `tick`, `k` |
 //!
 //! `trace.mcap` has one message per channel for every row of `trace.csv` (the recorded ticks;
@@ -263,6 +263,7 @@ impl Layout {
                     json!({"type": ["string", "null"], "description": "the latched trip's reason"}),
                 );
                 p.add("plant_restarts", int("restarted plants seen"));
+                p.add("trips", int("trips latched so far"));
                 p.add(
                     "missed_deadlines",
                     int("deadlines missed so far (real time)"),
@@ -461,8 +462,9 @@ impl Messages {
         }
         let _ = write!(
             daemon,
-            ",\"plant_restarts\":{},\"missed_deadlines\":{},\"records_lost\":{},\"recording\":{}}}",
+            ",\"plant_restarts\":{},\"trips\":{},\"missed_deadlines\":{},\"records_lost\":{},\"recording\":{}}}",
             r.plant_restarts,
+            r.trips,
             live.missed_deadlines.load(Ordering::Relaxed),
             live.records_lost.load(Ordering::Relaxed),
             recording

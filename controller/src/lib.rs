@@ -4,8 +4,8 @@
 //! - [`cli`]: the command line, each subcommand a call into the libraries.
 //! - [`config`]: the pair config (`[plant]` + `[controller]` + `[design]`), validated.
 //! - [`launch`]: starts the plant, runs the loop, stops both, writes the run directory.
-//! - [`plane`]: the control plane (a Unix socket, JSON lines) on tokio; [`ctl_text`]: its
-//!   replies for a person (`controller ctl` without `--json`).
+//! - [`plane`]: the control plane (a Unix socket, JSON lines) on tokio; its client side and
+//!   the replies for a person (`controller ctl` without `--json`) are the `plane` crate's.
 //! - [`fidelity`]: a real-time run against its lock-step twin.
 //! - [`montecarlo`]: N lock-step realizations of a noisy scenario in parallel, and their
 //!   statistics.
@@ -18,7 +18,6 @@
 
 pub mod cli;
 pub mod config;
-pub mod ctl_text;
 pub mod dlq_problem;
 pub mod export;
 pub mod feed;

@@ -92,21 +92,24 @@ pub enum PlaneError {
     Socket { path: PathBuf, what: String },
 }
 
-/// The directory of the sockets: `$XDG_RUNTIME_DIR/robotctl`, or `/tmp/robotctl-<uid>`.
-pub fn socket_dir() -> PathBuf {
-    match std::env::var_os("XDG_RUNTIME_DIR") {
-        Some(d) if !d.is_empty() => PathBuf::from(d).join(msgs::SERVICE_PREFIX),
-        _ => std::env::temp_dir().join(format!(
-            "{}-{}",
-            msgs::SERVICE_PREFIX,
-            nix::unistd::geteuid().as_raw()
-        )),
-    }
-}
+pub use ::plane::{socket_dir, socket_path};
 
-/// The socket of an instance.
-pub fn socket_path(instance: &str) -> PathBuf {
-    socket_dir().join(format!("{instance}.sock"))
+// The sockets' directory is named as the bus's services are.
+const _: () = assert!(const_str_eq(::plane::SOCKET_DIR_NAME, msgs::SERVICE_PREFIX));
+
+const fn const_str_eq(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
 }
 
 /// A peer may talk to the daemon only as the daemon's own user.
@@ -744,8 +747,7 @@ pub struct RequestError {
 }
 
 /// The names of the requests, for messages.
-pub const REQUESTS: &str =
-    "status, stats, set-period, arm, disarm, start, hold, stop, record, subscribe";
+pub use ::plane::REQUESTS;
 
 /// Parse and check one request line (without or with its newline): size, JSON, the fields
 /// `id`, `req`, `args`, the request's name and its arguments. Pure (no daemon state): the server
@@ -1179,6 +1181,7 @@ pub fn status(ctx: &PlaneContext) -> Value {
             "records_lost": s.records_lost,
             "swaps": s.swaps,
             "plant_restarts": s.plant_restarts,
+            "trips": s.trips,
             "wake_latency_max_us": s.wake_latency_max_ns as f64 / 1e3,
         },
         "telemetry_us": pct,
@@ -1190,67 +1193,9 @@ pub fn status(ctx: &PlaneContext) -> Value {
     })
 }
 
-/// The client side (`controller ctl`): one request, one reply line.
-pub fn request(path: &Path, line: &str, timeout: Duration) -> std::io::Result<String> {
-    let mut s = std::os::unix::net::UnixStream::connect(path)?;
-    exchange(&mut s, line, timeout)
-}
-
-/// Write the line, read one reply line. A daemon that refused the connection at accept
-/// (`too_many_connections`) wrote its reply and closed: the write may then fail (a broken
-/// pipe), and the reply waiting to be read is the answer all the same.
-fn exchange(
-    s: &mut std::os::unix::net::UnixStream,
-    line: &str,
-    timeout: Duration,
-) -> std::io::Result<String> {
-    use std::io::{BufRead, Write};
-    s.set_read_timeout(Some(timeout))?;
-    let written = s
-        .write_all(line.as_bytes())
-        .and_then(|()| s.write_all(b"\n"));
-    let mut reply = String::new();
-    let read = std::io::BufReader::new(&*s).read_line(&mut reply);
-    match (written, read) {
-        (_, Ok(_)) if !reply.is_empty() => Ok(reply),
-        (Err(e), _) => Err(e),
-        (Ok(()), r) => r.map(|_| reply),
-    }
-}
-
-/// [`request`] for a person (`controller ctl`): the failure as a sentence that says what is
-/// wrong with the daemon of `instance`, not the socket's errno.
-pub fn request_for_person(
-    instance: &str,
-    path: &Path,
-    line: &str,
-    timeout: Duration,
-) -> Result<String, String> {
-    use std::io::ErrorKind as K;
-    let p = path.display();
-    let mut s = std::os::unix::net::UnixStream::connect(path).map_err(|e| match e.kind() {
-        K::NotFound => format!(
-            "no daemon of instance {instance:?}: nothing listens at {p} (start one with `controller launch --instance {instance}`)"
-        ),
-        K::ConnectionRefused | K::WouldBlock => format!(
-            "no daemon answers on {p}: the socket is left from a daemon of instance {instance:?} that is not running (the next launch of the instance removes it)"
-        ),
-        K::PermissionDenied => format!(
-            "cannot reach {p}: permission denied (the daemon of instance {instance:?} runs as another user?)"
-        ),
-        _ => format!("cannot connect to {p}: {e}"),
-    })?;
-    match exchange(&mut s, line, timeout) {
-        Ok(r) if r.is_empty() => Err(format!(
-            "the daemon of instance {instance:?} closed the connection without a reply (it is stopping?)"
-        )),
-        Ok(r) => Ok(r),
-        Err(e) if matches!(e.kind(), K::WouldBlock | K::TimedOut) => Err(format!(
-            "the daemon of instance {instance:?} did not answer within {timeout:?}"
-        )),
-        Err(e) => Err(format!("the exchange with {p} failed: {e}")),
-    }
-}
+/// The client side (`controller ctl`, the soak, `jitter-test`): [`::plane::request`] and
+/// [`::plane::request_for_person`].
+pub use ::plane::{request, request_for_person};
 
 #[cfg(test)]
 mod tests {

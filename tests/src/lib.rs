@@ -1,4 +1,4 @@
-//! Helpers of the cross-process tests: the two binaries (built here if needed), unique instance
+//! Helpers of the cross-process tests: the binaries (built here if needed), unique instance
 //! names so tests never see each other's services, scratch directories, launching a pair and
 //! reading its summary, and ([`alloc`]) the counting allocator of the no-allocation tests.
 
@@ -12,6 +12,8 @@ use std::sync::atomic::{AtomicU32, Ordering};
 pub struct Binaries {
     pub controller: PathBuf,
     pub plant_sim: PathBuf,
+    /// The fleet bridge, `robotctl-bridge`.
+    pub bridge: PathBuf,
 }
 
 /// The profile directory this test executable was built into (`target/<profile>`).
@@ -24,8 +26,8 @@ fn profile_dir() -> PathBuf {
         .to_path_buf()
 }
 
-/// Build `controller` and `plant-sim` into the same target directory and profile as the tests
-/// (once per test binary), and return their paths.
+/// Build `controller`, `plant-sim` and `robotctl-bridge` into the same target directory and
+/// profile as the tests (once per test binary), and return their paths.
 pub fn binaries() -> &'static Binaries {
     static BINS: OnceLock<Binaries> = OnceLock::new();
     BINS.get_or_init(|| {
@@ -49,6 +51,8 @@ pub fn binaries() -> &'static Binaries {
                 "controller",
                 "-p",
                 "plant-sim",
+                "-p",
+                "robotctl-bridge",
                 "--target-dir",
             ])
             .arg(&target_dir);
@@ -64,13 +68,14 @@ pub fn binaries() -> &'static Binaries {
         let status = cmd.status().expect("run cargo build for the binaries");
         assert!(
             status.success(),
-            "cargo build of controller and plant-sim failed"
+            "cargo build of controller, plant-sim and robotctl-bridge failed"
         );
         let bins = Binaries {
             controller: profile_dir.join("controller"),
             plant_sim: profile_dir.join("plant-sim"),
+            bridge: profile_dir.join("robotctl-bridge"),
         };
-        assert!(bins.controller.exists() && bins.plant_sim.exists());
+        assert!(bins.controller.exists() && bins.plant_sim.exists() && bins.bridge.exists());
         bins
     })
 }

@@ -14,14 +14,20 @@ use std::process::Command;
 /// Each workspace crate and what it may not reach (workspace crates and external packages).
 const RULES: &[(&str, &[&str])] = &[
     // Wire types: nothing but iceoryx2 (checked exactly in `msgs_depends_on_iceoryx2_only`).
-    ("msgs", &["tokio", "nalgebra", "plant-model", "bus"]),
+    (
+        "msgs",
+        &["tokio", "nalgebra", "plant-model", "bus", "zenoh"],
+    ),
     (
         "settings",
-        &["iceoryx2", "msgs", "tokio", "nalgebra", "clap", "plotters"],
+        &[
+            "iceoryx2", "msgs", "tokio", "nalgebra", "clap", "plotters", "zenoh",
+        ],
     ),
     (
         "bus",
         &[
+            "zenoh",
             "plant-model",
             "plant-sim",
             "gain-table",
@@ -37,6 +43,7 @@ const RULES: &[(&str, &[&str])] = &[
     (
         "plant-model",
         &[
+            "zenoh",
             "iceoryx2",
             "msgs",
             "bus",
@@ -55,6 +62,7 @@ const RULES: &[(&str, &[&str])] = &[
     (
         "plant-sim",
         &[
+            "zenoh",
             "gain-table",
             "design",
             "runtime",
@@ -69,6 +77,7 @@ const RULES: &[(&str, &[&str])] = &[
     (
         "gain-table",
         &[
+            "zenoh",
             "iceoryx2",
             "msgs",
             "bus",
@@ -88,6 +97,7 @@ const RULES: &[(&str, &[&str])] = &[
     (
         "design",
         &[
+            "zenoh",
             "iceoryx2",
             "msgs",
             "bus",
@@ -107,6 +117,7 @@ const RULES: &[(&str, &[&str])] = &[
     (
         "runtime",
         &[
+            "zenoh",
             "plant-model",
             "plant-sim",
             "design",
@@ -127,6 +138,7 @@ const RULES: &[(&str, &[&str])] = &[
     (
         "report",
         &[
+            "zenoh",
             "plant-sim",
             "controller",
             "tokio",
@@ -135,8 +147,49 @@ const RULES: &[(&str, &[&str])] = &[
             "mcap",
         ],
     ),
-    // The daemon and CLI is the top: nothing in the workspace depends on it but the tests.
-    ("controller", &[]),
+    // The client side of the control plane, shared by `controller ctl` and the bridge: no
+    // bus, no tokio, no network.
+    (
+        "plane",
+        &[
+            "iceoryx2",
+            "msgs",
+            "bus",
+            "plant-model",
+            "plant-sim",
+            "gain-table",
+            "design",
+            "runtime",
+            "report",
+            "controller",
+            "robotctl-bridge",
+            "tokio",
+            "nalgebra",
+            "zenoh",
+        ],
+    ),
+    // The daemon and CLI is the top: nothing in the workspace depends on it but the tests. The
+    // network bridge is a process of its own.
+    ("controller", &["zenoh", "robotctl-bridge"]),
+    // The fleet bridge talks to the daemons through their control sockets only: no bus, no
+    // loop, no models.
+    (
+        "robotctl-bridge",
+        &[
+            "iceoryx2",
+            "msgs",
+            "bus",
+            "plant-model",
+            "plant-sim",
+            "gain-table",
+            "design",
+            "runtime",
+            "report",
+            "controller",
+            "nalgebra",
+            "foxglove",
+        ],
+    ),
 ];
 
 struct Graph {
@@ -268,6 +321,7 @@ fn the_rules_see_a_forbidden_path() {
     let g = metadata();
     assert!(g.closure("controller").contains_key("tokio"));
     assert!(g.closure("design").contains_key("nalgebra"));
+    assert!(g.closure("robotctl-bridge").contains_key("zenoh"));
     let path = &g.closure("runtime")["iceoryx2"];
     assert_eq!(path.first().map(String::as_str), Some("runtime"));
     assert_eq!(path.last().map(String::as_str), Some("iceoryx2"));
@@ -289,6 +343,8 @@ fn crate_sources() -> Vec<(String, PathBuf)> {
         ("runtime", "controller/runtime/src"),
         ("report", "controller/report/src"),
         ("controller", "controller/src"),
+        ("plane", "msgs/plane/src"),
+        ("robotctl-bridge", "bridge/src"),
     ]
     .into_iter()
     .map(|(n, d)| (n.to_string(), root.join(d)))

@@ -268,6 +268,8 @@ pub struct TickRecord {
     pub plant_restarts: u64,
     /// [`TripReason::code`] of the latched trip (0: none).
     pub trip_code: u64,
+    /// Trips latched so far (a trip latched again while latched is not counted twice).
+    pub trips: u64,
     /// How long the tick's command holds until the next tick, ns: the schedule's
     /// `t_(k+1) - t_k` (the period, or an unequally sampled table's interval), or a swap's
     /// shorter hold (0: not set by a driver; the period then).
@@ -304,6 +306,7 @@ impl TickRecord {
         command_latency_ns: None,
         round_trip_ns: None,
         plant_restarts: 0,
+        trips: 0,
         trip_code: 0,
         interval_ns: 0,
         motion_time_ns: 0,

@@ -34,12 +34,7 @@ use std::path::{Path, PathBuf};
 
 /// Check an instance name: it becomes part of service and node names.
 pub fn check_instance(instance: &str) -> Result<(), BusError> {
-    let ok = !instance.is_empty()
-        && instance.len() <= 64
-        && instance
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-    if ok {
+    if settings::instance_name_ok(instance) {
         Ok(())
     } else {
         Err(BusError::InvalidInstance(instance.to_string()))

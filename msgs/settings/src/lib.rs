@@ -97,6 +97,16 @@ pub fn de_opt_duration<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duratio
     de_duration(d).map(Some)
 }
 
+/// Whether `name` is a valid instance name: 1 to 64 characters, ASCII letters, digits, `-` and
+/// `_` (it names the bus's files, the control socket and the fleet's keys).
+pub fn instance_name_ok(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
 /// The largest config file read (TOML: a pair config, a plant config, a `jitter-test` config,
 /// the copy in a run directory), 1 MiB. The shipped configs are under 6 KiB; a config is a
 /// few sections of scalars and small arrays (at most 8 states), so anything near the limit is

@@ -43,6 +43,8 @@ pub struct Live {
     pub plant_restarts: AtomicU64,
     /// [`crate::types::TripReason::code`] of the latched trip (0: none).
     pub trip: AtomicU64,
+    /// Trips latched so far.
+    pub trips: AtomicU64,
 }
 
 impl Default for Live {
@@ -64,6 +66,7 @@ impl Default for Live {
             swaps: AtomicU64::new(0),
             plant_restarts: AtomicU64::new(0),
             trip: AtomicU64::new(0),
+            trips: AtomicU64::new(0),
         }
     }
 }
@@ -88,6 +91,7 @@ impl Live {
             swaps: self.swaps.load(Ordering::Relaxed),
             plant_restarts: self.plant_restarts.load(Ordering::Relaxed),
             trip: self.trip.load(Ordering::Relaxed),
+            trips: self.trips.load(Ordering::Relaxed),
         }
     }
 }
@@ -109,4 +113,5 @@ pub struct LiveSnapshot {
     pub swaps: u64,
     pub plant_restarts: u64,
     pub trip: u64,
+    pub trips: u64,
 }

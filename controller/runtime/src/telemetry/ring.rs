@@ -74,6 +74,7 @@ impl RecordProducer {
             .plant_restarts
             .store(record.plant_restarts, Ordering::Relaxed);
         self.live.trip.store(record.trip_code, Ordering::Relaxed);
+        self.live.trips.store(record.trips, Ordering::Relaxed);
         if let Some(w) = record.wake_latency_ns {
             self.live
                 .wake_latency_max_ns

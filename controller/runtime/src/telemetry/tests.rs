@@ -36,6 +36,7 @@ fn record(k: u64) -> TickRecord {
         round_trip_ns: Some(20_000),
         plant_restarts: 0,
         trip_code: 0,
+        trips: 0,
         interval_ns: 1_000_000,
         motion_time_ns: k * 1_000_000,
     }

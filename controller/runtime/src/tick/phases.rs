@@ -14,6 +14,7 @@ impl<const NX: usize, const NU: usize> Ticker<NX, NU> {
     pub(super) fn latch(&mut self, why: TripReason) {
         if self.trip.is_none() {
             self.stats.trips += 1;
+            self.record.trips = self.stats.trips;
         }
         self.trip = Some(why);
         self.record.trip_code = why.code();

@@ -143,6 +143,8 @@ fn a_nan_in_a_sample_trips_in_the_same_tick_and_nothing_non_finite_is_published(
         "the first command after arm resets the plant"
     );
     assert_eq!(t.stats.trips, 1);
+    // The record carries the count to the live counters (`status`, the feed's `/daemon`).
+    assert_eq!(t.last_record().trips, 1);
 }
 
 #[test]

@@ -1,5 +1,6 @@
-//! `controller ctl`'s reply for a person: the plane's JSON result as aligned `name  value unit`
-//! lines, the latency percentiles as a table in µs (`--json` prints the reply itself).
+//! The reply of `controller ctl` and `robotctl-bridge ctl` for a person: the plane's JSON
+//! result as aligned `name  value unit` lines, the latency percentiles as a table in µs
+//! (`--json` prints the reply itself).
 //!
 //! The rendering is generic over the result, so a field a later request adds shows without a
 //! change here: scalars first (alphabetical, as the reply has them), then the nested objects
