@@ -29,6 +29,10 @@ done
 case "$rounds" in ''|*[!0-9]*|0) echo "bridge-load.sh: --rounds wants a positive integer, not '$rounds'" >&2; exit 2 ;; esac
 cargo build --release --bins -p controller -p plant-sim -p robotctl-bridge
 mkdir -p "$out"
+# Its own socket directory: the bridge serves the pairs of this script only.
+export XDG_RUNTIME_DIR
+XDG_RUNTIME_DIR=$(mktemp -d)
+trap 'rm -rf "$XDG_RUNTIME_DIR"' EXIT
 python3 - "$out" "$config" "$duration" "$rounds" "$count" <<'PY'
 import json, os, signal, socket, subprocess, sys, time
 
@@ -81,6 +85,14 @@ def stop(p):
         p.kill()
         return p.communicate()[0]
 
+def soak_run(view, where):
+    try:
+        return soak(view, where)
+    except Exception as e:  # one failed run is reported, the others kept
+        return {"view": view, "ticks": 0, "misses": 0, "stalls": None, "wake_p99_us": None,
+                "steal_ms": 0.0, "bridge_cpu_percent": None, "messages_watched": None, "wall_s": 0.0,
+                "failures": [f"the run failed: {e!r}"]}
+
 def soak(view, where):
     bridge = watcher = None
     if view == "bridge":
@@ -98,12 +110,16 @@ def soak(view, where):
         bridge_cpu = (cpu_s(bridge.pid) - cpu0) / wall * 100.0
         stop(bridge)
         text = stop(watcher) or "{}"
+        if not text.strip():
+            text = "{}"
         try:
             watched = sum(json.loads(text.strip().splitlines()[-1]).values())
         except (ValueError, IndexError):
             watched = None
     with open(f"{where}.json") as f:
         rep = json.load(f)
+    if bridge and not watched:
+        rep.setdefault("failures", []).append("the watch client received nothing: the bridge did not serve the soak")
     s = rep["summary"]
     period_us = min(s["gain_table"]["periods_s"]) * 1e6
     stalls = None
@@ -120,7 +136,7 @@ runs = []
 for r in range(rounds):
     for view in (("plain", "bridge") if r % 2 == 0 else ("bridge", "plain")):
         print(f"bridge-load: round {r + 1}/{rounds}, {view} ...", file=sys.stderr, flush=True)
-        x = soak(view, os.path.join(out, f"round{r + 1}-{view}"))
+        x = soak_run(view, os.path.join(out, f"round{r + 1}-{view}"))
         x["round"] = r + 1
         runs.append(x)
 
@@ -149,23 +165,32 @@ daemon = subprocess.Popen([f"{bin_dir}/controller", "launch", "--config", "confi
 bridge, watcher = start_bridge("latency")
 latency = None
 try:
-    for _ in range(60):
-        p = subprocess.run([f"{bin_dir}/robotctl-bridge", "latency", "--count", str(count), "--zenoh-config", client_cfg,
-                            f"{host}/{instance}"], capture_output=True, text=True)
+    # Served: the pair's status answers through the bridge.
+    for _ in range(120):
+        p = subprocess.run([f"{bin_dir}/robotctl-bridge", "ctl", "--json", "--timeout", "2s", "--zenoh-config",
+                            client_cfg, f"{host}/{instance}", "status"], capture_output=True, text=True)
         if p.returncode == 0:
-            latency = json.loads(p.stdout)
             break
-        time.sleep(1.0)
+        time.sleep(0.5)
+    p = subprocess.run([f"{bin_dir}/robotctl-bridge", "latency", "--count", str(count), "--zenoh-config", client_cfg,
+                        f"{host}/{instance}"], capture_output=True, text=True)
+    if p.returncode == 0:
+        latency = json.loads(p.stdout)
+    else:
+        print(f"status latency failed: {p.stderr.strip()}", file=sys.stderr)
 finally:
     stop(watcher)
     stop(bridge)
     subprocess.run([f"{bin_dir}/controller", "ctl", "--instance", instance, "stop"], capture_output=True)
-    daemon.wait(timeout=30)
-if latency:
+    try:
+        daemon.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        daemon.kill()
+if latency and latency["through_bridge_us"]["p50"] is not None and latency["direct_us"]["p50"] is not None:
     b, d = latency["through_bridge_us"], latency["direct_us"]
     print(f"status round trip ({b['count']} each): through the bridge p50 {b['p50']:.0f} us p99 {b['p99']:.0f} us; "
           f"the socket directly p50 {d['p50']:.0f} us p99 {d['p99']:.0f} us; ratios p50 {latency['p50_ratio']:.2f} p99 {latency['p99_ratio']:.2f}"
-          f" ({latency['failed']} failed)")
+          f" (not counted: {latency['refused'] or 'none'})")
 else:
     print("status latency: the bridge never answered (see latency-bridge.log)")
 for x in runs:

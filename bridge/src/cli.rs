@@ -44,7 +44,8 @@ pub enum Command {
         /// The host's name in the keys (default: this machine's host name).
         #[arg(long, value_name = "NAME")]
         host: Option<String>,
-        /// Telemetry messages per topic per second, at most (the daemon's live rate bounds it).
+        /// Telemetry messages per topic per second, at most, 0.01 to 1000 (the daemon decimates
+        /// its feed to it; its own --live-rate bounds it).
         #[arg(long, value_name = "HZ", default_value_t = serve::DEFAULT_TELEMETRY_RATE_HZ)]
         telemetry_rate: f64,
     },
@@ -173,9 +174,9 @@ async fn run_async(cli: Cli) -> anyhow::Result<ExitCode> {
             host,
             telemetry_rate,
         } => {
-            if !(telemetry_rate.is_finite() && telemetry_rate > 0.0) {
+            if !(0.01..=1000.0).contains(&telemetry_rate) {
                 anyhow::bail!(
-                    "--telemetry-rate {telemetry_rate}: give a positive number of messages per second"
+                    "--telemetry-rate {telemetry_rate}: give messages per topic per second, from 0.01 to 1000 (the daemon's subscribe takes that range)"
                 );
             }
             let host = match host {

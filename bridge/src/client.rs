@@ -298,24 +298,58 @@ pub async fn status_latency(
     let line = plane::request_line(1, "status", None)?;
     let socket = plane::socket_path(&pair.instance);
     let (mut bridge, mut direct) = (Vec::with_capacity(count), Vec::with_capacity(count));
-    let mut failed = 0u64;
+    // Only answered statuses count; anything else is counted by its code.
+    let mut refused: BTreeMap<String, u64> = BTreeMap::new();
+    let mut refuse = |code: &str| *refused.entry(code.to_string()).or_insert(0) += 1;
+    let code_of = |text: &str| -> Option<String> {
+        let v: Value = serde_json::from_str(text.trim()).ok()?;
+        if v["ok"] == true {
+            None
+        } else {
+            Some(
+                v["error"]["code"]
+                    .as_str()
+                    .unwrap_or("not_a_reply")
+                    .to_string(),
+            )
+        }
+    };
     for _ in 0..count {
         let t0 = Instant::now();
         let replies = querier.get().payload(line.clone()).await.map_err(zerr)?;
         match replies.recv_async().await {
-            Ok(r) if r.result().is_ok() => bridge.push(t0.elapsed().as_nanos() as u64),
-            _ => failed += 1,
+            Ok(r) => match r.result() {
+                Ok(s) => {
+                    let ns = t0.elapsed().as_nanos() as u64;
+                    let text = s
+                        .payload()
+                        .try_to_string()
+                        .map(|t| t.into_owned())
+                        .unwrap_or_default();
+                    match code_of(&text) {
+                        None => bridge.push(ns),
+                        Some(code) => refuse(&format!("bridge: {code}")),
+                    }
+                }
+                Err(_) => refuse("bridge: error reply"),
+            },
+            Err(_) => refuse("bridge: no reply"),
         }
         let (s, l) = (socket.clone(), line.clone());
         let took = tokio::task::spawn_blocking(move || {
             let t0 = Instant::now();
-            plane::request(&s, &l, timeout).map(|_| t0.elapsed().as_nanos() as u64)
+            plane::request(&s, &l, timeout).map(|r| (t0.elapsed().as_nanos() as u64, r))
         })
         .await;
         match took {
-            Ok(Ok(ns)) => direct.push(ns),
-            _ => failed += 1,
+            Ok(Ok((ns, reply))) => match code_of(&reply) {
+                None => direct.push(ns),
+                Some(code) => refuse(&format!("direct: {code}")),
+            },
+            _ => refuse("direct: no reply"),
         }
+        // Paced well under the daemon's request limit (2000/s, both kinds together).
+        tokio::time::sleep(Duration::from_millis(2)).await;
     }
     let (b, d) = (percentiles_us(bridge), percentiles_us(direct));
     let ratio = |k: &str| match (b[k].as_f64(), d[k].as_f64()) {
@@ -328,7 +362,7 @@ pub async fn status_latency(
         "direct_us": d,
         "p50_ratio": ratio("p50"),
         "p99_ratio": ratio("p99"),
-        "failed": failed,
+        "refused": refused,
     }))
 }
 

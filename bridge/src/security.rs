@@ -9,13 +9,18 @@
 //!   (without per-endpoint `#` overrides, which would replace the checked settings),
 //!   `transport/link/tls/enable_mtls` is true, a root CA is set (it verifies the other side's
 //!   certificate), the listen certificate and key are set where it listens and the connect
-//!   certificate and key where it connects, and multicast scouting is off. With `enable_mtls`
-//!   the listener refuses, at the handshake, a peer without a certificate of that CA.
+//!   certificate and key where it connects, multicast scouting is off and
+//!   `transport/link/protocols` is `["tls"]` (no link of another kind, a peer learnt by gossip
+//!   included). With `enable_mtls` the listener refuses, at the handshake, a peer without a
+//!   certificate of that CA. A router the bridge connects to admits whom it admits.
 //! - **Insecure on loopback** ([`CtlPolicy::InsecureLoopback`], `--allow-insecure`): every
 //!   endpoint on a loopback address (127.0.0.0/8, `::1`, `localhost`), the listen endpoints
 //!   given explicitly (Zenoh's default listens on every interface), and multicast and gossip
-//!   scouting off (either could connect the bridge to a peer elsewhere). Anything else with
-//!   `--allow-insecure` is an error that names it: the bridge does not start.
+//!   scouting off (either could connect the bridge to a peer elsewhere), peer mode, and no
+//!   connect endpoint (a router or peer it connects to, even on loopback, may admit others from
+//!   anywhere). Anything else with `--allow-insecure` is an error that names it: the bridge
+//!   does not start. Any local user can reach a loopback port: this mode is for a single-user
+//!   host or a test, not for a shared machine.
 //! - Otherwise **`ctl` is withheld** ([`CtlPolicy::Withheld`]): the bridge publishes, and its
 //!   `ctl` answers every request with the refusal `ctl_not_served`, saying why.
 
@@ -55,6 +60,14 @@ pub enum SecurityError {
         what: &'static str,
         endpoint: String,
     },
+    #[error(
+        "--allow-insecure serves ctl without authentication, on loopback only: the bridge may not connect out (connect endpoint {endpoint:?}: what it connects to may admit peers from elsewhere); let the clients connect to its loopback listen endpoint"
+    )]
+    Connects { endpoint: String },
+    #[error(
+        "--allow-insecure serves ctl without authentication, on loopback only: mode {mode:?} (only peer mode, listening on loopback)"
+    )]
+    NotPeer { mode: String },
     #[error(
         "--allow-insecure serves ctl without authentication, on loopback only: the Zenoh config gives no listen/endpoints, and Zenoh's default listens on every interface (set listen.endpoints to [\"tcp/127.0.0.1:PORT\"], or [] to only connect)"
     )]
@@ -175,6 +188,13 @@ pub fn mutual_tls(cfg: &dyn ConfigView) -> Result<(), String> {
     if cfg.value("scouting/multicast/enabled") != Value::Bool(false) {
         return Err("scouting.multicast.enabled is not false".into());
     }
+    // Only TLS links at all: else a peer learnt by gossip could be dialled over plain TCP.
+    if cfg.value("transport/link/protocols") != serde_json::json!(["tls"]) {
+        return Err(
+            "transport.link.protocols is not [\"tls\"] (without it a peer learnt by gossip is dialled over plain TCP)"
+                .into(),
+        );
+    }
     Ok(())
 }
 
@@ -189,6 +209,12 @@ pub fn ctl_policy(cfg: &dyn ConfigView, allow_insecure: bool) -> Result<CtlPolic
             "ctl is served only over TLS with client certificates, or with --allow-insecure on loopback endpoints: {why}"
         )));
     }
+    let mode = cfg.value("mode");
+    if !(mode.is_null() || mode == "peer") {
+        return Err(SecurityError::NotPeer {
+            mode: mode.as_str().unwrap_or("?").to_string(),
+        });
+    }
     let listen = endpoints(cfg, "listen/endpoints").ok_or(SecurityError::DefaultListen)?;
     for e in &listen {
         if !is_loopback(e) {
@@ -198,13 +224,14 @@ pub fn ctl_policy(cfg: &dyn ConfigView, allow_insecure: bool) -> Result<CtlPolic
             });
         }
     }
-    for e in endpoints(cfg, "connect/endpoints").unwrap_or_default() {
-        if !is_loopback(&e) {
-            return Err(SecurityError::NotLoopback {
-                what: "connect endpoint",
-                endpoint: e,
-            });
-        }
+    // Not even to loopback: a router or peer there may admit others from anywhere, and their
+    // queries would reach ctl through it.
+    if let Some(e) = endpoints(cfg, "connect/endpoints")
+        .unwrap_or_default()
+        .into_iter()
+        .next()
+    {
+        return Err(SecurityError::Connects { endpoint: e });
     }
     for setting in ["scouting/multicast/enabled", "scouting/gossip/enabled"] {
         if cfg.value(setting) != Value::Bool(false) {
@@ -245,7 +272,7 @@ mod tests {
             "listen": {"endpoints": ["tls/127.0.0.1:7447"]},
             "connect": {"endpoints": ["tls/10.0.0.2:7447"]},
             "scouting": {"multicast": {"enabled": false}},
-            "transport": {"link": {"tls": {
+            "transport": {"link": {"protocols": ["tls"], "tls": {
                 "enable_mtls": true,
                 "root_ca_certificate": "/etc/ca.pem",
                 "listen_certificate": "/etc/n.pem", "listen_private_key": "/etc/n.key",
@@ -257,8 +284,8 @@ mod tests {
     fn loopback() -> Value {
         json!({
             "mode": "peer",
-            "listen": {"endpoints": ["tcp/127.0.0.1:7447"]},
-            "connect": {"endpoints": ["tcp/[::1]:7448", "tcp/localhost:7449"]},
+            "listen": {"endpoints": ["tcp/127.0.0.1:7447", "tcp/[::1]:7448", "tcp/localhost:7449"]},
+            "connect": {"endpoints": []},
             "scouting": {"multicast": {"enabled": false}, "gossip": {"enabled": false}}
         })
     }
@@ -278,7 +305,16 @@ mod tests {
     #[test]
     fn each_missing_piece_of_mutual_tls_withholds_ctl_naming_it() {
         type Change = Box<dyn Fn(&mut Value)>;
-        let cases: [(&str, Change); 7] = [
+        let cases: [(&str, Change); 8] = [
+            (
+                "protocols",
+                Box::new(|c| {
+                    c["transport"]["link"]
+                        .as_object_mut()
+                        .unwrap()
+                        .remove("protocols");
+                }),
+            ),
             (
                 "enable_mtls",
                 Box::new(|c| c["transport"]["link"]["tls"]["enable_mtls"] = json!(false)),
@@ -358,14 +394,22 @@ mod tests {
                 endpoint: "tcp/0.0.0.0:7447".into()
             })
         );
+        // No connect endpoint at all, loopback included (a router there admits others).
+        for e in ["tcp/192.168.1.5:7447", "tcp/127.0.0.1:7447"] {
+            let mut c = loopback();
+            c["connect"]["endpoints"] = json!([e]);
+            assert_eq!(
+                ctl_policy(&view(c), true),
+                Err(SecurityError::Connects {
+                    endpoint: e.to_string()
+                })
+            );
+        }
         let mut c = loopback();
-        c["connect"]["endpoints"] = json!(["tcp/192.168.1.5:7447"]);
+        c["mode"] = json!("client");
         assert!(matches!(
             ctl_policy(&view(c), true),
-            Err(SecurityError::NotLoopback {
-                what: "connect endpoint",
-                ..
-            })
+            Err(SecurityError::NotPeer { .. })
         ));
         let mut c = loopback();
         c.as_object_mut().unwrap().remove("listen");

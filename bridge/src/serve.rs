@@ -40,7 +40,12 @@ pub const STATUS_EVERY: Duration = Duration::from_secs(1);
 /// The telemetry's default rate per topic, messages a second.
 pub const DEFAULT_TELEMETRY_RATE_HZ: f64 = 10.0;
 /// How long a forwarded request waits for the daemon's reply.
-pub const DAEMON_REPLY_TIMEOUT: Duration = Duration::from_secs(5);
+/// Shorter than the client's default `--timeout` (5 s), so that `unreachable` reaches it.
+pub const DAEMON_REPLY_TIMEOUT: Duration = Duration::from_secs(3);
+/// A feed without a line for this long is a daemon that hangs: the pair is withdrawn (and
+/// taken up again when its daemon answers). The feed's `/daemon` line comes at least every
+/// period (paced lock-step included), at most at the subscriber's rate.
+pub const FEED_SILENCE: Duration = Duration::from_secs(5);
 /// The longest request line a query may carry (the daemon's own limit).
 pub const MAX_REQUEST_BYTES: usize = 4096;
 /// The requests `--read-only` forwards.
@@ -93,6 +98,10 @@ pub enum PairError {
     Refused { what: &'static str, message: String },
     #[error("the daemon answered {what} with something else than a reply: {line:?}")]
     BadReply { what: &'static str, line: String },
+    #[error(
+        "another bridge serves {0} already (a second bridge with the same --host on this network?): give each bridge its own --host"
+    )]
+    Duplicate(String),
     #[error("zenoh: {0}")]
     Zenoh(String),
 }
@@ -135,7 +144,7 @@ pub async fn serve(
     // Sockets nobody answered on, and when: tried again at a later scan, logged once.
     let mut silent: HashMap<String, Instant> = HashMap::new();
     let (ended_tx, mut ended_rx) =
-        tokio::sync::mpsc::unbounded_channel::<(String, Result<(), PairError>)>();
+        tokio::sync::mpsc::unbounded_channel::<(String, Result<&'static str, PairError>)>();
     let mut scan = tokio::time::interval(SCAN_EVERY);
     scan.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     tokio::pin!(stop);
@@ -166,9 +175,9 @@ pub async fn serve(
             Some((instance, result)) = ended_rx.recv() => {
                 running.remove(&instance);
                 match result {
-                    Ok(()) => {
+                    Ok(why) => {
                         silent.remove(&instance);
-                        tracing::info!(%instance, "bridge: pair withdrawn (its feed ended: the daemon stopped)");
+                        tracing::info!(%instance, "bridge: pair withdrawn ({why})");
                     }
                     Err(PairError::Unreachable(why)) => {
                         if silent.insert(instance.clone(), Instant::now()).is_none() {
@@ -176,8 +185,10 @@ pub async fn serve(
                         }
                     }
                     Err(e) => {
-                        silent.insert(instance.clone(), Instant::now());
-                        tracing::warn!(%instance, "bridge: pair not served: {e}");
+                        // Logged once until the pair is served (tried again every second).
+                        if silent.insert(instance.clone(), Instant::now()).is_none() {
+                            tracing::warn!(%instance, "bridge: pair not served: {e}");
+                        }
                     }
                 }
             }
@@ -219,8 +230,20 @@ async fn serve_pair(
     name: &PairName,
     opts: &ServeOptions,
     shared: &Shared,
-) -> Result<(), PairError> {
+) -> Result<&'static str, PairError> {
     let socket = opts.socket_dir.join(format!("{}.sock", name.instance));
+    // One bridge per pair on the network: another session serving the same key (a second
+    // bridge with this --host) would run every ctl request twice.
+    if let Ok(holders) = session
+        .liveliness()
+        .get(name.key(Leaf::Alive))
+        .timeout(Duration::from_millis(500))
+        .await
+        && let Ok(reply) = holders.recv_async().await
+        && reply.result().is_ok()
+    {
+        return Err(PairError::Duplicate(name.to_string()));
+    }
     // What does not change, once.
     let line = plane::request_line(1, "status", None)
         .map_err(|e| PairError::Unreachable(e.to_string()))?;
@@ -234,8 +257,10 @@ async fn serve_pair(
         .await
         .map_err(|e| PairError::Unreachable(plane::connect_failure(&name.instance, &socket, &e)))?;
     let (read, mut write) = stream.into_split();
-    let subscribe = plane::request_line(2, "subscribe", None)
-        .map_err(|e| PairError::Unreachable(e.to_string()))?;
+    // The daemon decimates the feed to the telemetry's rate (events never).
+    let subscribe =
+        json!({"id": 2, "req": "subscribe", "args": {"rate_hz": opts.telemetry_rate_hz}})
+            .to_string();
     write
         .write_all(format!("{subscribe}\n").as_bytes())
         .await
@@ -243,14 +268,19 @@ async fn serve_pair(
             PairError::Unreachable(format!("the subscribe request could not be written: {e}"))
         })?;
     let mut lines = BufReader::new(read).lines();
-    let first = match lines.next_line().await {
-        Ok(Some(l)) => l,
-        Ok(None) => {
+    let first = match tokio::time::timeout(FEED_SILENCE, lines.next_line()).await {
+        Err(_) => {
+            return Err(PairError::Unreachable(format!(
+                "the daemon did not answer subscribe within {FEED_SILENCE:?}"
+            )));
+        }
+        Ok(Ok(Some(l))) => l,
+        Ok(Ok(None)) => {
             return Err(PairError::Unreachable(
                 "the daemon closed the feed before answering subscribe".into(),
             ));
         }
-        Err(e) => {
+        Ok(Err(e)) => {
             return Err(PairError::Unreachable(format!(
                 "reading the subscribe reply failed: {e}"
             )));
@@ -282,23 +312,22 @@ async fn serve_pair(
     }
     tracing::info!(
         pair = %name,
-        model = %pair_status.get("model"),
-        mode = %pair_status.get("mode"),
-        state = %pair_status.get("state"),
+        model = pair_status.get("model").as_str().unwrap_or("?"),
+        mode = pair_status.get("mode").as_str().unwrap_or("?"),
+        state = pair_status.get("state").as_str().unwrap_or("?"),
         "bridge: serving pair"
     );
     let _ = status_pub.put(pair_status.to_json()).await;
 
-    let min_gap = Duration::from_secs_f64(1.0 / opts.telemetry_rate_hz);
-    let mut last_sent: HashMap<String, Instant> = HashMap::new();
     let mut heartbeat = tokio::time::interval(STATUS_EVERY);
     heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     heartbeat.tick().await;
     let mut lagged = 0u64;
     let ended = loop {
         tokio::select! {
-            line = lines.next_line() => match line {
-                Ok(Some(line)) => {
+            line = tokio::time::timeout(FEED_SILENCE, lines.next_line()) => match line {
+                Err(_) => break "its feed went silent: the daemon hangs",
+                Ok(Ok(Some(line))) => {
                     let topic = topic_of(&line);
                     match topic {
                         Some("/events") => {
@@ -315,18 +344,16 @@ async fn serve_pair(
                             {
                                 publish_status(&status_pub, &pair_status, shared, &name.instance).await;
                             }
-                            let now = Instant::now();
-                            let due = last_sent.get(topic).is_none_or(|t| now.duration_since(*t) >= min_gap);
-                            if due {
-                                last_sent.insert(topic.to_string(), now);
-                                let _ = telemetry_pub.put(line).await;
-                            }
+                            let _ = telemetry_pub.put(line).await;
                         }
                         None => tracing::debug!(pair = %name, "bridge: a feed line without a topic: {line:?}"),
                     }
                 }
-                Ok(None) => break Ok(()),
-                Err(e) => break Err(e),
+                Ok(Ok(None)) => break "its feed ended: the daemon stopped",
+                Ok(Err(e)) => {
+                    tracing::info!(pair = %name, "bridge: the feed failed: {e}");
+                    break "its feed failed";
+                }
             },
             _ = heartbeat.tick() => publish_status(&status_pub, &pair_status, shared, &name.instance).await,
         }
@@ -339,10 +366,7 @@ async fn serve_pair(
     if lagged > 0 {
         tracing::info!(pair = %name, lagged, "bridge: the daemon's feed lagged (lines lost to a slow bridge)");
     }
-    if let Err(e) = ended {
-        tracing::info!(pair = %name, "bridge: the feed failed: {e}");
-    }
-    Ok(())
+    Ok(ended)
 }
 
 async fn publish_status(
@@ -427,7 +451,7 @@ pub fn check_ctl(
     let Some(body) = body else {
         return Err(refusal(
             &null,
-            "bad_request",
+            "malformed",
             "the query carries no request line (its payload is the control plane's request, {\"id\": 1, \"req\": \"status\"})",
         ));
     };
@@ -442,12 +466,12 @@ pub fn check_ctl(
         ));
     }
     let v: Value = serde_json::from_str(body)
-        .map_err(|e| refusal(&null, "bad_json", &format!("the request is not JSON: {e}")))?;
+        .map_err(|e| refusal(&null, "malformed", &format!("not JSON: {e}")))?;
     let id = v.get("id").cloned().unwrap_or(Value::Null);
     let Some(req) = v.get("req").and_then(Value::as_str) else {
         return Err(refusal(
             &id,
-            "bad_request",
+            "malformed",
             "the request has no \"req\" string",
         ));
     };
@@ -482,17 +506,25 @@ pub fn check_ctl(
             ),
         ));
     }
-    Ok(body.to_string())
+    // Forwarded in serde's compact form: one line whatever the query held (a raw newline
+    // between JSON tokens would reach the daemon as a second request).
+    Ok(v.to_string())
 }
 
 async fn answer_ctl(q: zenoh::query::Query, opts: &ServeOptions, shared: &Shared) {
     let Some(pair) = PairName::of_key(q.key_expr().as_str(), Leaf::Ctl) else {
-        let _ = q
-            .reply_err(format!(
+        let refused = refusal(
+            &Value::Null,
+            "one_pair",
+            &format!(
                 "ctl takes one pair's key, robotctl/{}/<instance>/ctl, not {}",
                 opts.host,
                 q.key_expr()
-            ))
+            ),
+        );
+        let _ = q
+            .reply_err(refused)
+            .encoding(Encoding::APPLICATION_JSON)
             .await;
         return;
     };
@@ -553,13 +585,22 @@ mod tests {
         let pair = PairName::new("h", "a").unwrap();
         let o = opts(CtlPolicy::InsecureLoopback, false);
         let set = r#"{"id": 3, "req": "set-period", "args": {"period": "60ms"}}"#;
-        assert_eq!(check_ctl(Some(set), true, &o, &pair).unwrap(), set);
+        let forwarded: Value =
+            serde_json::from_str(&check_ctl(Some(set), true, &o, &pair).unwrap()).unwrap();
+        assert_eq!(forwarded, serde_json::from_str::<Value>(set).unwrap());
+        // A raw newline inside the JSON does not become a second request on the socket.
+        let hidden = "{\"id\":1,\"req\":\"status\",\"x\":[\n{\"id\":2,\"req\":\"arm\"}\n]}";
+        let line = check_ctl(Some(hidden), true, &o, &pair).unwrap();
+        assert!(!line.contains('\n') && !line.contains('\r'), "{line}");
+        let ro_hidden =
+            check_ctl(Some(hidden), true, &opts(CtlPolicy::MutualTls, true), &pair).unwrap();
+        assert!(!ro_hidden.contains('\n'), "{ro_hidden}");
         assert_eq!(code(check_ctl(Some(set), false, &o, &pair)), "no_such_pair");
-        assert_eq!(code(check_ctl(None, true, &o, &pair)), "bad_request");
-        assert_eq!(code(check_ctl(Some("{"), true, &o, &pair)), "bad_json");
+        assert_eq!(code(check_ctl(None, true, &o, &pair)), "malformed");
+        assert_eq!(code(check_ctl(Some("{"), true, &o, &pair)), "malformed");
         assert_eq!(
             code(check_ctl(Some(r#"{"id":1}"#), true, &o, &pair)),
-            "bad_request"
+            "malformed"
         );
         assert_eq!(
             code(check_ctl(

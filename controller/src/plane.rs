@@ -10,8 +10,9 @@
 //!   reply (the connection stays open).
 //! - Requests: `status`, `stats` (`{"buckets": true}` adds the raw histogram buckets),
 //!   `set-period {"period": "60ms"}`, `arm`, `disarm`, `start`, `hold`, `stop`,
-//!   `record {"action": "start"|"stop"}`, and `subscribe {"topics": ["/state", ...]}` (all
-//!   topics without `topics`): the reply names the feed's topics with their JSON Schemas and
+//!   `record {"action": "start"|"stop"}`, and `subscribe {"topics": ["/state", ...],
+//!   "rate_hz": 10}` (all topics without `topics`; each at most `rate_hz` lines a second, the
+//!   feed's rate without it; events never decimated): the reply names the feed's topics with their JSON Schemas and
 //!   its rate, and then the connection streams the live feed, one line per message (`{"topic",
 //!   "log_time_ns", "data"}`), until the client closes it ([`crate::feed`]). A subscribed
 //!   connection reads no more requests; at most [`MAX_SUBSCRIBERS`] (4) at once
@@ -81,6 +82,9 @@ pub const MAX_SUBSCRIBERS: u64 = 4;
 /// How long one line of the feed may take to write to a subscriber before it is dropped (a
 /// client that stopped reading).
 pub const SUBSCRIBER_WRITE_TIMEOUT: Duration = Duration::from_secs(2);
+/// The range of `subscribe`'s `rate_hz` (lines a second per topic).
+pub const MIN_SUBSCRIBE_RATE_HZ: f64 = 0.01;
+pub const MAX_SUBSCRIBE_RATE_HZ: f64 = 1000.0;
 /// How long a request waits for the loop's reply (the loop takes requests at every tick).
 pub const LOOP_REPLY_TIMEOUT: Duration = Duration::from_secs(2);
 
@@ -589,8 +593,8 @@ async fn connection(stream: UnixStream, ctx: Arc<PlaneContext>, tx: mpsc::Sender
                 load.requests_refused.fetch_add(1, Ordering::Relaxed);
                 load.requests_refused_daemon.fetch_add(1, Ordering::Relaxed);
                 Reply::Fixed(daemon_rate_reply())
-            } else if let Ok((id, Request::Subscribe { topics })) = parse_request(&buf) {
-                return subscribe(reader, write, &ctx, id, topics).await;
+            } else if let Ok((id, Request::Subscribe { topics, rate_hz })) = parse_request(&buf) {
+                return subscribe(reader, write, &ctx, id, topics, rate_hz).await;
             } else {
                 Reply::Made(handle(&buf, &ctx, &tx).await)
             }
@@ -617,6 +621,7 @@ async fn subscribe(
     ctx: &PlaneContext,
     id: Value,
     topics: Option<Vec<String>>,
+    rate_hz: Option<f64>,
 ) {
     use tokio::sync::broadcast::error::RecvError;
     struct Subscribed<'a>(&'a AtomicU64);
@@ -670,13 +675,15 @@ async fn subscribe(
         return;
     }
     let mut scratch = [0u8; 256];
+    let mut decimate = rate_hz.map(Decimator::new);
     loop {
         tokio::select! {
             got = rx.recv() => match got {
                 Ok(line) => {
                     let wanted = prefixes
                         .as_ref()
-                        .is_none_or(|p| p.iter().any(|p| line.starts_with(p.as_str())));
+                        .is_none_or(|p| p.iter().any(|p| line.starts_with(p.as_str())))
+                        && decimate.as_mut().is_none_or(|d| d.due(&line, Instant::now()));
                     if wanted && !write_within(&mut write, line.as_bytes()).await {
                         return;
                     }
@@ -696,6 +703,50 @@ async fn subscribe(
                 Ok(0) | Err(_) => return,
                 Ok(_) => {}
             },
+        }
+    }
+}
+
+/// A subscriber's own rate (`subscribe {"rate_hz"}`): each topic's lines on a grid of
+/// `1/rate_hz` by the supervisor's clock (a line at most half an interval early is due, so a
+/// feed slightly faster than the rate is not halved); `/events` and `/lagged` always pass.
+#[derive(Debug)]
+pub struct Decimator {
+    interval: Duration,
+    /// Topic (the line's prefix up to its name's closing quote) and when its next line is due.
+    next: Vec<(String, Instant)>,
+}
+
+impl Decimator {
+    pub fn new(rate_hz: f64) -> Self {
+        Self {
+            interval: Duration::from_secs_f64(1.0 / rate_hz),
+            next: Vec::new(),
+        }
+    }
+
+    /// Whether `line` (`{"topic":"/state",...}`) is sent at `now`.
+    pub fn due(&mut self, line: &str, now: Instant) -> bool {
+        let Some(topic) = line
+            .strip_prefix("{\"topic\":\"")
+            .and_then(|r| r.split('"').next())
+        else {
+            return true;
+        };
+        if topic == "/events" || topic == "/lagged" {
+            return true;
+        }
+        let half = self.interval / 2;
+        match self.next.iter_mut().find(|(t, _)| t == topic) {
+            None => {
+                self.next.push((topic.to_string(), now + self.interval));
+                true
+            }
+            Some((_, next)) if now + half >= *next => {
+                *next = (*next + self.interval).max(now + half);
+                true
+            }
+            Some(_) => false,
         }
     }
 }
@@ -730,9 +781,12 @@ pub enum Request {
     },
     State(StateRequest),
     Stop,
-    /// `subscribe {"topics": [...]}`: the live feed's topics to stream (`None`: all).
+    /// `subscribe {"topics": [...], "rate_hz": 10}`: the live feed's topics to stream (`None`:
+    /// all), each at most `rate_hz` lines a second (`None`: the feed's rate; events are never
+    /// decimated).
     Subscribe {
         topics: Option<Vec<String>>,
+        rate_hz: Option<f64>,
     },
 }
 
@@ -926,15 +980,38 @@ pub fn parse_request(line: &[u8]) -> Result<(Value, Request), RequestError> {
         }
         "subscribe" => {
             let a = args.as_object();
-            if let Some(k) = a.and_then(|a| a.keys().find(|k| k.as_str() != "topics")) {
+            if let Some(k) = a.and_then(|a| {
+                a.keys()
+                    .find(|k| k.as_str() != "topics" && k.as_str() != "rate_hz")
+            }) {
                 return Err(fail(
                     &id,
                     "bad_args",
                     format!(
-                        "subscribe: unknown argument {k:?}; subscribe takes only {{\"topics\": [\"/state\", ...]}}"
+                        "subscribe: unknown argument {k:?}; subscribe takes {{\"topics\": [\"/state\", ...], \"rate_hz\": 10}}"
                     ),
                 ));
             }
+            let rate_hz = match a.and_then(|a| a.get("rate_hz")) {
+                None => None,
+                Some(v) => match v.as_f64() {
+                    Some(r)
+                        if r.is_finite()
+                            && (MIN_SUBSCRIBE_RATE_HZ..=MAX_SUBSCRIBE_RATE_HZ).contains(&r) =>
+                    {
+                        Some(r)
+                    }
+                    _ => {
+                        return Err(fail(
+                            &id,
+                            "bad_args",
+                            format!(
+                                "subscribe: \"rate_hz\" must be a number of lines a second per topic from {MIN_SUBSCRIBE_RATE_HZ} to {MAX_SUBSCRIBE_RATE_HZ}, got {v}"
+                            ),
+                        ));
+                    }
+                },
+            };
             let known: Vec<&str> = crate::feed::Topic::ALL.iter().map(|t| t.topic()).collect();
             let topics = match a.and_then(|a| a.get("topics")) {
                 None => None,
@@ -965,7 +1042,7 @@ pub fn parse_request(line: &[u8]) -> Result<(Value, Request), RequestError> {
                     ));
                 }
             };
-            Request::Subscribe { topics }
+            Request::Subscribe { topics, rate_hz }
         }
         other => {
             return Err(fail(
@@ -1650,5 +1727,56 @@ mod tests {
             (RATE_BURST as usize..RATE_BURST as usize + 50).contains(&allowed),
             "{allowed}"
         );
+    }
+
+    #[test]
+    fn subscribe_takes_a_rate_within_its_range() {
+        let parse = |l: &str| parse_request(l.as_bytes());
+        assert_eq!(
+            parse(r#"{"id":1,"req":"subscribe","args":{"rate_hz":10}}"#)
+                .unwrap()
+                .1,
+            Request::Subscribe {
+                topics: None,
+                rate_hz: Some(10.0)
+            }
+        );
+        for bad in [r#"0"#, r#"-1"#, r#""fast""#, r#"1e6"#] {
+            let e = parse(&format!(
+                r#"{{"id":1,"req":"subscribe","args":{{"rate_hz":{bad}}}}}"#
+            ))
+            .unwrap_err();
+            assert_eq!(e.code, "bad_args", "{bad}");
+            assert!(e.message.contains("rate_hz"), "{}", e.message);
+        }
+    }
+
+    #[test]
+    fn a_subscriber_rate_keeps_each_topic_on_its_grid_and_every_event() {
+        let mut d = Decimator::new(10.0);
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + Duration::from_millis(n);
+        // A 50 Hz feed of two topics for 2 s: about 10 lines a second of each.
+        let mut sent = [0u32; 2];
+        for i in 0..100u64 {
+            for (j, topic) in ["/state", "/daemon"].iter().enumerate() {
+                let line = format!("{{\"topic\":\"{topic}\",\"data\":{{}}}}");
+                if d.due(&line, ms(i * 20)) {
+                    sent[j] += 1;
+                }
+            }
+        }
+        assert!(sent.iter().all(|&n| (19..=21).contains(&n)), "{sent:?}");
+        // Events and lagged lines always pass, however close.
+        for i in 0..5 {
+            assert!(d.due(r#"{"topic":"/events","data":{}}"#, ms(2000 + i)));
+            assert!(d.due(r#"{"topic":"/lagged","missed":1}"#, ms(2000 + i)));
+        }
+        // A feed slower than the rate passes whole.
+        let mut slow = Decimator::new(10.0);
+        let n = (0..20u64)
+            .filter(|i| slow.due(r#"{"topic":"/state"}"#, ms(i * 200)))
+            .count();
+        assert_eq!(n, 20);
     }
 }

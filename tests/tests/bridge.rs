@@ -67,7 +67,12 @@ fn daemon(xdg: &Path, cfg: &Path, instance: &str, run: &Path) -> Reaped {
     Reaped::new(c.spawn().unwrap())
 }
 
+/// A bridge, its log in `<xdg>/../bridge-<host>-<n>.log` (a file: a pipe nobody reads would
+/// block its writes once full).
 fn bridge(xdg: &Path, cfg: &Path, host: &str, extra: &[&str]) -> Reaped {
+    static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let log = std::fs::File::create(xdg.with_file_name(format!("bridge-{host}-{n}.log"))).unwrap();
     let mut c = Command::new(&binaries().bridge);
     c.env("XDG_RUNTIME_DIR", xdg)
         .args(["serve", "--zenoh-config"])
@@ -75,7 +80,7 @@ fn bridge(xdg: &Path, cfg: &Path, host: &str, extra: &[&str]) -> Reaped {
         .args(["--host", host])
         .args(extra)
         .stdout(Stdio::null())
-        .stderr(Stdio::piped());
+        .stderr(log);
     Reaped::new(c.spawn().unwrap())
 }
 
@@ -266,7 +271,22 @@ fn ctl_is_withheld_without_mutual_tls_and_insecure_is_loopback_only() {
     let (bcfg, ccfg) = zenoh_configs(&dir, port);
     let host = format!("host-{name}");
     let _served = bridge(&xdg, &bcfg, &host, &[]);
-    let r = remote_ctl(&ccfg, &format!("{host}/any"), &["status"]);
+    // Retried while the bridge starts (Zenoh retries a failed connect after a second or more).
+    let mut r = Value::Null;
+    wait_for("the bridge's ctl", Duration::from_secs(60), || {
+        let (_, v, _) = client_json(&[
+            "ctl",
+            "--json",
+            "--timeout",
+            "3s",
+            "--zenoh-config",
+            ccfg.to_str().unwrap(),
+            &format!("{host}/any"),
+            "status",
+        ]);
+        r = v;
+        r.is_object()
+    });
     assert_eq!(r["ok"], false, "{r}");
     assert_eq!(r["error"]["code"], "ctl_not_served", "{r}");
     let why = r["error"]["message"].as_str().unwrap();
