@@ -223,17 +223,11 @@ async fn run_async(cli: Cli) -> anyhow::Result<ExitCode> {
             let ok = v["ok"] == true;
             if json {
                 out(&format!("{v}\n"))?;
-            } else if ok {
-                out(&format!(
-                    "{}\n",
-                    plane::text::render(&request, &v["result"]).trim_end()
-                ))?;
             } else {
-                eprintln!(
-                    "{request} refused ({}): {}",
-                    v["error"]["code"].as_str().unwrap_or("?"),
-                    v["error"]["message"].as_str().unwrap_or("?")
-                );
+                match plane::text::reply_for_person(&request, &v) {
+                    Ok(text) => out(&format!("{text}\n"))?,
+                    Err(refused) => eprintln!("{refused}"),
+                }
             }
             Ok(if ok {
                 ExitCode::SUCCESS

@@ -1022,17 +1022,11 @@ fn ctl(
     let ok = v["ok"] == true;
     if json {
         bus::outln!("{}", v);
-    } else if ok {
-        bus::outln!(
-            "{}",
-            ::plane::text::render(request, &v["result"]).trim_end()
-        );
     } else {
-        eprintln!(
-            "{request} refused ({}): {}",
-            v["error"]["code"].as_str().unwrap_or("?"),
-            v["error"]["message"].as_str().unwrap_or("?")
-        );
+        match ::plane::text::reply_for_person(request, &v) {
+            Ok(text) => bus::outln!("{text}"),
+            Err(refused) => eprintln!("{refused}"),
+        }
     }
     Ok(if ok {
         ExitCode::SUCCESS

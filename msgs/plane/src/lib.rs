@@ -28,8 +28,6 @@ pub const REQUESTS: &str =
 /// What is wrong with a request a person asked for (before anything is sent).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum RequestLineError {
-    #[error("invalid instance name {0:?}: use 1-64 characters of letters, digits, '-' and '_'")]
-    InvalidInstance(String),
     #[error("stats takes only `buckets` (the raw histogram buckets too), got {0:?}")]
     StatsArgument(String),
     #[error("{request} takes no argument (got {arg:?})")]
@@ -74,20 +72,6 @@ pub fn instances_in(dir: &Path) -> Vec<String> {
     names
 }
 
-/// [`instances_in`] the [`socket_dir`].
-pub fn instances() -> Vec<String> {
-    instances_in(&socket_dir())
-}
-
-/// Check an instance name (the one rule of `bus::check_instance`).
-pub fn check_instance(instance: &str) -> Result<(), RequestLineError> {
-    if settings::instance_name_ok(instance) {
-        Ok(())
-    } else {
-        Err(RequestLineError::InvalidInstance(instance.to_string()))
-    }
-}
-
 /// The request line for `request` and its argument as a person gives them on a command line
 /// (`set-period 60ms`, `record start`, `stats buckets`), with id `id`; without the newline.
 /// Which requests exist, and whether a period is one of the daemon's, the daemon checks.
@@ -121,7 +105,7 @@ pub fn request(path: &Path, line: &str, timeout: Duration) -> std::io::Result<St
 /// Write the line, read one reply line. A daemon that refused the connection at accept
 /// (`too_many_connections`) wrote its reply and closed: the write may then fail (a broken
 /// pipe), and the reply waiting to be read is the answer all the same.
-pub fn exchange(
+fn exchange(
     s: &mut std::os::unix::net::UnixStream,
     line: &str,
     timeout: Duration,

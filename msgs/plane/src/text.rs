@@ -11,6 +11,20 @@
 use serde_json::{Map, Value};
 use std::fmt::Write as _;
 
+/// A whole reply line's value for a person (`ctl` without `--json`): `Ok` with the rendered
+/// result, or `Err` with the refusal as one sentence (`set-period refused (code): message`).
+pub fn reply_for_person(request: &str, reply: &Value) -> Result<String, String> {
+    if reply["ok"] == true {
+        Ok(render(request, &reply["result"]).trim_end().to_string())
+    } else {
+        Err(format!(
+            "{request} refused ({}): {}",
+            reply["error"]["code"].as_str().unwrap_or("?"),
+            reply["error"]["message"].as_str().unwrap_or("?")
+        ))
+    }
+}
+
 /// The reply's `result` to `request`, for a person.
 pub fn render(request: &str, result: &Value) -> String {
     let mut s = String::new();
@@ -225,6 +239,20 @@ fn section(s: &mut String, map: &Map<String, Value>, indent: usize) {
 mod tests {
     use super::*;
     use serde_json::json;
+
+    #[test]
+    fn a_reply_is_its_rendered_result_or_its_refusal_as_a_sentence() {
+        let ok = serde_json::json!({"id": 1, "ok": true, "result": {"period_s": 0.06}});
+        assert_eq!(
+            reply_for_person("status", &ok).unwrap(),
+            render("status", &ok["result"]).trim_end()
+        );
+        let refused = serde_json::json!({"id": 1, "ok": false, "error": {"code": "read_only", "message": "status and stats only"}});
+        assert_eq!(
+            reply_for_person("arm", &refused).unwrap_err(),
+            "arm refused (read_only): status and stats only"
+        );
+    }
 
     #[test]
     fn durations_read_in_the_unit_a_person_uses() {
